@@ -1,0 +1,153 @@
+//! Pinhole depth cameras (OpenCV convention: x right, y down, z forward; pixel (u, v) is column
+//! u, row v, sampled at integer coordinates) and the built-in 8-camera ring rig.
+
+use crate::math::{look_at, Pose, Vec3};
+
+/// Pinhole intrinsics in pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    /// Image width (px).
+    pub width: u32,
+    /// Image height (px).
+    pub height: u32,
+    /// Focal length x (px).
+    pub fx: f64,
+    /// Focal length y (px).
+    pub fy: f64,
+    /// Principal point x (px).
+    pub cx: f64,
+    /// Principal point y (px).
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// A D415-like depth camera: 640×480, fx = fy ≈ 613 px (≈ 55° horizontal field of view at
+    /// the colour-aligned resolution DexYCB uses).
+    pub fn d415_640x480() -> Self {
+        Self {
+            width: 640,
+            height: 480,
+            fx: 613.0,
+            fy: 613.0,
+            cx: 319.5,
+            cy: 239.5,
+        }
+    }
+
+    /// The same camera at a lower resolution (`width × height`), focal lengths scaled.
+    pub fn scaled_to(&self, width: u32, height: u32) -> Self {
+        let sx = f64::from(width) / f64::from(self.width);
+        let sy = f64::from(height) / f64::from(self.height);
+        Self {
+            width,
+            height,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+        }
+    }
+
+    /// Projects a camera-frame point (m) to pixel coordinates; `None` behind the camera.
+    pub fn project(&self, p: &Vec3) -> Option<(f64, f64)> {
+        if p.z <= 1e-9 {
+            return None;
+        }
+        Some((self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+    }
+
+    /// Back-projects pixel (u, v) with depth z (m, along the optical axis) to the camera frame:
+    /// `p = z·K⁻¹[u, v, 1]`.
+    pub fn back_project(&self, u: f64, v: f64, z: f64) -> Vec3 {
+        Vec3::new((u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z)
+    }
+
+    /// Number of pixels.
+    pub fn pixel_count(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+}
+
+/// A calibrated depth camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// Serial or name.
+    pub serial: String,
+    /// Intrinsics (px).
+    pub intrinsics: Intrinsics,
+    /// `T_world_camera` (camera → world).
+    pub pose: Pose,
+}
+
+impl Camera {
+    /// Appends the world-frame points of a depth image (row-major, metres, 0 or non-finite =
+    /// no return) to `out`, taking every `stride`-th pixel in each direction. Depths outside
+    /// `[min_m, max_m]` are dropped.
+    pub fn depth_to_world_points(
+        &self,
+        depth_m: &[f32],
+        stride: usize,
+        min_m: f64,
+        max_m: f64,
+        out: &mut Vec<Vec3>,
+    ) {
+        let w = self.intrinsics.width as usize;
+        let h = self.intrinsics.height as usize;
+        let stride = stride.max(1);
+        for v in (0..h).step_by(stride) {
+            for u in (0..w).step_by(stride) {
+                let Some(&z) = depth_m.get(v * w + u) else {
+                    return;
+                };
+                let z = f64::from(z);
+                if !z.is_finite() || z <= 0.0 || z < min_m || z > max_m {
+                    continue;
+                }
+                let pc = self.intrinsics.back_project(u as f64, v as f64, z);
+                out.push(self.pose.transform_point(&pc.into()).coords);
+            }
+        }
+    }
+}
+
+/// The built-in simulated rig, like DexYCB's: `n` cameras on a ring of `radius` (m) around the
+/// vertical axis through `target`, at heights alternating between `target.z + 0.45` and
+/// `target.z + 0.65` m, all looking at `target`. World z is up. Distances to the target are
+/// about 0.6–0.9 m.
+pub fn ring_rig(n: usize, radius: f64, target: &Vec3, intrinsics: Intrinsics) -> Vec<Camera> {
+    (0..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / n.max(1) as f64;
+            let height = if i % 2 == 0 { 0.45 } else { 0.65 };
+            let eye = target + Vec3::new(radius * a.cos(), radius * a.sin(), height);
+            Camera {
+                serial: format!("sim{i:02}"),
+                intrinsics,
+                pose: look_at(&eye, target, &Vec3::z()),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn project_back_project_round_trip() {
+        let k = Intrinsics::d415_640x480();
+        let p = Vec3::new(0.05, -0.02, 0.7);
+        let (u, v) = k.project(&p).unwrap();
+        assert!((k.back_project(u, v, p.z) - p).norm() < 1e-12);
+    }
+
+    #[test]
+    fn ring_rig_looks_at_target_from_plausible_range() {
+        let t = Vec3::new(0.0, 0.0, 0.0);
+        for cam in ring_rig(8, 0.55, &t, Intrinsics::d415_640x480()) {
+            let local = cam.pose.inverse_transform_point(&t.into());
+            assert!(local.x.abs() < 1e-9 && local.y.abs() < 1e-9);
+            assert!(local.z > 0.6 && local.z < 1.0, "{}", local.z);
+        }
+    }
+}

@@ -1,0 +1,83 @@
+//! Point-cloud helpers for fusion: cropping and deterministic voxel-grid downsampling.
+
+use crate::math::Vec3;
+
+/// Keeps the points inside the axis-aligned box `[lo, hi]` (m, same frame as the points).
+pub fn crop_box(points: &mut Vec<Vec3>, lo: &Vec3, hi: &Vec3) {
+    points.retain(|p| p.x >= lo.x && p.y >= lo.y && p.z >= lo.z && p.x <= hi.x && p.y <= hi.y && p.z <= hi.z);
+}
+
+/// Voxel-grid downsampling: one point (the centroid) per occupied cube of side `voxel` (m).
+/// Output order is sorted by voxel index, so it does not depend on input order or threads.
+pub fn voxel_downsample(points: &[Vec3], voxel: f64) -> Vec<Vec3> {
+    if voxel <= 0.0 || points.is_empty() {
+        return points.to_vec();
+    }
+    let mut keyed: Vec<([i64; 3], usize)> = points
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
+        .map(|(i, p)| {
+            (
+                [
+                    (p.x / voxel).floor() as i64,
+                    (p.y / voxel).floor() as i64,
+                    (p.z / voxel).floor() as i64,
+                ],
+                i,
+            )
+        })
+        .collect();
+    keyed.sort_unstable();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < keyed.len() {
+        let key = keyed[i].0;
+        let mut sum = Vec3::zeros();
+        let mut n = 0.0;
+        while i < keyed.len() && keyed[i].0 == key {
+            sum += points[keyed[i].1];
+            n += 1.0;
+            i += 1;
+        }
+        out.push(sum / n);
+    }
+    out
+}
+
+/// Downsamples to at most `budget` points: voxel grids of growing size starting at `start`
+/// (m), ×1.25 each try, until the budget is met.
+pub fn downsample_to_budget(points: &[Vec3], budget: usize, start: f64) -> Vec<Vec3> {
+    if points.len() <= budget {
+        return points.to_vec();
+    }
+    let mut voxel = start.max(1e-4);
+    loop {
+        let out = voxel_downsample(points, voxel);
+        if out.len() <= budget || voxel > 1.0 {
+            return out;
+        }
+        voxel *= 1.25;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn voxel_downsample_is_order_independent() {
+        let pts: Vec<Vec3> = (0..1000)
+            .map(|i| Vec3::new((i % 10) as f64 * 0.001, ((i / 10) % 10) as f64 * 0.001, (i / 100) as f64 * 0.001))
+            .collect();
+        let mut rev = pts.clone();
+        rev.reverse();
+        let a = voxel_downsample(&pts, 0.0025);
+        let b = voxel_downsample(&rev, 0.0025);
+        assert_eq!(a.len(), b.len());
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).norm() < 1e-15);
+        }
+        assert!(downsample_to_budget(&pts, 100, 0.001).len() <= 100);
+    }
+}

@@ -1,0 +1,38 @@
+//! dexrig-fit: the pure fitting core of dexrig.
+//!
+//! No IPC, no MCAP, no clock: geometry in, poses out. Every reduction that feeds a result runs
+//! in a fixed order ([`par`]), so the same input gives bit-identical poses for any thread count.
+//!
+//! Units: metres, radians; frames are named in each item's docs (object, camera, world).
+//!
+//! | module | what |
+//! |---|---|
+//! | [`math`] | pose and twist types, the SE(3) update convention |
+//! | [`geometry`] | exact point–triangle closest point |
+//! | [`mesh`] | validated meshes, OBJ/PLY loading, generated demo objects |
+//! | [`sdf`] | BVH closest-point / signed-distance queries |
+//! | [`energy`] | E_depth (DexYCB §A.1), Eq. 7 gradients, robust variant |
+//! | [`solver`] | Levenberg–Marquardt and gradient descent on SE(3) |
+//! | [`tracker`] | warm-started frame-to-frame rigid tracking |
+//! | [`camera`] | pinhole cameras, back-projection, the built-in ring rig |
+//! | [`render`] | z-buffer depth rasteriser |
+//! | [`noise`] | deterministic RNG, D415 noise model |
+//! | [`cloud`] | crop and voxel downsampling |
+//! | [`synth`] | synthetic multi-camera observations and trajectories |
+//! | [`metrics`] | ADD, ADD-S |
+//! | [`par`] | deterministic parallel reduction |
+
+pub mod camera;
+pub mod cloud;
+pub mod energy;
+pub mod geometry;
+pub mod math;
+pub mod mesh;
+pub mod metrics;
+pub mod noise;
+pub mod par;
+pub mod render;
+pub mod sdf;
+pub mod solver;
+pub mod synth;
+pub mod tracker;
