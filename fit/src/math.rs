@@ -28,7 +28,15 @@ pub fn retract(pose: &Pose, xi: &Twist) -> Pose {
     let v = Vec3::new(xi[0], xi[1], xi[2]);
     let w = Vec3::new(xi[3], xi[4], xi[5]);
     let delta = Isometry3::from_parts(Translation3::from(v), UnitQuaternion::from_scaled_axis(w));
-    pose * delta
+    renormalized(&(pose * delta))
+}
+
+/// The same pose with its quaternion re-normalised. nalgebra's `UnitQuaternion` products do
+/// not renormalise, and a norm error feeds back through repeated compositions (a tracker's
+/// velocity `T_{k-1}⁻¹ T_k` applied every frame doubles it each frame), so every composition
+/// that is iterated goes through this.
+pub fn renormalized(pose: &Pose) -> Pose {
+    Isometry3::from_parts(pose.translation, UnitQuaternion::new_normalize(pose.rotation.into_inner()))
 }
 
 /// The body twist `ξ` with `a ⊕ ξ = b` for this module's retraction (exact inverse of
@@ -101,6 +109,16 @@ mod tests {
         let b = retract(&a, &xi);
         let back = local_difference(&a, &b);
         assert!((back - xi).norm() < 1e-12, "{back:?}");
+    }
+
+    #[test]
+    fn repeated_composition_stays_unit() {
+        let mut p = Pose::new(Vec3::new(0.1, 0.2, 0.3), Vec3::new(0.3, 0.2, 1.1));
+        let xi = Twist::new(1e-3, 0.0, 0.0, 0.01, -0.02, 0.03);
+        for _ in 0..100_000 {
+            p = retract(&p, &xi);
+        }
+        assert!((p.rotation.quaternion().norm() - 1.0).abs() < 1e-14);
     }
 
     #[test]

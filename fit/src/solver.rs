@@ -266,3 +266,30 @@ pub fn solve_gradient_descent(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts:
     let lin = linearize(sdf, &pose, points, &opts.energy);
     report(pose, &lin, points.len(), iterations, accepted, converged)
 }
+
+/// Coarse-to-fine LM: one solve per association gate in `gates_m` (m, typically decreasing,
+/// e.g. `[0.05, 0.02, 0.01]`), each warm-started from the last. Converges from initial errors
+/// larger than the final gate. The report's `iterations` add up over all stages.
+pub fn solve_lm_schedule(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts: &LmOptions, gates_m: &[f64]) -> SolveReport {
+    let mut pose = *init;
+    let mut total = 0;
+    let mut accepted = 0;
+    let mut last = None;
+    for &g in gates_m {
+        let mut o = *opts;
+        o.energy.gate = Some(g);
+        let r = solve_lm(sdf, &pose, points, &o);
+        pose = r.pose;
+        total += r.iterations;
+        accepted += r.accepted;
+        last = Some(r);
+    }
+    match last {
+        Some(mut r) => {
+            r.iterations = total;
+            r.accepted = accepted;
+            r
+        }
+        None => solve_lm(sdf, init, points, opts),
+    }
+}

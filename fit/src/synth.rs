@@ -67,3 +67,87 @@ pub fn demo_trajectory(k: usize, n: usize) -> Pose {
     let r = nalgebra::UnitQuaternion::from_euler_angles(tilt, 0.5 * tilt, yaw);
     Pose::from_parts(t.into(), r)
 }
+
+/// A simulated multi-camera rig: cameras, reusable render buffers, optional noise, and the
+/// fusion settings (pixel stride, crop above the table, voxel downsampling to a point budget).
+#[derive(Debug, Clone)]
+pub struct SimRig {
+    /// The cameras (`T_world_camera` each).
+    pub cameras: Vec<Camera>,
+    /// Depth noise, or `None` for exact depth.
+    pub noise: Option<D415Noise>,
+    /// Render a table plane at world z = 0.
+    pub with_table: bool,
+    /// Keep only points above this world height (m): crops the table.
+    pub min_world_z: f64,
+    /// Take every `stride`-th pixel in each direction.
+    pub stride: usize,
+    /// Downsample the fused cloud to at most this many points (0 = keep all).
+    pub budget: usize,
+    /// Smallest voxel (m) tried when downsampling.
+    pub voxel_m: f64,
+    rng: Rng,
+    table: Mesh,
+    buffers: Vec<DepthImage>,
+}
+
+impl SimRig {
+    /// DexYCB-like: 8 D415-like cameras (640×480) on a 0.55 m ring around a point 0.1 m above
+    /// the table centre, 0.7–0.85 m away; D415 noise on; table rendered and cropped at 1 cm;
+    /// fused cloud downsampled to 6,000 points.
+    pub fn dexycb_like(seed: u64) -> Self {
+        Self {
+            cameras: crate::camera::ring_rig(
+                8,
+                0.55,
+                &Vec3::new(0.0, 0.0, 0.1),
+                crate::camera::Intrinsics::d415_640x480(),
+            ),
+            noise: Some(D415Noise::default()),
+            with_table: true,
+            min_world_z: 0.01,
+            stride: 1,
+            budget: 6000,
+            voxel_m: 0.002,
+            rng: Rng::new(seed),
+            table: table_mesh(),
+            buffers: Vec::new(),
+        }
+    }
+
+    /// Renders the objects (mesh, `T_world_object`) for every camera and returns the fused,
+    /// cropped, downsampled world-frame cloud.
+    pub fn observe(&mut self, objects: &[(&Mesh, Pose)]) -> Vec<Vec3> {
+        let mut items: Vec<RenderItem<'_>> = objects
+            .iter()
+            .map(|(m, p)| RenderItem {
+                vertices: m.vertices(),
+                faces: m.faces(),
+                pose: *p,
+            })
+            .collect();
+        if self.with_table {
+            items.push(RenderItem {
+                vertices: self.table.vertices(),
+                faces: self.table.faces(),
+                pose: Pose::identity(),
+            });
+        }
+        let mut pts = Vec::new();
+        observe(
+            &self.cameras,
+            &items,
+            self.noise.as_ref(),
+            &mut self.rng,
+            self.stride,
+            self.min_world_z,
+            &mut self.buffers,
+            &mut pts,
+        );
+        if self.budget > 0 {
+            crate::cloud::downsample_to_budget(&pts, self.budget, self.voxel_m)
+        } else {
+            pts
+        }
+    }
+}

@@ -1,7 +1,7 @@
 //! Frame-to-frame rigid tracking: constant-velocity prediction, a warm-started LM solve, and
 //! per-frame fit quality with loss-of-track detection.
 
-use crate::math::Pose;
+use crate::math::{renormalized, Pose};
 use crate::sdf::MeshSdf;
 use crate::solver::{solve_lm, LmOptions};
 use crate::math::Vec3;
@@ -81,7 +81,7 @@ impl RigidTracker {
     /// velocity), or the last pose.
     pub fn predict(&self) -> Pose {
         match (self.opts.constant_velocity, self.velocity) {
-            (true, Some(v)) => self.last * v,
+            (true, Some(v)) => renormalized(&(self.last * v)),
             _ => self.last,
         }
     }
@@ -103,7 +103,7 @@ impl RigidTracker {
         if quality.lost {
             self.velocity = None;
         } else {
-            self.velocity = Some(self.last.inverse() * r.pose);
+            self.velocity = Some(renormalized(&(self.last.inverse() * r.pose)));
             self.last = r.pose;
         }
         (r.pose, quality)

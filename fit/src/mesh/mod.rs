@@ -6,7 +6,7 @@
 mod io;
 pub mod shapes;
 
-pub use io::{load_mesh, load_mesh_from_bytes, write_obj, MeshFormat, MeshUnits};
+pub use io::{load_mesh, load_mesh_from_bytes, load_mesh_repaired, write_obj, MeshFormat, MeshUnits};
 
 use nalgebra::Vector3;
 
@@ -105,6 +105,15 @@ pub enum MeshError {
     },
 }
 
+/// What [`Mesh::new_repaired`] changed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RepairReport {
+    /// Vertices merged into an earlier vertex with bit-identical coordinates.
+    pub welded_vertices: usize,
+    /// Faces dropped because welding made them repeat a vertex (they had zero area).
+    pub dropped_faces: usize,
+}
+
 /// A validated triangle mesh. Vertices in metres, object frame; faces index `vertices`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mesh {
@@ -170,6 +179,55 @@ impl Mesh {
             }
         }
         Ok(Self { vertices, faces })
+    }
+
+    /// Like [`Mesh::new`], but first merges vertices with bit-identical coordinates and drops
+    /// the faces that then repeat a vertex. Scanned meshes (7 of the 20 YCB scans) carry such
+    /// duplicated vertices and the zero-area faces between them; removing them does not change
+    /// the surface. Everything else (NaN, out-of-range indices, faces of tiny but non-zero
+    /// area) is still an error.
+    ///
+    /// # Errors
+    /// As [`Mesh::new`], after the repair.
+    pub fn new_repaired(
+        vertices: Vec<Vector3<f64>>,
+        faces: Vec<[u32; 3]>,
+        source_name: &str,
+    ) -> Result<(Self, RepairReport), MeshError> {
+        let mut first: std::collections::BTreeMap<[u64; 3], u32> = std::collections::BTreeMap::new();
+        let mut remap = Vec::with_capacity(vertices.len());
+        let mut kept: Vec<Vector3<f64>> = Vec::with_capacity(vertices.len());
+        for v in &vertices {
+            let key = [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
+            let next = kept.len() as u32;
+            let id = *first.entry(key).or_insert_with(|| {
+                kept.push(*v);
+                next
+            });
+            remap.push(id);
+        }
+        let mut report = RepairReport {
+            welded_vertices: vertices.len() - kept.len(),
+            dropped_faces: 0,
+        };
+        let mut out_faces = Vec::with_capacity(faces.len());
+        for (face, f) in faces.iter().enumerate() {
+            let mut g = [0u32; 3];
+            for k in 0..3 {
+                g[k] = *remap.get(f[k] as usize).ok_or_else(|| MeshError::FaceIndexOutOfRange {
+                    source_name: source_name.to_owned(),
+                    face,
+                    vertex: u64::from(f[k]),
+                    vertex_count: vertices.len(),
+                })?;
+            }
+            if g[0] == g[1] || g[1] == g[2] || g[0] == g[2] {
+                report.dropped_faces += 1;
+            } else {
+                out_faces.push(g);
+            }
+        }
+        Ok((Self::new(kept, out_faces, source_name)?, report))
     }
 
     /// Vertices in metres, object frame.
