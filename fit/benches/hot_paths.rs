@@ -23,7 +23,9 @@ fn near_surface_points(sdf: &MeshSdf, n: usize, seed: u64) -> Vec<Vec3> {
 
 fn benches(c: &mut Criterion) {
     let Some(mesh) = builtin("box") else { return };
-    let Ok(sdf) = MeshSdf::new(&mesh, "box") else { return };
+    let Ok(sdf) = MeshSdf::new(&mesh, "box") else {
+        return;
+    };
     let pts = near_surface_points(&sdf, 20_000, 7);
     c.bench_function("closest_point_20k_box", |b| {
         b.iter(|| {
@@ -45,12 +47,22 @@ fn benches(c: &mut Criterion) {
     });
     let pose = Pose::identity();
     c.bench_function("e_depth_gradient_20k_box", |b| {
-        b.iter(|| black_box(e_depth_and_gradient(&sdf, &pose, &pts, &EnergyOptions::EXACT)))
+        b.iter(|| {
+            black_box(e_depth_and_gradient(
+                &sdf,
+                &pose,
+                &pts,
+                &EnergyOptions::EXACT,
+            ))
+        })
     });
     c.bench_function("lm_linearize_robust_20k_box", |b| {
         b.iter(|| black_box(linearize(&sdf, &pose, &pts, &EnergyOptions::ROBUST)))
     });
-    let init = Pose::new(Vec3::new(0.003, -0.002, 0.002), Vec3::new(0.02, -0.01, 0.03));
+    let init = Pose::new(
+        Vec3::new(0.003, -0.002, 0.002),
+        Vec3::new(0.02, -0.01, 0.03),
+    );
     c.bench_function("lm_solve_warm_20k_box", |b| {
         b.iter(|| black_box(solve_lm(&sdf, &init, &pts, &LmOptions::default())))
     });

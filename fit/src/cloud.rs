@@ -4,7 +4,9 @@ use crate::math::Vec3;
 
 /// Keeps the points inside the axis-aligned box `[lo, hi]` (m, same frame as the points).
 pub fn crop_box(points: &mut Vec<Vec3>, lo: &Vec3, hi: &Vec3) {
-    points.retain(|p| p.x >= lo.x && p.y >= lo.y && p.z >= lo.z && p.x <= hi.x && p.y <= hi.y && p.z <= hi.z);
+    points.retain(|p| {
+        p.x >= lo.x && p.y >= lo.y && p.z >= lo.z && p.x <= hi.x && p.y <= hi.y && p.z <= hi.z
+    });
 }
 
 /// Voxel-grid downsampling: one point (the centroid) per occupied cube of side `voxel` (m).
@@ -68,7 +70,13 @@ mod tests {
     #[test]
     fn voxel_downsample_is_order_independent() {
         let pts: Vec<Vec3> = (0..1000)
-            .map(|i| Vec3::new((i % 10) as f64 * 0.001, ((i / 10) % 10) as f64 * 0.001, (i / 100) as f64 * 0.001))
+            .map(|i| {
+                Vec3::new(
+                    (i % 10) as f64 * 0.001,
+                    ((i / 10) % 10) as f64 * 0.001,
+                    (i / 100) as f64 * 0.001,
+                )
+            })
             .collect();
         let mut rev = pts.clone();
         rev.reverse();

@@ -36,7 +36,10 @@ pub fn retract(pose: &Pose, xi: &Twist) -> Pose {
 /// velocity `T_{k-1}⁻¹ T_k` applied every frame doubles it each frame), so every composition
 /// that is iterated goes through this.
 pub fn renormalized(pose: &Pose) -> Pose {
-    Isometry3::from_parts(pose.translation, UnitQuaternion::new_normalize(pose.rotation.into_inner()))
+    Isometry3::from_parts(
+        pose.translation,
+        UnitQuaternion::new_normalize(pose.rotation.into_inner()),
+    )
 }
 
 /// The body twist `ξ` with `a ⊕ ξ = b` for this module's retraction (exact inverse of
@@ -63,7 +66,10 @@ pub fn translation_distance(a: &Pose, b: &Pose) -> f64 {
 pub fn pose_from_rt(r_row_major: &[f64; 9], t: &Vec3) -> Pose {
     let m = Matrix3::from_row_slice(r_row_major);
     let rot = nalgebra::Rotation3::from_matrix(&m);
-    Isometry3::from_parts(Translation3::from(*t), UnitQuaternion::from_rotation_matrix(&rot))
+    Isometry3::from_parts(
+        Translation3::from(*t),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
 }
 
 /// Row-major 3×3 rotation of a pose.
@@ -95,7 +101,10 @@ pub fn look_at(eye: &Vec3, target: &Vec3, up: &Vec3) -> Pose {
     let y = z.cross(&x);
     let m = Matrix3::from_columns(&[x, y, z]);
     let rot = nalgebra::Rotation3::from_matrix_unchecked(m);
-    Isometry3::from_parts(Translation3::from(*eye), UnitQuaternion::from_rotation_matrix(&rot))
+    Isometry3::from_parts(
+        Translation3::from(*eye),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
 }
 
 #[cfg(test)]

@@ -10,7 +10,9 @@ pub fn add(vertices: &[Vec3], estimate: &Pose, truth: &Pose) -> f64 {
     }
     let sum: f64 = vertices
         .iter()
-        .map(|v| (estimate.transform_point(&(*v).into()) - truth.transform_point(&(*v).into())).norm())
+        .map(|v| {
+            (estimate.transform_point(&(*v).into()) - truth.transform_point(&(*v).into())).norm()
+        })
         .sum();
     sum / vertices.len() as f64
 }

@@ -45,7 +45,11 @@ impl Rng {
     /// A random unit vector.
     pub fn unit_vector(&mut self) -> nalgebra::Vector3<f64> {
         loop {
-            let v = nalgebra::Vector3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
+            let v = nalgebra::Vector3::new(
+                self.range(-1.0, 1.0),
+                self.range(-1.0, 1.0),
+                self.range(-1.0, 1.0),
+            );
             let n = v.norm();
             if n > 1e-3 && n <= 1.0 {
                 return v / n;
@@ -117,7 +121,11 @@ mod tests {
 
     #[test]
     fn same_seed_same_noise() {
-        let mut a = DepthImage { width: 4, height: 1, data: vec![0.7; 4] };
+        let mut a = DepthImage {
+            width: 4,
+            height: 1,
+            data: vec![0.7; 4],
+        };
         let mut b = a.clone();
         D415Noise::default().apply(&mut a, 613.0, &mut Rng::new(3));
         D415Noise::default().apply(&mut b, 613.0, &mut Rng::new(3));

@@ -42,7 +42,9 @@ mod tests {
 
     #[test]
     fn sum_is_identical_across_thread_counts() {
-        let xs: Vec<f64> = (0..100_000).map(|i| ((i as f64) * 0.37).sin() * 1e-3).collect();
+        let xs: Vec<f64> = (0..100_000)
+            .map(|i| ((i as f64) * 0.37).sin() * 1e-3)
+            .collect();
         let run = |threads: usize| {
             rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)

@@ -144,7 +144,10 @@ impl MeshSdf {
 
     /// Outward unit normal of triangle `t` (object frame), zero if out of range.
     pub fn face_normal(&self, t: u32) -> Vec3 {
-        self.normals.get(t as usize).copied().unwrap_or_else(Vec3::zeros)
+        self.normals
+            .get(t as usize)
+            .copied()
+            .unwrap_or_else(Vec3::zeros)
     }
 
     /// Closest point on the mesh to `p` (object frame). `None` only for a non-finite `p`.
@@ -164,9 +167,9 @@ impl MeshSdf {
         } else {
             (max_dist + 1e-6) as f32
         };
-        let (proj, (tri, _loc)) =
-            self.bvh
-                .project_local_point_and_get_location_with_max_dist(to_parry(p), false, gate)?;
+        let (proj, (tri, _loc)) = self
+            .bvh
+            .project_local_point_and_get_location_with_max_dist(to_parry(p), false, gate)?;
         let f = self.faces.get(tri as usize)?;
         let a = &self.vertices[f[0] as usize];
         let b = &self.vertices[f[1] as usize];

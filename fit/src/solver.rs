@@ -138,7 +138,12 @@ impl Linearization {
 }
 
 /// Linearises the robust energy at `pose` (deterministic, parallel over points).
-pub fn linearize(sdf: &MeshSdf, pose: &Pose, points: &[Vec3], opts: &EnergyOptions) -> Linearization {
+pub fn linearize(
+    sdf: &MeshSdf,
+    pose: &Pose,
+    points: &[Vec3],
+    opts: &EnergyOptions,
+) -> Linearization {
     let inv = pose.inverse();
     let outlier_cost = opts.gate.map_or(0.0, |g| opts.loss.rho(g));
     map_reduce(
@@ -163,7 +168,14 @@ pub fn linearize(sdf: &MeshSdf, pose: &Pose, points: &[Vec3], opts: &EnergyOptio
     )
 }
 
-fn report(pose: Pose, lin: &Linearization, n: usize, iterations: usize, accepted: usize, converged: bool) -> SolveReport {
+fn report(
+    pose: Pose,
+    lin: &Linearization,
+    n: usize,
+    iterations: usize,
+    accepted: usize,
+    converged: bool,
+) -> SolveReport {
     SolveReport {
         pose,
         iterations,
@@ -238,7 +250,12 @@ pub fn solve_lm(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts: &LmOptions) -
 
 /// Plain gradient descent on the (robust) E_depth, with a step size that grows by 1.5× after
 /// an accepted step and halves after a rejected one.
-pub fn solve_gradient_descent(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts: &GdOptions) -> SolveReport {
+pub fn solve_gradient_descent(
+    sdf: &MeshSdf,
+    init: &Pose,
+    points: &[Vec3],
+    opts: &GdOptions,
+) -> SolveReport {
     let mut pose = *init;
     let mut eg = e_depth_and_gradient(sdf, &pose, points, &opts.energy);
     let mut iterations = 1;
@@ -270,7 +287,13 @@ pub fn solve_gradient_descent(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts:
 /// Coarse-to-fine LM: one solve per association gate in `gates_m` (m, typically decreasing,
 /// e.g. `[0.05, 0.02, 0.01]`), each warm-started from the last. Converges from initial errors
 /// larger than the final gate. The report's `iterations` add up over all stages.
-pub fn solve_lm_schedule(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts: &LmOptions, gates_m: &[f64]) -> SolveReport {
+pub fn solve_lm_schedule(
+    sdf: &MeshSdf,
+    init: &Pose,
+    points: &[Vec3],
+    opts: &LmOptions,
+    gates_m: &[f64],
+) -> SolveReport {
     let mut pose = *init;
     let mut total = 0;
     let mut accepted = 0;

@@ -61,7 +61,11 @@ pub fn observe(
 pub fn demo_trajectory(k: usize, n: usize) -> Pose {
     let s = k as f64 / n.max(1) as f64;
     let a = std::f64::consts::TAU * s;
-    let t = Vec3::new(0.12 * a.cos(), 0.12 * a.sin(), 0.15 + 0.03 * (2.0 * a).sin());
+    let t = Vec3::new(
+        0.12 * a.cos(),
+        0.12 * a.sin(),
+        0.15 + 0.03 * (2.0 * a).sin(),
+    );
     let yaw = 1.5 * a;
     let tilt = 25f64.to_radians() * (3.0 * a).sin();
     let r = nalgebra::UnitQuaternion::from_euler_angles(tilt, 0.5 * tilt, yaw);

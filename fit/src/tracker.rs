@@ -1,10 +1,10 @@
 //! Frame-to-frame rigid tracking: constant-velocity prediction, a warm-started LM solve, and
 //! per-frame fit quality with loss-of-track detection.
 
+use crate::math::Vec3;
 use crate::math::{renormalized, Pose};
 use crate::sdf::MeshSdf;
 use crate::solver::{solve_lm, LmOptions};
-use crate::math::Vec3;
 
 /// Tracker parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]

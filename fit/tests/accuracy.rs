@@ -28,10 +28,15 @@ fn truth_pose() -> Pose {
 fn ycb(name: &str) -> Option<Mesh> {
     let dir = std::env::var_os("DEXRIG_DATA")
         .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
+        });
     let path = dir.join("ycb").join(format!("{name}.obj"));
     if !path.exists() {
-        eprintln!("skipping {name}: YCB mesh not found at {} (set DEXRIG_DATA)", path.display());
+        eprintln!(
+            "skipping {name}: YCB mesh not found at {} (set DEXRIG_DATA)",
+            path.display()
+        );
         return None;
     }
     Some(load_mesh_repaired(&path, MeshUnits::Metres).unwrap().0)
@@ -57,7 +62,12 @@ fn noise_free_converges_from_2cm_10deg() {
             let r = solve_lm_schedule(&sdf, &init, &pts, &LmOptions::default(), &GATES);
             let dt = translation_distance(&r.pose, &truth);
             let dr = rotation_angle_between(&r.pose, &truth).to_degrees();
-            assert!(dt < 0.001 && dr < 0.5, "{name} trial {trial}: {:.3} mm {dr:.3} deg after {} iterations", dt * 1e3, r.iterations);
+            assert!(
+                dt < 0.001 && dr < 0.5,
+                "{name} trial {trial}: {:.3} mm {dr:.3} deg after {} iterations",
+                dt * 1e3,
+                r.iterations
+            );
         }
     }
 }
@@ -100,9 +110,19 @@ fn gradient_descent_also_converges_but_needs_more_iterations() {
     let lm = solve_lm_schedule(&sdf, &init, &pts, &LmOptions::default(), &[0.02]);
     let e_gd = add_s(&sdf, &gd.pose, &truth);
     let e_lm = add_s(&sdf, &lm.pose, &truth);
-    assert!(e_gd < 0.001, "gradient descent ADD-S {:.3} mm after {} iterations", e_gd * 1e3, gd.iterations);
+    assert!(
+        e_gd < 0.001,
+        "gradient descent ADD-S {:.3} mm after {} iterations",
+        e_gd * 1e3,
+        gd.iterations
+    );
     assert!(e_lm < 0.001);
-    assert!(gd.iterations > lm.iterations, "gd {} lm {}", gd.iterations, lm.iterations);
+    assert!(
+        gd.iterations > lm.iterations,
+        "gd {} lm {}",
+        gd.iterations,
+        lm.iterations
+    );
 }
 
 #[test]
@@ -120,7 +140,9 @@ fn tracks_300_frames_without_loss() {
         let e = add_s(&sdf, &pose, &truth);
         worst = worst.max(e);
         assert!(!q.lost, "frame {k}: lost ({q:?})");
-        if std::env::var_os("DEXRIG_TRACE").is_some() { eprintln!("{k} {:.3} {:?}", e * 1e3, q); }
+        if std::env::var_os("DEXRIG_TRACE").is_some() {
+            eprintln!("{k} {:.3} {:?}", e * 1e3, q);
+        }
         assert!(e < 0.003, "frame {k}: ADD-S {:.3} mm", e * 1e3);
     }
     eprintln!("300 frames, worst ADD-S {:.3} mm", worst * 1e3);
@@ -131,7 +153,10 @@ fn tracking_is_bit_identical_across_thread_counts() {
     let mesh = builtin("cylinder").unwrap();
     let sdf = MeshSdf::new(&mesh, "cylinder").unwrap();
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let mut rig = SimRig::dexycb_like(5);
             let mut tracker = RigidTracker::new(demo_trajectory(0, 60), TrackerOptions::default());
@@ -139,7 +164,8 @@ fn tracking_is_bit_identical_across_thread_counts() {
                 .map(|k| {
                     let pts = rig.observe(&[(&mesh, demo_trajectory(k, 60))]);
                     let p = tracker.update(&sdf, &pts).0;
-                    let mut bits: Vec<u64> = p.translation.vector.iter().map(|x| x.to_bits()).collect();
+                    let mut bits: Vec<u64> =
+                        p.translation.vector.iter().map(|x| x.to_bits()).collect();
                     bits.extend(p.rotation.coords.iter().map(|x| x.to_bits()));
                     bits
                 })
@@ -162,9 +188,16 @@ fn loss_of_track_is_detected_when_the_object_vanishes() {
     assert!(!tracker.update(&sdf, &pts).1.lost);
     let before = tracker.pose();
     // The object jumps 20 cm away: nothing is near the predicted pose any more.
-    let far = Pose::new(truth.translation.vector + Vec3::new(0.2, 0.0, 0.0), truth.rotation.scaled_axis());
+    let far = Pose::new(
+        truth.translation.vector + Vec3::new(0.2, 0.0, 0.0),
+        truth.rotation.scaled_axis(),
+    );
     let pts = rig.observe(&[(&mesh, far)]);
     let (_, q) = tracker.update(&sdf, &pts);
     assert!(q.lost, "{q:?}");
-    assert_eq!(tracker.pose(), before, "a lost frame must not move the track");
+    assert_eq!(
+        tracker.pose(),
+        before,
+        "a lost frame must not move the track"
+    );
 }

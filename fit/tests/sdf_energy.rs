@@ -1,7 +1,10 @@
 //! Closest-point queries against brute force, Eq. 7 gradients against finite differences, and
 //! world-frame queries against local ones.
 
-use dexrig_fit::energy::{chain_vertex_gradient, e_depth, e_depth_and_gradient, e_depth_vertex_gradient, EnergyOptions, Loss};
+use dexrig_fit::energy::{
+    chain_vertex_gradient, e_depth, e_depth_and_gradient, e_depth_vertex_gradient, EnergyOptions,
+    Loss,
+};
 use dexrig_fit::math::{retract, Pose, Twist, Vec3};
 use dexrig_fit::mesh::shapes::{builtin, ellipsoid_mesh};
 use dexrig_fit::mesh::Mesh;
@@ -12,8 +15,17 @@ use proptest::prelude::*;
 /// A random closed blob: an icosphere with random smooth radial bumps.
 fn random_blob(seed: u64) -> Mesh {
     let mut rng = Rng::new(seed);
-    let base = ellipsoid_mesh(Vec3::new(rng.range(0.03, 0.08), rng.range(0.03, 0.08), rng.range(0.03, 0.08)), 2);
-    let dirs: Vec<(Vec3, f64)> = (0..4).map(|_| (rng.unit_vector(), rng.range(-0.15, 0.15))).collect();
+    let base = ellipsoid_mesh(
+        Vec3::new(
+            rng.range(0.03, 0.08),
+            rng.range(0.03, 0.08),
+            rng.range(0.03, 0.08),
+        ),
+        2,
+    );
+    let dirs: Vec<(Vec3, f64)> = (0..4)
+        .map(|_| (rng.unit_vector(), rng.range(-0.15, 0.15)))
+        .collect();
     let v = base
         .vertices()
         .iter()
@@ -32,9 +44,19 @@ fn random_soup(seed: u64, n: usize) -> Mesh {
     let mut v = Vec::new();
     let mut f = Vec::new();
     for i in 0..n {
-        let c = Vec3::new(rng.range(-0.1, 0.1), rng.range(-0.1, 0.1), rng.range(-0.1, 0.1));
+        let c = Vec3::new(
+            rng.range(-0.1, 0.1),
+            rng.range(-0.1, 0.1),
+            rng.range(-0.1, 0.1),
+        );
         for _ in 0..3 {
-            v.push(c + Vec3::new(rng.range(-0.02, 0.02), rng.range(-0.02, 0.02), rng.range(-0.02, 0.02)));
+            v.push(
+                c + Vec3::new(
+                    rng.range(-0.02, 0.02),
+                    rng.range(-0.02, 0.02),
+                    rng.range(-0.02, 0.02),
+                ),
+            );
         }
         f.push([3 * i as u32, 3 * i as u32 + 1, 3 * i as u32 + 2]);
     }
@@ -154,12 +176,18 @@ fn analytic_gradient_matches_central_differences() {
         let pts = points_off_ties(&sdf, &pose, 400, seed);
         for opts in [
             EnergyOptions::EXACT,
-            EnergyOptions { gate: None, loss: Loss::Huber { delta: 0.002 } },
+            EnergyOptions {
+                gate: None,
+                loss: Loss::Huber { delta: 0.002 },
+            },
         ] {
             let analytic = e_depth_and_gradient(&sdf, &pose, &pts, &opts).gradient;
             let numeric = fd_gradient(&sdf, &pose, &pts, &opts);
             let rel = (analytic - numeric).norm() / numeric.norm();
-            assert!(rel <= 1e-4, "{name} {opts:?}: rel {rel:e}\n a {analytic:?}\n n {numeric:?}");
+            assert!(
+                rel <= 1e-4,
+                "{name} {opts:?}: rel {rel:e}\n a {analytic:?}\n n {numeric:?}"
+            );
         }
     }
 }
@@ -174,7 +202,10 @@ fn vertex_gradient_eq7_chains_to_the_pose_gradient() {
     assert!((e - e_depth(&sdf, &pose, &pts)).abs() < 1e-15);
     let chained = chain_vertex_gradient(&pose, sdf.vertices(), &vgrad);
     let direct = e_depth_and_gradient(&sdf, &pose, &pts, &EnergyOptions::EXACT).gradient;
-    assert!((chained - direct).norm() <= 1e-9 * direct.norm(), "{chained:?} vs {direct:?}");
+    assert!(
+        (chained - direct).norm() <= 1e-9 * direct.norm(),
+        "{chained:?} vs {direct:?}"
+    );
 
     // And Eq. 7 itself against finite differences on one vertex coordinate at a time.
     let mut rng = Rng::new(11);
@@ -197,7 +228,11 @@ fn vertex_gradient_eq7_chains_to_the_pose_gradient() {
             };
             let numeric = (moved(h) - moved(-h)) / (2.0 * h);
             let rel = (numeric - vgrad[n][m]).abs() / vgrad[n].norm();
-            assert!(rel < 1e-4, "vertex {n} axis {m}: analytic {} numeric {numeric}", vgrad[n][m]);
+            assert!(
+                rel < 1e-4,
+                "vertex {n} axis {m}: analytic {} numeric {numeric}",
+                vgrad[n][m]
+            );
         }
         checked += 1;
     }

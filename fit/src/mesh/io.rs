@@ -127,7 +127,10 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
 ///
 /// # Errors
 /// As [`load_mesh`], for anything the repair does not cover.
-pub fn load_mesh_repaired(path: &Path, units: MeshUnits) -> Result<(Mesh, super::RepairReport), MeshError> {
+pub fn load_mesh_repaired(
+    path: &Path,
+    units: MeshUnits,
+) -> Result<(Mesh, super::RepairReport), MeshError> {
     let source_name = path.display().to_string();
     let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
         source_name: source_name.clone(),
@@ -140,8 +143,12 @@ pub fn load_mesh_repaired(path: &Path, units: MeshUnits) -> Result<(Mesh, super:
     Mesh::new_repaired(vertices, faces, &source_name)
 }
 
-
-fn parse_scaled(bytes: &[u8], format: MeshFormat, units: MeshUnits, source_name: &str) -> Result<RawMesh, MeshError> {
+fn parse_scaled(
+    bytes: &[u8],
+    format: MeshFormat,
+    units: MeshUnits,
+    source_name: &str,
+) -> Result<RawMesh, MeshError> {
     let (mut vertices, faces) = match format {
         MeshFormat::Obj => read_obj(bytes, source_name)?,
         MeshFormat::Ply => read_ply(bytes, source_name)?,
@@ -1525,7 +1532,10 @@ mod tests {
                     match (report.dropped_faces, load_mesh(path, MeshUnits::Metres)) {
                         (0, Ok(_)) => None,
                         (n, Err(MeshError::DegenerateFace { .. })) if n > 0 => None,
-                        (n, other) => Some(format!("{}: repair dropped {n} faces but strict load gave {other:?}", path.display())),
+                        (n, other) => Some(format!(
+                            "{}: repair dropped {n} faces but strict load gave {other:?}",
+                            path.display()
+                        )),
                     }
                 }
                 Ok((mesh, _)) => Some(format!(

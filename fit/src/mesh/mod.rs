@@ -6,7 +6,9 @@
 mod io;
 pub mod shapes;
 
-pub use io::{load_mesh, load_mesh_from_bytes, load_mesh_repaired, write_obj, MeshFormat, MeshUnits};
+pub use io::{
+    load_mesh, load_mesh_from_bytes, load_mesh_repaired, write_obj, MeshFormat, MeshUnits,
+};
 
 use nalgebra::Vector3;
 
@@ -194,7 +196,8 @@ impl Mesh {
         faces: Vec<[u32; 3]>,
         source_name: &str,
     ) -> Result<(Self, RepairReport), MeshError> {
-        let mut first: std::collections::BTreeMap<[u64; 3], u32> = std::collections::BTreeMap::new();
+        let mut first: std::collections::BTreeMap<[u64; 3], u32> =
+            std::collections::BTreeMap::new();
         let mut remap = Vec::with_capacity(vertices.len());
         let mut kept: Vec<Vector3<f64>> = Vec::with_capacity(vertices.len());
         for v in &vertices {
@@ -214,12 +217,14 @@ impl Mesh {
         for (face, f) in faces.iter().enumerate() {
             let mut g = [0u32; 3];
             for k in 0..3 {
-                g[k] = *remap.get(f[k] as usize).ok_or_else(|| MeshError::FaceIndexOutOfRange {
-                    source_name: source_name.to_owned(),
-                    face,
-                    vertex: u64::from(f[k]),
-                    vertex_count: vertices.len(),
-                })?;
+                g[k] = *remap
+                    .get(f[k] as usize)
+                    .ok_or_else(|| MeshError::FaceIndexOutOfRange {
+                        source_name: source_name.to_owned(),
+                        face,
+                        vertex: u64::from(f[k]),
+                        vertex_count: vertices.len(),
+                    })?;
             }
             if g[0] == g[1] || g[1] == g[2] || g[0] == g[2] {
                 report.dropped_faces += 1;

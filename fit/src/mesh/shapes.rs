@@ -10,8 +10,14 @@ use super::Mesh;
 /// Names accepted by [`builtin`], with what each approximates.
 pub const BUILTIN_OBJECTS: [(&str, &str); 3] = [
     ("box", "003_cracker_box: 0.16 x 0.21 x 0.07 m box"),
-    ("cylinder", "002_master_chef_can: cylinder, 0.102 m diameter, 0.140 m tall"),
-    ("sphere", "sphere-ish ellipsoid, 0.072 x 0.072 x 0.066 m (an orange)"),
+    (
+        "cylinder",
+        "002_master_chef_can: cylinder, 0.102 m diameter, 0.140 m tall",
+    ),
+    (
+        "sphere",
+        "sphere-ish ellipsoid, 0.072 x 0.072 x 0.066 m (an orange)",
+    ),
 ];
 
 /// A generated demo object by name (`box`, `cylinder`, `sphere`), ~1.5k triangles each, centred
@@ -136,7 +142,12 @@ pub fn cylinder_mesh(radius: f64, height: f64, segments: usize, rings: usize) ->
         for j in 0..rings {
             let z0 = -height / 2.0 + height * j as f64 / rings as f64;
             let z1 = -height / 2.0 + height * (j + 1) as f64 / rings as f64;
-            b.quad(at(k, radius, z0), at(k + 1, radius, z0), at(k + 1, radius, z1), at(k, radius, z1));
+            b.quad(
+                at(k, radius, z0),
+                at(k + 1, radius, z0),
+                at(k + 1, radius, z1),
+                at(k, radius, z1),
+            );
         }
     }
     let cap_rings = 4;
@@ -148,7 +159,12 @@ pub fn cylinder_mesh(radius: f64, height: f64, segments: usize, rings: usize) ->
                 if j == 0 {
                     b.tri(Vector3::new(0.0, 0.0, z), at(k, r1, z), at(k + 1, r1, z));
                 } else {
-                    b.quad(at(k, r0, z), at(k, r1, z), at(k + 1, r1, z), at(k + 1, r0, z));
+                    b.quad(
+                        at(k, r0, z),
+                        at(k, r1, z),
+                        at(k + 1, r1, z),
+                        at(k + 1, r0, z),
+                    );
                 }
             }
         }
@@ -197,8 +213,10 @@ pub fn ellipsoid_mesh(semi_axes: Vector3<f64>, levels: u32) -> Mesh {
         [8, 6, 7],
         [9, 8, 1],
     ];
-    let mut tris: Vec<[Vector3<f64>; 3]> =
-        ico.iter().map(|f| [base[f[0]], base[f[1]], base[f[2]]]).collect();
+    let mut tris: Vec<[Vector3<f64>; 3]> = ico
+        .iter()
+        .map(|f| [base[f[0]], base[f[1]], base[f[2]]])
+        .collect();
     for _ in 0..levels {
         let mut next = Vec::with_capacity(tris.len() * 4);
         for [a, b, c] in tris {
@@ -230,7 +248,10 @@ mod tests {
             assert!(sdf.is_oriented(), "{name} not oriented");
             assert!(m.faces().len() > 1000, "{name}: {} tris", m.faces().len());
             // The centre is inside, a far point outside.
-            assert!(sdf.signed_distance(&Vector3::zeros()).unwrap() < 0.0, "{name}");
+            assert!(
+                sdf.signed_distance(&Vector3::zeros()).unwrap() < 0.0,
+                "{name}"
+            );
             assert!(sdf.signed_distance(&Vector3::new(0.5, 0.0, 0.0)).unwrap() > 0.0);
             // Euler characteristic of a closed genus-0 surface: V - E + F = 2, E = 3F/2.
             let (v, f) = (m.vertices().len() as i64, m.faces().len() as i64);

@@ -1,0 +1,232 @@
+//! `dexrig bench …`: closest-point throughput (`sdf`), solver convergence (`solve`), and the
+//! point-file generator the benchmark script uses (`points`).
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use dexrig_fit::energy::{e_depth_and_gradient, EnergyOptions, Loss};
+use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3};
+use dexrig_fit::mesh::Mesh;
+use dexrig_fit::metrics::add_s;
+use dexrig_fit::noise::Rng;
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_fit::solver::{solve_gradient_descent, solve_lm_schedule, GdOptions, LmOptions};
+use dexrig_fit::synth::SimRig;
+
+/// Median of a list of values (NaN-free).
+pub fn median(xs: &mut [f64]) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        0.5 * (xs[n / 2 - 1] + xs[n / 2])
+    }
+}
+
+/// Percentile `p` ∈ [0, 100] (nearest rank).
+pub fn percentile(xs: &mut [f64], p: f64) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    xs.sort_by(f64::total_cmp);
+    let rank = ((p / 100.0) * (xs.len() - 1) as f64).round() as usize;
+    xs[rank.min(xs.len() - 1)]
+}
+
+/// Result of `dexrig bench sdf`.
+#[derive(Debug, Serialize)]
+pub struct SdfBench {
+    /// Closest point + gradient queries per second (median pass).
+    pub queries_per_s: f64,
+    /// BVH build time (ms, median of 5 builds).
+    pub build_ms: f64,
+    /// Rayon threads.
+    pub threads: usize,
+    /// Points per pass.
+    pub points: usize,
+    /// Mesh triangles.
+    pub triangles: usize,
+    /// Association gate (m), or null for exact (ungated) queries.
+    pub max_dist_m: Option<f64>,
+    /// Timed passes.
+    pub passes: usize,
+    /// Median pass time (ms).
+    pub pass_ms_p50: f64,
+    /// Fraction of points within the gate (1 when ungated).
+    pub associated: f64,
+    /// E_depth of the points at the identity pose (m²), a checksum across runs.
+    pub energy_m2: f64,
+}
+
+/// Times closest-point + gradient passes (E_depth and its SE(3) gradient over all points) in
+/// a pool of `threads` threads.
+pub fn bench_sdf(
+    mesh: &Mesh,
+    points: &[Vec3],
+    threads: usize,
+    max_dist: Option<f64>,
+    passes: usize,
+) -> anyhow::Result<SdfBench> {
+    let mut builds = Vec::new();
+    let mut sdf = None;
+    for _ in 0..5 {
+        let t = Instant::now();
+        let s = MeshSdf::new(mesh, "bench")?;
+        builds.push(t.elapsed().as_secs_f64() * 1e3);
+        sdf = Some(s);
+    }
+    let sdf = sdf.ok_or_else(|| anyhow::anyhow!("no BVH built"))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()?;
+    let opts = EnergyOptions {
+        gate: max_dist,
+        loss: Loss::L2,
+    };
+    let pose = Pose::identity();
+    let (times, eg) = pool.install(|| {
+        let eg = e_depth_and_gradient(&sdf, &pose, points, &opts); // warm-up
+        let times: Vec<f64> = (0..passes.max(1))
+            .map(|_| {
+                let t = Instant::now();
+                let r = e_depth_and_gradient(&sdf, &pose, points, &opts);
+                std::hint::black_box(r);
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        (times, eg)
+    });
+    let mut times = times;
+    let p50 = median(&mut times);
+    Ok(SdfBench {
+        queries_per_s: points.len() as f64 / p50,
+        build_ms: median(&mut builds),
+        threads: threads.max(1),
+        points: points.len(),
+        triangles: sdf.triangle_count(),
+        max_dist_m: max_dist,
+        passes: passes.max(1),
+        pass_ms_p50: p50 * 1e3,
+        associated: eg.inliers as f64 / points.len().max(1) as f64,
+        energy_m2: eg.energy,
+    })
+}
+
+/// One solver's convergence figures in `dexrig bench solve`.
+#[derive(Debug, Serialize)]
+pub struct SolverFigures {
+    /// Closest-point passes (p50 over trials).
+    pub iterations_p50: f64,
+    /// Wall time to converge (ms, p50 over trials).
+    pub time_ms_p50: f64,
+    /// Final translation error (mm, p50).
+    pub translation_error_mm_p50: f64,
+    /// Final rotation error (deg, p50).
+    pub rotation_error_deg_p50: f64,
+    /// Final ADD-S (mm, max over trials).
+    pub add_s_mm_max: f64,
+}
+
+/// Result of `dexrig bench solve`.
+#[derive(Debug, Serialize)]
+pub struct SolveBench {
+    /// Object name.
+    pub object: String,
+    /// Points per trial (fused from 8 simulated cameras, D415 noise).
+    pub points: usize,
+    /// Initial error: translation (mm).
+    pub init_translation_mm: f64,
+    /// Initial error: rotation (deg).
+    pub init_rotation_deg: f64,
+    /// Trials.
+    pub trials: usize,
+    /// Levenberg–Marquardt, coarse-to-fine gates 50/20/10 mm.
+    pub lm: SolverFigures,
+    /// Gradient descent (the paper's first-order method), gate 20 mm then 10 mm.
+    pub gradient_descent: SolverFigures,
+}
+
+/// Compares LM and gradient descent from the same perturbed starts on the same data.
+pub fn bench_solve(
+    name: &str,
+    mesh: &Mesh,
+    trials: usize,
+    init_mm: f64,
+    init_deg: f64,
+    seed: u64,
+) -> anyhow::Result<SolveBench> {
+    let sdf = MeshSdf::new(mesh, name)?;
+    let mut rig = SimRig::dexycb_like(seed);
+    let truth = Pose::new(Vec3::new(0.02, -0.03, 0.14), Vec3::new(0.3, -0.2, 0.8));
+    let pts = rig.observe(&[(mesh, truth)]);
+    let mut rng = Rng::new(seed ^ 0x5eed);
+    let mut lm = Vec::new();
+    let mut gd = Vec::new();
+    for _ in 0..trials.max(1) {
+        let init = Pose::new(
+            truth.translation.vector + rng.unit_vector() * init_mm / 1e3,
+            Vec3::zeros(),
+        ) * Pose::rotation(rng.unit_vector() * init_deg.to_radians())
+            * Pose::from_parts(Default::default(), truth.rotation);
+        let t = Instant::now();
+        let r = solve_lm_schedule(
+            &sdf,
+            &init,
+            &pts,
+            &LmOptions::default(),
+            &[0.05, 0.02, 0.01],
+        );
+        lm.push((r.iterations as f64, t.elapsed().as_secs_f64() * 1e3, r.pose));
+        let t = Instant::now();
+        let mut o = GdOptions {
+            max_iterations: 2000,
+            ..GdOptions::default()
+        };
+        o.energy.gate = Some(0.02);
+        let r1 = solve_gradient_descent(&sdf, &init, &pts, &o);
+        o.energy.gate = Some(0.01);
+        let r2 = solve_gradient_descent(&sdf, &r1.pose, &pts, &o);
+        gd.push((
+            (r1.iterations + r2.iterations) as f64,
+            t.elapsed().as_secs_f64() * 1e3,
+            r2.pose,
+        ));
+    }
+    let figures = |runs: &[(f64, f64, Pose)]| {
+        let mut it: Vec<f64> = runs.iter().map(|r| r.0).collect();
+        let mut ms: Vec<f64> = runs.iter().map(|r| r.1).collect();
+        let mut te: Vec<f64> = runs
+            .iter()
+            .map(|r| translation_distance(&r.2, &truth) * 1e3)
+            .collect();
+        let mut re: Vec<f64> = runs
+            .iter()
+            .map(|r| rotation_angle_between(&r.2, &truth).to_degrees())
+            .collect();
+        let adds = runs
+            .iter()
+            .map(|r| add_s(&sdf, &r.2, &truth) * 1e3)
+            .fold(0.0, f64::max);
+        SolverFigures {
+            iterations_p50: median(&mut it),
+            time_ms_p50: median(&mut ms),
+            translation_error_mm_p50: median(&mut te),
+            rotation_error_deg_p50: median(&mut re),
+            add_s_mm_max: adds,
+        }
+    };
+    Ok(SolveBench {
+        object: name.to_owned(),
+        points: pts.len(),
+        init_translation_mm: init_mm,
+        init_rotation_deg: init_deg,
+        trials: trials.max(1),
+        lm: figures(&lm),
+        gradient_descent: figures(&gd),
+    })
+}

@@ -1,0 +1,16 @@
+//! The `dexrig` command-line tool's library: everything `main.rs` dispatches to, kept here so
+//! integration tests can call it.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`bop_io`] | BOP files: results CSV, `scene_camera.json`, 16-bit depth PNG |
+//! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
+//! | [`demo`] | `dexrig demo`: offline rigid tracking demo |
+//! | [`bench`] | `dexrig bench …` |
+//! | [`points_io`] | raw f32 xyz point files |
+
+pub mod bench;
+pub mod bop_io;
+pub mod demo;
+pub mod points_io;
+pub mod refine;

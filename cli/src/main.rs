@@ -1,0 +1,299 @@
+//! `dexrig`: the dexrig command-line tool. See `dexrig --help`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+
+use dexrig::{bench, demo, points_io, refine};
+use dexrig_fit::mesh::shapes::{builtin, BUILTIN_OBJECTS};
+use dexrig_fit::mesh::{load_mesh_repaired, write_obj, Mesh, MeshUnits};
+
+/// dexrig: capture-and-fit rig for recording people grasping objects (DexYCB-style).
+///
+/// Fits object meshes to fused multi-camera depth by minimising the DexYCB depth energy
+/// E_depth = mean_i |SDF(d_i, M(P))|² with an analytic gradient through a BVH.
+#[derive(Parser, Debug)]
+#[command(name = "dexrig", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Offline rigid tracking demo: a generated object on a trajectory, 8 simulated depth
+    /// cameras, frame-to-frame tracking, error against truth printed at the end.
+    Demo(DemoArgs),
+    /// Refine 6D pose estimates (BOP results CSV) against depth images of a BOP scene.
+    Refine(RefineArgs),
+    /// Benchmarks (closest-point throughput, solver convergence) and their input files.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// Write a built-in demo object as OBJ (metres), e.g. for peer benchmarks or a viewer.
+    ExportMesh {
+        /// Built-in object: box (003_cracker_box size), cylinder (002_master_chef_can), sphere.
+        #[arg(long, default_value = "box")]
+        object: String,
+        /// Output .obj path.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Args, Debug)]
+struct DemoArgs {
+    /// Built-in object to track: box, cylinder or sphere.
+    #[arg(long, default_value = "box")]
+    object: String,
+    /// Frames to simulate (30 fps; 300 = 10 s).
+    #[arg(long, default_value_t = 300)]
+    frames: usize,
+    /// Seed of the simulated depth noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Exact depth instead of D415-like noise.
+    #[arg(long)]
+    no_noise: bool,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Debug)]
+struct RefineArgs {
+    /// BOP scene folder: scene_camera.json and depth/{im_id:06d}.png.
+    #[arg(long)]
+    scene_dir: PathBuf,
+    /// Folder with obj_{obj_id:06d}.ply or .obj models.
+    #[arg(long)]
+    models: PathBuf,
+    /// Input estimates, BOP results CSV: scene_id,im_id,obj_id,score,R,t,time (t in mm).
+    #[arg(long)]
+    estimates: PathBuf,
+    /// Output CSV, same format, refined R and t; time = estimator time + refinement time.
+    #[arg(long)]
+    out: PathBuf,
+    /// Units of the model files: mm (BOP) or m.
+    #[arg(long, default_value = "mm")]
+    model_units: MeshUnits,
+    /// Worker threads (results do not depend on it).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchCommand {
+    /// Closest point + gradient throughput of the BVH on a mesh and a point file.
+    Sdf {
+        /// Mesh (.obj/.ply, metres) or builtin:NAME.
+        #[arg(long)]
+        mesh: String,
+        /// Points: raw little-endian f32 x,y,z triples (metres).
+        #[arg(long)]
+        points: PathBuf,
+        /// Rayon threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Association gate (m): only points within it are associated (and cheap to reject).
+        #[arg(long)]
+        max_dist: Option<f64>,
+        /// Timed passes over all points (the median is reported).
+        #[arg(long, default_value_t = 15)]
+        passes: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Iterations and time to converge: Levenberg–Marquardt vs gradient descent.
+    Solve {
+        /// Mesh (.obj/.ply, metres) or builtin:NAME.
+        #[arg(long, default_value = "builtin:box")]
+        mesh: String,
+        /// Perturbed starts.
+        #[arg(long, default_value_t = 10)]
+        trials: usize,
+        /// Initial translation error (mm).
+        #[arg(long, default_value_t = 20.0)]
+        init_mm: f64,
+        /// Initial rotation error (deg).
+        #[arg(long, default_value_t = 10.0)]
+        init_deg: f64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write N seeded points within about SHELL metres of a mesh's surface (f32 xyz).
+    Points {
+        /// Mesh (.obj/.ply, metres) or builtin:NAME.
+        #[arg(long)]
+        mesh: String,
+        /// Number of points.
+        #[arg(long)]
+        count: usize,
+        /// RMS distance from the surface (m).
+        #[arg(long, default_value_t = 0.005)]
+        shell: f64,
+        /// Seed.
+        #[arg(long, default_value_t = 12345)]
+        seed: u64,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn load_any_mesh(spec: &str) -> anyhow::Result<(String, Mesh)> {
+    if let Some(name) = spec.strip_prefix("builtin:") {
+        let mesh = builtin(name).with_context(|| {
+            format!(
+                "unknown built-in mesh '{name}': choose one of {}",
+                BUILTIN_OBJECTS.map(|o| o.0).join(", ")
+            )
+        })?;
+        return Ok((name.to_owned(), mesh));
+    }
+    let path = Path::new(spec);
+    let (mesh, repair) = load_mesh_repaired(path, MeshUnits::Metres)?;
+    if repair.dropped_faces > 0 {
+        eprintln!(
+            "note: {spec}: merged {} duplicated vertices and dropped {} zero-area faces",
+            repair.welded_vertices, repair.dropped_faces
+        );
+    }
+    let name = path
+        .file_stem()
+        .map_or_else(|| spec.to_owned(), |s| s.to_string_lossy().into_owned());
+    Ok((name, mesh))
+}
+
+fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(v)?);
+    Ok(())
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Demo(a) => {
+            let s = demo::run(&demo::DemoOptions {
+                object: a.object,
+                frames: a.frames,
+                seed: a.seed,
+                noise: !a.no_noise,
+            })?;
+            if a.json {
+                print_json(&s)?;
+            } else {
+                demo::print_summary(&s);
+            }
+        }
+        Command::Refine(a) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(a.threads.max(1))
+                .build()?;
+            let opts = refine::RefineOptions {
+                model_units: a.model_units,
+                ..Default::default()
+            };
+            let s =
+                pool.install(|| refine::run(&a.scene_dir, &a.models, &a.estimates, &a.out, &opts))?;
+            for m in &s.malformed {
+                eprintln!("error: {m} (row not written)");
+            }
+            for k in &s.skipped {
+                eprintln!("warning: {} (written unrefined)", k.reason);
+            }
+            println!(
+                "refined {} of {} estimates, {} written unrefined, {} malformed rows dropped -> {}",
+                s.refined,
+                s.refined + s.skipped.len(),
+                s.skipped.len(),
+                s.malformed.len(),
+                a.out.display()
+            );
+            if !s.malformed.is_empty() || !s.skipped.is_empty() {
+                return Ok(ExitCode::from(1));
+            }
+        }
+        Command::Bench(BenchCommand::Sdf {
+            mesh,
+            points,
+            threads,
+            max_dist,
+            passes,
+            json,
+        }) => {
+            let (_, m) = load_any_mesh(&mesh)?;
+            let pts = points_io::read_points(&points)?;
+            let r = bench::bench_sdf(&m, &pts, threads, max_dist, passes)?;
+            if json {
+                print_json(&r)?;
+            } else {
+                println!(
+                    "{} triangles, {} points, {} threads, gate {:?}: {:.3} M queries/s (median of {} passes, {:.2} ms each); BVH build {:.2} ms",
+                    r.triangles, r.points, r.threads, r.max_dist_m, r.queries_per_s / 1e6, r.passes, r.pass_ms_p50, r.build_ms
+                );
+            }
+        }
+        Command::Bench(BenchCommand::Solve {
+            mesh,
+            trials,
+            init_mm,
+            init_deg,
+            json,
+        }) => {
+            let (name, m) = load_any_mesh(&mesh)?;
+            let r = bench::bench_solve(&name, &m, trials, init_mm, init_deg, 1)?;
+            if json {
+                print_json(&r)?;
+            } else {
+                println!(
+                    "{}: {} points, start {} mm / {} deg, {} trials",
+                    r.object, r.points, r.init_translation_mm, r.init_rotation_deg, r.trials
+                );
+                for (label, f) in [("LM", &r.lm), ("gradient descent", &r.gradient_descent)] {
+                    println!(
+                        "  {label:17} passes p50 {:6.0}  time p50 {:8.2} ms  error p50 {:.3} mm {:.3} deg  ADD-S max {:.3} mm",
+                        f.iterations_p50, f.time_ms_p50, f.translation_error_mm_p50, f.rotation_error_deg_p50, f.add_s_mm_max
+                    );
+                }
+            }
+        }
+        Command::Bench(BenchCommand::Points {
+            mesh,
+            count,
+            shell,
+            seed,
+            out,
+        }) => {
+            let (_, m) = load_any_mesh(&mesh)?;
+            let pts = points_io::near_surface_points(&m, count, shell, seed);
+            points_io::write_points(&out, &pts)?;
+            println!("wrote {} points to {}", pts.len(), out.display());
+        }
+        Command::ExportMesh { object, out } => {
+            let (_, m) = load_any_mesh(&format!("builtin:{object}"))?;
+            let f = std::fs::File::create(&out)
+                .with_context(|| format!("{}: cannot create", out.display()))?;
+            write_obj(&m, f).with_context(|| format!("{}: cannot write", out.display()))?;
+            println!(
+                "wrote {} ({} vertices, {} triangles)",
+                out.display(),
+                m.vertices().len(),
+                m.faces().len()
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

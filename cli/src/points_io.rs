@@ -1,0 +1,149 @@
+//! Raw point files: little-endian f32 x, y, z triples (metres), no header — the format the peer
+//! benchmark scripts share.
+
+use std::path::Path;
+
+use dexrig_fit::math::Vec3;
+use dexrig_fit::mesh::Mesh;
+use dexrig_fit::noise::Rng;
+
+/// Errors reading a point file.
+#[derive(Debug, thiserror::Error)]
+pub enum PointsError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// File path.
+        path: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The size is not a multiple of 12 bytes.
+    #[error("{path}: {len} bytes is not a whole number of f32 xyz triples (12 bytes each)")]
+    Size {
+        /// File path.
+        path: String,
+        /// File length.
+        len: usize,
+    },
+    /// A coordinate is NaN or infinite.
+    #[error("{path}: point {index} is not finite")]
+    NonFinite {
+        /// File path.
+        path: String,
+        /// Zero-based point index.
+        index: usize,
+    },
+    /// The file holds no points.
+    #[error("{path}: no points")]
+    Empty {
+        /// File path.
+        path: String,
+    },
+}
+
+/// Reads a raw f32 xyz file.
+///
+/// # Errors
+/// IO errors, a size that is not a multiple of 12, non-finite coordinates, an empty file.
+pub fn read_points(path: &Path) -> Result<Vec<Vec3>, PointsError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| PointsError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    if bytes.len() % 12 != 0 {
+        return Err(PointsError::Size {
+            path: name,
+            len: bytes.len(),
+        });
+    }
+    if bytes.is_empty() {
+        return Err(PointsError::Empty { path: name });
+    }
+    let mut out = Vec::with_capacity(bytes.len() / 12);
+    for (index, c) in bytes.chunks_exact(12).enumerate() {
+        let f = |k: usize| f32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
+        let (x, y, z) = (f(0), f(4), f(8));
+        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+            return Err(PointsError::NonFinite { path: name, index });
+        }
+        out.push(Vec3::new(f64::from(x), f64::from(y), f64::from(z)));
+    }
+    Ok(out)
+}
+
+/// Writes a raw f32 xyz file.
+///
+/// # Errors
+/// IO errors.
+pub fn write_points(path: &Path, points: &[Vec3]) -> Result<(), PointsError> {
+    let mut bytes = Vec::with_capacity(points.len() * 12);
+    for p in points {
+        for c in [p.x, p.y, p.z] {
+            bytes.extend_from_slice(&(c as f32).to_le_bytes());
+        }
+    }
+    std::fs::write(path, bytes).map_err(|source| PointsError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// `n` points near the surface of `mesh`: area-weighted uniform samples on the triangles, each
+/// displaced by an isotropic Gaussian of σ = `shell_m`/√3 (so RMS distance ≈ `shell_m`). Fixed
+/// seed → same points.
+pub fn near_surface_points(mesh: &Mesh, n: usize, shell_m: f64, seed: u64) -> Vec<Vec3> {
+    let mut rng = Rng::new(seed);
+    let mut cdf = Vec::with_capacity(mesh.faces().len());
+    let mut acc = 0.0;
+    for i in 0..mesh.faces().len() {
+        if let Some([a, b, c]) = mesh.triangle(i) {
+            acc += 0.5 * (b - a).cross(&(c - a)).norm();
+        }
+        cdf.push(acc);
+    }
+    let sigma = shell_m / 3f64.sqrt();
+    (0..n)
+        .filter_map(|_| {
+            let r = rng.uniform() * acc;
+            let i = cdf
+                .partition_point(|c| *c < r)
+                .min(cdf.len().saturating_sub(1));
+            let [a, b, c] = mesh.triangle(i)?;
+            let s = rng.uniform().sqrt();
+            let r2 = rng.uniform();
+            let p = a * (1.0 - s) + b * (s * (1.0 - r2)) + c * (s * r2);
+            Some(p + Vec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()) * sigma)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_bad_files() {
+        let dir = std::env::temp_dir().join(format!("dexrig-points-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("p.bin");
+        let pts = vec![Vec3::new(0.5, -0.25, 1.0), Vec3::new(0.0, 0.125, -2.0)];
+        write_points(&p, &pts).unwrap();
+        assert_eq!(read_points(&p).unwrap(), pts);
+        std::fs::write(&p, [0u8; 13]).unwrap();
+        assert!(matches!(
+            read_points(&p),
+            Err(PointsError::Size { len: 13, .. })
+        ));
+        let mut nan = Vec::new();
+        for v in [0.0f32, f32::NAN, 1.0] {
+            nan.extend_from_slice(&v.to_le_bytes());
+        }
+        std::fs::write(&p, &nan).unwrap();
+        let e = read_points(&p).unwrap_err();
+        assert!(e.to_string().contains("point 0"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
