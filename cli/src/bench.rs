@@ -6,12 +6,15 @@ use std::time::Instant;
 use serde::Serialize;
 
 use dexrig_fit::energy::{e_depth_and_gradient, EnergyOptions, Loss};
+use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3};
 use dexrig_fit::mesh::Mesh;
 use dexrig_fit::metrics::add_s;
 use dexrig_fit::noise::Rng;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::solver::{solve_gradient_descent, solve_lm_schedule, GdOptions, LmOptions};
+use dexrig_fit::solver::{
+    linearize, solve_gradient_descent, solve_lm_schedule, GdOptions, LmOptions,
+};
 use dexrig_fit::synth::SimRig;
 
 /// Median of a list of values (NaN-free).
@@ -61,6 +64,30 @@ pub struct SdfBench {
     pub associated: f64,
     /// E_depth of the points at the identity pose (m²), a checksum across runs.
     pub energy_m2: f64,
+    /// Exact queries with a warm start: each point's closest triangle from the previous pass
+    /// bounds its search (temporal coherence across solver iterations). Same answers.
+    pub warm_queries_per_s: f64,
+    /// The precomputed distance grid, when `--grid` was given.
+    pub grid: Option<GridBench>,
+}
+
+/// The distance-grid part of `dexrig bench sdf`.
+#[derive(Debug, Serialize)]
+pub struct GridBench {
+    /// Node spacing (m).
+    pub voxel_m: f64,
+    /// Padding around the mesh bounds (m).
+    pub padding_m: f64,
+    /// Build time (ms, one build, `threads` threads).
+    pub build_ms: f64,
+    /// Memory of the values (MB).
+    pub memory_mb: f64,
+    /// Lookups + gradient per second (median pass).
+    pub queries_per_s: f64,
+    /// RMS |grid − exact| distance over the points (m).
+    pub rms_error_m: f64,
+    /// Max |grid − exact| distance over the points (m).
+    pub max_error_m: f64,
 }
 
 /// Times closest-point + gradient passes (E_depth and its SE(3) gradient over all points) in
@@ -71,6 +98,7 @@ pub fn bench_sdf(
     threads: usize,
     max_dist: Option<f64>,
     passes: usize,
+    grid_voxel: Option<f64>,
 ) -> anyhow::Result<SdfBench> {
     let mut builds = Vec::new();
     let mut sdf = None;
@@ -103,6 +131,47 @@ pub fn bench_sdf(
     });
     let mut times = times;
     let p50 = median(&mut times);
+    let time_passes = |f: &(dyn Fn() + Sync)| {
+        pool.install(|| {
+            f();
+            let mut ts: Vec<f64> = (0..passes.max(1))
+                .map(|_| {
+                    let t = Instant::now();
+                    f();
+                    t.elapsed().as_secs_f64()
+                })
+                .collect();
+            median(&mut ts)
+        })
+    };
+    let hints = std::sync::Mutex::new(Vec::new());
+    let warm = time_passes(&|| {
+        if let Ok(mut h) = hints.lock() {
+            std::hint::black_box(linearize(&sdf, &pose, points, &opts, &mut h));
+        }
+    });
+    let grid = match grid_voxel {
+        None => None,
+        Some(voxel) => {
+            let padding = max_dist.unwrap_or(0.02).max(0.01);
+            let t = Instant::now();
+            let g = pool.install(|| SdfGrid::new(&sdf, "bench", voxel, padding))?;
+            let build_ms = t.elapsed().as_secs_f64() * 1e3;
+            let secs = time_passes(&|| {
+                std::hint::black_box(linearize(&g, &pose, points, &opts, &mut Vec::new()));
+            });
+            let (rms, max, _) = g.error_against(&sdf, points);
+            Some(GridBench {
+                voxel_m: voxel,
+                padding_m: padding,
+                build_ms,
+                memory_mb: g.memory_bytes() as f64 / 1e6,
+                queries_per_s: points.len() as f64 / secs,
+                rms_error_m: rms,
+                max_error_m: max,
+            })
+        }
+    };
     Ok(SdfBench {
         queries_per_s: points.len() as f64 / p50,
         build_ms: median(&mut builds),
@@ -114,6 +183,8 @@ pub fn bench_sdf(
         pass_ms_p50: p50 * 1e3,
         associated: eg.inliers as f64 / points.len().max(1) as f64,
         energy_m2: eg.energy,
+        warm_queries_per_s: points.len() as f64 / warm,
+        grid,
     })
 }
 

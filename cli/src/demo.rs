@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::metrics::add_s;
@@ -28,6 +29,9 @@ pub struct DemoOptions {
     pub seed: u64,
     /// Apply D415-like noise.
     pub noise: bool,
+    /// Fit on a precomputed distance grid of this spacing (m), finishing with exact BVH
+    /// iterations (DART's scheme); `None` fits on the exact mesh throughout.
+    pub grid_voxel_m: Option<f64>,
 }
 
 /// Mean and max of a per-frame figure.
@@ -59,6 +63,8 @@ pub struct DemoSummary {
     pub object: String,
     /// Whether noise was on.
     pub noise: bool,
+    /// Distance-grid spacing (m) used for the early iterations, or null (exact throughout).
+    pub grid_voxel_m: Option<f64>,
     /// Fused points per frame (p50).
     pub points_p50: f64,
     /// ADD-S against the true trajectory (mm).
@@ -107,6 +113,10 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoSummary> {
         )
     })?;
     let sdf = MeshSdf::new(&mesh, &opts.object)?;
+    let grid = opts
+        .grid_voxel_m
+        .map(|v| SdfGrid::new(&sdf, &opts.object, v, 0.02))
+        .transpose()?;
     let mut rig = SimRig::dexycb_like(opts.seed);
     if !opts.noise {
         rig.noise = None;
@@ -121,7 +131,7 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoSummary> {
         let t0 = Instant::now();
         let pts = rig.observe(&[(&mesh, truth)]);
         let t1 = Instant::now();
-        let (pose, q) = tracker.update(&sdf, &pts);
+        let (pose, q) = tracker.update_with(&sdf, grid.as_ref(), &pts);
         let t2 = Instant::now();
         sim.push((t1 - t0).as_secs_f64() * 1e3);
         fit.push((t2 - t1).as_secs_f64() * 1e3);
@@ -139,6 +149,7 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoSummary> {
         cameras: rig.cameras.len(),
         object: opts.object.clone(),
         noise: opts.noise,
+        grid_voxel_m: opts.grid_voxel_m,
         points_p50: median(&mut npts),
         object_add_s_mm: mean_max(&adds),
         translation_error_mm: mean_max(&te),
@@ -153,6 +164,10 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoSummary> {
 /// The human-readable summary.
 pub fn print_summary(s: &DemoSummary) {
     println!("dexrig demo: offline rigid tracking of '{}' over {} frames, {} simulated cameras (640x480, noise {})", s.object, s.frames, s.cameras, if s.noise { "D415-like" } else { "off" });
+    match s.grid_voxel_m {
+        Some(v) => println!("  fit                      distance grid ({:.1} mm) for early iterations, exact BVH for the last", v * 1e3),
+        None => println!("  fit                      exact BVH closest points throughout"),
+    }
     println!("  fused points per frame   p50 {:.0}", s.points_p50);
     println!(
         "  ADD-S vs truth           mean {:.3} mm, max {:.3} mm",

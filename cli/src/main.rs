@@ -56,6 +56,9 @@ struct DemoArgs {
     /// Exact depth instead of D415-like noise.
     #[arg(long)]
     no_noise: bool,
+    /// Fit with exact BVH closest points only (no precomputed distance grid).
+    #[arg(long)]
+    exact: bool,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -102,6 +105,10 @@ enum BenchCommand {
         /// Timed passes over all points (the median is reported).
         #[arg(long, default_value_t = 15)]
         passes: usize,
+        /// Also build and time a precomputed distance grid of this node spacing (m), and report
+        /// its error against the exact distance.
+        #[arg(long)]
+        grid: Option<f64>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -181,6 +188,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 frames: a.frames,
                 seed: a.seed,
                 noise: !a.no_noise,
+                grid_voxel_m: (!a.exact).then_some(0.002),
             })?;
             if a.json {
                 print_json(&s)?;
@@ -222,11 +230,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             threads,
             max_dist,
             passes,
+            grid,
             json,
         }) => {
             let (_, m) = load_any_mesh(&mesh)?;
             let pts = points_io::read_points(&points)?;
-            let r = bench::bench_sdf(&m, &pts, threads, max_dist, passes)?;
+            let r = bench::bench_sdf(&m, &pts, threads, max_dist, passes, grid)?;
             if json {
                 print_json(&r)?;
             } else {
@@ -234,6 +243,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     "{} triangles, {} points, {} threads, gate {:?}: {:.3} M queries/s (median of {} passes, {:.2} ms each); BVH build {:.2} ms",
                     r.triangles, r.points, r.threads, r.max_dist_m, r.queries_per_s / 1e6, r.passes, r.pass_ms_p50, r.build_ms
                 );
+                println!(
+                    "  warm-started (previous pass's triangles as bounds): {:.3} M queries/s",
+                    r.warm_queries_per_s / 1e6
+                );
+                if let Some(g) = &r.grid {
+                    println!(
+                        "  grid {} m: {:.3} M lookups/s, build {:.0} ms, {:.1} MB, error rms {:.3} mm max {:.3} mm",
+                        g.voxel_m, g.queries_per_s / 1e6, g.build_ms, g.memory_mb, g.rms_error_m * 1e3, g.max_error_m * 1e3
+                    );
+                }
             }
         }
         Command::Bench(BenchCommand::Solve {

@@ -3,6 +3,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dexrig_fit::energy::{e_depth_and_gradient, EnergyOptions};
+use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::noise::Rng;
@@ -56,9 +57,42 @@ fn benches(c: &mut Criterion) {
             ))
         })
     });
-    c.bench_function("lm_linearize_robust_20k_box", |b| {
-        b.iter(|| black_box(linearize(&sdf, &pose, &pts, &EnergyOptions::ROBUST)))
+    c.bench_function("lm_linearize_robust_20k_box_cold", |b| {
+        b.iter(|| {
+            black_box(linearize(
+                &sdf,
+                &pose,
+                &pts,
+                &EnergyOptions::ROBUST,
+                &mut Vec::new(),
+            ))
+        })
     });
+    let mut hints = Vec::new();
+    c.bench_function("lm_linearize_robust_20k_box_warm_hints", |b| {
+        b.iter(|| {
+            black_box(linearize(
+                &sdf,
+                &pose,
+                &pts,
+                &EnergyOptions::ROBUST,
+                &mut hints,
+            ))
+        })
+    });
+    if let Ok(grid) = SdfGrid::new(&sdf, "box", 0.002, 0.02) {
+        c.bench_function("lm_linearize_robust_20k_box_grid", |b| {
+            b.iter(|| {
+                black_box(linearize(
+                    &grid,
+                    &pose,
+                    &pts,
+                    &EnergyOptions::ROBUST,
+                    &mut Vec::new(),
+                ))
+            })
+        });
+    }
     let init = Pose::new(
         Vec3::new(0.003, -0.002, 0.002),
         Vec3::new(0.02, -0.01, 0.03),

@@ -11,6 +11,7 @@
 //! | [`geometry`] | exact point–triangle closest point |
 //! | [`mesh`] | validated meshes, OBJ/PLY loading, generated demo objects |
 //! | [`sdf`] | BVH closest-point / signed-distance queries |
+//! | [`grid`] | precomputed signed-distance grids (DART) and the [`grid::DistanceField`] trait |
 //! | [`energy`] | E_depth (DexYCB §A.1), Eq. 7 gradients, robust variant |
 //! | [`solver`] | Levenberg–Marquardt and gradient descent on SE(3) |
 //! | [`tracker`] | warm-started frame-to-frame rigid tracking |
@@ -26,6 +27,7 @@ pub mod camera;
 pub mod cloud;
 pub mod energy;
 pub mod geometry;
+pub mod grid;
 pub mod math;
 pub mod mesh;
 pub mod metrics;

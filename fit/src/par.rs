@@ -36,6 +36,41 @@ where
     total
 }
 
+/// Like [`map_reduce`], with one mutable state slot per item (e.g. a search hint) that the fold
+/// may update. Chunking and merge order are the same, so results stay thread-count independent.
+pub fn map_reduce_with_state<T, S, A, I, F, M>(
+    items: &[T],
+    state: &mut [S],
+    init: I,
+    fold: F,
+    merge: M,
+) -> A
+where
+    T: Sync,
+    S: Send,
+    A: Send,
+    I: Fn() -> A + Sync,
+    F: Fn(&mut A, &T, &mut S) + Sync,
+    M: Fn(&mut A, A),
+{
+    let partials: Vec<A> = items
+        .par_chunks(CHUNK)
+        .zip(state.par_chunks_mut(CHUNK))
+        .map(|(chunk, st)| {
+            let mut acc = init();
+            for (item, s) in chunk.iter().zip(st.iter_mut()) {
+                fold(&mut acc, item, s);
+            }
+            acc
+        })
+        .collect();
+    let mut total = init();
+    for p in partials {
+        merge(&mut total, p);
+    }
+    total
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,7 +9,6 @@
 //! ([`MeshSdf::closest_world`] does that for one point).
 
 use parry3d::math::Vector as PVec;
-use parry3d::query::PointQueryWithLocation;
 use parry3d::shape::{TriMesh, TriMeshFlags};
 
 use crate::geometry::{closest_point_on_triangle, triangle_normal};
@@ -62,6 +61,12 @@ pub struct MeshSdf {
     vertices: Vec<Vec3>,
     faces: Vec<[u32; 3]>,
     normals: Vec<Vec3>,
+    /// f32 copies of each triangle as (a, b − a, c − a) for the BVH's leaf test.
+    tris32: Vec<[[f32; 3]; 3]>,
+    /// Angle-weighted vertex pseudo-normals (oriented meshes only).
+    vertex_normals: Vec<Vec3>,
+    /// Per triangle, pseudo-normals of edges (ab, bc, ca): sum of the two adjacent face normals.
+    edge_normals: Vec<[Vec3; 3]>,
     oriented: bool,
 }
 
@@ -79,6 +84,71 @@ fn to_parry(v: &Vec3) -> PVec {
     PVec::new(v.x as f32, v.y as f32, v.z as f32)
 }
 
+/// Squared distance from `p` to an axis-aligned box (f32).
+#[inline(always)]
+fn aabb_dist2(p: [f32; 3], mins: PVec, maxs: PVec) -> f32 {
+    let dx = (mins.x - p[0]).max(0.0).max(p[0] - maxs.x);
+    let dy = (mins.y - p[1]).max(0.0).max(p[1] - maxs.y);
+    let dz = (mins.z - p[2]).max(0.0).max(p[2] - maxs.z);
+    dx * dx + dy * dy + dz * dz
+}
+
+#[inline(always)]
+fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Squared distance from `p` to triangle (a, a + ab, a + ac) in f32 (Ericson §5.1.5).
+#[inline(always)]
+fn tri_dist2(p: [f32; 3], t: &[[f32; 3]; 3]) -> f32 {
+    let [a, ab, ac] = *t;
+    let ap = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+    let d1 = dot3(ab, ap);
+    let d2 = dot3(ac, ap);
+    let at = |s: f32, u: f32| {
+        let q = [
+            a[0] + s * ab[0] + u * ac[0],
+            a[1] + s * ab[1] + u * ac[1],
+            a[2] + s * ab[2] + u * ac[2],
+        ];
+        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+        dot3(d, d)
+    };
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return dot3(ap, ap);
+    }
+    let bp = [ap[0] - ab[0], ap[1] - ab[1], ap[2] - ab[2]];
+    let d3 = dot3(ab, bp);
+    let d4 = dot3(ac, bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return dot3(bp, bp);
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return at(d1 / (d1 - d3), 0.0);
+    }
+    let cp = [ap[0] - ac[0], ap[1] - ac[1], ap[2] - ac[2]];
+    let d5 = dot3(ab, cp);
+    let d6 = dot3(ac, cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return dot3(cp, cp);
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return at(0.0, d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return at(1.0 - w, w);
+    }
+    let denom = 1.0 / (va + vb + vc);
+    at(vb * denom, vc * denom)
+}
+
+/// Barycentric coordinates below this count as zero when classifying the closest feature.
+const FEATURE_EPS: f64 = 1e-9;
+
 impl MeshSdf {
     /// Builds the BVH over `mesh`. Inside/outside is computed when the mesh's topology allows
     /// it (closed, consistently oriented, manifold); check [`MeshSdf::is_oriented`].
@@ -88,36 +158,51 @@ impl MeshSdf {
     pub fn new(mesh: &Mesh, name: &str) -> Result<Self, SdfError> {
         let pverts: Vec<PVec> = mesh.vertices().iter().map(to_parry).collect();
         let faces = mesh.faces().to_vec();
-        let mut bvh = TriMesh::with_flags(pverts.clone(), faces.clone(), TriMeshFlags::ORIENTED)
-            .map_err(|e| SdfError::Build {
-                name: name.to_owned(),
-                message: e.to_string(),
+        let bvh =
+            TriMesh::with_flags(pverts, faces.clone(), TriMeshFlags::ORIENTED).map_err(|e| {
+                SdfError::Build {
+                    name: name.to_owned(),
+                    message: e.to_string(),
+                }
             })?;
-        let mut oriented = bvh.pseudo_normals_if_oriented().is_some();
-        if !oriented {
-            // parry skips orientation silently on bad topology; fall back to a plain tree.
-            bvh = TriMesh::new(pverts, faces.clone()).map_err(|e| SdfError::Build {
-                name: name.to_owned(),
-                message: e.to_string(),
-            })?;
-            oriented = false;
-        }
+        // parry skips orientation silently on bad topology; that is how we learn it.
+        let oriented = bvh.pseudo_normals_if_oriented().is_some();
         let vertices = mesh.vertices().to_vec();
-        let normals = faces
+        let corners = |f: &[u32; 3]| {
+            [
+                vertices[f[0] as usize],
+                vertices[f[1] as usize],
+                vertices[f[2] as usize],
+            ]
+        };
+        let normals: Vec<Vec3> = faces
             .iter()
             .map(|f| {
-                triangle_normal(
-                    &vertices[f[0] as usize],
-                    &vertices[f[1] as usize],
-                    &vertices[f[2] as usize],
-                )
+                let [a, b, c] = corners(f);
+                triangle_normal(&a, &b, &c)
             })
             .collect();
+        let tris32 = faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = corners(f);
+                let g = |v: Vec3| [v.x as f32, v.y as f32, v.z as f32];
+                [g(a), g(b - a), g(c - a)]
+            })
+            .collect();
+        let (vertex_normals, edge_normals) = if oriented {
+            pseudo_normals(&vertices, &faces, &normals)
+        } else {
+            (Vec::new(), Vec::new())
+        };
         Ok(Self {
             bvh,
             vertices,
             faces,
             normals,
+            tris32,
+            vertex_normals,
+            edge_normals,
             oriented,
         })
     }
@@ -158,34 +243,109 @@ impl MeshSdf {
     /// Gated query: the closest point if it lies within `max_dist` (m) of `p`, else `None`.
     /// Much cheaper than [`MeshSdf::closest`] when most points are far from the surface.
     pub fn closest_within(&self, p: &Vec3, max_dist: f64) -> Option<ClosestPoint> {
+        self.closest_with_hint(p, max_dist, None)
+    }
+
+    /// Gated query warm-started from a triangle that was closest for this point before (for
+    /// example at the previous solver iteration): its distance bounds the search, so the BVH
+    /// prunes most of the tree. The answer is the same as without the hint.
+    pub fn closest_with_hint(
+        &self,
+        p: &Vec3,
+        max_dist: f64,
+        hint: Option<u32>,
+    ) -> Option<ClosestPoint> {
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
             return None;
         }
-        // The f32 search may misjudge by ~1e-7 m; widen its gate slightly and re-check in f64.
-        let gate = if max_dist >= f64::from(f32::MAX) {
+        let mut bound = max_dist;
+        let mut best: Option<(u32, Vec3, [f64; 3], f64)> = None;
+        if let Some(h) = hint {
+            if let Some(f) = self.faces.get(h as usize) {
+                let (q, bary) = closest_point_on_triangle(
+                    p,
+                    &self.vertices[f[0] as usize],
+                    &self.vertices[f[1] as usize],
+                    &self.vertices[f[2] as usize],
+                );
+                let d = (p - q).norm();
+                if d <= bound {
+                    bound = d;
+                    best = Some((h, q, bary, d));
+                }
+            }
+        }
+        // The f32 search may misjudge by ~1e-7 m: widen its bound slightly, re-check in f64.
+        let max_cost = if bound >= 1e18 {
             f32::MAX
         } else {
-            (max_dist + 1e-6) as f32
+            let b = (bound * (1.0 + 1e-5) + 1e-7) as f32;
+            b * b
         };
-        let (proj, (tri, _loc)) = self
-            .bvh
-            .project_local_point_and_get_location_with_max_dist(to_parry(p), false, gate)?;
-        let f = self.faces.get(tri as usize)?;
-        let a = &self.vertices[f[0] as usize];
-        let b = &self.vertices[f[1] as usize];
-        let c = &self.vertices[f[2] as usize];
-        let (q, bary) = closest_point_on_triangle(p, a, b, c);
-        let distance = (p - q).norm();
+        let p32 = [p.x as f32, p.y as f32, p.z as f32];
+        let found = self.bvh.bvh().find_best(
+            max_cost,
+            |node: &parry3d::partitioning::BvhNode, _| aabb_dist2(p32, node.mins(), node.maxs()),
+            |leaf, _| self.tris32.get(leaf as usize).map(|t| tri_dist2(p32, t)),
+        );
+        if let Some((tri, _)) = found {
+            if best.is_none_or(|b| b.0 != tri) {
+                if let Some(f) = self.faces.get(tri as usize) {
+                    let (q, bary) = closest_point_on_triangle(
+                        p,
+                        &self.vertices[f[0] as usize],
+                        &self.vertices[f[1] as usize],
+                        &self.vertices[f[2] as usize],
+                    );
+                    let d = (p - q).norm();
+                    if d <= bound || best.is_none_or(|b| d < b.3) {
+                        best = Some((tri, q, bary, d));
+                    }
+                }
+            }
+        }
+        let (triangle, point, bary, distance) = best?;
         if distance > max_dist {
             return None;
         }
+        let inside = self.oriented && (p - point).dot(&self.pseudo_normal(triangle, &bary)) < 0.0;
         Some(ClosestPoint {
-            point: q,
-            triangle: tri,
+            point,
+            triangle,
             bary,
             distance,
-            inside: self.oriented && proj.is_inside,
+            inside,
         })
+    }
+
+    /// The pseudo-normal at a point of triangle `t` with barycentrics `bary`: the face normal
+    /// inside the face, the edge pseudo-normal on an edge, the angle-weighted vertex normal at a
+    /// corner (Bærentzen & Aanæs). Its sign against `p − q` decides inside/outside.
+    fn pseudo_normal(&self, t: u32, bary: &[f64; 3]) -> Vec3 {
+        let t = t as usize;
+        let zero = [
+            bary[0] <= FEATURE_EPS,
+            bary[1] <= FEATURE_EPS,
+            bary[2] <= FEATURE_EPS,
+        ];
+        let (Some(f), Some(n), Some(e)) = (
+            self.faces.get(t),
+            self.normals.get(t),
+            self.edge_normals.get(t),
+        ) else {
+            return Vec3::zeros();
+        };
+        match zero {
+            // Two coordinates zero: a corner.
+            [false, true, true] => self.vertex_normals[f[0] as usize],
+            [true, false, true] => self.vertex_normals[f[1] as usize],
+            [true, true, false] => self.vertex_normals[f[2] as usize],
+            // One zero: the opposite edge. w = 0 → ab, u = 0 → bc, v = 0 → ca.
+            [false, false, true] => e[0],
+            [true, false, false] => e[1],
+            [false, true, false] => e[2],
+            _ => *n,
+        }
     }
 
     /// Signed distance (m, negative inside) of `p` (object frame), or `None` when the mesh is
@@ -231,4 +391,44 @@ impl MeshSdf {
         }
         best
     }
+}
+
+/// Angle-weighted vertex pseudo-normals and per-triangle edge pseudo-normals (ab, bc, ca) of a
+/// closed, consistently oriented mesh.
+fn pseudo_normals(
+    vertices: &[Vec3],
+    faces: &[[u32; 3]],
+    normals: &[Vec3],
+) -> (Vec<Vec3>, Vec<[Vec3; 3]>) {
+    let mut vn = vec![Vec3::zeros(); vertices.len()];
+    let mut edge_sum: std::collections::BTreeMap<(u32, u32), Vec3> =
+        std::collections::BTreeMap::new();
+    for (f, n) in faces.iter().zip(normals) {
+        for k in 0..3 {
+            let (i, j, l) = (f[k], f[(k + 1) % 3], f[(k + 2) % 3]);
+            let (vi, vj, vl) = (
+                vertices[i as usize],
+                vertices[j as usize],
+                vertices[l as usize],
+            );
+            let angle = (vj - vi).angle(&(vl - vi));
+            vn[i as usize] += n * angle;
+            *edge_sum
+                .entry((i.min(j), i.max(j)))
+                .or_insert_with(Vec3::zeros) += n;
+        }
+    }
+    let en = faces
+        .iter()
+        .map(|f| {
+            let e = |a: u32, b: u32| {
+                edge_sum
+                    .get(&(a.min(b), a.max(b)))
+                    .copied()
+                    .unwrap_or_else(Vec3::zeros)
+            };
+            [e(f[0], f[1]), e(f[1], f[2]), e(f[2], f[0])]
+        })
+        .collect();
+    (vn, en)
 }

@@ -8,9 +8,10 @@
 
 use nalgebra::{Matrix6, Vector6};
 
-use crate::energy::{associate, e_depth_and_gradient, EnergyOptions};
+use crate::energy::{e_depth_and_gradient, EnergyOptions};
+use crate::grid::{DistanceField, SdfGrid};
 use crate::math::{retract, Pose, Twist, Vec3};
-use crate::par::map_reduce;
+use crate::par::map_reduce_with_state;
 use crate::sdf::MeshSdf;
 
 /// Levenberg–Marquardt parameters.
@@ -137,32 +138,42 @@ impl Linearization {
     }
 }
 
-/// Linearises the robust energy at `pose` (deterministic, parallel over points).
-pub fn linearize(
-    sdf: &MeshSdf,
+/// Linearises the robust energy at `pose` (deterministic, parallel over points). `hints`
+/// holds one search hint per point, reused across iterations (resized and reset if its length
+/// does not match).
+pub fn linearize<F: DistanceField + ?Sized>(
+    field: &F,
     pose: &Pose,
     points: &[Vec3],
     opts: &EnergyOptions,
+    hints: &mut Vec<u32>,
 ) -> Linearization {
+    if hints.len() != points.len() {
+        hints.clear();
+        hints.resize(points.len(), u32::MAX);
+    }
     let inv = pose.inverse();
+    let gate = opts.gate.unwrap_or(f64::MAX);
     let outlier_cost = opts.gate.map_or(0.0, |g| opts.loss.rho(g));
-    map_reduce(
+    map_reduce_with_state(
         points,
+        hints,
         Linearization::zero,
-        |acc, _, d| match associate(sdf, &inv, d, opts.gate) {
-            Some(a) => {
-                let e = a.closest.distance;
-                let n = a.direction(sdf);
-                let m = a.point.cross(&n);
-                let j = Vector6::new(-n.x, -n.y, -n.z, -m.x, -m.y, -m.z);
-                let w = opts.loss.weight(e);
-                acc.cost += opts.loss.rho(e);
-                acc.jtj += w * j * j.transpose();
-                acc.jte += w * e * j;
-                acc.sum_sq += e * e;
-                acc.inliers += 1;
+        |acc, d, hint| {
+            let p = inv.transform_point(&(*d).into()).coords;
+            match field.residual(&p, gate, hint) {
+                Some((e, n)) => {
+                    let m = p.cross(&n);
+                    let j = Vector6::new(-n.x, -n.y, -n.z, -m.x, -m.y, -m.z);
+                    let w = opts.loss.weight(e);
+                    acc.cost += opts.loss.rho(e);
+                    acc.jtj += w * j * j.transpose();
+                    acc.jte += w * e * j;
+                    acc.sum_sq += e * e;
+                    acc.inliers += 1;
+                }
+                None => acc.cost += outlier_cost,
             }
-            None => acc.cost += outlier_cost,
         },
         |acc, p| acc.merge(p),
     )
@@ -196,10 +207,27 @@ fn small_step(delta: &Twist, tol: f64) -> bool {
     delta.fixed_rows::<3>(0).norm() < tol && delta.fixed_rows::<3>(3).norm() < tol
 }
 
-/// Levenberg–Marquardt from `init` (`T_world_object`) on `points` (world frame).
-pub fn solve_lm(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts: &LmOptions) -> SolveReport {
+/// Levenberg–Marquardt from `init` (`T_world_object`) on `points` (world frame), against the
+/// exact mesh or a grid.
+pub fn solve_lm<F: DistanceField + ?Sized>(
+    field: &F,
+    init: &Pose,
+    points: &[Vec3],
+    opts: &LmOptions,
+) -> SolveReport {
+    let mut hints = Vec::new();
+    solve_lm_hinted(field, init, points, opts, &mut hints)
+}
+
+fn solve_lm_hinted<F: DistanceField + ?Sized>(
+    field: &F,
+    init: &Pose,
+    points: &[Vec3],
+    opts: &LmOptions,
+    hints: &mut Vec<u32>,
+) -> SolveReport {
     let mut pose = *init;
-    let mut lin = linearize(sdf, &pose, points, &opts.energy);
+    let mut lin = linearize(field, &pose, points, &opts.energy, hints);
     let mut iterations = 1;
     let mut accepted = 0;
     let mut lambda = opts.initial_lambda;
@@ -221,7 +249,7 @@ pub fn solve_lm(sdf: &MeshSdf, init: &Pose, points: &[Vec3], opts: &LmOptions) -
         };
         let delta: Twist = chol.solve(&(-lin.jte));
         let candidate = retract(&pose, &delta);
-        let cand_lin = linearize(sdf, &candidate, points, &opts.energy);
+        let cand_lin = linearize(field, &candidate, points, &opts.energy, hints);
         iterations += 1;
         if cand_lin.cost < lin.cost {
             let rel = (lin.cost - cand_lin.cost) / lin.cost.max(1e-300);
@@ -280,28 +308,29 @@ pub fn solve_gradient_descent(
             alpha *= 0.5;
         }
     }
-    let lin = linearize(sdf, &pose, points, &opts.energy);
+    let lin = linearize(sdf, &pose, points, &opts.energy, &mut Vec::new());
     report(pose, &lin, points.len(), iterations, accepted, converged)
 }
 
 /// Coarse-to-fine LM: one solve per association gate in `gates_m` (m, typically decreasing,
 /// e.g. `[0.05, 0.02, 0.01]`), each warm-started from the last. Converges from initial errors
 /// larger than the final gate. The report's `iterations` add up over all stages.
-pub fn solve_lm_schedule(
-    sdf: &MeshSdf,
+pub fn solve_lm_schedule<F: DistanceField + ?Sized>(
+    field: &F,
     init: &Pose,
     points: &[Vec3],
     opts: &LmOptions,
     gates_m: &[f64],
 ) -> SolveReport {
     let mut pose = *init;
+    let mut hints = Vec::new();
     let mut total = 0;
     let mut accepted = 0;
     let mut last = None;
     for &g in gates_m {
         let mut o = *opts;
         o.energy.gate = Some(g);
-        let r = solve_lm(sdf, &pose, points, &o);
+        let r = solve_lm_hinted(field, &pose, points, &o, &mut hints);
         pose = r.pose;
         total += r.iterations;
         accepted += r.accepted;
@@ -313,6 +342,28 @@ pub fn solve_lm_schedule(
             r.accepted = accepted;
             r
         }
-        None => solve_lm(sdf, init, points, opts),
+        None => solve_lm(field, init, points, opts),
     }
+}
+
+/// DART-style: LM on the distance grid until it converges, then at most `exact_iterations`
+/// linearisations on the exact mesh. The report's `iterations` counts both; `exact_iterations`
+/// of them cost BVH queries.
+pub fn solve_lm_grid_then_exact(
+    grid: &SdfGrid,
+    sdf: &MeshSdf,
+    init: &Pose,
+    points: &[Vec3],
+    opts: &LmOptions,
+    exact_iterations: usize,
+) -> SolveReport {
+    let coarse = solve_lm(grid, init, points, opts);
+    let fine_opts = LmOptions {
+        max_iterations: exact_iterations.max(1),
+        ..*opts
+    };
+    let mut fine = solve_lm(sdf, &coarse.pose, points, &fine_opts);
+    fine.iterations += coarse.iterations;
+    fine.accepted += coarse.accepted;
+    fine
 }

@@ -1,10 +1,11 @@
 //! Frame-to-frame rigid tracking: constant-velocity prediction, a warm-started LM solve, and
 //! per-frame fit quality with loss-of-track detection.
 
+use crate::grid::SdfGrid;
 use crate::math::Vec3;
 use crate::math::{renormalized, Pose};
 use crate::sdf::MeshSdf;
-use crate::solver::{solve_lm, LmOptions};
+use crate::solver::{solve_lm, solve_lm_grid_then_exact, LmOptions};
 
 /// Tracker parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,6 +20,8 @@ pub struct TrackerOptions {
     pub max_rms_m: f64,
     /// Fewer inliers than this and the track is lost.
     pub min_inliers: usize,
+    /// With a distance grid: exact (BVH) linearisations after the grid solve converges.
+    pub exact_iterations: usize,
 }
 
 impl Default for TrackerOptions {
@@ -29,6 +32,7 @@ impl Default for TrackerOptions {
             min_inlier_ratio: 0.3,
             max_rms_m: 0.006,
             min_inliers: 30,
+            exact_iterations: 2,
         }
     }
 }
@@ -86,11 +90,32 @@ impl RigidTracker {
         }
     }
 
-    /// Fits the next frame's points (world frame). On loss of track the pose is not accepted:
-    /// the tracker keeps its last pose and forgets its velocity.
+    /// Fits the next frame's points (world frame) against the exact mesh. On loss of track the
+    /// pose is not accepted: the tracker keeps its last pose and forgets its velocity.
     pub fn update(&mut self, sdf: &MeshSdf, points: &[Vec3]) -> (Pose, FitQuality) {
+        self.update_with(sdf, None, points)
+    }
+
+    /// Like [`RigidTracker::update`]; with a grid, the solve runs on the grid and finishes with
+    /// [`TrackerOptions::exact_iterations`] exact linearisations.
+    pub fn update_with(
+        &mut self,
+        sdf: &MeshSdf,
+        grid: Option<&SdfGrid>,
+        points: &[Vec3],
+    ) -> (Pose, FitQuality) {
         let init = self.predict();
-        let r = solve_lm(sdf, &init, points, &self.opts.lm);
+        let r = match grid {
+            Some(g) => solve_lm_grid_then_exact(
+                g,
+                sdf,
+                &init,
+                points,
+                &self.opts.lm,
+                self.opts.exact_iterations,
+            ),
+            None => solve_lm(sdf, &init, points, &self.opts.lm),
+        };
         let quality = FitQuality {
             inlier_ratio: r.inlier_ratio(),
             rms_residual_m: r.rms,

@@ -1,12 +1,15 @@
 //! Accuracy on generated depth from 8 virtual cameras (accuracy bounds only; no time bounds).
 
+use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::mesh::{load_mesh_repaired, Mesh, MeshUnits};
 use dexrig_fit::metrics::add_s;
 use dexrig_fit::noise::Rng;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::solver::{solve_gradient_descent, solve_lm_schedule, GdOptions, LmOptions};
+use dexrig_fit::solver::{
+    solve_gradient_descent, solve_lm_grid_then_exact, solve_lm_schedule, GdOptions, LmOptions,
+};
 use dexrig_fit::synth::{demo_trajectory, SimRig};
 use dexrig_fit::tracker::{RigidTracker, TrackerOptions};
 
@@ -50,6 +53,7 @@ fn noise_free_converges_from_2cm_10deg() {
     }
     for (name, mesh) in &meshes {
         let sdf = MeshSdf::new(mesh, name).unwrap();
+        let grid = SdfGrid::new(&sdf, name, 0.002, 0.03).unwrap();
         let mut rig = SimRig::dexycb_like(1);
         rig.noise = None;
         let truth = truth_pose();
@@ -60,6 +64,19 @@ fn noise_free_converges_from_2cm_10deg() {
             let init = perturb(&truth, &mut rng, 0.02, 10.0);
             assert!((translation_distance(&init, &truth) - 0.02).abs() < 1e-9);
             let r = solve_lm_schedule(&sdf, &init, &pts, &LmOptions::default(), &GATES);
+            // The grid (DART) route: coarse solve on the grid, last iterations exact.
+            let coarse = solve_lm_schedule(&grid, &init, &pts, &LmOptions::default(), &GATES);
+            let g =
+                solve_lm_grid_then_exact(&grid, &sdf, &coarse.pose, &pts, &LmOptions::default(), 3);
+            let (gdt, gdr) = (
+                translation_distance(&g.pose, &truth),
+                rotation_angle_between(&g.pose, &truth).to_degrees(),
+            );
+            assert!(
+                gdt < 0.001 && gdr < 0.5,
+                "{name} trial {trial} (grid): {:.3} mm {gdr:.3} deg",
+                gdt * 1e3
+            );
             let dt = translation_distance(&r.pose, &truth);
             let dr = rotation_angle_between(&r.pose, &truth).to_degrees();
             assert!(
@@ -127,8 +144,18 @@ fn gradient_descent_also_converges_but_needs_more_iterations() {
 
 #[test]
 fn tracks_300_frames_without_loss() {
+    track_300(false);
+}
+
+#[test]
+fn tracks_300_frames_without_loss_on_the_distance_grid() {
+    track_300(true);
+}
+
+fn track_300(use_grid: bool) {
     let mesh = builtin("box").unwrap();
     let sdf = MeshSdf::new(&mesh, "box").unwrap();
+    let grid = use_grid.then(|| SdfGrid::new(&sdf, "box", 0.002, 0.02).unwrap());
     let mut rig = SimRig::dexycb_like(11);
     let n = 300;
     let mut tracker = RigidTracker::new(demo_trajectory(0, n), TrackerOptions::default());
@@ -136,7 +163,7 @@ fn tracks_300_frames_without_loss() {
     for k in 0..n {
         let truth = demo_trajectory(k, n);
         let pts = rig.observe(&[(&mesh, truth)]);
-        let (pose, q) = tracker.update(&sdf, &pts);
+        let (pose, q) = tracker.update_with(&sdf, grid.as_ref(), &pts);
         let e = add_s(&sdf, &pose, &truth);
         worst = worst.max(e);
         assert!(!q.lost, "frame {k}: lost ({q:?})");
@@ -145,7 +172,10 @@ fn tracks_300_frames_without_loss() {
         }
         assert!(e < 0.003, "frame {k}: ADD-S {:.3} mm", e * 1e3);
     }
-    eprintln!("300 frames, worst ADD-S {:.3} mm", worst * 1e3);
+    eprintln!(
+        "300 frames (grid: {use_grid}), worst ADD-S {:.3} mm",
+        worst * 1e3
+    );
 }
 
 #[test]

@@ -83,6 +83,10 @@ proptest! {
             prop_assert!((q - bvh.point).norm() < 1e-12);
             prop_assert!((bvh.bary.iter().sum::<f64>() - 1.0).abs() < 1e-12);
             prop_assert!(bvh.bary.iter().all(|b| *b >= -1e-12 && *b <= 1.0 + 1e-12));
+            // A warm-start hint (any triangle) never changes the answer.
+            let hint = (rng.next_u64() % mesh.faces().len() as u64) as u32;
+            let hinted = sdf.closest_with_hint(&p, f64::MAX, Some(hint)).unwrap();
+            prop_assert!((hinted.distance - brute.distance).abs() < 1e-6);
             // Gated query agrees inside the gate and refuses outside it.
             match sdf.closest_within(&p, 0.01) {
                 Some(g) => prop_assert!((g.distance - brute.distance).abs() < 1e-6 && g.distance <= 0.01),
@@ -108,6 +112,40 @@ fn sign_agrees_with_analytic_sphere() {
         assert_eq!(s < 0.0, r < 0.05, "r {r} s {s}");
         assert!((s - (r - 0.05)).abs() < 0.0006, "r {r} s {s}");
     }
+}
+
+#[test]
+fn sign_is_right_at_box_edges_and_corners() {
+    let ext = Vec3::new(0.16, 0.21, 0.07);
+    let sdf = MeshSdf::new(&builtin("box").unwrap(), "box").unwrap();
+    let mut rng = Rng::new(21);
+    let h = ext / 2.0;
+    let mut near_features = 0;
+    for _ in 0..3000 {
+        // Points near a random corner or edge, within ±3 mm of the surface.
+        let sx = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+        let sy = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+        let sz = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+        let mut p = Vec3::new(sx * h.x, sy * h.y, sz * h.z)
+            + Vec3::new(
+                rng.range(-0.003, 0.003),
+                rng.range(-0.003, 0.003),
+                rng.range(-0.003, 0.003),
+            );
+        if rng.uniform() < 0.5 {
+            p.x = rng.range(-h.x, h.x); // along an edge instead
+        }
+        let inside = p.x.abs() < h.x && p.y.abs() < h.y && p.z.abs() < h.z;
+        let c = sdf.closest(&p).unwrap();
+        if c.bary.iter().filter(|b| **b < 1e-9).count() > 0 {
+            near_features += 1;
+        }
+        assert_eq!(c.inside, inside, "{p:?} d {}", c.distance);
+    }
+    assert!(
+        near_features > 500,
+        "test did not exercise edges/corners ({near_features})"
+    );
 }
 
 #[test]

@@ -1,0 +1,226 @@
+//! A precomputed signed-distance grid per rigid model (DART's choice): trilinear lookups in
+//! O(1), for the early solver iterations; the exact BVH ([`crate::sdf::MeshSdf`]) does the last.
+//!
+//! Values are exact signed distances (m, negative inside) at the grid nodes, in the object
+//! frame. Between nodes the field is trilinear, so its error grows with curvature and is largest
+//! at sharp edges and thin parts; [`SdfGrid::error_against`] measures it on given points.
+
+use rayon::prelude::*;
+
+use crate::math::Vec3;
+use crate::sdf::{MeshSdf, SdfError};
+
+/// The trait the solver's residuals go through: the exact mesh or a grid.
+pub trait DistanceField: Sync {
+    /// For an object-frame point `p`: the unsigned distance `e` (m) to the surface and the unit
+    /// direction `n` of `p − q` (q the closest surface point), or `None` when `e > gate` (m) or
+    /// `p` is outside the field. `hint` carries per-point search state between calls (the
+    /// last closest triangle for a mesh; `u32::MAX` = none); it never changes the answer.
+    fn residual(&self, p: &Vec3, gate: f64, hint: &mut u32) -> Option<(f64, Vec3)>;
+}
+
+impl DistanceField for MeshSdf {
+    fn residual(&self, p: &Vec3, gate: f64, hint: &mut u32) -> Option<(f64, Vec3)> {
+        let h = (*hint != u32::MAX).then_some(*hint);
+        let c = self.closest_with_hint(p, gate, h)?;
+        *hint = c.triangle;
+        let r = p - c.point;
+        let n = if c.distance > 1e-12 {
+            r / c.distance
+        } else {
+            self.face_normal(c.triangle)
+        };
+        Some((c.distance, n))
+    }
+}
+
+/// A signed-distance grid over a model's bounding box plus padding.
+#[derive(Debug, Clone)]
+pub struct SdfGrid {
+    origin: Vec3,
+    voxel: f64,
+    dims: [usize; 3],
+    values: Vec<f32>,
+}
+
+impl SdfGrid {
+    /// Samples the exact signed distance of `sdf` on a grid of `voxel_m` spacing over the
+    /// mesh's bounds grown by `padding_m` on every side. Each node is computed independently
+    /// (parallel, deterministic).
+    ///
+    /// # Errors
+    /// When the mesh is not closed and oriented (no sign), or the grid would exceed 64 M nodes.
+    pub fn new(sdf: &MeshSdf, name: &str, voxel_m: f64, padding_m: f64) -> Result<Self, SdfError> {
+        if !sdf.is_oriented() {
+            return Err(SdfError::Build {
+                name: name.to_owned(),
+                message: "a distance grid needs a closed, consistently oriented mesh".into(),
+            });
+        }
+        let mut lo = Vec3::repeat(f64::INFINITY);
+        let mut hi = Vec3::repeat(f64::NEG_INFINITY);
+        for v in sdf.vertices() {
+            lo = lo.inf(v);
+            hi = hi.sup(v);
+        }
+        let origin = lo - Vec3::repeat(padding_m);
+        let span = hi - lo + Vec3::repeat(2.0 * padding_m);
+        let dims = [0, 1, 2].map(|k| (span[k] / voxel_m).ceil() as usize + 1);
+        let total = dims[0] * dims[1] * dims[2];
+        if voxel_m <= 0.0 || total > 64 << 20 {
+            return Err(SdfError::Build {
+                name: name.to_owned(),
+                message: format!("grid of {dims:?} nodes at {voxel_m} m is too large"),
+            });
+        }
+        let mut values = vec![0f32; total];
+        // One x-row per task; each node warm-starts from its neighbour's closest triangle.
+        values
+            .par_chunks_mut(dims[0])
+            .enumerate()
+            .for_each(|(row, out)| {
+                let (j, k) = (row % dims[1], row / dims[1]);
+                let mut hint = None;
+                for (i, o) in out.iter_mut().enumerate() {
+                    let p = origin + Vec3::new(i as f64, j as f64, k as f64) * voxel_m;
+                    if let Some(c) = sdf.closest_with_hint(&p, f64::MAX, hint) {
+                        hint = Some(c.triangle);
+                        *o = c.signed_distance() as f32;
+                    }
+                }
+            });
+        Ok(Self {
+            origin,
+            voxel: voxel_m,
+            dims,
+            values,
+        })
+    }
+
+    /// Node spacing (m).
+    pub fn voxel(&self) -> f64 {
+        self.voxel
+    }
+
+    /// Nodes per axis.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    /// Memory held by the values (bytes).
+    pub fn memory_bytes(&self) -> usize {
+        self.values.len() * std::mem::size_of::<f32>()
+    }
+
+    /// Trilinear signed distance (m) and its gradient at an object-frame point, or `None`
+    /// outside the grid.
+    #[inline]
+    pub fn sample(&self, p: &Vec3) -> Option<(f64, Vec3)> {
+        let g = (p - self.origin) / self.voxel;
+        let (fx, fy, fz) = (g.x.floor(), g.y.floor(), g.z.floor());
+        if !(fx >= 0.0 && fy >= 0.0 && fz >= 0.0) {
+            return None;
+        }
+        let (i, j, k) = (fx as usize, fy as usize, fz as usize);
+        let [nx, ny, nz] = self.dims;
+        if i + 1 >= nx || j + 1 >= ny || k + 1 >= nz {
+            return None;
+        }
+        let (tx, ty, tz) = (g.x - fx, g.y - fy, g.z - fz);
+        let idx = |a: usize, b: usize, c: usize| (c * ny + b) * nx + a;
+        let v = |a, b, c| f64::from(self.values[idx(a, b, c)]);
+        let (c000, c100, c010, c110) = (
+            v(i, j, k),
+            v(i + 1, j, k),
+            v(i, j + 1, k),
+            v(i + 1, j + 1, k),
+        );
+        let (c001, c101, c011, c111) = (
+            v(i, j, k + 1),
+            v(i + 1, j, k + 1),
+            v(i, j + 1, k + 1),
+            v(i + 1, j + 1, k + 1),
+        );
+        let c00 = c000 + (c100 - c000) * tx;
+        let c10 = c010 + (c110 - c010) * tx;
+        let c01 = c001 + (c101 - c001) * tx;
+        let c11 = c011 + (c111 - c011) * tx;
+        let c0 = c00 + (c10 - c00) * ty;
+        let c1 = c01 + (c11 - c01) * ty;
+        let d = c0 + (c1 - c0) * tz;
+        let dx0 = (c100 - c000) + ((c110 - c010) - (c100 - c000)) * ty;
+        let dx1 = (c101 - c001) + ((c111 - c011) - (c101 - c001)) * ty;
+        let gx = dx0 + (dx1 - dx0) * tz;
+        let gy = (c10 - c00) + ((c11 - c01) - (c10 - c00)) * tz;
+        let gz = c1 - c0;
+        Some((d, Vec3::new(gx, gy, gz) / self.voxel))
+    }
+
+    /// Absolute error of the grid's distance against the exact one on object-frame points inside
+    /// the grid: `(rms, max)` in m, and how many points were inside.
+    pub fn error_against(&self, sdf: &MeshSdf, points: &[Vec3]) -> (f64, f64, usize) {
+        let mut sum = 0.0;
+        let mut max = 0.0_f64;
+        let mut n = 0;
+        for p in points {
+            let (Some((d, _)), Some(c)) = (self.sample(p), sdf.closest(p)) else {
+                continue;
+            };
+            let err = (d.abs() - c.distance).abs();
+            sum += err * err;
+            max = max.max(err);
+            n += 1;
+        }
+        (if n > 0 { (sum / n as f64).sqrt() } else { 0.0 }, max, n)
+    }
+}
+
+impl DistanceField for SdfGrid {
+    #[inline]
+    fn residual(&self, p: &Vec3, gate: f64, _hint: &mut u32) -> Option<(f64, Vec3)> {
+        let (d, g) = self.sample(p)?;
+        let e = d.abs();
+        if e > gate {
+            return None;
+        }
+        let len = g.norm();
+        if len < 1e-12 {
+            return None;
+        }
+        Some((e, g * (d.signum() / len)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes::ellipsoid_mesh;
+
+    #[test]
+    fn grid_matches_a_sphere_and_its_gradient_is_consistent() {
+        let m = ellipsoid_mesh(Vec3::new(0.05, 0.05, 0.05), 4);
+        let sdf = MeshSdf::new(&m, "s").unwrap();
+        let grid = SdfGrid::new(&sdf, "s", 0.002, 0.02).unwrap();
+        let mut rng = crate::noise::Rng::new(1);
+        for _ in 0..500 {
+            let p = rng.unit_vector() * rng.range(0.04, 0.06);
+            let (d, g) = grid.sample(&p).unwrap();
+            assert!(
+                (d - (p.norm() - 0.05)).abs() < 0.0006,
+                "{d} vs {}",
+                p.norm() - 0.05
+            );
+            assert!(g.normalize().dot(&p.normalize()) > 0.99);
+            // gradient = derivative of the interpolant
+            let h = 1e-7;
+            for k in 0..3 {
+                let mut e = Vec3::zeros();
+                e[k] = h;
+                let fd = (grid.sample(&(p + e)).unwrap().0 - grid.sample(&(p - e)).unwrap().0)
+                    / (2.0 * h);
+                assert!((fd - g[k]).abs() < 1e-4, "axis {k}: {fd} vs {}", g[k]);
+            }
+        }
+        assert!(grid.sample(&Vec3::new(1.0, 0.0, 0.0)).is_none());
+    }
+}
