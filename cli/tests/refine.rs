@@ -1,6 +1,8 @@
 //! `dexrig refine` end to end on synthetic BOP scenes the test writes itself: known poses,
 //! perturbed estimates, an occluder, a missing model and a malformed row.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;

@@ -1,6 +1,8 @@
 //! Criterion benches over the fitting core's hot paths: closest-point queries, E_depth with
 //! gradient, one LM linearisation, and a full warm-started rigid solve.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use dexrig_fit::energy::{e_depth_and_gradient, EnergyOptions};
 use dexrig_fit::grid::SdfGrid;

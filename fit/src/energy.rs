@@ -169,7 +169,7 @@ pub fn e_depth_and_gradient(
     let (sum, grad, inliers) = map_reduce(
         points,
         || (0.0_f64, Twist::zeros(), 0_usize),
-        |acc, _, d| match associate(sdf, &inv, d, opts.gate) {
+        |acc, d| match associate(sdf, &inv, d, opts.gate) {
             Some(a) => {
                 let r = a.point - a.closest.point;
                 let e = a.closest.distance;

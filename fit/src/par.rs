@@ -15,25 +15,18 @@ where
     T: Sync,
     A: Send,
     I: Fn() -> A + Sync,
-    F: Fn(&mut A, usize, &T) + Sync,
+    F: Fn(&mut A, &T) + Sync,
     M: Fn(&mut A, A),
 {
-    let partials: Vec<A> = items
-        .par_chunks(CHUNK)
-        .enumerate()
-        .map(|(c, chunk)| {
-            let mut acc = init();
-            for (k, item) in chunk.iter().enumerate() {
-                fold(&mut acc, c * CHUNK + k, item);
-            }
-            acc
-        })
-        .collect();
-    let mut total = init();
-    for p in partials {
-        merge(&mut total, p);
-    }
-    total
+    // Zero-sized state: no allocation.
+    let mut none = vec![(); items.len()];
+    map_reduce_with_state(
+        items,
+        &mut none,
+        init,
+        |acc, item, _| fold(acc, item),
+        merge,
+    )
 }
 
 /// Like [`map_reduce`], with one mutable state slot per item (e.g. a search hint) that the fold
@@ -85,7 +78,7 @@ mod tests {
                 .num_threads(threads)
                 .build()
                 .unwrap()
-                .install(|| map_reduce(&xs, || 0.0, |a, _, x| *a += x, |a, b| *a += b))
+                .install(|| map_reduce(&xs, || 0.0, |a, x| *a += x, |a, b| *a += b))
         };
         let one = run(1);
         assert_eq!(one.to_bits(), run(2).to_bits());

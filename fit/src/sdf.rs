@@ -261,14 +261,7 @@ impl MeshSdf {
         let mut bound = max_dist;
         let mut best: Option<(u32, Vec3, [f64; 3], f64)> = None;
         if let Some(h) = hint {
-            if let Some(f) = self.faces.get(h as usize) {
-                let (q, bary) = closest_point_on_triangle(
-                    p,
-                    &self.vertices[f[0] as usize],
-                    &self.vertices[f[1] as usize],
-                    &self.vertices[f[2] as usize],
-                );
-                let d = (p - q).norm();
+            if let Some((q, bary, d)) = self.on_triangle(p, h) {
                 if d <= bound {
                     bound = d;
                     best = Some((h, q, bary, d));
@@ -290,15 +283,8 @@ impl MeshSdf {
         );
         if let Some((tri, _)) = found {
             if best.is_none_or(|b| b.0 != tri) {
-                if let Some(f) = self.faces.get(tri as usize) {
-                    let (q, bary) = closest_point_on_triangle(
-                        p,
-                        &self.vertices[f[0] as usize],
-                        &self.vertices[f[1] as usize],
-                        &self.vertices[f[2] as usize],
-                    );
-                    let d = (p - q).norm();
-                    if d <= bound || best.is_none_or(|b| d < b.3) {
+                if let Some((q, bary, d)) = self.on_triangle(p, tri) {
+                    if best.is_none_or(|b| d < b.3) {
                         best = Some((tri, q, bary, d));
                     }
                 }
@@ -316,6 +302,18 @@ impl MeshSdf {
             distance,
             inside,
         })
+    }
+
+    /// Exact (f64) closest point, barycentrics and distance of `p` on triangle `t`.
+    fn on_triangle(&self, p: &Vec3, t: u32) -> Option<(Vec3, [f64; 3], f64)> {
+        let f = self.faces.get(t as usize)?;
+        let (q, bary) = closest_point_on_triangle(
+            p,
+            &self.vertices[f[0] as usize],
+            &self.vertices[f[1] as usize],
+            &self.vertices[f[2] as usize],
+        );
+        Some((q, bary, (p - q).norm()))
     }
 
     /// The pseudo-normal at a point of triangle `t` with barycentrics `bary`: the face normal

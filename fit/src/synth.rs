@@ -7,21 +7,15 @@ use crate::mesh::Mesh;
 use crate::noise::{D415Noise, Rng};
 use crate::render::{render_depth, DepthImage, RenderItem};
 
-/// A flat table: a 2 m × 2 m square in the world z = 0 plane (world z is up).
+/// A table: a 2 m × 2 m slab, 2 mm thick, centred on its origin. [`SimRig`] renders it at
+/// [`table_pose`], so its top is the world z = 0 plane (world z is up).
 pub fn table_mesh() -> Mesh {
-    let v = vec![
-        Vec3::new(-1.0, -1.0, 0.0),
-        Vec3::new(1.0, -1.0, 0.0),
-        Vec3::new(1.0, 1.0, 0.0),
-        Vec3::new(-1.0, 1.0, 0.0),
-    ];
-    // Two CCW triangles seen from above; valid by construction.
-    Mesh::new(v, vec![[0, 1, 2], [0, 2, 3]], "builtin:table").unwrap_or_else(|_| unreachable_mesh())
+    crate::mesh::shapes::box_mesh(Vec3::new(2.0, 2.0, 0.002), 1.0)
 }
 
-fn unreachable_mesh() -> Mesh {
-    // Only reached if the constant table above stopped validating.
-    crate::mesh::shapes::box_mesh(Vec3::new(2.0, 2.0, 0.001), 1.0)
+/// Where [`SimRig`] puts [`table_mesh`]: top face at world z = 0.
+pub fn table_pose() -> Pose {
+    Pose::translation(0.0, 0.0, -0.001)
 }
 
 /// Renders `items` for every camera (reusing `buffers`), adds noise when given, and appends the
@@ -134,7 +128,7 @@ impl SimRig {
             items.push(RenderItem {
                 vertices: self.table.vertices(),
                 faces: self.table.faces(),
-                pose: Pose::identity(),
+                pose: table_pose(),
             });
         }
         let mut pts = Vec::new();

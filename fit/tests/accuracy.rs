@@ -1,5 +1,7 @@
 //! Accuracy on generated depth from 8 virtual cameras (accuracy bounds only; no time bounds).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;

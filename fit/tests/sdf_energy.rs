@@ -1,6 +1,8 @@
 //! Closest-point queries against brute force, Eq. 7 gradients against finite differences, and
 //! world-frame queries against local ones.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use dexrig_fit::energy::{
     chain_vertex_gradient, e_depth, e_depth_and_gradient, e_depth_vertex_gradient, EnergyOptions,
     Loss,

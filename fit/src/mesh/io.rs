@@ -307,7 +307,7 @@ fn read_obj(bytes: &[u8], source_name: &str) -> Result<RawMesh, MeshError> {
         vertices.extend(
             m.positions
                 .chunks_exact(3)
-                .map(|p| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))),
+                .map(|p| Vector3::new(p[0], p[1], p[2])),
         );
         for tri in m.indices.chunks_exact(3) {
             let mut face = [0_u32; 3];
