@@ -15,6 +15,7 @@
 //! | [`energy`] | E_depth (DexYCB §A.1), Eq. 7 gradients, robust variant |
 //! | [`solver`] | Levenberg–Marquardt and gradient descent on SE(3) |
 //! | [`tracker`] | warm-started frame-to-frame rigid tracking |
+//! | [`hand`] | MANO-compatible articulated hand, default hand, pose Jacobian |
 //! | [`camera`] | pinhole cameras, back-projection, the built-in ring rig |
 //! | [`render`] | z-buffer depth rasteriser |
 //! | [`noise`] | deterministic RNG, D415 noise model |
@@ -28,6 +29,7 @@ pub mod cloud;
 pub mod energy;
 pub mod geometry;
 pub mod grid;
+pub mod hand;
 pub mod math;
 pub mod mesh;
 pub mod metrics;

@@ -1,0 +1,19 @@
+//! The articulated hand: a MANO-compatible model (16 joints in MANO order, 21 keypoints in
+//! DexYCB order, linear blend skinning, optional shape and pose blend shapes, 51 pose
+//! parameters as DexYCB's `pose_m`), the built-in generated default hand, and the analytic
+//! Jacobian of posed points with respect to the pose.
+//!
+//! Frames: the model is defined in its own *hand frame* (metres). A pose maps it to the world:
+//! the global rotation turns the hand about the rest-shape root joint `j0`, then the translation
+//! is added (DexYCB convention, dex-ycb-toolkit issue #23).
+
+mod default_hand;
+mod model;
+mod surface_nets;
+
+pub use default_hand::{default_hand, DEFAULT_HAND_CELL_M};
+pub use model::{
+    joint_parent, HandModel, HandPose, JointLimits, Posed, ShapedHand, Side, SkinWeights, DEXYCB_KEYPOINTS, NUM_JOINTS, NUM_KEYPOINTS,
+    NUM_POSE_PARAMS,
+};
+pub use surface_nets::surface_nets;
