@@ -16,11 +16,13 @@
 //! | [`solver`] | Levenberg–Marquardt and gradient descent on SE(3) |
 //! | [`tracker`] | warm-started frame-to-frame rigid tracking |
 //! | [`hand`] | MANO-compatible articulated hand, default hand, pose Jacobian |
+//! | [`joint`] | joint hand + objects LM solve with priors, limits, temporal and penetration terms |
 //! | [`camera`] | pinhole cameras, back-projection, the built-in ring rig |
 //! | [`render`] | z-buffer depth rasteriser |
 //! | [`noise`] | deterministic RNG, D415 noise model |
 //! | [`cloud`] | crop and voxel downsampling |
 //! | [`synth`] | synthetic multi-camera observations and trajectories |
+//! | [`grasp`] | the scripted grasp (hand, forearm, can) with ground truth |
 //! | [`metrics`] | ADD, ADD-S |
 //! | [`par`] | deterministic parallel reduction |
 
@@ -28,8 +30,10 @@ pub mod camera;
 pub mod cloud;
 pub mod energy;
 pub mod geometry;
+pub mod grasp;
 pub mod grid;
 pub mod hand;
+pub mod joint;
 pub mod math;
 pub mod mesh;
 pub mod metrics;

@@ -207,6 +207,71 @@ impl MeshSdf {
         })
     }
 
+    /// Builds a BVH that can be refitted when the vertices move ([`MeshSdf::set_vertices`]),
+    /// for the deforming hand. No inside/outside (the hand's own sign is never needed).
+    ///
+    /// # Errors
+    /// When parry cannot build the tree.
+    pub fn new_deformable(mesh: &Mesh, name: &str) -> Result<Self, SdfError> {
+        let pverts: Vec<PVec> = mesh.vertices().iter().map(to_parry).collect();
+        let faces = mesh.faces().to_vec();
+        let bvh =
+            TriMesh::with_flags(pverts, faces.clone(), TriMeshFlags::DEFORMABLE).map_err(|e| {
+                SdfError::Build {
+                    name: name.to_owned(),
+                    message: e.to_string(),
+                }
+            })?;
+        let mut s = Self {
+            bvh,
+            vertices: mesh.vertices().to_vec(),
+            faces,
+            normals: Vec::new(),
+            tris32: Vec::new(),
+            vertex_normals: Vec::new(),
+            edge_normals: Vec::new(),
+            oriented: false,
+        };
+        s.refresh_triangles();
+        Ok(s)
+    }
+
+    /// Moves the vertices (same count, same faces) and refits the BVH in place; the tree is
+    /// never rebuilt. Signs become unavailable.
+    ///
+    /// # Errors
+    /// When the vertex count differs from the mesh's.
+    pub fn set_vertices(&mut self, vertices: &[Vec3]) -> Result<(), SdfError> {
+        if vertices.len() != self.vertices.len() {
+            return Err(SdfError::Build {
+                name: "deformable mesh".into(),
+                message: format!(
+                    "{} vertices given, the mesh has {}",
+                    vertices.len(),
+                    self.vertices.len()
+                ),
+            });
+        }
+        self.vertices.copy_from_slice(vertices);
+        let pv: Vec<PVec> = vertices.iter().map(to_parry).collect();
+        self.bvh.set_vertices(&pv);
+        self.oriented = false;
+        self.refresh_triangles();
+        Ok(())
+    }
+
+    fn refresh_triangles(&mut self) {
+        let v = &self.vertices;
+        self.normals.clear();
+        self.tris32.clear();
+        for f in &self.faces {
+            let (a, b, c) = (v[f[0] as usize], v[f[1] as usize], v[f[2] as usize]);
+            self.normals.push(triangle_normal(&a, &b, &c));
+            let g = |x: Vec3| [x.x as f32, x.y as f32, x.z as f32];
+            self.tris32.push([g(a), g(b - a), g(c - a)]);
+        }
+    }
+
     /// Whether signed queries are available (closed, consistently oriented mesh).
     pub fn is_oriented(&self) -> bool {
         self.oriented

@@ -116,7 +116,7 @@ impl SimRig {
     /// Renders the objects (mesh, `T_world_object`) for every camera and returns the fused,
     /// cropped, downsampled world-frame cloud.
     pub fn observe(&mut self, objects: &[(&Mesh, Pose)]) -> Vec<Vec3> {
-        let mut items: Vec<RenderItem<'_>> = objects
+        let items: Vec<RenderItem<'_>> = objects
             .iter()
             .map(|(m, p)| RenderItem {
                 vertices: m.vertices(),
@@ -124,6 +124,12 @@ impl SimRig {
                 pose: *p,
             })
             .collect();
+        self.observe_items(&items)
+    }
+
+    /// Like [`SimRig::observe`] for arbitrary render items (e.g. a posed hand's vertices).
+    pub fn observe_items(&mut self, scene: &[RenderItem<'_>]) -> Vec<Vec3> {
+        let mut items = scene.to_vec();
         if self.with_table {
             items.push(RenderItem {
                 vertices: self.table.vertices(),

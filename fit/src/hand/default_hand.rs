@@ -25,10 +25,30 @@ struct Finger {
 fn layout() -> ([Vec3; NUM_JOINTS], [Vec3; 5], [[f64; 2]; NUM_JOINTS]) {
     // MANO order after the wrist: index, middle, pinky, ring, thumb.
     let fingers = [
-        Finger { base: Vec3::new(0.088, 0.024, 0.0), angle_deg: 8.0, lengths: [0.040, 0.024, 0.020], radii: [0.0098, 0.0090, 0.0083, 0.0076] },
-        Finger { base: Vec3::new(0.091, 0.003, 0.0), angle_deg: 0.0, lengths: [0.044, 0.028, 0.021], radii: [0.0100, 0.0093, 0.0085, 0.0078] },
-        Finger { base: Vec3::new(0.074, -0.036, 0.0), angle_deg: -18.0, lengths: [0.032, 0.019, 0.018], radii: [0.0088, 0.0080, 0.0074, 0.0068] },
-        Finger { base: Vec3::new(0.085, -0.017, 0.0), angle_deg: -9.0, lengths: [0.041, 0.027, 0.020], radii: [0.0095, 0.0088, 0.0080, 0.0074] },
+        Finger {
+            base: Vec3::new(0.088, 0.024, 0.0),
+            angle_deg: 8.0,
+            lengths: [0.040, 0.024, 0.020],
+            radii: [0.0098, 0.0090, 0.0083, 0.0076],
+        },
+        Finger {
+            base: Vec3::new(0.091, 0.003, 0.0),
+            angle_deg: 0.0,
+            lengths: [0.044, 0.028, 0.021],
+            radii: [0.0100, 0.0093, 0.0085, 0.0078],
+        },
+        Finger {
+            base: Vec3::new(0.074, -0.036, 0.0),
+            angle_deg: -18.0,
+            lengths: [0.032, 0.019, 0.018],
+            radii: [0.0088, 0.0080, 0.0074, 0.0068],
+        },
+        Finger {
+            base: Vec3::new(0.085, -0.017, 0.0),
+            angle_deg: -9.0,
+            lengths: [0.041, 0.027, 0.020],
+            radii: [0.0095, 0.0088, 0.0080, 0.0074],
+        },
     ];
     let mut joints = [Vec3::zeros(); NUM_JOINTS];
     let mut tips = [Vec3::zeros(); 5];
@@ -96,7 +116,12 @@ fn smooth_min(a: f64, b: f64, k: f64) -> f64 {
 }
 
 /// The hand's signed distance (m, negative inside), right hand, hand frame.
-fn hand_sdf(p: &Vec3, joints: &[Vec3; NUM_JOINTS], tips: &[Vec3; 5], radii: &[[f64; 2]; NUM_JOINTS]) -> f64 {
+fn hand_sdf(
+    p: &Vec3,
+    joints: &[Vec3; NUM_JOINTS],
+    tips: &[Vec3; 5],
+    radii: &[[f64; 2]; NUM_JOINTS],
+) -> f64 {
     // Palm, cut flat at the wrist end (x = −15 mm), where the forearm continues.
     let palm = palm_core_distance(p) - PALM_ROUND;
     let mut d = palm.max(-0.015 - p.x);
@@ -134,7 +159,11 @@ pub fn default_hand(side: Side) -> HandModel {
     let (joints, tips, radii) = layout();
     let f = |p: &Vec3| hand_sdf(p, &joints, &tips, &radii);
     let mut lo = Vec3::new(-0.015, PALM_CENTER[1] - PALM_HALF[1], -PALM_HALF[2]);
-    let mut hi = Vec3::new(PALM_CENTER[0] + PALM_HALF[0], PALM_CENTER[1] + PALM_HALF[1], PALM_HALF[2]);
+    let mut hi = Vec3::new(
+        PALM_CENTER[0] + PALM_HALF[0],
+        PALM_CENTER[1] + PALM_HALF[1],
+        PALM_HALF[2],
+    );
     for p in joints.iter().chain(tips.iter()) {
         lo = lo.inf(p);
         hi = hi.sup(p);
@@ -154,12 +183,19 @@ pub fn default_hand(side: Side) -> HandModel {
                 *dj = segment_distance(p, &bone(&joints, &tips, j).0, &bone(&joints, &tips, j).1).0;
             }
             let dmin = d.iter().copied().fold(f64::INFINITY, f64::min);
-            let mut w: Vec<(usize, f64)> = d.iter().enumerate().map(|(j, dj)| (j, (-((dj - dmin) / sigma).powi(2)).exp())).collect();
+            let mut w: Vec<(usize, f64)> = d
+                .iter()
+                .enumerate()
+                .map(|(j, dj)| (j, (-((dj - dmin) / sigma).powi(2)).exp()))
+                .collect();
             w.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
             w.truncate(4);
             w.retain(|x| x.1 > 0.01);
             let total: f64 = w.iter().map(|x| x.1).sum();
-            let mut sw = SkinWeights { joints: [0; 4], weights: [0.0; 4] };
+            let mut sw = SkinWeights {
+                joints: [0; 4],
+                weights: [0.0; 4],
+            };
             for (s, (j, x)) in w.iter().enumerate() {
                 sw.joints[s] = *j as u8;
                 sw.weights[s] = x / total;
@@ -177,9 +213,10 @@ pub fn default_hand(side: Side) -> HandModel {
         }
         best.0
     });
+    // The wrist end, up to 15 mm from the cut, where forearm points would otherwise attach.
     let no_association: Vec<bool> = faces
         .iter()
-        .map(|f| f.iter().all(|&i| vertices[i as usize].x < -0.009))
+        .map(|f| f.iter().map(|&i| vertices[i as usize].x).sum::<f64>() / 3.0 < 0.0)
         .collect();
     let mut joints_out = joints;
     let mut lim = limits();
@@ -237,7 +274,11 @@ mod tests {
             let sdf = MeshSdf::new(&m, "hand").unwrap();
             assert!(sdf.is_oriented(), "{side:?} hand not closed/oriented");
             let (nv, nf) = (m.vertices().len() as i64, m.faces().len() as i64);
-            assert_eq!(nv - 3 * nf / 2 + nf, 2, "{side:?}: not one closed genus-0 surface");
+            assert_eq!(
+                nv - 3 * nf / 2 + nf,
+                2,
+                "{side:?}: not one closed genus-0 surface"
+            );
             // Inside the palm centre, outside between the fingertips.
             assert!(sdf.signed_distance(&Vec3::new(0.04, 0.0, 0.0)).unwrap() < -0.005);
             let (lo, hi) = m.bounds();

@@ -21,7 +21,9 @@ pub fn joint_parent(j: usize) -> Option<usize> {
 
 /// DexYCB's 21-keypoint order over (16 MANO joints, then tips thumb, index, middle, ring,
 /// pinky as 16–20): wrist, thumb mcp/pip/dip/tip, index …, little.
-pub const DEXYCB_KEYPOINTS: [usize; NUM_KEYPOINTS] = [0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20];
+pub const DEXYCB_KEYPOINTS: [usize; NUM_KEYPOINTS] = [
+    0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20,
+];
 
 /// Which hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -127,7 +129,11 @@ impl HandPose {
         for (j, r) in joints.iter_mut().enumerate() {
             *r = v(3 + 3 * j);
         }
-        Self { global: v(0), joints, trans: v(48) }
+        Self {
+            global: v(0),
+            joints,
+            trans: v(48),
+        }
     }
 
     /// From DexYCB `pose_m` (51 values): `[0:3]` global, `[3:48]` 45 PCA coefficients with
@@ -136,7 +142,12 @@ impl HandPose {
         let mut theta = model.hands_mean;
         for (c, coef) in pose_m[3..48].iter().enumerate() {
             for (t, out) in theta.iter_mut().enumerate() {
-                *out += coef * model.hands_components.get(c * 45 + t).copied().unwrap_or(0.0);
+                *out += coef
+                    * model
+                        .hands_components
+                        .get(c * 45 + t)
+                        .copied()
+                        .unwrap_or(0.0);
             }
         }
         let mut p = *pose_m;
@@ -152,7 +163,9 @@ pub fn left_jacobian(w: &Vec3) -> Matrix3<f64> {
     if t < 1e-6 {
         Matrix3::identity() + k * 0.5 + k * k / 6.0
     } else {
-        Matrix3::identity() + k * ((1.0 - t.cos()) / (t * t)) + k * k * ((t - t.sin()) / (t * t * t))
+        Matrix3::identity()
+            + k * ((1.0 - t.cos()) / (t * t))
+            + k * k * ((t - t.sin()) / (t * t * t))
     }
 }
 
@@ -184,7 +197,11 @@ impl Posed {
             all[j] = self.joints.get(j).copied().unwrap_or_else(Vec3::zeros);
         }
         for (t, &v) in model.tips.iter().enumerate() {
-            all[16 + t] = self.vertices.get(v as usize).copied().unwrap_or_else(Vec3::zeros);
+            all[16 + t] = self
+                .vertices
+                .get(v as usize)
+                .copied()
+                .unwrap_or_else(Vec3::zeros);
         }
         DEXYCB_KEYPOINTS.map(|i| all[i])
     }
@@ -206,7 +223,16 @@ impl HandModel {
             (Some(reg), Some(_)) => {
                 let mut j = [Vec3::zeros(); NUM_JOINTS];
                 for (row, out) in reg.iter().zip(j.iter_mut()) {
-                    *out = row.iter().map(|(v, w)| vertices.get(*v as usize).copied().unwrap_or_else(Vec3::zeros) * *w).sum();
+                    *out = row
+                        .iter()
+                        .map(|(v, w)| {
+                            vertices
+                                .get(*v as usize)
+                                .copied()
+                                .unwrap_or_else(Vec3::zeros)
+                                * *w
+                        })
+                        .sum();
                 }
                 j
             }
@@ -231,13 +257,21 @@ impl HandModel {
         out.joints.resize(NUM_JOINTS, Vec3::zeros());
         out.axes.resize(NUM_JOINTS, [Vec3::zeros(); 3]);
         for k in 0..NUM_JOINTS {
-            let theta = if k == 0 { pose.global } else { pose.joints[k - 1] };
+            let theta = if k == 0 {
+                pose.global
+            } else {
+                pose.joints[k - 1]
+            };
             let jl = left_jacobian(&theta);
             match joint_parent(k) {
                 None => {
                     out.rotations[0] = local[0];
                     out.joints[0] = shaped.joints[0] + pose.trans;
-                    out.axes[0] = [jl.column(0).into(), jl.column(1).into(), jl.column(2).into()];
+                    out.axes[0] = [
+                        jl.column(0).into(),
+                        jl.column(1).into(),
+                        jl.column(2).into(),
+                    ];
                 }
                 Some(p) => {
                     let wp = out.rotations[p];
@@ -273,7 +307,10 @@ impl HandModel {
                     }
                 }
             }
-            let sw = self.weights.get(i).copied().unwrap_or(SkinWeights { joints: [0; 4], weights: [1.0, 0.0, 0.0, 0.0] });
+            let sw = self.weights.get(i).copied().unwrap_or(SkinWeights {
+                joints: [0; 4],
+                weights: [1.0, 0.0, 0.0, 0.0],
+            });
             let mut v = Vec3::zeros();
             for s in 0..4 {
                 let j = sw.joints[s] as usize;
@@ -302,15 +339,51 @@ impl HandModel {
     ///
     /// Exact for linear blend skinning. Pose blend shapes (MANO files) are left out of the
     /// Jacobian (a Gauss–Newton approximation); they are in the forward pass.
-    pub fn accumulate_point_jacobian(&self, posed: &Posed, tri: u32, bary: &[f64; 3], n: &Vec3, scale: f64, out: &mut [f64; NUM_POSE_PARAMS]) {
-        let Some(f) = self.faces.get(tri as usize) else { return };
+    pub fn accumulate_point_jacobian(
+        &self,
+        posed: &Posed,
+        tri: u32,
+        bary: &[f64; 3],
+        n: &Vec3,
+        scale: f64,
+        out: &mut [f64; NUM_POSE_PARAMS],
+    ) {
+        let Some(f) = self.faces.get(tri as usize) else {
+            return;
+        };
+        self.accumulate_jacobian(
+            posed,
+            &[(f[0], bary[0]), (f[1], bary[1]), (f[2], bary[2])],
+            n,
+            scale,
+            out,
+        );
+    }
+
+    /// Like [`HandModel::accumulate_point_jacobian`] for `x = Σ w_c v_c` over any vertices
+    /// (weights summing to 1), e.g. a single vertex with weight 1.
+    pub fn accumulate_jacobian(
+        &self,
+        posed: &Posed,
+        verts: &[(u32, f64)],
+        n: &Vec3,
+        scale: f64,
+        out: &mut [f64; NUM_POSE_PARAMS],
+    ) {
         // s_k = Σ_c Σ_{j ∈ subtree(k)} bary_c w_cj (y_cj − p_k), accumulated per joint k.
         let mut s = [Vec3::zeros(); NUM_JOINTS];
         let mut used = [false; NUM_JOINTS];
-        for (c, &vi) in f.iter().enumerate() {
-            let (Some(sw), Some(part)) = (self.weights.get(vi as usize), posed.partial.get(vi as usize)) else { continue };
+        let mut total = 0.0;
+        for &(vi, b) in verts {
+            total += b;
+            let (Some(sw), Some(part)) = (
+                self.weights.get(vi as usize),
+                posed.partial.get(vi as usize),
+            ) else {
+                continue;
+            };
             for slot in 0..4 {
-                let w = sw.weights[slot] * bary[c];
+                let w = sw.weights[slot] * b;
                 if w == 0.0 {
                     continue;
                 }
@@ -341,7 +414,7 @@ impl HandModel {
             }
         }
         for a in 0..3 {
-            out[48 + a] += scale * n[a];
+            out[48 + a] += scale * total * n[a];
         }
     }
 }
