@@ -301,3 +301,194 @@ pub fn bench_solve(
         gradient_descent: figures(&gd),
     })
 }
+
+/// p50 / p99 of a timing.
+#[derive(Debug, Serialize, Clone, Copy)]
+pub struct Quantiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+}
+
+/// p50 of a count.
+#[derive(Debug, Serialize, Clone, Copy)]
+pub struct Median {
+    /// Median.
+    pub p50: f64,
+}
+
+/// Result of `dexrig bench fit`.
+#[derive(Debug, Serialize)]
+pub struct FitBench {
+    /// Per-frame warm-started hand + 1 object solve (ms).
+    pub fit_ms: Quantiles,
+    /// LM linearisations per frame.
+    pub iterations: Median,
+    /// Points per frame (fused, downsampled).
+    pub points: usize,
+    /// Rayon threads.
+    pub threads: usize,
+    /// Frames timed.
+    pub frames: usize,
+    /// Mean hand MPJPE against truth over the frames (mm).
+    pub hand_mpjpe_mm: f64,
+    /// Mean object ADD-S against truth (mm).
+    pub object_add_s_mm: f64,
+    /// Forward kinematics + skinning + BVH refit (ms, p50).
+    pub fk_skin_refit_ms: f64,
+    /// One linearisation: hand + object E_depth and Jacobian over all points (ms, p50).
+    pub linearize_ms: f64,
+    /// Whether the object used a distance grid.
+    pub object_grid: bool,
+    /// Hand triangles.
+    pub hand_triangles: usize,
+}
+
+/// Times the joint tracker on the scripted grasp (frames from the closing phase on).
+pub fn bench_fit(
+    points: usize,
+    threads: usize,
+    frames: usize,
+    object_grid: bool,
+    opts: dexrig_fit::joint::JointOptions,
+) -> anyhow::Result<FitBench> {
+    use dexrig_fit::grasp::{
+        forearm_in_hand, forearm_mesh, grasp_script, hand_root_pose, GRASP_FRAMES,
+    };
+    use dexrig_fit::hand::{default_hand, Side};
+    use dexrig_fit::joint::{
+        hand_energy_and_gradient, HandHistory, HandState, JointOptions, JointTracker, ObjectState,
+    };
+    use dexrig_fit::mesh::shapes::builtin;
+    use dexrig_fit::render::RenderItem;
+
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()?;
+    let model = default_hand(Side::Right);
+    let shaped = model.shaped(&[0.0; 10]);
+    let can = builtin("cylinder").ok_or_else(|| anyhow::anyhow!("no built-in cylinder"))?;
+    let can_sdf = MeshSdf::new(&can, "can")?;
+    let grid = if object_grid {
+        Some(SdfGrid::new(&can_sdf, "can", 0.002, 0.02)?)
+    } else {
+        None
+    };
+    let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+    let mut rig = SimRig::dexycb_like(5);
+    // 1280×720 (a D415 mode) so the fused cloud has more points than the budget.
+    for cam in &mut rig.cameras {
+        cam.intrinsics = dexrig_fit::camera::Intrinsics {
+            width: 1280,
+            height: 720,
+            fx: 920.0,
+            fy: 920.0,
+            cx: 639.5,
+            cy: 359.5,
+        };
+    }
+    rig.budget = points;
+    rig.voxel_m = 0.0005;
+    let arm = forearm_mesh();
+    let start = GRASP_FRAMES * 3 / 10;
+    let frames = frames.max(1).min(GRASP_FRAMES - start);
+    // Render everything first, so only fitting is timed.
+    let clouds: Vec<Vec<Vec3>> = (0..start + frames)
+        .map(|k| {
+            let posed = model.pose(&shaped, &script.hand[k]);
+            let items = [
+                RenderItem {
+                    vertices: &posed.vertices,
+                    faces: &model.faces,
+                    pose: Pose::identity(),
+                },
+                RenderItem {
+                    vertices: arm.vertices(),
+                    faces: arm.faces(),
+                    pose: hand_root_pose(&shaped, &script.hand[k]) * forearm_in_hand(),
+                },
+                RenderItem {
+                    vertices: can.vertices(),
+                    faces: can.faces(),
+                    pose: script.object[k],
+                },
+            ];
+            rig.observe_items(&items)
+        })
+        .collect();
+    let hs = HandState::new(model.clone(), &[0.0; 10], script.hand[0])?;
+    let objects = vec![ObjectState {
+        sdf: &can_sdf,
+        grid: grid.as_ref(),
+        pose: script.object[0],
+    }];
+    let mut tracker = JointTracker::new(hs, objects, opts);
+    let (mut ms, mut its, mut mpjpe, mut adds) = (vec![], vec![], vec![], vec![]);
+    pool.install(|| {
+        for (k, cloud) in clouds.iter().enumerate() {
+            let t = Instant::now();
+            let f = tracker.update(cloud);
+            let dt = t.elapsed().as_secs_f64() * 1e3;
+            if k >= start {
+                ms.push(dt);
+                its.push(f.report.iterations as f64);
+                let truth = model.pose(&shaped, &script.hand[k]).keypoints(&model);
+                let est = tracker.hand.keypoints();
+                mpjpe.push(
+                    est.iter()
+                        .zip(&truth)
+                        .map(|(a, b)| (a - b).norm())
+                        .sum::<f64>()
+                        / 21.0
+                        * 1e3,
+                );
+                adds.push(add_s(&can_sdf, &tracker.objects[0].pose, &script.object[k]) * 1e3);
+            }
+        }
+    });
+    // Breakdown on the last frame's state.
+    let last = clouds.last().map_or(&[][..], |c| &c[..]);
+    let pose = tracker.hand.pose;
+    let (fk, lin) = pool.install(|| {
+        let mut fk = Vec::new();
+        for _ in 0..30 {
+            let t = Instant::now();
+            tracker.hand.set_pose(pose);
+            fk.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let mut lin = Vec::new();
+        for _ in 0..15 {
+            let t = Instant::now();
+            std::hint::black_box(hand_energy_and_gradient(
+                &tracker.hand,
+                &tracker.objects,
+                last,
+                &HandHistory::default(),
+                &JointOptions::default(),
+            ));
+            lin.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        (median(&mut fk), median(&mut lin))
+    });
+    let n_points = clouds.last().map_or(0, Vec::len);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    Ok(FitBench {
+        fit_ms: Quantiles {
+            p50: median(&mut ms.clone()),
+            p99: percentile(&mut ms, 99.0),
+        },
+        iterations: Median {
+            p50: median(&mut its),
+        },
+        points: n_points,
+        threads: threads.max(1),
+        frames,
+        hand_mpjpe_mm: mean(&mpjpe),
+        object_add_s_mm: mean(&adds),
+        fk_skin_refit_ms: fk,
+        linearize_ms: lin,
+        object_grid,
+        hand_triangles: model.faces.len(),
+    })
+}

@@ -131,6 +131,27 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Per-frame time of the warm-started joint hand + object solve on the scripted grasp.
+    Fit {
+        /// Point budget per frame (fused cloud voxel-downsampled to at most this).
+        #[arg(long, default_value_t = 20000)]
+        points: usize,
+        /// Rayon threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Frames timed (from the start of the grasp's closing phase).
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+        /// Exact BVH for the object instead of its 2 mm distance grid.
+        #[arg(long)]
+        exact_object: bool,
+        /// Most LM linearisations per frame.
+        #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().max_iterations)]
+        max_iterations: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Write N seeded points within about SHELL metres of a mesh's surface (f32 xyz).
     Points {
         /// Mesh (.obj/.ply, metres) or builtin:NAME.
@@ -277,6 +298,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         f.iterations_p50, f.time_ms_p50, f.translation_error_mm_p50, f.rotation_error_deg_p50, f.add_s_mm_max
                     );
                 }
+            }
+        }
+        Command::Bench(BenchCommand::Fit {
+            points,
+            threads,
+            frames,
+            exact_object,
+            max_iterations,
+            json,
+        }) => {
+            let opts = dexrig_fit::joint::JointOptions {
+                max_iterations,
+                ..Default::default()
+            };
+            let r = bench::bench_fit(points, threads, frames, !exact_object, opts)?;
+            if json {
+                print_json(&r)?;
+            } else {
+                println!(
+                    "{} points, {} threads, {} frames: fit p50 {:.1} ms p99 {:.1} ms, {:.0} LM passes; FK+skin+refit {:.2} ms, one linearisation {:.2} ms; hand MPJPE {:.2} mm, object ADD-S {:.2} mm",
+                    r.points, r.threads, r.frames, r.fit_ms.p50, r.fit_ms.p99, r.iterations.p50, r.fk_skin_refit_ms, r.linearize_ms, r.hand_mpjpe_mm, r.object_add_s_mm
+                );
             }
         }
         Command::Bench(BenchCommand::Points {

@@ -47,20 +47,37 @@ pub fn voxel_downsample(points: &[Vec3], voxel: f64) -> Vec<Vec3> {
     out
 }
 
-/// Downsamples to at most `budget` points: voxel grids of growing size starting at `start`
-/// (m), ×1.25 each try, until the budget is met.
+/// Downsamples to at most `budget` points with a voxel grid: the voxel size (≥ `start`, m)
+/// grows ×1.5 until the budget is met, then 6 bisection steps bring the count close to it.
 pub fn downsample_to_budget(points: &[Vec3], budget: usize, start: f64) -> Vec<Vec3> {
     if points.len() <= budget {
         return points.to_vec();
     }
-    let mut voxel = start.max(1e-4);
-    loop {
-        let out = voxel_downsample(points, voxel);
-        if out.len() <= budget || voxel > 1.0 {
-            return out;
-        }
-        voxel *= 1.25;
+    let mut lo = start.max(1e-4);
+    let mut out = voxel_downsample(points, lo);
+    if out.len() <= budget {
+        return out;
     }
+    let mut hi = lo;
+    loop {
+        hi *= 1.5;
+        out = voxel_downsample(points, hi);
+        if out.len() <= budget || hi > 1.0 {
+            break;
+        }
+        lo = hi;
+    }
+    for _ in 0..6 {
+        let mid = 0.5 * (lo + hi);
+        let m = voxel_downsample(points, mid);
+        if m.len() <= budget {
+            hi = mid;
+            out = m;
+        } else {
+            lo = mid;
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -22,7 +22,7 @@ use crate::grid::DistanceField;
 use crate::hand::{HandModel, HandPose, Posed, ShapedHand, NUM_POSE_PARAMS};
 use crate::math::{retract, Pose, Twist, Vec3};
 use crate::mesh::Mesh;
-use crate::par::map_reduce;
+use crate::par::map_reduce_with_state;
 use crate::sdf::{MeshSdf, SdfError};
 
 /// Weights of the joint energy (units: per rad² for angles, per m² for lengths).
@@ -62,7 +62,8 @@ pub struct JointOptions {
     pub loss: Loss,
     /// Energy weights.
     pub weights: JointWeights,
-    /// Most linearisations.
+    /// Most linearisations per solve. Default 4: warm-started frames converge in 3–4 (see
+    /// BENCHMARKS.md); far starts use [`solve_joint_coarse_to_fine`] with more.
     pub max_iterations: usize,
     /// Initial Marquardt damping.
     pub initial_lambda: f64,
@@ -81,7 +82,7 @@ impl Default for JointOptions {
             gate: 0.015,
             loss: Loss::Huber { delta: 0.005 },
             weights: JointWeights::default(),
-            max_iterations: 10,
+            max_iterations: 4,
             initial_lambda: 1e-3,
             relative_cost_tolerance: 1e-5,
             penetration_stride: 2,
@@ -245,6 +246,10 @@ fn hand_offset(has_hand: bool) -> usize {
     }
 }
 
+/// A point's association: model index, distance e (m), unit direction n, the hand triangle and
+/// barycentrics (hand only), the point in the model's frame.
+type Association = (usize, f64, Vec3, Option<(u32, [f64; 3])>, Vec3);
+
 /// Linearises the whole energy. Model index 0 is the hand (when present), then the objects.
 fn linearize(
     hand: Option<&HandState>,
@@ -252,21 +257,36 @@ fn linearize(
     points: &[Vec3],
     hist: &HandHistory,
     opts: &JointOptions,
+    hints: &mut Vec<[u32; 2]>,
 ) -> Lin {
+    if hints.len() != points.len() {
+        hints.clear();
+        hints.resize(points.len(), [u32::MAX; 2]);
+    }
     let off = hand_offset(hand.is_some());
     let dim = off + 6 * objects.len();
     let models = usize::from(hand.is_some()) + objects.len();
     let inv: Vec<Pose> = objects.iter().map(|o| o.pose.inverse()).collect();
     let n = points.len().max(1) as f64;
     let outlier = opts.loss.rho(opts.gate);
-    let mut lin = map_reduce(
+    let mut lin = map_reduce_with_state(
         points,
+        hints,
         || Lin::zero(dim, models),
-        |acc, d| {
-            // Nearest model within the gate.
-            let mut best: Option<(usize, f64, Vec3, Option<(u32, [f64; 3])>, Vec3)> = None;
+        |acc, d, hint| {
+            // Nearest model within the gate. The hints (last closest hand triangle, last closest
+            // object triangle) only speed the searches up; answers are the same.
+            let mut best: Option<Association> = None;
             if let Some(h) = hand {
-                if let Some(c) = h.sdf().closest_within(d, opts.gate) {
+                let found = h.sdf().closest_with_hint(
+                    d,
+                    opts.gate,
+                    (hint[0] != u32::MAX).then_some(hint[0]),
+                );
+                if let Some(c) = &found {
+                    hint[0] = c.triangle;
+                }
+                if let Some(c) = found {
                     let ok = !h
                         .model
                         .no_association
@@ -287,10 +307,9 @@ fn linearize(
             for (k, o) in objects.iter().enumerate() {
                 let p = inv[k].transform_point(&(*d).into()).coords;
                 let limit = best.as_ref().map_or(opts.gate, |b| b.1);
-                let mut hint = u32::MAX;
                 let res = match o.grid {
-                    Some(g) => g.residual(&p, limit, &mut hint),
-                    None => o.sdf.residual(&p, limit, &mut hint),
+                    Some(g) => g.residual(&p, limit, &mut hint[1]),
+                    None => o.sdf.residual(&p, limit, &mut hint[1]),
                 };
                 if let Some((e, nrm)) = res {
                     best = Some((usize::from(hand.is_some()) + k, e, nrm, None, p));
@@ -535,7 +554,8 @@ pub fn solve_joint(
     opts: &JointOptions,
 ) -> JointReport {
     let has_hand = hand.is_some();
-    let mut lin = linearize(hand.as_deref(), objects, points, hist, opts);
+    let mut hints = Vec::new();
+    let mut lin = linearize(hand.as_deref(), objects, points, hist, opts, &mut hints);
     let mut lambda = opts.initial_lambda;
     let mut iterations = 1;
     while iterations < opts.max_iterations {
@@ -576,7 +596,7 @@ pub fn solve_joint(
         for (o, p) in objects.iter_mut().zip(&no) {
             o.pose = *p;
         }
-        let cand = linearize(hand.as_deref(), objects, points, hist, opts);
+        let cand = linearize(hand.as_deref(), objects, points, hist, opts, &mut hints);
         iterations += 1;
         if cand.cost < lin.cost {
             let rel = (lin.cost - cand.cost) / lin.cost.max(1e-300);
@@ -611,7 +631,7 @@ pub fn hand_energy_and_gradient(
     hist: &HandHistory,
     opts: &JointOptions,
 ) -> (f64, [f64; NUM_POSE_PARAMS]) {
-    let lin = linearize(Some(hand), objects, points, hist, opts);
+    let lin = linearize(Some(hand), objects, points, hist, opts, &mut Vec::new());
     let mut g = [0.0; NUM_POSE_PARAMS];
     for (i, out) in g.iter_mut().enumerate() {
         *out = 2.0 * lin.g[i];

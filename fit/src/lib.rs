@@ -26,6 +26,10 @@
 //! | [`metrics`] | ADD, ADD-S |
 //! | [`par`] | deterministic parallel reduction |
 
+// Joint and parameter loops index several parallel fixed-size arrays at once; an index reads
+// clearer there than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod camera;
 pub mod cloud;
 pub mod energy;

@@ -20,8 +20,10 @@ use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::synth::SimRig;
 
 fn random_pose(rng: &mut Rng) -> HandPose {
-    let mut p = HandPose::default();
-    p.global = rng.unit_vector() * rng.range(0.0, 2.5);
+    let mut p = HandPose {
+        global: rng.unit_vector() * rng.range(0.0, 2.5),
+        ..HandPose::default()
+    };
     for j in &mut p.joints {
         *j = Vec3::new(
             rng.range(-0.2, 0.2),

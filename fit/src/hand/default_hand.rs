@@ -88,7 +88,11 @@ fn bone(joints: &[Vec3; NUM_JOINTS], tips: &[Vec3; 5], j: usize) -> (Vec3, Vec3)
         12 => tips[3],
         _ => tips[0],
     };
-    let end = if j % 3 == 0 { tip_of(j) } else { joints[j + 1] };
+    let end = if j.is_multiple_of(3) {
+        tip_of(j)
+    } else {
+        joints[j + 1]
+    };
     (joints[j], end)
 }
 
@@ -146,9 +150,7 @@ fn limits() -> JointLimits {
             l[3 * f + s] = finger[s];
         }
     }
-    for s in 0..3 {
-        l[12 + s] = thumb[s];
-    }
+    l[12..15].copy_from_slice(&thumb);
     l
 }
 

@@ -8,7 +8,12 @@ use crate::math::Vec3;
 /// Meshes `{x : f(x) = 0}` over the box `[lo, hi]` (m) with cells of `cell` (m). Faces are
 /// counter-clockwise seen from outside (where `f > 0`). The box must enclose the surface with
 /// at least one cell of margin, so the result is closed.
-pub fn surface_nets(f: &dyn Fn(&Vec3) -> f64, lo: &Vec3, hi: &Vec3, cell: f64) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+pub fn surface_nets(
+    f: &dyn Fn(&Vec3) -> f64,
+    lo: &Vec3,
+    hi: &Vec3,
+    cell: f64,
+) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     let n = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / cell).ceil() as usize + 1);
     let at = |i: usize, j: usize, k: usize| lo + Vec3::new(i as f64, j as f64, k as f64) * cell;
     let idx = |i: usize, j: usize, k: usize| (k * n[1] + j) * n[0] + i;
@@ -45,7 +50,10 @@ pub fn surface_nets(f: &dyn Fn(&Vec3) -> f64, lo: &Vec3, hi: &Vec3, cell: f64) -
                 let mut sum = Vec3::zeros();
                 let mut count = 0.0;
                 for (a, b) in EDGES {
-                    let (ia, ib) = (idx(i + a[0], j + a[1], k + a[2]), idx(i + b[0], j + b[1], k + b[2]));
+                    let (ia, ib) = (
+                        idx(i + a[0], j + a[1], k + a[2]),
+                        idx(i + b[0], j + b[1], k + b[2]),
+                    );
                     let (va, vb) = (values[ia], values[ib]);
                     if (va < 0.0) != (vb < 0.0) {
                         let t = va / (va - vb);
@@ -80,13 +88,20 @@ pub fn surface_nets(f: &dyn Fn(&Vec3) -> f64, lo: &Vec3, hi: &Vec3, cell: f64) -
                         1 => [(i - 1, j, k - 1), (i - 1, j, k), (i, j, k), (i, j, k - 1)],
                         _ => [(i - 1, j - 1, k), (i, j - 1, k), (i, j, k), (i - 1, j, k)],
                     };
-                    let q: Vec<u32> = cells.iter().filter_map(|c| cell_vertex.get(c).copied()).collect();
+                    let q: Vec<u32> = cells
+                        .iter()
+                        .filter_map(|c| cell_vertex.get(c).copied())
+                        .collect();
                     if q.len() != 4 {
                         continue;
                     }
                     // Orientation: the quad's normal must point from inside (negative) to outside.
                     let flip = v0 >= 0.0;
-                    let (a, b, c, d) = if flip { (q[3], q[2], q[1], q[0]) } else { (q[0], q[1], q[2], q[3]) };
+                    let (a, b, c, d) = if flip {
+                        (q[3], q[2], q[1], q[0])
+                    } else {
+                        (q[0], q[1], q[2], q[3])
+                    };
                     faces.push([a, b, c]);
                     faces.push([a, c, d]);
                 }
