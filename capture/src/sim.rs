@@ -1,0 +1,154 @@
+//! The simulated D415: renders one camera of the built-in 8-camera ring rig looking at the
+//! scripted grasp (default hand with forearm, a can on the table), with D415-like noise,
+//! quantised to millimetres. Deterministic for a given seed.
+
+use dexrig_fit::camera::{ring_rig, Camera, Intrinsics};
+use dexrig_fit::grasp::{
+    forearm_in_hand, forearm_mesh, grasp_script, hand_root_pose, GraspScript, GRASP_FRAMES,
+};
+use dexrig_fit::hand::{default_hand, HandModel, ShapedHand, Side};
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::mesh::shapes::builtin;
+use dexrig_fit::mesh::Mesh;
+use dexrig_fit::noise::{D415Noise, Rng};
+use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_fit::synth::{table_mesh, table_pose};
+
+use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
+
+/// Serial of simulated camera `i`.
+pub fn sim_serial(i: usize) -> String {
+    format!("sim{i:02}")
+}
+
+/// The built-in sim rig's cameras (8 on a ring, 640×480).
+pub fn sim_cameras() -> Vec<Camera> {
+    ring_rig(
+        8,
+        0.55,
+        &Vec3::new(0.0, 0.0, 0.1),
+        Intrinsics::d415_640x480(),
+    )
+}
+
+/// One simulated camera.
+pub struct SimSource {
+    camera: Camera,
+    model: HandModel,
+    shaped: ShapedHand,
+    can: Mesh,
+    arm: Mesh,
+    table: Mesh,
+    script: GraspScript,
+    noise: Option<D415Noise>,
+    rng: Rng,
+    image: DepthImage,
+    fps: f64,
+}
+
+impl SimSource {
+    /// Camera `index` (0–7) of the sim rig, frames at `fps`, noise on or off, seeded.
+    ///
+    /// # Errors
+    /// An index outside the rig.
+    pub fn new(index: usize, fps: f64, noise: bool, seed: u64) -> Result<Self, SourceError> {
+        let camera = sim_cameras()
+            .into_iter()
+            .nth(index)
+            .ok_or_else(|| SourceError::Device {
+                serial: sim_serial(index),
+                message: "the sim rig has cameras 0–7".into(),
+            })?;
+        let model = default_hand(Side::Right);
+        let shaped = model.shaped(&[0.0; 10]);
+        let can = builtin("cylinder").ok_or_else(|| SourceError::Device {
+            serial: camera.serial.clone(),
+            message: "no built-in cylinder".into(),
+        })?;
+        let can_sdf = MeshSdf::new(&can, "can").map_err(|e| SourceError::Device {
+            serial: camera.serial.clone(),
+            message: e.to_string(),
+        })?;
+        let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+        let k = camera.intrinsics;
+        Ok(Self {
+            camera,
+            model,
+            shaped,
+            can,
+            arm: forearm_mesh(),
+            table: table_mesh(),
+            script,
+            noise: noise.then(D415Noise::default),
+            rng: Rng::new(seed ^ (index as u64).wrapping_mul(0x9E37_79B9)),
+            image: DepthImage::empty(k.width, k.height),
+            fps,
+        })
+    }
+
+    /// The true hand pose and object pose at `slot` (the script loops every 10 s).
+    pub fn truth(&self, slot: u64) -> (dexrig_fit::hand::HandPose, Pose) {
+        let k = (slot % GRASP_FRAMES as u64) as usize;
+        (self.script.hand[k], self.script.object[k])
+    }
+}
+
+impl Source for SimSource {
+    fn info(&self) -> SourceInfo {
+        SourceInfo {
+            serial: self.camera.serial.clone(),
+            width: self.camera.intrinsics.width,
+            height: self.camera.intrinsics.height,
+            depth_unit_m: 0.001,
+            fps: self.fps,
+            simulated: true,
+        }
+    }
+
+    fn next_frame(&mut self, slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError> {
+        if out.len() != self.image.data.len() {
+            return Err(SourceError::Buffer {
+                serial: self.camera.serial.clone(),
+                got: out.len(),
+                want: self.image.data.len(),
+            });
+        }
+        let (hand, object) = self.truth(slot);
+        let posed = self.model.pose(&self.shaped, &hand);
+        let items = [
+            RenderItem {
+                vertices: &posed.vertices,
+                faces: &self.model.faces,
+                pose: Pose::identity(),
+            },
+            RenderItem {
+                vertices: self.arm.vertices(),
+                faces: self.arm.faces(),
+                pose: hand_root_pose(&self.shaped, &hand) * forearm_in_hand(),
+            },
+            RenderItem {
+                vertices: self.can.vertices(),
+                faces: self.can.faces(),
+                pose: object,
+            },
+            RenderItem {
+                vertices: self.table.vertices(),
+                faces: self.table.faces(),
+                pose: table_pose(),
+            },
+        ];
+        render_depth(&self.camera, &items, &mut self.image);
+        if let Some(n) = &self.noise {
+            n.apply(&mut self.image, self.camera.intrinsics.fx, &mut self.rng);
+        }
+        for (o, d) in out.iter_mut().zip(&self.image.data) {
+            *o = (f64::from(*d) * 1000.0).round().clamp(0.0, 65535.0) as u16;
+        }
+        let period_ns = (1e9 / self.fps) as u64;
+        Ok(FrameMeta {
+            device_frame_counter: slot,
+            device_timestamp_ns: slot * period_ns,
+        })
+    }
+}

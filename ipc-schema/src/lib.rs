@@ -1,0 +1,366 @@
+//! dexrig-ipc-schema: the contract between dexrig processes over iceoryx2 shared memory.
+//!
+//! | item | what |
+//! |---|---|
+//! | [`FrameHeader`] | `#[repr(C)]` header in front of each `[u16]` depth payload |
+//! | [`check_frame`] | validates a received header against its payload before anyone reads it |
+//! | [`ServiceNames`] | `dexrig/cam/<serial>/depth` (+ event service) and `dexrig/sim/truth`, under an optional rig prefix |
+//! | [`LIMITS`] | the one set of service limits every process creates services with |
+//! | [`open_depth_service`] / [`open_depth_event`] | open-or-create with [`LIMITS`] |
+//!
+//! Whoever creates a service first fixes its limits, and iceoryx2's default allows only two
+//! publishers, so every process goes through the helpers here.
+
+use iceoryx2::prelude::*;
+
+/// `b"DXRG"` as a little-endian u32: the first field of every header.
+pub const SCHEMA_MAGIC: u32 = u32::from_le_bytes(*b"DXRG");
+/// Bumped on any layout or meaning change of [`FrameHeader`].
+pub const SCHEMA_VERSION: u16 = 1;
+/// `pixel_format` value: 16-bit depth, little endian (V4L2 'Z16 ').
+pub const PIXEL_FORMAT_Z16: u16 = 1;
+/// Camera serials are stored NUL-padded in this many bytes.
+pub const SERIAL_LEN: usize = 32;
+/// Largest frame: 1280 × 720 (D4xx), in pixels.
+pub const MAX_PIXELS: usize = 1280 * 720;
+
+/// Frame flags.
+pub mod flags {
+    /// Produced by the simulator.
+    pub const SIMULATED: u32 = 1;
+    /// Replayed from a recording.
+    pub const REPLAYED: u32 = 1 << 1;
+    /// One or more frames were skipped before this one (late, dropped or lost).
+    pub const GAP_BEFORE: u32 = 1 << 2;
+}
+
+/// The header in front of each depth frame (`[u16]`, row-major, `stride_px` per row).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("DexrigFrameHeader")]
+pub struct FrameHeader {
+    /// [`SCHEMA_MAGIC`].
+    pub magic: u32,
+    /// [`SCHEMA_VERSION`].
+    pub version: u16,
+    /// [`PIXEL_FORMAT_Z16`].
+    pub pixel_format: u16,
+    /// Camera serial, NUL-padded UTF-8.
+    pub serial: [u8; SERIAL_LEN],
+    /// Index of the camera in its rig.
+    pub camera_index: u32,
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Row stride (px, ≥ width).
+    pub stride_px: u32,
+    /// Publisher's sequence number: +1 per published frame.
+    pub sequence: u64,
+    /// The device's frame counter (or the source's frame slot for simulated sources).
+    pub device_frame_counter: u64,
+    /// Device timestamp (ns, device clock).
+    pub device_timestamp_ns: u64,
+    /// Host capture time, CLOCK_MONOTONIC (ns).
+    pub host_monotonic_ns: u64,
+    /// CLOCK_REALTIME − CLOCK_MONOTONIC at capture (ns), to map to wall time.
+    pub realtime_offset_ns: i64,
+    /// Metres per depth unit (0.001 for millimetres).
+    pub depth_unit_m: f32,
+    /// [`flags`] bits.
+    pub flags: u32,
+}
+
+// Layout assertions: the header is shared between processes built separately.
+const _: () = assert!(core::mem::size_of::<FrameHeader>() == 104);
+const _: () = assert!(core::mem::align_of::<FrameHeader>() == 8);
+const _: () = assert!(core::mem::offset_of!(FrameHeader, version) == 4);
+const _: () = assert!(core::mem::offset_of!(FrameHeader, serial) == 8);
+const _: () = assert!(core::mem::offset_of!(FrameHeader, sequence) == 56);
+const _: () = assert!(core::mem::offset_of!(FrameHeader, depth_unit_m) == 96);
+const _: () = assert!(core::mem::offset_of!(FrameHeader, flags) == 100);
+
+impl FrameHeader {
+    /// A header for `serial` with the current magic and version; the rest zeroed.
+    pub fn new(serial: &str, camera_index: u32, width: u32, height: u32) -> Self {
+        let mut s = [0u8; SERIAL_LEN];
+        for (d, b) in s.iter_mut().zip(serial.as_bytes()) {
+            *d = *b;
+        }
+        Self {
+            magic: SCHEMA_MAGIC,
+            version: SCHEMA_VERSION,
+            pixel_format: PIXEL_FORMAT_Z16,
+            serial: s,
+            camera_index,
+            width,
+            height,
+            stride_px: width,
+            sequence: 0,
+            device_frame_counter: 0,
+            device_timestamp_ns: 0,
+            host_monotonic_ns: 0,
+            realtime_offset_ns: 0,
+            depth_unit_m: 0.001,
+            flags: 0,
+        }
+    }
+
+    /// The serial as a string (up to the first NUL; invalid UTF-8 replaced).
+    pub fn serial_str(&self) -> String {
+        let end = self
+            .serial
+            .iter()
+            .position(|b| *b == 0)
+            .unwrap_or(SERIAL_LEN);
+        String::from_utf8_lossy(&self.serial[..end]).into_owned()
+    }
+}
+
+/// Why a received frame must not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FrameError {
+    /// Not a dexrig header.
+    #[error("frame magic {found:#010x} is not dexrig's {expected:#010x}")]
+    Magic {
+        /// Found.
+        found: u32,
+        /// Expected.
+        expected: u32,
+    },
+    /// A peer built with another schema version.
+    #[error("camera {serial}: peer speaks frame schema version {peer}, this process speaks version {ours}; frame not read")]
+    Version {
+        /// Camera.
+        serial: String,
+        /// The peer's version.
+        peer: u16,
+        /// Ours.
+        ours: u16,
+    },
+    /// Unsupported pixel format.
+    #[error("camera {serial}: pixel format {format} is not Z16")]
+    Format {
+        /// Camera.
+        serial: String,
+        /// Found.
+        format: u16,
+    },
+    /// Header and payload disagree.
+    #[error("camera {serial}: header says {width}x{height} (stride {stride}) but the payload holds {len} pixels")]
+    Size {
+        /// Camera.
+        serial: String,
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+        /// Stride.
+        stride: u32,
+        /// Payload pixels.
+        len: usize,
+    },
+}
+
+/// Checks a received header against its payload length (pixels). Call before reading.
+///
+/// # Errors
+/// Wrong magic, another schema version, a format other than Z16, or a size mismatch.
+pub fn check_frame(h: &FrameHeader, payload_len: usize) -> Result<(), FrameError> {
+    if h.magic != SCHEMA_MAGIC {
+        return Err(FrameError::Magic {
+            found: h.magic,
+            expected: SCHEMA_MAGIC,
+        });
+    }
+    if h.version != SCHEMA_VERSION {
+        return Err(FrameError::Version {
+            serial: h.serial_str(),
+            peer: h.version,
+            ours: SCHEMA_VERSION,
+        });
+    }
+    if h.pixel_format != PIXEL_FORMAT_Z16 {
+        return Err(FrameError::Format {
+            serial: h.serial_str(),
+            format: h.pixel_format,
+        });
+    }
+    let need = (h.stride_px as usize).checked_mul(h.height as usize);
+    if h.width == 0
+        || h.stride_px < h.width
+        || need != Some(payload_len)
+        || payload_len > MAX_PIXELS
+    {
+        return Err(FrameError::Size {
+            serial: h.serial_str(),
+            width: h.width,
+            height: h.height,
+            stride: h.stride_px,
+            len: payload_len,
+        });
+    }
+    Ok(())
+}
+
+/// Service limits shared by every dexrig process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceLimits {
+    /// Publishers per camera service: the capture process, plus one for a restarted process
+    /// while the dead one is being cleaned up.
+    pub max_publishers: usize,
+    /// Subscribers: the daemon, a recorder, a viewer, and one spare (tests, tools).
+    pub max_subscribers: usize,
+    /// Samples a subscriber queues; the oldest is dropped when full (the publisher never
+    /// blocks).
+    pub subscriber_max_buffer_size: usize,
+    /// Samples a subscriber may hold at once, per publisher.
+    pub subscriber_max_borrowed_samples: usize,
+    /// Nodes that may open a service.
+    pub max_nodes: usize,
+    /// Static allocation per publisher: the largest frame (pixels).
+    pub max_slice_len: usize,
+}
+
+/// The one set of limits (see the crate docs).
+pub const LIMITS: ServiceLimits = ServiceLimits {
+    max_publishers: 2,
+    max_subscribers: 4,
+    subscriber_max_buffer_size: 4,
+    subscriber_max_borrowed_samples: 2,
+    max_nodes: 8,
+    max_slice_len: MAX_PIXELS,
+};
+
+/// Service names under an optional rig prefix (so two rigs, or two tests, can share a host).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    prefix: String,
+}
+
+impl ServiceNames {
+    /// Names under `rig` (empty: no prefix, the rig default).
+    pub fn new(rig: &str) -> Self {
+        let prefix = if rig.is_empty() {
+            String::new()
+        } else {
+            format!("{}/", rig.trim_matches('/'))
+        };
+        Self { prefix }
+    }
+
+    /// `[<rig>/]dexrig/cam/<serial>/depth` (the data service, and its event service).
+    pub fn depth(&self, serial: &str) -> String {
+        format!("{}dexrig/cam/{serial}/depth", self.prefix)
+    }
+
+    /// `[<rig>/]dexrig/sim/truth`.
+    pub fn truth(&self) -> String {
+        format!("{}dexrig/sim/truth", self.prefix)
+    }
+}
+
+/// The depth publish-subscribe service type.
+pub type DepthService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    [u16],
+    FrameHeader,
+>;
+/// The wake-up event service type.
+pub type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// Errors opening services.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// Any iceoryx2 failure, with what was being done.
+    #[error("{what}: {message}")]
+    Iceoryx {
+        /// What failed (names the service).
+        what: String,
+        /// iceoryx2's message.
+        message: String,
+    },
+}
+
+fn iox(what: impl Into<String>) -> impl FnOnce(&dyn std::fmt::Debug) -> IpcError {
+    let what = what.into();
+    move |e| IpcError::Iceoryx {
+        what,
+        message: format!("{e:?}"),
+    }
+}
+
+/// Opens (or creates, with [`LIMITS`]) the depth service `name`.
+///
+/// # Errors
+/// An invalid name, or an existing service with other limits or types.
+pub fn open_depth_service(node: &Node<ipc::Service>, name: &str) -> Result<DepthService, IpcError> {
+    let sn: ServiceName = name
+        .try_into()
+        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+    node.service_builder(&sn)
+        .publish_subscribe::<[u16]>()
+        .user_header::<FrameHeader>()
+        .max_publishers(LIMITS.max_publishers)
+        .max_subscribers(LIMITS.max_subscribers)
+        .subscriber_max_buffer_size(LIMITS.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(LIMITS.subscriber_max_borrowed_samples)
+        .max_nodes(LIMITS.max_nodes)
+        .history_size(0)
+        .open_or_create()
+        .map_err(|e| iox(format!("open depth service '{name}'"))(&e))
+}
+
+/// Opens (or creates, with [`LIMITS`]) the event service of the same name.
+///
+/// # Errors
+/// An invalid name, or an existing service with other limits.
+pub fn open_depth_event(node: &Node<ipc::Service>, name: &str) -> Result<EventService, IpcError> {
+    let sn: ServiceName = name
+        .try_into()
+        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+    node.service_builder(&sn)
+        .event()
+        .max_notifiers(LIMITS.max_publishers)
+        .max_listeners(LIMITS.max_subscribers)
+        .max_nodes(LIMITS.max_nodes)
+        .open_or_create()
+        .map_err(|e| iox(format!("open event service '{name}'"))(&e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_checks() {
+        let h = FrameHeader::new("836212060125", 3, 4, 2);
+        assert_eq!(h.serial_str(), "836212060125");
+        assert!(check_frame(&h, 8).is_ok());
+        let e = check_frame(&h, 9).unwrap_err();
+        assert!(
+            e.to_string().contains("836212060125") && e.to_string().contains("9 pixels"),
+            "{e}"
+        );
+        let mut v = h;
+        v.version = 7;
+        let e = check_frame(&v, 8).unwrap_err();
+        assert!(
+            e.to_string().contains("version 7") && e.to_string().contains("version 1"),
+            "{e}"
+        );
+        let mut m = h;
+        m.magic = 0;
+        assert!(matches!(check_frame(&m, 8), Err(FrameError::Magic { .. })));
+    }
+
+    #[test]
+    fn names_have_the_rig_prefix() {
+        assert_eq!(ServiceNames::new("").depth("A1"), "dexrig/cam/A1/depth");
+        assert_eq!(
+            ServiceNames::new("rig7").depth("A1"),
+            "rig7/dexrig/cam/A1/depth"
+        );
+        assert_eq!(ServiceNames::new("/rig7/").truth(), "rig7/dexrig/sim/truth");
+    }
+}
