@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Regenerates the hand + object fit table in BENCHMARKS.md from `dexrig bench fit --json`, in
 one run on one machine (named in the table). Usage: python3 scripts/bench_fit.py [--frames N]."""
-import argparse, json, os, platform, subprocess, sys, time
+import argparse, json, os, subprocess, sys, time
+
+from benchcommon import machine, replace_block
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -9,16 +11,6 @@ DEXRIG = ROOT / "target" / "release" / "dexrig"
 BEGIN, END = "<!-- fit-table:begin -->", "<!-- fit-table:end -->"
 
 
-def machine():
-    cpu = "unknown CPU"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 def main():
@@ -44,12 +36,7 @@ def main():
     stamp = f"Run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {machine()} by `python3 scripts/bench_fit.py` ({a.frames} frames each)."
     block = "\n".join([BEGIN, stamp, ""] + table + [END])
     path = Path(a.out)
-    text = path.read_text()
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + block + text[text.index(END) + len(END):]
-    else:
-        text += "\n" + block + "\n"
-    path.write_text(text)
+    replace_block(path, BEGIN, END, block)
     print(f"wrote {path}", file=sys.stderr)
 
 

@@ -8,7 +8,9 @@ Needs: a release build of dexrig (built here), the YCB meshes (../shared/data or
 and for peers the virtualenv made by ../shared/tools/peers/setup.sh (created when missing).
 Every number in the table comes from this script; raw JSON goes to bench-out/sdf.json.
 """
-import argparse, json, os, platform, subprocess, sys, time
+import argparse, json, os, subprocess, sys, time
+
+from benchcommon import machine, replace_block
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,16 +31,6 @@ def run(cmd, **kw):
     return r.stdout
 
 
-def machine():
-    cpu = "unknown CPU"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 def main():
@@ -119,12 +111,7 @@ def main():
                       ["", "### Solver convergence (`dexrig bench solve`: 10 starts 20 mm / 10° off, 8-camera D415-like depth)", ""] + solve_table +
                       ["", "### Frame-to-frame tracking (`dexrig demo --frames 150 --json [--exact]`, box, 8 cameras)", ""] + track_table + [END])
     path = Path(a.out)
-    text = path.read_text() if path.exists() else f"# Benchmarks\n\n{BEGIN}\n{END}\n"
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + block + text[text.index(END) + len(END):]
-    else:
-        text += "\n" + block + "\n"
-    path.write_text(text)
+    replace_block(path, BEGIN, END, block)
     print(f"wrote {path}", file=sys.stderr)
 
 

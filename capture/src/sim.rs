@@ -3,9 +3,7 @@
 //! quantised to millimetres. Deterministic for a given seed.
 
 use dexrig_fit::camera::{ring_rig, Camera, Intrinsics};
-use dexrig_fit::grasp::{
-    forearm_in_hand, forearm_mesh, grasp_script, hand_root_pose, GraspScript, GRASP_FRAMES,
-};
+use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GraspScript, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, HandModel, ShapedHand, Side};
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
@@ -116,17 +114,11 @@ impl Source for SimSource {
         }
         let (hand, object) = self.truth(slot);
         let posed = self.model.pose(&self.shaped, &hand);
+        let [hand_item, arm_item] =
+            hand_with_forearm(&self.model, &self.shaped, &hand, &posed, &self.arm);
         let items = [
-            RenderItem {
-                vertices: &posed.vertices,
-                faces: &self.model.faces,
-                pose: Pose::identity(),
-            },
-            RenderItem {
-                vertices: self.arm.vertices(),
-                faces: self.arm.faces(),
-                pose: hand_root_pose(&self.shaped, &hand) * forearm_in_hand(),
-            },
+            hand_item,
+            arm_item,
             RenderItem {
                 vertices: self.can.vertices(),
                 faces: self.can.faces(),

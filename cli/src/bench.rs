@@ -353,9 +353,7 @@ pub fn bench_fit(
     object_grid: bool,
     opts: dexrig_fit::joint::JointOptions,
 ) -> anyhow::Result<FitBench> {
-    use dexrig_fit::grasp::{
-        forearm_in_hand, forearm_mesh, grasp_script, hand_root_pose, GRASP_FRAMES,
-    };
+    use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
     use dexrig_fit::hand::{default_hand, Side};
     use dexrig_fit::joint::{
         hand_energy_and_gradient, HandHistory, HandState, JointOptions, JointTracker, ObjectState,
@@ -397,17 +395,10 @@ pub fn bench_fit(
     let clouds: Vec<Vec<Vec3>> = (0..start + frames)
         .map(|k| {
             let posed = model.pose(&shaped, &script.hand[k]);
+            let [hand, forearm] = hand_with_forearm(&model, &shaped, &script.hand[k], &posed, &arm);
             let items = [
-                RenderItem {
-                    vertices: &posed.vertices,
-                    faces: &model.faces,
-                    pose: Pose::identity(),
-                },
-                RenderItem {
-                    vertices: arm.vertices(),
-                    faces: arm.faces(),
-                    pose: hand_root_pose(&shaped, &script.hand[k]) * forearm_in_hand(),
-                },
+                hand,
+                forearm,
                 RenderItem {
                     vertices: can.vertices(),
                     faces: can.faces(),

@@ -23,6 +23,29 @@ pub fn forearm_in_hand() -> Pose {
     )
 }
 
+/// Render items for a posed hand (`posed`, world frame) and its forearm (`arm`, usually
+/// [`forearm_mesh`]) attached at the wrist.
+pub fn hand_with_forearm<'a>(
+    model: &'a HandModel,
+    shaped: &ShapedHand,
+    pose: &HandPose,
+    posed: &'a crate::hand::Posed,
+    arm: &'a Mesh,
+) -> [crate::render::RenderItem<'a>; 2] {
+    [
+        crate::render::RenderItem {
+            vertices: &posed.vertices,
+            faces: &model.faces,
+            pose: Pose::identity(),
+        },
+        crate::render::RenderItem {
+            vertices: arm.vertices(),
+            faces: arm.faces(),
+            pose: hand_root_pose(shaped, pose) * forearm_in_hand(),
+        },
+    ]
+}
+
 /// The rigid transform the hand pose applies to its root: `x ↦ R_g (x − j0) + j0 + t`.
 pub fn hand_root_pose(shaped: &ShapedHand, pose: &HandPose) -> Pose {
     let r = nalgebra::UnitQuaternion::from_scaled_axis(pose.global);

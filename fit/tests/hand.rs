@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use dexrig_fit::grasp::{
-    forearm_in_hand, forearm_mesh, grasp_script, hand_root_pose, GRASP_FRAMES,
+    forearm_mesh, grasp_script, hand_root_pose, hand_with_forearm, GRASP_FRAMES,
 };
 use dexrig_fit::hand::{default_hand, HandPose, Side, NUM_POSE_PARAMS};
 use dexrig_fit::joint::{
@@ -93,19 +93,7 @@ fn observe_hand(
 ) -> Vec<Vec3> {
     let posed = model.pose(shaped, pose);
     let arm = forearm_mesh();
-    let arm_pose = hand_root_pose(shaped, pose) * forearm_in_hand();
-    let mut items = vec![
-        RenderItem {
-            vertices: &posed.vertices,
-            faces: &model.faces,
-            pose: Pose::identity(),
-        },
-        RenderItem {
-            vertices: arm.vertices(),
-            faces: arm.faces(),
-            pose: arm_pose,
-        },
-    ];
+    let mut items = hand_with_forearm(model, shaped, pose, &posed, &arm).to_vec();
     for (m, p) in objects {
         items.push(RenderItem {
             vertices: m.vertices(),
