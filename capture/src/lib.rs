@@ -5,10 +5,12 @@
 //! | module | what |
 //! |---|---|
 //! | [`source`] | the [`Source`] trait |
+//! | [`calibration`] | DexYCB intrinsics/extrinsics YAML, the rig TOML |
 //! | [`sim`] | the simulated D415 source (scripted grasp, D415 noise) |
 //! | [`clock`] | CLOCK_MONOTONIC / CLOCK_REALTIME |
 //! | [`capture`] | the publish loop, pacing, counters |
 
+pub mod calibration;
 pub mod capture;
 pub mod clock;
 pub mod sim;

@@ -1,0 +1,423 @@
+//! Calibration: DexYCB's per-serial intrinsics YAML and extrinsics YAML (which tags its
+//! matrices `!!python/tuple`), and dexrig's own rig file (TOML) that lists the cameras and
+//! refers to them.
+//!
+//! DexYCB conventions: depth is aligned to colour, so the `color` intrinsics apply to depth
+//! (dex-ycb-toolkit #41). Extrinsics are row-major 3×4 camera → world, "world" being the
+//! master camera's frame; `apriltag` is the table frame in world.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use dexrig_fit::camera::Intrinsics;
+use dexrig_fit::math::{Pose, Vec3};
+
+/// Calibration errors: each names the file and the key or camera.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not valid YAML/TOML for its schema.
+    #[error("{path}: {message}")]
+    Parse {
+        /// File.
+        path: String,
+        /// Parser message (names the key).
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("{path}: key '{key}': {message}")]
+    Value {
+        /// File.
+        path: String,
+        /// Key.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A camera of the rig file has no calibration, or appears twice.
+    #[error("{path}: camera '{serial}': {message}")]
+    Camera {
+        /// Rig file.
+        path: String,
+        /// Serial.
+        serial: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+#[derive(serde::Deserialize)]
+struct YamlCam {
+    fx: f64,
+    fy: f64,
+    ppx: f64,
+    ppy: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct YamlIntrinsics {
+    color: YamlCam,
+}
+
+#[derive(serde::Deserialize)]
+struct YamlExtrinsics {
+    extrinsics: BTreeMap<String, Vec<f64>>,
+    master: String,
+}
+
+fn read(path: &Path) -> Result<String, CalibrationError> {
+    std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// Parses a DexYCB intrinsics file (`<serial>_640x480.yml`): the `color` block's fx, fy, ppx,
+/// ppy, for a `width × height` image.
+///
+/// # Errors
+/// Malformed YAML, a missing key, or non-positive / non-finite values.
+pub fn parse_intrinsics(
+    text: &str,
+    path: &str,
+    width: u32,
+    height: u32,
+) -> Result<Intrinsics, CalibrationError> {
+    let y: YamlIntrinsics = serde_saphyr::from_str(text).map_err(|e| CalibrationError::Parse {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    let c = y.color;
+    for (key, v) in [
+        ("color.fx", c.fx),
+        ("color.fy", c.fy),
+        ("color.ppx", c.ppx),
+        ("color.ppy", c.ppy),
+    ] {
+        if !v.is_finite() || v <= 0.0 {
+            return Err(CalibrationError::Value {
+                path: path.to_owned(),
+                key: key.into(),
+                message: format!("{v} is not a positive number"),
+            });
+        }
+    }
+    Ok(Intrinsics {
+        width,
+        height,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.ppx,
+        cy: c.ppy,
+    })
+}
+
+/// DexYCB extrinsics: camera → world per serial, the table frame, and the master serial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Extrinsics {
+    /// `T_world_camera` per serial.
+    pub cameras: BTreeMap<String, Pose>,
+    /// `T_world_table` (the AprilTag frame), if present.
+    pub table: Option<Pose>,
+    /// The master camera's serial (world = its frame).
+    pub master: String,
+}
+
+fn pose_3x4(v: &[f64], path: &str, key: &str) -> Result<Pose, CalibrationError> {
+    let bad = |message: String| CalibrationError::Value {
+        path: path.to_owned(),
+        key: key.to_owned(),
+        message,
+    };
+    if v.len() != 12 {
+        return Err(bad(format!(
+            "expected 12 values (row-major 3x4), found {}",
+            v.len()
+        )));
+    }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(bad("non-finite value".into()));
+    }
+    let r = nalgebra::Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
+    if (r * r.transpose() - nalgebra::Matrix3::identity()).norm() > 1e-3
+        || (r.determinant() - 1.0).abs() > 1e-3
+    {
+        return Err(bad("the 3x3 part is not a rotation".into()));
+    }
+    let rot = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&r));
+    Ok(Pose::from_parts(Vec3::new(v[3], v[7], v[11]).into(), rot))
+}
+
+/// Parses a DexYCB `extrinsics.yml`.
+///
+/// # Errors
+/// Malformed YAML, a matrix that is not 12 finite values with a rotation part, a missing master.
+pub fn parse_extrinsics(text: &str, path: &str) -> Result<Extrinsics, CalibrationError> {
+    let y: YamlExtrinsics = serde_saphyr::from_str(text).map_err(|e| CalibrationError::Parse {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    let mut cameras = BTreeMap::new();
+    let mut table = None;
+    for (k, v) in &y.extrinsics {
+        let p = pose_3x4(v, path, &format!("extrinsics.{k}"))?;
+        if k == "apriltag" {
+            table = Some(p);
+        } else {
+            cameras.insert(k.clone(), p);
+        }
+    }
+    if !cameras.contains_key(&y.master) {
+        return Err(CalibrationError::Value {
+            path: path.to_owned(),
+            key: "master".into(),
+            message: format!("master camera '{}' has no extrinsics", y.master),
+        });
+    }
+    Ok(Extrinsics {
+        cameras,
+        table,
+        master: y.master,
+    })
+}
+
+/// dexrig's rig file.
+///
+/// ```toml
+/// [rig]
+/// id = "rig1"                       # service-name prefix ("" for none)
+/// fps = 30.0
+/// intrinsics_dir = "calibration/intrinsics"      # holds <serial>_640x480.yml
+/// extrinsics = "calibration/extrinsics_20200702/extrinsics.yml"
+/// width = 640
+/// height = 480
+///
+/// [[camera]]
+/// serial = "836212060125"
+/// ```
+/// Relative paths are relative to the rig file.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigFile {
+    /// Rig-wide settings.
+    pub rig: RigSection,
+    /// The cameras.
+    #[serde(default)]
+    pub camera: Vec<CameraEntry>,
+}
+
+/// `[rig]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigSection {
+    /// Service-name prefix.
+    #[serde(default)]
+    pub id: String,
+    /// Frame rate (Hz).
+    #[serde(default = "default_fps")]
+    pub fps: f64,
+    /// Folder of `<serial>_<W>x<H>.yml` intrinsics.
+    pub intrinsics_dir: PathBuf,
+    /// DexYCB extrinsics file.
+    pub extrinsics: PathBuf,
+    /// Image width (px).
+    #[serde(default = "default_width")]
+    pub width: u32,
+    /// Image height (px).
+    #[serde(default = "default_height")]
+    pub height: u32,
+}
+
+fn default_fps() -> f64 {
+    30.0
+}
+fn default_width() -> u32 {
+    640
+}
+fn default_height() -> u32 {
+    480
+}
+
+/// `[[camera]]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraEntry {
+    /// Serial number.
+    pub serial: String,
+}
+
+/// A rig with every camera's calibration resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rig {
+    /// Service-name prefix.
+    pub id: String,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// Cameras in file order.
+    pub cameras: Vec<dexrig_fit::camera::Camera>,
+    /// `T_world_table`, if the extrinsics have it.
+    pub table: Option<Pose>,
+}
+
+/// Loads a rig file and every calibration it refers to.
+///
+/// # Errors
+/// Unknown keys, a duplicate camera, a camera without intrinsics or extrinsics, and every
+/// calibration file error, each naming its file and key or camera.
+pub fn load_rig(path: &Path) -> Result<Rig, CalibrationError> {
+    let name = path.display().to_string();
+    let text = read(path)?;
+    let rig: RigFile = toml::from_str(&text).map_err(|e| CalibrationError::Parse {
+        path: name.clone(),
+        message: e.to_string(),
+    })?;
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    if !(rig.rig.fps.is_finite() && rig.rig.fps > 0.0) {
+        return Err(CalibrationError::Value {
+            path: name,
+            key: "rig.fps".into(),
+            message: format!("{} is not a positive rate", rig.rig.fps),
+        });
+    }
+    let ext_path = base.join(&rig.rig.extrinsics);
+    let ext = parse_extrinsics(&read(&ext_path)?, &ext_path.display().to_string())?;
+    let mut cameras = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for c in &rig.camera {
+        if !seen.insert(c.serial.clone()) {
+            return Err(CalibrationError::Camera {
+                path: name,
+                serial: c.serial.clone(),
+                message: "listed twice".into(),
+            });
+        }
+        let pose = *ext
+            .cameras
+            .get(&c.serial)
+            .ok_or_else(|| CalibrationError::Camera {
+                path: name.clone(),
+                serial: c.serial.clone(),
+                message: format!("no extrinsics in {}", ext_path.display()),
+            })?;
+        let ip = base.join(&rig.rig.intrinsics_dir).join(format!(
+            "{}_{}x{}.yml",
+            c.serial, rig.rig.width, rig.rig.height
+        ));
+        if !ip.is_file() {
+            return Err(CalibrationError::Camera {
+                path: name,
+                serial: c.serial.clone(),
+                message: format!("no intrinsics file {}", ip.display()),
+            });
+        }
+        let intrinsics = parse_intrinsics(
+            &read(&ip)?,
+            &ip.display().to_string(),
+            rig.rig.width,
+            rig.rig.height,
+        )?;
+        cameras.push(dexrig_fit::camera::Camera {
+            serial: c.serial.clone(),
+            intrinsics,
+            pose,
+        });
+    }
+    Ok(Rig {
+        id: rig.rig.id,
+        fps: rig.rig.fps,
+        cameras,
+        table: ext.table,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXT: &str = "extrinsics:\n  '836212060125': !!python/tuple [1.0, 0.0, 0.0, 0.1, 0.0, 1.0, 0.0, 0.2, 0.0, 0.0, 1.0, 0.3]\n  '840412060917': !!python/tuple [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]\n  apriltag: !!python/tuple\n  - 0.0\n  - -1.0\n  - 0.0\n  - 0.5\n  - 1.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 1.0\n  - 0.9\nmaster: '840412060917'\n";
+    const INTR: &str = "color:\n  fx: 616.3\n  fy: 616.2\n  ppx: 313.0\n  ppy: 238.0\ndepth:\n  fx: 386.0\n  fy: 386.0\n  ppx: 320.0\n  ppy: 240.0\n";
+
+    #[test]
+    fn dexycb_yaml_with_python_tuples() {
+        let e = parse_extrinsics(EXT, "extrinsics.yml").unwrap();
+        assert_eq!(e.master, "840412060917");
+        let p = e.cameras["836212060125"];
+        assert!((p.translation.vector - Vec3::new(0.1, 0.2, 0.3)).norm() < 1e-12);
+        let t = e.table.unwrap();
+        assert!((t.rotation * Vec3::x() - Vec3::y()).norm() < 1e-12);
+        let k = parse_intrinsics(INTR, "x.yml", 640, 480).unwrap();
+        assert_eq!(
+            (k.fx, k.cx),
+            (616.3, 313.0),
+            "colour intrinsics apply to aligned depth"
+        );
+    }
+
+    #[test]
+    fn bad_calibration_names_file_and_key() {
+        let e = parse_extrinsics(
+            &EXT.replace("0.1, 0.0, 1.0, 0.0, 0.2,", "0.1, 0.0, 1.0,"),
+            "ext.yml",
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("ext.yml") && e.to_string().contains("extrinsics.836212060125"),
+            "{e}"
+        );
+        let e = parse_extrinsics(
+            &EXT.replace("master: '840412060917'", "master: '1'"),
+            "ext.yml",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("master"), "{e}");
+        let e =
+            parse_intrinsics(&INTR.replace("fx: 616.3", "fx: -1"), "in.yml", 640, 480).unwrap_err();
+        assert!(e.to_string().contains("color.fx"), "{e}");
+        assert!(parse_intrinsics("color: [", "in.yml", 640, 480)
+            .unwrap_err()
+            .to_string()
+            .contains("in.yml"));
+    }
+
+    #[test]
+    fn rig_file_resolves_and_rejects_bad_configs() {
+        let dir = std::env::temp_dir().join(format!("dexrig-rig-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("intr")).unwrap();
+        std::fs::write(dir.join("ext.yml"), EXT).unwrap();
+        std::fs::write(dir.join("intr/836212060125_640x480.yml"), INTR).unwrap();
+        std::fs::write(dir.join("intr/840412060917_640x480.yml"), INTR).unwrap();
+        let good = "[rig]\nid = \"r1\"\nintrinsics_dir = \"intr\"\nextrinsics = \"ext.yml\"\n\n[[camera]]\nserial = \"836212060125\"\n\n[[camera]]\nserial = \"840412060917\"\n";
+        std::fs::write(dir.join("rig.toml"), good).unwrap();
+        let rig = load_rig(&dir.join("rig.toml")).unwrap();
+        assert_eq!(rig.cameras.len(), 2);
+        assert_eq!(rig.id, "r1");
+        let check = |text: &str, needle: &str| {
+            std::fs::write(dir.join("bad.toml"), text).unwrap();
+            let e = load_rig(&dir.join("bad.toml")).unwrap_err().to_string();
+            assert!(
+                e.contains(needle) && e.contains("bad.toml") || e.contains(needle),
+                "{e}"
+            );
+        };
+        check(&good.replace("id = ", "colour = \"x\"\nid = "), "colour");
+        check(
+            &format!("{good}\n[[camera]]\nserial = \"836212060125\"\n"),
+            "listed twice",
+        );
+        check(
+            &format!("{good}\n[[camera]]\nserial = \"999\"\n"),
+            "no extrinsics",
+        );
+        std::fs::remove_file(dir.join("intr/840412060917_640x480.yml")).unwrap();
+        check(good, "no intrinsics file");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
