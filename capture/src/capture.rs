@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 
 use dexrig_ipc_schema::{
-    flags, open_depth_event, open_depth_service, FrameHeader, ServiceNames, LIMITS,
+    flags, open_depth_event, open_depth_service, open_truth_service, FrameHeader, ServiceNames,
+    LIMITS,
 };
 
 use crate::clock::{monotonic_ns, realtime_offset_ns};
@@ -25,6 +26,8 @@ pub struct CaptureOptions {
     pub max_frames: Option<u64>,
     /// Interval of the counter log line.
     pub log_every: Duration,
+    /// Publish the source's ground truth (simulated sources) on the truth service.
+    pub publish_truth: bool,
 }
 
 /// What the loop did.
@@ -108,6 +111,16 @@ pub fn run(
         .notifier_builder()
         .create()
         .map_err(|e| err("create notifier")(&e))?;
+    let truth_publisher = if opts.publish_truth {
+        let t = open_truth_service(&node, &ServiceNames::new(&opts.rig).truth())?;
+        Some(
+            t.publisher_builder()
+                .create()
+                .map_err(|e| err("create truth publisher")(&e))?,
+        )
+    } else {
+        None
+    };
     source.start()?;
     let period = Duration::from_secs_f64(1.0 / info.fps.max(0.1));
     let start = Instant::now();
@@ -146,6 +159,16 @@ pub fn run(
                     counters.published += 1;
                     gap = false;
                     let _ = notifier.notify();
+                    if let (Some(tp), Some(t)) = (&truth_publisher, source.truth(slot)) {
+                        match tp.loan_uninit() {
+                            Ok(s) => {
+                                if let Err(e) = s.write_payload(t).send() {
+                                    eprintln!("dexrig-capture {serial}: truth not sent: {e:?}");
+                                }
+                            }
+                            Err(e) => eprintln!("dexrig-capture {serial}: truth not loaned: {e:?}"),
+                        }
+                    }
                 } else {
                     counters.dropped += 1;
                     gap = true;

@@ -48,6 +48,10 @@ struct Args {
     /// Noise seed (sim).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Also publish ground truth (hand parameters, keypoints, object poses) on
+    /// `[<rig>/]dexrig/sim/truth` (sim; run it on one camera of the rig).
+    #[arg(long)]
+    publish_truth: bool,
 }
 
 fn main() -> ExitCode {
@@ -74,6 +78,7 @@ fn main() -> ExitCode {
         camera_index: args.camera,
         max_frames: args.frames,
         log_every: Duration::from_secs(5),
+        publish_truth: args.publish_truth,
     };
     match run(&mut source, &opts, &stop) {
         Ok(c) => {

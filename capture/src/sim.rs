@@ -104,6 +104,24 @@ impl Source for SimSource {
         }
     }
 
+    fn truth(&self, slot: u64) -> Option<dexrig_ipc_schema::TruthMessage> {
+        let (hand, object) = SimSource::truth(self, slot);
+        let kp = self.model.pose(&self.shaped, &hand).keypoints(&self.model);
+        let q = object.rotation.coords; // x, y, z, w
+        let t = object.translation.vector;
+        let mut poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; dexrig_ipc_schema::MAX_TRUTH_OBJECTS];
+        poses[0] = [q.x, q.y, q.z, q.w, t.x, t.y, t.z];
+        Some(dexrig_ipc_schema::TruthMessage {
+            magic: dexrig_ipc_schema::SCHEMA_MAGIC,
+            version: dexrig_ipc_schema::SCHEMA_VERSION,
+            object_count: 1,
+            frame_slot: slot,
+            hand_params: hand.to_params(),
+            keypoints: kp.map(|k| [k.x, k.y, k.z]),
+            object_poses: poses,
+        })
+    }
+
     fn next_frame(&mut self, slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError> {
         if out.len() != self.image.data.len() {
             return Err(SourceError::Buffer {

@@ -63,4 +63,8 @@ pub trait Source {
     fn next_frame(&mut self, slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError>;
     /// Closes the device. Default: nothing to do.
     fn stop(&mut self) {}
+    /// Ground truth for `slot`, for simulated sources. Default: none.
+    fn truth(&self, _slot: u64) -> Option<dexrig_ipc_schema::TruthMessage> {
+        None
+    }
 }

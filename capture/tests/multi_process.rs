@@ -40,24 +40,37 @@ fn eight_sim_cameras_deliver_ordered_frames_and_stop_on_sigint() {
             svc.subscriber_builder().buffer_size(4).create().unwrap()
         })
         .collect();
+    let truth_sub = dexrig_ipc_schema::open_truth_service(&node, &names.truth())
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .unwrap();
+    let model = dexrig_fit::hand::default_hand(dexrig_fit::hand::Side::Right);
+    let shaped = model.shaped(&[0.0; 10]);
+    let mut truths = 0usize;
+    let mut last_truth_slot: Option<u64> = None;
     let exe = env!("CARGO_BIN_EXE_dexrig-capture");
     let mut children = Children(Vec::new());
     for i in 0..8 {
-        let child = Command::new(exe)
-            .args([
-                "--source",
-                "sim",
-                "--camera",
-                &i.to_string(),
-                "--rig",
-                &rig,
-                "--seed",
-                "3",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let mut cmd = Command::new(exe);
+        cmd.args([
+            "--source",
+            "sim",
+            "--camera",
+            &i.to_string(),
+            "--rig",
+            &rig,
+            "--seed",
+            "3",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+        if i == 0 {
+            // One camera of the rig publishes the simulator's ground truth.
+            cmd.arg("--publish-truth");
+        }
+        let child = cmd.spawn().unwrap();
         children.0.push(child);
     }
     let mut counts = [0usize; 8];
@@ -101,8 +114,31 @@ fn eight_sim_cameras_deliver_ordered_frames_and_stop_on_sigint() {
                 counts[i] += 1;
             }
         }
+        while let Some(t) = truth_sub.receive().unwrap() {
+            let t = *t.payload();
+            assert_eq!(
+                (t.magic, t.version, t.object_count),
+                (
+                    dexrig_ipc_schema::SCHEMA_MAGIC,
+                    dexrig_ipc_schema::SCHEMA_VERSION,
+                    1
+                )
+            );
+            if let Some(prev) = last_truth_slot {
+                assert!(t.frame_slot > prev);
+            }
+            last_truth_slot = Some(t.frame_slot);
+            // The keypoints are the default hand posed by the published parameters.
+            let pose = dexrig_fit::hand::HandPose::from_params(&t.hand_params);
+            let kp = model.pose(&shaped, &pose).keypoints(&model);
+            for (a, b) in kp.iter().zip(&t.keypoints) {
+                assert!((a - dexrig_fit::math::Vec3::new(b[0], b[1], b[2])).norm() < 1e-9);
+            }
+            truths += 1;
+        }
         std::thread::sleep(Duration::from_millis(2));
     }
+    assert!(truths >= 30, "only {truths} truth messages");
     // Clean shutdown on SIGINT.
     for c in &children.0 {
         rustix::process::kill_process(

@@ -203,6 +203,58 @@ pub fn check_frame(h: &FrameHeader, payload_len: usize) -> Result<(), FrameError
     Ok(())
 }
 
+/// Most objects a [`TruthMessage`] carries.
+pub const MAX_TRUTH_OBJECTS: usize = 4;
+
+/// Ground truth of a simulated frame, on `[<rig>/]dexrig/sim/truth` (world frame, metres).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("DexrigTruthMessage")]
+pub struct TruthMessage {
+    /// [`SCHEMA_MAGIC`].
+    pub magic: u32,
+    /// [`SCHEMA_VERSION`].
+    pub version: u16,
+    /// Objects used in `object_poses`.
+    pub object_count: u16,
+    /// The frame slot this truth belongs to (matches `FrameHeader::device_frame_counter`).
+    pub frame_slot: u64,
+    /// Hand pose: 51 parameters (global axis-angle, 45 joint axis-angles, translation m).
+    pub hand_params: [f64; 51],
+    /// The 21 hand keypoints in DexYCB order (m, world).
+    pub keypoints: [[f64; 3]; 21],
+    /// Object poses `T_world_object` as quaternion x, y, z, w then translation (m), as
+    /// DexYCB's `pose_y`.
+    pub object_poses: [[f64; 7]; MAX_TRUTH_OBJECTS],
+}
+
+const _: () =
+    assert!(core::mem::size_of::<TruthMessage>() == 16 + 51 * 8 + 21 * 24 + MAX_TRUTH_OBJECTS * 56);
+
+/// The truth publish-subscribe service type.
+pub type TruthService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, TruthMessage, ()>;
+
+/// Opens (or creates, with [`LIMITS`]) the truth service `name`.
+///
+/// # Errors
+/// An invalid name, or an existing service with other limits or types.
+pub fn open_truth_service(node: &Node<ipc::Service>, name: &str) -> Result<TruthService, IpcError> {
+    let sn: ServiceName = name
+        .try_into()
+        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+    node.service_builder(&sn)
+        .publish_subscribe::<TruthMessage>()
+        .max_publishers(LIMITS.max_publishers)
+        .max_subscribers(LIMITS.max_subscribers)
+        .subscriber_max_buffer_size(LIMITS.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(LIMITS.subscriber_max_borrowed_samples)
+        .max_nodes(LIMITS.max_nodes)
+        .history_size(0)
+        .open_or_create()
+        .map_err(|e| iox(format!("open truth service '{name}'"))(&e))
+}
+
 /// Service limits shared by every dexrig process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ServiceLimits {
