@@ -167,44 +167,21 @@ impl MeshSdf {
             })?;
         // parry skips orientation silently on bad topology; that is how we learn it.
         let oriented = bvh.pseudo_normals_if_oriented().is_some();
-        let vertices = mesh.vertices().to_vec();
-        let corners = |f: &[u32; 3]| {
-            [
-                vertices[f[0] as usize],
-                vertices[f[1] as usize],
-                vertices[f[2] as usize],
-            ]
-        };
-        let normals: Vec<Vec3> = faces
-            .iter()
-            .map(|f| {
-                let [a, b, c] = corners(f);
-                triangle_normal(&a, &b, &c)
-            })
-            .collect();
-        let tris32 = faces
-            .iter()
-            .map(|f| {
-                let [a, b, c] = corners(f);
-                let g = |v: Vec3| [v.x as f32, v.y as f32, v.z as f32];
-                [g(a), g(b - a), g(c - a)]
-            })
-            .collect();
-        let (vertex_normals, edge_normals) = if oriented {
-            pseudo_normals(&vertices, &faces, &normals)
-        } else {
-            (Vec::new(), Vec::new())
-        };
-        Ok(Self {
+        let mut s = Self {
             bvh,
-            vertices,
+            vertices: mesh.vertices().to_vec(),
             faces,
-            normals,
-            tris32,
-            vertex_normals,
-            edge_normals,
+            normals: Vec::new(),
+            tris32: Vec::new(),
+            vertex_normals: Vec::new(),
+            edge_normals: Vec::new(),
             oriented,
-        })
+        };
+        s.refresh_triangles();
+        if oriented {
+            (s.vertex_normals, s.edge_normals) = pseudo_normals(&s.vertices, &s.faces, &s.normals);
+        }
+        Ok(s)
     }
 
     /// Builds a BVH that can be refitted when the vertices move ([`MeshSdf::set_vertices`]),

@@ -243,16 +243,12 @@ pub fn open_truth_service(node: &Node<ipc::Service>, name: &str) -> Result<Truth
     let sn: ServiceName = name
         .try_into()
         .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
-    node.service_builder(&sn)
-        .publish_subscribe::<TruthMessage>()
-        .max_publishers(LIMITS.max_publishers)
-        .max_subscribers(LIMITS.max_subscribers)
-        .subscriber_max_buffer_size(LIMITS.subscriber_max_buffer_size)
-        .subscriber_max_borrowed_samples(LIMITS.subscriber_max_borrowed_samples)
-        .max_nodes(LIMITS.max_nodes)
-        .history_size(0)
-        .open_or_create()
-        .map_err(|e| iox(format!("open truth service '{name}'"))(&e))
+    with_limits(
+        node.service_builder(&sn)
+            .publish_subscribe::<TruthMessage>(),
+    )
+    .open_or_create()
+    .map_err(|e| iox(format!("open truth service '{name}'"))(&e))
 }
 
 /// Service limits shared by every dexrig process.
@@ -342,6 +338,23 @@ fn iox(what: impl Into<String>) -> impl FnOnce(&dyn std::fmt::Debug) -> IpcError
     }
 }
 
+/// Applies [`LIMITS`] to a publish-subscribe service builder (no history: late joiners get
+/// only new frames).
+fn with_limits<P, H>(
+    b: iceoryx2::service::builder::publish_subscribe::Builder<P, H, ipc::Service>,
+) -> iceoryx2::service::builder::publish_subscribe::Builder<P, H, ipc::Service>
+where
+    P: std::fmt::Debug + IceoryxSend + ?Sized,
+    H: std::fmt::Debug + ZeroCopySend,
+{
+    b.max_publishers(LIMITS.max_publishers)
+        .max_subscribers(LIMITS.max_subscribers)
+        .subscriber_max_buffer_size(LIMITS.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(LIMITS.subscriber_max_borrowed_samples)
+        .max_nodes(LIMITS.max_nodes)
+        .history_size(0)
+}
+
 /// Opens (or creates, with [`LIMITS`]) the depth service `name`.
 ///
 /// # Errors
@@ -350,17 +363,13 @@ pub fn open_depth_service(node: &Node<ipc::Service>, name: &str) -> Result<Depth
     let sn: ServiceName = name
         .try_into()
         .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
-    node.service_builder(&sn)
-        .publish_subscribe::<[u16]>()
-        .user_header::<FrameHeader>()
-        .max_publishers(LIMITS.max_publishers)
-        .max_subscribers(LIMITS.max_subscribers)
-        .subscriber_max_buffer_size(LIMITS.subscriber_max_buffer_size)
-        .subscriber_max_borrowed_samples(LIMITS.subscriber_max_borrowed_samples)
-        .max_nodes(LIMITS.max_nodes)
-        .history_size(0)
-        .open_or_create()
-        .map_err(|e| iox(format!("open depth service '{name}'"))(&e))
+    with_limits(
+        node.service_builder(&sn)
+            .publish_subscribe::<[u16]>()
+            .user_header::<FrameHeader>(),
+    )
+    .open_or_create()
+    .map_err(|e| iox(format!("open depth service '{name}'"))(&e))
 }
 
 /// Opens (or creates, with [`LIMITS`]) the event service of the same name.
