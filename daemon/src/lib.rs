@@ -1,0 +1,1 @@
+//! dexrig-fitd: the fitting daemon.

@@ -1,0 +1,2 @@
+//! `dexrig-fitd`: the fitting daemon.
+fn main() {}
