@@ -28,6 +28,11 @@ pub struct CaptureOptions {
     pub log_every: Duration,
     /// Publish the source's ground truth (simulated sources) on the truth service.
     pub publish_truth: bool,
+    /// Slot clock epoch (CLOCK_MONOTONIC ns): slot `k` is due at `epoch_ns + k · period`.
+    /// Processes given the same epoch (and rate) share slots, so simulated cameras render the
+    /// same scene instant in the same slot. 0 = the clock's own origin (still shared by every
+    /// process on the host); an epoch in the future waits for it.
+    pub epoch_ns: u64,
 }
 
 /// What the loop did.
@@ -122,27 +127,30 @@ pub fn run(
         None
     };
     source.start()?;
-    let period = Duration::from_secs_f64(1.0 / info.fps.max(0.1));
-    let start = Instant::now();
+    let period_ns = (1e9 / info.fps.max(0.1)).round() as u64;
     let mut counters = Counters::default();
-    let mut slot: u64 = 0;
+    // The first slot due after now, on the shared slot clock.
+    let mut slot: u64 = monotonic_ns().saturating_sub(opts.epoch_ns) / period_ns + 1;
+    if monotonic_ns() < opts.epoch_ns {
+        slot = 0;
+    }
     let mut gap = false;
     let mut last_log = Instant::now();
     let mut header = FrameHeader::new(&serial, opts.camera_index, info.width, info.height);
     header.depth_unit_m = info.depth_unit_m;
     while !stop.load(Ordering::Relaxed) && opts.max_frames.is_none_or(|m| counters.published < m) {
         // Skip slots whose time has passed (never slow the clock).
-        let due = start + period.mul_f64(slot as f64);
-        let now = Instant::now();
-        if now > due + period {
-            let behind = ((now - due).as_secs_f64() / period.as_secs_f64()).floor() as u64;
+        let due = opts.epoch_ns + slot * period_ns;
+        let now = monotonic_ns();
+        if now > due + period_ns {
+            let behind = (now - due) / period_ns;
             counters.late += behind;
             slot += behind;
             gap = true;
             continue;
         }
         if now < due {
-            std::thread::sleep(due - now);
+            std::thread::sleep(Duration::from_nanos(due - now));
         }
         match publisher.loan_slice(n) {
             Ok(mut sample) => {

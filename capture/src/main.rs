@@ -52,6 +52,11 @@ struct Args {
     /// `[<rig>/]dexrig/sim/truth` (sim; run it on one camera of the rig).
     #[arg(long)]
     publish_truth: bool,
+    /// Slot clock epoch (CLOCK_MONOTONIC ns). Slot k is due at epoch + k/fps; processes given
+    /// the same epoch share slots (the demo passes one epoch to all 8 cameras so the scripted
+    /// grasp starts at slot 0). Default 0: slots on the clock's own origin.
+    #[arg(long, default_value_t = 0)]
+    epoch_ns: u64,
 }
 
 fn main() -> ExitCode {
@@ -79,6 +84,7 @@ fn main() -> ExitCode {
         max_frames: args.frames,
         log_every: Duration::from_secs(5),
         publish_truth: args.publish_truth,
+        epoch_ns: args.epoch_ns,
     };
     match run(&mut source, &opts, &stop) {
         Ok(c) => {

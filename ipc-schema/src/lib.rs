@@ -6,7 +6,9 @@
 //! | [`check_frame`] | validates a received header against its payload before anyone reads it |
 //! | [`ServiceNames`] | `dexrig/cam/<serial>/depth` (+ event service) and `dexrig/sim/truth`, under an optional rig prefix |
 //! | [`LIMITS`] | the one set of service limits every process creates services with |
-//! | [`open_depth_service`] / [`open_depth_event`] | open-or-create with [`LIMITS`] |
+//! | [`TruthMessage`] | simulated ground truth per frame slot |
+//! | [`PoseMessage`] | the daemon's fitted hand and object poses per frame set (`dexrig/fit/poses`) |
+//! | [`open_depth_service`] / [`open_depth_event`] / [`open_truth_service`] / [`open_pose_service`] | open-or-create with [`LIMITS`] |
 //!
 //! Whoever creates a service first fixes its limits, and iceoryx2's default allows only two
 //! publishers, so every process goes through the helpers here.
@@ -251,6 +253,78 @@ pub fn open_truth_service(node: &Node<ipc::Service>, name: &str) -> Result<Truth
     .map_err(|e| iox(format!("open truth service '{name}'"))(&e))
 }
 
+/// Most objects a [`PoseMessage`] carries.
+pub const MAX_POSE_OBJECTS: usize = 8;
+
+/// Fit quality of one model in a [`PoseMessage`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("DexrigFitQuality")]
+pub struct FitQuality {
+    /// Fused points associated with this model this frame.
+    pub inliers: u32,
+    /// 1 when the tracker declared the model lost this frame (its pose is the last good one).
+    pub lost: u32,
+    /// RMS point-to-surface residual of the associated points (m).
+    pub rms_m: f64,
+}
+
+/// The daemon's fitted poses for one frame set, on `[<rig>/]dexrig/fit/poses` (world frame,
+/// metres, nanoseconds).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("DexrigPoseMessage")]
+pub struct PoseMessage {
+    /// [`SCHEMA_MAGIC`].
+    pub magic: u32,
+    /// [`SCHEMA_VERSION`].
+    pub version: u16,
+    /// Objects used in `object_poses`/`object_quality`.
+    pub object_count: u16,
+    /// The daemon's frame-set sequence number.
+    pub sequence: u64,
+    /// Frame slot of the set (the cameras' `device_frame_counter`).
+    pub frame_slot: u64,
+    /// Capture time of the set: the earliest camera's `host_monotonic_ns` (CLOCK_MONOTONIC ns).
+    pub capture_monotonic_ns: u64,
+    /// CLOCK_MONOTONIC ns when this message was published.
+    pub publish_monotonic_ns: u64,
+    /// Bit i set: camera i of the daemon's configuration contributed to this set.
+    pub cameras_present: u64,
+    /// Object poses `T_world_object`: quaternion x, y, z, w then translation (m).
+    pub object_poses: [[f64; 7]; MAX_POSE_OBJECTS],
+    /// Per object fit quality.
+    pub object_quality: [FitQuality; MAX_POSE_OBJECTS],
+    /// Hand pose: 51 parameters (global axis-angle, 45 joint axis-angles, translation m).
+    pub hand_params: [f64; 51],
+    /// The 21 hand keypoints in DexYCB order (m, world).
+    pub keypoints: [[f64; 3]; 21],
+    /// Hand fit quality.
+    pub hand_quality: FitQuality,
+}
+
+const _: () = assert!(
+    core::mem::size_of::<PoseMessage>()
+        == 8 + 5 * 8 + MAX_POSE_OBJECTS * (56 + 16) + 51 * 8 + 21 * 24 + 16
+);
+
+/// The pose publish-subscribe service type.
+pub type PoseService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, PoseMessage, ()>;
+
+/// Opens (or creates, with [`LIMITS`]) the pose service `name`.
+///
+/// # Errors
+/// An invalid name, or an existing service with other limits or types.
+pub fn open_pose_service(node: &Node<ipc::Service>, name: &str) -> Result<PoseService, IpcError> {
+    let sn: ServiceName = name
+        .try_into()
+        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+    with_limits(node.service_builder(&sn).publish_subscribe::<PoseMessage>())
+        .open_or_create()
+        .map_err(|e| iox(format!("open pose service '{name}'"))(&e))
+}
+
 /// Service limits shared by every dexrig process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ServiceLimits {
@@ -305,6 +379,11 @@ impl ServiceNames {
     /// `[<rig>/]dexrig/sim/truth`.
     pub fn truth(&self) -> String {
         format!("{}dexrig/sim/truth", self.prefix)
+    }
+
+    /// `[<rig>/]dexrig/fit/poses`, the daemon's output.
+    pub fn poses(&self) -> String {
+        format!("{}dexrig/fit/poses", self.prefix)
     }
 }
 
