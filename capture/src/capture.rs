@@ -158,7 +158,9 @@ pub fn run(
                 header.sequence = counters.published;
                 header.device_frame_counter = meta.device_frame_counter;
                 header.device_timestamp_ns = meta.device_timestamp_ns;
-                header.host_monotonic_ns = monotonic_ns();
+                // A simulated camera exposes at its slot instant (so every camera of a slot
+                // shares one capture time); a real one is stamped when the frame arrives.
+                header.host_monotonic_ns = if info.simulated { due } else { monotonic_ns() };
                 header.realtime_offset_ns = realtime_offset_ns();
                 header.flags = if info.simulated { flags::SIMULATED } else { 0 }
                     | if gap { flags::GAP_BEFORE } else { 0 };

@@ -1,1 +1,27 @@
-//! dexrig-fitd: the fitting daemon.
+//! dexrig-fitd, the fitting daemon: frame sets from every camera → fusion → joint hand and
+//! object tracking → poses on shared memory, and everything recorded to MCAP.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`config`] | the TOML configuration and its validation (errors name key and value) |
+//! | [`assembler`] | groups frames into sets by capture time, with a per-set deadline |
+//! | [`fusion`] | back-projection, world frame, workspace crop, point budget |
+//! | [`init`] | the automatic initialiser for objects standing on the table |
+//! | [`pipeline`] | the tracker thread: newest set only, fit, publish, score, record |
+//! | [`logger`] | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
+//! | [`fgx`] | Foxglove message builders and the JSON schemas of dexrig's topics |
+//! | [`stats`] | counters, stage latencies, the exit summary |
+//! | [`ingest`] | the main loop: subscribers, WaitSet, systemd notifications |
+
+pub mod assembler;
+pub mod config;
+pub mod fgx;
+pub mod fusion;
+pub mod ingest;
+pub mod init;
+pub mod logger;
+pub mod pipeline;
+pub mod stats;
+
+pub use ingest::{run, RunOptions};
+pub use stats::Summary;

@@ -80,6 +80,37 @@ pub fn downsample_to_budget(points: &[Vec3], budget: usize, start: f64) -> Vec<V
     out
 }
 
+/// Downsamples to at most `budget` points, starting from the voxel size `guess` (m; e.g. the
+/// size the previous frame needed) and correcting it by the surface-sampling law (count ∝
+/// voxel⁻²). Usually one or two voxel passes instead of [`downsample_to_budget`]'s ten, which
+/// is what a tracker running every frame wants. Returns the cloud and the voxel size used
+/// (pass it back as the next `guess`). Deterministic for given inputs.
+pub fn downsample_to_budget_warm(points: &[Vec3], budget: usize, guess: f64) -> (Vec<Vec3>, f64) {
+    if points.len() <= budget || budget == 0 {
+        return (points.to_vec(), guess);
+    }
+    let mut v = if guess.is_finite() && guess > 1e-4 { guess } else { 0.002 };
+    let mut best: Option<(Vec<Vec3>, f64)> = None;
+    for _ in 0..6 {
+        let out = voxel_downsample(points, v);
+        let n = out.len().max(1) as f64;
+        let ratio = n / budget as f64;
+        if out.len() <= budget {
+            let good = ratio >= 0.8;
+            best = Some((out, v));
+            if good {
+                break;
+            }
+        }
+        // Aim a little under the budget.
+        v = (v * (ratio / 0.92).sqrt()).clamp(1e-4, 1.0);
+    }
+    best.unwrap_or_else(|| {
+        let out = downsample_to_budget(points, budget, v);
+        (out, v)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -104,5 +135,21 @@ mod tests {
             assert!((p - q).norm() < 1e-15);
         }
         assert!(downsample_to_budget(&pts, 100, 0.001).len() <= 100);
+    }
+
+    #[test]
+    fn warm_budget_downsampling_meets_the_budget_from_any_guess() {
+        // A 30 cm × 30 cm plane sampled every 0.5 mm.
+        let pts: Vec<Vec3> = (0..600 * 600)
+            .map(|i| Vec3::new(f64::from(i % 600) * 5e-4, f64::from(i / 600) * 5e-4, 0.0))
+            .collect();
+        for guess in [1e-3, 0.002, 0.01, 0.05] {
+            let (out, v) = downsample_to_budget_warm(&pts, 5000, guess);
+            assert!(out.len() <= 5000 && out.len() >= 3000, "{guess}: {} points", out.len());
+            // Warm from the returned size: the same result in one pass.
+            let (again, v2) = downsample_to_budget_warm(&pts, 5000, v);
+            assert_eq!(again.len(), out.len());
+            assert_eq!(v2, v);
+        }
     }
 }

@@ -1,0 +1,829 @@
+//! The daemon's configuration (TOML), and its validation into a [`Resolved`] setup with every
+//! mesh loaded and every camera calibrated. Errors name the file and the key or value.
+//!
+//! ```toml
+//! [services]
+//! rig = "lab1"                 # prefix of every service name ("" = none)
+//!
+//! [cameras]
+//! rig_file = "rig.toml"        # dexrig rig file: serials + DexYCB calibration (see dexrig-capture)
+//! # sim = 8                    # or: the built-in simulated ring rig (serials sim00 …)
+//!
+//! [workspace]                  # crop box, table frame (m)
+//! min = [-0.35, -0.35, 0.005]
+//! max = [0.35, 0.35, 0.5]
+//!
+//! [[object]]
+//! name = "mustard"
+//! mesh = "/data/ycb/006_mustard_bottle/textured_simple.obj"   # or builtin = "cylinder"
+//! units = "m"
+//! ycb_id = 5
+//! initial = { translation = [0.0, 0.0, 0.0], rotation_xyzw = [0.0, 0.0, 0.0, 1.0] }
+//!
+//! [hand]
+//! side = "right"
+//! model = "builtin"            # builtin | mano (file = converted MANO JSON) | gltf (not yet)
+//! betas = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+//!
+//! [solver]
+//! points = 6000
+//!
+//! [logging]
+//! dir = "/var/lib/dexrig"
+//! depth_every = 3
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use dexrig_fit::camera::Camera;
+use dexrig_fit::hand::{default_hand, HandModel, Side};
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::mesh::shapes::builtin;
+use dexrig_fit::mesh::{load_mesh_repaired, Mesh, MeshUnits};
+
+/// Configuration errors; each names the file and the key or value.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown key, or a value of the wrong type.
+    #[error("{path}: {message}")]
+    Parse {
+        /// File.
+        path: String,
+        /// toml's message (names the key and line).
+        message: String,
+    },
+    /// A value that parses but is not usable.
+    #[error("{path}: key '{key}': {message}")]
+    Value {
+        /// File.
+        path: String,
+        /// Key, e.g. `object[1].mesh`.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The cameras' rig file or calibration.
+    #[error("{path}: [cameras] rig_file: {source}")]
+    Rig {
+        /// Config file.
+        path: String,
+        /// The calibration error (names its own file and camera).
+        source: dexrig_capture::calibration::CalibrationError,
+    },
+}
+
+/// The TOML file.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile {
+    /// `[services]`.
+    #[serde(default)]
+    pub services: ServicesSection,
+    /// `[cameras]`.
+    pub cameras: CamerasSection,
+    /// `[workspace]`.
+    #[serde(default)]
+    pub workspace: WorkspaceSection,
+    /// `[[object]]`.
+    #[serde(default, rename = "object")]
+    pub objects: Vec<ObjectSection>,
+    /// `[hand]`.
+    #[serde(default)]
+    pub hand: HandSection,
+    /// `[solver]`.
+    #[serde(default)]
+    pub solver: SolverSection,
+    /// `[ingest]`.
+    #[serde(default)]
+    pub ingest: IngestSection,
+    /// `[logging]`.
+    #[serde(default)]
+    pub logging: LoggingSection,
+}
+
+/// `[services]`: service names.
+#[derive(Debug, Clone, PartialEq, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServicesSection {
+    /// Rig id prefixed to every service name (overrides the rig file's `rig.id`).
+    pub rig: Option<String>,
+}
+
+/// `[cameras]`: exactly one of `rig_file` and `sim`.
+#[derive(Debug, Clone, PartialEq, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CamerasSection {
+    /// A dexrig rig file (serials + DexYCB intrinsics/extrinsics), relative to this file.
+    pub rig_file: Option<PathBuf>,
+    /// The first `sim` cameras of the built-in simulated ring rig (1–8).
+    pub sim: Option<usize>,
+    /// Frame rate (Hz); default: the rig file's, or 30 for sim.
+    pub fps: Option<f64>,
+}
+
+/// `[workspace]`: the crop box in the table frame (m).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorkspaceSection {
+    /// Lower corner (m, table frame).
+    #[serde(default = "default_ws_min")]
+    pub min: [f64; 3],
+    /// Upper corner (m, table frame).
+    #[serde(default = "default_ws_max")]
+    pub max: [f64; 3],
+    /// Nearest valid depth (m, camera frame).
+    #[serde(default = "default_min_depth")]
+    pub min_depth_m: f64,
+    /// Farthest valid depth (m, camera frame).
+    #[serde(default = "default_max_depth")]
+    pub max_depth_m: f64,
+    /// Take every n-th pixel in each direction when back-projecting.
+    #[serde(default = "default_pixel_stride")]
+    pub pixel_stride: usize,
+}
+
+fn default_ws_min() -> [f64; 3] {
+    [-0.35, -0.35, 0.008]
+}
+fn default_ws_max() -> [f64; 3] {
+    [0.35, 0.35, 0.5]
+}
+fn default_min_depth() -> f64 {
+    0.2
+}
+fn default_max_depth() -> f64 {
+    2.0
+}
+fn default_pixel_stride() -> usize {
+    2
+}
+
+impl Default for WorkspaceSection {
+    fn default() -> Self {
+        Self {
+            min: default_ws_min(),
+            max: default_ws_max(),
+            min_depth_m: default_min_depth(),
+            max_depth_m: default_max_depth(),
+            pixel_stride: default_pixel_stride(),
+        }
+    }
+}
+
+/// A pose in the config: translation (m) and quaternion x, y, z, w.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseSection {
+    /// Translation (m).
+    pub translation: [f64; 3],
+    /// Rotation quaternion x, y, z, w (normalised on load).
+    #[serde(default = "identity_q")]
+    pub rotation_xyzw: [f64; 4],
+}
+
+fn identity_q() -> [f64; 4] {
+    [0.0, 0.0, 0.0, 1.0]
+}
+
+/// `[[object]]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSection {
+    /// Name (unique; used in topics and frames).
+    pub name: String,
+    /// Mesh file (OBJ/PLY), relative to the config file.
+    pub mesh: Option<PathBuf>,
+    /// Or a built-in shape: `box`, `cylinder`, `sphere`.
+    pub builtin: Option<String>,
+    /// Mesh units: `m` (YCB) or `mm` (BOP).
+    #[serde(default = "default_units")]
+    pub units: String,
+    /// YCB id (1–21), informational.
+    pub ycb_id: Option<u32>,
+    /// Initial `T_world_object`; absent: the automatic table initialiser (or truth).
+    pub initial: Option<PoseSection>,
+}
+
+fn default_units() -> String {
+    "m".into()
+}
+
+/// `[hand]`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandSection {
+    /// `right` or `left`.
+    #[serde(default = "default_side")]
+    pub side: String,
+    /// `builtin` (the generated default hand), `mano` (a MANO JSON file from
+    /// `scripts/mano_pkl_to_json.py`), or `gltf` (not supported yet).
+    #[serde(default = "default_model")]
+    pub model: String,
+    /// Model file for `mano`, relative to the config file.
+    pub file: Option<PathBuf>,
+    /// Shape coefficients.
+    #[serde(default)]
+    pub betas: [f64; 10],
+    /// Initial 51 pose parameters; absent: the hand starts when truth arrives
+    /// (`--init-from-truth`) and is not tracked otherwise.
+    pub initial_params: Option<Vec<f64>>,
+}
+
+fn default_side() -> String {
+    "right".into()
+}
+fn default_model() -> String {
+    "builtin".into()
+}
+
+impl Default for HandSection {
+    fn default() -> Self {
+        Self {
+            side: default_side(),
+            model: default_model(),
+            file: None,
+            betas: [0.0; 10],
+            initial_params: None,
+        }
+    }
+}
+
+/// `[solver]`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverSection {
+    /// Point budget of the fused cloud.
+    #[serde(default = "default_points")]
+    pub points: usize,
+    /// Starting voxel size of the budget search (m).
+    #[serde(default = "default_voxel")]
+    pub voxel_m: f64,
+    /// Solver threads (results do not depend on it).
+    #[serde(default = "default_threads")]
+    pub threads: usize,
+    /// Pose-prior weight.
+    #[serde(default = "default_prior")]
+    pub prior: f64,
+    /// Loss of track: fewer associated points than this.
+    #[serde(default = "default_min_inliers")]
+    pub min_inliers: usize,
+    /// Loss of track: RMS residual above this (mm).
+    #[serde(default = "default_max_rms_mm")]
+    pub max_rms_mm: f64,
+    /// Re-initialise a model after this many consecutive lost frames.
+    #[serde(default = "default_reinit")]
+    pub reinit_after: u32,
+}
+
+fn default_points() -> usize {
+    6000
+}
+fn default_voxel() -> f64 {
+    0.002
+}
+fn default_threads() -> usize {
+    1
+}
+fn default_prior() -> f64 {
+    dexrig_fit::joint::JointWeights::default().prior
+}
+fn default_min_inliers() -> usize {
+    dexrig_fit::joint::LossThresholds::default().min_inliers
+}
+fn default_max_rms_mm() -> f64 {
+    dexrig_fit::joint::LossThresholds::default().max_rms_m * 1e3
+}
+fn default_reinit() -> u32 {
+    5
+}
+
+impl Default for SolverSection {
+    fn default() -> Self {
+        Self {
+            points: default_points(),
+            voxel_m: default_voxel(),
+            threads: default_threads(),
+            prior: default_prior(),
+            min_inliers: default_min_inliers(),
+            max_rms_mm: default_max_rms_mm(),
+            reinit_after: default_reinit(),
+        }
+    }
+}
+
+/// `[ingest]`: the frame-set assembler.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IngestSection {
+    /// How long after its first frame arrives a set waits for the others (ms); default: 0.6 of
+    /// a frame period.
+    pub deadline_ms: Option<f64>,
+    /// A camera silent for this long is reported absent (ms).
+    #[serde(default)]
+    pub absent_after_ms: Option<f64>,
+}
+
+/// `[logging]`: the MCAP recording.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoggingSection {
+    /// Record at all.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Folder of the recordings (relative to the working directory).
+    #[serde(default = "default_dir")]
+    pub dir: PathBuf,
+    /// File name of the first file (later ones after rotation get `-001`, `-002`, …); default
+    /// `dexrig-<unix seconds>.mcap`.
+    pub file: Option<String>,
+    /// Record raw depth (`/cam/<serial>/depth`).
+    #[serde(default = "yes")]
+    pub depth: bool,
+    /// Record the depth of every n-th frame set.
+    #[serde(default = "default_depth_every")]
+    pub depth_every: u32,
+    /// Record the fused cloud (`/fit/points`).
+    #[serde(default = "yes")]
+    pub points: bool,
+    /// Record the meshes at their fitted poses (`/fit/scene`).
+    #[serde(default = "yes")]
+    pub scene: bool,
+    /// Messages the logger queue holds before it drops (counted).
+    #[serde(default = "default_queue")]
+    pub queue: usize,
+    /// Start a new file after this many MB.
+    #[serde(default = "default_rotate_mb")]
+    pub rotate_mb: u64,
+    /// Start a new file after this many seconds.
+    #[serde(default = "default_rotate_s")]
+    pub rotate_s: u64,
+    /// `zstd` (level 1), `lz4` or `none`.
+    #[serde(default = "default_compression")]
+    pub compression: String,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_dir() -> PathBuf {
+    PathBuf::from(".")
+}
+fn default_depth_every() -> u32 {
+    3
+}
+fn default_queue() -> usize {
+    256
+}
+fn default_rotate_mb() -> u64 {
+    4096
+}
+fn default_rotate_s() -> u64 {
+    3600
+}
+fn default_compression() -> String {
+    "lz4".into()
+}
+
+impl Default for LoggingSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: default_dir(),
+            file: None,
+            depth: true,
+            depth_every: default_depth_every(),
+            points: true,
+            scene: true,
+            queue: default_queue(),
+            rotate_mb: default_rotate_mb(),
+            rotate_s: default_rotate_s(),
+            compression: default_compression(),
+        }
+    }
+}
+
+/// A configured object, mesh loaded.
+#[derive(Debug, Clone)]
+pub struct ObjectSpec {
+    /// Name.
+    pub name: String,
+    /// Mesh (m, object frame).
+    pub mesh: Mesh,
+    /// YCB id.
+    pub ycb_id: Option<u32>,
+    /// Initial `T_world_object`.
+    pub initial: Option<Pose>,
+}
+
+/// The configured hand, model loaded.
+#[derive(Debug, Clone)]
+pub struct HandSpec {
+    /// Model.
+    pub model: HandModel,
+    /// Shape.
+    pub betas: [f64; 10],
+    /// Initial 51 parameters.
+    pub initial_params: Option<[f64; 51]>,
+}
+
+/// A validated configuration.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    /// The file it came from.
+    pub path: String,
+    /// Service-name prefix.
+    pub rig: String,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// Cameras in configuration order (camera i = bit i of set masks).
+    pub cameras: Vec<Camera>,
+    /// `T_world_table` (identity when the calibration has none).
+    pub table: Pose,
+    /// Workspace crop and depth range.
+    pub workspace: WorkspaceSection,
+    /// Objects.
+    pub objects: Vec<ObjectSpec>,
+    /// Hand.
+    pub hand: HandSpec,
+    /// Solver.
+    pub solver: SolverSection,
+    /// Assembler deadline after a set's first frame (ns).
+    pub deadline_ns: u64,
+    /// A camera silent this long is absent (ns).
+    pub absent_after_ns: u64,
+    /// Logging.
+    pub logging: LoggingSection,
+}
+
+/// Most cameras (bits of the set masks).
+pub const MAX_CAMERAS: usize = 64;
+
+/// Reads and validates `path`.
+///
+/// # Errors
+/// See [`ConfigError`].
+pub fn load(path: &Path) -> Result<Resolved, ConfigError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    parse(&text, &name, base)
+}
+
+/// Parses and validates config text; `base` resolves relative paths.
+///
+/// # Errors
+/// See [`ConfigError`].
+pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigError> {
+    let file: ConfigFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        path: name.to_owned(),
+        message: e.to_string(),
+    })?;
+    let value = |key: &str, message: String| ConfigError::Value {
+        path: name.to_owned(),
+        key: key.to_owned(),
+        message,
+    };
+    // Cameras.
+    let (mut rig_id, mut fps, cameras, table) = match (&file.cameras.rig_file, file.cameras.sim) {
+        (Some(_), Some(_)) => {
+            return Err(value(
+                "cameras",
+                "give either rig_file or sim, not both".into(),
+            ))
+        }
+        (None, None) => {
+            return Err(value(
+                "cameras",
+                "give rig_file (a dexrig rig file) or sim (number of built-in sim cameras)".into(),
+            ))
+        }
+        (Some(rf), None) => {
+            let rig = dexrig_capture::calibration::load_rig(&base.join(rf)).map_err(|source| {
+                ConfigError::Rig {
+                    path: name.to_owned(),
+                    source,
+                }
+            })?;
+            (rig.id, rig.fps, rig.cameras, rig.table.unwrap_or_else(Pose::identity))
+        }
+        (None, Some(n)) => {
+            let all = dexrig_capture::sim::sim_cameras();
+            if n == 0 || n > all.len() {
+                return Err(value(
+                    "cameras.sim",
+                    format!("{n}: the built-in sim rig has 1–{} cameras", all.len()),
+                ));
+            }
+            let cams = all.into_iter().take(n).collect();
+            (String::new(), 30.0, cams, Pose::identity())
+        }
+    };
+    if cameras.is_empty() {
+        return Err(value("cameras", "no cameras configured".into()));
+    }
+    if cameras.len() > MAX_CAMERAS {
+        return Err(value(
+            "cameras",
+            format!("{} cameras; at most {MAX_CAMERAS}", cameras.len()),
+        ));
+    }
+    if let Some(f) = file.cameras.fps {
+        fps = f;
+    }
+    if !(fps.is_finite() && fps > 0.0) {
+        return Err(value("cameras.fps", format!("{fps} is not a positive rate")));
+    }
+    if let Some(r) = &file.services.rig {
+        rig_id.clone_from(r);
+    }
+    // Workspace.
+    let ws = file.workspace;
+    for i in 0..3 {
+        if !(ws.min[i].is_finite() && ws.max[i].is_finite() && ws.min[i] < ws.max[i]) {
+            return Err(value(
+                "workspace",
+                format!("min {:?} must be below max {:?} on every axis", ws.min, ws.max),
+            ));
+        }
+    }
+    if !(ws.min_depth_m >= 0.0 && ws.max_depth_m > ws.min_depth_m) {
+        return Err(value(
+            "workspace.max_depth_m",
+            format!(
+                "depth range [{}, {}] m is empty",
+                ws.min_depth_m, ws.max_depth_m
+            ),
+        ));
+    }
+    if ws.pixel_stride == 0 {
+        return Err(value("workspace.pixel_stride", "must be ≥ 1".into()));
+    }
+    // Objects.
+    let mut objects = Vec::new();
+    let mut names = std::collections::BTreeSet::new();
+    if file.objects.len() > dexrig_ipc_schema::MAX_POSE_OBJECTS {
+        return Err(value(
+            "object",
+            format!(
+                "{} objects; the pose message carries at most {}",
+                file.objects.len(),
+                dexrig_ipc_schema::MAX_POSE_OBJECTS
+            ),
+        ));
+    }
+    for (i, o) in file.objects.iter().enumerate() {
+        let key = |k: &str| format!("object[{i}].{k}");
+        if o.name.is_empty() || !o.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            return Err(value(
+                &key("name"),
+                format!("'{}': use letters, digits, '_' or '-'", o.name),
+            ));
+        }
+        if !names.insert(o.name.clone()) {
+            return Err(value(&key("name"), format!("'{}' is listed twice", o.name)));
+        }
+        let units = match o.units.as_str() {
+            "m" => MeshUnits::Metres,
+            "mm" => MeshUnits::Millimetres,
+            u => return Err(value(&key("units"), format!("'{u}': use \"m\" or \"mm\""))),
+        };
+        let mesh = match (&o.mesh, &o.builtin) {
+            (Some(_), Some(_)) => {
+                return Err(value(&key("mesh"), "give mesh or builtin, not both".into()))
+            }
+            (None, None) => return Err(value(&key("mesh"), "give mesh or builtin".into())),
+            (Some(p), None) => {
+                let full = base.join(p);
+                if !full.is_file() {
+                    return Err(value(
+                        &key("mesh"),
+                        format!("{}: no such file", full.display()),
+                    ));
+                }
+                load_mesh_repaired(&full, units)
+                    .map_err(|e| value(&key("mesh"), e.to_string()))?
+                    .0
+            }
+            (None, Some(b)) => builtin(b).ok_or_else(|| {
+                value(
+                    &key("builtin"),
+                    format!("'{b}': built-in shapes are box, cylinder, sphere"),
+                )
+            })?,
+        };
+        let initial = match &o.initial {
+            Some(p) => Some(to_pose(p).map_err(|m| value(&key("initial"), m))?),
+            None => None,
+        };
+        objects.push(ObjectSpec {
+            name: o.name.clone(),
+            mesh,
+            ycb_id: o.ycb_id,
+            initial,
+        });
+    }
+    // Hand.
+    let side = match file.hand.side.as_str() {
+        "right" => Side::Right,
+        "left" => Side::Left,
+        s => return Err(value("hand.side", format!("'{s}': use \"right\" or \"left\""))),
+    };
+    let model = match file.hand.model.as_str() {
+        "builtin" => default_hand(side),
+        "mano" => {
+            let p = file.hand.file.as_ref().ok_or_else(|| {
+                value("hand.file", "model = \"mano\" needs file = <MANO JSON>".into())
+            })?;
+            let full = base.join(p);
+            let (m, _) = dexrig_fit::hand::load_mano_json_file(&full)
+                .map_err(|e| value("hand.file", e.to_string()))?;
+            m
+        }
+        "gltf" => {
+            return Err(value(
+                "hand.model",
+                "\"gltf\" hand models are not supported yet; use \"builtin\" or \"mano\"".into(),
+            ))
+        }
+        m => {
+            return Err(value(
+                "hand.model",
+                format!("'{m}': use \"builtin\", \"mano\" or \"gltf\""),
+            ))
+        }
+    };
+    if file.hand.betas.iter().any(|b| !b.is_finite()) {
+        return Err(value("hand.betas", "must be finite".into()));
+    }
+    let initial_params = match &file.hand.initial_params {
+        None => None,
+        Some(v) => {
+            let a: [f64; 51] = v.as_slice().try_into().map_err(|_| {
+                value(
+                    "hand.initial_params",
+                    format!("{} values; the hand has 51 pose parameters", v.len()),
+                )
+            })?;
+            if a.iter().any(|x| !x.is_finite()) {
+                return Err(value("hand.initial_params", "must be finite".into()));
+            }
+            Some(a)
+        }
+    };
+    // Solver.
+    let s = file.solver;
+    if s.points < 100 {
+        return Err(value("solver.points", format!("{}: use at least 100", s.points)));
+    }
+    if !(s.voxel_m.is_finite() && s.voxel_m > 0.0) {
+        return Err(value("solver.voxel_m", format!("{} is not positive", s.voxel_m)));
+    }
+    if !(s.max_rms_mm.is_finite() && s.max_rms_mm > 0.0) {
+        return Err(value("solver.max_rms_mm", format!("{} is not positive", s.max_rms_mm)));
+    }
+    if !(s.prior.is_finite() && s.prior >= 0.0) {
+        return Err(value("solver.prior", format!("{} is not ≥ 0", s.prior)));
+    }
+    // Ingest.
+    let period_ms = 1e3 / fps;
+    let deadline_ms = file.ingest.deadline_ms.unwrap_or(0.6 * period_ms);
+    if !(deadline_ms.is_finite() && deadline_ms > 0.0) {
+        return Err(value("ingest.deadline_ms", format!("{deadline_ms} is not positive")));
+    }
+    let absent_ms = file.ingest.absent_after_ms.unwrap_or(10.0 * period_ms);
+    if !(absent_ms.is_finite() && absent_ms > 0.0) {
+        return Err(value("ingest.absent_after_ms", format!("{absent_ms} is not positive")));
+    }
+    // Logging.
+    let l = &file.logging;
+    if !matches!(l.compression.as_str(), "zstd" | "lz4" | "none") {
+        return Err(value(
+            "logging.compression",
+            format!("'{}': use \"zstd\", \"lz4\" or \"none\"", l.compression),
+        ));
+    }
+    if l.depth_every == 0 {
+        return Err(value("logging.depth_every", "must be ≥ 1".into()));
+    }
+    if l.queue == 0 {
+        return Err(value("logging.queue", "must be ≥ 1".into()));
+    }
+    if let Some(f) = &l.file {
+        if f.is_empty() || f.contains('/') {
+            return Err(value(
+                "logging.file",
+                format!("'{f}': a file name without folders (the folder is logging.dir)"),
+            ));
+        }
+    }
+    Ok(Resolved {
+        path: name.to_owned(),
+        rig: rig_id,
+        fps,
+        cameras,
+        table,
+        workspace: ws,
+        objects,
+        hand: HandSpec {
+            model,
+            betas: file.hand.betas,
+            initial_params,
+        },
+        solver: s,
+        deadline_ns: (deadline_ms * 1e6) as u64,
+        absent_after_ns: (absent_ms * 1e6) as u64,
+        logging: file.logging,
+    })
+}
+
+fn to_pose(p: &PoseSection) -> Result<Pose, String> {
+    let [x, y, z, w] = p.rotation_xyzw;
+    let n = (x * x + y * y + z * z + w * w).sqrt();
+    if !(n.is_finite() && n > 1e-9) || p.translation.iter().any(|t| !t.is_finite()) {
+        return Err("translation must be finite and rotation_xyzw a non-zero quaternion".into());
+    }
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    Ok(Pose::from_parts(
+        nalgebra::Translation3::from(Vec3::from(p.translation)),
+        q,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        match parse(text, "fitd.toml", Path::new(".")) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    const OK: &str = "[cameras]\nsim = 8\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n";
+
+    #[test]
+    fn a_minimal_sim_config_resolves() {
+        let r = parse(OK, "fitd.toml", Path::new(".")).unwrap();
+        assert_eq!(r.cameras.len(), 8);
+        assert_eq!(r.objects.len(), 1);
+        assert_eq!(r.objects[0].name, "can");
+        assert!((r.fps - 30.0).abs() < 1e-12);
+        assert_eq!(r.deadline_ns, 20_000_000);
+    }
+
+    #[test]
+    fn bad_configs_name_the_key() {
+        let e = err(&format!("{OK}[solver]\npointz = 3\n"));
+        assert!(e.contains("fitd.toml") && e.contains("pointz"), "{e}");
+        let e = err("[cameras]\nsim = 8\n[[object]]\nname = \"a\"\nmesh = \"nope/missing.obj\"\n");
+        assert!(e.contains("object[0].mesh") && e.contains("missing.obj"), "{e}");
+        let e = err(&format!("{OK}[[object]]\nname = \"can\"\nbuiltin = \"box\"\n"));
+        assert!(e.contains("object[1].name") && e.contains("twice"), "{e}");
+        let e = err("[cameras]\nsim = 9\n");
+        assert!(e.contains("cameras.sim"), "{e}");
+        let e = err("[cameras]\n");
+        assert!(e.contains("'cameras'"), "{e}");
+        let e = err(&format!("{OK}[hand]\nmodel = \"gltf\"\n"));
+        assert!(e.contains("hand.model") && e.contains("not supported"), "{e}");
+        let e = err(&format!("{OK}[hand]\ninitial_params = [0.0, 1.0]\n"));
+        assert!(e.contains("hand.initial_params") && e.contains("51"), "{e}");
+        let e = err(&format!("{OK}[workspace]\nmin = [0.0, 0.0, 1.0]\nmax = [1.0, 1.0, 0.5]\n"));
+        assert!(e.contains("workspace"), "{e}");
+        let e = err(&format!("{OK}[logging]\ncompression = \"gzip\"\n"));
+        assert!(e.contains("logging.compression"), "{e}");
+    }
+
+    #[test]
+    fn rig_file_errors_name_the_camera() {
+        let dir = std::env::temp_dir().join(format!("dexrig-fitd-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("intr")).unwrap();
+        std::fs::write(
+            dir.join("ext.yml"),
+            "extrinsics:\n  'A1': !!python/tuple [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]\nmaster: 'A1'\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("rig.toml"),
+            "[rig]\nintrinsics_dir = \"intr\"\nextrinsics = \"ext.yml\"\n[[camera]]\nserial = \"A1\"\n[[camera]]\nserial = \"B2\"\n",
+        )
+        .unwrap();
+        let e = parse("[cameras]\nrig_file = \"rig.toml\"\n", "fitd.toml", &dir)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("fitd.toml") && e.contains("A1"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

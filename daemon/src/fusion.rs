@@ -1,0 +1,255 @@
+//! Fusion: back-projects each camera's depth with its intrinsics, moves the points to the
+//! world frame, crops them to the workspace box (table frame), drops invalid depth (0, out of
+//! range, a non-finite depth unit) and downsamples the union to the point budget.
+//!
+//! Each camera's per-pixel rays are precomputed in the table frame, so a pixel costs three
+//! multiply-adds and a box test. Cameras are fused in configuration order, so the cloud (and
+//! everything the tracker does with it) is the same on every run.
+
+use dexrig_fit::camera::Camera;
+use dexrig_fit::math::{Pose, Vec3};
+
+/// Fusion settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusionOptions {
+    /// Crop box lower corner (m, table frame).
+    pub min: Vec3,
+    /// Crop box upper corner (m, table frame).
+    pub max: Vec3,
+    /// Nearest valid depth (m).
+    pub min_depth_m: f64,
+    /// Farthest valid depth (m).
+    pub max_depth_m: f64,
+    /// Every n-th pixel in each direction.
+    pub pixel_stride: usize,
+    /// Point budget of the fused cloud.
+    pub budget: usize,
+    /// Voxel size the budget search starts from on the first set (m); later sets start from
+    /// the previous set's.
+    pub voxel_m: f64,
+}
+
+struct CameraRays {
+    /// Camera origin (m, table frame).
+    origin: Vec3,
+    /// Per sampled pixel: (pixel index, ray in the table frame scaled so that point = origin +
+    /// z · ray for depth z along the optical axis).
+    rays: Vec<(u32, [f32; 3])>,
+    width: u32,
+    height: u32,
+}
+
+/// Precomputed back-projection for a rig.
+pub struct Fusion {
+    voxel: std::cell::Cell<f64>,
+    cams: Vec<CameraRays>,
+    table: Pose,
+    opts: FusionOptions,
+}
+
+/// Counts of one fusion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FusionStats {
+    /// Valid pixels back-projected.
+    pub valid: usize,
+    /// Points inside the crop box.
+    pub cropped: usize,
+    /// Points after downsampling.
+    pub points: usize,
+}
+
+impl Fusion {
+    /// Precomputes rays for `cameras` (`T_world_camera` poses), with the crop box in the frame
+    /// of `table` (`T_world_table`).
+    pub fn new(cameras: &[Camera], table: Pose, opts: FusionOptions) -> Self {
+        let t_table_world = table.inverse();
+        let stride = opts.pixel_stride.max(1);
+        let cams = cameras
+            .iter()
+            .map(|c| {
+                let t = t_table_world * c.pose;
+                let k = c.intrinsics;
+                let mut rays = Vec::new();
+                for v in (0..k.height).step_by(stride) {
+                    for u in (0..k.width).step_by(stride) {
+                        let d = k.back_project(f64::from(u), f64::from(v), 1.0);
+                        let r = t.rotation * d;
+                        rays.push((v * k.width + u, [r.x as f32, r.y as f32, r.z as f32]));
+                    }
+                }
+                CameraRays {
+                    origin: t.translation.vector,
+                    rays,
+                    width: k.width,
+                    height: k.height,
+                }
+            })
+            .collect();
+        Self {
+            voxel: std::cell::Cell::new(opts.voxel_m),
+            cams,
+            table,
+            opts,
+        }
+    }
+
+    /// Frame size camera `i` must deliver, if it exists.
+    pub fn frame_size(&self, i: usize) -> Option<(u32, u32)> {
+        self.cams.get(i).map(|c| (c.width, c.height))
+    }
+
+    /// Fuses the given frames (per camera: depth values and metres per unit; `None` = the
+    /// camera is missing from the set) into `out` (world frame, m), replacing its contents.
+    pub fn fuse(&self, frames: &[Option<(&[u16], f32)>], out: &mut Vec<Vec3>) -> FusionStats {
+        let mut stats = FusionStats::default();
+        let mut pts: Vec<Vec3> = Vec::new();
+        let (lo, hi) = (self.opts.min, self.opts.max);
+        let (lo32, hi32) = (lo.map(|x| x as f32), hi.map(|x| x as f32));
+        for (cam, f) in self.cams.iter().zip(frames) {
+            let Some((depth, unit)) = f else { continue };
+            if !(unit.is_finite() && *unit > 0.0) {
+                continue;
+            }
+            let n = cam.width as usize * cam.height as usize;
+            if depth.len() < n {
+                continue;
+            }
+            let (zmin, zmax) = (self.opts.min_depth_m as f32, self.opts.max_depth_m as f32);
+            let o = cam.origin.map(|x| x as f32);
+            for (idx, r) in &cam.rays {
+                let raw = depth[*idx as usize];
+                if raw == 0 {
+                    continue;
+                }
+                let z = f32::from(raw) * unit;
+                if z < zmin || z > zmax {
+                    continue;
+                }
+                stats.valid += 1;
+                let p = [o.x + z * r[0], o.y + z * r[1], o.z + z * r[2]];
+                if p[0] < lo32.x
+                    || p[0] > hi32.x
+                    || p[1] < lo32.y
+                    || p[1] > hi32.y
+                    || p[2] < lo32.z
+                    || p[2] > hi32.z
+                {
+                    continue;
+                }
+                pts.push(Vec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
+            }
+        }
+        stats.cropped = pts.len();
+        // To the world frame.
+        for p in &mut pts {
+            *p = self.table.transform_point(&(*p).into()).coords;
+        }
+        *out = if self.opts.budget > 0 && pts.len() > self.opts.budget {
+            // Warm-started from the voxel size the previous set needed.
+            let (o, v) = dexrig_fit::cloud::downsample_to_budget_warm(
+                &pts,
+                self.opts.budget,
+                self.voxel.get(),
+            );
+            self.voxel.set(v);
+            o
+        } else {
+            pts
+        };
+        stats.points = out.len();
+        stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dexrig_fit::camera::Intrinsics;
+
+    fn looking_down(height: f64) -> Camera {
+        // Camera z (optical axis) pointing down −world z, camera x along world x.
+        let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+            1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0,
+        ));
+        Camera {
+            serial: "T1".into(),
+            intrinsics: Intrinsics {
+                width: 64,
+                height: 48,
+                fx: 50.0,
+                fy: 50.0,
+                cx: 31.5,
+                cy: 23.5,
+            },
+            pose: Pose::from_parts(
+                nalgebra::Translation3::new(0.0, 0.0, height),
+                nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+            ),
+        }
+    }
+
+    fn opts() -> FusionOptions {
+        FusionOptions {
+            min: Vec3::new(-1.0, -1.0, 0.05),
+            max: Vec3::new(1.0, 1.0, 1.0),
+            min_depth_m: 0.1,
+            max_depth_m: 3.0,
+            pixel_stride: 1,
+            budget: 0,
+            voxel_m: 0.002,
+        }
+    }
+
+    #[test]
+    fn a_flat_depth_lands_on_its_plane_and_the_crop_removes_the_table() {
+        let cam = looking_down(1.0);
+        let f = Fusion::new(std::slice::from_ref(&cam), Pose::identity(), opts());
+        // 0.8 m depth → points at world z = 0.2; 1.0 m → z = 0 (below the crop's 5 cm).
+        let mut depth = vec![800u16; 64 * 48];
+        for d in depth.iter_mut().skip(64 * 24) {
+            *d = 1000;
+        }
+        depth[5] = 0;
+        let mut out = Vec::new();
+        let s = f.fuse(&[Some((&depth, 0.001))], &mut out);
+        assert_eq!(s.valid, 64 * 48 - 1);
+        assert_eq!(out.len(), 64 * 24 - 1);
+        for p in &out {
+            assert!((p.z - 0.2).abs() < 1e-5, "{p:?}");
+        }
+        // Matches Camera::depth_to_world_points.
+        let dm: Vec<f32> = depth.iter().map(|d| f32::from(*d) * 0.001).collect();
+        let mut reference = Vec::new();
+        cam.depth_to_world_points(&dm, 1, 0.1, 3.0, &mut reference);
+        reference.retain(|p| p.z >= 0.05);
+        assert_eq!(reference.len(), out.len());
+        for (a, b) in reference.iter().zip(&out) {
+            assert!((a - b).norm() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn missing_cameras_bad_units_and_short_frames_contribute_nothing() {
+        let cam = looking_down(1.0);
+        let f = Fusion::new(&[cam.clone(), cam], Pose::identity(), opts());
+        let depth = vec![800u16; 64 * 48];
+        let short = vec![800u16; 10];
+        let mut out = Vec::new();
+        let s = f.fuse(&[None, Some((&depth, f32::NAN))], &mut out);
+        assert_eq!((s.valid, out.len()), (0, 0));
+        let s = f.fuse(&[Some((&short, 0.001)), Some((&depth, 0.001))], &mut out);
+        assert_eq!(s.valid, 64 * 48);
+    }
+
+    #[test]
+    fn the_budget_is_respected() {
+        let cam = looking_down(1.0);
+        let mut o = opts();
+        o.budget = 500;
+        let f = Fusion::new(&[cam], Pose::identity(), o);
+        let depth = vec![800u16; 64 * 48];
+        let mut out = Vec::new();
+        let s = f.fuse(&[Some((&depth, 0.001))], &mut out);
+        assert!(s.points <= 500 && s.points > 100, "{s:?}");
+    }
+}

@@ -1,0 +1,384 @@
+//! The daemon's main loop: subscribes to every configured camera, wakes on their event
+//! services through one WaitSet, validates and copies each frame, assembles frame sets, and
+//! hands the newest set to the tracker thread. It also sends systemd READY, WATCHDOG and
+//! STATUS, and owns the logger and tracker threads.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+
+use dexrig_capture::clock::monotonic_ns;
+use dexrig_ipc_schema::{check_frame, open_depth_event, open_depth_service, ServiceNames};
+
+use crate::assembler::{Arrival, Assembler, Offered};
+use crate::config::Resolved;
+use crate::logger::{Logger, LoggerOptions};
+use crate::pipeline::{Frame, Mailbox, PipelineFlags};
+use crate::stats::{mean_max, quantiles, RunStats, Summary};
+
+/// Daemon run options (command line).
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Pipeline flags.
+    pub flags: PipelineFlags,
+    /// Stop after this long (`None`: until SIGINT/SIGTERM).
+    pub duration: Option<Duration>,
+    /// Disable recording regardless of the config.
+    pub no_log: bool,
+}
+
+fn notify(states: &[sd_notify::NotifyState<'_>]) {
+    // Not under systemd (no NOTIFY_SOCKET) is fine.
+    let _ = sd_notify::notify(states);
+}
+
+/// Runs the daemon until `stop` (or the duration) and returns its summary.
+///
+/// # Errors
+/// Shared-memory setup, the logger's folder, or the tracker's setup.
+#[allow(clippy::too_many_lines)]
+pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow::Result<Summary> {
+    let names = ServiceNames::new(&cfg.rig);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("create node: {e:?}"))?;
+    let _ = node.try_cleanup_dead_nodes();
+    struct Cam {
+        serial: String,
+        sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, [u16], dexrig_ipc_schema::FrameHeader>,
+        listener: iceoryx2::port::listener::Listener<ipc::Service>,
+        width: u32,
+        height: u32,
+    }
+    let mut cams = Vec::new();
+    for c in &cfg.cameras {
+        let name = names.depth(&c.serial);
+        let svc = open_depth_service(&node, &name)?;
+        let ev = open_depth_event(&node, &name)?;
+        let sub = svc
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("camera {}: subscribe to {name}: {e:?}", c.serial))?;
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("camera {}: listen on {name}: {e:?}", c.serial))?;
+        cams.push(Cam {
+            serial: c.serial.clone(),
+            sub,
+            listener,
+            width: c.intrinsics.width,
+            height: c.intrinsics.height,
+        });
+    }
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("create waitset: {e:?}"))?;
+    let mut guards = Vec::new();
+    for c in &cams {
+        guards.push(
+            waitset
+                .attach_notification(&c.listener)
+                .map_err(|e| anyhow::anyhow!("camera {}: attach to waitset: {e:?}", c.serial))?,
+        );
+    }
+
+    // Logger.
+    let (logger, log_tx) = if cfg.logging.enabled && !opts.no_log {
+        let (l, tx) = Logger::start(LoggerOptions {
+            dir: cfg.logging.dir.clone(),
+            file: cfg.logging.file.clone(),
+            queue: cfg.logging.queue,
+            rotate_bytes: cfg.logging.rotate_mb.saturating_mul(1 << 20),
+            rotate_after: Duration::from_secs(cfg.logging.rotate_s.max(1)),
+            compression: match cfg.logging.compression.as_str() {
+                "zstd" => Some(mcap::Compression::Zstd),
+                "lz4" => Some(mcap::Compression::Lz4),
+                _ => None,
+            },
+        })
+        .map_err(|e| anyhow::anyhow!("{}: logging.dir: {e}", cfg.path))?;
+        (Some(l), Some(tx))
+    } else {
+        (None, None)
+    };
+    let log_stats = log_tx.as_ref().map(|t| Arc::clone(t.stats()));
+
+    // Tracker thread.
+    let stats = Arc::new(Mutex::new(RunStats::new(cfg.cameras.len(), cfg.objects.len())));
+    let mailbox = Arc::new(Mailbox::default());
+    let (pool_tx, pool_rx) = crossbeam_channel::bounded::<Vec<u16>>(4 * cfg.cameras.len() + 8);
+    let tracker_stop = Arc::new(AtomicBool::new(false));
+    let tracker = {
+        let cfg = cfg.clone();
+        let (mb, st, ts) = (Arc::clone(&mailbox), Arc::clone(&stats), Arc::clone(&tracker_stop));
+        let flags = opts.flags;
+        let log = log_tx.clone();
+        std::thread::Builder::new()
+            .name("dexrig-track".into())
+            .spawn(move || crate::pipeline::run(&cfg, flags, &mb, &st, log, &ts, &pool_tx))?
+    };
+    drop(log_tx);
+
+    notify(&[
+        sd_notify::NotifyState::Ready,
+        sd_notify::NotifyState::Status(&format!(
+            "waiting for {} cameras on {}",
+            cfg.cameras.len(),
+            names.depth("*")
+        )),
+    ]);
+    tracing::info!(
+        "dexrig-fitd: READY; {} cameras ({}), {} objects, poses on {}",
+        cfg.cameras.len(),
+        cams.iter().map(|c| c.serial.as_str()).collect::<Vec<_>>().join(" "),
+        cfg.objects.len(),
+        names.poses()
+    );
+    let watchdog = sd_notify::watchdog_enabled().map(|d| d / 2);
+    let started = Instant::now();
+    let mut last_tick = Instant::now();
+    let mut tick_sets = 0u64;
+    let mut assembler: Assembler<Frame> = Assembler::new(cfg.cameras.len(), cfg.fps, cfg.deadline_ns);
+    let mut out = Vec::new();
+    // Per camera: last frame received (ns), last error logged.
+    let mut last_ns = vec![0u64; cams.len()];
+    let mut last_error_log: Vec<Option<Instant>> = vec![None; cams.len()];
+    while !stop.load(Ordering::Relaxed) && opts.duration.is_none_or(|d| started.elapsed() < d) {
+        // Sleep until a camera notifies, or the set deadline / a 10 ms tick.
+        let timeout = assembler
+            .deadline()
+            .map_or(Duration::from_millis(10), |d| {
+                Duration::from_nanos(d.saturating_sub(monotonic_ns()).clamp(200_000, 10_000_000))
+            });
+        let r = waitset.wait_and_process_once_with_timeout(
+            |id| {
+                for (g, c) in guards.iter().zip(&cams) {
+                    if id.has_event_from(g) {
+                        let _ = c.listener.try_wait(|_| {});
+                    }
+                }
+                CallbackProgression::Continue
+            },
+            timeout,
+        );
+        if let Err(e) = r {
+            tracing::warn!("waitset: {e:?}");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // Drain every subscriber (a notification may cover several frames).
+        for (i, c) in cams.iter().enumerate() {
+            loop {
+                let sample = match c.sub.receive() {
+                    Ok(Some(s)) => s,
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::warn!("camera {}: receive: {e:?}", c.serial);
+                        break;
+                    }
+                };
+                let now = monotonic_ns();
+                let h = *sample.user_header();
+                let payload = sample.payload();
+                let bad = match check_frame(&h, payload.len()) {
+                    Err(e) => Some(e.to_string()),
+                    Ok(()) if h.width != c.width || h.height != c.height => Some(format!(
+                        "camera {}: frame is {}×{}, the calibration says {}×{}",
+                        c.serial, h.width, h.height, c.width, c.height
+                    )),
+                    Ok(()) if h.serial_str() != c.serial => Some(format!(
+                        "camera {}: frame carries serial '{}'",
+                        c.serial,
+                        h.serial_str()
+                    )),
+                    Ok(()) => None,
+                };
+                if let Some(msg) = bad {
+                    if let Ok(mut st) = stats.lock() {
+                        st.frames_bad += 1;
+                    }
+                    if last_error_log[i].is_none_or(|t| t.elapsed() > Duration::from_secs(5)) {
+                        tracing::error!("dropped frame: {msg}");
+                        last_error_log[i] = Some(Instant::now());
+                    }
+                    continue;
+                }
+                let mut buf = pool_rx.try_recv().unwrap_or_default();
+                buf.clear();
+                buf.extend_from_slice(payload);
+                drop(sample);
+                last_ns[i] = now;
+                if let Ok(mut st) = stats.lock() {
+                    st.frames += 1;
+                    st.camera_frames[i] += 1;
+                }
+                let a = Arrival {
+                    camera: i,
+                    capture_ns: h.host_monotonic_ns,
+                    receive_ns: now,
+                    frame: Frame { header: h, depth: buf },
+                };
+                if assembler.offer(a, &mut out) == Offered::Stale {
+                    if let Ok(mut st) = stats.lock() {
+                        st.frames_stale += 1;
+                    }
+                }
+            }
+        }
+        assembler.poll(monotonic_ns(), &mut out);
+        for set in out.drain(..) {
+            tick_sets += 1;
+            if let Ok(mut st) = stats.lock() {
+                st.framesets += 1;
+                if !set.is_complete() {
+                    st.framesets_partial += 1;
+                    for m in set.missing() {
+                        st.camera_missing[m] += 1;
+                    }
+                }
+            }
+            if let Some(old) = mailbox.put(set) {
+                if let Ok(mut st) = stats.lock() {
+                    st.framesets_dropped += 1;
+                }
+                for a in old.frames.into_iter().flatten() {
+                    drop(a.frame.depth);
+                }
+            }
+        }
+        if tracker.is_finished() {
+            tracing::error!("the tracker thread stopped; see the error above");
+            break;
+        }
+        if last_tick.elapsed() >= Duration::from_secs(1) {
+            let dt = last_tick.elapsed().as_secs_f64();
+            last_tick = Instant::now();
+            let now = monotonic_ns();
+            let live = |i: usize| last_ns[i] > 0 && now - last_ns[i] < cfg.absent_after_ns;
+            let present: Vec<&str> = (0..cams.len())
+                .filter(|i| live(*i))
+                .map(|i| cams[i].serial.as_str())
+                .collect();
+            let absent: Vec<&str> = (0..cams.len())
+                .filter(|i| !live(*i))
+                .map(|i| cams[i].serial.as_str())
+                .collect();
+            let (lat, partial, dropped) = match stats.lock() {
+                Ok(st) => (
+                    st.stages.get("pose_published").and_then(|v| {
+                        let n = v.len().min(30);
+                        (n > 0).then(|| quantiles(&v[v.len() - n..]).p50)
+                    }),
+                    st.framesets_partial,
+                    st.framesets_dropped,
+                ),
+                Err(_) => (None, 0, 0),
+            };
+            let status = format!(
+                "{:.1} sets/s, latency p50 {} ms, cameras {}/{}{}, partial {partial}, dropped {dropped}",
+                tick_sets as f64 / dt,
+                lat.map_or("-".into(), |l| format!("{l:.1}")),
+                present.len(),
+                cams.len(),
+                if absent.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (absent: {})", absent.join(" "))
+                },
+            );
+            tick_sets = 0;
+            notify(&[sd_notify::NotifyState::Status(&status)]);
+            if started.elapsed().as_secs() % 5 == 0 {
+                tracing::info!("{status}");
+            }
+        }
+        if let Some(w) = watchdog {
+            static LAST: Mutex<Option<Instant>> = Mutex::new(None);
+            if let Ok(mut l) = LAST.lock() {
+                if l.is_none_or(|t| t.elapsed() >= w) {
+                    notify(&[sd_notify::NotifyState::Watchdog]);
+                    *l = Some(Instant::now());
+                }
+            }
+        }
+    }
+    notify(&[sd_notify::NotifyState::Stopping]);
+    let seconds = started.elapsed().as_secs_f64();
+    tracker_stop.store(true, Ordering::Relaxed);
+    let tracker_result = tracker.join();
+    let log_final = logger.map(Logger::finish).or(log_stats);
+    match tracker_result {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => return Err(e.context("tracker")),
+        Err(_) => anyhow::bail!("the tracker thread panicked"),
+    }
+    let st = stats.lock().map_err(|_| anyhow::anyhow!("stats poisoned"))?;
+    let mut s = Summary {
+        seconds,
+        cameras: cfg.cameras.len(),
+        cameras_seen: st.camera_frames.iter().filter(|n| **n > 0).count(),
+        frames: st.framesets_fitted,
+        frames_received: st.frames,
+        frames_bad: st.frames_bad,
+        frames_stale: st.frames_stale,
+        framesets: st.framesets,
+        framesets_partial: st.framesets_partial,
+        framesets_dropped: st.framesets_dropped,
+        camera_missing: cfg
+            .cameras
+            .iter()
+            .zip(&st.camera_missing)
+            .map(|(c, n)| (c.serial.clone(), *n))
+            .collect(),
+        e2e_ms: quantiles(st.stages.get("pose_published").map_or(&[][..], |v| &v[..])),
+        fit_ms: quantiles(&st.fit_ms),
+        solve_ms: quantiles(&st.solve_ms),
+        points_p50: quantiles(&st.points).p50,
+        object_add_s_mm: mean_max(&st.object_add_s_mm.concat()),
+        hand_mpjpe_mm: mean_max(&st.hand_mpjpe_mm),
+        hand_lost: st.hand_lost,
+        object_lost: st.object_lost.iter().sum(),
+        reinits: st.reinits,
+        cpu_s: cpu_seconds(),
+        ..Summary::default()
+    };
+    s.latency_ms = s.e2e_ms;
+    for (k, v) in &st.stages {
+        s.stages.insert((*k).to_owned(), quantiles(v));
+    }
+    if let Some(l) = &log_final {
+        if let Ok(v) = l.logged_ms.lock() {
+            s.stages.insert("logged".into(), quantiles(&v));
+        }
+        if let Ok(f) = l.files.lock() {
+            s.mcap_paths = f.iter().map(|p| p.display().to_string()).collect();
+        }
+        s.mcap_path = s.mcap_paths.first().cloned().unwrap_or_default();
+        s.log_written = l.written.load(Ordering::Relaxed);
+        s.log_dropped_queue = l.dropped_queue.load(Ordering::Relaxed);
+        s.log_dropped_error = l.dropped_error.load(Ordering::Relaxed);
+        s.log_errors = l.errors.load(Ordering::Relaxed);
+    }
+    Ok(s)
+}
+
+/// This process's CPU time (user + system, s).
+pub fn cpu_seconds() -> f64 {
+    process_cpu_seconds("self").unwrap_or(0.0)
+}
+
+/// CPU time (user + system, s) of process `pid` ("self" for this one) from `/proc/<pid>/stat`
+/// (clock ticks of 1/100 s, Linux's USER_HZ).
+pub fn process_cpu_seconds(pid: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = text.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}

@@ -1,0 +1,158 @@
+//! The automatic initialiser for objects resting upright on the table.
+//!
+//! What it does: takes the fused points between 1 cm and 40 cm above the table, drops those
+//! near the tracked hand, groups the rest into clusters on a 1 cm voxel grid (26-connected),
+//! and gives the largest clusters to the objects still without a pose, in configuration order.
+//! For each, it seeds the object upright (its model frame's z along the table normal, its
+//! lowest vertex on the table top) under the cluster's centroid at 12 yaw angles, solves each
+//! seed with the rigid LM on the cluster's points, and keeps the lowest energy.
+//!
+//! What it cannot do: objects lying on their side or stacked, objects touching each other
+//! (one cluster), objects held in the hand, or telling two objects apart by shape (the largest
+//! cluster goes to the first object). Rotationally symmetric objects get an arbitrary yaw.
+
+use std::collections::BTreeMap;
+
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_fit::solver::{solve_lm, LmOptions};
+
+/// Clusters of table-top points (world frame), largest first. `near_hand` removes points.
+pub fn table_clusters(
+    points: &[Vec3],
+    table: &Pose,
+    near_hand: &dyn Fn(&Vec3) -> bool,
+    min_points: usize,
+) -> Vec<Vec<Vec3>> {
+    let inv = table.inverse();
+    let cell = 0.01;
+    let mut cells: BTreeMap<(i32, i32, i32), Vec<usize>> = BTreeMap::new();
+    for (i, p) in points.iter().enumerate() {
+        let q = inv.transform_point(&(*p).into()).coords;
+        if q.z < 0.01 || q.z > 0.4 || near_hand(p) {
+            continue;
+        }
+        let key = (
+            (q.x / cell).floor() as i32,
+            (q.y / cell).floor() as i32,
+            (q.z / cell).floor() as i32,
+        );
+        cells.entry(key).or_default().push(i);
+    }
+    // Connected components over occupied cells, in key order (deterministic).
+    let keys: Vec<(i32, i32, i32)> = cells.keys().copied().collect();
+    let mut label: BTreeMap<(i32, i32, i32), usize> = BTreeMap::new();
+    let mut clusters: Vec<Vec<Vec3>> = Vec::new();
+    for k in keys {
+        if label.contains_key(&k) {
+            continue;
+        }
+        let id = clusters.len();
+        let mut stack = vec![k];
+        label.insert(k, id);
+        let mut pts = Vec::new();
+        while let Some(c) = stack.pop() {
+            if let Some(ix) = cells.get(&c) {
+                pts.extend(ix.iter().map(|i| points[*i]));
+            }
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let n = (c.0 + dx, c.1 + dy, c.2 + dz);
+                        if cells.contains_key(&n) && !label.contains_key(&n) {
+                            label.insert(n, id);
+                            stack.push(n);
+                        }
+                    }
+                }
+            }
+        }
+        clusters.push(pts);
+    }
+    clusters.retain(|c| c.len() >= min_points);
+    // Largest first; ties keep discovery order (stable sort).
+    clusters.sort_by_key(|c| std::cmp::Reverse(c.len()));
+    clusters
+}
+
+/// The best upright pose of `sdf`'s object on the table under `cluster`, and its robust
+/// energy (m²).
+pub fn fit_upright(sdf: &MeshSdf, table: &Pose, cluster: &[Vec3]) -> Option<(Pose, f64)> {
+    if cluster.is_empty() {
+        return None;
+    }
+    let inv = table.inverse();
+    let mut c = Vec3::zeros();
+    for p in cluster {
+        c += inv.transform_point(&(*p).into()).coords;
+    }
+    c /= cluster.len() as f64;
+    let lowest = sdf
+        .vertices()
+        .iter()
+        .map(|v| v.z)
+        .fold(f64::INFINITY, f64::min);
+    if !lowest.is_finite() {
+        return None;
+    }
+    let opts = LmOptions {
+        max_iterations: 15,
+        ..LmOptions::default()
+    };
+    let mut best: Option<(Pose, f64)> = None;
+    for k in 0..12 {
+        let yaw = f64::from(k) * std::f64::consts::TAU / 12.0;
+        let seed_table = Pose::from_parts(
+            nalgebra::Translation3::new(c.x, c.y, -lowest),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), yaw),
+        );
+        let seed = table * seed_table;
+        let r = solve_lm(sdf, &seed, cluster, &opts);
+        if r.energy.is_finite() && best.as_ref().is_none_or(|b| r.energy < b.1) {
+            best = Some((r.pose, r.energy));
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dexrig_fit::mesh::shapes::builtin;
+    use dexrig_fit::synth::SimRig;
+
+    #[test]
+    fn finds_a_box_standing_on_the_table() {
+        let mesh = builtin("box").unwrap();
+        let sdf = MeshSdf::new(&mesh, "box").unwrap();
+        let lowest = mesh.vertices().iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        let truth = Pose::from_parts(
+            nalgebra::Translation3::new(0.05, -0.03, -lowest),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), 0.7),
+        );
+        let mut rig = SimRig::dexycb_like(3);
+        rig.noise = None;
+        let cloud = rig.observe(&[(&mesh, truth)]);
+        let clusters = table_clusters(&cloud, &Pose::identity(), &|_| false, 50);
+        assert_eq!(clusters.len(), 1, "one object on the table");
+        let (pose, _) = fit_upright(&sdf, &Pose::identity(), &clusters[0]).unwrap();
+        let e = dexrig_fit::metrics::add_s(&sdf, &pose, &truth);
+        assert!(e < 0.003, "ADD-S {e} m");
+    }
+
+    #[test]
+    fn separate_objects_are_separate_clusters_and_the_hand_mask_removes_points() {
+        let mesh = builtin("cylinder").unwrap();
+        let lowest = mesh.vertices().iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        let a = Pose::translation(-0.15, 0.0, -lowest);
+        let b = Pose::translation(0.15, 0.0, -lowest);
+        let mut rig = SimRig::dexycb_like(3);
+        rig.noise = None;
+        let cloud = rig.observe(&[(&mesh, a), (&mesh, b)]);
+        let clusters = table_clusters(&cloud, &Pose::identity(), &|_| false, 50);
+        assert_eq!(clusters.len(), 2);
+        let masked = table_clusters(&cloud, &Pose::identity(), &|p| p.x > 0.0, 50);
+        assert_eq!(masked.len(), 1);
+        assert!(masked[0].iter().all(|p| p.x < 0.0));
+    }
+}

@@ -1,0 +1,526 @@
+//! The MCAP logger: its own thread behind a bounded queue. Producers never block: a full queue
+//! drops the message and counts it. Messages use Foxglove's protobuf schemas (RawImage,
+//! CameraCalibration, PointCloud, FrameTransforms, SceneUpdate) or JSON with a JSON schema
+//! (`/fit/poses`, `/truth/poses`, `/diag/stats`), so a file opens in Foxglove as it is.
+//!
+//! The file is flushed (chunk closed, bytes on disk) at least once a second, so a crash loses
+//! at most about a second. A write error (disk full, say) is logged and counted; the file is
+//! abandoned, later messages are counted as dropped, and a new file is tried every 10 s —
+//! tracking and publishing never stop for it. Files rotate by size and age.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use foxglove::schemas::{CameraCalibration, FrameTransforms, PointCloud, RawImage, SceneUpdate};
+use foxglove::Encode;
+
+/// A message for the log.
+#[derive(Debug, Clone)]
+pub struct LogItem {
+    /// Topic, e.g. `/cam/sim00/depth`.
+    pub topic: String,
+    /// MCAP log time: when the daemon received the frame (ns since the Unix epoch).
+    pub log_ns: u64,
+    /// MCAP publish time: the capture time (ns since the Unix epoch).
+    pub publish_ns: u64,
+    /// Capture time (CLOCK_MONOTONIC ns): when given, the logger records capture → written
+    /// latency for it (the "logged" stage).
+    pub capture_mono_ns: Option<u64>,
+    /// The message.
+    pub payload: Payload,
+}
+
+/// Message payloads.
+#[derive(Debug, Clone)]
+pub enum Payload {
+    /// `foxglove.RawImage`.
+    RawImage(RawImage),
+    /// `foxglove.CameraCalibration`.
+    Calibration(CameraCalibration),
+    /// `foxglove.PointCloud`.
+    PointCloud(PointCloud),
+    /// `foxglove.FrameTransforms`.
+    Transforms(FrameTransforms),
+    /// `foxglove.SceneUpdate`.
+    Scene(SceneUpdate),
+    /// JSON text with the JSON schema `schema` named `schema_name`.
+    Json {
+        /// Schema name, e.g. `dexrig.FitPoses`.
+        schema_name: &'static str,
+        /// The JSON schema text.
+        schema: &'static str,
+        /// The message.
+        text: String,
+    },
+}
+
+/// Logger settings.
+#[derive(Debug, Clone)]
+pub struct LoggerOptions {
+    /// Folder.
+    pub dir: PathBuf,
+    /// First file name (`None`: `dexrig-<unix s>.mcap`).
+    pub file: Option<String>,
+    /// Queue capacity (messages).
+    pub queue: usize,
+    /// Rotate after this many bytes.
+    pub rotate_bytes: u64,
+    /// Rotate after this long.
+    pub rotate_after: Duration,
+    /// Compression.
+    pub compression: Option<mcap::Compression>,
+}
+
+/// Counters, shared with the producers.
+#[derive(Debug, Default)]
+pub struct LoggerStats {
+    /// Messages written.
+    pub written: AtomicU64,
+    /// Messages dropped because the queue was full.
+    pub dropped_queue: AtomicU64,
+    /// Messages lost to write errors (or while no file could be opened).
+    pub dropped_error: AtomicU64,
+    /// Write/open errors.
+    pub errors: AtomicU64,
+    /// Bytes of messages written.
+    pub bytes: AtomicU64,
+    /// Files finished.
+    pub files_finished: AtomicU64,
+    /// Per topic: messages dropped (queue full). Topic order is the BTreeMap's.
+    pub dropped_by_topic: Mutex<BTreeMap<String, u64>>,
+    /// Files this logger opened, in order.
+    pub files: Mutex<Vec<PathBuf>>,
+    /// The last error, for the status line.
+    pub last_error: Mutex<Option<String>>,
+    /// Capture → written (ms) of the items that carried a capture time.
+    pub logged_ms: Mutex<Vec<f64>>,
+}
+
+/// The producer side.
+#[derive(Clone)]
+pub struct LogSender {
+    tx: crossbeam_channel::Sender<LogItem>,
+    stats: Arc<LoggerStats>,
+}
+
+impl LogSender {
+    /// Queues a message; a full queue drops it (counted). Never blocks.
+    pub fn send(&self, item: LogItem) {
+        if let Err(e) = self.tx.try_send(item) {
+            let item = e.into_inner();
+            self.stats.dropped_queue.fetch_add(1, Ordering::Relaxed);
+            if let Ok(mut m) = self.stats.dropped_by_topic.lock() {
+                *m.entry(item.topic).or_insert(0) += 1;
+            }
+        }
+    }
+
+    /// The shared counters.
+    pub fn stats(&self) -> &Arc<LoggerStats> {
+        &self.stats
+    }
+}
+
+/// The logger thread's handle: drop the senders, then [`Logger::finish`].
+pub struct Logger {
+    thread: Option<std::thread::JoinHandle<()>>,
+    stats: Arc<LoggerStats>,
+}
+
+impl Logger {
+    /// Starts the thread; returns it and the producer side.
+    ///
+    /// # Errors
+    /// The folder cannot be created, or the thread cannot start.
+    pub fn start(opts: LoggerOptions) -> std::io::Result<(Self, LogSender)> {
+        std::fs::create_dir_all(&opts.dir).map_err(|e| {
+            std::io::Error::new(e.kind(), format!("{}: {e}", opts.dir.display()))
+        })?;
+        let (tx, rx) = crossbeam_channel::bounded(opts.queue.max(1));
+        let stats = Arc::new(LoggerStats::default());
+        let s2 = Arc::clone(&stats);
+        let thread = std::thread::Builder::new()
+            .name("dexrig-mcap".into())
+            .spawn(move || run(&opts, &rx, &s2))?;
+        Ok((
+            Self {
+                thread: Some(thread),
+                stats: Arc::clone(&stats),
+            },
+            LogSender { tx, stats },
+        ))
+    }
+
+    /// Waits for the thread to drain the queue and finalise the file (every [`LogSender`] must
+    /// be dropped first).
+    pub fn finish(mut self) -> Arc<LoggerStats> {
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        Arc::clone(&self.stats)
+    }
+}
+
+struct Open {
+    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    schemas: BTreeMap<&'static str, u16>,
+    channels: BTreeMap<String, u16>,
+    sequence: u32,
+    bytes: u64,
+    opened: Instant,
+}
+
+fn file_name(opts: &LoggerOptions, index: u32) -> PathBuf {
+    let base = opts.file.clone().unwrap_or_else(|| {
+        let secs = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        format!("dexrig-{secs}.mcap")
+    });
+    if index == 0 {
+        return opts.dir.join(base);
+    }
+    let stem = base.strip_suffix(".mcap").unwrap_or(&base);
+    opts.dir.join(format!("{stem}-{index:03}.mcap"))
+}
+
+fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, String> {
+    let path = file_name(opts, index);
+    let file = File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let writer = mcap::WriteOptions::new()
+        .compression(opts.compression)
+        .compression_level(1)
+        .compression_threads(0)
+        .chunk_size(Some(4 << 20))
+        .profile("")
+        .library("dexrig-fitd")
+        .create(BufWriter::with_capacity(1 << 20, file))
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    if let Ok(mut f) = stats.files.lock() {
+        f.push(path.clone());
+    }
+    tracing::info!("recording to {}", path.display());
+    Ok(Open {
+        writer,
+        path,
+        schemas: BTreeMap::new(),
+        channels: BTreeMap::new(),
+        sequence: 0,
+        bytes: 0,
+        opened: Instant::now(),
+    })
+}
+
+fn schema_of<T: Encode>() -> (String, String, Vec<u8>, String) {
+    match T::get_schema() {
+        Some(s) => (s.name, s.encoding, s.data.into_owned(), T::get_message_encoding()),
+        None => (String::new(), String::new(), Vec::new(), T::get_message_encoding()),
+    }
+}
+
+fn encode<T: Encode>(m: &T) -> Result<Vec<u8>, String> {
+    let mut buf = Vec::with_capacity(m.encoded_len().unwrap_or(1024));
+    m.encode(&mut buf).map_err(|e| e.to_string())?;
+    Ok(buf)
+}
+
+/// (schema key, name, encoding, data, message encoding, bytes)
+type Encoded = (&'static str, String, String, Vec<u8>, String, Vec<u8>);
+
+fn encode_payload(p: &Payload) -> Result<Encoded, String> {
+    macro_rules! fg {
+        ($t:ty, $key:literal, $m:expr) => {{
+            let (n, e, d, me) = schema_of::<$t>();
+            Ok(($key, n, e, d, me, encode($m)?))
+        }};
+    }
+    match p {
+        Payload::RawImage(m) => fg!(RawImage, "foxglove.RawImage", m),
+        Payload::Calibration(m) => fg!(CameraCalibration, "foxglove.CameraCalibration", m),
+        Payload::PointCloud(m) => fg!(PointCloud, "foxglove.PointCloud", m),
+        Payload::Transforms(m) => fg!(FrameTransforms, "foxglove.FrameTransforms", m),
+        Payload::Scene(m) => fg!(SceneUpdate, "foxglove.SceneUpdate", m),
+        Payload::Json {
+            schema_name,
+            schema,
+            text,
+        } => Ok((
+            schema_name,
+            (*schema_name).to_owned(),
+            "jsonschema".to_owned(),
+            schema.as_bytes().to_vec(),
+            "json".to_owned(),
+            text.as_bytes().to_vec(),
+        )),
+    }
+}
+
+fn write(o: &mut Open, item: &LogItem) -> Result<u64, String> {
+    let (key, name, enc, data, menc, bytes) = encode_payload(&item.payload)?;
+    let ctx = |e: mcap::McapError| format!("{}: {e}", o.path.display());
+    let schema = match o.schemas.get(key) {
+        Some(id) => *id,
+        None => {
+            let id = o.writer.add_schema(&name, &enc, &data).map_err(ctx)?;
+            o.schemas.insert(key, id);
+            id
+        }
+    };
+    let ctx = |e: mcap::McapError| format!("{}: {e}", o.path.display());
+    let channel = match o.channels.get(&item.topic) {
+        Some(id) => *id,
+        None => {
+            let id = o
+                .writer
+                .add_channel(schema, &item.topic, &menc, &BTreeMap::new())
+                .map_err(ctx)?;
+            o.channels.insert(item.topic.clone(), id);
+            id
+        }
+    };
+    let ctx = |e: mcap::McapError| format!("{}: {e}", o.path.display());
+    o.sequence = o.sequence.wrapping_add(1);
+    o.writer
+        .write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: o.sequence,
+                log_time: item.log_ns,
+                publish_time: item.publish_ns,
+            },
+            &bytes,
+        )
+        .map_err(ctx)?;
+    Ok(bytes.len() as u64)
+}
+
+fn fail(stats: &LoggerStats, msg: &str) {
+    stats.errors.fetch_add(1, Ordering::Relaxed);
+    tracing::error!("recording: {msg}");
+    if let Ok(mut e) = stats.last_error.lock() {
+        *e = Some(msg.to_owned());
+    }
+}
+
+fn finish(o: Open, stats: &LoggerStats) {
+    let path = o.path.clone();
+    let mut w = o.writer;
+    match w.finish() {
+        Ok(_) => {
+            stats.files_finished.fetch_add(1, Ordering::Relaxed);
+            tracing::info!("recording finished: {}", path.display());
+        }
+        Err(e) => fail(stats, &format!("{}: finishing: {e}", path.display())),
+    }
+}
+
+fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &LoggerStats) {
+    let mut index = 0u32;
+    let mut current: Option<Open> = None;
+    let mut retry_at = Instant::now();
+    let mut last_flush = Instant::now();
+    // Messages that every file must start with (calibration): re-sent after rotation.
+    let mut sticky: BTreeMap<String, LogItem> = BTreeMap::new();
+    loop {
+        let item = match rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(i) => Some(i),
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => None,
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+        };
+        if current.is_none() && Instant::now() >= retry_at {
+            match open(opts, index, stats) {
+                Ok(mut o) => {
+                    index += 1;
+                    for s in sticky.values() {
+                        if let Err(e) = write(&mut o, s) {
+                            fail(stats, &e);
+                        }
+                    }
+                    current = Some(o);
+                }
+                Err(e) => {
+                    fail(stats, &e);
+                    retry_at = Instant::now() + Duration::from_secs(10);
+                }
+            }
+        }
+        if let Some(item) = item {
+            if matches!(item.payload, Payload::Calibration(_)) {
+                sticky.insert(item.topic.clone(), item.clone());
+            }
+            match &mut current {
+                Some(o) => match write(o, &item) {
+                    Ok(n) => {
+                        if let (Some(c), Ok(mut l)) = (item.capture_mono_ns, stats.logged_ms.lock()) {
+                            l.push(dexrig_capture::clock::monotonic_ns().saturating_sub(c) as f64 * 1e-6);
+                        }
+                        o.bytes += n;
+                        stats.written.fetch_add(1, Ordering::Relaxed);
+                        stats.bytes.fetch_add(n, Ordering::Relaxed);
+                    }
+                    Err(e) => {
+                        fail(stats, &format!("{e}; abandoning this file, retrying in 10 s"));
+                        stats.dropped_error.fetch_add(1, Ordering::Relaxed);
+                        // Do not finish a failed file (that would write again); drop it.
+                        if let Some(o) = current.take() {
+                            drop(o.writer.into_inner());
+                        }
+                        retry_at = Instant::now() + Duration::from_secs(10);
+                    }
+                },
+                None => {
+                    stats.dropped_error.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+        if last_flush.elapsed() >= Duration::from_secs(1) {
+            last_flush = Instant::now();
+            if let Some(o) = &mut current {
+                if let Err(e) = o.writer.flush() {
+                    fail(stats, &format!("{}: flush: {e}; abandoning this file", o.path.display()));
+                    if let Some(o) = current.take() {
+                        drop(o.writer.into_inner());
+                    }
+                    retry_at = Instant::now() + Duration::from_secs(10);
+                }
+            }
+        }
+        let rotate = current
+            .as_ref()
+            .is_some_and(|o| o.bytes >= opts.rotate_bytes || o.opened.elapsed() >= opts.rotate_after);
+        if rotate {
+            if let Some(o) = current.take() {
+                finish(o, stats);
+            }
+        }
+    }
+    if let Some(o) = current.take() {
+        finish(o, stats);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn item(topic: &str, t: u64) -> LogItem {
+        LogItem {
+            topic: topic.into(),
+            log_ns: t,
+            publish_ns: t,
+            capture_mono_ns: None,
+            payload: Payload::Json {
+                schema_name: "dexrig.Test",
+                schema: "{\"type\":\"object\"}",
+                text: format!("{{\"t\":{t}}}"),
+            },
+        }
+    }
+
+    fn read_back(path: &std::path::Path) -> Vec<(String, u64)> {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                (m.channel.topic.clone(), m.log_time)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn messages_round_trip_and_rotation_starts_new_files() {
+        let dir = std::env::temp_dir().join(format!("dexrig-logger-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (logger, tx) = Logger::start(LoggerOptions {
+            dir: dir.clone(),
+            file: Some("t.mcap".into()),
+            queue: 1000,
+            rotate_bytes: 200,
+            rotate_after: Duration::from_secs(3600),
+            compression: None,
+        })
+        .unwrap();
+        tx.send(LogItem {
+            topic: "/cam/A/calibration".into(),
+            log_ns: 1,
+            publish_ns: 1,
+            capture_mono_ns: None,
+            payload: Payload::Calibration(CameraCalibration {
+                frame_id: "A".into(),
+                width: 4,
+                height: 2,
+                ..Default::default()
+            }),
+        });
+        for t in 0..40 {
+            tx.send(item("/x", 10 + t));
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        drop(tx);
+        let stats = logger.finish();
+        let files = stats.files.lock().unwrap().clone();
+        assert!(files.len() >= 2, "rotation by size: {files:?}");
+        assert_eq!(files[0], dir.join("t.mcap"));
+        assert_eq!(files[1], dir.join("t-001.mcap"));
+        let mut total = 0;
+        for f in &files {
+            let msgs = read_back(f);
+            // Every file starts with the calibration.
+            assert_eq!(msgs[0].0, "/cam/A/calibration", "{f:?}");
+            total += msgs.iter().filter(|m| m.0 == "/x").count();
+        }
+        assert_eq!(total, 40);
+        assert_eq!(stats.dropped_queue.load(Ordering::Relaxed), 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts() {
+        let (tx, _rx) = crossbeam_channel::bounded(2);
+        let s = LogSender {
+            tx,
+            stats: Arc::new(LoggerStats::default()),
+        };
+        for t in 0..5 {
+            s.send(item("/y", t));
+        }
+        assert_eq!(s.stats.dropped_queue.load(Ordering::Relaxed), 3);
+        assert_eq!(s.stats.dropped_by_topic.lock().unwrap().get("/y"), Some(&3));
+    }
+
+    #[test]
+    fn a_full_disk_is_reported_and_not_fatal() {
+        // The recording is a symlink to /dev/full: every write fails with ENOSPC.
+        let dir = std::env::temp_dir().join(format!("dexrig-logger-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::os::unix::fs::symlink("/dev/full", dir.join("full.mcap")).unwrap();
+        let (logger, tx) = Logger::start(LoggerOptions {
+            dir: dir.clone(),
+            file: Some("full.mcap".into()),
+            queue: 10,
+            rotate_bytes: 1 << 30,
+            rotate_after: Duration::from_secs(3600),
+            compression: None,
+        })
+        .unwrap();
+        for t in 0..3 {
+            tx.send(item("/z", t));
+        }
+        std::thread::sleep(Duration::from_millis(1300));
+        tx.send(item("/z", 99));
+        drop(tx);
+        let stats = logger.finish();
+        assert!(stats.errors.load(Ordering::Relaxed) >= 1);
+        let e = stats.last_error.lock().unwrap().clone().unwrap();
+        assert!(e.contains("full.mcap"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,601 @@
+//! The tracker thread: takes the newest frame set from the [`Mailbox`] (never a backlog),
+//! fuses it, fits hand and objects warm-started from the last frame, publishes the poses on
+//! `dexrig/fit/poses`, scores them against truth when a simulated source publishes it, and
+//! queues the recording's messages for the logger.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Condvar, Mutex};
+
+use iceoryx2::prelude::*;
+
+use dexrig_capture::clock::{monotonic_ns, realtime_offset_ns};
+use dexrig_fit::grid::SdfGrid;
+use dexrig_fit::hand::HandPose;
+use dexrig_fit::joint::{solve_joint, HandHistory, HandState, JointOptions, JointTracker, ModelFit, ObjectState};
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_ipc_schema::{
+    open_pose_service, open_truth_service, FitQuality, FrameHeader, PoseMessage, ServiceNames,
+    TruthMessage, MAX_POSE_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION,
+};
+
+use crate::assembler::FrameSet;
+use crate::config::Resolved;
+use crate::fgx;
+use crate::fusion::{Fusion, FusionOptions};
+use crate::logger::{LogItem, LogSender, Payload};
+use crate::stats::RunStats;
+
+/// A received frame: its header and a copy of its depth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// The header as received.
+    pub header: FrameHeader,
+    /// Depth values (row-major, `header.stride_px` per row).
+    pub depth: Vec<u16>,
+}
+
+/// A frame set of received frames.
+pub type Set = FrameSet<Frame>;
+
+/// One-slot mailbox between ingest and the tracker: a new set replaces an untaken one.
+#[derive(Default)]
+pub struct Mailbox {
+    slot: Mutex<Option<Set>>,
+    cv: Condvar,
+}
+
+impl Mailbox {
+    /// Puts `set`; returns the set it replaced (dropped: the tracker was busy).
+    pub fn put(&self, set: Set) -> Option<Set> {
+        let old = match self.slot.lock() {
+            Ok(mut g) => g.replace(set),
+            Err(p) => p.into_inner().replace(set),
+        };
+        self.cv.notify_one();
+        old
+    }
+
+    /// Takes the set, waiting up to `timeout`.
+    pub fn take(&self, timeout: std::time::Duration) -> Option<Set> {
+        let g = match self.slot.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        let mut g = match self.cv.wait_timeout_while(g, timeout, |s| s.is_none()) {
+            Ok((g, _)) => g,
+            Err(p) => p.into_inner().0,
+        };
+        g.take()
+    }
+}
+
+/// Pipeline options from the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct PipelineFlags {
+    /// Start (and re-start after loss) hand and objects from the truth service.
+    pub init_from_truth: bool,
+}
+
+const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
+const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
+
+fn quality(m: &ModelFit, lost: bool) -> FitQuality {
+    FitQuality {
+        inliers: u32::try_from(m.inliers).unwrap_or(u32::MAX),
+        lost: u32::from(lost),
+        rms_m: m.rms_m,
+    }
+}
+
+fn xyzw_t(p: &Pose) -> [f64; 7] {
+    let q = p.rotation.coords;
+    let t = p.translation.vector;
+    [q.x, q.y, q.z, q.w, t.x, t.y, t.z]
+}
+
+fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
+    let q = nalgebra::Quaternion::new(a[3], a[0], a[1], a[2]);
+    if !(q.norm().is_finite() && q.norm() > 1e-9) {
+        return None;
+    }
+    Some(Pose::from_parts(
+        nalgebra::Translation3::new(a[4], a[5], a[6]),
+        nalgebra::UnitQuaternion::from_quaternion(q),
+    ))
+}
+
+/// Runs the tracker thread until `stop`; returns when it is set and the mailbox is empty.
+///
+/// # Errors
+/// Setting up the models or the pose publisher.
+#[allow(clippy::too_many_lines)]
+pub fn run(
+    cfg: &Resolved,
+    flags: PipelineFlags,
+    mailbox: &Mailbox,
+    stats: &Mutex<RunStats>,
+    log: Option<LogSender>,
+    stop: &AtomicBool,
+    pool: &crossbeam_channel::Sender<Vec<u16>>,
+) -> anyhow::Result<()> {
+    let names = ServiceNames::new(&cfg.rig);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("create tracker node: {e:?}"))?;
+    let pose_service = open_pose_service(&node, &names.poses())?;
+    let publisher = pose_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("create publisher on {}: {e:?}", names.poses()))?;
+    let truth_service = open_truth_service(&node, &names.truth())?;
+    let truth_sub = truth_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe to {}: {e:?}", names.truth()))?;
+
+    // Models.
+    let sdfs: Vec<MeshSdf> = cfg
+        .objects
+        .iter()
+        .map(|o| MeshSdf::new(&o.mesh, &o.name))
+        .collect::<Result<_, _>>()?;
+    let grids: Vec<SdfGrid> = sdfs
+        .iter()
+        .zip(&cfg.objects)
+        .map(|(s, o)| SdfGrid::new(s, &o.name, 0.002, 0.02))
+        .collect::<Result<_, _>>()?;
+    let mut opts = JointOptions::default();
+    opts.weights.prior = cfg.solver.prior;
+    let loss = dexrig_fit::joint::LossThresholds {
+        min_inliers: cfg.solver.min_inliers,
+        max_rms_m: cfg.solver.max_rms_mm * 1e-3,
+    };
+    let mut object_poses: Vec<Option<Pose>> = cfg.objects.iter().map(|o| o.initial).collect();
+    let mut hand_init: Option<HandPose> = cfg.hand.initial_params.map(|p| HandPose::from_params(&p));
+    let mut tracker: Option<JointTracker<'_>> = None;
+    let mut lost_run_hand = 0u32;
+    let mut lost_run_obj = vec![0u32; cfg.objects.len()];
+    let fusion = Fusion::new(
+        &cfg.cameras,
+        cfg.table,
+        FusionOptions {
+            min: Vec3::from(cfg.workspace.min),
+            max: Vec3::from(cfg.workspace.max),
+            min_depth_m: cfg.workspace.min_depth_m,
+            max_depth_m: cfg.workspace.max_depth_m,
+            pixel_stride: cfg.workspace.pixel_stride,
+            budget: cfg.solver.points,
+            voxel_m: cfg.solver.voxel_m,
+        },
+    );
+    let threads = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.solver.threads.max(1))
+        .build()?;
+    let mut truths: std::collections::BTreeMap<u64, TruthMessage> = Default::default();
+    let mut cloud: Vec<Vec3> = Vec::new();
+    let serials: Vec<String> = cfg.cameras.iter().map(|c| c.serial.clone()).collect();
+    let mut last_static_log = 0u64;
+    let offset = realtime_offset_ns();
+    let unix = |mono: u64| (mono as i128 + i128::from(offset)).max(0) as u64;
+
+    while !stop.load(Ordering::Relaxed) {
+        let Some(set) = mailbox.take(std::time::Duration::from_millis(100)) else {
+            continue;
+        };
+        let t_start = monotonic_ns();
+        // Truth (simulated sources).
+        while let Ok(Some(s)) = truth_sub.receive() {
+            let t = *s.payload();
+            if t.magic == SCHEMA_MAGIC && t.version == SCHEMA_VERSION {
+                truths.insert(t.frame_slot, t);
+            }
+        }
+        while truths.len() > 256 {
+            truths.pop_first();
+        }
+        let slot = set
+            .frames
+            .iter()
+            .flatten()
+            .map(|f| f.frame.header.device_frame_counter)
+            .next()
+            .unwrap_or(0);
+        let truth = truths.get(&slot).copied();
+        // Fuse.
+        let frames: Vec<Option<(&[u16], f32)>> = set
+            .frames
+            .iter()
+            .map(|f| f.as_ref().map(|a| (&a.frame.depth[..], a.frame.header.depth_unit_m)))
+            .collect();
+        let fstats = fusion.fuse(&frames, &mut cloud);
+        let t_fused = monotonic_ns();
+
+        // Initialise from truth where asked.
+        if flags.init_from_truth {
+            if let Some(t) = truth.or_else(|| truths.values().next_back().copied()) {
+                if tracker.is_none() && hand_init.is_none() {
+                    hand_init = Some(HandPose::from_params(&t.hand_params));
+                }
+                for (k, p) in object_poses.iter_mut().enumerate() {
+                    if p.is_none() && k < usize::from(t.object_count) {
+                        *p = from_xyzw_t(&t.object_poses[k]);
+                    }
+                }
+            }
+        }
+        // The automatic table initialiser for objects still without a pose.
+        let hand_sdf = tracker.as_ref().map(|t| t.hand.sdf());
+        let mut reinit = 0;
+        if object_poses.iter().any(Option::is_none) {
+            let near_hand = |p: &Vec3| hand_sdf.is_some_and(|s| s.closest_within(p, 0.03).is_some());
+            let clusters = crate::init::table_clusters(&cloud, &cfg.table, &near_hand, 60);
+            let mut ci = clusters.iter();
+            for (k, p) in object_poses.iter_mut().enumerate() {
+                if p.is_none() {
+                    if let Some(c) = ci.next() {
+                        if let Some((pose, _)) = crate::init::fit_upright(&sdfs[k], &cfg.table, c) {
+                            *p = Some(pose);
+                            reinit += 1;
+                        }
+                    }
+                }
+            }
+        }
+        // Build the tracker once the hand and every object have a starting pose.
+        if tracker.is_none() && object_poses.iter().all(Option::is_some) {
+            if let Some(h) = hand_init {
+                let hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, h)?;
+                let objs = object_poses
+                    .iter()
+                    .enumerate()
+                    .map(|(k, p)| ObjectState {
+                        sdf: &sdfs[k],
+                        grid: Some(&grids[k]),
+                        pose: p.unwrap_or_else(Pose::identity),
+                    })
+                    .collect();
+                let mut t = JointTracker::new(hs, objs, opts);
+                t.loss = loss;
+                tracker = Some(t);
+            }
+        }
+        // Fit.
+        let t_solve0 = monotonic_ns();
+        let (hand_fit, object_fits, hand_lost, objects_lost) = if let Some(t) = tracker.as_mut() {
+            // A re-initialised object pose (after loss) replaces the tracked one.
+            for (k, o) in t.objects.iter_mut().enumerate() {
+                if let Some(p) = object_poses[k] {
+                    o.pose = p;
+                }
+            }
+            let f = threads.install(|| t.update(&cloud));
+            (Some(f.report.hand), f.report.objects, f.hand_lost, f.objects_lost)
+        } else {
+            // No hand yet: objects alone, warm-started from their last pose.
+            let mut objs: Vec<ObjectState<'_>> = object_poses
+                .iter()
+                .enumerate()
+                .filter_map(|(k, p)| {
+                    p.map(|pose| ObjectState {
+                        sdf: &sdfs[k],
+                        grid: Some(&grids[k]),
+                        pose,
+                    })
+                })
+                .collect();
+            let r = threads.install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &opts));
+            let mut fits = vec![ModelFit::default(); cfg.objects.len()];
+            let mut lost = vec![true; cfg.objects.len()];
+            let mut it = objs.iter().zip(&r.objects);
+            for k in 0..cfg.objects.len() {
+                if object_poses[k].is_some() {
+                    if let Some((o, f)) = it.next() {
+                        object_poses[k] = Some(o.pose);
+                        fits[k] = *f;
+                        lost[k] = f.inliers < loss.min_inliers || f.rms_m > loss.max_rms_m;
+                    }
+                }
+            }
+            (None, fits, true, lost)
+        };
+        let t_solved = monotonic_ns();
+        // Poses now, and loss handling: a model lost for `reinit_after` sets starts again.
+        let current: Vec<Option<Pose>> = match &tracker {
+            Some(t) => t.objects.iter().map(|o| Some(o.pose)).collect(),
+            None => object_poses.clone(),
+        };
+        for k in 0..cfg.objects.len() {
+            if objects_lost.get(k).copied().unwrap_or(true) && current[k].is_some() {
+                lost_run_obj[k] += 1;
+            } else {
+                lost_run_obj[k] = 0;
+            }
+        }
+        if tracker.is_some() && hand_lost {
+            lost_run_hand += 1;
+        } else {
+            lost_run_hand = 0;
+        }
+        object_poses.clone_from(&current);
+        for k in 0..cfg.objects.len() {
+            if lost_run_obj[k] >= cfg.solver.reinit_after {
+                lost_run_obj[k] = 0;
+                // Back to the configured pose, truth, or the table initialiser.
+                object_poses[k] = if flags.init_from_truth {
+                    None
+                } else {
+                    cfg.objects[k].initial
+                };
+                reinit += 1;
+            }
+        }
+        if lost_run_hand >= cfg.solver.reinit_after {
+            lost_run_hand = 0;
+            if let Some(t) = tracker.as_mut() {
+                let restart = if flags.init_from_truth {
+                    truth.map(|t| HandPose::from_params(&t.hand_params))
+                } else {
+                    cfg.hand.initial_params.map(|p| HandPose::from_params(&p))
+                };
+                if let Some(h) = restart {
+                    t.hand.set_pose(h);
+                    reinit += 1;
+                }
+            }
+        }
+        // Objects sent back for re-initialisation (None) keep the tracker's pose until they
+        // are re-seeded on a later set.
+
+        // Publish.
+        let mut msg = PoseMessage {
+            magic: SCHEMA_MAGIC,
+            version: SCHEMA_VERSION,
+            object_count: cfg.objects.len().min(MAX_POSE_OBJECTS) as u16,
+            sequence: set.sequence,
+            frame_slot: slot,
+            capture_monotonic_ns: set.capture_ns,
+            publish_monotonic_ns: 0,
+            cameras_present: set.present,
+            object_poses: [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; MAX_POSE_OBJECTS],
+            object_quality: [FitQuality::default(); MAX_POSE_OBJECTS],
+            hand_params: [0.0; 51],
+            keypoints: [[0.0; 3]; 21],
+            hand_quality: FitQuality {
+                lost: 1,
+                ..FitQuality::default()
+            },
+        };
+        for k in 0..cfg.objects.len().min(MAX_POSE_OBJECTS) {
+            if let Some(p) = current[k] {
+                msg.object_poses[k] = xyzw_t(&p);
+            }
+            let lost = objects_lost.get(k).copied().unwrap_or(true);
+            if let Some(f) = object_fits.get(k) {
+                msg.object_quality[k] = quality(f, lost);
+            }
+        }
+        let keypoints = tracker.as_ref().map(|t| t.hand.keypoints());
+        if let (Some(t), Some(kp), Some(hf)) = (&tracker, &keypoints, &hand_fit) {
+            msg.hand_params = t.hand.pose.to_params();
+            msg.keypoints = kp.map(|k| [k.x, k.y, k.z]);
+            msg.hand_quality = quality(hf, hand_lost);
+        }
+        let t_pub = monotonic_ns();
+        msg.publish_monotonic_ns = t_pub;
+        match publisher.loan_uninit() {
+            Ok(s) => {
+                if let Err(e) = s.write_payload(msg).send() {
+                    tracing::warn!("poses not sent on {}: {e:?}", names.poses());
+                }
+            }
+            Err(e) => tracing::warn!("poses not loaned on {}: {e:?}", names.poses()),
+        }
+        let t_published = monotonic_ns();
+
+        // Stats.
+        let ms = |t: u64| t.saturating_sub(set.capture_ns) as f64 * 1e-6;
+        let received = set
+            .frames
+            .iter()
+            .flatten()
+            .map(|f| f.receive_ns)
+            .max()
+            .unwrap_or(set.capture_ns);
+        if let Ok(mut st) = stats.lock() {
+            st.framesets_fitted += 1;
+            st.stage("received", ms(received));
+            st.stage("frameset_complete", ms(set.complete_ns));
+            st.stage("fused", ms(t_fused));
+            st.stage("solved", ms(t_solved));
+            st.stage("pose_published", ms(t_published));
+            st.fit_ms.push((t_solved - t_start) as f64 * 1e-6);
+            st.solve_ms.push((t_solved - t_solve0) as f64 * 1e-6);
+            st.points.push(fstats.points as f64);
+            st.reinits += reinit;
+            if tracker.is_some() && hand_lost {
+                st.hand_lost += 1;
+            }
+            for (k, l) in objects_lost.iter().enumerate() {
+                if *l {
+                    if let Some(c) = st.object_lost.get_mut(k) {
+                        *c += 1;
+                    }
+                }
+            }
+            if let Some(t) = &truth {
+                for k in 0..cfg.objects.len().min(usize::from(t.object_count)) {
+                    if let (Some(est), Some(tp)) = (current[k], from_xyzw_t(&t.object_poses[k])) {
+                        let e = dexrig_fit::metrics::add_s(&sdfs[k], &est, &tp) * 1e3;
+                        st.object_add_s_mm[k].push(e);
+                    }
+                }
+                if let Some(kp) = &keypoints {
+                    let e = kp
+                        .iter()
+                        .zip(&t.keypoints)
+                        .map(|(a, b)| (a - Vec3::from(*b)).norm())
+                        .sum::<f64>()
+                        / 21.0
+                        * 1e3;
+                    st.hand_mpjpe_mm.push(e);
+                }
+            }
+        }
+
+        // Record.
+        if let Some(log) = &log {
+            let capture_unix = unix(set.capture_ns);
+            let log_unix = unix(received);
+            let item = |topic: String, payload: Payload| LogItem {
+                topic,
+                log_ns: log_unix,
+                publish_ns: capture_unix,
+                capture_mono_ns: None,
+                payload,
+            };
+            // Calibration and camera transforms: at start and once a second.
+            if last_static_log == 0 || t_start.saturating_sub(last_static_log) > 1_000_000_000 {
+                last_static_log = t_start;
+                let mut tfs = Vec::new();
+                for c in &cfg.cameras {
+                    log.send(item(
+                        format!("/cam/{}/calibration", c.serial),
+                        Payload::Calibration(fgx::calibration(c, capture_unix)),
+                    ));
+                    tfs.push(fgx::transform("world", &format!("cam/{}", c.serial), &c.pose, capture_unix));
+                }
+                tfs.push(fgx::transform("world", "table", &cfg.table, capture_unix));
+                log.send(item("/tf".into(), Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs })));
+                if cfg.logging.scene {
+                    let entities = cfg
+                        .objects
+                        .iter()
+                        .zip(&sdfs)
+                        .map(|(o, s)| {
+                            fgx::mesh_entity(&o.name, &format!("object/{}", o.name), s.vertices(), o.mesh.faces(), OBJECT_COLOR, capture_unix)
+                        })
+                        .collect();
+                    log.send(item(
+                        "/fit/scene".into(),
+                        Payload::Scene(foxglove::schemas::SceneUpdate {
+                            deletions: Vec::new(),
+                            entities,
+                        }),
+                    ));
+                }
+            }
+            if cfg.logging.depth && set.sequence % u64::from(cfg.logging.depth_every) == 0 {
+                for a in set.frames.iter().flatten() {
+                    let h = &a.frame.header;
+                    let serial = &serials[a.camera];
+                    log.send(LogItem {
+                        topic: format!("/cam/{serial}/depth"),
+                        log_ns: unix(a.receive_ns),
+                        publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns)).max(0) as u64,
+                        capture_mono_ns: None,
+                        payload: Payload::RawImage(fgx::depth_image(serial, h.width, h.height, &a.frame.depth, capture_unix)),
+                    });
+                }
+            }
+            if cfg.logging.points {
+                log.send(item("/fit/points".into(), Payload::PointCloud(fgx::point_cloud(&cloud, capture_unix))));
+            }
+            let mut tfs: Vec<_> = cfg
+                .objects
+                .iter()
+                .zip(&current)
+                .filter_map(|(o, p)| p.map(|p| fgx::transform("world", &format!("object/{}", o.name), &p, capture_unix)))
+                .collect();
+            if let Some(t) = &tracker {
+                let root = dexrig_fit::grasp::hand_root_pose(&t.hand.shaped, &t.hand.pose);
+                tfs.push(fgx::transform("world", "hand", &root, capture_unix));
+                if cfg.logging.scene {
+                    log.send(item(
+                        "/fit/scene".into(),
+                        Payload::Scene(foxglove::schemas::SceneUpdate {
+                            deletions: Vec::new(),
+                            entities: vec![fgx::mesh_entity("hand", "world", &t.hand.posed.vertices, &t.hand.model.faces, HAND_COLOR, capture_unix)],
+                        }),
+                    ));
+                }
+            }
+            log.send(item("/tf".into(), Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs })));
+            let present: Vec<&str> = (0..serials.len()).filter(|i| set.present >> i & 1 == 1).map(|i| serials[i].as_str()).collect();
+            let missing: Vec<&str> = set.missing().into_iter().map(|i| serials[i].as_str()).collect();
+            let objects: Vec<serde_json::Value> = cfg
+                .objects
+                .iter()
+                .enumerate()
+                .map(|(k, o)| {
+                    let f = object_fits.get(k).copied().unwrap_or_default();
+                    serde_json::json!({
+                        "name": o.name,
+                        "pose_xyzw_t": current[k].map(|p| xyzw_t(&p).to_vec()),
+                        "inliers": f.inliers,
+                        "rms_mm": f.rms_m * 1e3,
+                        "lost": objects_lost.get(k).copied().unwrap_or(true),
+                    })
+                })
+                .collect();
+            let hand = match (&tracker, &keypoints, &hand_fit) {
+                (Some(t), Some(kp), Some(hf)) => serde_json::json!({
+                    "params": t.hand.pose.to_params().to_vec(),
+                    "keypoints": kp.iter().map(|k| [k.x, k.y, k.z]).collect::<Vec<_>>(),
+                    "inliers": hf.inliers,
+                    "rms_mm": hf.rms_m * 1e3,
+                    "lost": hand_lost,
+                }),
+                _ => serde_json::Value::Null,
+            };
+            let poses = serde_json::json!({
+                "sequence": set.sequence,
+                "frame_slot": slot,
+                "capture_unix_ns": capture_unix,
+                "cameras_present": present,
+                "cameras_missing": missing,
+                "objects": objects,
+                "hand": hand,
+                "fit_ms": (t_solved - t_start) as f64 * 1e-6,
+                "points": fstats.points,
+            });
+            log.send(LogItem {
+                topic: "/fit/poses".into(),
+                log_ns: log_unix,
+                publish_ns: capture_unix,
+                capture_mono_ns: Some(set.capture_ns),
+                payload: Payload::Json {
+                    schema_name: "dexrig.FitPoses",
+                    schema: fgx::POSES_SCHEMA,
+                    text: poses.to_string(),
+                },
+            });
+            if let Some(t) = &truth {
+                let objs: Vec<Vec<f64>> = t.object_poses[..usize::from(t.object_count).min(t.object_poses.len())]
+                    .iter()
+                    .map(|p| p.to_vec())
+                    .collect();
+                let tj = serde_json::json!({
+                    "frame_slot": t.frame_slot,
+                    "hand_params": t.hand_params.to_vec(),
+                    "keypoints": t.keypoints.to_vec(),
+                    "objects": objs,
+                });
+                log.send(item(
+                    "/truth/poses".into(),
+                    Payload::Json {
+                        schema_name: "dexrig.TruthPoses",
+                        schema: fgx::TRUTH_SCHEMA,
+                        text: tj.to_string(),
+                    },
+                ));
+            }
+        }
+        // Buffers back to ingest.
+        for a in set.frames.into_iter().flatten() {
+            let _ = pool.try_send(a.frame.depth);
+        }
+    }
+    Ok(())
+}

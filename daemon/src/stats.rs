@@ -1,0 +1,208 @@
+//! Run statistics: counters, per-stage latencies (ms), accuracy against truth, and the
+//! summary JSON the daemon writes at exit (`--summary-json`).
+
+use std::collections::BTreeMap;
+
+/// p50/p90/p99/max of a sample (ms).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Quantiles {
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// Nearest-rank quantiles (0 for an empty sample).
+pub fn quantiles(xs: &[f64]) -> Quantiles {
+    if xs.is_empty() {
+        return Quantiles::default();
+    }
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Quantiles {
+        p50: q(0.5),
+        p90: q(0.9),
+        p99: q(0.99),
+        max: v[v.len() - 1],
+    }
+}
+
+/// Mean and max (mm).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct MeanMax {
+    /// Mean.
+    pub mean: f64,
+    /// Maximum.
+    pub max: f64,
+    /// Samples.
+    pub n: usize,
+}
+
+/// Mean and max of a sample.
+pub fn mean_max(xs: &[f64]) -> MeanMax {
+    if xs.is_empty() {
+        return MeanMax::default();
+    }
+    MeanMax {
+        mean: xs.iter().sum::<f64>() / xs.len() as f64,
+        max: xs.iter().copied().fold(f64::MIN, f64::max),
+        n: xs.len(),
+    }
+}
+
+/// The names of the latency stages, in pipeline order (each from the set's capture time).
+pub const STAGES: [&str; 6] = [
+    "received",
+    "frameset_complete",
+    "fused",
+    "solved",
+    "pose_published",
+    "logged",
+];
+
+/// What the run collected.
+#[derive(Debug, Default)]
+pub struct RunStats {
+    /// Frames received (valid).
+    pub frames: u64,
+    /// Frames dropped: wrong size, wrong schema version or magic.
+    pub frames_bad: u64,
+    /// Frames that arrived after their set had gone out.
+    pub frames_stale: u64,
+    /// Frame sets that went out.
+    pub framesets: u64,
+    /// Of those, without every camera.
+    pub framesets_partial: u64,
+    /// Frame sets replaced in the mailbox before the tracker took them.
+    pub framesets_dropped: u64,
+    /// Frame sets fitted.
+    pub framesets_fitted: u64,
+    /// Per camera (config order): frames received.
+    pub camera_frames: Vec<u64>,
+    /// Per camera: sets it was missing from.
+    pub camera_missing: Vec<u64>,
+    /// Stage name → latency from capture (ms).
+    pub stages: BTreeMap<&'static str, Vec<f64>>,
+    /// Fusion + solve time per set (ms).
+    pub fit_ms: Vec<f64>,
+    /// Solve only (ms).
+    pub solve_ms: Vec<f64>,
+    /// Points per fitted set.
+    pub points: Vec<f64>,
+    /// Per object (config order): ADD-S against truth (mm).
+    pub object_add_s_mm: Vec<Vec<f64>>,
+    /// Hand MPJPE against truth (mm).
+    pub hand_mpjpe_mm: Vec<f64>,
+    /// Sets in which the hand was lost.
+    pub hand_lost: u64,
+    /// Per object: sets in which it was lost.
+    pub object_lost: Vec<u64>,
+    /// Re-initialisations (hand and objects).
+    pub reinits: u64,
+}
+
+impl RunStats {
+    /// Empty stats for `cameras` cameras and `objects` objects.
+    pub fn new(cameras: usize, objects: usize) -> Self {
+        let mut stages = BTreeMap::new();
+        for s in STAGES {
+            stages.insert(s, Vec::new());
+        }
+        Self {
+            camera_frames: vec![0; cameras],
+            camera_missing: vec![0; cameras],
+            object_add_s_mm: vec![Vec::new(); objects],
+            object_lost: vec![0; objects],
+            stages,
+            ..Self::default()
+        }
+    }
+
+    /// Records a stage latency (ms).
+    pub fn stage(&mut self, name: &'static str, ms: f64) {
+        self.stages.entry(name).or_default().push(ms);
+    }
+}
+
+/// The exit summary (also the body of `dexrig demo --json` and `dexrig bench latency`).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Summary {
+    /// Seconds the daemon ran (from READY).
+    pub seconds: f64,
+    /// Cameras configured.
+    pub cameras: usize,
+    /// Cameras that delivered at least one frame.
+    pub cameras_seen: usize,
+    /// Frame sets fitted.
+    pub frames: u64,
+    /// Frames received (valid).
+    pub frames_received: u64,
+    /// Frames dropped: wrong size or schema.
+    pub frames_bad: u64,
+    /// Frames that arrived after their set went out.
+    pub frames_stale: u64,
+    /// Frame sets that went out.
+    pub framesets: u64,
+    /// Frame sets without every camera.
+    pub framesets_partial: u64,
+    /// Frame sets dropped because the tracker was busy (it always takes the newest).
+    pub framesets_dropped: u64,
+    /// Per camera serial: sets it was missing from.
+    pub camera_missing: BTreeMap<String, u64>,
+    /// Capture → pose published (ms).
+    pub e2e_ms: Quantiles,
+    /// Alias of `e2e_ms` p50/p99, as the demo reports it.
+    pub latency_ms: Quantiles,
+    /// Fusion + solve per set (ms).
+    pub fit_ms: Quantiles,
+    /// Solve per set (ms).
+    pub solve_ms: Quantiles,
+    /// Stage → latency from capture (ms).
+    pub stages: BTreeMap<String, Quantiles>,
+    /// Median fused points per set.
+    pub points_p50: f64,
+    /// ADD-S against truth over all objects and sets (mm).
+    pub object_add_s_mm: MeanMax,
+    /// Hand MPJPE against truth (mm).
+    pub hand_mpjpe_mm: MeanMax,
+    /// Sets in which the hand was lost.
+    pub hand_lost: u64,
+    /// Sets in which some object was lost.
+    pub object_lost: u64,
+    /// Re-initialisations.
+    pub reinits: u64,
+    /// MCAP files written.
+    pub mcap_paths: Vec<String>,
+    /// The first MCAP file.
+    pub mcap_path: String,
+    /// Messages written to MCAP.
+    pub log_written: u64,
+    /// Messages the logger dropped (queue full).
+    pub log_dropped_queue: u64,
+    /// Messages lost to write errors.
+    pub log_dropped_error: u64,
+    /// Write errors.
+    pub log_errors: u64,
+    /// The daemon's CPU time (s, user + system).
+    pub cpu_s: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_are_nearest_rank() {
+        let xs: Vec<f64> = (1..=100).map(f64::from).collect();
+        let q = quantiles(&xs);
+        assert_eq!((q.p50, q.p90, q.p99, q.max), (50.0, 90.0, 99.0, 100.0));
+        assert_eq!(quantiles(&[]).max, 0.0);
+        let m = mean_max(&[1.0, 3.0]);
+        assert_eq!((m.mean, m.max, m.n), (2.0, 3.0, 2));
+    }
+}
