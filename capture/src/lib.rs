@@ -6,6 +6,7 @@
 //! |---|---|
 //! | [`source`] | the [`Source`] trait |
 //! | [`calibration`] | DexYCB intrinsics/extrinsics YAML, the rig TOML |
+//! | [`prerender`] | renders a looping source once, then serves it from memory |
 //! | [`sim`] | the simulated D415 source (scripted grasp, D415 noise) |
 //! | [`clock`] | CLOCK_MONOTONIC / CLOCK_REALTIME |
 //! | [`capture`] | the publish loop, pacing, counters |
@@ -13,6 +14,7 @@
 pub mod calibration;
 pub mod capture;
 pub mod clock;
+pub mod prerender;
 pub mod sim;
 pub mod source;
 

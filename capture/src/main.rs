@@ -57,6 +57,10 @@ struct Args {
     /// grasp starts at slot 0). Default 0: slots on the clock's own origin.
     #[arg(long, default_value_t = 0)]
     epoch_ns: u64,
+    /// Render the sim's 10 s grasp loop once at start (a few seconds), then publish it from
+    /// memory: eight live sim cameras need about all of a 2-core machine.
+    #[arg(long)]
+    prerender: bool,
 }
 
 fn main() -> ExitCode {
@@ -67,10 +71,22 @@ fn main() -> ExitCode {
         eprintln!("error: cannot install the SIGINT/SIGTERM handler: {e}");
         return ExitCode::from(2);
     }
-    let mut source = match args.source {
+    let mut source: Box<dyn dexrig_capture::Source> = match args.source {
         SourceKind::Sim => {
             match SimSource::new(args.camera as usize, args.fps, !args.no_noise, args.seed) {
-                Ok(s) => s,
+                Ok(s) if args.prerender => {
+                    match dexrig_capture::prerender::Prerendered::new(
+                        s,
+                        dexrig_fit::grasp::GRASP_FRAMES,
+                    ) {
+                        Ok(p) => Box::new(p),
+                        Err(e) => {
+                            eprintln!("error: {e}");
+                            return ExitCode::from(2);
+                        }
+                    }
+                }
+                Ok(s) => Box::new(s),
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::from(2);
@@ -86,7 +102,7 @@ fn main() -> ExitCode {
         publish_truth: args.publish_truth,
         epoch_ns: args.epoch_ns,
     };
-    match run(&mut source, &opts, &stop) {
+    match run(source.as_mut(), &opts, &stop) {
         Ok(c) => {
             eprintln!(
                 "dexrig-capture: stopped; published {} late {} dropped {}",

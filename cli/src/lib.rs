@@ -5,7 +5,9 @@
 //! |---|---|
 //! | [`bop_io`] | BOP files: results CSV, `scene_camera.json`, 16-bit depth PNG |
 //! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
-//! | [`demo`] | `dexrig demo`: offline rigid tracking demo |
+//! | [`rig_demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
+//! | [`demo`] | `dexrig demo --offline`: single-process rigid tracking demo |
+//! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
 //! | [`points_io`] | raw f32 xyz point files |
 
@@ -14,3 +16,5 @@ pub mod bop_io;
 pub mod demo;
 pub mod points_io;
 pub mod refine;
+pub mod rig;
+pub mod rig_demo;

@@ -23,8 +23,10 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Offline rigid tracking demo: a generated object on a trajectory, 8 simulated depth
-    /// cameras, frame-to-frame tracking, error against truth printed at the end.
+    /// The rig as real processes: 8 simulated dexrig-capture cameras and dexrig-fitd run the
+    /// scripted grasp, record demo.mcap (open it in Foxglove) and print frames, partial and
+    /// dropped sets, latency, ADD-S and MPJPE against truth. `--offline` runs the older
+    /// single-process rigid demo instead.
     Demo(DemoArgs),
     /// Refine 6D pose estimates (BOP results CSV) against depth images of a BOP scene.
     Refine(RefineArgs),
@@ -44,10 +46,26 @@ enum Command {
 
 #[derive(Args, Debug)]
 struct DemoArgs {
-    /// Built-in object to track: box, cylinder or sphere.
+    /// Seconds of the scripted grasp (30 fps).
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Simulated cameras (1–8).
+    #[arg(long, default_value_t = 8)]
+    cameras: usize,
+    /// The recording.
+    #[arg(long, default_value = "demo.mcap")]
+    out: PathBuf,
+    /// Render the cameras live instead of pre-rendering the 10 s grasp loop at start (on a
+    /// 2-core machine live rendering of 8 cameras takes most of the CPU, so frames run late).
+    #[arg(long)]
+    live: bool,
+    /// The single-process offline rigid demo (the options below apply to it only).
+    #[arg(long)]
+    offline: bool,
+    /// Offline: built-in object to track: box, cylinder or sphere.
     #[arg(long, default_value = "box")]
     object: String,
-    /// Frames to simulate (30 fps; 300 = 10 s).
+    /// Offline: frames to simulate (30 fps; 300 = 10 s).
     #[arg(long, default_value_t = 300)]
     frames: usize,
     /// Seed of the simulated depth noise.
@@ -203,6 +221,19 @@ fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Demo(a) if !a.offline => {
+            let s = dexrig::rig_demo::run(&dexrig::rig_demo::RigDemoOptions {
+                seconds: a.seconds,
+                cameras: a.cameras,
+                mcap: a.out,
+                live: a.live,
+            })?;
+            if a.json {
+                print_json(&s)?;
+            } else {
+                dexrig::rig_demo::print(&s);
+            }
+        }
         Command::Demo(a) => {
             let s = demo::run(&demo::DemoOptions {
                 object: a.object,

@@ -122,7 +122,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
             .name("dexrig-track".into())
             .spawn(move || crate::pipeline::run(&cfg, flags, &mb, &st, log, &ts, &pool_tx))?
     };
-    drop(log_tx);
+    let diag_tx = log_tx;
 
     notify(&[
         sd_notify::NotifyState::Ready,
@@ -290,6 +290,34 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                     format!(" (absent: {})", absent.join(" "))
                 },
             );
+            if let (Some(tx), Ok(st)) = (&diag_tx, stats.lock()) {
+                let unix = (now as i128 + i128::from(dexrig_capture::clock::realtime_offset_ns())).max(0) as u64;
+                let j = serde_json::json!({
+                    "sets_per_s": tick_sets as f64 / dt,
+                    "frames": st.frames,
+                    "frames_bad": st.frames_bad,
+                    "frames_stale": st.frames_stale,
+                    "framesets": st.framesets,
+                    "framesets_partial": st.framesets_partial,
+                    "framesets_dropped": st.framesets_dropped,
+                    "cameras_present": present,
+                    "cameras_absent": absent,
+                    "latency_p50_ms": lat,
+                    "log_dropped_queue": tx.stats().dropped_queue.load(Ordering::Relaxed),
+                    "log_errors": tx.stats().errors.load(Ordering::Relaxed),
+                });
+                tx.send(crate::logger::LogItem {
+                    topic: "/diag/stats".into(),
+                    log_ns: unix,
+                    publish_ns: unix,
+                    capture_mono_ns: None,
+                    payload: crate::logger::Payload::Json {
+                        schema_name: "dexrig.DiagStats",
+                        schema: crate::fgx::STATS_SCHEMA,
+                        text: j.to_string(),
+                    },
+                });
+            }
             tick_sets = 0;
             notify(&[sd_notify::NotifyState::Status(&status)]);
             if started.elapsed().as_secs() % 5 == 0 {
@@ -310,6 +338,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let seconds = started.elapsed().as_secs_f64();
     tracker_stop.store(true, Ordering::Relaxed);
     let tracker_result = tracker.join();
+    drop(diag_tx);
     let log_final = logger.map(Logger::finish).or(log_stats);
     match tracker_result {
         Ok(Ok(())) => {}

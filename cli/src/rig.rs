@@ -1,0 +1,268 @@
+//! Launches a simulated rig as real processes: `dexrig-fitd` and one `dexrig-capture --source
+//! sim` per camera, all under one rig id (service prefix) so runs never see each other. Used
+//! by `dexrig demo`, `dexrig bench latency` and the end-to-end tests. Every child is killed
+//! when the [`RigRun`] is dropped, so a failure leaves no process holding shared memory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use dexrig_fitd::Summary;
+
+/// What to launch.
+#[derive(Debug, Clone)]
+pub struct RigSpec {
+    /// Folder holding `dexrig-capture` and `dexrig-fitd`.
+    pub bin_dir: PathBuf,
+    /// Rig id (service prefix), unique per run.
+    pub rig: String,
+    /// Cameras (1–8) of the built-in sim rig.
+    pub cameras: usize,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// Working folder: the config, the summary, the process logs.
+    pub work_dir: PathBuf,
+    /// The recording (`None`: no recording).
+    pub mcap: Option<PathBuf>,
+    /// Capture processes publish frames rendered once ahead (`--prerender`) instead of
+    /// rendering live.
+    pub prerender: bool,
+    /// Extra TOML appended to the daemon's config (e.g. `[logging]` settings).
+    pub extra_config: String,
+    /// Start the models from the truth service.
+    pub init_from_truth: bool,
+}
+
+/// A running rig.
+pub struct RigRun {
+    spec: RigSpec,
+    daemon: Option<Child>,
+    cameras: Vec<Option<Child>>,
+    epoch_ns: u64,
+    summary_path: PathBuf,
+}
+
+impl Drop for RigRun {
+    fn drop(&mut self) {
+        for c in self.cameras.iter_mut().flatten() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        if let Some(d) = &mut self.daemon {
+            let _ = d.kill();
+            let _ = d.wait();
+        }
+    }
+}
+
+/// The folder of the running executable's siblings (`target/release` for cargo builds).
+///
+/// # Errors
+/// When it cannot be found or the binaries are not there (with the build command to run).
+pub fn find_bin_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let mut candidates = Vec::new();
+    if let Some(d) = exe.parent() {
+        candidates.push(d.to_path_buf());
+        // Test executables live in target/<profile>/deps.
+        if let Some(p) = d.parent() {
+            candidates.push(p.to_path_buf());
+        }
+    }
+    for c in &candidates {
+        if c.join("dexrig-capture").is_file() && c.join("dexrig-fitd").is_file() {
+            return Ok(c.clone());
+        }
+    }
+    anyhow::bail!(
+        "dexrig-capture and dexrig-fitd are not next to {} (looked in {:?}); build them with \
+         `cargo build --release --workspace --bins`",
+        exe.display(),
+        candidates
+    )
+}
+
+fn signal(child: &Child, sig: rustix::process::Signal) {
+    if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
+        let _ = rustix::process::kill_process(pid, sig);
+    }
+}
+
+fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<std::process::ExitStatus> {
+    let t = Instant::now();
+    loop {
+        if let Ok(Some(s)) = child.try_wait() {
+            return Some(s);
+        }
+        if t.elapsed() > timeout {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The daemon configuration of the simulated demo rig.
+pub fn sim_config(spec: &RigSpec) -> String {
+    let logging = match &spec.mcap {
+        Some(p) => {
+            let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            let name = p.file_name().map_or("demo.mcap".into(), |n| n.to_string_lossy().into_owned());
+            format!("[logging]\ndir = {:?}\nfile = {:?}\n", dir.display().to_string(), name)
+        }
+        None => "[logging]\nenabled = false\n".into(),
+    };
+    format!(
+        "# dexrig demo: the built-in simulated rig.\n[services]\nrig = {:?}\n\n[cameras]\nsim = {}\nfps = {}\n\n\
+         [[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\nycb_id = 1\n\n[hand]\nside = \"right\"\nmodel = \"builtin\"\n\n{logging}{}\n",
+        spec.rig, spec.cameras, spec.fps, spec.extra_config
+    )
+}
+
+impl RigRun {
+    /// Starts the daemon, waits until it is ready, then starts the cameras on a shared slot
+    /// clock (slot 0 = the start of the scripted grasp, `lead` from now).
+    ///
+    /// # Errors
+    /// A missing binary, a daemon that exits at start (its log is quoted), or a spawn failure.
+    pub fn start(spec: RigSpec, lead: Duration) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(&spec.work_dir)?;
+        let cfg_path = spec.work_dir.join("fitd.toml");
+        std::fs::write(&cfg_path, sim_config(&spec))?;
+        let summary_path = spec.work_dir.join("summary.json");
+        let _ = std::fs::remove_file(&summary_path);
+        let log = std::fs::File::create(spec.work_dir.join("fitd.log"))?;
+        let mut cmd = Command::new(spec.bin_dir.join("dexrig-fitd"));
+        cmd.arg("--config")
+            .arg(&cfg_path)
+            .arg("--summary-json")
+            .arg(&summary_path)
+            .stdout(Stdio::null())
+            .stderr(log);
+        if spec.init_from_truth {
+            cmd.arg("--init-from-truth");
+        }
+        let daemon = cmd.spawn().map_err(|e| {
+            anyhow::anyhow!("{}: {e}", spec.bin_dir.join("dexrig-fitd").display())
+        })?;
+        let mut run = Self {
+            epoch_ns: 0,
+            cameras: (0..spec.cameras).map(|_| None).collect(),
+            daemon: Some(daemon),
+            summary_path,
+            spec,
+        };
+        // Ready: the daemon logs READY once its services are open.
+        let t = Instant::now();
+        loop {
+            let text = std::fs::read_to_string(run.spec.work_dir.join("fitd.log")).unwrap_or_default();
+            if text.contains("READY") {
+                break;
+            }
+            if let Some(d) = &mut run.daemon {
+                if let Ok(Some(s)) = d.try_wait() {
+                    anyhow::bail!("dexrig-fitd exited at start ({s}):\n{text}");
+                }
+            }
+            if t.elapsed() > Duration::from_secs(30) {
+                anyhow::bail!("dexrig-fitd not ready after 30 s:\n{text}");
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        run.epoch_ns = dexrig_capture::clock::monotonic_ns() + lead.as_nanos() as u64;
+        for i in 0..run.spec.cameras {
+            run.start_camera(i)?;
+        }
+        Ok(run)
+    }
+
+    /// The shared slot clock's epoch (CLOCK_MONOTONIC ns).
+    pub fn epoch_ns(&self) -> u64 {
+        self.epoch_ns
+    }
+
+    /// (Re)starts camera `i`.
+    ///
+    /// # Errors
+    /// A spawn failure.
+    pub fn start_camera(&mut self, i: usize) -> anyhow::Result<()> {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.spec.work_dir.join(format!("capture{i}.log")))?;
+        let mut cmd = Command::new(self.spec.bin_dir.join("dexrig-capture"));
+        cmd.args(["--source", "sim", "--camera", &i.to_string(), "--rig", &self.spec.rig])
+            .args(["--fps", &self.spec.fps.to_string(), "--epoch-ns", &self.epoch_ns.to_string()])
+            .stdout(Stdio::null())
+            .stderr(log);
+        if i == 0 {
+            cmd.arg("--publish-truth");
+        }
+        if self.spec.prerender {
+            cmd.arg("--prerender");
+        }
+        let child = cmd.spawn().map_err(|e| {
+            anyhow::anyhow!("{}: {e}", self.spec.bin_dir.join("dexrig-capture").display())
+        })?;
+        if let Some(slot) = self.cameras.get_mut(i) {
+            if let Some(mut old) = slot.replace(child) {
+                let _ = old.kill();
+                let _ = old.wait();
+            }
+        }
+        Ok(())
+    }
+
+    /// Kills camera `i` with SIGKILL (a crash, not a clean stop).
+    pub fn kill_camera(&mut self, i: usize) {
+        if let Some(Some(mut c)) = self.cameras.get_mut(i).map(Option::take) {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// Process ids: the daemon's, then the cameras' (0 where not running).
+    pub fn pids(&self) -> (u32, Vec<u32>) {
+        (
+            self.daemon.as_ref().map_or(0, Child::id),
+            self.cameras.iter().map(|c| c.as_ref().map_or(0, Child::id)).collect(),
+        )
+    }
+
+    /// Stops the daemon with SIGTERM (it finalises its recording and writes the summary),
+    /// then the cameras, and returns the daemon's summary.
+    ///
+    /// # Errors
+    /// The daemon failed, did not stop within 30 s, or wrote no summary.
+    pub fn stop(mut self) -> anyhow::Result<Summary> {
+        let log_path = self.spec.work_dir.join("fitd.log");
+        if let Some(mut d) = self.daemon.take() {
+            signal(&d, rustix::process::Signal::TERM);
+            match wait_timeout(&mut d, Duration::from_secs(30)) {
+                Some(s) if s.success() => {}
+                Some(s) => anyhow::bail!(
+                    "dexrig-fitd failed ({s}):\n{}",
+                    std::fs::read_to_string(&log_path).unwrap_or_default()
+                ),
+                None => {
+                    let _ = d.kill();
+                    anyhow::bail!("dexrig-fitd did not stop within 30 s of SIGTERM");
+                }
+            }
+        }
+        for c in self.cameras.iter_mut().flatten() {
+            signal(c, rustix::process::Signal::TERM);
+        }
+        for c in self.cameras.iter_mut() {
+            if let Some(mut ch) = c.take() {
+                if wait_timeout(&mut ch, Duration::from_secs(10)).is_none() {
+                    let _ = ch.kill();
+                    let _ = ch.wait();
+                }
+            }
+        }
+        let text = std::fs::read_to_string(&self.summary_path).map_err(|e| {
+            anyhow::anyhow!("{}: {e} (daemon log: {})", self.summary_path.display(), log_path.display())
+        })?;
+        Ok(serde_json::from_str(&text)?)
+    }
+}

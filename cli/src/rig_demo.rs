@@ -1,0 +1,175 @@
+//! `dexrig demo`: the whole rig as real processes. Eight simulated `dexrig-capture` cameras
+//! publish the scripted grasp over shared memory, `dexrig-fitd` fuses, tracks and records
+//! `demo.mcap`, and the daemon's summary is printed: frames, partial and dropped sets, latency
+//! (capture → pose published), object ADD-S and hand MPJPE against the simulator's truth.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use dexrig_fitd::Summary;
+
+use crate::rig::{find_bin_dir, RigRun, RigSpec};
+
+/// Demo settings.
+#[derive(Debug, Clone)]
+pub struct RigDemoOptions {
+    /// Seconds of the scripted grasp to run (30 fps).
+    pub seconds: f64,
+    /// Cameras (1–8).
+    pub cameras: usize,
+    /// The recording.
+    pub mcap: PathBuf,
+    /// Render live instead of pre-rendering the grasp loop.
+    pub live: bool,
+}
+
+/// The demo's summary: the daemon's, plus how the frames were made.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RigDemoSummary {
+    /// The daemon's summary.
+    #[serde(flatten)]
+    pub daemon: Summary,
+    /// `sim-live` or `sim-prerendered`.
+    pub source: String,
+    /// Frames the cameras reported late (rendering could not keep up).
+    pub frames_late: u64,
+}
+
+/// The lead before slot 0: capture processes start, and pre-render the grasp loop (about 8 ms
+/// a frame each, on the machine's cores).
+fn lead(opts: &RigDemoOptions) -> Duration {
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get) as f64;
+    let render = if opts.live {
+        0.0
+    } else {
+        opts.cameras as f64 * dexrig_fit::grasp::GRASP_FRAMES as f64 * 0.012 / cores
+    };
+    Duration::from_secs_f64(2.0 + render)
+}
+
+/// Runs the demo.
+///
+/// # Errors
+/// Missing binaries, or a process that fails (its log is quoted).
+pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
+    if !(opts.seconds.is_finite() && opts.seconds > 0.0) {
+        anyhow::bail!("--seconds {}: not a positive duration", opts.seconds);
+    }
+    if !(1..=8).contains(&opts.cameras) {
+        anyhow::bail!("--cameras {}: the sim rig has 1–8 cameras", opts.cameras);
+    }
+    let bin_dir = find_bin_dir()?;
+    let mcap = if opts.mcap.is_absolute() {
+        opts.mcap.clone()
+    } else {
+        std::env::current_dir()?.join(&opts.mcap)
+    };
+    let _ = std::fs::remove_file(&mcap);
+    let work_dir = std::env::temp_dir().join(format!("dexrig-demo-{}", std::process::id()));
+    let spec = RigSpec {
+        bin_dir,
+        rig: format!("demo{}", std::process::id()),
+        cameras: opts.cameras,
+        fps: 30.0,
+        work_dir: work_dir.clone(),
+        mcap: Some(mcap),
+        prerender: !opts.live,
+        extra_config: String::new(),
+        init_from_truth: true,
+    };
+    let lead = lead(opts);
+    eprintln!(
+        "dexrig demo: {} sim cameras + dexrig-fitd as processes (rig id {}); {} ; the grasp starts in {:.0} s and runs {:.0} s",
+        opts.cameras,
+        spec.rig,
+        if opts.live { "rendering live" } else { "cameras pre-render the grasp loop first" },
+        lead.as_secs_f64(),
+        opts.seconds
+    );
+    let run = RigRun::start(spec, lead)?;
+    let end = run.epoch_ns() + (opts.seconds * 1e9) as u64;
+    loop {
+        let now = dexrig_capture::clock::monotonic_ns();
+        if now >= end {
+            break;
+        }
+        std::thread::sleep(Duration::from_nanos((end - now).min(200_000_000)));
+    }
+    let daemon = run.stop()?;
+    let frames_late = (0..opts.cameras)
+        .map(|i| {
+            let text = std::fs::read_to_string(work_dir.join(format!("capture{i}.log"))).unwrap_or_default();
+            last_counter(&text, "late")
+        })
+        .sum();
+    let _ = std::fs::remove_dir_all(&work_dir);
+    Ok(RigDemoSummary {
+        daemon,
+        source: if opts.live { "sim-live" } else { "sim-prerendered" }.into(),
+        frames_late,
+    })
+}
+
+/// The last `<name> <n>` counter in a capture log.
+fn last_counter(text: &str, name: &str) -> u64 {
+    text.lines()
+        .rev()
+        .find_map(|l| {
+            let mut it = l.split_whitespace();
+            while let Some(w) = it.next() {
+                if w.trim_end_matches(['=', ':']) == name {
+                    return it.next().and_then(|v| v.trim_end_matches(',').parse().ok());
+                }
+                if let Some(v) = w.strip_prefix(&format!("{name}=")) {
+                    return v.trim_end_matches(',').parse().ok();
+                }
+            }
+            None
+        })
+        .unwrap_or(0)
+}
+
+/// Prints the summary for people.
+pub fn print(s: &RigDemoSummary) {
+    let d = &s.daemon;
+    println!(
+        "dexrig demo: {} cameras ({} seen), {:.1} s, frames {}",
+        d.cameras, d.cameras_seen, d.seconds, s.source
+    );
+    println!("  frame sets fitted        {}", d.frames);
+    println!(
+        "  frame sets partial       {} of {} (dropped {}: tracker busy, it always takes the newest)",
+        d.framesets_partial, d.framesets, d.framesets_dropped
+    );
+    println!("  frames late at capture   {}", s.frames_late);
+    println!(
+        "  latency capture → pose   p50 {:.1} ms, p99 {:.1} ms",
+        d.latency_ms.p50, d.latency_ms.p99
+    );
+    println!("  fit (fusion + solve)     p50 {:.1} ms, p99 {:.1} ms", d.fit_ms.p50, d.fit_ms.p99);
+    println!(
+        "  object ADD-S vs truth    mean {:.2} mm, max {:.2} mm ({} sets)",
+        d.object_add_s_mm.mean, d.object_add_s_mm.max, d.object_add_s_mm.n
+    );
+    println!(
+        "  hand MPJPE vs truth      mean {:.2} mm, max {:.2} mm ({} sets)",
+        d.hand_mpjpe_mm.mean, d.hand_mpjpe_mm.max, d.hand_mpjpe_mm.n
+    );
+    println!(
+        "  recording                {} ({} messages, {} dropped)",
+        d.mcap_path, d.log_written, d.log_dropped_queue
+    );
+    println!("  open it in Foxglove: File → Open local file, then a 3D panel (/fit/scene, /fit/points, /tf)");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counters_are_read_from_either_log_format() {
+        assert_eq!(last_counter("dexrig-capture sim03: published 10 late 4 dropped 0", "late"), 4);
+        assert_eq!(last_counter("x published=10 late=7 dropped=0\n", "late"), 7);
+        assert_eq!(last_counter("nothing here", "late"), 0);
+    }
+}
