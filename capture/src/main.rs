@@ -61,6 +61,11 @@ struct Args {
     /// memory: eight live sim cameras need about all of a 2-core machine.
     #[arg(long)]
     prerender: bool,
+    /// Wait, once the source is ready (pre-rendered), for this file to hold the slot clock
+    /// epoch (CLOCK_MONOTONIC ns, decimal), and use it instead of --epoch-ns. A launcher
+    /// writes it once every camera says it is ready, so all start on the same slot.
+    #[arg(long)]
+    epoch_file: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -94,13 +99,40 @@ fn main() -> ExitCode {
             }
         }
     };
+    let mut epoch_ns = args.epoch_ns;
+    if let Some(f) = &args.epoch_file {
+        eprintln!(
+            "dexrig-capture camera {}: ready, waiting for the epoch in {}",
+            args.camera,
+            f.display()
+        );
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return ExitCode::SUCCESS;
+            }
+            if let Ok(text) = std::fs::read_to_string(f) {
+                match text.trim().parse::<u64>() {
+                    Ok(e) => {
+                        epoch_ns = e;
+                        break;
+                    }
+                    Err(e) if text.ends_with('\n') => {
+                        eprintln!("error: {}: '{}' is not an epoch in ns: {e}", f.display(), text.trim());
+                        return ExitCode::from(2);
+                    }
+                    Err(_) => {}
+                }
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
     let opts = CaptureOptions {
         rig: args.rig,
         camera_index: args.camera,
         max_frames: args.frames,
         log_every: Duration::from_secs(5),
         publish_truth: args.publish_truth,
-        epoch_ns: args.epoch_ns,
+        epoch_ns,
     };
     match run(source.as_mut(), &opts, &stop) {
         Ok(c) => {

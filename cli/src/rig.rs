@@ -119,8 +119,9 @@ pub fn sim_config(spec: &RigSpec) -> String {
 }
 
 impl RigRun {
-    /// Starts the daemon, waits until it is ready, then starts the cameras on a shared slot
-    /// clock (slot 0 = the start of the scripted grasp, `lead` from now).
+    /// Starts the daemon, waits until it is ready, starts the cameras, waits until every camera
+    /// is ready (pre-rendered), then gives them one slot clock epoch (slot 0 = the start of the
+    /// scripted grasp, `lead` from then) through an epoch file.
     ///
     /// # Errors
     /// A missing binary, a daemon that exits at start (its log is quoted), or a spawn failure.
@@ -130,6 +131,10 @@ impl RigRun {
         std::fs::write(&cfg_path, sim_config(&spec))?;
         let summary_path = spec.work_dir.join("summary.json");
         let _ = std::fs::remove_file(&summary_path);
+        let _ = std::fs::remove_file(spec.work_dir.join("epoch"));
+        for i in 0..spec.cameras {
+            let _ = std::fs::remove_file(spec.work_dir.join(format!("capture{i}.log")));
+        }
         let log = std::fs::File::create(spec.work_dir.join("fitd.log"))?;
         let mut cmd = Command::new(spec.bin_dir.join("dexrig-fitd"));
         cmd.arg("--config")
@@ -168,11 +173,45 @@ impl RigRun {
             }
             std::thread::sleep(Duration::from_millis(50));
         }
-        run.epoch_ns = dexrig_capture::clock::monotonic_ns() + lead.as_nanos() as u64;
         for i in 0..run.spec.cameras {
             run.start_camera(i)?;
         }
+        let t = Instant::now();
+        loop {
+            let ready = (0..run.spec.cameras)
+                .filter(|i| {
+                    std::fs::read_to_string(run.spec.work_dir.join(format!("capture{i}.log")))
+                        .is_ok_and(|t| t.contains("waiting for the epoch"))
+                })
+                .count();
+            if ready == run.spec.cameras {
+                break;
+            }
+            for (i, c) in run.cameras.iter_mut().enumerate() {
+                if let Some(c) = c {
+                    if let Ok(Some(s)) = c.try_wait() {
+                        let log = run.spec.work_dir.join(format!("capture{i}.log"));
+                        anyhow::bail!(
+                            "dexrig-capture camera {i} exited at start ({s}):\n{}",
+                            std::fs::read_to_string(log).unwrap_or_default()
+                        );
+                    }
+                }
+            }
+            if t.elapsed() > Duration::from_secs(300) {
+                anyhow::bail!("only {ready} of {} cameras ready after 300 s", run.spec.cameras);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        run.epoch_ns = dexrig_capture::clock::monotonic_ns() + lead.as_nanos() as u64;
+        let tmp = run.spec.work_dir.join("epoch.tmp");
+        std::fs::write(&tmp, format!("{}\n", run.epoch_ns))?;
+        std::fs::rename(&tmp, run.epoch_file())?;
         Ok(run)
+    }
+
+    fn epoch_file(&self) -> PathBuf {
+        self.spec.work_dir.join("epoch")
     }
 
     /// The shared slot clock's epoch (CLOCK_MONOTONIC ns).
@@ -191,7 +230,9 @@ impl RigRun {
             .open(self.spec.work_dir.join(format!("capture{i}.log")))?;
         let mut cmd = Command::new(self.spec.bin_dir.join("dexrig-capture"));
         cmd.args(["--source", "sim", "--camera", &i.to_string(), "--rig", &self.spec.rig])
-            .args(["--fps", &self.spec.fps.to_string(), "--epoch-ns", &self.epoch_ns.to_string()])
+            .args(["--fps", &self.spec.fps.to_string()])
+            .arg("--epoch-file")
+            .arg(self.epoch_file())
             .stdout(Stdio::null())
             .stderr(log);
         if i == 0 {

@@ -35,16 +35,9 @@ pub struct RigDemoSummary {
     pub frames_late: u64,
 }
 
-/// The lead before slot 0: capture processes start, and pre-render the grasp loop (about 8 ms
-/// a frame each, on the machine's cores).
-fn lead(opts: &RigDemoOptions) -> Duration {
-    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get) as f64;
-    let render = if opts.live {
-        0.0
-    } else {
-        opts.cameras as f64 * dexrig_fit::grasp::GRASP_FRAMES as f64 * 0.012 / cores
-    };
-    Duration::from_secs_f64(2.0 + render)
+/// The lead before slot 0, once every camera is ready: they open their services.
+fn lead() -> Duration {
+    Duration::from_millis(500)
 }
 
 /// Runs the demo.
@@ -77,13 +70,12 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         extra_config: String::new(),
         init_from_truth: true,
     };
-    let lead = lead(opts);
+    let lead = lead();
     eprintln!(
-        "dexrig demo: {} sim cameras + dexrig-fitd as processes (rig id {}); {} ; the grasp starts in {:.0} s and runs {:.0} s",
+        "dexrig demo: {} sim cameras + dexrig-fitd as processes (rig id {}); {}; the grasp runs {:.0} s once all cameras are ready",
         opts.cameras,
         spec.rig,
         if opts.live { "rendering live" } else { "cameras pre-render the grasp loop first" },
-        lead.as_secs_f64(),
         opts.seconds
     );
     let run = RigRun::start(spec, lead)?;
