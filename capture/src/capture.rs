@@ -39,6 +39,18 @@ pub struct Counters {
     pub late: u64,
     /// Frames lost to a failed loan or send.
     pub dropped: u64,
+    /// Frames a live device counted but never delivered (jumps of its frame counter; only
+    /// for [`Source::device_paced`] sources).
+    pub lost: u64,
+}
+
+/// Frames missing between two device frame counters (0 for the first frame, consecutive
+/// counters, or a counter that went backwards, e.g. after a device reset).
+pub fn frames_lost(previous: Option<u64>, current: u64) -> u64 {
+    match previous {
+        Some(p) if current > p => current - p - 1,
+        _ => 0,
+    }
 }
 
 /// Capture errors (each names the camera or service).
@@ -62,7 +74,8 @@ pub enum CaptureError {
     },
 }
 
-/// Publishes frames from `source` until `stop` is set or `max_frames` are out.
+/// Publishes frames from `source` until `stop` is set, `max_frames` are out, or a recording
+/// ends ([`SourceError::End`]).
 ///
 /// # Errors
 /// Source start failures and shared-memory setup failures; per-frame loan/send failures are
@@ -122,72 +135,132 @@ pub fn run(
         None
     };
     source.start()?;
+    let device_paced = source.device_paced();
     let period = Duration::from_secs_f64(1.0 / info.fps.max(0.1));
     let start = Instant::now();
     let mut counters = Counters::default();
     let mut slot: u64 = 0;
     let mut gap = false;
+    let mut last_counter: Option<u64> = None;
     let mut last_log = Instant::now();
     let mut header = FrameHeader::new(&serial, opts.camera_index, info.width, info.height);
     header.depth_unit_m = info.depth_unit_m;
+    tracing::info!(
+        camera = %serial,
+        service = %name,
+        width = info.width,
+        height = info.height,
+        fps = info.fps,
+        device_paced,
+        "publishing"
+    );
     while !stop.load(Ordering::Relaxed) && opts.max_frames.is_none_or(|m| counters.published < m) {
-        // Skip slots whose time has passed (never slow the clock).
-        let due = start + period.mul_f64(slot as f64);
-        let now = Instant::now();
-        if now > due + period {
-            let behind = ((now - due).as_secs_f64() / period.as_secs_f64()).floor() as u64;
-            counters.late += behind;
-            slot += behind;
-            gap = true;
-            continue;
-        }
-        if now < due {
-            std::thread::sleep(due - now);
+        if !device_paced {
+            // Skip slots whose time has passed (never slow the clock).
+            let due = start + period.mul_f64(slot as f64);
+            let now = Instant::now();
+            if now > due + period {
+                let behind = ((now - due).as_secs_f64() / period.as_secs_f64()).floor() as u64;
+                counters.late += behind;
+                slot += behind;
+                gap = true;
+                continue;
+            }
+            if now < due {
+                std::thread::sleep(due - now);
+            }
         }
         match publisher.loan_slice(n) {
             Ok(mut sample) => {
-                let meta = source.next_frame(slot, sample.payload_mut())?;
+                let meta = match source.next_frame(slot, sample.payload_mut()) {
+                    Ok(m) => m,
+                    Err(SourceError::End { .. }) => {
+                        tracing::info!(camera = %serial, slot, "end of the recording");
+                        break;
+                    }
+                    Err(e) => {
+                        source.stop();
+                        return Err(e.into());
+                    }
+                };
+                if device_paced {
+                    let lost = frames_lost(last_counter, meta.device_frame_counter);
+                    if lost > 0 {
+                        counters.lost += lost;
+                        gap = true;
+                    }
+                    last_counter = Some(meta.device_frame_counter);
+                }
                 header.sequence = counters.published;
                 header.device_frame_counter = meta.device_frame_counter;
                 header.device_timestamp_ns = meta.device_timestamp_ns;
                 header.host_monotonic_ns = monotonic_ns();
                 header.realtime_offset_ns = realtime_offset_ns();
                 header.flags = if info.simulated { flags::SIMULATED } else { 0 }
+                    | if info.replayed { flags::REPLAYED } else { 0 }
                     | if gap { flags::GAP_BEFORE } else { 0 };
                 *sample.user_header_mut() = header;
-                if sample.send().is_ok() {
-                    counters.published += 1;
-                    gap = false;
-                    let _ = notifier.notify();
-                    if let (Some(tp), Some(t)) = (&truth_publisher, source.truth(slot)) {
-                        match tp.loan_uninit() {
-                            Ok(s) => {
-                                if let Err(e) = s.write_payload(t).send() {
-                                    eprintln!("dexrig-capture {serial}: truth not sent: {e:?}");
+                match sample.send() {
+                    Ok(_) => {
+                        counters.published += 1;
+                        gap = false;
+                        if let Err(e) = notifier.notify() {
+                            tracing::warn!(camera = %serial, error = ?e, "event not notified");
+                        }
+                        if let (Some(tp), Some(t)) = (&truth_publisher, source.truth(slot)) {
+                            match tp.loan_uninit() {
+                                Ok(s) => {
+                                    if let Err(e) = s.write_payload(t).send() {
+                                        tracing::warn!(camera = %serial, error = ?e, "truth not sent");
+                                    }
+                                }
+                                Err(e) => {
+                                    tracing::warn!(camera = %serial, error = ?e, "truth not loaned");
                                 }
                             }
-                            Err(e) => eprintln!("dexrig-capture {serial}: truth not loaned: {e:?}"),
                         }
                     }
-                } else {
-                    counters.dropped += 1;
-                    gap = true;
+                    Err(e) => {
+                        counters.dropped += 1;
+                        gap = true;
+                        tracing::warn!(camera = %serial, error = ?e, "frame not sent");
+                    }
                 }
             }
-            Err(_) => {
+            Err(e) => {
                 counters.dropped += 1;
                 gap = true;
+                tracing::warn!(camera = %serial, error = ?e, "no loan for a frame");
             }
         }
         slot += 1;
         if last_log.elapsed() >= opts.log_every {
-            eprintln!(
-                "dexrig-capture {serial}: published {} late {} dropped {} (service {name})",
-                counters.published, counters.late, counters.dropped
+            tracing::info!(
+                camera = %serial,
+                published = counters.published,
+                late = counters.late,
+                dropped = counters.dropped,
+                lost = counters.lost,
+                service = %name,
+                "counters"
             );
             last_log = Instant::now();
         }
     }
     source.stop();
     Ok(counters)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::frames_lost;
+
+    #[test]
+    fn lost_frames_from_counter_jumps() {
+        assert_eq!(frames_lost(None, 17), 0);
+        assert_eq!(frames_lost(Some(16), 17), 0);
+        assert_eq!(frames_lost(Some(16), 20), 3);
+        assert_eq!(frames_lost(Some(20), 3), 0, "a reset is not a loss");
+        assert_eq!(frames_lost(Some(20), 20), 0);
+    }
 }

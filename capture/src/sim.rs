@@ -101,6 +101,7 @@ impl Source for SimSource {
             depth_unit_m: 0.001,
             fps: self.fps,
             simulated: true,
+            replayed: false,
         }
     }
 

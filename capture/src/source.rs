@@ -13,8 +13,10 @@ pub struct SourceInfo {
     pub depth_unit_m: f32,
     /// Frame rate (Hz).
     pub fps: f64,
-    /// Simulated source.
+    /// Simulated source (frames carry `flags::SIMULATED`).
     pub simulated: bool,
+    /// Replayed from a recording or dataset (frames carry `flags::REPLAYED`).
+    pub replayed: bool,
 }
 
 /// Per-frame metadata a source reports.
@@ -39,6 +41,15 @@ pub enum SourceError {
         /// Needed.
         want: usize,
     },
+    /// A recording has no more frames (not an error for the process: it stops cleanly).
+    #[error("camera {serial}: end of the recording")]
+    End {
+        /// Camera.
+        serial: String,
+    },
+    /// A source's own error type (it names the camera itself); downcast for details.
+    #[error(transparent)]
+    Source(Box<dyn std::error::Error + Send + Sync + 'static>),
     /// Anything else from the device or file.
     #[error("camera {serial}: {message}")]
     Device {
@@ -59,7 +70,14 @@ pub trait Source {
     fn start(&mut self) -> Result<(), SourceError> {
         Ok(())
     }
-    /// Fills the frame for `slot`.
+    /// `true` for a live device that delivers frames at its own rate: `next_frame` blocks until
+    /// the next one arrives, and the capture loop neither sleeps to a slot deadline nor skips
+    /// slots (gaps are seen in the device frame counter instead). Default: `false` (the loop
+    /// paces the source by frame slots).
+    fn device_paced(&self) -> bool {
+        false
+    }
+    /// Fills the frame for `slot`. A recording past its end returns [`SourceError::End`].
     fn next_frame(&mut self, slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError>;
     /// Closes the device. Default: nothing to do.
     fn stop(&mut self) {}
