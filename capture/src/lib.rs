@@ -7,14 +7,20 @@
 //! | [`source`] | the [`Source`] trait |
 //! | [`calibration`] | DexYCB intrinsics/extrinsics YAML, the rig TOML |
 //! | [`sim`] | the simulated D415 source (scripted grasp, D415 noise) |
+//! | [`v4l_source`] | the live RealSense D4xx source over V4L2 (Z16, mmap, metadata node) |
+//! | [`discover`] | finding a camera's video and metadata nodes by serial (sysfs, `/dev/v4l/by-id`) |
+//! | [`d4xx`] | parsing UVC / D4xx frame metadata (frame counter, sensor timestamp) |
 //! | [`clock`] | CLOCK_MONOTONIC / CLOCK_REALTIME |
 //! | [`capture`] | the publish loop, pacing, counters |
 
 pub mod calibration;
 pub mod capture;
 pub mod clock;
+pub mod d4xx;
+pub mod discover;
 pub mod sim;
 pub mod source;
+pub mod v4l_source;
 
 pub use capture::{run, CaptureOptions, Counters};
 pub use dexrig_ipc_schema::FrameHeader;
