@@ -8,6 +8,7 @@
 //! | [`calibration`] | DexYCB intrinsics/extrinsics YAML, the rig TOML |
 //! | [`sim`] | the simulated D415 source (scripted grasp, D415 noise) |
 //! | [`v4l_source`] | the live RealSense D4xx source over V4L2 (Z16, mmap, metadata node) |
+//! | [`dexycb`] | one camera of a DexYCB sequence folder (depth PNGs, `pose.npz` as truth) |
 //! | [`discover`] | finding a camera's video and metadata nodes by serial (sysfs, `/dev/v4l/by-id`) |
 //! | [`d4xx`] | parsing UVC / D4xx frame metadata (frame counter, sensor timestamp) |
 //! | [`clock`] | CLOCK_MONOTONIC / CLOCK_REALTIME |
@@ -17,6 +18,7 @@ pub mod calibration;
 pub mod capture;
 pub mod clock;
 pub mod d4xx;
+pub mod dexycb;
 pub mod discover;
 pub mod sim;
 pub mod source;

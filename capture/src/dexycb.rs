@@ -1,0 +1,628 @@
+//! The DexYCB source: publishes one camera (serial) of a DexYCB sequence folder at its frame
+//! rate, and the sequence's annotation as ground truth.
+//!
+//! Layout read (dex-ycb-toolkit; see `/work/shared/docs/domain-notes.md`):
+//!
+//! ```text
+//! <root>/calibration/intrinsics/<serial>_<W>x<H>.yml          colour intrinsics (apply to aligned depth)
+//! <root>/calibration/extrinsics_<meta.extrinsics>/extrinsics.yml
+//! <root>/<subject>/<sequence>/meta.yml                         serials, num_frames, ycb_ids, mano_sides, …
+//! <root>/<subject>/<sequence>/pose.npz                         pose_y, pose_m (world = master camera frame)
+//! <root>/<subject>/<sequence>/<serial>/aligned_depth_to_color_%06d.png   16-bit grey, mm
+//! ```
+//!
+//! Frame slot `s` shows frame `s mod num_frames` when looping, else frame `s` until
+//! [`SourceError::End`]. The frame counter is the slot (it keeps rising across loops) and the
+//! device timestamp is `slot × period` (ns).
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use dexrig_fit::camera::Camera;
+use dexrig_ipc_schema::{TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION};
+
+use crate::calibration::{parse_extrinsics, parse_intrinsics, CalibrationError};
+use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
+
+/// `pose_y` row meaning "no pose": identity quaternion (x, y, z, w), zero translation.
+pub const NO_POSE: [f64; 7] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+
+/// DexYCB source settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DexYcbConfig {
+    /// The sequence folder (holds `meta.yml`).
+    pub sequence: PathBuf,
+    /// The camera to publish.
+    pub serial: String,
+    /// The `calibration` folder (default: `<sequence>/../../calibration`).
+    pub calibration: Option<PathBuf>,
+    /// Image width (px): selects `<serial>_<W>x<H>.yml`; every PNG must have it.
+    pub width: u32,
+    /// Image height (px).
+    pub height: u32,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// Start again after the last frame instead of ending.
+    pub looping: bool,
+    /// Load `pose.npz` and provide ground truth ([`Source::truth`]).
+    pub truth: bool,
+}
+
+impl DexYcbConfig {
+    /// Defaults: 640×480, 30 fps, no loop, no truth, calibration beside the subject folders.
+    pub fn new(sequence: impl Into<PathBuf>, serial: &str) -> Self {
+        Self {
+            sequence: sequence.into(),
+            serial: serial.to_owned(),
+            calibration: None,
+            width: 640,
+            height: 480,
+            fps: 30.0,
+            looping: false,
+            truth: false,
+        }
+    }
+}
+
+/// DexYCB errors; each names the file and the field, array or serial.
+#[derive(Debug, thiserror::Error)]
+pub enum DexYcbError {
+    /// A file could not be read (missing, permissions).
+    #[error("{path}: cannot read {what}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// What the file is.
+        what: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not valid YAML for its schema (the message names the key).
+    #[error("{path}: {message}")]
+    Yaml {
+        /// File.
+        path: String,
+        /// Parser message.
+        message: String,
+    },
+    /// A field with a bad value.
+    #[error("{path}: field '{field}': {message}")]
+    Field {
+        /// File.
+        path: String,
+        /// Field.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The serial is unknown to the sequence or its calibration.
+    #[error("camera {serial}: {message} ({path})")]
+    Serial {
+        /// Camera.
+        serial: String,
+        /// File that lacks it.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A depth PNG that cannot be used.
+    #[error("{path}: {message}")]
+    Png {
+        /// File.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A `pose.npz` array that is missing or malformed.
+    #[error("{path}: array '{array}': {message}")]
+    Npz {
+        /// File.
+        path: String,
+        /// Array.
+        array: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A calibration file error.
+    #[error(transparent)]
+    Calibration(#[from] CalibrationError),
+}
+
+impl From<DexYcbError> for SourceError {
+    fn from(e: DexYcbError) -> Self {
+        SourceError::Source(Box::new(e))
+    }
+}
+
+/// `meta.yml` of a sequence (unknown keys are ignored).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct SequenceMeta {
+    /// The cameras, in DexYCB order.
+    pub serials: Vec<String>,
+    /// Frames per camera.
+    pub num_frames: u32,
+    /// YCB object ids (1–21, toolkit order), one per `pose_y` object.
+    pub ycb_ids: Vec<u32>,
+    /// Index into `ycb_ids` of the grasped object.
+    #[serde(default)]
+    pub ycb_grasp_ind: Option<u32>,
+    /// `right` / `left`, one per `pose_m` hand.
+    pub mano_sides: Vec<String>,
+    /// Subject calibration names (`calibration/mano_<name>/mano.yml`).
+    pub mano_calib: Vec<String>,
+    /// Extrinsics name (`calibration/extrinsics_<name>/extrinsics.yml`).
+    pub extrinsics: String,
+}
+
+fn read_text(path: &Path, what: &str) -> Result<String, DexYcbError> {
+    std::fs::read_to_string(path).map_err(|source| DexYcbError::Io {
+        path: path.display().to_string(),
+        what: what.to_owned(),
+        source,
+    })
+}
+
+/// Parses and checks a `meta.yml`.
+///
+/// # Errors
+/// Malformed YAML or a missing key ([`DexYcbError::Yaml`]); no serials, zero frames, a
+/// `ycb_grasp_ind` outside `ycb_ids`, or hand lists of different lengths or sides other
+/// than `right`/`left` ([`DexYcbError::Field`]).
+pub fn parse_meta(text: &str, path: &str) -> Result<SequenceMeta, DexYcbError> {
+    let m: SequenceMeta = serde_saphyr::from_str(text).map_err(|e| DexYcbError::Yaml {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    let field = |field: &str, message: String| DexYcbError::Field {
+        path: path.to_owned(),
+        field: field.to_owned(),
+        message,
+    };
+    if m.serials.is_empty() {
+        return Err(field("serials", "no cameras listed".into()));
+    }
+    if m.num_frames == 0 {
+        return Err(field("num_frames", "0 frames".into()));
+    }
+    if let Some(g) = m.ycb_grasp_ind {
+        if g as usize >= m.ycb_ids.len() {
+            return Err(field(
+                "ycb_grasp_ind",
+                format!("{g} but ycb_ids has {} objects", m.ycb_ids.len()),
+            ));
+        }
+    }
+    if m.mano_sides.len() != m.mano_calib.len() {
+        return Err(field(
+            "mano_calib",
+            format!(
+                "{} entries for {} mano_sides",
+                m.mano_calib.len(),
+                m.mano_sides.len()
+            ),
+        ));
+    }
+    if let Some(s) = m.mano_sides.iter().find(|s| *s != "right" && *s != "left") {
+        return Err(field(
+            "mano_sides",
+            format!("'{s}' is neither 'right' nor 'left'"),
+        ));
+    }
+    Ok(m)
+}
+
+/// Reads a DexYCB depth PNG (16-bit greyscale, mm) of exactly `width × height` into `out`
+/// (row-major), using `scratch` for the decoded bytes.
+///
+/// # Errors
+/// A missing or undecodable file, another size, bit depth or colour type (the error says
+/// what was found and what is needed), or `out` of the wrong length.
+pub fn read_depth_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    out: &mut [u16],
+    scratch: &mut Vec<u8>,
+) -> Result<(), DexYcbError> {
+    let name = path.display().to_string();
+    let bad = |message: String| DexYcbError::Png {
+        path: name.clone(),
+        message,
+    };
+    let file = File::open(path).map_err(|source| DexYcbError::Io {
+        path: name.clone(),
+        what: "depth PNG".into(),
+        source,
+    })?;
+    let mut reader = png::Decoder::new(BufReader::new(file))
+        .read_info()
+        .map_err(|e| bad(format!("not a readable PNG: {e}")))?;
+    let info = reader.info();
+    let (w, h, depth, colour) = (info.width, info.height, info.bit_depth, info.color_type);
+    if depth != png::BitDepth::Sixteen || colour != png::ColorType::Grayscale {
+        return Err(bad(format!(
+            "{}-bit {colour:?}; depth must be 16-bit greyscale (mm)",
+            depth as u8
+        )));
+    }
+    if (w, h) != (width, height) {
+        return Err(bad(format!(
+            "{w}x{h}; the intrinsics are for {width}x{height}"
+        )));
+    }
+    let n = width as usize * height as usize;
+    if out.len() != n {
+        return Err(bad(format!("buffer of {} pixels for {n}", out.len())));
+    }
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| bad("image too large".into()))?;
+    scratch.resize(size, 0);
+    let frame = reader
+        .next_frame(scratch)
+        .map_err(|e| bad(format!("cannot decode: {e}")))?;
+    let row = frame.line_size;
+    if row < 2 * width as usize || scratch.len() < row * height as usize {
+        return Err(bad(format!("decoded rows of {row} bytes for {width} px")));
+    }
+    for (y, dst) in out.chunks_exact_mut(width as usize).enumerate() {
+        let src = &scratch[y * row..y * row + 2 * width as usize];
+        for (d, s) in dst.iter_mut().zip(src.chunks_exact(2)) {
+            // PNG stores 16-bit samples big endian.
+            *d = u16::from_be_bytes([s[0], s[1]]);
+        }
+    }
+    Ok(())
+}
+
+/// One `pose.npz` array, as f64 (stored as float32 or float64), with its shape.
+fn npz_array(
+    npz: &mut npyz::npz::NpzArchive<BufReader<File>>,
+    path: &str,
+    array: &str,
+) -> Result<(Vec<u64>, Vec<f64>), DexYcbError> {
+    let bad = |message: String| DexYcbError::Npz {
+        path: path.to_owned(),
+        array: array.to_owned(),
+        message,
+    };
+    let names: Vec<String> = npz.array_names().map(str::to_owned).collect();
+    let arr = npz
+        .by_name(array)
+        .map_err(|e| bad(format!("unreadable: {e}")))?
+        .ok_or_else(|| bad(format!("missing (arrays: [{}])", names.join(", "))))?;
+    if arr.order() != npyz::Order::C {
+        return Err(bad("Fortran order; expected C order".into()));
+    }
+    let shape = arr.shape().to_vec();
+    let dtype = arr.dtype().descr();
+    let data = match arr.try_data::<f64>() {
+        Ok(r) => r.collect::<std::io::Result<Vec<f64>>>(),
+        Err(arr) => match arr.try_data::<f32>() {
+            Ok(r) => r
+                .map(|x| x.map(f64::from))
+                .collect::<std::io::Result<Vec<f64>>>(),
+            Err(_) => return Err(bad(format!("dtype {dtype}; expected float32 or float64"))),
+        },
+    }
+    .map_err(|e| bad(format!("unreadable data: {e}")))?;
+    Ok((shape, data))
+}
+
+fn quat_from_3x4(m: &[f64]) -> [f64; 7] {
+    if m.iter().all(|v| *v == 0.0) {
+        return NO_POSE;
+    }
+    let r = nalgebra::Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
+    let q = nalgebra::UnitQuaternion::from_matrix(&r);
+    let c = q.coords; // x, y, z, w
+    [c.x, c.y, c.z, c.w, m[3], m[7], m[11]]
+}
+
+/// The annotation of a sequence, per frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequencePoses {
+    /// Object poses `T_world_object` (quaternion x, y, z, w, translation m), the first
+    /// [`MAX_TRUTH_OBJECTS`] objects; [`NO_POSE`] where unannotated.
+    pub objects: Vec<[[f64; 7]; MAX_TRUTH_OBJECTS]>,
+    /// Objects used per frame (≤ [`MAX_TRUTH_OBJECTS`]).
+    pub object_count: usize,
+    /// Objects in the file (may exceed [`MAX_TRUTH_OBJECTS`]).
+    pub objects_in_file: usize,
+    /// The first hand's `pose_m` row (51 values, DexYCB convention; all zero = no pose).
+    pub hand: Vec<[f64; 51]>,
+}
+
+/// Loads `pose.npz`: `pose_y` as `[F, O, 7]` (quaternion x y z w + translation, as the
+/// toolkit's `pose.npz`) or `[F, O, 3, 4]` (row-major `[R|t]`, as `labels_*.npz`), and
+/// `pose_m` as `[F, H, 51]`, with `F = num_frames`, `O = len(ycb_ids)`, `H = len(mano_sides)`.
+///
+/// # Errors
+/// A missing file or array, another dtype than float32/float64, or another shape.
+pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, DexYcbError> {
+    let name = path.display().to_string();
+    let file = File::open(path).map_err(|source| DexYcbError::Io {
+        path: name.clone(),
+        what: "pose.npz".into(),
+        source,
+    })?;
+    let mut npz =
+        npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| DexYcbError::Npz {
+            path: name.clone(),
+            array: "*".into(),
+            message: format!("not an npz archive: {e}"),
+        })?;
+    let f = u64::from(meta.num_frames);
+    let o = meta.ycb_ids.len() as u64;
+    let h = meta.mano_sides.len() as u64;
+    let shape_err = |array: &str, shape: &[u64], want: &str| DexYcbError::Npz {
+        path: name.clone(),
+        array: array.to_owned(),
+        message: format!("shape {shape:?}; expected {want} (num_frames {f}, from meta.yml)"),
+    };
+    let (ys, y) = npz_array(&mut npz, &name, "pose_y")?;
+    let per_obj = match ys.as_slice() {
+        [a, b, 7] if *a == f && *b == o => 7,
+        [a, b, 3, 4] if *a == f && *b == o => 12,
+        _ => {
+            return Err(shape_err(
+                "pose_y",
+                &ys,
+                &format!("[{f}, {o}, 7] or [{f}, {o}, 3, 4] ({o} ycb_ids)"),
+            ))
+        }
+    };
+    let (ms, m) = npz_array(&mut npz, &name, "pose_m")?;
+    if ms.as_slice() != [f, h, 51] || h == 0 {
+        return Err(shape_err(
+            "pose_m",
+            &ms,
+            &format!("[{f}, {h}, 51] ({h} mano_sides, at least 1)"),
+        ));
+    }
+    let count = (o as usize).min(MAX_TRUTH_OBJECTS);
+    let mut objects = Vec::with_capacity(f as usize);
+    for frame in y.chunks_exact(o as usize * per_obj).take(f as usize) {
+        let mut poses = [NO_POSE; MAX_TRUTH_OBJECTS];
+        for (p, v) in poses.iter_mut().zip(frame.chunks_exact(per_obj)) {
+            *p = if per_obj == 7 {
+                let mut a = [0.0; 7];
+                a.copy_from_slice(v);
+                a
+            } else {
+                quat_from_3x4(v)
+            };
+        }
+        objects.push(poses);
+    }
+    let mut hand = Vec::with_capacity(f as usize);
+    for frame in m.chunks_exact(h as usize * 51).take(f as usize) {
+        let mut a = [0.0; 51];
+        a.copy_from_slice(&frame[..51]);
+        hand.push(a);
+    }
+    if o as usize > MAX_TRUTH_OBJECTS {
+        tracing::warn!(file = %name, objects = o, kept = MAX_TRUTH_OBJECTS, "more objects than the truth message carries; publishing the first ones");
+    }
+    Ok(SequencePoses {
+        objects,
+        object_count: count,
+        objects_in_file: o as usize,
+        hand,
+    })
+}
+
+/// One camera of a DexYCB sequence.
+pub struct DexYcbSource {
+    cfg: DexYcbConfig,
+    meta: SequenceMeta,
+    camera: Camera,
+    camera_index: usize,
+    poses: Option<SequencePoses>,
+    scratch: Vec<u8>,
+}
+
+impl DexYcbSource {
+    /// Opens the sequence for `cfg.serial`: reads and checks `meta.yml`, the camera's
+    /// intrinsics and extrinsics, that every depth PNG exists, the first one's format, and
+    /// (with `cfg.truth`) `pose.npz`.
+    ///
+    /// # Errors
+    /// Every [`DexYcbError`], naming the file and the field, array or serial.
+    pub fn open(cfg: DexYcbConfig) -> Result<Self, DexYcbError> {
+        let meta_path = cfg.sequence.join("meta.yml");
+        let meta = parse_meta(
+            &read_text(&meta_path, "meta.yml")?,
+            &meta_path.display().to_string(),
+        )?;
+        let camera_index = meta
+            .serials
+            .iter()
+            .position(|s| *s == cfg.serial)
+            .ok_or_else(|| DexYcbError::Serial {
+                serial: cfg.serial.clone(),
+                path: meta_path.display().to_string(),
+                message: format!(
+                    "not in the sequence's serials [{}]",
+                    meta.serials.join(", ")
+                ),
+            })?;
+        let calib = cfg.calibration.clone().unwrap_or_else(|| {
+            cfg.sequence
+                .join("..")
+                .join("..")
+                .join("calibration")
+        });
+        let ip = calib.join("intrinsics").join(format!(
+            "{}_{}x{}.yml",
+            cfg.serial, cfg.width, cfg.height
+        ));
+        if !ip.is_file() {
+            return Err(DexYcbError::Serial {
+                serial: cfg.serial.clone(),
+                path: ip.display().to_string(),
+                message: format!("no intrinsics file for {}x{}", cfg.width, cfg.height),
+            });
+        }
+        let intrinsics = parse_intrinsics(
+            &read_text(&ip, "intrinsics")?,
+            &ip.display().to_string(),
+            cfg.width,
+            cfg.height,
+        )?;
+        let ep = calib
+            .join(format!("extrinsics_{}", meta.extrinsics))
+            .join("extrinsics.yml");
+        let ext = parse_extrinsics(
+            &read_text(&ep, "extrinsics (meta.yml field 'extrinsics')")?,
+            &ep.display().to_string(),
+        )?;
+        let pose = *ext
+            .cameras
+            .get(&cfg.serial)
+            .ok_or_else(|| DexYcbError::Serial {
+                serial: cfg.serial.clone(),
+                path: ep.display().to_string(),
+                message: "no extrinsics for this camera".into(),
+            })?;
+        let mut s = Self {
+            camera: Camera {
+                serial: cfg.serial.clone(),
+                intrinsics,
+                pose,
+            },
+            camera_index,
+            poses: None,
+            scratch: Vec::new(),
+            meta,
+            cfg,
+        };
+        for f in 0..s.meta.num_frames {
+            let p = s.depth_path(f);
+            if !p.is_file() {
+                return Err(DexYcbError::Io {
+                    path: p.display().to_string(),
+                    what: format!("depth PNG of frame {f}"),
+                    source: std::io::Error::from(std::io::ErrorKind::NotFound),
+                });
+            }
+        }
+        let mut first = vec![0u16; s.cfg.width as usize * s.cfg.height as usize];
+        read_depth_png(
+            &s.depth_path(0),
+            s.cfg.width,
+            s.cfg.height,
+            &mut first,
+            &mut s.scratch,
+        )?;
+        if s.cfg.truth {
+            s.poses = Some(load_poses(&s.cfg.sequence.join("pose.npz"), &s.meta)?);
+        }
+        Ok(s)
+    }
+
+    /// `<sequence>/<serial>/aligned_depth_to_color_<frame:06>.png`.
+    pub fn depth_path(&self, frame: u32) -> PathBuf {
+        self.cfg
+            .sequence
+            .join(&self.cfg.serial)
+            .join(format!("aligned_depth_to_color_{frame:06}.png"))
+    }
+
+    /// The sequence's `meta.yml`.
+    pub fn meta(&self) -> &SequenceMeta {
+        &self.meta
+    }
+
+    /// The camera: intrinsics (colour, which apply to aligned depth) and `T_world_camera`.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The camera's index in `meta.yml`'s serials.
+    pub fn camera_index(&self) -> usize {
+        self.camera_index
+    }
+
+    /// The annotation, when loaded (`cfg.truth`).
+    pub fn poses(&self) -> Option<&SequencePoses> {
+        self.poses.as_ref()
+    }
+
+    /// The frame shown at `slot`, or `None` past the end without looping.
+    pub fn frame_of(&self, slot: u64) -> Option<u32> {
+        let n = u64::from(self.meta.num_frames);
+        if self.cfg.looping {
+            u32::try_from(slot % n).ok()
+        } else if slot < n {
+            u32::try_from(slot).ok()
+        } else {
+            None
+        }
+    }
+}
+
+impl Source for DexYcbSource {
+    fn info(&self) -> SourceInfo {
+        SourceInfo {
+            serial: self.cfg.serial.clone(),
+            width: self.cfg.width,
+            height: self.cfg.height,
+            depth_unit_m: 0.001,
+            fps: self.cfg.fps,
+            simulated: false,
+            replayed: true,
+        }
+    }
+
+    fn next_frame(&mut self, slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError> {
+        let Some(f) = self.frame_of(slot) else {
+            return Err(SourceError::End {
+                serial: self.cfg.serial.clone(),
+            });
+        };
+        let path = self.depth_path(f);
+        if out.len() != self.cfg.width as usize * self.cfg.height as usize {
+            return Err(SourceError::Buffer {
+                serial: self.cfg.serial.clone(),
+                got: out.len(),
+                want: self.cfg.width as usize * self.cfg.height as usize,
+            });
+        }
+        read_depth_png(
+            &path,
+            self.cfg.width,
+            self.cfg.height,
+            out,
+            &mut self.scratch,
+        )?;
+        let period_ns = 1e9 / self.cfg.fps.max(0.1);
+        Ok(FrameMeta {
+            device_frame_counter: slot,
+            device_timestamp_ns: (slot as f64 * period_ns) as u64,
+        })
+    }
+
+    /// The annotation of the frame at `slot` (world = the master camera's frame, m):
+    /// `object_poses` from `pose_y` (the first [`MAX_TRUTH_OBJECTS`] objects; [`NO_POSE`]
+    /// where unannotated), and `hand_params` = the first hand's `pose_m` **verbatim**:
+    /// `[0:3]` global axis-angle, `[3:48]` MANO **PCA coefficients** (not the 45 joint
+    /// axis-angles the sim publishes; θ = hands_mean + c·hands_components needs the MANO
+    /// file), `[48:51]` translation (m, DexYCB's root-joint convention); all zero = no hand
+    /// pose. `keypoints` are all zero (not provided: they need the MANO model).
+    fn truth(&self, slot: u64) -> Option<TruthMessage> {
+        let p = self.poses.as_ref()?;
+        let f = self.frame_of(slot)? as usize;
+        Some(TruthMessage {
+            magic: SCHEMA_MAGIC,
+            version: SCHEMA_VERSION,
+            object_count: u16::try_from(p.object_count).unwrap_or(0),
+            frame_slot: slot,
+            hand_params: *p.hand.get(f)?,
+            keypoints: [[0.0; 3]; 21],
+            object_poses: *p.objects.get(f)?,
+        })
+    }
+}
