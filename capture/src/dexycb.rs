@@ -449,16 +449,13 @@ impl DexYcbSource {
                     meta.serials.join(", ")
                 ),
             })?;
-        let calib = cfg.calibration.clone().unwrap_or_else(|| {
-            cfg.sequence
-                .join("..")
-                .join("..")
-                .join("calibration")
-        });
-        let ip = calib.join("intrinsics").join(format!(
-            "{}_{}x{}.yml",
-            cfg.serial, cfg.width, cfg.height
-        ));
+        let calib = cfg
+            .calibration
+            .clone()
+            .unwrap_or_else(|| cfg.sequence.join("..").join("..").join("calibration"));
+        let ip = calib
+            .join("intrinsics")
+            .join(format!("{}_{}x{}.yml", cfg.serial, cfg.width, cfg.height));
         if !ip.is_file() {
             return Err(DexYcbError::Serial {
                 serial: cfg.serial.clone(),

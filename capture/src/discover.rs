@@ -347,7 +347,11 @@ mod tests {
             std::fs::write(vdir.join("name"), "Intel(R) RealSense(TM) Depth Ca\n").unwrap();
             std::fs::write(vdir.join("index"), format!("{index}\n")).unwrap();
             symlink("../..", vdir.join("device")).unwrap();
-            symlink(&vdir, self.0.join(format!("sys/class/video4linux/video{n}"))).unwrap();
+            symlink(
+                &vdir,
+                self.0.join(format!("sys/class/video4linux/video{n}")),
+            )
+            .unwrap();
         }
         fn by_id(&self, serial: &str, index: u32, n: u32) {
             let d = self.0.join("dev/v4l/by-id");
@@ -470,7 +474,10 @@ mod tests {
         assert_eq!(d.pairs[0].video, r.dev.join("video7"));
         assert_eq!(d.pairs[0].metadata, None);
         let e = find_camera(&r, "1").unwrap_err().to_string();
-        assert!(e.contains("836212060125") && e.contains("840412060917"), "{e}");
+        assert!(
+            e.contains("836212060125") && e.contains("840412060917"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -1,95 +1,327 @@
 //! `dexrig-capture`: one depth camera's capture process. See `dexrig-capture --help`.
 
+use std::io::IsTerminal;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use anyhow::{bail, Context};
 use clap::{Parser, ValueEnum};
 
-use dexrig_capture::sim::SimSource;
-use dexrig_capture::{run, CaptureOptions};
+use dexrig_capture::calibration::load_rig;
+use dexrig_capture::dexycb::{parse_meta, DexYcbConfig, DexYcbSource};
+use dexrig_capture::discover::DiscoveryRoots;
+use dexrig_capture::sim::{sim_serial, SimSource};
+use dexrig_capture::v4l_source::{V4lConfig, V4lSource};
+use dexrig_capture::{run, CaptureOptions, Source};
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+/// Where frames come from. Add a source here and in [`build_source`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum SourceKind {
-    /// Simulated D415 of the built-in 8-camera rig, scripted grasp.
+    /// Simulated D415 of the built-in 8-camera rig, scripted grasp (serials sim00–sim07).
     Sim,
+    /// A live RealSense D4xx through V4L2 (Z16 depth), found by USB serial.
+    V4l,
+    /// One camera of a DexYCB sequence folder (depth PNGs), paced at --fps.
+    Dexycb,
 }
+
+const EXAMPLES: &str = "\
+Examples:
+  Simulated rig, camera 3 of 8 (serial sim03):
+    dexrig-capture --source sim --camera 3
+
+  A RealSense on this host, by serial (640x480 @ 30 fps unless --width/--height/--fps):
+    dexrig-capture --source v4l --serial 836212060125
+  The serial is the USB serial: list them with
+    cat /sys/class/video4linux/video*/device/../serial     (or ls /dev/v4l/by-id)
+
+  Camera 2 of a rig file (serial, rig id, fps and size come from the file):
+    dexrig-capture --source v4l --rig-file /etc/dexrig/rig.toml --camera 2
+    dexrig-capture --source v4l --rig-file /etc/dexrig/rig.toml --serial 836212060125
+
+  Replay one camera of a DexYCB sequence at 30 fps, looping, with its annotation as truth:
+    dexrig-capture --source dexycb --sequence DexYCB/20200709-subject-01/20200709_141754 \\
+        --serial 836212060125 --loop --publish-truth
+  (calibration is read from <sequence>/../../calibration unless --calibration DIR;
+   without --serial, --camera N picks meta.yml's N-th serial)
+
+Logging: counters (published, late, dropped, lost) every --log-every s on stderr; RUST_LOG=debug
+(or e.g. RUST_LOG=dexrig_capture=warn) to change the level. Exit status 0 on SIGINT/SIGTERM
+or the end of a recording, 2 on an error.";
 
 /// dexrig-capture: publishes one depth camera's frames over iceoryx2 shared memory, on the
 /// service `[<rig>/]dexrig/cam/<serial>/depth` (plus an event service of the same name).
 ///
 /// Run one process per camera. SIGINT or SIGTERM stops it cleanly; counters (published,
-/// late, dropped) are logged to stderr every few seconds.
-///
-/// Example (the simulated rig, camera 3 of 8):
-///   dexrig-capture --source sim --camera 3
+/// late, dropped, lost) are logged to stderr every few seconds.
 #[derive(Parser, Debug)]
-#[command(name = "dexrig-capture", version, about, long_about)]
+#[command(name = "dexrig-capture", version, about, long_about, after_long_help = EXAMPLES)]
 struct Args {
     /// Frame source.
     #[arg(long, value_enum, default_value = "sim")]
     source: SourceKind,
-    /// Camera index in the rig (sim: 0–7; its serial is sim00 … sim07).
-    #[arg(long, default_value_t = 0)]
-    camera: u32,
-    /// Rig id prefixed to every service name, so two rigs (or tests) can share a host.
-    #[arg(long, default_value = "")]
-    rig: String,
-    /// Frames per second.
-    #[arg(long, default_value_t = 30.0)]
-    fps: f64,
-    /// Stop after this many frames (default: run until SIGINT/SIGTERM).
+    /// Camera index: in the sim rig (0–7), in --rig-file, or in the sequence's meta.yml
+    /// serials (dexycb without --serial). Default 0.
+    #[arg(long)]
+    camera: Option<u32>,
+    /// Camera serial (v4l: the USB serial; dexycb: a serial of meta.yml; with --rig-file:
+    /// selects the camera).
+    #[arg(long)]
+    serial: Option<String>,
+    /// dexrig rig file (TOML: `[rig]` id, fps, width, height, intrinsics_dir, extrinsics;
+    /// one `[[camera]]` serial = "…" per camera): with --camera N or --serial S, takes the
+    /// serial, camera index, rig id, fps and image size from it (v4l, dexycb). Flags given
+    /// explicitly override the file.
+    #[arg(long, value_name = "rig.toml")]
+    rig_file: Option<PathBuf>,
+    /// Rig id prefixed to every service name, so two rigs (or tests) can share a host
+    /// (default: the rig file's id, else none).
+    #[arg(long)]
+    rig: Option<String>,
+    /// Frames per second (default: the rig file's, else 30; v4l: an integer mode of the
+    /// camera, e.g. 6, 15, 30, 60, 90).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Image width, px (v4l, dexycb; default: the rig file's, else 640).
+    #[arg(long)]
+    width: Option<u32>,
+    /// Image height, px (v4l, dexycb; default: the rig file's, else 480).
+    #[arg(long)]
+    height: Option<u32>,
+    /// Stop after this many frames (default: run until SIGINT/SIGTERM or the recording's end).
     #[arg(long)]
     frames: Option<u64>,
+    /// DexYCB sequence folder, the one holding meta.yml (dexycb).
+    #[arg(long, value_name = "DIR")]
+    sequence: Option<PathBuf>,
+    /// DexYCB calibration folder (dexycb; default <sequence>/../../calibration).
+    #[arg(long, value_name = "DIR")]
+    calibration: Option<PathBuf>,
+    /// Start the sequence again after its last frame instead of exiting (dexycb).
+    #[arg(long = "loop")]
+    looping: bool,
     /// Exact depth instead of D415-like noise (sim).
     #[arg(long)]
     no_noise: bool,
     /// Noise seed (sim).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Also publish ground truth (hand parameters, keypoints, object poses) on
-    /// `[<rig>/]dexrig/sim/truth` (sim; run it on one camera of the rig).
+    /// Also publish ground truth on `[<rig>/]dexrig/sim/truth` (sim: hand parameters,
+    /// keypoints, object poses; dexycb: pose.npz's object poses and raw pose_m). Run it on
+    /// one camera of the rig.
     #[arg(long)]
     publish_truth: bool,
+    /// Ignore the D4xx metadata node: frame counter and timestamps from the kernel (v4l).
+    #[arg(long)]
+    no_metadata: bool,
+    /// sysfs root for camera discovery (v4l; for tests and containers).
+    #[arg(long, default_value = "/sys", value_name = "DIR")]
+    sysfs_root: PathBuf,
+    /// /dev root for device nodes and v4l/by-id (v4l; for tests and containers).
+    #[arg(long, default_value = "/dev", value_name = "DIR")]
+    dev_root: PathBuf,
+    /// Seconds between counter log lines.
+    #[arg(long, default_value_t = 5.0)]
+    log_every: f64,
+}
+
+/// What the rig file (or the flags) say about this camera.
+struct Settings {
+    serial: Option<String>,
+    camera_index: Option<u32>,
+    rig: String,
+    fps: f64,
+    width: u32,
+    height: u32,
+}
+
+fn settings(args: &Args) -> anyhow::Result<Settings> {
+    let Some(path) = &args.rig_file else {
+        return Ok(Settings {
+            serial: args.serial.clone(),
+            camera_index: args.camera,
+            rig: args.rig.clone().unwrap_or_default(),
+            fps: args.fps.unwrap_or(30.0),
+            width: args.width.unwrap_or(640),
+            height: args.height.unwrap_or(480),
+        });
+    };
+    if args.source == SourceKind::Sim {
+        bail!("--rig-file is for the v4l and dexycb sources; the sim source has its built-in 8-camera rig (use --camera)");
+    }
+    let rig = load_rig(path)?;
+    let serials: Vec<&str> = rig.cameras.iter().map(|c| c.serial.as_str()).collect();
+    let index = match (args.camera, &args.serial) {
+        (None, None) => bail!(
+            "{}: say which camera: --camera N (0–{}) or --serial S ({})",
+            path.display(),
+            serials.len().saturating_sub(1),
+            serials.join(", ")
+        ),
+        (Some(n), _) if n as usize >= serials.len() => bail!(
+            "{}: --camera {n}, but the rig has {} cameras ({})",
+            path.display(),
+            serials.len(),
+            serials.join(", ")
+        ),
+        (Some(n), None) => n as usize,
+        (c, Some(s)) => {
+            let Some(i) = serials.iter().position(|x| x == s) else {
+                bail!(
+                    "{}: no camera '{s}'; its cameras are {}",
+                    path.display(),
+                    serials.join(", ")
+                );
+            };
+            if let Some(n) = c.filter(|n| *n as usize != i) {
+                bail!(
+                    "{}: --camera {n} is {}, but --serial is {s} (camera {i})",
+                    path.display(),
+                    serials[n as usize]
+                );
+            }
+            i
+        }
+    };
+    let cam = &rig.cameras[index];
+    Ok(Settings {
+        serial: Some(cam.serial.clone()),
+        camera_index: Some(u32::try_from(index)?),
+        rig: args.rig.clone().unwrap_or(rig.id),
+        fps: args.fps.unwrap_or(rig.fps),
+        width: args.width.unwrap_or(cam.intrinsics.width),
+        height: args.height.unwrap_or(cam.intrinsics.height),
+    })
+}
+
+/// Builds the source and the camera index it publishes as.
+fn build_source(args: &Args, s: &Settings) -> anyhow::Result<(Box<dyn Source>, u32)> {
+    if !(s.fps.is_finite() && s.fps > 0.0) {
+        bail!("--fps {} is not a positive rate", s.fps);
+    }
+    Ok(match args.source {
+        SourceKind::Sim => {
+            let index = s.camera_index.unwrap_or(0);
+            if let Some(serial) = &s.serial {
+                if *serial != sim_serial(index as usize) {
+                    bail!("--source sim: serial {serial} is not camera {index} (sim cameras are sim00–sim07; use --camera)");
+                }
+            }
+            let src = SimSource::new(index as usize, s.fps, !args.no_noise, args.seed)?;
+            (Box::new(src), index)
+        }
+        SourceKind::V4l => {
+            let Some(serial) = &s.serial else {
+                bail!("--source v4l needs --serial S (or --rig-file with --camera N); see --help for listing serials");
+            };
+            let fps = s.fps.round();
+            if (fps - s.fps).abs() > 1e-9 || fps > f64::from(u32::MAX) {
+                bail!(
+                    "--source v4l: --fps {} must be an integer camera mode",
+                    s.fps
+                );
+            }
+            let mut cfg = V4lConfig::new(serial);
+            cfg.width = s.width;
+            cfg.height = s.height;
+            cfg.fps = fps as u32;
+            cfg.metadata = !args.no_metadata;
+            cfg.roots = DiscoveryRoots {
+                sysfs: args.sysfs_root.clone(),
+                dev: args.dev_root.clone(),
+            };
+            (Box::new(V4lSource::new(cfg)), s.camera_index.unwrap_or(0))
+        }
+        SourceKind::Dexycb => {
+            let Some(seq) = &args.sequence else {
+                bail!("--source dexycb needs --sequence DIR (the folder with meta.yml)");
+            };
+            let serial = match &s.serial {
+                Some(x) => x.clone(),
+                None => {
+                    let p = seq.join("meta.yml");
+                    let text = std::fs::read_to_string(&p)
+                        .with_context(|| format!("{}: cannot read meta.yml", p.display()))?;
+                    let meta = parse_meta(&text, &p.display().to_string())?;
+                    let n = s.camera_index.unwrap_or(0) as usize;
+                    let Some(x) = meta.serials.get(n) else {
+                        bail!(
+                            "{}: --camera {n}, but the sequence has {} cameras ({})",
+                            p.display(),
+                            meta.serials.len(),
+                            meta.serials.join(", ")
+                        );
+                    };
+                    x.clone()
+                }
+            };
+            let mut cfg = DexYcbConfig::new(seq, &serial);
+            cfg.calibration = args.calibration.clone();
+            cfg.width = s.width;
+            cfg.height = s.height;
+            cfg.fps = s.fps;
+            cfg.looping = args.looping;
+            cfg.truth = args.publish_truth;
+            let src = DexYcbSource::open(cfg)?;
+            let index = s
+                .camera_index
+                .unwrap_or(u32::try_from(src.camera_index()).unwrap_or(0));
+            (Box::new(src), index)
+        }
+    })
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    init_logging();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
-        eprintln!("error: cannot install the SIGINT/SIGTERM handler: {e}");
+        tracing::error!("cannot install the SIGINT/SIGTERM handler: {e}");
         return ExitCode::from(2);
     }
-    let mut source = match args.source {
-        SourceKind::Sim => {
-            match SimSource::new(args.camera as usize, args.fps, !args.no_noise, args.seed) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            }
+    let built = settings(&args).and_then(|s| Ok((build_source(&args, &s)?, s)));
+    let ((mut source, camera_index), s) = match built {
+        Ok(b) => b,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            return ExitCode::from(2);
         }
     };
     let opts = CaptureOptions {
-        rig: args.rig,
-        camera_index: args.camera,
+        rig: s.rig,
+        camera_index,
         max_frames: args.frames,
-        log_every: Duration::from_secs(5),
+        log_every: Duration::from_secs_f64(args.log_every.clamp(0.1, 3600.0)),
         publish_truth: args.publish_truth,
     };
-    match run(&mut source, &opts, &stop) {
+    match run(source.as_mut(), &opts, &stop) {
         Ok(c) => {
-            eprintln!(
-                "dexrig-capture: stopped; published {} late {} dropped {}",
-                c.published, c.late, c.dropped
+            tracing::info!(
+                camera = %source.info().serial,
+                published = c.published,
+                late = c.late,
+                dropped = c.dropped,
+                lost = c.lost,
+                "stopped"
             );
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("error: {e}");
+            tracing::error!("{e:#}");
             ExitCode::from(2)
         }
     }

@@ -563,8 +563,8 @@ impl Source for V4lSource {
             })?;
             let used = (m.bytesused as usize).min(buf.len());
             let flagged = m.flags.contains(BufFlags::ERROR);
-            let host_ns = i128::from(m.timestamp.sec) * 1_000_000_000
-                + i128::from(m.timestamp.usec) * 1_000;
+            let host_ns =
+                i128::from(m.timestamp.sec) * 1_000_000_000 + i128::from(m.timestamp.usec) * 1_000;
             match copy_z16(&serial, &open.layout, &buf[..used], out) {
                 Ok(()) if !flagged => break (m.sequence, u64::try_from(host_ns).unwrap_or(0)),
                 r => {

@@ -64,7 +64,14 @@ fn intr(fx: f64) -> String {
     format!("color:\n  fx: {fx}\n  fy: 61.5\n  ppx: 32.0\n  ppy: 24.0\ndepth:\n  fx: 40.0\n  fy: 40.0\n  ppx: 32.0\n  ppy: 24.0\n")
 }
 
-fn write_png(path: &Path, w: u32, h: u32, bits: png::BitDepth, colour: png::ColorType, data: &[u8]) {
+fn write_png(
+    path: &Path,
+    w: u32,
+    h: u32,
+    bits: png::BitDepth,
+    colour: png::ColorType,
+    data: &[u8],
+) {
     let file = std::fs::File::create(path).unwrap();
     let mut e = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     e.set_color(colour);
@@ -81,7 +88,14 @@ fn write_depth(path: &Path, w: u32, h: u32, v: impl Fn(u32, u32) -> u16) {
             data.extend_from_slice(&v(x, y).to_be_bytes());
         }
     }
-    write_png(path, w, h, png::BitDepth::Sixteen, png::ColorType::Grayscale, &data);
+    write_png(
+        path,
+        w,
+        h,
+        png::BitDepth::Sixteen,
+        png::ColorType::Grayscale,
+        &data,
+    );
 }
 
 /// Writes `arrays` (name, shape, values) into an npz; `f32` selects float32 storage.
@@ -144,13 +158,15 @@ impl Fixture {
         std::fs::create_dir_all(fx.root.join("calibration/intrinsics")).unwrap();
         std::fs::create_dir_all(fx.root.join("calibration/extrinsics_20200702_151821")).unwrap();
         std::fs::write(
-            fx.root.join("calibration/extrinsics_20200702_151821/extrinsics.yml"),
+            fx.root
+                .join("calibration/extrinsics_20200702_151821/extrinsics.yml"),
             EXT,
         )
         .unwrap();
         for (cam, s) in [A, B].iter().enumerate() {
             std::fs::write(
-                fx.root.join(format!("calibration/intrinsics/{s}_{W}x{H}.yml")),
+                fx.root
+                    .join(format!("calibration/intrinsics/{s}_{W}x{H}.yml")),
                 intr(60.0 + cam as f64),
             )
             .unwrap();
@@ -311,13 +327,20 @@ fn pose_y_as_3x4_matrices_in_float64() {
             let got = t.object_poses[i];
             // q and −q are the same rotation.
             let dot: f64 = (0..4).map(|k| got[k] * want[k]).sum();
-            assert!((dot.abs() - 1.0).abs() < 1e-9, "frame {f} object {i}: {got:?} vs {want:?}");
+            assert!(
+                (dot.abs() - 1.0).abs() < 1e-9,
+                "frame {f} object {i}: {got:?} vs {want:?}"
+            );
             for k in 4..7 {
                 assert!((got[k] - want[k]).abs() < 1e-12);
             }
         }
     }
-    assert_eq!(s.truth(0).unwrap().object_poses[1], NO_POSE, "zero matrix = no pose");
+    assert_eq!(
+        s.truth(0).unwrap().object_poses[1],
+        NO_POSE,
+        "zero matrix = no pose"
+    );
 }
 
 /// `err` contains every needle.
@@ -341,8 +364,15 @@ fn bad_sequence_files_name_file_and_field() {
     std::fs::write(&meta, meta_yml().replace("num_frames: 3", "num_frames: 0")).unwrap();
     check(&fx.error(fx.cfg(A)), &["meta.yml", "field 'num_frames'"]);
     std::fs::write(&meta, meta_yml().replace("- right", "- both")).unwrap();
-    check(&fx.error(fx.cfg(A)), &["meta.yml", "field 'mano_sides'", "both"]);
-    std::fs::write(&meta, meta_yml().replace("ycb_grasp_ind: 1", "ycb_grasp_ind: 2")).unwrap();
+    check(
+        &fx.error(fx.cfg(A)),
+        &["meta.yml", "field 'mano_sides'", "both"],
+    );
+    std::fs::write(
+        &meta,
+        meta_yml().replace("ycb_grasp_ind: 1", "ycb_grasp_ind: 2"),
+    )
+    .unwrap();
     check(&fx.error(fx.cfg(A)), &["field 'ycb_grasp_ind'"]);
     std::fs::write(&meta, meta_yml()).unwrap();
     // Serial not in meta.yml: the error lists the serials there.
@@ -355,31 +385,48 @@ fn bad_sequence_files_name_file_and_field() {
 #[test]
 fn bad_calibration_names_file_and_serial() {
     let fx = Fixture::new();
-    std::fs::remove_file(fx.root.join(format!("calibration/intrinsics/{B}_{W}x{H}.yml"))).unwrap();
+    std::fs::remove_file(
+        fx.root
+            .join(format!("calibration/intrinsics/{B}_{W}x{H}.yml")),
+    )
+    .unwrap();
     check(
         &fx.error(fx.cfg(B)),
-        &[&format!("camera {B}"), "no intrinsics file for 64x48", "intrinsics"],
+        &[
+            &format!("camera {B}"),
+            "no intrinsics file for 64x48",
+            "intrinsics",
+        ],
     );
     // Another size asks for another intrinsics file.
     let mut c = fx.cfg(A);
     c.width = 640;
     c.height = 480;
     check(&fx.error(c), &[&format!("{A}_640x480.yml")]);
-    let ext = fx.root.join("calibration/extrinsics_20200702_151821/extrinsics.yml");
+    let ext = fx
+        .root
+        .join("calibration/extrinsics_20200702_151821/extrinsics.yml");
     std::fs::write(&ext, EXT.replace(&format!("  '{A}'"), "  '111'")).unwrap();
     check(
         &fx.error(fx.cfg(A)),
         &[&format!("camera {A}"), "no extrinsics", "extrinsics.yml"],
     );
     std::fs::remove_file(&ext).unwrap();
-    check(&fx.error(fx.cfg(A)), &["extrinsics.yml", "cannot read extrinsics"]);
+    check(
+        &fx.error(fx.cfg(A)),
+        &["extrinsics.yml", "cannot read extrinsics"],
+    );
     std::fs::write(
-        fx.root.join(format!("calibration/intrinsics/{A}_{W}x{H}.yml")),
+        fx.root
+            .join(format!("calibration/intrinsics/{A}_{W}x{H}.yml")),
         intr(-1.0),
     )
     .unwrap();
     std::fs::write(&ext, EXT).unwrap();
-    check(&fx.error(fx.cfg(A)), &["color.fx", &format!("{A}_64x48.yml")]);
+    check(
+        &fx.error(fx.cfg(A)),
+        &["color.fx", &format!("{A}_64x48.yml")],
+    );
 }
 
 #[test]
@@ -391,20 +438,51 @@ fn bad_depth_pngs_name_the_file_and_what_was_found() {
         &fx.error(fx.cfg(A)),
         &["aligned_depth_to_color_000000.png", "32x48", "64x48"],
     );
-    write_png(&p0, W, H, png::BitDepth::Eight, png::ColorType::Grayscale, &vec![7; (W * H) as usize]);
-    check(&fx.error(fx.cfg(A)), &["aligned_depth_to_color_000000.png", "8-bit", "16-bit greyscale"]);
-    write_png(&p0, W, H, png::BitDepth::Sixteen, png::ColorType::Rgb, &vec![7; (W * H * 6) as usize]);
+    write_png(
+        &p0,
+        W,
+        H,
+        png::BitDepth::Eight,
+        png::ColorType::Grayscale,
+        &vec![7; (W * H) as usize],
+    );
+    check(
+        &fx.error(fx.cfg(A)),
+        &[
+            "aligned_depth_to_color_000000.png",
+            "8-bit",
+            "16-bit greyscale",
+        ],
+    );
+    write_png(
+        &p0,
+        W,
+        H,
+        png::BitDepth::Sixteen,
+        png::ColorType::Rgb,
+        &vec![7; (W * H * 6) as usize],
+    );
     check(&fx.error(fx.cfg(A)), &["000000.png", "Rgb"]);
     std::fs::write(&p0, b"not a png").unwrap();
     check(&fx.error(fx.cfg(A)), &["000000.png", "not a readable PNG"]);
     write_depth(&p0, W, H, |x, y| depth(0, 0, x, y));
     // A missing frame is found when opening.
     std::fs::remove_file(fx.png(A, 2)).unwrap();
-    check(&fx.error(fx.cfg(A)), &[&format!("{A}/aligned_depth_to_color_000002.png"), "frame 2"]);
+    check(
+        &fx.error(fx.cfg(A)),
+        &[&format!("{A}/aligned_depth_to_color_000002.png"), "frame 2"],
+    );
     write_depth(&fx.png(A, 2), W, H, |x, y| depth(0, 2, x, y));
     // A frame broken after opening: the frame read fails, naming the file.
     let mut s = DexYcbSource::open(fx.cfg(A)).unwrap();
-    write_png(&fx.png(A, 1), W, H, png::BitDepth::Eight, png::ColorType::Rgb, &vec![7; (W * H * 3) as usize]);
+    write_png(
+        &fx.png(A, 1),
+        W,
+        H,
+        png::BitDepth::Eight,
+        png::ColorType::Rgb,
+        &vec![7; (W * H * 3) as usize],
+    );
     let mut out = vec![0u16; (W * H) as usize];
     s.next_frame(0, &mut out).unwrap();
     let e = s.next_frame(1, &mut out).unwrap_err().to_string();
@@ -428,19 +506,34 @@ fn bad_pose_npz_names_the_array_and_shape() {
     std::fs::write(&npz, b"PK nonsense").unwrap();
     check(&fx.error(fx.cfg(A)), &["pose.npz", "not an npz"]);
     write_npz(&npz, &[("pose_y", ys.clone(), y.clone())], true);
-    check(&fx.error(fx.cfg(A)), &["pose.npz", "array 'pose_m'", "missing", "pose_y"]);
+    check(
+        &fx.error(fx.cfg(A)),
+        &["pose.npz", "array 'pose_m'", "missing", "pose_y"],
+    );
     write_npz(
         &npz,
-        &[("pose_y", vec![3, 2, 6], y[..36].to_vec()), ("pose_m", ms.clone(), m.clone())],
+        &[
+            ("pose_y", vec![3, 2, 6], y[..36].to_vec()),
+            ("pose_m", ms.clone(), m.clone()),
+        ],
         true,
     );
-    check(&fx.error(fx.cfg(A)), &["array 'pose_y'", "[3, 2, 6]", "[3, 2, 7]"]);
+    check(
+        &fx.error(fx.cfg(A)),
+        &["array 'pose_y'", "[3, 2, 6]", "[3, 2, 7]"],
+    );
     write_npz(
         &npz,
-        &[("pose_y", ys.clone(), y.clone()), ("pose_m", vec![2, 1, 51], m[..102].to_vec())],
+        &[
+            ("pose_y", ys.clone(), y.clone()),
+            ("pose_m", vec![2, 1, 51], m[..102].to_vec()),
+        ],
         true,
     );
-    check(&fx.error(fx.cfg(A)), &["array 'pose_m'", "[2, 1, 51]", "num_frames 3"]);
+    check(
+        &fx.error(fx.cfg(A)),
+        &["array 'pose_m'", "[2, 1, 51]", "num_frames 3"],
+    );
     // An integer array.
     let mut w = npyz::npz::NpzWriter::create(&npz).unwrap();
     let mut a = w
@@ -454,4 +547,95 @@ fn bad_pose_npz_names_the_array_and_shape() {
     a.finish().unwrap();
     drop(w);
     check(&fx.error(fx.cfg(A)), &["array 'pose_y'", "dtype", "<i4"]);
+}
+
+/// A real `dexrig-capture --source dexycb` process publishes camera B's three frames and
+/// its truth over iceoryx2, then exits 0 at the end of the sequence.
+#[test]
+fn dexycb_process_publishes_the_sequence_and_stops_at_its_end() {
+    use iceoryx2::prelude::*;
+    let fx = Fixture::new();
+    let rig = format!("test-dexycb-{}", std::process::id());
+    let names = dexrig_ipc_schema::ServiceNames::new(&rig);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let sub = dexrig_ipc_schema::open_depth_service(&node, &names.depth(B))
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .unwrap();
+    let truth = dexrig_ipc_schema::open_truth_service(&node, &names.truth())
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig-capture"))
+        .args([
+            "--source",
+            "dexycb",
+            "--serial",
+            B,
+            "--rig",
+            &rig,
+            "--publish-truth",
+        ])
+        .arg("--sequence")
+        .arg(fx.seq())
+        .args(["--width", "64", "--height", "48"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let mut frames = Vec::new();
+    let mut truths = Vec::new();
+    let status = loop {
+        while let Some(s) = sub.receive().unwrap() {
+            let h = *s.user_header();
+            dexrig_ipc_schema::check_frame(&h, s.payload().len()).unwrap();
+            frames.push((h, s.payload().to_vec()));
+        }
+        while let Some(t) = truth.receive().unwrap() {
+            truths.push(*t.payload());
+        }
+        if let Some(st) = child.try_wait().unwrap() {
+            // Drain what arrived just before the exit.
+            while let Some(s) = sub.receive().unwrap() {
+                frames.push((*s.user_header(), s.payload().to_vec()));
+            }
+            while let Some(t) = truth.receive().unwrap() {
+                truths.push(*t.payload());
+            }
+            break st;
+        }
+        if t0.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("the process did not stop at the end of the sequence");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(status.success(), "exit {status}: {stderr}");
+    assert!(stderr.contains("end of the recording"), "{stderr}");
+    assert_eq!(frames.len(), F as usize, "{stderr}");
+    for (k, (h, px)) in frames.iter().enumerate() {
+        assert_eq!(h.serial_str(), B);
+        assert_eq!(h.camera_index, 1, "B is meta.yml's camera 1");
+        assert_eq!((h.width, h.height), (W, H));
+        assert_eq!(h.sequence, k as u64);
+        assert_eq!(h.device_frame_counter, k as u64);
+        assert!(h.flags & dexrig_ipc_schema::flags::REPLAYED != 0);
+        assert!(h.flags & dexrig_ipc_schema::flags::SIMULATED == 0);
+        assert_frame(px, 1, k as u32);
+    }
+    assert_eq!(truths.len(), F as usize);
+    for (k, t) in truths.iter().enumerate() {
+        assert_eq!(t.frame_slot, k as u64);
+        assert!((t.object_poses[0][4] - object_pose(k as u32, 0)[4]).abs() < 1e-6);
+    }
 }
