@@ -256,12 +256,10 @@ fn frames_and_truth_as_written_then_end_or_loop() {
         assert_eq!(usize::from(t.object_count), OBJECTS);
         for i in 0..OBJECTS {
             let want = object_pose(slot as u32, i);
-            for k in 0..7 {
+            for (k, (got, want)) in t.object_poses[i].iter().zip(want).enumerate() {
                 assert!(
-                    (t.object_poses[i][k] - want[k]).abs() < 1e-6,
-                    "frame {slot} object {i}[{k}]: {} vs {}",
-                    t.object_poses[i][k],
-                    want[k]
+                    (got - want).abs() < 1e-6,
+                    "frame {slot} object {i}[{k}]: {got} vs {want}"
                 );
             }
         }
