@@ -11,6 +11,9 @@
 //! <root>/<subject>/<sequence>/<serial>/aligned_depth_to_color_%06d.png   16-bit grey, mm
 //! ```
 //!
+//! With truth on, `<serial>/labels_%06d.npz` (`joint_3d`), where present, gives the hand
+//! keypoints.
+//!
 //! Frame slot `s` shows frame `s mod num_frames` when looping, else frame `s` until
 //! [`SourceError::End`]. The frame counter is the slot (it keeps rising across loops) and the
 //! device timestamp is `slot × period` (ns).
@@ -421,6 +424,8 @@ pub struct DexYcbSource {
     camera: Camera,
     camera_index: usize,
     poses: Option<SequencePoses>,
+    /// Per frame: the 21 hand keypoints (m, world) from `labels_%06d.npz`, zero where absent.
+    keypoints: Vec<[[f64; 3]; 21]>,
     scratch: Vec<u8>,
 }
 
@@ -492,6 +497,7 @@ impl DexYcbSource {
             },
             camera_index,
             poses: None,
+            keypoints: Vec::new(),
             scratch: Vec::new(),
             meta,
             cfg,
@@ -516,6 +522,7 @@ impl DexYcbSource {
         )?;
         if s.cfg.truth {
             s.poses = Some(load_poses(&s.cfg.sequence.join("pose.npz"), &s.meta)?);
+            s.keypoints = s.load_keypoints()?;
         }
         Ok(s)
     }
@@ -526,6 +533,63 @@ impl DexYcbSource {
             .sequence
             .join(&self.cfg.serial)
             .join(format!("aligned_depth_to_color_{frame:06}.png"))
+    }
+
+    /// `<sequence>/<serial>/labels_<frame:06>.npz`.
+    pub fn labels_path(&self, frame: u32) -> PathBuf {
+        self.cfg
+            .sequence
+            .join(&self.cfg.serial)
+            .join(format!("labels_{frame:06}.npz"))
+    }
+
+    /// The hand keypoints of every frame from `labels_%06d.npz`'s `joint_3d` (`[1, 21, 3]`,
+    /// m, this camera's frame; −1 where the hand is unannotated), moved to the world frame
+    /// with the camera's extrinsics. A frame without a labels file, or unannotated, gets
+    /// zeros.
+    ///
+    /// # Errors
+    /// A labels file that is not an npz, lacks `joint_3d`, or has another shape.
+    fn load_keypoints(&self) -> Result<Vec<[[f64; 3]; 21]>, DexYcbError> {
+        let mut out = Vec::with_capacity(self.meta.num_frames as usize);
+        let mut found = 0usize;
+        for f in 0..self.meta.num_frames {
+            let path = self.labels_path(f);
+            let mut kp = [[0.0; 3]; 21];
+            if path.is_file() {
+                let name = path.display().to_string();
+                let file = File::open(&path).map_err(|source| DexYcbError::Io {
+                    path: name.clone(),
+                    what: "labels npz".into(),
+                    source,
+                })?;
+                let mut npz = npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| {
+                    DexYcbError::Npz {
+                        path: name.clone(),
+                        array: "*".into(),
+                        message: format!("not an npz archive: {e}"),
+                    }
+                })?;
+                let (shape, v) = npz_array(&mut npz, &name, "joint_3d")?;
+                if !matches!(shape.as_slice(), [h, 21, 3] if *h >= 1) {
+                    return Err(DexYcbError::Npz {
+                        path: name,
+                        array: "joint_3d".into(),
+                        message: format!("shape {shape:?}; expected [1, 21, 3]"),
+                    });
+                }
+                if v.iter().take(63).any(|x| *x != -1.0) {
+                    found += 1;
+                    for (k, p) in kp.iter_mut().zip(v.chunks_exact(3)) {
+                        let w = self.camera.pose * nalgebra::Point3::new(p[0], p[1], p[2]);
+                        *k = [w.x, w.y, w.z];
+                    }
+                }
+            }
+            out.push(kp);
+        }
+        tracing::info!(camera = %self.cfg.serial, frames_with_keypoints = found, frames = self.meta.num_frames, "hand keypoints from labels_*.npz");
+        Ok(out)
     }
 
     /// The sequence's `meta.yml`.
@@ -608,7 +672,8 @@ impl Source for DexYcbSource {
     /// `[0:3]` global axis-angle, `[3:48]` MANO **PCA coefficients** (not the 45 joint
     /// axis-angles the sim publishes; θ = hands_mean + c·hands_components needs the MANO
     /// file), `[48:51]` translation (m, DexYCB's root-joint convention); all zero = no hand
-    /// pose. `keypoints` are all zero (not provided: they need the MANO model).
+    /// pose. `keypoints` are this camera's `labels_%06d.npz` `joint_3d` in the world frame
+    /// (DexYCB's 21-joint order), all zero where there is no labels file or no annotation.
     fn truth(&self, slot: u64) -> Option<TruthMessage> {
         let p = self.poses.as_ref()?;
         let f = self.frame_of(slot)? as usize;
@@ -618,7 +683,7 @@ impl Source for DexYcbSource {
             object_count: u16::try_from(p.object_count).unwrap_or(0),
             frame_slot: slot,
             hand_params: *p.hand.get(f)?,
-            keypoints: [[0.0; 3]; 21],
+            keypoints: self.keypoints.get(f).copied().unwrap_or([[0.0; 3]; 21]),
             object_poses: *p.objects.get(f)?,
         })
     }

@@ -110,8 +110,8 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Also publish ground truth on `[<rig>/]dexrig/sim/truth` (sim: hand parameters,
-    /// keypoints, object poses; dexycb: pose.npz's object poses and raw pose_m). Run it on
-    /// one camera of the rig.
+    /// keypoints, object poses; dexycb: pose.npz object poses, raw pose_m, labels_*.npz
+    /// keypoints). Run it on one camera of the rig.
     #[arg(long)]
     publish_truth: bool,
     /// Ignore the D4xx metadata node: frame counter and timestamps from the kernel (v4l).

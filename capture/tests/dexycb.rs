@@ -637,3 +637,52 @@ fn dexycb_process_publishes_the_sequence_and_stops_at_its_end() {
         assert!((t.object_poses[0][4] - object_pose(k as u32, 0)[4]).abs() < 1e-6);
     }
 }
+
+/// `labels_%06d.npz` `joint_3d` (camera frame) becomes world-frame truth keypoints; a frame
+/// without a labels file or with −1 (unannotated) gets zeros; a bad labels file is an error.
+#[test]
+fn keypoints_from_labels_move_to_the_world_frame() {
+    let fx = Fixture::new();
+    let joint = |f: u32, k: usize| [0.01 * k as f64, 0.02 * f64::from(f), 0.5];
+    let labels = |f: u32| fx.seq().join(A).join(format!("labels_{f:06}.npz"));
+    let kp: Vec<f64> = (0..21).flat_map(|k| joint(0, k)).collect();
+    write_npz(&labels(0), &[("joint_3d", vec![1, 21, 3], kp)], true);
+    write_npz(
+        &labels(1),
+        &[("joint_3d", vec![1, 21, 3], vec![-1.0; 63])],
+        true,
+    );
+    let s = DexYcbSource::open(fx.cfg(A)).unwrap();
+    // A's extrinsics: identity rotation, translation (0.1, 0.2, 0.3).
+    let t = s.truth(0).unwrap();
+    for (k, p) in t.keypoints.iter().enumerate() {
+        let c = joint(0, k);
+        let want = [c[0] + 0.1, c[1] + 0.2, c[2] + 0.3];
+        for (g, w) in p.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "keypoint {k}: {p:?} vs {want:?}");
+        }
+    }
+    for slot in [1, 2] {
+        assert!(s
+            .truth(slot)
+            .unwrap()
+            .keypoints
+            .iter()
+            .flatten()
+            .all(|v| *v == 0.0));
+    }
+    write_npz(
+        &labels(2),
+        &[("joint_3d", vec![21, 3], vec![0.0; 63])],
+        true,
+    );
+    check(
+        &fx.error(fx.cfg(A)),
+        &["labels_000002.npz", "array 'joint_3d'", "[21, 3]"],
+    );
+    write_npz(&labels(2), &[("seg", vec![2], vec![0.0; 2])], true);
+    check(
+        &fx.error(fx.cfg(A)),
+        &["labels_000002.npz", "array 'joint_3d'", "missing"],
+    );
+}
