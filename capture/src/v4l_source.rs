@@ -328,6 +328,60 @@ pub fn pair(meta_seq: u32, video_seq: u32) -> Pairing {
 
 /// Consecutive metadata misses after which the metadata node is given up.
 const META_MISSES_MAX: u32 = 30;
+/// Frames dropped at start while waiting for the first metadata, so the published counter
+/// never switches from the kernel's to the device's (which would look like lost frames).
+const META_WARMUP_MAX: u32 = 30;
+
+/// Maps each frame's kernel sequence and host time, plus its metadata when there is any, to
+/// one published frame counter and one timestamp clock. Once metadata has been seen, a frame
+/// without it is extrapolated from the last frame with it (by the kernel sequence, and by
+/// host time), so the counter and the clock never switch source.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameClock {
+    seq: Unwrap32,
+    counter: Unwrap32,
+    stamp: Unwrap32,
+    /// (published counter, kernel sequence) of the last frame with a device counter.
+    counter_base: Option<(u64, u64)>,
+    /// (published ns, host ns) of the last frame with a device timestamp.
+    stamp_base: Option<(u64, u64)>,
+}
+
+impl FrameClock {
+    /// Whether any frame has had a device counter.
+    pub fn has_metadata(&self) -> bool {
+        self.counter_base.is_some()
+    }
+
+    /// The published counter and timestamp (ns) of a frame with kernel sequence `seq`, host
+    /// time `host_ns` (CLOCK_MONOTONIC) and metadata `md`.
+    pub fn map(&mut self, seq: u32, host_ns: u64, md: Option<&FrameMetadata>) -> FrameMeta {
+        let seq = self.seq.extend(seq);
+        let device_frame_counter = match (md.and_then(|m| m.frame_counter), self.counter_base) {
+            (Some(c), _) => {
+                let c = self.counter.extend(c);
+                self.counter_base = Some((c, seq));
+                c
+            }
+            (None, Some((c, s))) => c + seq.saturating_sub(s),
+            (None, None) => seq,
+        };
+        let device_timestamp_ns = match (md.and_then(|m| m.device_timestamp_us()), self.stamp_base)
+        {
+            (Some(us), _) => {
+                let t = self.stamp.extend(us).saturating_mul(1000);
+                self.stamp_base = Some((t, host_ns));
+                t
+            }
+            (None, Some((t, h))) => t + host_ns.saturating_sub(h),
+            (None, None) => host_ns,
+        };
+        FrameMeta {
+            device_frame_counter,
+            device_timestamp_ns,
+        }
+    }
+}
 
 struct MetaNode {
     path: PathBuf,
@@ -388,10 +442,9 @@ struct Open {
 pub struct V4lSource {
     cfg: V4lConfig,
     open: Option<Open>,
-    counter: Unwrap32,
-    sequence: Unwrap32,
-    stamp: Unwrap32,
+    clock: FrameClock,
     corrupt: u64,
+    warmup: u32,
 }
 
 impl V4lSource {
@@ -400,10 +453,9 @@ impl V4lSource {
         Self {
             cfg,
             open: None,
-            counter: Unwrap32::default(),
-            sequence: Unwrap32::default(),
-            stamp: Unwrap32::default(),
+            clock: FrameClock::default(),
             corrupt: 0,
+            warmup: 0,
         }
     }
 
@@ -543,64 +595,63 @@ impl Source for V4lSource {
         let Some(open) = self.open.as_mut() else {
             return Err(V4lError::NotStarted { serial }.into());
         };
-        let mut bad = 0;
-        let (seq, host_ns) = loop {
-            let (buf, m) = CaptureStream::next(&mut open.stream).map_err(|e| {
-                if e.kind() == std::io::ErrorKind::TimedOut {
-                    V4lError::Timeout {
-                        serial: serial.clone(),
-                        path: open.path.display().to_string(),
-                        ms: timeout_ms,
-                    }
-                } else {
-                    V4lError::Io {
-                        serial: serial.clone(),
-                        path: open.path.display().to_string(),
-                        what: "VIDIOC_DQBUF".into(),
-                        source: e,
-                    }
-                }
-            })?;
-            let used = (m.bytesused as usize).min(buf.len());
-            let flagged = m.flags.contains(BufFlags::ERROR);
-            let host_ns =
-                i128::from(m.timestamp.sec) * 1_000_000_000 + i128::from(m.timestamp.usec) * 1_000;
-            match copy_z16(&serial, &open.layout, &buf[..used], out) {
-                Ok(()) if !flagged => break (m.sequence, u64::try_from(host_ns).unwrap_or(0)),
-                r => {
-                    bad += 1;
-                    self.corrupt += 1;
-                    tracing::warn!(camera = %serial, sequence = m.sequence, bytes = used, flagged, total = self.corrupt, "corrupt frame skipped");
-                    if bad >= 3 {
-                        return Err(r.err().unwrap_or_else(|| SourceError::Device {
+        loop {
+            let mut bad = 0;
+            let (seq, host_ns) = loop {
+                let (buf, m) = CaptureStream::next(&mut open.stream).map_err(|e| {
+                    if e.kind() == std::io::ErrorKind::TimedOut {
+                        V4lError::Timeout {
                             serial: serial.clone(),
-                            message: "3 frames in a row flagged corrupt by the driver".into(),
-                        }));
+                            path: open.path.display().to_string(),
+                            ms: timeout_ms,
+                        }
+                    } else {
+                        V4lError::Io {
+                            serial: serial.clone(),
+                            path: open.path.display().to_string(),
+                            what: "VIDIOC_DQBUF".into(),
+                            source: e,
+                        }
+                    }
+                })?;
+                let used = (m.bytesused as usize).min(buf.len());
+                let flagged = m.flags.contains(BufFlags::ERROR);
+                let host_ns = i128::from(m.timestamp.sec) * 1_000_000_000
+                    + i128::from(m.timestamp.usec) * 1_000;
+                match copy_z16(&serial, &open.layout, &buf[..used], out) {
+                    Ok(()) if !flagged => break (m.sequence, u64::try_from(host_ns).unwrap_or(0)),
+                    r => {
+                        bad += 1;
+                        self.corrupt += 1;
+                        tracing::warn!(camera = %serial, sequence = m.sequence, bytes = used, flagged, total = self.corrupt, "corrupt frame skipped");
+                        if bad >= 3 {
+                            return Err(r.err().unwrap_or_else(|| SourceError::Device {
+                                serial: serial.clone(),
+                                message: "3 frames in a row flagged corrupt by the driver".into(),
+                            }));
+                        }
                     }
                 }
+            };
+            let md = open.meta.as_mut().and_then(|n| n.take(seq, &serial));
+            if open
+                .meta
+                .as_ref()
+                .is_some_and(|n| n.misses >= META_MISSES_MAX)
+            {
+                tracing::warn!(camera = %serial, "no metadata for {META_MISSES_MAX} frames; extrapolating counter and timestamps from the kernel's from now on");
+                open.meta = None;
             }
-        };
-        let md = open.meta.as_mut().and_then(|n| n.take(seq, &serial));
-        if open
-            .meta
-            .as_ref()
-            .is_some_and(|n| n.misses >= META_MISSES_MAX)
-        {
-            tracing::warn!(camera = %serial, "no metadata for {META_MISSES_MAX} frames; using kernel sequence and host timestamps from now on");
-            open.meta = None;
+            let waiting = open.meta.is_some()
+                && !self.clock.has_metadata()
+                && md.and_then(|m| m.frame_counter).is_none();
+            if waiting && self.warmup < META_WARMUP_MAX {
+                // Not yet paired with metadata: skip, so the counter starts on the device's.
+                self.warmup += 1;
+                continue;
+            }
+            return Ok(self.clock.map(seq, host_ns, md.as_ref()));
         }
-        let device_frame_counter = match md.and_then(|m| m.frame_counter) {
-            Some(c) => self.counter.extend(c),
-            None => self.sequence.extend(seq),
-        };
-        let device_timestamp_ns = match md.and_then(|m| m.device_timestamp_us()) {
-            Some(us) => self.stamp.extend(us).saturating_mul(1000),
-            None => host_ns,
-        };
-        Ok(FrameMeta {
-            device_frame_counter,
-            device_timestamp_ns,
-        })
     }
 
     fn stop(&mut self) {
@@ -717,6 +768,56 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("cam7") && e.contains("10 pixels"), "{e}");
+    }
+
+    fn md(counter: u32, us: u32) -> FrameMetadata {
+        FrameMetadata {
+            frame_counter: Some(counter),
+            sensor_timestamp_us: Some(us),
+            ..FrameMetadata::default()
+        }
+    }
+
+    #[test]
+    fn frame_clock_without_metadata_is_the_kernels() {
+        let mut c = FrameClock::default();
+        let a = c.map(7, 1_000, None);
+        let b = c.map(9, 67_000, None);
+        assert_eq!((a.device_frame_counter, a.device_timestamp_ns), (7, 1_000));
+        assert_eq!((b.device_frame_counter, b.device_timestamp_ns), (9, 67_000));
+        assert!(!c.has_metadata());
+    }
+
+    #[test]
+    fn frame_clock_keeps_the_device_clock_when_metadata_drops_out() {
+        let mut c = FrameClock::default();
+        let a = c.map(0, 5_000_000, Some(&md(4242, 1_000_000)));
+        assert_eq!(
+            (a.device_frame_counter, a.device_timestamp_ns),
+            (4242, 1_000_000_000)
+        );
+        assert!(c.has_metadata());
+        // Two frames later (kernel sequence 2), 66.7 ms later on the host, no metadata.
+        let b = c.map(2, 71_700_000, None);
+        assert_eq!(
+            b.device_frame_counter, 4244,
+            "extrapolated by the kernel sequence"
+        );
+        assert_eq!(
+            b.device_timestamp_ns, 1_066_700_000,
+            "extrapolated by host time"
+        );
+        // Metadata again: the device's values.
+        let d = c.map(3, 105_000_000, Some(&md(4245, 1_100_000)));
+        assert_eq!(
+            (d.device_frame_counter, d.device_timestamp_ns),
+            (4245, 1_100_000_000)
+        );
+        // The µs timestamp wraps after 2^32 µs (71.6 min); the published clock does not.
+        let mut c = FrameClock::default();
+        c.map(0, 0, Some(&md(1, u32::MAX - 10)));
+        let e = c.map(1, 33_000_000, Some(&md(2, 5)));
+        assert_eq!(e.device_timestamp_ns, ((1u64 << 32) + 5) * 1000);
     }
 
     #[test]
