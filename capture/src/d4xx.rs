@@ -33,7 +33,14 @@
 //!
 //! D4xx firmware reports PTS in µs of the same device clock (librealsense treats it so). These
 //! offsets come from the documents above, not from a captured buffer; the `#[ignore]`d
-//! hardware test in `v4l_source` prints parsed values so a rig can confirm them.
+//! hardware test (`capture/tests/v4l_hardware.rs`) prints parsed values so a rig can confirm
+//! them.
+//!
+//! Unverified assumption: the node is read in its default format. The `v4l` crate cannot set
+//! a metadata format without `unsafe`, which this workspace forbids. The assumption is that
+//! uvcvideo copies the whole payload header, vendor data included, in either format. If it
+//! does not, the buffers carry no Capture Timing block, and the source falls back to the
+//! kernel's frame sequence with the PTS as the timestamp.
 
 /// Intel D4xx metadata block id: Capture Timing.
 pub const D4XX_CAPTURE_TIMING_ID: u32 = 0x8000_0001;

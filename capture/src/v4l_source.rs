@@ -328,8 +328,9 @@ pub fn pair(meta_seq: u32, video_seq: u32) -> Pairing {
 
 /// Consecutive metadata misses after which the metadata node is given up.
 const META_MISSES_MAX: u32 = 30;
-/// Frames dropped at start while waiting for the first metadata, so the published counter
-/// never switches from the kernel's to the device's (which would look like lost frames).
+/// Frames dropped at start while waiting for the first metadata buffer, so the published
+/// counter never switches from the kernel's to the device's (which would look like lost
+/// frames).
 const META_WARMUP_MAX: u32 = 30;
 
 /// Maps each frame's kernel sequence and host time, plus its metadata when there is any, to
@@ -445,6 +446,7 @@ pub struct V4lSource {
     clock: FrameClock,
     corrupt: u64,
     warmup: u32,
+    paired: bool,
 }
 
 impl V4lSource {
@@ -456,6 +458,7 @@ impl V4lSource {
             clock: FrameClock::default(),
             corrupt: 0,
             warmup: 0,
+            paired: false,
         }
     }
 
@@ -642,10 +645,8 @@ impl Source for V4lSource {
                 tracing::warn!(camera = %serial, "no metadata for {META_MISSES_MAX} frames; extrapolating counter and timestamps from the kernel's from now on");
                 open.meta = None;
             }
-            let waiting = open.meta.is_some()
-                && !self.clock.has_metadata()
-                && md.and_then(|m| m.frame_counter).is_none();
-            if waiting && self.warmup < META_WARMUP_MAX {
+            self.paired |= md.is_some();
+            if open.meta.is_some() && !self.paired && self.warmup < META_WARMUP_MAX {
                 // Not yet paired with metadata: skip, so the counter starts on the device's.
                 self.warmup += 1;
                 continue;
