@@ -589,9 +589,11 @@ impl Source for V4lSource {
         Ok(())
     }
 
-    /// Fills `out` with the next frame (mm). Frame counter: the D4xx metadata's, else the
-    /// kernel buffer sequence; timestamp: the sensor timestamp (device clock, ns), else the
-    /// kernel buffer timestamp (CLOCK_MONOTONIC, ns).
+    /// Fills `out` with the next frame (mm), blocking until the camera delivers it (at most
+    /// `frame_timeout`). Frame counter: the D4xx metadata's, and timestamp: the sensor
+    /// timestamp (device clock, ns). A frame whose metadata is missing gets values
+    /// extrapolated from the last frame that had it ([`FrameClock`]). A camera with no
+    /// metadata at all gets the kernel buffer sequence and timestamp (CLOCK_MONOTONIC, ns).
     fn next_frame(&mut self, _slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError> {
         let serial = self.cfg.serial.clone();
         let timeout_ms = self.cfg.frame_timeout.as_millis();
