@@ -90,6 +90,7 @@ mod tests {
                 depth_unit_m: 0.001,
                 fps: 30.0,
                 simulated: true,
+                replayed: false,
             }
         }
         fn next_frame(&mut self, slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError> {
