@@ -1,6 +1,7 @@
 //! The simulated D415: renders one camera of the built-in 8-camera ring rig looking at the
-//! scripted grasp (default hand with forearm, a can on the table), with D415-like noise,
-//! quantised to millimetres. Deterministic for a given seed.
+//! scripted grasp (default hand with forearm, a can on the table), with D415-like noise
+//! (σ(z), stereo shadows, holes at depth edges and flying pixels at silhouettes:
+//! [`D415Noise::with_edge_artifacts`]), quantised to millimetres. Deterministic for a given seed.
 
 use dexrig_fit::camera::{ring_rig, Camera, Intrinsics};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GraspScript, GRASP_FRAMES};
@@ -46,7 +47,8 @@ pub struct SimSource {
 }
 
 impl SimSource {
-    /// Camera `index` (0–7) of the sim rig, frames at `fps`, noise on or off, seeded.
+    /// Camera `index` (0–7) of the sim rig, frames at `fps` (Hz), noise (with edge artefacts)
+    /// on or off, seeded.
     ///
     /// # Errors
     /// An index outside the rig.
@@ -78,7 +80,7 @@ impl SimSource {
             arm: forearm_mesh(),
             table: table_mesh(),
             script,
-            noise: noise.then(D415Noise::default),
+            noise: noise.then(D415Noise::with_edge_artifacts),
             rng: Rng::new(seed ^ (index as u64).wrapping_mul(0x9E37_79B9)),
             image: DepthImage::empty(k.width, k.height),
             fps,
