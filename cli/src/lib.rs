@@ -7,9 +7,11 @@
 //! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
 //! | [`demo`] | `dexrig demo`: offline rigid tracking demo |
 //! | [`bench`] | `dexrig bench …` |
+//! | [`bench_transport`] | `dexrig bench transport` (shared memory vs Unix socket) and `bench sim-render` |
 //! | [`points_io`] | raw f32 xyz point files |
 
 pub mod bench;
+pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;
 pub mod points_io;

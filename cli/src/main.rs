@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
-use dexrig::{bench, demo, points_io, refine};
+use dexrig::{bench, bench_transport, demo, points_io, refine};
 use dexrig_fit::mesh::shapes::{builtin, BUILTIN_OBJECTS};
 use dexrig_fit::mesh::{load_mesh_repaired, write_obj, Mesh, MeshUnits};
 
@@ -151,6 +151,72 @@ enum BenchCommand {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+    },
+    /// Publish → receive latency of 640×480 depth frames from N camera processes: iceoryx2
+    /// shared memory (zero-copy), then a copying Unix socket, each for SECONDS, same frames.
+    Transport {
+        /// Camera (publisher) processes.
+        #[arg(long, default_value_t = 8)]
+        cameras: usize,
+        /// Frames per second per camera (Hz).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// Publishing time per transport (s).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Noise seed of the pre-rendered sim frames.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Per-frame per-camera time of the simulated D415 (render, noise before/after edge
+    /// artefacts, quantisation), one thread.
+    SimRender {
+        /// Cameras of the sim rig.
+        #[arg(long, default_value_t = 8)]
+        cameras: usize,
+        /// Grasp slots per camera, spread over the script.
+        #[arg(long, default_value_t = 30)]
+        frames: usize,
+        /// Frame rate for the cores-needed figure (Hz).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// Noise seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Internal: one publisher process of `bench transport` (frame and start time on stdin).
+    #[command(hide = true)]
+    TransportPublisher {
+        /// Transport.
+        #[arg(long)]
+        transport: bench_transport::Transport,
+        /// Camera index.
+        #[arg(long)]
+        camera: usize,
+        /// Rig prefix of the service names.
+        #[arg(long)]
+        rig: String,
+        /// Socket path (uds).
+        #[arg(long)]
+        socket: Option<PathBuf>,
+        /// Frames per second (Hz).
+        #[arg(long)]
+        fps: f64,
+        /// Publishing time (s).
+        #[arg(long)]
+        seconds: f64,
+        /// Frame width (px).
+        #[arg(long)]
+        width: u32,
+        /// Frame height (px).
+        #[arg(long)]
+        height: u32,
     },
     /// Write N seeded points within about SHELL metres of a mesh's surface (f32 xyz).
     Points {
@@ -321,6 +387,99 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     r.points, r.threads, r.frames, r.fit_ms.p50, r.fit_ms.p99, r.iterations.p50, r.fk_skin_refit_ms, r.linearize_ms, r.hand_mpjpe_mm, r.object_add_s_mm
                 );
             }
+        }
+        Command::Bench(BenchCommand::Transport {
+            cameras,
+            fps,
+            seconds,
+            seed,
+            json,
+        }) => {
+            let r = bench_transport::bench_transport(&bench_transport::TransportOptions {
+                cameras,
+                fps,
+                seconds,
+                seed,
+            })?;
+            if json {
+                print_json(&r)?;
+            } else {
+                println!(
+                    "{} cameras × {} fps × {}x{} u16 ({} bytes/frame), {} s per transport",
+                    r.cameras, r.fps, r.width, r.height, r.frame_bytes, r.seconds
+                );
+                for (label, l, c) in [
+                    ("shared memory", &r.shm_ms, &r.shm),
+                    ("unix socket", &r.uds_ms, &r.uds),
+                ] {
+                    println!(
+                        "  {label:13}  p50 {:7.3} ms  p99 {:7.3} ms  max {:7.3} ms  | sent {} received {} lost {} late {} corrupt {}",
+                        l.p50, l.p99, l.max, c.sent, c.received, c.lost, c.late, c.corrupt
+                    );
+                }
+                println!(
+                    "  socket / shared memory: p50 {:.1}×, p99 {:.1}×",
+                    r.ratio_p50, r.ratio_p99
+                );
+            }
+        }
+        Command::Bench(BenchCommand::SimRender {
+            cameras,
+            frames,
+            fps,
+            seed,
+            json,
+        }) => {
+            let r = bench_transport::bench_sim_render(cameras, frames, fps, seed)?;
+            if json {
+                print_json(&r)?;
+            } else {
+                println!(
+                    "sim {}x{}, {} cameras × {} frames, one thread, per frame per camera (p50 / p99 ms):",
+                    r.width, r.height, r.cameras, r.frames
+                );
+                for (label, m) in [
+                    ("render (pose+skin+raster)", r.render_ms),
+                    ("noise σ(z) only", r.noise_basic_ms),
+                    ("noise with edge artefacts", r.noise_edges_ms),
+                    ("quantise to mm", r.quantise_ms),
+                    ("frame before", r.frame_before_ms),
+                    ("frame now", r.frame_ms),
+                ] {
+                    println!("  {label:26} {:7.2} / {:7.2}", m.p50, m.p99);
+                }
+                println!(
+                    "  {} cameras at {} fps need {:.2} cores; holes {:.2}% flying {:.3}% of pixels",
+                    r.cameras,
+                    r.fps,
+                    r.cores_needed,
+                    100.0 * r.edge_hole_fraction,
+                    100.0 * r.flying_fraction
+                );
+            }
+        }
+        Command::Bench(BenchCommand::TransportPublisher {
+            transport,
+            camera,
+            rig,
+            socket,
+            fps,
+            seconds,
+            width,
+            height,
+        }) => {
+            let (sent, late) =
+                bench_transport::run_publisher(&bench_transport::PublisherOptions {
+                    transport,
+                    camera,
+                    rig,
+                    socket,
+                    fps,
+                    seconds,
+                    width,
+                    height,
+                })?;
+            println!("sent {sent} late {late}");
         }
         Command::Bench(BenchCommand::Points {
             mesh,

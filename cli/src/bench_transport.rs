@@ -1,0 +1,1292 @@
+//! `dexrig bench transport`: publish → receive latency of depth frames from N camera
+//! processes, over iceoryx2 shared memory (zero-copy loans, the rig's transport) and, in the same
+//! run, over a copying Unix-domain-socket transport (the baseline); and `dexrig bench
+//! sim-render`: the simulated D415's render + noise time per frame per camera.
+//!
+//! **Processes.** The bench spawns one publisher per camera, the hidden subcommand
+//! `dexrig bench transport-publisher` of the same binary. Over its stdin each child gets its
+//! pre-rendered frame (`width × height` u16, little endian), reports `ready` on stdout once its
+//! transport is connected, then gets the common start time (CLOCK_MONOTONIC, ns, u64 LE) and
+//! publishes one frame per slot of `1/fps` s from then on, for `seconds` s, all cameras in the
+//! same slot (like hardware-synced cameras). It ends with `sent N late M` on stdout.
+//!
+//! **What is timed.** The publisher stamps [`FrameHeader::host_monotonic_ns`] once the frame
+//! is in the transport's send memory: for shared memory after copying it into the loan (the
+//! stand-in for a source filling its loan), right before `send()`; for the socket right before
+//! `write_all` of header + payload from its own buffer. The receiver stamps after it can read
+//! the whole frame and has checksummed 4 of its rows (against the frame it sent the child): for
+//! shared memory after `receive()` of the sample, for the socket after `read_exact` of the
+//! full frame into its buffer. Latency = receive stamp − send stamp (ms), both CLOCK_MONOTONIC
+//! on one host.
+//!
+//! **Receivers.** Shared memory: one thread, a WaitSet on the cameras' event services; on any
+//! wake-up it drains every subscriber. Socket: one blocking reader thread per camera (the best
+//! case for sockets on 2 cores).
+//!
+//! **Lost** = frames the children sent − frames received, per camera (sequence numbers are
+//! checked to increase). A shared-memory subscriber drops its oldest sample when more than
+//! [`LIMITS`]`.subscriber_max_buffer_size` are queued; the socket never drops (a slow reader
+//! blocks the writer instead, which shows up as `late` slots in the child).
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use serde::Serialize;
+
+use dexrig_fit::camera::{ring_rig, Camera, Intrinsics};
+use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_fit::hand::{default_hand, Side};
+use dexrig_fit::math::Vec3;
+use dexrig_fit::mesh::shapes::builtin;
+use dexrig_fit::noise::{D415Noise, Rng};
+use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_fit::synth::{table_mesh, table_pose};
+use dexrig_ipc_schema::{
+    check_frame, flags, open_depth_event, open_depth_service, FrameError, FrameHeader, IpcError,
+    ServiceNames, LIMITS,
+};
+
+use crate::bench::{median, percentile};
+
+/// Bytes of a [`FrameHeader`] on the socket (its `repr(C)` layout, little endian).
+pub const HEADER_BYTES: usize = core::mem::size_of::<FrameHeader>();
+
+/// Errors of the transport bench; each names the camera, service or socket.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// Bad arguments.
+    #[error("{0}")]
+    Args(String),
+    /// Opening a service.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Another iceoryx2 failure.
+    #[error("{what}: {message}")]
+    Iceoryx {
+        /// What failed (names the camera and service).
+        what: String,
+        /// iceoryx2's message.
+        message: String,
+    },
+    /// A publisher process could not be started or talked to.
+    #[error("camera {camera}: publisher process: {message}")]
+    Publisher {
+        /// Camera serial.
+        camera: String,
+        /// What happened (with the child's stderr where there is one).
+        message: String,
+    },
+    /// Socket failures.
+    #[error("camera {camera}: socket {path}: {message}")]
+    Socket {
+        /// Camera serial (or "all" before a camera is known).
+        camera: String,
+        /// Socket path.
+        path: String,
+        /// What happened.
+        message: String,
+    },
+    /// A received frame failed its checks.
+    #[error(transparent)]
+    Frame(#[from] FrameError),
+    /// A received frame is out of order or from the wrong camera.
+    #[error("camera {camera}: {message}")]
+    Protocol {
+        /// Camera serial.
+        camera: String,
+        /// What was wrong.
+        message: String,
+    },
+    /// Rendering the frames.
+    #[error("sim frames: {0}")]
+    Render(String),
+}
+
+fn iox(what: String) -> impl FnOnce(&dyn std::fmt::Debug) -> TransportError {
+    move |e| TransportError::Iceoryx {
+        what,
+        message: format!("{e:?}"),
+    }
+}
+
+/// CLOCK_MONOTONIC (ns).
+pub fn monotonic_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    u64::try_from(i128::from(t.tv_sec) * 1_000_000_000 + i128::from(t.tv_nsec)).unwrap_or(0)
+}
+
+fn realtime_offset_ns() -> i64 {
+    let r = rustix::time::clock_gettime(rustix::time::ClockId::Realtime);
+    let r = i128::from(r.tv_sec) * 1_000_000_000 + i128::from(r.tv_nsec);
+    i64::try_from(r - i128::from(monotonic_ns())).unwrap_or(0)
+}
+
+/// Serial of bench camera `i`.
+pub fn bench_serial(i: usize) -> String {
+    format!("sim{i:02}")
+}
+
+// ---------------------------------------------------------------------------------------------
+// Frames: the simulated scene (the same as dexrig-capture's sim source).
+
+/// The scripted grasp scene of `dexrig-capture --source sim` (capture/src/sim.rs): the 8-camera
+/// ring rig (640×480), the default right hand with forearm closing on a can on the table.
+pub struct SimScene {
+    cameras: Vec<Camera>,
+    model: dexrig_fit::hand::HandModel,
+    shaped: dexrig_fit::hand::ShapedHand,
+    can: dexrig_fit::mesh::Mesh,
+    arm: dexrig_fit::mesh::Mesh,
+    table: dexrig_fit::mesh::Mesh,
+    script: dexrig_fit::grasp::GraspScript,
+}
+
+impl SimScene {
+    /// Builds the scene (the grasp script needs the can's BVH: tens of ms).
+    ///
+    /// # Errors
+    /// A missing built-in mesh or a failed BVH build.
+    pub fn new() -> Result<Self, TransportError> {
+        let model = default_hand(Side::Right);
+        let shaped = model.shaped(&[0.0; 10]);
+        let can = builtin("cylinder")
+            .ok_or_else(|| TransportError::Render("no built-in cylinder".into()))?;
+        let can_sdf =
+            MeshSdf::new(&can, "can").map_err(|e| TransportError::Render(e.to_string()))?;
+        let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+        Ok(Self {
+            cameras: ring_rig(
+                8,
+                0.55,
+                &Vec3::new(0.0, 0.0, 0.1),
+                Intrinsics::d415_640x480(),
+            ),
+            model,
+            shaped,
+            can,
+            arm: forearm_mesh(),
+            table: table_mesh(),
+            script,
+        })
+    }
+
+    /// Camera `i` of the rig (cameras beyond 8 repeat the ring).
+    pub fn camera(&self, i: usize) -> &Camera {
+        &self.cameras[i % self.cameras.len()]
+    }
+
+    /// Renders exact depth (m) of frame `slot` for camera `i` into `img` (pose + skin + raster).
+    pub fn render(&self, i: usize, slot: u64, img: &mut DepthImage) {
+        let k = (slot % GRASP_FRAMES as u64) as usize;
+        let (hand, object) = (self.script.hand[k], self.script.object[k]);
+        let posed = self.model.pose(&self.shaped, &hand);
+        let [hand_item, arm_item] =
+            hand_with_forearm(&self.model, &self.shaped, &hand, &posed, &self.arm);
+        let items = [
+            hand_item,
+            arm_item,
+            RenderItem {
+                vertices: self.can.vertices(),
+                faces: self.can.faces(),
+                pose: object,
+            },
+            RenderItem {
+                vertices: self.table.vertices(),
+                faces: self.table.faces(),
+                pose: table_pose(),
+            },
+        ];
+        render_depth(self.camera(i), &items, img);
+    }
+}
+
+/// Depth (m) to millimetres, as the sim source does.
+pub fn quantise_mm(img: &DepthImage, out: &mut [u16]) {
+    for (o, d) in out.iter_mut().zip(&img.data) {
+        *o = (f64::from(*d) * 1000.0).round().clamp(0.0, 65535.0) as u16;
+    }
+}
+
+/// Slot of the grasp the transport bench renders (the hand around the can).
+pub const BENCH_SLOT: u64 = 150;
+
+/// What `source` in the JSON says.
+pub const SOURCE: &str = "sim: dexrig-capture's scene (ring rig camera i, scripted grasp slot 150), D415 noise with edge artefacts, seed 1 ^ camera, rendered once per camera before the run, mm";
+
+/// One pre-rendered 640×480 frame (mm) per camera.
+///
+/// # Errors
+/// Scene construction failures.
+pub fn render_bench_frames(
+    cameras: usize,
+    seed: u64,
+) -> Result<(u32, u32, Vec<Vec<u16>>), TransportError> {
+    let scene = SimScene::new()?;
+    let noise = D415Noise::with_edge_artifacts();
+    let k = scene.camera(0).intrinsics;
+    let mut img = DepthImage::empty(k.width, k.height);
+    let mut frames = Vec::with_capacity(cameras);
+    for i in 0..cameras {
+        scene.render(i, BENCH_SLOT, &mut img);
+        let mut rng = Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9));
+        noise.apply(&mut img, scene.camera(i).intrinsics.fx, &mut rng);
+        let mut f = vec![0u16; img.data.len()];
+        quantise_mm(&img, &mut f);
+        frames.push(f);
+    }
+    Ok((k.width, k.height, frames))
+}
+
+/// Sum of rows 0, h/4, h/2 and 3h/4 (the payload "touch"), from any pixel accessor.
+fn checksum_rows(w: usize, h: usize, px: impl Fn(usize) -> u16) -> u64 {
+    let mut s = 0u64;
+    for r in [0, h / 4, h / 2, 3 * h / 4] {
+        for x in 0..w {
+            s = s.wrapping_mul(31).wrapping_add(u64::from(px(r * w + x)));
+        }
+    }
+    s
+}
+
+// ---------------------------------------------------------------------------------------------
+// The header on the socket.
+
+/// Writes `h` into `out` in its `repr(C)` layout, little endian (what shared memory holds).
+pub fn encode_header(h: &FrameHeader, out: &mut [u8; HEADER_BYTES]) {
+    out[0..4].copy_from_slice(&h.magic.to_le_bytes());
+    out[4..6].copy_from_slice(&h.version.to_le_bytes());
+    out[6..8].copy_from_slice(&h.pixel_format.to_le_bytes());
+    out[8..40].copy_from_slice(&h.serial);
+    out[40..44].copy_from_slice(&h.camera_index.to_le_bytes());
+    out[44..48].copy_from_slice(&h.width.to_le_bytes());
+    out[48..52].copy_from_slice(&h.height.to_le_bytes());
+    out[52..56].copy_from_slice(&h.stride_px.to_le_bytes());
+    out[56..64].copy_from_slice(&h.sequence.to_le_bytes());
+    out[64..72].copy_from_slice(&h.device_frame_counter.to_le_bytes());
+    out[72..80].copy_from_slice(&h.device_timestamp_ns.to_le_bytes());
+    out[80..88].copy_from_slice(&h.host_monotonic_ns.to_le_bytes());
+    out[88..96].copy_from_slice(&h.realtime_offset_ns.to_le_bytes());
+    out[96..100].copy_from_slice(&h.depth_unit_m.to_le_bytes());
+    out[100..104].copy_from_slice(&h.flags.to_le_bytes());
+}
+
+/// Reads a header written by [`encode_header`].
+pub fn decode_header(b: &[u8; HEADER_BYTES]) -> FrameHeader {
+    let u16_at = |o: usize| u16::from_le_bytes([b[o], b[o + 1]]);
+    let u32_at = |o: usize| u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
+    let u64_at = |o: usize| {
+        let mut a = [0u8; 8];
+        a.copy_from_slice(&b[o..o + 8]);
+        u64::from_le_bytes(a)
+    };
+    let mut serial = [0u8; dexrig_ipc_schema::SERIAL_LEN];
+    serial.copy_from_slice(&b[8..40]);
+    FrameHeader {
+        magic: u32_at(0),
+        version: u16_at(4),
+        pixel_format: u16_at(6),
+        serial,
+        camera_index: u32_at(40),
+        width: u32_at(44),
+        height: u32_at(48),
+        stride_px: u32_at(52),
+        sequence: u64_at(56),
+        device_frame_counter: u64_at(64),
+        device_timestamp_ns: u64_at(72),
+        host_monotonic_ns: u64_at(80),
+        realtime_offset_ns: u64_at(88) as i64,
+        depth_unit_m: f32::from_bits(u32_at(96)),
+        flags: u32_at(100),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The publisher (child process).
+
+/// Which transport a publisher uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// iceoryx2 shared memory, zero-copy loans.
+    Shm,
+    /// A Unix-domain stream socket, header + payload copied through the kernel.
+    Uds,
+}
+
+/// Settings of one publisher process.
+#[derive(Debug, Clone)]
+pub struct PublisherOptions {
+    /// Transport.
+    pub transport: Transport,
+    /// Camera index in the rig.
+    pub camera: usize,
+    /// Rig prefix of the service names (shm).
+    pub rig: String,
+    /// Socket path (uds).
+    pub socket: Option<PathBuf>,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// Publishing time (s).
+    pub seconds: f64,
+    /// Frame width (px).
+    pub width: u32,
+    /// Frame height (px).
+    pub height: u32,
+}
+
+fn child_err(serial: &str, message: impl Into<String>) -> TransportError {
+    TransportError::Publisher {
+        camera: serial.to_owned(),
+        message: message.into(),
+    }
+}
+
+/// Paces slots of `period_ns` from `start_ns` for `slots` slots, like the capture loop: a slot
+/// whose deadline passed by more than a period is skipped and counted as late. Calls `publish`
+/// with (slot, gap) for each slot on time; it returns whether the frame went out.
+fn paced(
+    start_ns: u64,
+    period_ns: u64,
+    slots: u64,
+    mut publish: impl FnMut(u64, bool) -> Result<bool, TransportError>,
+) -> Result<(u64, u64), TransportError> {
+    let (mut sent, mut late, mut gap) = (0u64, 0u64, false);
+    let mut slot = 0u64;
+    while slot < slots {
+        let due = start_ns + slot * period_ns;
+        let now = monotonic_ns();
+        if now > due + period_ns {
+            let behind = (now - due) / period_ns;
+            late += behind;
+            slot += behind;
+            gap = true;
+            continue;
+        }
+        if now < due {
+            std::thread::sleep(Duration::from_nanos(due - now));
+        }
+        if publish(slot, gap)? {
+            sent += 1;
+            gap = false;
+        } else {
+            gap = true;
+        }
+        slot += 1;
+    }
+    Ok((sent, late))
+}
+
+/// Runs one publisher process (stdin/stdout protocol in the module docs). Returns (sent, late).
+///
+/// # Errors
+/// Failures reading the frame or start time, or setting up the transport; each names the
+/// camera and service or socket.
+pub fn run_publisher(o: &PublisherOptions) -> Result<(u64, u64), TransportError> {
+    let serial = bench_serial(o.camera);
+    let n = o.width as usize * o.height as usize;
+    if n == 0 || n > LIMITS.max_slice_len {
+        return Err(child_err(
+            &serial,
+            format!(
+                "frame {}x{} outside 1..={} pixels",
+                o.width, o.height, LIMITS.max_slice_len
+            ),
+        ));
+    }
+    let mut stdin = std::io::stdin().lock();
+    let mut bytes = vec![0u8; HEADER_BYTES + 2 * n];
+    stdin
+        .read_exact(&mut bytes[HEADER_BYTES..])
+        .map_err(|e| child_err(&serial, format!("reading the frame from stdin: {e}")))?;
+    let frame: Vec<u16> = bytes[HEADER_BYTES..]
+        .chunks_exact(2)
+        .map(|c| u16::from_le_bytes([c[0], c[1]]))
+        .collect();
+    let mut header = FrameHeader::new(&serial, o.camera as u32, o.width, o.height);
+    header.flags = flags::SIMULATED;
+    let period_ns = (1e9 / o.fps.max(0.1)) as u64;
+    let slots = (o.seconds * o.fps).round().max(1.0) as u64;
+    let ready_then_start = |stdin: &mut std::io::StdinLock<'_>| -> Result<u64, TransportError> {
+        println!("ready");
+        std::io::stdout()
+            .flush()
+            .map_err(|e| child_err(&serial, format!("stdout: {e}")))?;
+        let mut b = [0u8; 8];
+        stdin
+            .read_exact(&mut b)
+            .map_err(|e| child_err(&serial, format!("reading the start time from stdin: {e}")))?;
+        Ok(u64::from_le_bytes(b))
+    };
+    let stamp = |h: &mut FrameHeader, slot: u64, sent: u64, gap: bool| {
+        h.sequence = sent;
+        h.device_frame_counter = slot;
+        h.device_timestamp_ns = slot * period_ns;
+        h.flags = flags::SIMULATED | if gap { flags::GAP_BEFORE } else { 0 };
+        h.realtime_offset_ns = realtime_offset_ns();
+        h.host_monotonic_ns = monotonic_ns();
+    };
+    match o.transport {
+        Transport::Shm => {
+            let name = ServiceNames::new(&o.rig).depth(&serial);
+            let node = NodeBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>()
+                .map_err(|e| iox(format!("camera {serial}: create node"))(&e))?;
+            let service = open_depth_service(&node, &name)?;
+            let event = open_depth_event(&node, &name)?;
+            let publisher = service
+                .publisher_builder()
+                .initial_max_slice_len(n)
+                .allocation_strategy(AllocationStrategy::Static)
+                .create()
+                .map_err(|e| iox(format!("camera {serial}: create publisher on '{name}'"))(&e))?;
+            let notifier = event
+                .notifier_builder()
+                .create()
+                .map_err(|e| iox(format!("camera {serial}: create notifier on '{name}'"))(&e))?;
+            let start = ready_then_start(&mut stdin)?;
+            let mut sent_so_far = 0u64;
+            paced(start, period_ns, slots, |slot, gap| {
+                let Ok(sample) = publisher.loan_slice_uninit(n) else {
+                    return Ok(false);
+                };
+                let mut sample = sample.write_from_slice(&frame);
+                stamp(&mut header, slot, sent_so_far, gap);
+                *sample.user_header_mut() = header;
+                if sample.send().is_err() {
+                    return Ok(false);
+                }
+                let _ = notifier.notify();
+                sent_so_far += 1;
+                Ok(true)
+            })
+        }
+        Transport::Uds => {
+            let path = o
+                .socket
+                .clone()
+                .ok_or_else(|| child_err(&serial, "--socket is required for uds"))?;
+            let sock_err = |message: String| TransportError::Socket {
+                camera: serial.clone(),
+                path: path.display().to_string(),
+                message,
+            };
+            let mut stream =
+                UnixStream::connect(&path).map_err(|e| sock_err(format!("connect: {e}")))?;
+            stream
+                .write_all(&(o.camera as u32).to_le_bytes())
+                .map_err(|e| sock_err(format!("hello: {e}")))?;
+            let start = ready_then_start(&mut stdin)?;
+            let mut sent_so_far = 0u64;
+            let mut hb = [0u8; HEADER_BYTES];
+            paced(start, period_ns, slots, |slot, gap| {
+                stamp(&mut header, slot, sent_so_far, gap);
+                encode_header(&header, &mut hb);
+                bytes[..HEADER_BYTES].copy_from_slice(&hb);
+                stream
+                    .write_all(&bytes)
+                    .map_err(|e| sock_err(format!("write frame {slot}: {e}")))?;
+                sent_so_far += 1;
+                Ok(true)
+            })
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The bench (parent process).
+
+/// Settings of `dexrig bench transport`.
+#[derive(Debug, Clone)]
+pub struct TransportOptions {
+    /// Camera processes.
+    pub cameras: usize,
+    /// Frame rate per camera (Hz).
+    pub fps: f64,
+    /// Publishing time per transport (s).
+    pub seconds: f64,
+    /// Noise seed of the pre-rendered frames.
+    pub seed: u64,
+}
+
+/// Latency quantiles (ms).
+#[derive(Debug, Serialize, Clone, Copy, PartialEq)]
+pub struct LatencyMs {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile (nearest rank).
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+impl LatencyMs {
+    fn of(mut ms: Vec<f64>) -> Self {
+        let mean = ms.iter().sum::<f64>() / ms.len().max(1) as f64;
+        Self {
+            p50: median(&mut ms),
+            p99: percentile(&mut ms, 99.0),
+            max: ms.iter().copied().fold(f64::NAN, f64::max),
+            mean,
+        }
+    }
+}
+
+/// Counts of one transport's run.
+#[derive(Debug, Serialize, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counts {
+    /// Frames the publishers sent.
+    pub sent: u64,
+    /// Frames received.
+    pub received: u64,
+    /// sent − received.
+    pub lost: u64,
+    /// Slots the publishers skipped because they were behind (late by more than a period).
+    pub late: u64,
+    /// Received frames whose checksummed rows differ from the frame sent.
+    pub corrupt: u64,
+}
+
+/// Result of `dexrig bench transport`.
+#[derive(Debug, Serialize)]
+pub struct TransportBench {
+    /// Shared-memory publish → receive latency (ms).
+    pub shm_ms: LatencyMs,
+    /// Unix-socket publish → receive latency (ms).
+    pub uds_ms: LatencyMs,
+    /// `uds_ms.p50 / shm_ms.p50`.
+    pub ratio_p50: f64,
+    /// `uds_ms.p99 / shm_ms.p99`.
+    pub ratio_p99: f64,
+    /// Frames received, both transports.
+    pub frames: u64,
+    /// Frames lost (sent − received), both transports.
+    pub lost: u64,
+    /// Shared-memory counts.
+    pub shm: Counts,
+    /// Socket counts.
+    pub uds: Counts,
+    /// Camera processes.
+    pub cameras: usize,
+    /// Frame rate per camera (Hz).
+    pub fps: f64,
+    /// Publishing time per transport (s).
+    pub seconds: f64,
+    /// Frame size (px).
+    pub width: u32,
+    /// Frame size (px).
+    pub height: u32,
+    /// Bytes per frame on the socket (header + payload).
+    pub frame_bytes: usize,
+    /// Where the frames come from.
+    pub source: String,
+    /// How each transport is received.
+    pub receivers: String,
+}
+
+/// One publisher child and its pipes; killed on drop unless reaped.
+struct Publisher {
+    serial: String,
+    child: Child,
+    stdin: Option<ChildStdin>,
+    stdout: BufReader<ChildStdout>,
+    stderr: Option<std::thread::JoinHandle<String>>,
+    reaped: bool,
+}
+
+/// Kills every child still running on drop (and removes the socket file).
+struct Publishers {
+    list: Vec<Publisher>,
+    socket: Option<PathBuf>,
+}
+
+impl Drop for Publishers {
+    fn drop(&mut self) {
+        for p in &mut self.list {
+            if !p.reaped {
+                let _ = p.child.kill();
+                let _ = p.child.wait();
+            }
+        }
+        if let Some(s) = &self.socket {
+            let _ = std::fs::remove_file(s);
+        }
+    }
+}
+
+impl Publisher {
+    fn stderr_text(&mut self) -> String {
+        self.stderr
+            .take()
+            .and_then(|h| h.join().ok())
+            .map(|s| s.trim().to_owned())
+            .unwrap_or_default()
+    }
+
+    fn fail(&mut self, what: &str) -> TransportError {
+        let _ = self.child.kill();
+        let status = self.child.wait().map(|s| s.to_string()).unwrap_or_default();
+        self.reaped = true;
+        let err = self.stderr_text();
+        child_err(
+            &self.serial,
+            format!("{what} ({status}); its stderr: {err}"),
+        )
+    }
+
+    fn read_line(&mut self) -> Option<String> {
+        let mut s = String::new();
+        match self.stdout.read_line(&mut s) {
+            Ok(n) if n > 0 => Some(s.trim().to_owned()),
+            _ => None,
+        }
+    }
+
+    /// Waits for the final `sent N late M` line and the exit; returns (sent, late).
+    fn finish(&mut self) -> Result<(u64, u64), TransportError> {
+        let line = self.read_line();
+        let status = self
+            .child
+            .wait()
+            .map_err(|e| child_err(&self.serial, format!("wait: {e}")))?;
+        self.reaped = true;
+        let err = self.stderr_text();
+        if !status.success() {
+            return Err(child_err(
+                &self.serial,
+                format!("exited with {status}; its stderr: {err}"),
+            ));
+        }
+        let parse = |l: &str| -> Option<(u64, u64)> {
+            let w: Vec<&str> = l.split_whitespace().collect();
+            match w.as_slice() {
+                ["sent", s, "late", l] => Some((s.parse().ok()?, l.parse().ok()?)),
+                _ => None,
+            }
+        };
+        line.as_deref().and_then(parse).ok_or_else(|| {
+            child_err(
+                &self.serial,
+                format!("no 'sent N late M' line (got {line:?}); its stderr: {err}"),
+            )
+        })
+    }
+}
+
+fn spawn_publishers(
+    transport: Transport,
+    o: &TransportOptions,
+    rig: &str,
+    socket: Option<&PathBuf>,
+    size: (u32, u32),
+    frames: &[Vec<u16>],
+) -> Result<Publishers, TransportError> {
+    let exe = std::env::current_exe()
+        .map_err(|e| child_err("all", format!("cannot find the dexrig binary: {e}")))?;
+    let mut pubs = Publishers {
+        list: Vec::new(),
+        socket: socket.cloned(),
+    };
+    for (i, frame) in frames.iter().enumerate() {
+        let serial = bench_serial(i);
+        let mut cmd = Command::new(&exe);
+        cmd.args(["bench", "transport-publisher", "--transport"])
+            .arg(match transport {
+                Transport::Shm => "shm",
+                Transport::Uds => "uds",
+            })
+            .args(["--camera", &i.to_string(), "--rig", rig])
+            .args([
+                "--fps",
+                &o.fps.to_string(),
+                "--seconds",
+                &o.seconds.to_string(),
+            ])
+            .args([
+                "--width",
+                &size.0.to_string(),
+                "--height",
+                &size.1.to_string(),
+            ]);
+        if let Some(s) = socket {
+            cmd.arg("--socket").arg(s);
+        }
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| child_err(&serial, format!("spawn {}: {e}", exe.display())))?;
+        let (Some(stdin), Some(stdout), Some(mut stderr)) =
+            (child.stdin.take(), child.stdout.take(), child.stderr.take())
+        else {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(child_err(&serial, "no stdio pipes"));
+        };
+        let stderr = std::thread::spawn(move || {
+            let mut s = String::new();
+            let _ = stderr.read_to_string(&mut s);
+            s
+        });
+        pubs.list.push(Publisher {
+            serial,
+            child,
+            stdin: Some(stdin),
+            stdout: BufReader::new(stdout),
+            stderr: Some(stderr),
+            reaped: false,
+        });
+        let p = pubs
+            .list
+            .last_mut()
+            .ok_or_else(|| child_err("all", "no publisher"))?;
+        let bytes: Vec<u8> = frame.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let sent = p.stdin.as_mut().map(|s| s.write_all(&bytes));
+        if !matches!(sent, Some(Ok(()))) {
+            return Err(p.fail("could not take its frame on stdin"));
+        }
+    }
+    Ok(pubs)
+}
+
+/// Waits for every child's `ready`, then sends all the same start time (now + 50 ms).
+fn start_all(pubs: &mut Publishers) -> Result<u64, TransportError> {
+    for p in &mut pubs.list {
+        if p.read_line().as_deref() != Some("ready") {
+            return Err(p.fail("did not report ready"));
+        }
+    }
+    let start = monotonic_ns() + 50_000_000;
+    for p in &mut pubs.list {
+        let ok = p
+            .stdin
+            .take()
+            .map(|mut s| s.write_all(&start.to_le_bytes()));
+        if !matches!(ok, Some(Ok(()))) {
+            return Err(p.fail("could not take the start time"));
+        }
+    }
+    Ok(start)
+}
+
+/// Per-camera receive bookkeeping.
+#[derive(Debug, Clone)]
+struct Tally {
+    serial: String,
+    expected_checksum: u64,
+    last_sequence: Option<u64>,
+    received: u64,
+    corrupt: u64,
+    latencies_ms: Vec<f64>,
+}
+
+impl Tally {
+    fn new(serial: String, frame: &[u16], w: usize, h: usize, capacity: usize) -> Self {
+        Self {
+            serial,
+            expected_checksum: checksum_rows(w, h, |i| frame[i]),
+            last_sequence: None,
+            received: 0,
+            corrupt: 0,
+            latencies_ms: Vec::with_capacity(capacity),
+        }
+    }
+
+    fn record(
+        &mut self,
+        h: &FrameHeader,
+        checksum: u64,
+        now_ns: u64,
+    ) -> Result<(), TransportError> {
+        if h.serial_str() != self.serial {
+            return Err(TransportError::Protocol {
+                camera: self.serial.clone(),
+                message: format!("got a frame of camera {}", h.serial_str()),
+            });
+        }
+        if self.last_sequence.is_some_and(|l| h.sequence <= l) {
+            return Err(TransportError::Protocol {
+                camera: self.serial.clone(),
+                message: format!("sequence {} after {:?}", h.sequence, self.last_sequence),
+            });
+        }
+        self.last_sequence = Some(h.sequence);
+        self.received += 1;
+        if checksum != self.expected_checksum {
+            self.corrupt += 1;
+        }
+        self.latencies_ms
+            .push(now_ns.saturating_sub(h.host_monotonic_ns) as f64 / 1e6);
+        Ok(())
+    }
+}
+
+fn summarise(
+    pubs: &mut Publishers,
+    tallies: Vec<Tally>,
+) -> Result<(Counts, Vec<f64>), TransportError> {
+    let mut c = Counts::default();
+    let mut all = Vec::new();
+    for (p, t) in pubs.list.iter_mut().zip(tallies) {
+        let (sent, late) = p.finish()?;
+        c.sent += sent;
+        c.late += late;
+        c.received += t.received;
+        c.lost += sent.saturating_sub(t.received);
+        c.corrupt += t.corrupt;
+        all.extend(t.latencies_ms);
+    }
+    Ok((c, all))
+}
+
+fn run_shm(
+    o: &TransportOptions,
+    rig: &str,
+    size: (u32, u32),
+    frames: &[Vec<u16>],
+) -> Result<(Counts, Vec<f64>), TransportError> {
+    let (w, h) = (size.0 as usize, size.1 as usize);
+    let names = ServiceNames::new(rig);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| iox("bench: create node".into())(&e))?;
+    let _ = node.try_cleanup_dead_nodes();
+    let capacity = (o.seconds * o.fps) as usize + 8;
+    let mut subs = Vec::new();
+    let mut listeners = Vec::new();
+    let mut tallies = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let serial = bench_serial(i);
+        let name = names.depth(&serial);
+        let svc = open_depth_service(&node, &name)?;
+        let ev = open_depth_event(&node, &name)?;
+        subs.push(
+            svc.subscriber_builder()
+                .buffer_size(LIMITS.subscriber_max_buffer_size)
+                .create()
+                .map_err(|e| iox(format!("camera {serial}: create subscriber on '{name}'"))(&e))?,
+        );
+        listeners.push(
+            ev.listener_builder()
+                .create()
+                .map_err(|e| iox(format!("camera {serial}: create listener on '{name}'"))(&e))?,
+        );
+        tallies.push(Tally::new(serial, f, w, h, capacity));
+    }
+    let mut pubs = spawn_publishers(Transport::Shm, o, rig, None, size, frames)?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| iox("bench: create waitset".into())(&e))?;
+    let mut guards = Vec::new();
+    for (l, t) in listeners.iter().zip(&tallies) {
+        guards.push(
+            waitset
+                .attach_notification(l)
+                .map_err(|e| iox(format!("camera {}: attach listener", t.serial))(&e))?,
+        );
+    }
+    let start = start_all(&mut pubs)?;
+    let end = start + (o.seconds * 1e9) as u64;
+    let deadline = end + 15_000_000_000;
+    let mut failure: Option<TransportError> = None;
+    let drain = |tallies: &mut [Tally]| -> Result<(), TransportError> {
+        for ((l, s), t) in listeners.iter().zip(&subs).zip(tallies.iter_mut()) {
+            let _ = l.try_wait(|_| {});
+            loop {
+                let sample = s
+                    .receive()
+                    .map_err(|e| iox(format!("camera {}: receive", t.serial))(&e))?;
+                let Some(sample) = sample else { break };
+                let hd = *sample.user_header();
+                let px = sample.payload();
+                check_frame(&hd, px.len())?;
+                let sum = checksum_rows(hd.stride_px as usize, hd.height as usize, |i| px[i]);
+                t.record(&hd, sum, monotonic_ns())?;
+            }
+        }
+        Ok(())
+    };
+    loop {
+        let r = waitset.wait_and_process_once_with_timeout(
+            |_| {
+                if let Err(e) = drain(&mut tallies) {
+                    failure = Some(e);
+                    return CallbackProgression::Stop;
+                }
+                CallbackProgression::Continue
+            },
+            Duration::from_millis(20),
+        );
+        if let Some(e) = failure.take() {
+            return Err(e);
+        }
+        r.map_err(|e| iox("bench: wait".into())(&e))?;
+        let now = monotonic_ns();
+        if now > end {
+            let mut running = Vec::new();
+            for p in &mut pubs.list {
+                if matches!(p.child.try_wait(), Ok(None)) {
+                    running.push(p.serial.clone());
+                }
+            }
+            if running.is_empty() {
+                break;
+            }
+            if now > deadline {
+                return Err(child_err(
+                    &running.join(", "),
+                    "still running 15 s after the end",
+                ));
+            }
+        }
+    }
+    drain(&mut tallies)?;
+    drop(guards);
+    summarise(&mut pubs, tallies)
+}
+
+fn run_uds(
+    o: &TransportOptions,
+    rig: &str,
+    size: (u32, u32),
+    frames: &[Vec<u16>],
+) -> Result<(Counts, Vec<f64>), TransportError> {
+    let (w, h) = (size.0 as usize, size.1 as usize);
+    let path = std::env::temp_dir().join(format!("{rig}.sock"));
+    let sock_err = |camera: &str, message: String| TransportError::Socket {
+        camera: camera.to_owned(),
+        path: path.display().to_string(),
+        message,
+    };
+    let _ = std::fs::remove_file(&path);
+    let listener = UnixListener::bind(&path).map_err(|e| sock_err("all", format!("bind: {e}")))?;
+    let mut pubs = spawn_publishers(Transport::Uds, o, rig, Some(&path), size, frames)?;
+    listener
+        .set_nonblocking(true)
+        .map_err(|e| sock_err("all", format!("nonblocking: {e}")))?;
+    let mut streams: Vec<Option<UnixStream>> = (0..frames.len()).map(|_| None).collect();
+    let t0 = Instant::now();
+    let mut connected = 0;
+    while connected < frames.len() {
+        match listener.accept() {
+            Ok((mut s, _)) => {
+                s.set_nonblocking(false)
+                    .map_err(|e| sock_err("all", format!("blocking: {e}")))?;
+                s.set_read_timeout(Some(Duration::from_secs(10)))
+                    .map_err(|e| sock_err("all", format!("timeout: {e}")))?;
+                let mut b = [0u8; 4];
+                s.read_exact(&mut b)
+                    .map_err(|e| sock_err("all", format!("hello: {e}")))?;
+                let i = u32::from_le_bytes(b) as usize;
+                match streams.get_mut(i) {
+                    Some(slot @ None) => *slot = Some(s),
+                    _ => return Err(sock_err("all", format!("unexpected camera index {i}"))),
+                }
+                connected += 1;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                for p in &mut pubs.list {
+                    if !matches!(p.child.try_wait(), Ok(None)) {
+                        return Err(p.fail("exited before connecting"));
+                    }
+                }
+                if t0.elapsed() > Duration::from_secs(30) {
+                    return Err(sock_err(
+                        "all",
+                        format!(
+                            "only {connected} of {} publishers connected in 30 s",
+                            frames.len()
+                        ),
+                    ));
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            Err(e) => return Err(sock_err("all", format!("accept: {e}"))),
+        }
+    }
+    let capacity = (o.seconds * o.fps) as usize + 8;
+    let mut tallies: Vec<Tally> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| Tally::new(bench_serial(i), f, w, h, capacity))
+        .collect();
+    let frame_bytes = HEADER_BYTES + 2 * w * h;
+    let _start = start_all(&mut pubs)?;
+    let results: Vec<Result<(), TransportError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = streams
+            .iter_mut()
+            .zip(tallies.iter_mut())
+            .map(|(s, t)| {
+                let path = &path;
+                scope.spawn(move || -> Result<(), TransportError> {
+                    let Some(s) = s.as_mut() else {
+                        return Ok(());
+                    };
+                    let mut buf = vec![0u8; frame_bytes];
+                    loop {
+                        // EOF between frames: the publisher is done.
+                        match s.read(&mut buf[..1]) {
+                            Ok(0) => return Ok(()),
+                            Ok(_) => {}
+                            Err(e) => {
+                                return Err(TransportError::Socket {
+                                    camera: t.serial.clone(),
+                                    path: path.display().to_string(),
+                                    message: format!("read: {e}"),
+                                })
+                            }
+                        }
+                        s.read_exact(&mut buf[1..])
+                            .map_err(|e| TransportError::Socket {
+                                camera: t.serial.clone(),
+                                path: path.display().to_string(),
+                                message: format!("read frame: {e}"),
+                            })?;
+                        let mut hb = [0u8; HEADER_BYTES];
+                        hb.copy_from_slice(&buf[..HEADER_BYTES]);
+                        let hd = decode_header(&hb);
+                        let px = &buf[HEADER_BYTES..];
+                        check_frame(&hd, px.len() / 2)?;
+                        let sum = checksum_rows(hd.stride_px as usize, hd.height as usize, |i| {
+                            u16::from_le_bytes([px[2 * i], px[2 * i + 1]])
+                        });
+                        t.record(&hd, sum, monotonic_ns())?;
+                    }
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(sock_err("all", "reader thread panicked".into())))
+            })
+            .collect()
+    });
+    for r in results {
+        r?;
+    }
+    summarise(&mut pubs, tallies)
+}
+
+/// Runs shared memory, then the socket, each for `seconds`, with the same frames.
+///
+/// # Errors
+/// Bad options, or any setup, process or frame failure (naming the camera).
+pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, TransportError> {
+    if o.cameras == 0 || o.cameras > 64 {
+        return Err(TransportError::Args(format!(
+            "--cameras {} outside 1..=64",
+            o.cameras
+        )));
+    }
+    if !(o.fps > 0.0 && o.fps <= 1000.0) || !(o.seconds > 0.0 && o.seconds <= 3600.0) {
+        return Err(TransportError::Args(format!(
+            "--fps {} or --seconds {} out of range (0, 1000] / (0, 3600]",
+            o.fps, o.seconds
+        )));
+    }
+    let (w, h, frames) = render_bench_frames(o.cameras, o.seed)?;
+    let nanos = monotonic_ns() % 1_000_000_000;
+    let rig = format!("dexrig-bench-transport-{}-{nanos}", std::process::id());
+    let (shm, shm_ms) = run_shm(o, &rig, (w, h), &frames)?;
+    let (uds, uds_ms) = run_uds(o, &rig, (w, h), &frames)?;
+    let shm_ms = LatencyMs::of(shm_ms);
+    let uds_ms = LatencyMs::of(uds_ms);
+    Ok(TransportBench {
+        ratio_p50: uds_ms.p50 / shm_ms.p50,
+        ratio_p99: uds_ms.p99 / shm_ms.p99,
+        shm_ms,
+        uds_ms,
+        frames: shm.received + uds.received,
+        lost: shm.lost + uds.lost,
+        shm,
+        uds,
+        cameras: o.cameras,
+        fps: o.fps,
+        seconds: o.seconds,
+        width: w,
+        height: h,
+        frame_bytes: HEADER_BYTES + 2 * w as usize * h as usize,
+        source: SOURCE.into(),
+        receivers: "shm: one thread, WaitSet on the cameras' event services, drains every subscriber on each wake-up; uds: one blocking reader thread per camera".into(),
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sim render time.
+
+/// p50 / p99 (ms).
+#[derive(Debug, Serialize, Clone, Copy, PartialEq)]
+pub struct Ms {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile (nearest rank).
+    pub p99: f64,
+}
+
+impl Ms {
+    fn of(mut v: Vec<f64>) -> Self {
+        Self {
+            p50: median(&mut v),
+            p99: percentile(&mut v, 99.0),
+        }
+    }
+}
+
+/// Result of `dexrig bench sim-render`: per frame per camera, one thread.
+#[derive(Debug, Serialize)]
+pub struct SimRenderBench {
+    /// Hand pose + skinning + z-buffer render (ms).
+    pub render_ms: Ms,
+    /// σ(z) + quantisation + minimum range only (the model before edge artefacts) (ms).
+    pub noise_basic_ms: Ms,
+    /// With stereo shadows, edge holes and flying pixels (the sim source's model) (ms).
+    pub noise_edges_ms: Ms,
+    /// Metres → u16 mm (ms).
+    pub quantise_ms: Ms,
+    /// Before: render + basic noise + quantise, per frame (ms).
+    pub frame_before_ms: Ms,
+    /// Now: render + noise with edge artefacts + quantise, per frame (ms).
+    pub frame_ms: Ms,
+    /// Cores busy for `cameras` cameras at `fps` at the p50 frame time (now).
+    pub cores_needed: f64,
+    /// Share of pixels the edge artefacts turned into holes (mean over frames).
+    pub edge_hole_fraction: f64,
+    /// Share of pixels that became flying pixels (changed by more than 2 cm, still valid).
+    pub flying_fraction: f64,
+    /// Cameras.
+    pub cameras: usize,
+    /// Frames per camera timed.
+    pub frames: usize,
+    /// Frame rate used for `cores_needed` (Hz).
+    pub fps: f64,
+    /// Frame size (px).
+    pub width: u32,
+    /// Frame size (px).
+    pub height: u32,
+}
+
+/// Times the sim source's per-frame work for `cameras` cameras over `frames` grasp slots spread
+/// over the script, on one thread.
+///
+/// # Errors
+/// Scene construction failures.
+pub fn bench_sim_render(
+    cameras: usize,
+    frames: usize,
+    fps: f64,
+    seed: u64,
+) -> Result<SimRenderBench, TransportError> {
+    let scene = SimScene::new()?;
+    let k = scene.camera(0).intrinsics;
+    let basic = D415Noise::default();
+    let edges = D415Noise::with_edge_artifacts();
+    let mut img = DepthImage::empty(k.width, k.height);
+    let mut mm = vec![0u16; img.data.len()];
+    let (mut render, mut nb, mut ne, mut q, mut before, mut now) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut holes, mut flying) = (0.0, 0.0);
+    let cameras = cameras.max(1);
+    let frames = frames.max(1);
+    for f in 0..frames {
+        let slot = (f * GRASP_FRAMES / frames) as u64;
+        for i in 0..cameras {
+            let fx = scene.camera(i).intrinsics.fx;
+            let t = Instant::now();
+            scene.render(i, slot, &mut img);
+            let r = t.elapsed().as_secs_f64() * 1e3;
+            let clean = img.clone();
+            let mut a = img.clone();
+            let mut rng = Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9) ^ slot);
+            let t = Instant::now();
+            basic.apply(&mut a, fx, &mut rng);
+            let b = t.elapsed().as_secs_f64() * 1e3;
+            let mut rng = Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9) ^ slot);
+            let t = Instant::now();
+            edges.apply(&mut img, fx, &mut rng);
+            let e = t.elapsed().as_secs_f64() * 1e3;
+            let t = Instant::now();
+            quantise_mm(&img, &mut mm);
+            let qq = t.elapsed().as_secs_f64() * 1e3;
+            std::hint::black_box((&a, &mm));
+            let n = clean.data.len() as f64;
+            holes += clean
+                .data
+                .iter()
+                .zip(&img.data)
+                .filter(|(c, d)| **c >= basic.min_range_m as f32 && **d == 0.0)
+                .count() as f64
+                / n;
+            flying += clean
+                .data
+                .iter()
+                .zip(&img.data)
+                .filter(|(c, d)| **c > 0.0 && **d > 0.0 && (**c - **d).abs() > 0.02)
+                .count() as f64
+                / n;
+            render.push(r);
+            nb.push(b);
+            ne.push(e);
+            q.push(qq);
+            before.push(r + b + qq);
+            now.push(r + e + qq);
+        }
+    }
+    let count = (frames * cameras) as f64;
+    let frame_ms = Ms::of(now);
+    Ok(SimRenderBench {
+        render_ms: Ms::of(render),
+        noise_basic_ms: Ms::of(nb),
+        noise_edges_ms: Ms::of(ne),
+        quantise_ms: Ms::of(q),
+        frame_before_ms: Ms::of(before),
+        cores_needed: cameras as f64 * fps * frame_ms.p50 / 1e3,
+        frame_ms,
+        edge_hole_fraction: holes / count,
+        flying_fraction: flying / count,
+        cameras,
+        frames,
+        fps,
+        width: k.width,
+        height: k.height,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_round_trips_through_bytes() {
+        let mut h = FrameHeader::new("sim03", 3, 640, 480);
+        h.sequence = 77;
+        h.device_frame_counter = 80;
+        h.device_timestamp_ns = 123_456_789;
+        h.host_monotonic_ns = 987_654_321_000;
+        h.realtime_offset_ns = -5;
+        h.flags = flags::SIMULATED | flags::GAP_BEFORE;
+        let mut b = [0u8; HEADER_BYTES];
+        encode_header(&h, &mut b);
+        assert_eq!(decode_header(&b), h);
+        assert_eq!(&b[0..4], b"DXRG");
+    }
+
+    #[test]
+    fn checksum_sees_the_touched_rows() {
+        let (w, h) = (8, 8);
+        let a = vec![1u16; w * h];
+        let mut b = a.clone();
+        b[h / 2 * w + 3] = 2;
+        assert_ne!(checksum_rows(w, h, |i| a[i]), checksum_rows(w, h, |i| b[i]));
+    }
+}
