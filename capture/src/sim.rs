@@ -155,7 +155,8 @@ impl Source for SimSource {
             n.apply(&mut self.image, self.camera.intrinsics.fx, &mut self.rng);
         }
         for (o, d) in out.iter_mut().zip(&self.image.data) {
-            *o = (f64::from(*d) * 1000.0).round().clamp(0.0, 65535.0) as u16;
+            // d ≥ 0: +0.5 then truncation rounds; `as` saturates at 0 and 65535.
+            *o = (f64::from(*d) * 1000.0 + 0.5) as u16;
         }
         let period_ns = (1e9 / self.fps) as u64;
         Ok(FrameMeta {

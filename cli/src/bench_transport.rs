@@ -208,7 +208,8 @@ impl SimScene {
 /// Depth (m) to millimetres, as the sim source does.
 pub fn quantise_mm(img: &DepthImage, out: &mut [u16]) {
     for (o, d) in out.iter_mut().zip(&img.data) {
-        *o = (f64::from(*d) * 1000.0).round().clamp(0.0, 65535.0) as u16;
+        // d ≥ 0: +0.5 then truncation rounds; `as` saturates at 0 and 65535.
+        *o = (f64::from(*d) * 1000.0 + 0.5) as u16;
     }
 }
 
@@ -1148,13 +1149,16 @@ impl Ms {
 pub struct SimRenderBench {
     /// Hand pose + skinning + z-buffer render (ms).
     pub render_ms: Ms,
-    /// σ(z) + quantisation + minimum range only (the model before edge artefacts) (ms).
+    /// The noise code as it was before edge artefacts (Box–Muller normals, libm rounding),
+    /// σ(z) + quantisation + minimum range (ms).
+    pub noise_old_ms: Ms,
+    /// σ(z) + quantisation + minimum range with the table normals, no edge artefacts (ms).
     pub noise_basic_ms: Ms,
     /// With stereo shadows, edge holes and flying pixels (the sim source's model) (ms).
     pub noise_edges_ms: Ms,
     /// Metres → u16 mm (ms).
     pub quantise_ms: Ms,
-    /// Before: render + basic noise + quantise, per frame (ms).
+    /// Before: render + the old noise code + the old quantisation, per frame (ms).
     pub frame_before_ms: Ms,
     /// Now: render + noise with edge artefacts + quantise, per frame (ms).
     pub frame_ms: Ms,
@@ -1176,6 +1180,33 @@ pub struct SimRenderBench {
     pub height: u32,
 }
 
+/// The noise code before edge artefacts and table normals (kept here for the before/after
+/// figure): Box–Muller normals and libm rounding.
+fn old_noise(n: &D415Noise, img: &mut DepthImage, fx: f64, rng: &mut Rng) {
+    for d in &mut img.data {
+        if *d <= 0.0 {
+            continue;
+        }
+        let z = f64::from(*d);
+        if z < n.min_range_m {
+            *d = 0.0;
+            continue;
+        }
+        let mut noisy = z + n.sigma(z, fx) * rng.gaussian();
+        if n.quantum_m > 0.0 {
+            noisy = (noisy / n.quantum_m).round() * n.quantum_m;
+        }
+        *d = noisy.max(0.0) as f32;
+    }
+}
+
+/// The quantisation before (libm round + clamp).
+fn old_quantise_mm(img: &DepthImage, out: &mut [u16]) {
+    for (o, d) in out.iter_mut().zip(&img.data) {
+        *o = (f64::from(*d) * 1000.0).round().clamp(0.0, 65535.0) as u16;
+    }
+}
+
 /// Times the sim source's per-frame work for `cameras` cameras over `frames` grasp slots spread
 /// over the script, on one thread.
 ///
@@ -1193,8 +1224,8 @@ pub fn bench_sim_render(
     let edges = D415Noise::with_edge_artifacts();
     let mut img = DepthImage::empty(k.width, k.height);
     let mut mm = vec![0u16; img.data.len()];
-    let (mut render, mut nb, mut ne, mut q, mut before, mut now) =
-        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut render, mut no, mut nb, mut ne, mut q, mut before, mut now) =
+        (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
     let (mut holes, mut flying) = (0.0, 0.0);
     let cameras = cameras.max(1);
     let frames = frames.max(1);
@@ -1211,6 +1242,14 @@ pub fn bench_sim_render(
             let t = Instant::now();
             basic.apply(&mut a, fx, &mut rng);
             let b = t.elapsed().as_secs_f64() * 1e3;
+            let mut old = clean.clone();
+            let mut rng = Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9) ^ slot);
+            let t = Instant::now();
+            old_noise(&basic, &mut old, fx, &mut rng);
+            let o = t.elapsed().as_secs_f64() * 1e3;
+            let t = Instant::now();
+            old_quantise_mm(&old, &mut mm);
+            let oq = t.elapsed().as_secs_f64() * 1e3;
             let mut rng = Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9) ^ slot);
             let t = Instant::now();
             edges.apply(&mut img, fx, &mut rng);
@@ -1238,7 +1277,8 @@ pub fn bench_sim_render(
             nb.push(b);
             ne.push(e);
             q.push(qq);
-            before.push(r + b + qq);
+            no.push(o);
+            before.push(r + o + oq);
             now.push(r + e + qq);
         }
     }
@@ -1246,6 +1286,7 @@ pub fn bench_sim_render(
     let frame_ms = Ms::of(now);
     Ok(SimRenderBench {
         render_ms: Ms::of(render),
+        noise_old_ms: Ms::of(no),
         noise_basic_ms: Ms::of(nb),
         noise_edges_ms: Ms::of(ne),
         quantise_ms: Ms::of(q),

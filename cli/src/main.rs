@@ -440,10 +440,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
                 for (label, m) in [
                     ("render (pose+skin+raster)", r.render_ms),
-                    ("noise σ(z) only", r.noise_basic_ms),
+                    ("noise before (Box–Muller)", r.noise_old_ms),
+                    ("noise σ(z), table normals", r.noise_basic_ms),
                     ("noise with edge artefacts", r.noise_edges_ms),
                     ("quantise to mm", r.quantise_ms),
-                    ("frame before", r.frame_before_ms),
+                    ("frame before (old noise)", r.frame_before_ms),
                     ("frame now", r.frame_ms),
                 ] {
                     println!("  {label:26} {:7.2} / {:7.2}", m.p50, m.p99);

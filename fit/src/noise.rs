@@ -155,10 +155,23 @@ impl D415Noise {
 
     /// Adds noise to every return of `img` in place (`fx`: focal length, px). With
     /// [`D415Noise::edges`] set, edge artefacts are applied first (on the noise-free depth).
+    ///
+    /// The standard normals come from [`fast_normal`]: four per 64 random bits (an
+    /// inverse-CDF table), about 10× cheaper than Box–Muller, so eight simulated 640×480
+    /// cameras stay live on two cores.
     pub fn apply(&self, img: &mut DepthImage, fx: f64, rng: &mut Rng) {
         if let Some(e) = &self.edges {
             e.apply(img, fx * self.baseline_m, rng);
         }
+        let table = normal_table();
+        // σ(z) = z² · k.
+        let k = self.subpixel_px / (fx * self.baseline_m);
+        let (q, inv_q) = if self.quantum_m > 0.0 {
+            (self.quantum_m, 1.0 / self.quantum_m)
+        } else {
+            (0.0, 0.0)
+        };
+        let (mut bits, mut left) = (0u64, 0u32);
         for d in &mut img.data {
             if *d <= 0.0 {
                 continue;
@@ -168,19 +181,98 @@ impl D415Noise {
                 *d = 0.0;
                 continue;
             }
-            let mut noisy = z + self.sigma(z, fx) * rng.gaussian();
-            if self.quantum_m > 0.0 {
-                noisy = (noisy / self.quantum_m).round() * self.quantum_m;
+            if left == 0 {
+                bits = rng.next_u64();
+                left = 4;
+            }
+            let n = f64::from(table[usize::from(bits as u16)]);
+            bits >>= 16;
+            left -= 1;
+            let mut noisy = z + z * z * k * n;
+            if q > 0.0 {
+                // Round to the nearest quantum (noisy ≥ 0 here; negatives clamp to 0 below).
+                noisy = ((noisy * inv_q + 0.5) as i64) as f64 * q;
             }
             *d = noisy.max(0.0) as f32;
         }
     }
 }
 
+/// Entries of the inverse-CDF table of [`fast_normal`].
+const NORMAL_TABLE_LEN: usize = 1 << 16;
+
+/// Φ⁻¹((k + ½) / 65536) for k = 0 … 65535 (Acklam's rational approximation, relative error
+/// below 1.2e-9), built once.
+fn normal_table() -> &'static [f32; NORMAL_TABLE_LEN] {
+    static TABLE: std::sync::OnceLock<[f32; NORMAL_TABLE_LEN]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut t = [0f32; NORMAL_TABLE_LEN];
+        for (k, v) in t.iter_mut().enumerate() {
+            *v = inverse_normal_cdf((k as f64 + 0.5) / NORMAL_TABLE_LEN as f64) as f32;
+        }
+        t
+    })
+}
+
+/// Φ⁻¹(p) for p ∈ (0, 1) (Acklam's algorithm).
+fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    const P_LOW: f64 = 0.02425;
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < P_LOW {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p <= 1.0 - P_LOW {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    }
+}
+
+/// A standard normal from 16 random bits: the inverse CDF at one of 65,536 equally likely
+/// quantiles (so |x| ≤ 4.3; σ of the table 0.9998).
+pub fn fast_normal(bits: u16) -> f64 {
+    f64::from(normal_table()[usize::from(bits)])
+}
+
 impl EdgeArtifacts {
     /// Applies shadows, holes and flying pixels to `img` in place. `fb` is focal length ×
-    /// baseline (px·m): disparity (px) = `fb / z`. Random draws happen only at discontinuity
-    /// pixels, in raster order, so the result depends only on the image and the generator.
+    /// baseline (px·m): disparity (px) = `fb / z`. Decisions are made on the image as given;
+    /// random draws happen only at discontinuity pixels, in raster order, so the result depends
+    /// only on the image and the generator.
     pub fn apply(&self, img: &mut DepthImage, fb: f64, rng: &mut Rng) {
         let w = img.width as usize;
         let h = img.height as usize;
@@ -188,64 +280,82 @@ impl EdgeArtifacts {
             return;
         }
         let jump = self.jump_m as f32;
-        let src = img.data.clone();
-        let out = &mut img.data;
+        let src = &img.data;
+        // (pixel, new depth), applied after the scan so every decision sees the input.
+        let mut changes: Vec<(usize, f32)> = Vec::new();
+        // Steps beyond the jump: between x and x + 1 in this row, and between rows y − 1 / y
+        // and y / y + 1 (branch-free passes; only flagged pixels are looked at closely).
+        let mut step_right = vec![false; w];
+        let mut step_up = vec![false; w];
+        let mut step_down = vec![false; w];
         for y in 0..h {
-            let row = y * w;
+            let row = &src[y * w..(y + 1) * w];
+            let up = (y > 0).then(|| &src[(y - 1) * w..y * w]);
+            let down = (y + 1 < h).then(|| &src[(y + 1) * w..(y + 2) * w]);
+            std::mem::swap(&mut step_up, &mut step_down);
+            if y == 0 {
+                step_up.iter_mut().for_each(|s| *s = false);
+            }
+            match down {
+                Some(d) => {
+                    for ((s, a), b) in step_down.iter_mut().zip(row).zip(d) {
+                        *s = (a - b).abs() > jump;
+                    }
+                }
+                None => step_down.iter_mut().for_each(|s| *s = false),
+            }
+            for (s, p) in step_right.iter_mut().zip(row.windows(2)) {
+                *s = (p[0] - p[1]).abs() > jump;
+            }
+            step_right[w - 1] = false;
             for x in 0..w {
-                let i = row + x;
-                let z = src[i];
+                if !(step_right[x] || step_up[x] || step_down[x] || (x > 0 && step_right[x - 1])) {
+                    continue;
+                }
+                let z = row[x];
                 if z <= 0.0 {
                     continue;
                 }
-                // The nearest and the farthest valid 4-neighbour beyond the jump.
-                let mut near = f32::INFINITY;
-                let mut far = 0.0f32;
-                let mut check = |j: usize| {
-                    let n = src[j];
-                    if n > 0.0 {
-                        if n < z - jump {
-                            near = near.min(n);
-                        } else if n > z + jump {
-                            far = far.max(n);
-                        }
-                    }
-                };
-                if x > 0 {
-                    check(i - 1);
+                let (lo, hi) = (z - jump, z + jump);
+                let left = if x > 0 { row[x - 1] } else { z };
+                let right = if x + 1 < w { row[x + 1] } else { z };
+                let above = up.map_or(z, |r| r[x]);
+                let below = down.map_or(z, |r| r[x]);
+                let ns = [left, right, above, below];
+                // Common case: every neighbour within the jump (or no return).
+                if ns.iter().all(|&n| n <= 0.0 || (n >= lo && n <= hi)) {
+                    continue;
                 }
-                if x + 1 < w {
-                    check(i + 1);
-                }
-                if y > 0 {
-                    check(i - w);
-                }
-                if y + 1 < h {
-                    check(i + w);
-                }
-                if near.is_finite() && rng.uniform() < self.hole_prob {
+                let near = ns.iter().any(|&n| n > 0.0 && n < lo);
+                let far = ns
+                    .iter()
+                    .fold(0.0f32, |m, &n| if n > hi { m.max(n) } else { m });
+                let i = y * w + x;
+                if near && rng.uniform() < self.hole_prob {
                     // Background next to a nearer surface.
-                    out[i] = 0.0;
+                    changes.push((i, 0.0));
                 } else if far > 0.0 && rng.uniform() < self.flying_prob {
                     // Foreground silhouette pixel: somewhere between the two surfaces.
                     let t = rng.range(0.05, 0.95) as f32;
-                    out[i] = z + t * (far - z);
+                    changes.push((i, z + t * (far - z)));
                 }
                 // Stereo shadow: background left of a foreground edge starting at x.
-                if self.max_shadow_px > 0 && x > 0 {
-                    let bg = src[i - 1];
-                    if bg > z + jump {
-                        let band = fb * (1.0 / f64::from(z) - 1.0 / f64::from(bg));
-                        let band = (band.round().max(0.0) as usize)
-                            .min(self.max_shadow_px as usize)
-                            .min(x);
-                        for k in 1..=band {
-                            if src[i - k] > z + jump {
-                                out[i - k] = 0.0;
-                            }
+                if self.max_shadow_px > 0 && left > hi {
+                    let band = fb * (1.0 / f64::from(z) - 1.0 / f64::from(left));
+                    let band = (band.round().max(0.0) as usize)
+                        .min(self.max_shadow_px as usize)
+                        .min(x);
+                    for k in 1..=band {
+                        if row[x - k] > hi {
+                            changes.push((i - k, 0.0));
                         }
                     }
                 }
+            }
+        }
+        for (i, v) in changes {
+            if let Some(d) = img.data.get_mut(i) {
+                *d = v;
             }
         }
     }
@@ -393,5 +503,47 @@ mod tests {
         };
         assert_eq!(run(11), run(11));
         assert_ne!(run(11), run(12));
+    }
+
+    #[test]
+    fn fast_normal_is_a_standard_normal() {
+        let n = 1usize << 16;
+        let xs: Vec<f64> = (0..n).map(|k| fast_normal(k as u16)).collect();
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
+        assert!(mean.abs() < 1e-6, "{mean}");
+        assert!((var.sqrt() - 1.0).abs() < 1e-3, "{}", var.sqrt());
+        // Quantiles: Φ⁻¹(0.975) = 1.959964.
+        assert!((inverse_normal_cdf(0.975) - 1.959_964).abs() < 1e-5);
+        assert!((inverse_normal_cdf(0.001) + 3.090_232).abs() < 1e-5);
+        // Monotone.
+        assert!(xs.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn noise_has_the_model_sigma() {
+        // Flat 0.9 m, no quantisation: the sample σ matches σ(z) within 3 %.
+        let noise = D415Noise {
+            quantum_m: 0.0,
+            ..D415Noise::default()
+        };
+        let mut img = DepthImage {
+            width: 200,
+            height: 100,
+            data: vec![0.9; 20_000],
+        };
+        noise.apply(&mut img, 613.0, &mut Rng::new(5));
+        let n = img.data.len() as f64;
+        let mean = img.data.iter().map(|d| f64::from(*d)).sum::<f64>() / n;
+        let sd = (img
+            .data
+            .iter()
+            .map(|d| (f64::from(*d) - mean).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let want = noise.sigma(0.9, 613.0);
+        assert!((mean - 0.9).abs() < 3.0 * want / n.sqrt() + 1e-6, "{mean}");
+        assert!((sd / want - 1.0).abs() < 0.03, "{sd} vs {want}");
     }
 }

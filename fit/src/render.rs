@@ -93,7 +93,18 @@ pub fn render_depth(camera: &Camera, items: &[RenderItem<'_>], out: &mut DepthIm
             let (iza, izb, izc) = (1.0 / a.2, 1.0 / b.2, 1.0 / c.2);
             for y in y0..=y1 {
                 let py = y as f64;
-                for x in x0..=x1 {
+                // Wide triangles (the table): visit only the row's span, from the three edge
+                // functions' zero crossings, widened by a pixel against rounding; the exact
+                // per-pixel test below still decides.
+                let (xa, xb) = if x1 - x0 > 16 {
+                    match row_span(a, b, c, py, inv_area) {
+                        Some((l, r)) => (x0.max(l.floor() as i64 - 1), x1.min(r.ceil() as i64 + 1)),
+                        None => continue,
+                    }
+                } else {
+                    (x0, x1)
+                };
+                for x in xa..=xb {
                     let px = x as f64;
                     let l0 = ((b.0 - px) * (c.1 - py) - (b.1 - py) * (c.0 - px)) * inv_area;
                     let l1 = ((c.0 - px) * (a.1 - py) - (c.1 - py) * (a.0 - px)) * inv_area;
@@ -101,18 +112,56 @@ pub fn render_depth(camera: &Camera, items: &[RenderItem<'_>], out: &mut DepthIm
                     if l0 < 0.0 || l1 < 0.0 || l2 < 0.0 {
                         continue;
                     }
-                    let z = 1.0 / (l0 * iza + l1 * izb + l2 * izc);
+                    // The z-buffer holds 1/z while rasterising (nearer = larger, no division
+                    // per pixel); converted to depth once at the end.
+                    let iz = (l0 * iza + l1 * izb + l2 * izc) as f32;
                     let idx = (y * w + x) as usize;
                     if let Some(d) = out.data.get_mut(idx) {
-                        if *d == 0.0 || (z as f32) < *d {
-                            *d = z as f32;
+                        if iz > *d {
+                            *d = iz;
                         }
                     }
                 }
             }
         }
     }
-    out.data.iter().filter(|d| **d > 0.0).count()
+    let mut hits = 0;
+    for d in &mut out.data {
+        if *d > 0.0 {
+            *d = 1.0 / *d;
+            hits += 1;
+        }
+    }
+    hits
+}
+
+/// The x interval (px, unclamped) of row `py` where all three barycentric coordinates of the
+/// projected triangle (a, b, c) are ≥ 0, or `None` if there is none.
+fn row_span(
+    a: (f64, f64, f64),
+    b: (f64, f64, f64),
+    c: (f64, f64, f64),
+    py: f64,
+    inv_area: f64,
+) -> Option<(f64, f64)> {
+    // l0 = α0 + β0·x, l1 = α1 + β1·x (as in the raster loop), l2 = 1 − l0 − l1.
+    let a0 = (b.0 * (c.1 - py) - c.0 * (b.1 - py)) * inv_area;
+    let b0 = (b.1 - c.1) * inv_area;
+    let a1 = (c.0 * (a.1 - py) - a.0 * (c.1 - py)) * inv_area;
+    let b1 = (c.1 - a.1) * inv_area;
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (alpha, beta) in [(a0, b0), (a1, b1), (1.0 - a0 - a1, -b0 - b1)] {
+        if beta.abs() < 1e-300 {
+            if alpha < -1e-9 {
+                return None;
+            }
+        } else if beta > 0.0 {
+            lo = lo.max(-alpha / beta);
+        } else {
+            hi = hi.min(-alpha / beta);
+        }
+    }
+    (lo <= hi + 2.0).then_some((lo, hi))
 }
 
 #[cfg(test)]
@@ -149,6 +198,34 @@ mod tests {
         assert_eq!(n, 160 * 120);
         for d in &img.data {
             assert!((f64::from(*d) - 0.8).abs() < 1e-6, "{d}");
+        }
+    }
+
+    #[test]
+    fn row_span_covers_every_inside_pixel() {
+        // Against the brute-force test over the bounding box, for many wide triangles.
+        let mut rng = crate::noise::Rng::new(9);
+        for _ in 0..200 {
+            let mut p = || (rng.range(-50.0, 250.0), rng.range(-50.0, 250.0), 1.0);
+            let (a, b, c) = (p(), p(), p());
+            let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
+            if area.abs() < 1e-6 {
+                continue;
+            }
+            let inv = 1.0 / area;
+            for y in -50..250 {
+                let py = y as f64;
+                let span = row_span(a, b, c, py, inv);
+                for x in -50..250 {
+                    let px = x as f64;
+                    let l0 = ((b.0 - px) * (c.1 - py) - (b.1 - py) * (c.0 - px)) * inv;
+                    let l1 = ((c.0 - px) * (a.1 - py) - (c.1 - py) * (a.0 - px)) * inv;
+                    if l0 >= 0.0 && l1 >= 0.0 && 1.0 - l0 - l1 >= 0.0 {
+                        let (l, r) = span.expect("inside pixel in an empty span");
+                        assert!(x >= l.floor() as i64 - 1 && x <= r.ceil() as i64 + 1);
+                    }
+                }
+            }
         }
     }
 }
