@@ -54,3 +54,56 @@ fn plane_and_box_match_analytic_depth() {
     }
     assert!(on_box > 5000 && on_table > 100_000, "{on_box} {on_table}");
 }
+
+/// The sim source's D415 noise: same seed → same frame; the holes it adds (beyond the exact
+/// render's) lie within a shadow band of a depth discontinuity of the exact frame.
+#[test]
+fn sim_noise_is_seeded_and_its_holes_sit_at_depth_edges() {
+    use dexrig_capture::sim::SimSource;
+    use dexrig_capture::Source;
+    let frame = |noise: bool, seed: u64| {
+        let mut s = SimSource::new(2, 30.0, noise, seed).unwrap();
+        let info = s.info();
+        let mut out = vec![0u16; (info.width * info.height) as usize];
+        s.next_frame(150, &mut out).unwrap();
+        (info.width as usize, info.height as usize, out)
+    };
+    let (w, h, exact) = frame(false, 1);
+    let (_, _, a) = frame(true, 1);
+    assert_eq!(a, frame(true, 1).2, "same seed, different frame");
+    assert_ne!(a, frame(true, 2).2, "the seed does nothing");
+    // Pixels of the exact frame within 17 px (the widest shadow + 1) of a > 2 cm step.
+    let mut near_edge = vec![false; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let z = i32::from(exact[y * w + x]);
+            let step = |j: usize| z > 0 && exact[j] > 0 && (i32::from(exact[j]) - z).abs() > 20;
+            let edge = (x + 1 < w && step(y * w + x + 1)) || (y + 1 < h && step((y + 1) * w + x));
+            if edge {
+                for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                    for xx in x.saturating_sub(17)..(x + 18).min(w) {
+                        near_edge[yy * w + xx] = true;
+                    }
+                }
+            }
+        }
+    }
+    let (mut new_holes, mut stray) = (0, 0);
+    for i in 0..w * h {
+        // Returns ≥ 0.3 m (the minimum range) that the noise turned into holes.
+        if exact[i] >= 300 && a[i] == 0 {
+            new_holes += 1;
+            if !near_edge[i] {
+                stray += 1;
+            }
+        }
+    }
+    assert!(
+        new_holes > 100,
+        "only {new_holes} holes from edge artefacts"
+    );
+    assert_eq!(
+        stray, 0,
+        "{stray} of {new_holes} holes away from any depth edge"
+    );
+}
