@@ -7,8 +7,9 @@
 //! `dexrig bench transport-publisher` of the same binary. Over its stdin each child gets its
 //! pre-rendered frame (`width × height` u16, little endian), reports `ready` on stdout once its
 //! transport is connected, then gets the common start time (CLOCK_MONOTONIC, ns, u64 LE) and
-//! publishes one frame per slot of `1/fps` s from then on, for `seconds` s, all cameras in the
-//! same slot (like hardware-synced cameras). It ends with `sent N late M` on stdout.
+//! publishes one frame per slot of `1/fps` s from then on, for `seconds` s: all cameras in the
+//! same slot (like hardware-synced cameras), or with `--stagger` camera i offset by i/N of a
+//! period. It ends with `sent N late M` on stdout.
 //!
 //! **What is timed.** The publisher stamps [`FrameHeader::host_monotonic_ns`] once the frame
 //! is in the transport's send memory: for shared memory after copying it into the loan (the
@@ -337,6 +338,8 @@ pub struct PublisherOptions {
     pub width: u32,
     /// Frame height (px).
     pub height: u32,
+    /// Offset of this camera's frame slots from the common start (ns).
+    pub phase_ns: u64,
 }
 
 fn child_err(serial: &str, message: impl Into<String>) -> TransportError {
@@ -449,7 +452,7 @@ pub fn run_publisher(o: &PublisherOptions) -> Result<(u64, u64), TransportError>
                 .notifier_builder()
                 .create()
                 .map_err(|e| iox(format!("camera {serial}: create notifier on '{name}'"))(&e))?;
-            let start = ready_then_start(&mut stdin)?;
+            let start = ready_then_start(&mut stdin)? + o.phase_ns;
             let mut sent_so_far = 0u64;
             paced(start, period_ns, slots, |slot, gap| {
                 let Ok(sample) = publisher.loan_slice_uninit(n) else {
@@ -481,7 +484,7 @@ pub fn run_publisher(o: &PublisherOptions) -> Result<(u64, u64), TransportError>
             stream
                 .write_all(&(o.camera as u32).to_le_bytes())
                 .map_err(|e| sock_err(format!("hello: {e}")))?;
-            let start = ready_then_start(&mut stdin)?;
+            let start = ready_then_start(&mut stdin)? + o.phase_ns;
             let mut sent_so_far = 0u64;
             let mut hb = [0u8; HEADER_BYTES];
             paced(start, period_ns, slots, |slot, gap| {
@@ -512,6 +515,9 @@ pub struct TransportOptions {
     pub seconds: f64,
     /// Noise seed of the pre-rendered frames.
     pub seed: u64,
+    /// Spread the cameras' frame slots evenly over the frame period instead of publishing
+    /// all in the same slot (hardware-synced cameras).
+    pub stagger: bool,
 }
 
 /// Latency quantiles (ms).
@@ -579,6 +585,8 @@ pub struct TransportBench {
     pub fps: f64,
     /// Publishing time per transport (s).
     pub seconds: f64,
+    /// Cameras' slots spread over the frame period (false: all in the same slot).
+    pub stagger: bool,
     /// Frame size (px).
     pub width: u32,
     /// Frame size (px).
@@ -715,6 +723,10 @@ fn spawn_publishers(
                 "--height",
                 &size.1.to_string(),
             ]);
+        if o.stagger {
+            let phase = (1e9 / o.fps) * i as f64 / frames.len() as f64;
+            cmd.args(["--phase-ns", &(phase as u64).to_string()]);
+        }
         if let Some(s) = socket {
             cmd.arg("--socket").arg(s);
         }
@@ -896,7 +908,7 @@ fn run_shm(
         );
     }
     let start = start_all(&mut pubs)?;
-    let end = start + (o.seconds * 1e9) as u64;
+    let end = start + (o.seconds * 1e9) as u64 + (1e9 / o.fps) as u64;
     let deadline = end + 15_000_000_000;
     let mut failure: Option<TransportError> = None;
     let drain = |tallies: &mut [Tally]| -> Result<(), TransportError> {
@@ -1090,7 +1102,9 @@ pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, Transport
             o.cameras
         )));
     }
-    if !(o.fps > 0.0 && o.fps <= 1000.0) || !(o.seconds > 0.0 && o.seconds <= 3600.0) {
+    let fps_ok = o.fps > 0.0 && o.fps <= 1000.0;
+    let seconds_ok = o.seconds > 0.0 && o.seconds <= 3600.0;
+    if !(fps_ok && seconds_ok) {
         return Err(TransportError::Args(format!(
             "--fps {} or --seconds {} out of range (0, 1000] / (0, 3600]",
             o.fps, o.seconds
@@ -1115,6 +1129,7 @@ pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, Transport
         cameras: o.cameras,
         fps: o.fps,
         seconds: o.seconds,
+        stagger: o.stagger,
         width: w,
         height: h,
         frame_bytes: HEADER_BYTES + 2 * w as usize * h as usize,

@@ -167,6 +167,10 @@ enum BenchCommand {
         /// Noise seed of the pre-rendered sim frames.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Spread the cameras' frame slots over the frame period (default: all cameras
+        /// publish in the same slot, like hardware-synced cameras).
+        #[arg(long)]
+        stagger: bool,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -217,6 +221,9 @@ enum BenchCommand {
         /// Frame height (px).
         #[arg(long)]
         height: u32,
+        /// Offset of this camera's slots from the common start (ns).
+        #[arg(long, default_value_t = 0)]
+        phase_ns: u64,
     },
     /// Write N seeded points within about SHELL metres of a mesh's surface (f32 xyz).
     Points {
@@ -393,6 +400,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             fps,
             seconds,
             seed,
+            stagger,
             json,
         }) => {
             let r = bench_transport::bench_transport(&bench_transport::TransportOptions {
@@ -400,13 +408,24 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 fps,
                 seconds,
                 seed,
+                stagger,
             })?;
             if json {
                 print_json(&r)?;
             } else {
                 println!(
-                    "{} cameras × {} fps × {}x{} u16 ({} bytes/frame), {} s per transport",
-                    r.cameras, r.fps, r.width, r.height, r.frame_bytes, r.seconds
+                    "{} cameras × {} fps × {}x{} u16 ({} bytes/frame), {} s per transport, {}",
+                    r.cameras,
+                    r.fps,
+                    r.width,
+                    r.height,
+                    r.frame_bytes,
+                    r.seconds,
+                    if r.stagger {
+                        "slots staggered"
+                    } else {
+                        "all cameras in the same slot"
+                    }
                 );
                 for (label, l, c) in [
                     ("shared memory", &r.shm_ms, &r.shm),
@@ -468,6 +487,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seconds,
             width,
             height,
+            phase_ns,
         }) => {
             let (sent, late) =
                 bench_transport::run_publisher(&bench_transport::PublisherOptions {
@@ -479,6 +499,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     seconds,
                     width,
                     height,
+                    phase_ns,
                 })?;
             println!("sent {sent} late {late}");
         }
