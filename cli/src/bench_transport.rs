@@ -391,6 +391,10 @@ fn paced(
 /// camera and service or socket.
 pub fn run_publisher(o: &PublisherOptions) -> Result<(u64, u64), TransportError> {
     let serial = bench_serial(o.camera);
+    // Die with the bench: a bench killed by a signal (its Drop guard never runs) leaves no
+    // publisher behind.
+    rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::KILL))
+        .map_err(|e| child_err(&serial, format!("prctl(PR_SET_PDEATHSIG): {e}")))?;
     let n = o.width as usize * o.height as usize;
     if n == 0 || n > LIMITS.max_slice_len {
         return Err(child_err(
