@@ -9,9 +9,11 @@
 //! | [`demo`] | `dexrig demo --offline`: single-process rigid tracking demo |
 //! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
+//! | [`bench_transport`] | `dexrig bench transport` (shared memory vs Unix socket) and `bench sim-render` |
 //! | [`points_io`] | raw f32 xyz point files |
 
 pub mod bench;
+pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;
 pub mod points_io;
