@@ -143,6 +143,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let started = Instant::now();
     let mut last_tick = Instant::now();
     let mut tick_sets = 0u64;
+    let mut ticks = 0u64;
     let mut assembler: Assembler<Frame> = Assembler::new(cfg.cameras.len(), cfg.fps, cfg.deadline_ns);
     let mut out = Vec::new();
     // Per camera: last frame received (ns), last error logged.
@@ -320,7 +321,8 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
             }
             tick_sets = 0;
             notify(&[sd_notify::NotifyState::Status(&status)]);
-            if started.elapsed().as_secs() % 5 == 0 {
+            ticks += 1;
+            if ticks.is_multiple_of(5) {
                 tracing::info!("{status}");
             }
         }

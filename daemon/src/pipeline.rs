@@ -109,7 +109,7 @@ fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
 ///
 /// # Errors
 /// Setting up the models or the pose publisher.
-#[allow(clippy::too_many_lines)]
+#[allow(clippy::too_many_lines, clippy::needless_range_loop)]
 pub fn run(
     cfg: &Resolved,
     flags: PipelineFlags,
