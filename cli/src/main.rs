@@ -212,6 +212,25 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The pipeline as real processes (N capture processes + dexrig-fitd, recording on):
+    /// per-stage latency from capture, dropped/partial frame sets, CPU per process.
+    Latency {
+        /// Camera processes (1–8).
+        #[arg(long, default_value_t = 8)]
+        cameras: usize,
+        /// Frames per second (Hz).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// Measured seconds (after every camera is ready).
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+        /// Render live instead of publishing pre-rendered frames.
+        #[arg(long)]
+        live: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Internal: one publisher process of `bench transport` (frame and start time on stdin).
     #[command(hide = true)]
     TransportPublisher {
@@ -471,6 +490,25 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     "  socket / shared memory: p50 {:.1}×, p99 {:.1}×",
                     r.ratio_p50, r.ratio_p99
                 );
+            }
+        }
+        Command::Bench(BenchCommand::Latency {
+            cameras,
+            fps,
+            seconds,
+            live,
+            json,
+        }) => {
+            let r = dexrig::bench_latency::run(&dexrig::bench_latency::LatencyOptions {
+                cameras,
+                fps,
+                seconds,
+                live,
+            })?;
+            if json {
+                print_json(&r)?;
+            } else {
+                dexrig::bench_latency::print(&r);
             }
         }
         Command::Bench(BenchCommand::SimRender {

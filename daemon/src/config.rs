@@ -266,7 +266,7 @@ pub struct SolverSection {
     /// Starting voxel size of the budget search (m).
     #[serde(default = "default_voxel")]
     pub voxel_m: f64,
-    /// Solver threads (results do not depend on it).
+    /// Solver threads; 0 = one per CPU (results do not depend on it).
     #[serde(default = "default_threads")]
     pub threads: usize,
     /// Pose-prior weight.
@@ -290,7 +290,7 @@ fn default_voxel() -> f64 {
     0.002
 }
 fn default_threads() -> usize {
-    1
+    0
 }
 fn default_prior() -> f64 {
     dexrig_fit::joint::JointWeights::default().prior

@@ -171,7 +171,11 @@ pub fn run(
         },
     );
     let threads = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.solver.threads.max(1))
+        .num_threads(if cfg.solver.threads == 0 {
+            std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+        } else {
+            cfg.solver.threads
+        })
         .build()?;
     let mut truths: std::collections::BTreeMap<u64, TruthMessage> = Default::default();
     let mut cloud: Vec<Vec3> = Vec::new();

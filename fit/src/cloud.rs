@@ -15,23 +15,58 @@ pub fn voxel_downsample(points: &[Vec3], voxel: f64) -> Vec<Vec3> {
     if voxel <= 0.0 || points.is_empty() {
         return points.to_vec();
     }
+    // Voxel indices packed into one u64 (21 bits per axis, offset) when they fit: the sort
+    // then compares one integer. Order is the same as the (x, y, z) index order.
+    const BITS: u32 = 21;
+    const OFF: i64 = 1 << (BITS - 1);
+    let index = |p: &Vec3| {
+        [
+            (p.x / voxel).floor() as i64,
+            (p.y / voxel).floor() as i64,
+            (p.z / voxel).floor() as i64,
+        ]
+    };
+    let finite = |p: &Vec3| p.x.is_finite() && p.y.is_finite() && p.z.is_finite();
+    let fits = points
+        .iter()
+        .filter(|p| finite(p))
+        .all(|p| index(p).iter().all(|i| (-OFF..OFF).contains(i)));
+    let mut out = Vec::new();
+    if fits {
+        let mut keyed: Vec<(u64, u32)> = points
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| finite(p))
+            .map(|(i, p)| {
+                let k = index(p);
+                let key = (((k[0] + OFF) as u64) << (2 * BITS))
+                    | (((k[1] + OFF) as u64) << BITS)
+                    | ((k[2] + OFF) as u64);
+                (key, i as u32)
+            })
+            .collect();
+        keyed.sort_unstable();
+        let mut i = 0;
+        while i < keyed.len() {
+            let key = keyed[i].0;
+            let mut sum = Vec3::zeros();
+            let mut n = 0.0;
+            while i < keyed.len() && keyed[i].0 == key {
+                sum += points[keyed[i].1 as usize];
+                n += 1.0;
+                i += 1;
+            }
+            out.push(sum / n);
+        }
+        return out;
+    }
     let mut keyed: Vec<([i64; 3], usize)> = points
         .iter()
         .enumerate()
-        .filter(|(_, p)| p.x.is_finite() && p.y.is_finite() && p.z.is_finite())
-        .map(|(i, p)| {
-            (
-                [
-                    (p.x / voxel).floor() as i64,
-                    (p.y / voxel).floor() as i64,
-                    (p.z / voxel).floor() as i64,
-                ],
-                i,
-            )
-        })
+        .filter(|(_, p)| finite(p))
+        .map(|(i, p)| (index(p), i))
         .collect();
     keyed.sort_unstable();
-    let mut out = Vec::new();
     let mut i = 0;
     while i < keyed.len() {
         let key = keyed[i].0;
@@ -150,6 +185,26 @@ mod tests {
             let (again, v2) = downsample_to_budget_warm(&pts, 5000, v);
             assert_eq!(again.len(), out.len());
             assert_eq!(v2, v);
+        }
+    }
+
+    #[test]
+    fn packed_and_general_voxel_keys_agree() {
+        // Near the origin (packed keys) and the same cloud shifted far away (general keys):
+        // the same voxel centroids, shifted.
+        let pts: Vec<Vec3> = (0..5000)
+            .map(|i| {
+                let t = f64::from(i);
+                Vec3::new((t * 0.37).sin() * 0.1, (t * 0.11).cos() * 0.1, (t * 0.05).sin() * 0.05)
+            })
+            .collect();
+        let shift = Vec3::new(4096.0, 0.0, 0.0); // 2^21 voxels of 2 mm: beyond 21-bit keys
+        let far: Vec<Vec3> = pts.iter().map(|p| p + shift).collect();
+        let a = voxel_downsample(&pts, 0.002);
+        let b = voxel_downsample(&far, 0.002);
+        assert_eq!(a.len(), b.len());
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p + shift - q).norm() < 1e-6);
         }
     }
 }

@@ -1,0 +1,197 @@
+//! `dexrig bench latency`: the whole pipeline as real processes (N capture processes and the
+//! daemon, recording on), per-stage latency from capture, dropped and partial frame sets,
+//! and CPU per process.
+//!
+//! On a 2-core machine, eight live sim renderers would compete with the daemon for the CPU,
+//! so the capture processes publish frames pre-rendered at start (`--prerender`) at the real
+//! frame rate: this measures the pipeline, not the renderer (`source` in the JSON says so).
+//! The "capture" instant of a simulated frame is its slot time; publishing into shared memory
+//! follows within the copy of the frame (not measured separately: the header carries one
+//! capture stamp), so the first stage is capture → received.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use dexrig_fitd::stats::Quantiles;
+
+use crate::rig::{find_bin_dir, RigRun, RigSpec};
+
+/// Settings.
+#[derive(Debug, Clone)]
+pub struct LatencyOptions {
+    /// Cameras (1–8).
+    pub cameras: usize,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// Measured seconds (after every camera is ready).
+    pub seconds: f64,
+    /// Render live instead of pre-rendered frames.
+    pub live: bool,
+}
+
+/// CPU use of one process over the run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Cpu {
+    /// Process.
+    pub name: String,
+    /// CPU seconds (user + system) over its life.
+    pub cpu_s: f64,
+    /// Of one core, over the measured seconds (%).
+    pub percent: f64,
+}
+
+/// The result (JSON keys are the interface).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LatencyReport {
+    /// Capture → pose published (ms).
+    pub e2e_ms: Quantiles,
+    /// Fusion + solve per set (ms).
+    pub fit_ms: Quantiles,
+    /// Solve alone (ms).
+    pub solve_ms: Quantiles,
+    /// Stage → latency from capture (ms), in pipeline order.
+    pub stages: BTreeMap<String, Quantiles>,
+    /// Stage order.
+    pub stage_order: Vec<String>,
+    /// Frame sets dropped (the tracker was busy and a newer set replaced it).
+    pub framesets_dropped: u64,
+    /// Frame sets without every camera.
+    pub framesets_partial: u64,
+    /// Frame sets.
+    pub framesets: u64,
+    /// Frame sets fitted.
+    pub frames: u64,
+    /// Measured seconds.
+    pub seconds: f64,
+    /// Cameras.
+    pub cameras: usize,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// `sim-prerendered` or `sim-live`.
+    pub source: String,
+    /// Median fused points per set.
+    pub points_p50: f64,
+    /// Per process CPU.
+    pub cpu: Vec<Cpu>,
+    /// Object ADD-S against truth (mm).
+    pub object_add_s_mm: dexrig_fitd::stats::MeanMax,
+    /// Hand MPJPE against truth (mm).
+    pub hand_mpjpe_mm: dexrig_fitd::stats::MeanMax,
+    /// The goals of the issue, met or not.
+    pub goals: BTreeMap<String, bool>,
+    /// The stage whose p99 grows the most over the previous one.
+    pub slowest_stage: String,
+    /// Logical CPUs of this machine.
+    pub machine_cpus: usize,
+}
+
+/// Runs the benchmark.
+///
+/// # Errors
+/// Missing binaries or a failing process.
+pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
+    if !(o.seconds.is_finite() && o.seconds > 0.0) {
+        anyhow::bail!("--seconds {}: not a positive duration", o.seconds);
+    }
+    if !(1..=8).contains(&o.cameras) {
+        anyhow::bail!("--cameras {}: the sim rig has 1–8 cameras", o.cameras);
+    }
+    let work = std::env::temp_dir().join(format!("dexrig-bench-latency-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    let spec = RigSpec {
+        bin_dir: find_bin_dir()?,
+        rig: format!("lat{}", std::process::id()),
+        cameras: o.cameras,
+        fps: o.fps,
+        work_dir: work.clone(),
+        mcap: Some(work.join("latency.mcap")),
+        prerender: !o.live,
+        extra_config: String::new(),
+        init_from_truth: true,
+    };
+    let run = RigRun::start(spec, Duration::from_millis(500))?;
+    let (dpid, cpids) = run.pids();
+    let cpu_of = |pid: u32| dexrig_fitd::ingest::process_cpu_seconds(&pid.to_string()).unwrap_or(0.0);
+    let start_cpu: Vec<f64> = std::iter::once(dpid).chain(cpids.iter().copied()).map(cpu_of).collect();
+    let end_ns = run.epoch_ns() + (o.seconds * 1e9) as u64;
+    loop {
+        let now = dexrig_capture::clock::monotonic_ns();
+        if now >= end_ns {
+            break;
+        }
+        std::thread::sleep(Duration::from_nanos((end_ns - now).min(200_000_000)));
+    }
+    let end_cpu: Vec<f64> = std::iter::once(dpid).chain(cpids.iter().copied()).map(cpu_of).collect();
+    let s = run.stop()?;
+    let _ = std::fs::remove_dir_all(&work);
+    let mut cpu = Vec::new();
+    for (k, (a, b)) in start_cpu.iter().zip(&end_cpu).enumerate() {
+        let name = if k == 0 { "dexrig-fitd".to_owned() } else { format!("dexrig-capture sim{:02}", k - 1) };
+        cpu.push(Cpu {
+            name,
+            cpu_s: *b,
+            percent: 100.0 * (b - a) / o.seconds,
+        });
+    }
+    let order: Vec<String> = dexrig_fitd::stats::STAGES.iter().map(|s| (*s).to_owned()).collect();
+    let mut slowest = String::new();
+    let mut worst = f64::MIN;
+    let mut prev = 0.0;
+    for name in &order {
+        if let Some(q) = s.stages.get(name) {
+            if name != "logged" && q.p99 - prev > worst {
+                worst = q.p99 - prev;
+                slowest.clone_from(name);
+            }
+            prev = q.p99;
+        }
+    }
+    let mut goals = BTreeMap::new();
+    goals.insert("e2e_p99_le_33ms".into(), s.e2e_ms.p99 <= 33.0);
+    goals.insert("zero_framesets_dropped".into(), s.framesets_dropped == 0);
+    goals.insert("fit_p50_le_10ms".into(), s.fit_ms.p50 <= 10.0);
+    Ok(LatencyReport {
+        e2e_ms: s.e2e_ms,
+        fit_ms: s.fit_ms,
+        solve_ms: s.solve_ms,
+        stages: s.stages,
+        stage_order: order,
+        framesets_dropped: s.framesets_dropped,
+        framesets_partial: s.framesets_partial,
+        framesets: s.framesets,
+        frames: s.frames,
+        seconds: o.seconds,
+        cameras: o.cameras,
+        fps: o.fps,
+        source: if o.live { "sim-live" } else { "sim-prerendered" }.into(),
+        points_p50: s.points_p50,
+        cpu,
+        object_add_s_mm: s.object_add_s_mm,
+        hand_mpjpe_mm: s.hand_mpjpe_mm,
+        goals,
+        slowest_stage: slowest,
+        machine_cpus: std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+    })
+}
+
+/// Prints the report for people.
+pub fn print(r: &LatencyReport) {
+    println!(
+        "pipeline latency: {} cameras × {} fps, {:.0} s, frames {}; {} sets, {} fitted, {} partial, {} dropped",
+        r.cameras, r.fps, r.seconds, r.source, r.framesets, r.frames, r.framesets_partial, r.framesets_dropped
+    );
+    println!("  stage (from capture)      p50      p90      p99      max   ms");
+    for name in &r.stage_order {
+        if let Some(q) = r.stages.get(name) {
+            println!("  {name:22} {:8.2} {:8.2} {:8.2} {:8.2}", q.p50, q.p90, q.p99, q.max);
+        }
+    }
+    println!("  fit (fusion + solve)   {:8.2} {:8.2} {:8.2} {:8.2}", r.fit_ms.p50, r.fit_ms.p90, r.fit_ms.p99, r.fit_ms.max);
+    for c in &r.cpu {
+        println!("  cpu {:24} {:6.1} % of a core", c.name, c.percent);
+    }
+    for (g, ok) in &r.goals {
+        println!("  goal {g:26} {}", if *ok { "met" } else { "MISSED" });
+    }
+    println!("  slowest stage: {}", r.slowest_stage);
+}
