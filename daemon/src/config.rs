@@ -826,4 +826,13 @@ mod tests {
         assert!(e.contains("fitd.toml") && e.contains("A1"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn the_example_configs_use_only_known_keys() {
+        let f: ConfigFile = toml::from_str(include_str!("../../systemd/fitd.example.toml")).unwrap();
+        assert_eq!(f.objects.len(), 1);
+        let r: dexrig_capture::calibration::RigFile =
+            toml::from_str(include_str!("../../systemd/rig.example.toml")).unwrap();
+        assert_eq!(r.camera.len(), 2);
+    }
 }

@@ -148,7 +148,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let mut out = Vec::new();
     // Per camera: last frame received (ns), last error logged.
     let mut last_ns = vec![0u64; cams.len()];
-    let mut last_error_log: Vec<Option<Instant>> = vec![None; cams.len()];
+    let mut last_error_log: Vec<[Option<Instant>; 3]> = vec![[None; 3]; cams.len()];
     while !stop.load(Ordering::Relaxed) && opts.duration.is_none_or(|d| started.elapsed() < d) {
         // Sleep until a camera notifies, or the set deadline / a 10 ms tick.
         let timeout = assembler
@@ -186,25 +186,29 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 let h = *sample.user_header();
                 let payload = sample.payload();
                 let bad = match check_frame(&h, payload.len()) {
-                    Err(e) => Some(e.to_string()),
-                    Ok(()) if h.width != c.width || h.height != c.height => Some(format!(
-                        "camera {}: frame is {}×{}, the calibration says {}×{}",
-                        c.serial, h.width, h.height, c.width, c.height
+                    Err(e) => Some((0, e.to_string())),
+                    Ok(()) if h.width != c.width || h.height != c.height => Some((
+                        1,
+                        format!(
+                            "camera {}: frame is {}×{}, the calibration says {}×{}",
+                            c.serial, h.width, h.height, c.width, c.height
+                        ),
                     )),
-                    Ok(()) if h.serial_str() != c.serial => Some(format!(
-                        "camera {}: frame carries serial '{}'",
-                        c.serial,
-                        h.serial_str()
+                    Ok(()) if h.serial_str() != c.serial => Some((
+                        2,
+                        format!("camera {}: frame carries serial '{}'", c.serial, h.serial_str()),
                     )),
                     Ok(()) => None,
                 };
-                if let Some(msg) = bad {
+                if let Some((kind, msg)) = bad {
                     if let Ok(mut st) = stats.lock() {
                         st.frames_bad += 1;
                     }
-                    if last_error_log[i].is_none_or(|t| t.elapsed() > Duration::from_secs(5)) {
+                    // One line per camera and kind of fault every 5 s (they are counted).
+                    let last = &mut last_error_log[i][kind];
+                    if last.is_none_or(|t| t.elapsed() > Duration::from_secs(5)) {
                         tracing::error!("dropped frame: {msg}");
-                        last_error_log[i] = Some(Instant::now());
+                        *last = Some(Instant::now());
                     }
                     continue;
                 }
