@@ -351,16 +351,24 @@ fn linearize(
                     }
                 }
             }
+            // Indices ascend, so this fills the upper triangle (row ≤ column); it is mirrored
+            // once after the reduction.
             let s = w / n;
             for a in 0..m {
-                acc.g[idx[a]] += s * val[a] * e;
-                for b in 0..m {
-                    acc.h[(idx[a], idx[b])] += s * val[a] * val[b];
+                let sa = s * val[a];
+                acc.g[idx[a]] += sa * e;
+                for b in a..m {
+                    acc.h[(idx[a], idx[b])] += sa * val[b];
                 }
             }
         },
         |acc, p| acc.merge(p),
     );
+    for i in 0..dim {
+        for j in (i + 1)..dim {
+            lin.h[(j, i)] = lin.h[(i, j)];
+        }
+    }
     if let Some(h) = hand {
         add_hand_priors(&mut lin, h, objects, &inv, hist, opts);
     }
