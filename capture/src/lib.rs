@@ -10,6 +10,7 @@
 //! | [`sim`] | the simulated D415 source (scripted grasp, D415 noise) |
 //! | [`v4l_source`] | the live RealSense D4xx source over V4L2 (Z16, mmap, metadata node) |
 //! | [`dexycb`] | one camera of a DexYCB sequence folder (depth PNGs, `pose.npz` as truth) |
+//! | [`replay`] | one camera of a dexrig MCAP recording (depth, truth), realtime, `--speed` or `--fast` |
 //! | [`discover`] | finding a camera's video and metadata nodes by serial (sysfs, `/dev/v4l/by-id`) |
 //! | [`d4xx`] | parsing UVC / D4xx frame metadata (frame counter, sensor timestamp) |
 //! | [`clock`] | CLOCK_MONOTONIC / CLOCK_REALTIME |
@@ -22,6 +23,7 @@ pub mod d4xx;
 pub mod dexycb;
 pub mod discover;
 pub mod prerender;
+pub mod replay;
 pub mod sim;
 pub mod source;
 pub mod v4l_source;

@@ -1,0 +1,906 @@
+//! The replay source: publishes one camera's depth frames (and, if recorded, the truth) from a
+//! dexrig MCAP recording of `dexrig-fitd`, as a live capture process would.
+//!
+//! Topics read (see `daemon/src/pipeline.rs`, `daemon/src/fgx.rs`):
+//!
+//! | topic | what |
+//! |---|---|
+//! | `/cam/<serial>/depth` | `foxglove.RawImage`, `16UC1` (little-endian u16, `step = width·2`); `publish_time` = capture time (Unix ns), `timestamp` = the frame set's capture time |
+//! | `/cam/<serial>/calibration` | `foxglove.CameraCalibration`: the frame size every depth frame must have |
+//! | `/fit/poses` | JSON; `frame_slot` of the frame set, matched by `publish_time` = the depth `timestamp` |
+//! | `/truth/poses` | JSON `{frame_slot, hand_params[51], keypoints[21][3], objects[[x,y,z,w,tx,ty,tz]…]}`, matched the same way |
+//!
+//! **Reading.** The file is streamed twice with the sans-io [`LinearReader`] over a [`File`],
+//! never loaded whole: [`ReplaySource::open`] scans it once for the serials, the calibration,
+//! a small index of every depth frame (times, size, encoding; no pixels), the frame slots and
+//! (with truth) the truth messages; playback then streams the camera's depth messages in file
+//! order. A recording cut short or corrupt (e.g. "Chunk ended in the middle of a record") is
+//! replayed up to the last complete message, with a warning.
+//!
+//! **Pacing.** The source is always [`Source::device_paced`]: the capture loop takes each frame
+//! when `next_frame` returns it. With [`Pacing::Speed`] `next_frame` sleeps until the frame's
+//! due time [`due_ns`]: the start instant (the shared epoch when one is set through
+//! [`ReplaySource::epoch_cell`], else the first `next_frame` call) plus the frame's recorded
+//! capture time after the recording's first depth frame (of any camera, so cameras replayed
+//! from one file keep their offsets), divided by the speed. [`Pacing::Fast`] never sleeps.
+//!
+//! **Frame counter.** The recorded frame slot (`/fit/poses`) when every frame of the camera has
+//! one, else the frame's index in the recording (in a cut recording, the last frames whose
+//! frame set lost its `/fit/poses` to the cut are dropped). Frames missing from the recording (decimation
+//! by `logging.depth_every`, cameras missing from a set) are not invented: the counter jumps,
+//! and the capture loop counts them as lost and sets `GAP_BEFORE`. Looping adds the recording's
+//! span of slots per pass, so the counter keeps rising. The device timestamp is the recorded
+//! capture time (Unix ns).
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use foxglove::schemas::{CameraCalibration, RawImage};
+use foxglove::Decode;
+use mcap::records::{MessageHeader, Record};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+
+use dexrig_ipc_schema::{TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION};
+
+use crate::clock::monotonic_ns;
+use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
+
+/// How fast to replay.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// The recorded capture times divided by this factor (1 = realtime, 2 = twice as fast).
+    Speed(f64),
+    /// As fast as the subscribers take the frames, no sleeping.
+    Fast,
+}
+
+/// Replay settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayConfig {
+    /// The MCAP recording.
+    pub recording: PathBuf,
+    /// The camera to publish; `None`: the `camera`-th serial of the recording, sorted.
+    pub serial: Option<String>,
+    /// Index into the recording's sorted serials when `serial` is `None` (default 0).
+    pub camera: Option<usize>,
+    /// Timing.
+    pub pacing: Pacing,
+    /// Start again after the last frame instead of ending.
+    pub looping: bool,
+    /// Read `/truth/poses` and provide it as [`Source::truth`].
+    pub truth: bool,
+    /// How long the source waits after the last frame before reporting the end: the samples
+    /// of an iceoryx2 publisher vanish with its process, so a subscriber must take the last
+    /// frames (all of a short `--fast` burst) before the process exits.
+    pub linger: std::time::Duration,
+}
+
+impl ReplayConfig {
+    /// Realtime, camera 0, no loop, no truth.
+    pub fn new(recording: impl Into<PathBuf>) -> Self {
+        Self {
+            recording: recording.into(),
+            serial: None,
+            camera: None,
+            pacing: Pacing::Speed(1.0),
+            looping: false,
+            truth: false,
+            linger: std::time::Duration::from_millis(500),
+        }
+    }
+}
+
+/// Replay errors; each names the file and the topic or serial.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file cannot be opened or read.
+    #[error("{path}: cannot read the recording: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not an MCAP file, or nothing in it could be read.
+    #[error("{path}: not a readable MCAP recording: {message}")]
+    NotMcap {
+        /// File.
+        path: String,
+        /// The reader's message.
+        message: String,
+    },
+    /// The recording has no depth topics.
+    #[error("{path}: no /cam/<serial>/depth messages (recorded with [logging] depth = false?)")]
+    NoDepth {
+        /// File.
+        path: String,
+    },
+    /// The serial (or camera index) is not in the recording.
+    #[error("{path}: {what} is not in the recording; its cameras are {found}")]
+    Serial {
+        /// File.
+        path: String,
+        /// `serial X` or `camera N`.
+        what: String,
+        /// The serials with depth, sorted, comma-separated.
+        found: String,
+    },
+    /// A message that cannot be used.
+    #[error("{path}: {topic} message {index}: {message}")]
+    Message {
+        /// File.
+        path: String,
+        /// Topic.
+        topic: String,
+        /// Index of the message on its topic (0-based).
+        index: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A bad speed factor.
+    #[error("--speed {0}: not a positive factor")]
+    Speed(f64),
+}
+
+impl From<ReplayError> for SourceError {
+    fn from(e: ReplayError) -> Self {
+        SourceError::Source(Box::new(e))
+    }
+}
+
+/// What a topic is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Topic {
+    Depth(String),
+    Calibration(String),
+    Fit,
+    Truth,
+    Other,
+}
+
+fn topic_kind(topic: &str) -> Topic {
+    if let Some(rest) = topic.strip_prefix("/cam/") {
+        if let Some(s) = rest.strip_suffix("/depth") {
+            return Topic::Depth(s.to_owned());
+        }
+        if let Some(s) = rest.strip_suffix("/calibration") {
+            return Topic::Calibration(s.to_owned());
+        }
+    }
+    match topic {
+        "/fit/poses" => Topic::Fit,
+        "/truth/poses" => Topic::Truth,
+        _ => Topic::Other,
+    }
+}
+
+/// A message read from the stream.
+struct Msg {
+    channel: u16,
+    header: MessageHeader,
+    data: Vec<u8>,
+}
+
+/// Messages of an MCAP file in file order, streamed from a [`File`].
+struct Stream {
+    file: File,
+    reader: LinearReader,
+    topics: HashMap<u16, Topic>,
+}
+
+/// A stream failure: reading the file, or the MCAP structure.
+enum StreamError {
+    Io(std::io::Error),
+    Mcap(mcap::McapError),
+}
+
+impl std::fmt::Display for StreamError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StreamError::Io(e) => write!(f, "{e}"),
+            StreamError::Mcap(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl Stream {
+    fn open(path: &Path) -> Result<Self, ReplayError> {
+        let file = File::open(path).map_err(|source| ReplayError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Ok(Self {
+            file,
+            reader: LinearReader::new(),
+            topics: HashMap::new(),
+        })
+    }
+
+    /// The next message on a channel `want` accepts (others are skipped without copying).
+    fn next(&mut self, want: &dyn Fn(&Topic) -> bool) -> Result<Option<Msg>, StreamError> {
+        while let Some(event) = self.reader.next_event() {
+            match event.map_err(StreamError::Mcap)? {
+                LinearReadEvent::ReadRequest(need) => {
+                    let n = self
+                        .file
+                        .read(self.reader.insert(need))
+                        .map_err(StreamError::Io)?;
+                    self.reader.notify_read(n);
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    match mcap::parse_record(opcode, data).map_err(StreamError::Mcap)? {
+                        Record::Channel(c) => {
+                            self.topics.insert(c.id, topic_kind(&c.topic));
+                        }
+                        Record::Message { header, data }
+                            if self.topics.get(&header.channel_id).is_some_and(want) =>
+                        {
+                            return Ok(Some(Msg {
+                                channel: header.channel_id,
+                                header,
+                                data: data.into_owned(),
+                            }));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        Ok(None)
+    }
+}
+
+/// One depth frame of the index.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct FrameIndex {
+    /// Capture time (MCAP `publish_time`, Unix ns).
+    capture_ns: u64,
+    /// The frame set's capture time (`RawImage.timestamp`, Unix ns): key of slot and truth.
+    set_ns: u64,
+}
+
+/// A camera's depth frames found by the scan.
+#[derive(Debug, Default)]
+struct Camera {
+    frames: Vec<FrameIndex>,
+    /// `(width, height)` of the calibration.
+    calibration: Option<(u32, u32)>,
+    /// The first depth frame's `(width, height)`.
+    first_size: Option<(u32, u32)>,
+    /// The first problem with a frame (checked against the calibration when the camera is
+    /// chosen): (message index, what).
+    problem: Option<(usize, String)>,
+}
+
+/// What the scan of a recording found.
+#[derive(Debug, Default)]
+struct Scan {
+    cameras: BTreeMap<String, Camera>,
+    /// Frame set capture time (Unix ns) → frame slot, from `/fit/poses`.
+    slots: HashMap<u64, u64>,
+    /// Frame set capture time (Unix ns) → truth, from `/truth/poses` (when asked for).
+    truths: HashMap<u64, TruthMessage>,
+    /// Why the scan stopped before the end, if it did.
+    truncated: Option<String>,
+    /// Earliest depth capture time over every camera (Unix ns).
+    first_capture_ns: Option<u64>,
+    /// Latest depth capture time over every camera (Unix ns).
+    last_capture_ns: u64,
+}
+
+#[derive(serde::Deserialize)]
+struct FitJson {
+    frame_slot: u64,
+}
+
+#[derive(serde::Deserialize)]
+struct TruthJson {
+    frame_slot: u64,
+    hand_params: Vec<f64>,
+    keypoints: Vec<[f64; 3]>,
+    objects: Vec<Vec<f64>>,
+}
+
+/// A `/truth/poses` JSON text as a [`TruthMessage`].
+///
+/// # Errors
+/// Invalid JSON, a missing field, not 51 hand parameters, not 21 keypoints, or an object pose
+/// that is not 7 numbers.
+pub fn parse_truth(text: &[u8]) -> Result<TruthMessage, String> {
+    let t: TruthJson = serde_json::from_slice(text).map_err(|e| e.to_string())?;
+    let hand_params: [f64; 51] = t
+        .hand_params
+        .as_slice()
+        .try_into()
+        .map_err(|_| format!("{} hand_params; expected 51", t.hand_params.len()))?;
+    let keypoints: [[f64; 3]; 21] = t
+        .keypoints
+        .as_slice()
+        .try_into()
+        .map_err(|_| format!("{} keypoints; expected 21", t.keypoints.len()))?;
+    let mut object_poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; MAX_TRUTH_OBJECTS];
+    for (k, (p, o)) in object_poses.iter_mut().zip(&t.objects).enumerate() {
+        *p = o
+            .as_slice()
+            .try_into()
+            .map_err(|_| format!("object {k}: {} numbers; expected 7", o.len()))?;
+    }
+    Ok(TruthMessage {
+        magic: SCHEMA_MAGIC,
+        version: SCHEMA_VERSION,
+        object_count: t.objects.len().min(MAX_TRUTH_OBJECTS) as u16,
+        frame_slot: t.frame_slot,
+        hand_params,
+        keypoints,
+        object_poses,
+    })
+}
+
+/// Checks a decoded depth image against the expected size; `Err` says what was found.
+fn check_image(img: &RawImage, width: u32, height: u32) -> Result<(), String> {
+    if img.encoding != "16UC1" {
+        return Err(format!(
+            "encoding '{}'; depth must be 16UC1 (little-endian u16)",
+            img.encoding
+        ));
+    }
+    if (img.width, img.height) != (width, height) {
+        return Err(format!(
+            "{}x{}; the calibration is {width}x{height}",
+            img.width, img.height
+        ));
+    }
+    if img.step != width * 2 {
+        return Err(format!(
+            "step {} bytes; expected width×2 = {}",
+            img.step,
+            width * 2
+        ));
+    }
+    let want = width as usize * height as usize * 2;
+    if img.data.len() != want {
+        return Err(format!(
+            "{} bytes of data; width×height×2 = {want}",
+            img.data.len()
+        ));
+    }
+    Ok(())
+}
+
+fn scan(path: &Path, truth: bool) -> Result<Scan, ReplayError> {
+    let name = path.display().to_string();
+    let mut stream = Stream::open(path)?;
+    let mut out = Scan::default();
+    let mut counts: HashMap<u16, usize> = HashMap::new();
+    let mut records = 0usize;
+    let want = |t: &Topic| {
+        matches!(t, Topic::Depth(_) | Topic::Calibration(_) | Topic::Fit)
+            || (truth && *t == Topic::Truth)
+    };
+    loop {
+        let m = match stream.next(&want) {
+            Ok(Some(m)) => m,
+            Ok(None) => break,
+            Err(StreamError::Io(source)) => return Err(ReplayError::Io { path: name, source }),
+            Err(StreamError::Mcap(e)) if records == 0 && stream.topics.is_empty() => {
+                return Err(ReplayError::NotMcap {
+                    path: name,
+                    message: e.to_string(),
+                })
+            }
+            Err(StreamError::Mcap(e)) => {
+                out.truncated = Some(e.to_string());
+                break;
+            }
+        };
+        records += 1;
+        let index = {
+            let c = counts.entry(m.channel).or_insert(0);
+            *c += 1;
+            *c - 1
+        };
+        let Some(topic) = stream.topics.get(&m.channel).cloned() else {
+            continue;
+        };
+        let bad = |topic: String, message: String| ReplayError::Message {
+            path: name.clone(),
+            topic,
+            index,
+            message,
+        };
+        match topic {
+            Topic::Depth(serial) => {
+                let t = format!("/cam/{serial}/depth");
+                let img = <RawImage as Decode>::decode(&m.data[..])
+                    .map_err(|e| bad(t.clone(), format!("not a foxglove.RawImage: {e}")))?;
+                let cam = out.cameras.entry(serial).or_default();
+                let size = *cam.first_size.get_or_insert((img.width, img.height));
+                if cam.problem.is_none() {
+                    let (w, h) = cam.calibration.unwrap_or(size);
+                    if let Err(e) = check_image(&img, w, h) {
+                        cam.problem = Some((index, e));
+                    }
+                }
+                let set_ns = img
+                    .timestamp
+                    .map_or(m.header.publish_time, |t| t.total_nanos());
+                cam.frames.push(FrameIndex {
+                    capture_ns: m.header.publish_time,
+                    set_ns,
+                });
+                out.last_capture_ns = out.last_capture_ns.max(m.header.publish_time);
+                out.first_capture_ns = Some(
+                    out.first_capture_ns
+                        .map_or(m.header.publish_time, |f| f.min(m.header.publish_time)),
+                );
+            }
+            Topic::Calibration(serial) => {
+                let t = format!("/cam/{serial}/calibration");
+                let c = <CameraCalibration as Decode>::decode(&m.data[..]).map_err(|e| {
+                    bad(t.clone(), format!("not a foxglove.CameraCalibration: {e}"))
+                })?;
+                if c.width == 0 || c.height == 0 {
+                    return Err(bad(t, format!("size {}x{}", c.width, c.height)));
+                }
+                let cam = out.cameras.entry(serial).or_default();
+                if cam.calibration.is_none() {
+                    cam.calibration = Some((c.width, c.height));
+                }
+            }
+            Topic::Fit => {
+                // A fit message without a slot only costs the slot counter (see below).
+                if let Ok(f) = serde_json::from_slice::<FitJson>(&m.data) {
+                    out.slots.insert(m.header.publish_time, f.frame_slot);
+                }
+            }
+            Topic::Truth => {
+                let t = parse_truth(&m.data).map_err(|e| bad("/truth/poses".into(), e))?;
+                out.truths.insert(m.header.publish_time, t);
+            }
+            Topic::Other => {}
+        }
+    }
+    if records == 0 && stream.topics.is_empty() && out.truncated.is_none() {
+        // An empty file, or one with nothing but the header.
+        let len = std::fs::metadata(path).map_or(0, |m| m.len());
+        if len < 8 {
+            return Err(ReplayError::NotMcap {
+                path: name,
+                message: format!("{len} bytes"),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// When (CLOCK_MONOTONIC ns) a frame is due: `start_ns` plus the frame's capture time
+/// `capture_ns` after the recording's first capture `first_ns` (Unix ns), plus `pass` times the
+/// recording's length `loop_ns` (ns, when looping), all divided by `speed`.
+pub fn due_ns(
+    start_ns: u64,
+    first_ns: u64,
+    capture_ns: u64,
+    pass: u64,
+    loop_ns: u64,
+    speed: f64,
+) -> u64 {
+    let recorded = capture_ns.saturating_sub(first_ns) as f64 + pass as f64 * loop_ns as f64;
+    start_ns.saturating_add((recorded / speed).round() as u64)
+}
+
+/// One camera of a dexrig MCAP recording.
+pub struct ReplaySource {
+    cfg: ReplayConfig,
+    serial: String,
+    camera_index: usize,
+    width: u32,
+    height: u32,
+    fps: f64,
+    frames: Vec<FrameIndex>,
+    /// Per frame: the frame counter of the first pass.
+    counters: Vec<u64>,
+    /// Counter increase per pass.
+    span: u64,
+    truths: HashMap<u64, TruthMessage>,
+    first_ns: u64,
+    /// Recording length per pass (ns): last capture − first (of any camera, so cameras stay in
+    /// step across passes) + one frame period.
+    loop_ns: u64,
+    epoch: Arc<AtomicU64>,
+    start_ns: Option<u64>,
+    stream: Option<Stream>,
+    next: usize,
+    pass: u64,
+    /// (slot asked for, truth) of the last frame delivered.
+    last_truth: Option<(u64, TruthMessage)>,
+    warned_truncated: Option<String>,
+    /// The end was reported (the linger is over).
+    ended: bool,
+}
+
+impl ReplaySource {
+    /// Opens the recording and scans it (see the module docs): picks the camera, checks its
+    /// calibration and every depth frame's encoding and size.
+    ///
+    /// # Errors
+    /// Every [`ReplayError`]: a missing or unreadable file, not an MCAP, no depth topics, an
+    /// unknown serial or camera index (listing the serials found), a frame that is not 16UC1
+    /// or not width×height×2 bytes, undecodable messages, a bad speed.
+    pub fn open(cfg: ReplayConfig) -> Result<Self, ReplayError> {
+        if let Pacing::Speed(s) = cfg.pacing {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(ReplayError::Speed(s));
+            }
+        }
+        let name = cfg.recording.display().to_string();
+        let mut sc = scan(&cfg.recording, cfg.truth)?;
+        if sc.cameras.values().all(|c| c.frames.is_empty()) {
+            return Err(ReplayError::NoDepth { path: name });
+        }
+        let found = sc
+            .cameras
+            .iter()
+            .filter(|(_, c)| !c.frames.is_empty())
+            .map(|(s, _)| s.clone())
+            .collect::<Vec<_>>();
+        let serial = match &cfg.serial {
+            Some(s) => s.clone(),
+            None => {
+                let n = cfg.camera.unwrap_or(0);
+                found.get(n).cloned().ok_or_else(|| ReplayError::Serial {
+                    path: name.clone(),
+                    what: format!("camera {n}"),
+                    found: found.join(", "),
+                })?
+            }
+        };
+        let Some(camera_index) = found.iter().position(|s| *s == serial) else {
+            return Err(ReplayError::Serial {
+                path: name,
+                what: format!("serial {serial}"),
+                found: found.join(", "),
+            });
+        };
+        let cam = sc.cameras.remove(&serial).unwrap_or_default();
+        let topic = format!("/cam/{serial}/depth");
+        if let Some((index, message)) = cam.problem {
+            return Err(ReplayError::Message {
+                path: name,
+                topic,
+                index,
+                message,
+            });
+        }
+        if let (Some(c), Some(f)) = (cam.calibration, cam.first_size) {
+            if c != f {
+                return Err(ReplayError::Message {
+                    path: name,
+                    topic,
+                    index: 0,
+                    message: format!("{}x{}; the calibration is {}x{}", f.0, f.1, c.0, c.1),
+                });
+            }
+        }
+        let (width, height) = match (cam.calibration, cam.first_size) {
+            (Some(c), _) => c,
+            (None, Some(f)) => {
+                tracing::warn!(file = %name, camera = %serial, "no /cam/{serial}/calibration; using the depth frames' size {}x{}", f.0, f.1);
+                f
+            }
+            (None, None) => (0, 0),
+        };
+        if width == 0 || height == 0 {
+            return Err(ReplayError::Message {
+                path: name,
+                topic,
+                index: 0,
+                message: format!("size {width}x{height}"),
+            });
+        }
+        if let Some(why) = &sc.truncated {
+            tracing::warn!(file = %name, camera = %serial, frames = cam.frames.len(), "the recording is cut short or corrupt ({why}); replaying the {} frames before that", cam.frames.len());
+        }
+        let mut frames = cam.frames;
+        if sc.truncated.is_some() && frames.iter().any(|f| sc.slots.contains_key(&f.set_ns)) {
+            // The frame sets cut off with the file: their /fit/poses (the slot) was not
+            // written yet. Drop them rather than give them made-up counters.
+            while frames
+                .last()
+                .is_some_and(|f| !sc.slots.contains_key(&f.set_ns))
+            {
+                frames.pop();
+            }
+        }
+        let slots: Option<Vec<u64>> = frames
+            .iter()
+            .map(|f| sc.slots.get(&f.set_ns).copied())
+            .collect();
+        let counters = match slots {
+            Some(s) if s.windows(2).all(|w| w[1] > w[0]) => s,
+            _ => (0..frames.len() as u64).collect(),
+        };
+        let (c0, c1) = (
+            counters.first().copied().unwrap_or(0),
+            counters.last().copied().unwrap_or(0),
+        );
+        let span = c1 - c0 + 1;
+        let (t0, t1) = (
+            frames.first().map_or(0, |f| f.capture_ns),
+            frames.last().map_or(0, |f| f.capture_ns),
+        );
+        let fps = if c1 > c0 && t1 > t0 {
+            ((c1 - c0) as f64 / ((t1 - t0) as f64 * 1e-9)).clamp(0.1, 1000.0)
+        } else {
+            30.0
+        };
+        let first_ns = sc.first_capture_ns.unwrap_or(t0);
+        let loop_ns =
+            sc.last_capture_ns.max(t1).saturating_sub(first_ns) + (1e9 / fps).round() as u64;
+        let truths = if cfg.truth {
+            let t = std::mem::take(&mut sc.truths);
+            if t.is_empty() {
+                tracing::warn!(file = %name, "no /truth/poses in the recording: no truth to publish");
+            }
+            t
+        } else {
+            HashMap::new()
+        };
+        tracing::info!(file = %name, camera = %serial, frames = frames.len(), width, height, fps, "replaying");
+        Ok(Self {
+            serial,
+            camera_index,
+            width,
+            height,
+            fps,
+            frames,
+            counters,
+            span,
+            truths,
+            first_ns,
+            loop_ns,
+            epoch: Arc::new(AtomicU64::new(0)),
+            start_ns: None,
+            stream: None,
+            next: 0,
+            pass: 0,
+            last_truth: None,
+            warned_truncated: sc.truncated,
+            ended: false,
+            cfg,
+        })
+    }
+
+    /// The camera's index in the recording's sorted serials.
+    pub fn camera_index(&self) -> usize {
+        self.camera_index
+    }
+
+    /// Frames of the camera in the recording (one pass).
+    pub fn frame_count(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// The frame counters of one pass (see the module docs).
+    pub fn counters(&self) -> &[u64] {
+        &self.counters
+    }
+
+    /// A cell for the shared slot clock epoch (CLOCK_MONOTONIC ns; 0 = none): set before the
+    /// first frame, replay starts at the epoch instead of at the first `next_frame`, so
+    /// cameras replayed by separate processes given one epoch stay in step.
+    pub fn epoch_cell(&self) -> Arc<AtomicU64> {
+        Arc::clone(&self.epoch)
+    }
+
+    /// When frame `index` of pass `pass` is due (CLOCK_MONOTONIC ns) for a start at
+    /// `start_ns`; `None` for [`Pacing::Fast`] or an index out of range.
+    pub fn due(&self, start_ns: u64, index: usize, pass: u64) -> Option<u64> {
+        let Pacing::Speed(speed) = self.cfg.pacing else {
+            return None;
+        };
+        let f = self.frames.get(index)?;
+        Some(due_ns(
+            start_ns,
+            self.first_ns,
+            f.capture_ns,
+            pass,
+            self.loop_ns,
+            speed,
+        ))
+    }
+
+    fn name(&self) -> String {
+        self.cfg.recording.display().to_string()
+    }
+
+    /// Reads the next message of the camera's depth topic.
+    fn read_next(&mut self) -> Result<Msg, ReplayError> {
+        if self.stream.is_none() {
+            self.stream = Some(Stream::open(&self.cfg.recording)?);
+        }
+        let serial = self.serial.clone();
+        let want = move |t: &Topic| matches!(t, Topic::Depth(s) if *s == serial);
+        let name = self.name();
+        let index = self.next;
+        let topic = format!("/cam/{}/depth", self.serial);
+        let stream = self.stream.as_mut().ok_or_else(|| ReplayError::NotMcap {
+            path: name.clone(),
+            message: "no stream".into(),
+        })?;
+        match stream.next(&want) {
+            Ok(Some(m)) => Ok(m),
+            Ok(None) => Err(ReplayError::Message {
+                path: name,
+                topic,
+                index,
+                message: "missing on the second read (the file changed?)".into(),
+            }),
+            Err(StreamError::Io(source)) => Err(ReplayError::Io { path: name, source }),
+            Err(StreamError::Mcap(e)) => Err(ReplayError::Message {
+                path: name,
+                topic,
+                index,
+                message: e.to_string(),
+            }),
+        }
+    }
+}
+
+impl Source for ReplaySource {
+    fn info(&self) -> SourceInfo {
+        SourceInfo {
+            serial: self.serial.clone(),
+            width: self.width,
+            height: self.height,
+            depth_unit_m: 0.001,
+            fps: self.fps,
+            simulated: false,
+            replayed: true,
+        }
+    }
+
+    /// Always: the source paces itself (sleeping to the recorded times, or not at all).
+    fn device_paced(&self) -> bool {
+        true
+    }
+
+    fn next_frame(&mut self, slot: u64, out: &mut [u16]) -> Result<FrameMeta, SourceError> {
+        let n = self.width as usize * self.height as usize;
+        if out.len() != n {
+            return Err(SourceError::Buffer {
+                serial: self.serial.clone(),
+                got: out.len(),
+                want: n,
+            });
+        }
+        if self.next >= self.frames.len() {
+            if let Some(why) = self.warned_truncated.take() {
+                tracing::warn!(file = %self.name(), camera = %self.serial, "recording cut short ({why}): replayed what was readable");
+            }
+            if !self.cfg.looping || self.frames.is_empty() {
+                if !self.ended {
+                    self.ended = true;
+                    std::thread::sleep(self.cfg.linger);
+                }
+                return Err(SourceError::End {
+                    serial: self.serial.clone(),
+                });
+            }
+            self.next = 0;
+            self.pass += 1;
+            self.stream = None;
+        }
+        let k = self.next;
+        if let Pacing::Speed(_) = self.cfg.pacing {
+            let start =
+                *self
+                    .start_ns
+                    .get_or_insert_with(|| match self.epoch.load(Ordering::Relaxed) {
+                        0 => monotonic_ns(),
+                        e => e,
+                    });
+            if let Some(due) = self.due(start, k, self.pass) {
+                let now = monotonic_ns();
+                if due > now {
+                    std::thread::sleep(std::time::Duration::from_nanos(due - now));
+                }
+            }
+        }
+        let m = self.read_next()?;
+        let name = self.name();
+        let topic = format!("/cam/{}/depth", self.serial);
+        let bad = |message: String| ReplayError::Message {
+            path: name.clone(),
+            topic: topic.clone(),
+            index: k,
+            message,
+        };
+        let img = <RawImage as Decode>::decode(&m.data[..])
+            .map_err(|e| bad(format!("not a foxglove.RawImage: {e}")))?;
+        check_image(&img, self.width, self.height).map_err(bad)?;
+        for (d, s) in out.iter_mut().zip(img.data.chunks_exact(2)) {
+            *d = u16::from_le_bytes([s[0], s[1]]);
+        }
+        self.next += 1;
+        let f = self.frames[k];
+        let counter = self.counters[k] + self.pass * self.span;
+        self.last_truth = self.truths.get(&f.set_ns).map(|t| {
+            let mut t = *t;
+            t.frame_slot = counter;
+            (slot, t)
+        });
+        Ok(FrameMeta {
+            device_frame_counter: counter,
+            device_timestamp_ns: m.header.publish_time,
+        })
+    }
+
+    fn stop(&mut self) {
+        self.stream = None;
+    }
+
+    /// The recorded `/truth/poses` of the frame set of the frame last delivered for `slot`,
+    /// with `frame_slot` = that frame's counter.
+    fn truth(&self, slot: u64) -> Option<TruthMessage> {
+        self.last_truth
+            .as_ref()
+            .filter(|(s, _)| *s == slot)
+            .map(|(_, t)| *t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn due_times_scale_with_the_speed() {
+        let first = 1_000_000_000_000;
+        assert_eq!(due_ns(5, first, first, 0, 0, 1.0), 5);
+        assert_eq!(due_ns(5, first, first + 33_000_000, 0, 0, 1.0), 33_000_005);
+        assert_eq!(due_ns(0, first, first + 33_000_000, 0, 0, 2.0), 16_500_000);
+        assert_eq!(due_ns(0, first, first + 33_000_000, 0, 0, 0.5), 66_000_000);
+        // Second pass of a 165 ms recording.
+        assert_eq!(due_ns(0, first, first, 1, 165_000_000, 1.0), 165_000_000);
+        // A frame before the first (another camera's earlier frame is the origin): no wrap.
+        assert_eq!(due_ns(7, first, first - 1, 0, 0, 1.0), 7);
+    }
+
+    #[test]
+    fn topics_by_name() {
+        assert_eq!(topic_kind("/cam/A1/depth"), Topic::Depth("A1".into()));
+        assert_eq!(
+            topic_kind("/cam/A1/calibration"),
+            Topic::Calibration("A1".into())
+        );
+        assert_eq!(topic_kind("/fit/poses"), Topic::Fit);
+        assert_eq!(topic_kind("/truth/poses"), Topic::Truth);
+        assert_eq!(topic_kind("/cam/A1/color"), Topic::Other);
+        assert_eq!(topic_kind("/tf"), Topic::Other);
+    }
+
+    #[test]
+    fn truth_json_checked() {
+        let kp: Vec<[f64; 3]> = (0..21).map(|k| [k as f64, 0.0, 0.0]).collect();
+        let ok = serde_json::json!({"frame_slot": 9, "hand_params": vec![0.5; 51], "keypoints": kp, "objects": [[0.0, 0.0, 0.0, 1.0, 0.1, 0.2, 0.3]]});
+        let t = parse_truth(ok.to_string().as_bytes()).unwrap();
+        assert_eq!(t.frame_slot, 9);
+        assert_eq!(t.object_count, 1);
+        assert_eq!(t.object_poses[0][6], 0.3);
+        assert_eq!(t.keypoints[20][0], 20.0);
+        let short = serde_json::json!({"frame_slot": 9, "hand_params": vec![0.5; 50], "keypoints": kp, "objects": []});
+        assert!(parse_truth(short.to_string().as_bytes())
+            .unwrap_err()
+            .contains("50 hand_params"));
+        let obj = serde_json::json!({"frame_slot": 9, "hand_params": vec![0.5; 51], "keypoints": kp, "objects": [[1.0]]});
+        assert!(parse_truth(obj.to_string().as_bytes())
+            .unwrap_err()
+            .contains("object 0"));
+        assert!(parse_truth(b"{").is_err());
+    }
+}
