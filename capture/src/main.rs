@@ -3,7 +3,7 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -13,6 +13,7 @@ use clap::{Parser, ValueEnum};
 use dexrig_capture::calibration::load_rig;
 use dexrig_capture::dexycb::{parse_meta, DexYcbConfig, DexYcbSource};
 use dexrig_capture::discover::DiscoveryRoots;
+use dexrig_capture::replay::{Pacing, ReplayConfig, ReplaySource};
 use dexrig_capture::sim::{sim_serial, SimSource};
 use dexrig_capture::v4l_source::{V4lConfig, V4lSource};
 use dexrig_capture::{run, CaptureOptions, Source};
@@ -26,6 +27,9 @@ enum SourceKind {
     V4l,
     /// One camera of a DexYCB sequence folder (depth PNGs), paced at --fps.
     Dexycb,
+    /// One camera of a dexrig MCAP recording (--recording), at the recorded times, --speed X
+    /// or --fast.
+    Replay,
 }
 
 const EXAMPLES: &str = "\
@@ -48,6 +52,14 @@ Examples:
   (calibration is read from <sequence>/../../calibration unless --calibration DIR;
    without --serial, --camera N picks meta.yml's N-th serial)
 
+  Replay camera 836212060125 of a dexrig-fitd recording at the recorded times, half speed,
+  or as fast as the subscribers take it (recorded with depth_every = 1 in [logging]):
+    dexrig-capture --source replay --recording dexrig-1765690000.mcap --serial 836212060125
+    dexrig-capture --source replay --recording rec.mcap --camera 2 --speed 0.5 --publish-truth
+    dexrig-capture --source replay --recording rec.mcap --serial 836212060125 --fast --loop
+  (without --serial, --camera N picks the N-th serial of the recording, sorted; the frame
+   counter is the recorded frame slot, so frames not recorded show as lost, GAP_BEFORE)
+
 Logging: counters (published, late, dropped, lost) every --log-every s on stderr; RUST_LOG=debug
 (or e.g. RUST_LOG=dexrig_capture=warn) to change the level. Exit status 0 on SIGINT/SIGTERM
 or the end of a recording, 2 on an error.";
@@ -63,17 +75,19 @@ struct Args {
     /// Frame source.
     #[arg(long, value_enum, default_value = "sim")]
     source: SourceKind,
-    /// Camera index: in the sim rig (0–7), in --rig-file, or in the sequence's meta.yml
-    /// serials (dexycb without --serial). Default 0.
+    /// Camera index: in the sim rig (0–7), in --rig-file, in the sequence's meta.yml
+    /// serials (dexycb without --serial), or in the recording's sorted serials (replay
+    /// without --serial). Default 0.
     #[arg(long)]
     camera: Option<u32>,
-    /// Camera serial (v4l: the USB serial; dexycb: a serial of meta.yml; with --rig-file:
-    /// selects the camera).
+    /// Camera serial (v4l: the USB serial; dexycb: a serial of meta.yml; replay: a
+    /// `/cam/<serial>/depth` topic of the recording; with --rig-file: selects the camera).
     #[arg(long)]
     serial: Option<String>,
     /// dexrig rig file (TOML: `[rig]` id, fps, width, height, intrinsics_dir, extrinsics;
     /// one `[[camera]]` serial = "…" per camera): with --camera N or --serial S, takes the
-    /// serial, camera index, rig id, fps and image size from it (v4l, dexycb). Flags given
+    /// serial, camera index, rig id, fps and image size from it (v4l, dexycb; replay: the
+    /// serial, index and rig id). Flags given
     /// explicitly override the file.
     #[arg(long, value_name = "rig.toml")]
     rig_file: Option<PathBuf>,
@@ -100,7 +114,19 @@ struct Args {
     /// DexYCB calibration folder (dexycb; default <sequence>/../../calibration).
     #[arg(long, value_name = "DIR")]
     calibration: Option<PathBuf>,
-    /// Start the sequence again after its last frame instead of exiting (dexycb).
+    /// dexrig MCAP recording of dexrig-fitd (replay): `/cam/<serial>/depth` (16UC1),
+    /// `/cam/<serial>/calibration`, and `/fit/poses`, `/truth/poses` where recorded.
+    #[arg(long, value_name = "FILE.mcap")]
+    recording: Option<PathBuf>,
+    /// Replay speed factor against the recorded capture times (replay; 1 = realtime, 0.5 =
+    /// half speed, 2 = twice as fast).
+    #[arg(long, conflicts_with = "fast")]
+    speed: Option<f64>,
+    /// Replay as fast as the frames can be published, no sleeping (replay).
+    #[arg(long)]
+    fast: bool,
+    /// Start the sequence or recording again after its last frame instead of exiting
+    /// (dexycb, replay).
     #[arg(long = "loop")]
     looping: bool,
     /// Exact depth instead of D415-like noise (sim).
@@ -111,7 +137,7 @@ struct Args {
     seed: u64,
     /// Also publish ground truth on `[<rig>/]dexrig/sim/truth` (sim: hand parameters,
     /// keypoints, object poses; dexycb: pose.npz object poses, raw pose_m, labels_*.npz
-    /// keypoints). Run it on one camera of the rig.
+    /// keypoints; replay: the recorded /truth/poses). Run it on one camera of the rig.
     #[arg(long)]
     publish_truth: bool,
     /// Slot clock epoch (CLOCK_MONOTONIC ns). Slot k is due at epoch + k/fps; processes given
@@ -164,7 +190,7 @@ fn settings(args: &Args) -> anyhow::Result<Settings> {
         });
     };
     if args.source == SourceKind::Sim {
-        bail!("--rig-file is for the v4l and dexycb sources; the sim source has its built-in 8-camera rig (use --camera)");
+        bail!("--rig-file is for the v4l, dexycb and replay sources; the sim source has its built-in 8-camera rig (use --camera)");
     }
     let rig = load_rig(path)?;
     let serials: Vec<&str> = rig.cameras.iter().map(|c| c.serial.as_str()).collect();
@@ -211,12 +237,44 @@ fn settings(args: &Args) -> anyhow::Result<Settings> {
     })
 }
 
+/// The source, the camera index it publishes as, and (replay) the cell for the slot epoch.
+type Built = (Box<dyn Source>, u32, Option<Arc<AtomicU64>>);
+
 /// Builds the source and the camera index it publishes as.
-fn build_source(args: &Args, s: &Settings) -> anyhow::Result<(Box<dyn Source>, u32)> {
+fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
     if !(s.fps.is_finite() && s.fps > 0.0) {
         bail!("--fps {} is not a positive rate", s.fps);
     }
+    if args.source != SourceKind::Replay
+        && (args.recording.is_some() || args.speed.is_some() || args.fast)
+    {
+        bail!("--recording, --speed and --fast are for --source replay");
+    }
     Ok(match args.source {
+        SourceKind::Replay => {
+            let Some(rec) = &args.recording else {
+                bail!("--source replay needs --recording FILE.mcap (a dexrig-fitd recording)");
+            };
+            let mut cfg = ReplayConfig::new(rec);
+            cfg.serial = s.serial.clone();
+            cfg.camera = s.camera_index.map(|c| c as usize);
+            cfg.pacing = if args.fast {
+                Pacing::Fast
+            } else {
+                Pacing::Speed(args.speed.unwrap_or(1.0))
+            };
+            cfg.looping = args.looping;
+            cfg.truth = args.publish_truth;
+            let src = ReplaySource::open(cfg)?;
+            let index = if s.serial.is_some() {
+                s.camera_index
+            } else {
+                None
+            }
+            .unwrap_or(u32::try_from(src.camera_index()).unwrap_or(0));
+            let epoch = src.epoch_cell();
+            (Box::new(src), index, Some(epoch))
+        }
         SourceKind::Sim => {
             let index = s.camera_index.unwrap_or(0);
             if let Some(serial) = &s.serial {
@@ -230,9 +288,9 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<(Box<dyn Source>, u
                     src,
                     dexrig_fit::grasp::GRASP_FRAMES,
                 )?;
-                (Box::new(p), index)
+                (Box::new(p), index, None)
             } else {
-                (Box::new(src), index)
+                (Box::new(src), index, None)
             }
         }
         SourceKind::V4l => {
@@ -255,7 +313,11 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<(Box<dyn Source>, u
                 sysfs: args.sysfs_root.clone(),
                 dev: args.dev_root.clone(),
             };
-            (Box::new(V4lSource::new(cfg)), s.camera_index.unwrap_or(0))
+            (
+                Box::new(V4lSource::new(cfg)),
+                s.camera_index.unwrap_or(0),
+                None,
+            )
         }
         SourceKind::Dexycb => {
             let Some(seq) = &args.sequence else {
@@ -291,7 +353,7 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<(Box<dyn Source>, u
             let index = s
                 .camera_index
                 .unwrap_or(u32::try_from(src.camera_index()).unwrap_or(0));
-            (Box::new(src), index)
+            (Box::new(src), index, None)
         }
     })
 }
@@ -316,7 +378,7 @@ fn main() -> ExitCode {
         return ExitCode::from(2);
     }
     let built = settings(&args).and_then(|s| Ok((build_source(&args, &s)?, s)));
-    let ((mut source, camera_index), s) = match built {
+    let ((mut source, camera_index, epoch_cell), s) = match built {
         Ok(b) => b,
         Err(e) => {
             tracing::error!("{e:#}");
@@ -354,6 +416,9 @@ fn main() -> ExitCode {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
+    }
+    if let Some(cell) = &epoch_cell {
+        cell.store(epoch_ns, Ordering::Relaxed);
     }
     let opts = CaptureOptions {
         rig: s.rig,
