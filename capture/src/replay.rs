@@ -54,7 +54,7 @@ use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
 pub enum Pacing {
     /// The recorded capture times divided by this factor (1 = realtime, 2 = twice as fast).
     Speed(f64),
-    /// As fast as the subscribers take the frames, no sleeping.
+    /// As fast as the file reads and decodes: no sleeping, and nothing waits for subscribers.
     Fast,
 }
 
@@ -98,7 +98,7 @@ impl ReplayConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     /// The file cannot be opened or read.
-    #[error("{path}: cannot read the recording: {source}")]
+    #[error("{path}: cannot read the recording")]
     Io {
         /// File.
         path: String,
@@ -796,21 +796,6 @@ impl Source for ReplaySource {
             self.stream = None;
         }
         let k = self.next;
-        if let Pacing::Speed(_) = self.cfg.pacing {
-            let start =
-                *self
-                    .start_ns
-                    .get_or_insert_with(|| match self.epoch.load(Ordering::Relaxed) {
-                        0 => monotonic_ns(),
-                        e => e,
-                    });
-            if let Some(due) = self.due(start, k, self.pass) {
-                let now = monotonic_ns();
-                if due > now {
-                    std::thread::sleep(std::time::Duration::from_nanos(due - now));
-                }
-            }
-        }
         let m = self.read_next()?;
         let name = self.name();
         let topic = format!("/cam/{}/depth", self.serial);
@@ -825,6 +810,22 @@ impl Source for ReplaySource {
         check_image(&img, self.width, self.height).map_err(bad)?;
         for (d, s) in out.iter_mut().zip(img.data.chunks_exact(2)) {
             *d = u16::from_le_bytes([s[0], s[1]]);
+        }
+        // Read and decoded first, so the frame goes out on time.
+        if let Pacing::Speed(_) = self.cfg.pacing {
+            let start =
+                *self
+                    .start_ns
+                    .get_or_insert_with(|| match self.epoch.load(Ordering::Relaxed) {
+                        0 => monotonic_ns(),
+                        e => e,
+                    });
+            if let Some(due) = self.due(start, k, self.pass) {
+                let now = monotonic_ns();
+                if due > now {
+                    std::thread::sleep(std::time::Duration::from_nanos(due - now));
+                }
+            }
         }
         self.next += 1;
         let f = self.frames[k];
