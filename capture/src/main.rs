@@ -52,8 +52,9 @@ Examples:
   (calibration is read from <sequence>/../../calibration unless --calibration DIR;
    without --serial, --camera N picks meta.yml's N-th serial)
 
-  Replay camera 836212060125 of a dexrig-fitd recording at the recorded times, half speed,
-  or as fast as the subscribers take it (recorded with depth_every = 1 in [logging]):
+  Replay camera 836212060125 of a dexrig-fitd recording at the recorded times, at half
+  speed, or as fast as it reads (--fast waits for no subscriber; record with depth_every = 1
+  in the daemon's [logging]; give all cameras one --epoch-ns to start them together):
     dexrig-capture --source replay --recording dexrig-1765690000.mcap --serial 836212060125
     dexrig-capture --source replay --recording rec.mcap --camera 2 --speed 0.5 --publish-truth
     dexrig-capture --source replay --recording rec.mcap --serial 836212060125 --fast --loop
