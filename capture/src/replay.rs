@@ -12,9 +12,10 @@
 //!
 //! **Reading.** The file is streamed twice with the sans-io [`LinearReader`] over a [`File`],
 //! never loaded whole: [`ReplaySource::open`] scans it once for the serials, the calibration,
-//! a small index of every depth frame (times, size, encoding; no pixels), the frame slots and
-//! (with truth) the truth messages; playback then streams the camera's depth messages in file
-//! order. A recording cut short or corrupt (e.g. "Chunk ended in the middle of a record") is
+//! a small index of every depth frame (capture times; no pixels; the camera's frames decoded to
+//! check encoding and size, other cameras' only by header when the serial is given), the frame
+//! slots and (with truth) the truth messages; playback then streams the camera's depth
+//! messages in file order. A recording cut short or corrupt (e.g. "Chunk ended in the middle of a record") is
 //! replayed up to the last complete message, with a warning.
 //!
 //! **Pacing.** The source is always [`Source::device_paced`]: the capture loop takes each frame
@@ -179,11 +180,25 @@ fn topic_kind(topic: &str) -> Topic {
     }
 }
 
+/// What to do with a message on a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Want {
+    /// Skip it.
+    Skip,
+    /// Its header only (no copy of the data).
+    Header,
+    /// Header and data.
+    Data,
+}
+
 /// A message read from the stream.
 struct Msg {
     channel: u16,
     header: MessageHeader,
+    /// Empty unless [`Want::Data`].
     data: Vec<u8>,
+    /// `data` was read ([`Want::Data`]).
+    full: bool,
 }
 
 /// Messages of an MCAP file in file order, streamed from a [`File`].
@@ -221,8 +236,9 @@ impl Stream {
         })
     }
 
-    /// The next message on a channel `want` accepts (others are skipped without copying).
-    fn next(&mut self, want: &dyn Fn(&Topic) -> bool) -> Result<Option<Msg>, StreamError> {
+    /// The next message on a channel `want` does not skip (the data copied only for
+    /// [`Want::Data`]).
+    fn next(&mut self, want: &dyn Fn(&Topic) -> Want) -> Result<Option<Msg>, StreamError> {
         while let Some(event) = self.reader.next_event() {
             match event.map_err(StreamError::Mcap)? {
                 LinearReadEvent::ReadRequest(need) => {
@@ -237,14 +253,17 @@ impl Stream {
                         Record::Channel(c) => {
                             self.topics.insert(c.id, topic_kind(&c.topic));
                         }
-                        Record::Message { header, data }
-                            if self.topics.get(&header.channel_id).is_some_and(want) =>
-                        {
-                            return Ok(Some(Msg {
-                                channel: header.channel_id,
-                                header,
-                                data: data.into_owned(),
-                            }));
+                        Record::Message { header, data } => {
+                            let w = self.topics.get(&header.channel_id).map_or(Want::Skip, want);
+                            if w != Want::Skip {
+                                let full = w == Want::Data;
+                                return Ok(Some(Msg {
+                                    channel: header.channel_id,
+                                    header,
+                                    data: if full { data.into_owned() } else { Vec::new() },
+                                    full,
+                                }));
+                            }
                         }
                         _ => {}
                     }
@@ -372,15 +391,19 @@ fn check_image(img: &RawImage, width: u32, height: u32) -> Result<(), String> {
     Ok(())
 }
 
-fn scan(path: &Path, truth: bool) -> Result<Scan, ReplayError> {
+/// Scans the recording; with `only`, the depth frames of other serials are indexed by their
+/// headers only (not decoded or checked).
+fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayError> {
     let name = path.display().to_string();
     let mut stream = Stream::open(path)?;
     let mut out = Scan::default();
     let mut counts: HashMap<u16, usize> = HashMap::new();
     let mut records = 0usize;
-    let want = |t: &Topic| {
-        matches!(t, Topic::Depth(_) | Topic::Calibration(_) | Topic::Fit)
-            || (truth && *t == Topic::Truth)
+    let want = |t: &Topic| match t {
+        Topic::Depth(s) if only.is_some_and(|o| o != s) => Want::Header,
+        Topic::Depth(_) | Topic::Calibration(_) | Topic::Fit => Want::Data,
+        Topic::Truth if truth => Want::Data,
+        _ => Want::Skip,
     };
     loop {
         let m = match stream.next(&want) {
@@ -414,6 +437,18 @@ fn scan(path: &Path, truth: bool) -> Result<Scan, ReplayError> {
             message,
         };
         match topic {
+            Topic::Depth(serial) if !m.full => {
+                let cam = out.cameras.entry(serial).or_default();
+                cam.frames.push(FrameIndex {
+                    capture_ns: m.header.publish_time,
+                    set_ns: m.header.publish_time,
+                });
+                out.last_capture_ns = out.last_capture_ns.max(m.header.publish_time);
+                out.first_capture_ns = Some(
+                    out.first_capture_ns
+                        .map_or(m.header.publish_time, |f| f.min(m.header.publish_time)),
+                );
+            }
             Topic::Depth(serial) => {
                 let t = format!("/cam/{serial}/depth");
                 let img = <RawImage as Decode>::decode(&m.data[..])
@@ -538,7 +573,7 @@ impl ReplaySource {
             }
         }
         let name = cfg.recording.display().to_string();
-        let mut sc = scan(&cfg.recording, cfg.truth)?;
+        let mut sc = scan(&cfg.recording, cfg.truth, cfg.serial.as_deref())?;
         if sc.cameras.values().all(|c| c.frames.is_empty()) {
             return Err(ReplayError::NoDepth { path: name });
         }
@@ -724,7 +759,10 @@ impl ReplaySource {
             self.stream = Some(Stream::open(&self.cfg.recording)?);
         }
         let serial = self.serial.clone();
-        let want = move |t: &Topic| matches!(t, Topic::Depth(s) if *s == serial);
+        let want = move |t: &Topic| match t {
+            Topic::Depth(s) if *s == serial => Want::Data,
+            _ => Want::Skip,
+        };
         let name = self.name();
         let index = self.next;
         let topic = format!("/cam/{}/depth", self.serial);
