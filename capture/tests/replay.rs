@@ -555,7 +555,30 @@ fn replay_process_at_speed_publishes_the_frames() {
     replay_process(&["--speed", "2"], "speed", false);
 }
 
-fn replay_process(flags: &[&str], tag: &str, with_truth: bool) {
+/// Given an epoch 300 ms ahead, `--speed 2` publishes no frame before its due time, the epoch
+/// plus its recorded offset halved. (A lower bound only: sleeping never ends early.)
+#[test]
+fn replay_process_waits_for_the_epoch_and_each_due_time() {
+    let epoch = dexrig_capture::clock::monotonic_ns() + 300_000_000;
+    let e = epoch.to_string();
+    let got = replay_process(&["--speed", "2", "--epoch-ns", &e], "epoch", false);
+    for (k, h) in got.iter().enumerate() {
+        let due = epoch + k as u64 * P / 2;
+        assert!(
+            h.host_monotonic_ns >= due,
+            "frame {k} at {} before its due time {due}",
+            h.host_monotonic_ns
+        );
+    }
+}
+
+/// Runs `dexrig-capture --source replay` on a 4-frame recording with `flags`, checks what camera
+/// A published, and returns the frame headers.
+fn replay_process(
+    flags: &[&str],
+    tag: &str,
+    with_truth: bool,
+) -> Vec<dexrig_ipc_schema::FrameHeader> {
     use iceoryx2::prelude::*;
     let d = Dir::new();
     // 4 frames: as many as a subscriber buffers, since --fast does not wait for readers.
@@ -647,6 +670,7 @@ fn replay_process(flags: &[&str], tag: &str, with_truth: bool) {
     } else {
         assert!(truths.is_empty(), "truth only with --publish-truth");
     }
+    got.into_iter().map(|(h, _)| h).collect()
 }
 
 /// Bad command lines exit 2 with a message naming what is wrong.
