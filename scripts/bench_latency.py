@@ -57,9 +57,14 @@ def main():
         if q:
             lines.append(f"| {name} | {f(q['p50'])} | {f(q['p90'])} | {f(q['p99'])} | {f(q['max'])} |")
     q = r["fit_ms"]
-    lines.append(f"| *fit: fusion + solve, per set* | {f(q['p50'])} | {f(q['p90'])} | {f(q['p99'])} | {f(q['max'])} |")
-    q = r["solve_ms"]
-    lines.append(f"| *solve alone, per set* | {f(q['p50'])} | {f(q['p90'])} | {f(q['p99'])} | {f(q['max'])} |")
+    lines.append(f"| *fit (`fit_ms`): the joint hand + object solve, per set* | {f(q['p50'])} | {f(q['p90'])} | {f(q['p99'])} | {f(q['max'])} |")
+    q = r["fusion_ms"]
+    lines.append(f"| *fusion in the tracker: merge + voxel budget, per set* | {f(q['p50'])} | {f(q['p90'])} | {f(q['p99'])} | {f(q['max'])} |")
+    q = r["tracker_ms"]
+    lines.append(f"| *all tracker work per set (fusion, init, solve)* | {f(q['p50'])} | {f(q['p90'])} | {f(q['p99'])} | {f(q['max'])} |")
+    lines.append("")
+    lines.append("Back-projection and cropping run in the ingest thread as each frame arrives (inside "
+                 "`received` → `frameset_complete`), so the tracker only merges and downsamples.")
     lines += ["", "| process | CPU (% of one core) |", "|---|---|"]
     for c in r["cpu"]:
         lines.append(f"| {c['name']} | {c['percent']:.1f} |")

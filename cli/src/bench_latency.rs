@@ -45,10 +45,12 @@ pub struct Cpu {
 pub struct LatencyReport {
     /// Capture → pose published (ms).
     pub e2e_ms: Quantiles,
-    /// Fusion + solve per set (ms).
+    /// The joint hand + object solve per set (ms).
     pub fit_ms: Quantiles,
-    /// Solve alone (ms).
-    pub solve_ms: Quantiles,
+    /// Merge + downsample per set in the tracker thread (ms).
+    pub fusion_ms: Quantiles,
+    /// All tracker work per set before publishing (ms).
+    pub tracker_ms: Quantiles,
     /// Stage → latency from capture (ms), in pipeline order.
     pub stages: BTreeMap<String, Quantiles>,
     /// Stage order.
@@ -153,7 +155,8 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
     Ok(LatencyReport {
         e2e_ms: s.e2e_ms,
         fit_ms: s.fit_ms,
-        solve_ms: s.solve_ms,
+        fusion_ms: s.fusion_ms,
+        tracker_ms: s.tracker_ms,
         stages: s.stages,
         stage_order: order,
         framesets_dropped: s.framesets_dropped,
@@ -186,7 +189,9 @@ pub fn print(r: &LatencyReport) {
             println!("  {name:22} {:8.2} {:8.2} {:8.2} {:8.2}", q.p50, q.p90, q.p99, q.max);
         }
     }
-    println!("  fit (fusion + solve)   {:8.2} {:8.2} {:8.2} {:8.2}", r.fit_ms.p50, r.fit_ms.p90, r.fit_ms.p99, r.fit_ms.max);
+    for (label, q) in [("fit (joint solve)", r.fit_ms), ("fusion (merge+voxel)", r.fusion_ms), ("tracker, all", r.tracker_ms)] {
+        println!("  {label:22} {:8.2} {:8.2} {:8.2} {:8.2}", q.p50, q.p90, q.p99, q.max);
+    }
     for c in &r.cpu {
         println!("  cpu {:24} {:6.1} % of a core", c.name, c.percent);
     }

@@ -138,7 +138,7 @@ pub fn print(s: &RigDemoSummary) {
         "  latency capture → pose   p50 {:.1} ms, p99 {:.1} ms",
         d.latency_ms.p50, d.latency_ms.p99
     );
-    println!("  fit (fusion + solve)     p50 {:.1} ms, p99 {:.1} ms", d.fit_ms.p50, d.fit_ms.p99);
+    println!("  fit (joint solve)        p50 {:.1} ms, p99 {:.1} ms", d.fit_ms.p50, d.fit_ms.p99);
     println!(
         "  object ADD-S vs truth    mean {:.2} mm, max {:.2} mm ({} sets)",
         d.object_add_s_mm.mean, d.object_add_s_mm.max, d.object_add_s_mm.n

@@ -41,7 +41,7 @@ struct CameraRays {
 
 /// Precomputed back-projection for a rig.
 pub struct Fusion {
-    voxel: std::cell::Cell<f64>,
+    voxel: std::sync::Mutex<f64>,
     cams: Vec<CameraRays>,
     table: Pose,
     opts: FusionOptions,
@@ -86,7 +86,7 @@ impl Fusion {
             })
             .collect();
         Self {
-            voxel: std::cell::Cell::new(opts.voxel_m),
+            voxel: std::sync::Mutex::new(opts.voxel_m),
             cams,
             table,
             opts,
@@ -98,66 +98,94 @@ impl Fusion {
         self.cams.get(i).map(|c| (c.width, c.height))
     }
 
-    /// Fuses the given frames (per camera: depth values and metres per unit; `None` = the
-    /// camera is missing from the set) into `out` (world frame, m), replacing its contents.
-    pub fn fuse(&self, frames: &[Option<(&[u16], f32)>], out: &mut Vec<Vec3>) -> FusionStats {
-        let mut stats = FusionStats::default();
-        let mut pts: Vec<Vec3> = Vec::new();
-        let (lo, hi) = (self.opts.min, self.opts.max);
-        let (lo32, hi32) = (lo.map(|x| x as f32), hi.map(|x| x as f32));
-        for (cam, f) in self.cams.iter().zip(frames) {
-            let Some((depth, unit)) = f else { continue };
-            if !(unit.is_finite() && *unit > 0.0) {
+    /// Back-projects one camera's depth (values in `unit` metres) and appends the points inside
+    /// the crop box to `out` (m, **table** frame). Returns the valid pixels seen. A camera
+    /// index out of range, a non-finite unit or a short frame contribute nothing. Runs in the
+    /// ingest thread as each frame arrives, so the tracker only merges and downsamples.
+    pub fn project(&self, camera: usize, depth: &[u16], unit: f32, out: &mut Vec<Vec3>) -> usize {
+        let Some(cam) = self.cams.get(camera) else {
+            return 0;
+        };
+        if !(unit.is_finite() && unit > 0.0) {
+            return 0;
+        }
+        let n = cam.width as usize * cam.height as usize;
+        if depth.len() < n {
+            return 0;
+        }
+        let (lo32, hi32) = (self.opts.min.map(|x| x as f32), self.opts.max.map(|x| x as f32));
+        let (zmin, zmax) = (self.opts.min_depth_m as f32, self.opts.max_depth_m as f32);
+        let o = cam.origin.map(|x| x as f32);
+        let mut valid = 0;
+        for (idx, r) in &cam.rays {
+            let raw = depth[*idx as usize];
+            if raw == 0 {
                 continue;
             }
-            let n = cam.width as usize * cam.height as usize;
-            if depth.len() < n {
+            let z = f32::from(raw) * unit;
+            if z < zmin || z > zmax {
                 continue;
             }
-            let (zmin, zmax) = (self.opts.min_depth_m as f32, self.opts.max_depth_m as f32);
-            let o = cam.origin.map(|x| x as f32);
-            for (idx, r) in &cam.rays {
-                let raw = depth[*idx as usize];
-                if raw == 0 {
-                    continue;
-                }
-                let z = f32::from(raw) * unit;
-                if z < zmin || z > zmax {
-                    continue;
-                }
-                stats.valid += 1;
-                let p = [o.x + z * r[0], o.y + z * r[1], o.z + z * r[2]];
-                if p[0] < lo32.x
-                    || p[0] > hi32.x
-                    || p[1] < lo32.y
-                    || p[1] > hi32.y
-                    || p[2] < lo32.z
-                    || p[2] > hi32.z
-                {
-                    continue;
-                }
-                pts.push(Vec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
+            valid += 1;
+            let p = [o.x + z * r[0], o.y + z * r[1], o.z + z * r[2]];
+            if p[0] < lo32.x
+                || p[0] > hi32.x
+                || p[1] < lo32.y
+                || p[1] > hi32.y
+                || p[2] < lo32.z
+                || p[2] > hi32.z
+            {
+                continue;
             }
+            out.push(Vec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
         }
-        stats.cropped = pts.len();
-        // To the world frame.
-        for p in &mut pts {
-            *p = self.table.transform_point(&(*p).into()).coords;
+        valid
+    }
+
+    /// Merges per-camera cropped points (table frame, from [`Fusion::project`], in camera
+    /// order) into `out` (world frame, m), downsampled to the budget.
+    pub fn combine(&self, parts: &[&[Vec3]], out: &mut Vec<Vec3>) -> FusionStats {
+        let mut pts: Vec<Vec3> = Vec::with_capacity(parts.iter().map(|p| p.len()).sum());
+        for p in parts {
+            pts.extend(p.iter().map(|q| self.table.transform_point(&(*q).into()).coords));
         }
+        let cropped = pts.len();
         *out = if self.opts.budget > 0 && pts.len() > self.opts.budget {
             // Warm-started from the voxel size the previous set needed.
-            let (o, v) = dexrig_fit::cloud::downsample_to_budget_warm(
-                &pts,
-                self.opts.budget,
-                self.voxel.get(),
-            );
-            self.voxel.set(v);
+            let guess = self.voxel.lock().map_or(self.opts.voxel_m, |g| *g);
+            let (o, v) =
+                dexrig_fit::cloud::downsample_to_budget_warm(&pts, self.opts.budget, guess);
+            if let Ok(mut g) = self.voxel.lock() {
+                *g = v;
+            }
             o
         } else {
             pts
         };
-        stats.points = out.len();
-        stats
+        FusionStats {
+            valid: 0,
+            cropped,
+            points: out.len(),
+        }
+    }
+
+    /// Fuses the given frames (per camera: depth values and metres per unit; `None` = the
+    /// camera is missing from the set) into `out` (world frame, m), replacing its contents:
+    /// [`Fusion::project`] for each camera, then [`Fusion::combine`].
+    pub fn fuse(&self, frames: &[Option<(&[u16], f32)>], out: &mut Vec<Vec3>) -> FusionStats {
+        let mut parts: Vec<Vec<Vec3>> = Vec::with_capacity(frames.len());
+        let mut valid = 0;
+        for (i, f) in frames.iter().enumerate() {
+            let mut v = Vec::new();
+            if let Some((depth, unit)) = f {
+                valid += self.project(i, depth, *unit, &mut v);
+            }
+            parts.push(v);
+        }
+        let refs: Vec<&[Vec3]> = parts.iter().map(Vec::as_slice).collect();
+        let mut s = self.combine(&refs, out);
+        s.valid = valid;
+        s
     }
 }
 

@@ -113,14 +113,16 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let mailbox = Arc::new(Mailbox::default());
     let (pool_tx, pool_rx) = crossbeam_channel::bounded::<Vec<u16>>(4 * cfg.cameras.len() + 8);
     let tracker_stop = Arc::new(AtomicBool::new(false));
+    let fusion = Arc::new(crate::pipeline::fusion_for(cfg));
     let tracker = {
         let cfg = cfg.clone();
+        let fu = Arc::clone(&fusion);
         let (mb, st, ts) = (Arc::clone(&mailbox), Arc::clone(&stats), Arc::clone(&tracker_stop));
         let flags = opts.flags;
         let log = log_tx.clone();
         std::thread::Builder::new()
             .name("dexrig-track".into())
-            .spawn(move || crate::pipeline::run(&cfg, flags, &mb, &st, log, &ts, &pool_tx))?
+            .spawn(move || crate::pipeline::run(&cfg, flags, &mb, &st, log, &ts, &pool_tx, &fu))?
     };
     let diag_tx = log_tx;
 
@@ -216,6 +218,8 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 buf.clear();
                 buf.extend_from_slice(payload);
                 drop(sample);
+                let mut points = Vec::new();
+                fusion.project(i, &buf, h.depth_unit_m, &mut points);
                 last_ns[i] = now;
                 if let Ok(mut st) = stats.lock() {
                     st.frames += 1;
@@ -225,7 +229,11 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                     camera: i,
                     capture_ns: h.host_monotonic_ns,
                     receive_ns: now,
-                    frame: Frame { header: h, depth: buf },
+                    frame: Frame {
+                        header: h,
+                        depth: buf,
+                        points,
+                    },
                 };
                 if assembler.offer(a, &mut out) == Offered::Stale {
                     if let Ok(mut st) = stats.lock() {
@@ -371,7 +379,8 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
             .collect(),
         e2e_ms: quantiles(st.stages.get("pose_published").map_or(&[][..], |v| &v[..])),
         fit_ms: quantiles(&st.fit_ms),
-        solve_ms: quantiles(&st.solve_ms),
+        fusion_ms: quantiles(&st.fusion_ms),
+        tracker_ms: quantiles(&st.tracker_ms),
         points_p50: quantiles(&st.points).p50,
         object_add_s_mm: mean_max(&st.object_add_s_mm.concat()),
         hand_mpjpe_mm: mean_max(&st.hand_mpjpe_mm),

@@ -23,6 +23,23 @@ use crate::assembler::FrameSet;
 use crate::config::Resolved;
 use crate::fgx;
 use crate::fusion::{Fusion, FusionOptions};
+
+/// The fusion settings of a configuration.
+pub fn fusion_for(cfg: &Resolved) -> Fusion {
+    Fusion::new(
+        &cfg.cameras,
+        cfg.table,
+        FusionOptions {
+            min: Vec3::from(cfg.workspace.min),
+            max: Vec3::from(cfg.workspace.max),
+            min_depth_m: cfg.workspace.min_depth_m,
+            max_depth_m: cfg.workspace.max_depth_m,
+            pixel_stride: cfg.workspace.pixel_stride,
+            budget: cfg.solver.points,
+            voxel_m: cfg.solver.voxel_m,
+        },
+    )
+}
 use crate::logger::{LogItem, LogSender, Payload};
 use crate::stats::RunStats;
 
@@ -33,6 +50,8 @@ pub struct Frame {
     pub header: FrameHeader,
     /// Depth values (row-major, `header.stride_px` per row).
     pub depth: Vec<u16>,
+    /// Its back-projected points inside the crop box (m, table frame).
+    pub points: Vec<Vec3>,
 }
 
 /// A frame set of received frames.
@@ -109,7 +128,7 @@ fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
 ///
 /// # Errors
 /// Setting up the models or the pose publisher.
-#[allow(clippy::too_many_lines, clippy::needless_range_loop)]
+#[allow(clippy::too_many_lines, clippy::needless_range_loop, clippy::too_many_arguments)]
 pub fn run(
     cfg: &Resolved,
     flags: PipelineFlags,
@@ -118,6 +137,7 @@ pub fn run(
     log: Option<LogSender>,
     stop: &AtomicBool,
     pool: &crossbeam_channel::Sender<Vec<u16>>,
+    fusion: &Fusion,
 ) -> anyhow::Result<()> {
     let names = ServiceNames::new(&cfg.rig);
     let node = NodeBuilder::new()
@@ -157,19 +177,6 @@ pub fn run(
     let mut tracker: Option<JointTracker<'_>> = None;
     let mut lost_run_hand = 0u32;
     let mut lost_run_obj = vec![0u32; cfg.objects.len()];
-    let fusion = Fusion::new(
-        &cfg.cameras,
-        cfg.table,
-        FusionOptions {
-            min: Vec3::from(cfg.workspace.min),
-            max: Vec3::from(cfg.workspace.max),
-            min_depth_m: cfg.workspace.min_depth_m,
-            max_depth_m: cfg.workspace.max_depth_m,
-            pixel_stride: cfg.workspace.pixel_stride,
-            budget: cfg.solver.points,
-            voxel_m: cfg.solver.voxel_m,
-        },
-    );
     let threads = rayon::ThreadPoolBuilder::new()
         .num_threads(if cfg.solver.threads == 0 {
             std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
@@ -207,13 +214,14 @@ pub fn run(
             .next()
             .unwrap_or(0);
         let truth = truths.get(&slot).copied();
-        // Fuse.
-        let frames: Vec<Option<(&[u16], f32)>> = set
+        // Fuse: the ingest thread already back-projected and cropped each frame.
+        let parts: Vec<&[Vec3]> = set
             .frames
             .iter()
-            .map(|f| f.as_ref().map(|a| (&a.frame.depth[..], a.frame.header.depth_unit_m)))
+            .flatten()
+            .map(|a| a.frame.points.as_slice())
             .collect();
-        let fstats = fusion.fuse(&frames, &mut cloud);
+        let fstats = fusion.combine(&parts, &mut cloud);
         let t_fused = monotonic_ns();
 
         // Initialise from truth where asked.
@@ -414,8 +422,9 @@ pub fn run(
             st.stage("fused", ms(t_fused));
             st.stage("solved", ms(t_solved));
             st.stage("pose_published", ms(t_published));
-            st.fit_ms.push((t_solved - t_start) as f64 * 1e-6);
-            st.solve_ms.push((t_solved - t_solve0) as f64 * 1e-6);
+            st.fit_ms.push((t_solved - t_solve0) as f64 * 1e-6);
+            st.fusion_ms.push((t_fused - t_start) as f64 * 1e-6);
+            st.tracker_ms.push((t_solved - t_start) as f64 * 1e-6);
             st.points.push(fstats.points as f64);
             st.reinits += reinit;
             if tracker.is_some() && hand_lost {
@@ -561,7 +570,7 @@ pub fn run(
                 "cameras_missing": missing,
                 "objects": objects,
                 "hand": hand,
-                "fit_ms": (t_solved - t_start) as f64 * 1e-6,
+                "fit_ms": (t_solved - t_solve0) as f64 * 1e-6,
                 "points": fstats.points,
             });
             log.send(LogItem {

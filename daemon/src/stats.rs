@@ -88,10 +88,13 @@ pub struct RunStats {
     pub camera_missing: Vec<u64>,
     /// Stage name → latency from capture (ms).
     pub stages: BTreeMap<&'static str, Vec<f64>>,
-    /// Fusion + solve time per set (ms).
+    /// The joint hand + object solve per set (ms).
     pub fit_ms: Vec<f64>,
-    /// Solve only (ms).
-    pub solve_ms: Vec<f64>,
+    /// Merging the cameras' cropped points and downsampling, per set (ms; back-projection
+    /// happens in the ingest thread as frames arrive).
+    pub fusion_ms: Vec<f64>,
+    /// All of the tracker thread's work on a set before publishing (ms).
+    pub tracker_ms: Vec<f64>,
     /// Points per fitted set.
     pub points: Vec<f64>,
     /// Per object (config order): ADD-S against truth (mm).
@@ -158,10 +161,12 @@ pub struct Summary {
     pub e2e_ms: Quantiles,
     /// Alias of `e2e_ms` p50/p99, as the demo reports it.
     pub latency_ms: Quantiles,
-    /// Fusion + solve per set (ms).
+    /// The joint hand + object solve per set (ms).
     pub fit_ms: Quantiles,
-    /// Solve per set (ms).
-    pub solve_ms: Quantiles,
+    /// Merge + downsample per set in the tracker thread (ms).
+    pub fusion_ms: Quantiles,
+    /// All tracker work per set before publishing: fusion, initialisation, solve (ms).
+    pub tracker_ms: Quantiles,
     /// Stage → latency from capture (ms).
     pub stages: BTreeMap<String, Quantiles>,
     /// Median fused points per set.
