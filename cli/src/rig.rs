@@ -113,7 +113,9 @@ pub fn sim_config(spec: &RigSpec) -> String {
     };
     format!(
         "# dexrig demo: the built-in simulated rig.\n[services]\nrig = {:?}\n\n[cameras]\nsim = {}\nfps = {}\n\n\
-         [[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\nycb_id = 1\n\n[hand]\nside = \"right\"\nmodel = \"builtin\"\n\n{logging}{}\n",
+         [[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\nycb_id = 1\n\n[hand]\nside = \"right\"\nmodel = \"builtin\"\n\n\
+         # The sim's grasp loop jumps back to its start every 10 s: start again from truth\n\
+         # after 2 lost sets rather than 5.\n[solver]\nreinit_after = 2\n\n{logging}{}\n",
         spec.rig, spec.cameras, spec.fps, spec.extra_config
     )
 }
