@@ -31,15 +31,95 @@ pub fn sim_cameras() -> Vec<Camera> {
     )
 }
 
-/// One simulated camera.
-pub struct SimSource {
-    camera: Camera,
+/// The scripted grasp scene every sim camera renders: the default right hand with a forearm
+/// closing on a can (the built-in cylinder) on the table, looping every 10 s, seen by the 8
+/// cameras of [`sim_cameras`]. Shared by [`SimSource`] and the benchmarks.
+pub struct SimScene {
+    cameras: Vec<Camera>,
     model: HandModel,
     shaped: ShapedHand,
     can: Mesh,
     arm: Mesh,
     table: Mesh,
     script: GraspScript,
+}
+
+impl SimScene {
+    /// Builds the scene (the grasp script needs the can's BVH: tens of ms).
+    ///
+    /// # Errors
+    /// A missing built-in mesh or a failed BVH build.
+    pub fn new() -> Result<Self, String> {
+        let model = default_hand(Side::Right);
+        let shaped = model.shaped(&[0.0; 10]);
+        let can = builtin("cylinder").ok_or_else(|| "no built-in cylinder".to_owned())?;
+        let can_sdf = MeshSdf::new(&can, "can").map_err(|e| e.to_string())?;
+        let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+        Ok(Self {
+            cameras: sim_cameras(),
+            model,
+            shaped,
+            can,
+            arm: forearm_mesh(),
+            table: table_mesh(),
+            script,
+        })
+    }
+
+    /// Camera `i` of the rig (indices beyond 8 repeat the ring).
+    pub fn camera(&self, i: usize) -> &Camera {
+        &self.cameras[i % self.cameras.len()]
+    }
+
+    /// The true hand pose and object pose (`T_world_object`) at `slot`.
+    pub fn truth(&self, slot: u64) -> (dexrig_fit::hand::HandPose, Pose) {
+        let k = (slot % GRASP_FRAMES as u64) as usize;
+        (self.script.hand[k], self.script.object[k])
+    }
+
+    /// The 21 true hand keypoints at `slot` (m, world).
+    pub fn keypoints(&self, slot: u64) -> [Vec3; 21] {
+        let (hand, _) = self.truth(slot);
+        self.model.pose(&self.shaped, &hand).keypoints(&self.model)
+    }
+
+    /// Renders exact depth (m) of `slot` for camera `i` into `img` (pose, skin, raster).
+    pub fn render(&self, i: usize, slot: u64, img: &mut DepthImage) {
+        let (hand, object) = self.truth(slot);
+        let posed = self.model.pose(&self.shaped, &hand);
+        let [hand_item, arm_item] =
+            hand_with_forearm(&self.model, &self.shaped, &hand, &posed, &self.arm);
+        let items = [
+            hand_item,
+            arm_item,
+            RenderItem {
+                vertices: self.can.vertices(),
+                faces: self.can.faces(),
+                pose: object,
+            },
+            RenderItem {
+                vertices: self.table.vertices(),
+                faces: self.table.faces(),
+                pose: table_pose(),
+            },
+        ];
+        render_depth(self.camera(i), &items, img);
+    }
+}
+
+/// Depth (m) to millimetres with rounding, saturating at 0 and 65535, as the sim publishes it.
+pub fn quantise_mm(img: &DepthImage, out: &mut [u16]) {
+    for (o, d) in out.iter_mut().zip(&img.data) {
+        // d ≥ 0: +0.5 then truncation rounds; `as` saturates at 0 and 65535.
+        *o = (f64::from(*d) * 1000.0 + 0.5) as u16;
+    }
+}
+
+/// One simulated camera.
+pub struct SimSource {
+    index: usize,
+    camera: Camera,
+    scene: SimScene,
     noise: Option<D415Noise>,
     rng: Rng,
     image: DepthImage,
@@ -60,26 +140,15 @@ impl SimSource {
                 serial: sim_serial(index),
                 message: "the sim rig has cameras 0–7".into(),
             })?;
-        let model = default_hand(Side::Right);
-        let shaped = model.shaped(&[0.0; 10]);
-        let can = builtin("cylinder").ok_or_else(|| SourceError::Device {
+        let scene = SimScene::new().map_err(|message| SourceError::Device {
             serial: camera.serial.clone(),
-            message: "no built-in cylinder".into(),
+            message,
         })?;
-        let can_sdf = MeshSdf::new(&can, "can").map_err(|e| SourceError::Device {
-            serial: camera.serial.clone(),
-            message: e.to_string(),
-        })?;
-        let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
         let k = camera.intrinsics;
         Ok(Self {
+            index,
             camera,
-            model,
-            shaped,
-            can,
-            arm: forearm_mesh(),
-            table: table_mesh(),
-            script,
+            scene,
             noise: noise.then(D415Noise::with_edge_artifacts),
             rng: Rng::new(seed ^ (index as u64).wrapping_mul(0x9E37_79B9)),
             image: DepthImage::empty(k.width, k.height),
@@ -89,8 +158,7 @@ impl SimSource {
 
     /// The true hand pose and object pose at `slot` (the script loops every 10 s).
     pub fn truth(&self, slot: u64) -> (dexrig_fit::hand::HandPose, Pose) {
-        let k = (slot % GRASP_FRAMES as u64) as usize;
-        (self.script.hand[k], self.script.object[k])
+        self.scene.truth(slot)
     }
 }
 
@@ -109,7 +177,7 @@ impl Source for SimSource {
 
     fn truth(&self, slot: u64) -> Option<dexrig_ipc_schema::TruthMessage> {
         let (hand, object) = SimSource::truth(self, slot);
-        let kp = self.model.pose(&self.shaped, &hand).keypoints(&self.model);
+        let kp = self.scene.keypoints(slot);
         let q = object.rotation.coords; // x, y, z, w
         let t = object.translation.vector;
         let mut poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; dexrig_ipc_schema::MAX_TRUTH_OBJECTS];
@@ -133,32 +201,11 @@ impl Source for SimSource {
                 want: self.image.data.len(),
             });
         }
-        let (hand, object) = self.truth(slot);
-        let posed = self.model.pose(&self.shaped, &hand);
-        let [hand_item, arm_item] =
-            hand_with_forearm(&self.model, &self.shaped, &hand, &posed, &self.arm);
-        let items = [
-            hand_item,
-            arm_item,
-            RenderItem {
-                vertices: self.can.vertices(),
-                faces: self.can.faces(),
-                pose: object,
-            },
-            RenderItem {
-                vertices: self.table.vertices(),
-                faces: self.table.faces(),
-                pose: table_pose(),
-            },
-        ];
-        render_depth(&self.camera, &items, &mut self.image);
+        self.scene.render(self.index, slot, &mut self.image);
         if let Some(n) = &self.noise {
             n.apply(&mut self.image, self.camera.intrinsics.fx, &mut self.rng);
         }
-        for (o, d) in out.iter_mut().zip(&self.image.data) {
-            // d ≥ 0: +0.5 then truncation rounds; `as` saturates at 0 and 65535.
-            *o = (f64::from(*d) * 1000.0 + 0.5) as u16;
-        }
+        quantise_mm(&self.image, out);
         let period_ns = (1e9 / self.fps) as u64;
         Ok(FrameMeta {
             device_frame_counter: slot,

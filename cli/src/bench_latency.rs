@@ -116,13 +116,7 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
     let cpu_of = |pid: u32| dexrig_fitd::ingest::process_cpu_seconds(&pid.to_string()).unwrap_or(0.0);
     let start_cpu: Vec<f64> = std::iter::once(dpid).chain(cpids.iter().copied()).map(cpu_of).collect();
     let end_ns = run.epoch_ns() + (o.seconds * 1e9) as u64;
-    loop {
-        let now = dexrig_capture::clock::monotonic_ns();
-        if now >= end_ns {
-            break;
-        }
-        std::thread::sleep(Duration::from_nanos((end_ns - now).min(200_000_000)));
-    }
+    crate::rig::sleep_until_monotonic(end_ns);
     let end_cpu: Vec<f64> = std::iter::once(dpid).chain(cpids.iter().copied()).map(cpu_of).collect();
     let s = run.stop()?;
     let _ = std::fs::remove_dir_all(&work);

@@ -38,15 +38,9 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use serde::Serialize;
 
-use dexrig_fit::camera::{ring_rig, Camera, Intrinsics};
-use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
-use dexrig_fit::hand::{default_hand, Side};
-use dexrig_fit::math::Vec3;
-use dexrig_fit::mesh::shapes::builtin;
+use dexrig_fit::grasp::GRASP_FRAMES;
 use dexrig_fit::noise::{D415Noise, Rng};
-use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
-use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::{table_mesh, table_pose};
+use dexrig_fit::render::DepthImage;
 use dexrig_ipc_schema::{
     check_frame, flags, open_depth_event, open_depth_service, FrameError, FrameHeader, IpcError,
     ServiceNames, LIMITS,
@@ -135,84 +129,7 @@ pub fn bench_serial(i: usize) -> String {
 // ---------------------------------------------------------------------------------------------
 // Frames: the simulated scene (the same as dexrig-capture's sim source).
 
-/// The scripted grasp scene of `dexrig-capture --source sim` (capture/src/sim.rs): the 8-camera
-/// ring rig (640×480), the default right hand with forearm closing on a can on the table.
-pub struct SimScene {
-    cameras: Vec<Camera>,
-    model: dexrig_fit::hand::HandModel,
-    shaped: dexrig_fit::hand::ShapedHand,
-    can: dexrig_fit::mesh::Mesh,
-    arm: dexrig_fit::mesh::Mesh,
-    table: dexrig_fit::mesh::Mesh,
-    script: dexrig_fit::grasp::GraspScript,
-}
-
-impl SimScene {
-    /// Builds the scene (the grasp script needs the can's BVH: tens of ms).
-    ///
-    /// # Errors
-    /// A missing built-in mesh or a failed BVH build.
-    pub fn new() -> Result<Self, TransportError> {
-        let model = default_hand(Side::Right);
-        let shaped = model.shaped(&[0.0; 10]);
-        let can = builtin("cylinder")
-            .ok_or_else(|| TransportError::Render("no built-in cylinder".into()))?;
-        let can_sdf =
-            MeshSdf::new(&can, "can").map_err(|e| TransportError::Render(e.to_string()))?;
-        let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
-        Ok(Self {
-            cameras: ring_rig(
-                8,
-                0.55,
-                &Vec3::new(0.0, 0.0, 0.1),
-                Intrinsics::d415_640x480(),
-            ),
-            model,
-            shaped,
-            can,
-            arm: forearm_mesh(),
-            table: table_mesh(),
-            script,
-        })
-    }
-
-    /// Camera `i` of the rig (cameras beyond 8 repeat the ring).
-    pub fn camera(&self, i: usize) -> &Camera {
-        &self.cameras[i % self.cameras.len()]
-    }
-
-    /// Renders exact depth (m) of frame `slot` for camera `i` into `img` (pose + skin + raster).
-    pub fn render(&self, i: usize, slot: u64, img: &mut DepthImage) {
-        let k = (slot % GRASP_FRAMES as u64) as usize;
-        let (hand, object) = (self.script.hand[k], self.script.object[k]);
-        let posed = self.model.pose(&self.shaped, &hand);
-        let [hand_item, arm_item] =
-            hand_with_forearm(&self.model, &self.shaped, &hand, &posed, &self.arm);
-        let items = [
-            hand_item,
-            arm_item,
-            RenderItem {
-                vertices: self.can.vertices(),
-                faces: self.can.faces(),
-                pose: object,
-            },
-            RenderItem {
-                vertices: self.table.vertices(),
-                faces: self.table.faces(),
-                pose: table_pose(),
-            },
-        ];
-        render_depth(self.camera(i), &items, img);
-    }
-}
-
-/// Depth (m) to millimetres, as the sim source does.
-pub fn quantise_mm(img: &DepthImage, out: &mut [u16]) {
-    for (o, d) in out.iter_mut().zip(&img.data) {
-        // d ≥ 0: +0.5 then truncation rounds; `as` saturates at 0 and 65535.
-        *o = (f64::from(*d) * 1000.0 + 0.5) as u16;
-    }
-}
+pub use dexrig_capture::sim::{quantise_mm, SimScene};
 
 /// Slot of the grasp the transport bench renders (the hand around the can).
 pub const BENCH_SLOT: u64 = 150;
@@ -228,7 +145,7 @@ pub fn render_bench_frames(
     cameras: usize,
     seed: u64,
 ) -> Result<(u32, u32, Vec<Vec<u16>>), TransportError> {
-    let scene = SimScene::new()?;
+    let scene = SimScene::new().map_err(TransportError::Render)?;
     let noise = D415Noise::with_edge_artifacts();
     let k = scene.camera(0).intrinsics;
     let mut img = DepthImage::empty(k.width, k.height);
@@ -1237,7 +1154,7 @@ pub fn bench_sim_render(
     fps: f64,
     seed: u64,
 ) -> Result<SimRenderBench, TransportError> {
-    let scene = SimScene::new()?;
+    let scene = SimScene::new().map_err(TransportError::Render)?;
     let k = scene.camera(0).intrinsics;
     let basic = D415Noise::default();
     let edges = D415Noise::with_edge_artifacts();

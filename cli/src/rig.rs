@@ -101,6 +101,17 @@ fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<std::process::Ex
     }
 }
 
+/// Sleeps until CLOCK_MONOTONIC reaches `mono_ns`.
+pub fn sleep_until_monotonic(mono_ns: u64) {
+    loop {
+        let now = dexrig_capture::clock::monotonic_ns();
+        if now >= mono_ns {
+            return;
+        }
+        std::thread::sleep(Duration::from_nanos((mono_ns - now).min(100_000_000)));
+    }
+}
+
 /// The daemon configuration of the simulated demo rig.
 pub fn sim_config(spec: &RigSpec) -> String {
     let logging = match &spec.mcap {

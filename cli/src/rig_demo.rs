@@ -80,13 +80,7 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     );
     let run = RigRun::start(spec, lead)?;
     let end = run.epoch_ns() + (opts.seconds * 1e9) as u64;
-    loop {
-        let now = dexrig_capture::clock::monotonic_ns();
-        if now >= end {
-            break;
-        }
-        std::thread::sleep(Duration::from_nanos((end - now).min(200_000_000)));
-    }
+    crate::rig::sleep_until_monotonic(end);
     let daemon = run.stop()?;
     let frames_late = (0..opts.cameras)
         .map(|i| {

@@ -4,17 +4,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{find_bin_dir, RigRun, RigSpec};
-
-fn wait_until(mono_ns: u64) {
-    loop {
-        let now = dexrig_capture::clock::monotonic_ns();
-        if now >= mono_ns {
-            return;
-        }
-        std::thread::sleep(Duration::from_nanos((mono_ns - now).min(100_000_000)));
-    }
-}
+use dexrig::rig::{find_bin_dir, sleep_until_monotonic as wait_until, RigRun, RigSpec};
 
 #[test]
 fn a_killed_camera_gives_marked_partial_sets_and_rejoins_when_restarted() {

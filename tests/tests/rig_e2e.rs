@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use dexrig::rig::{find_bin_dir, RigRun, RigSpec};
+use dexrig::rig::{find_bin_dir, sleep_until_monotonic as wait_until, RigRun, RigSpec};
 
 fn python() -> PathBuf {
     if let Ok(p) = std::env::var("DEXRIG_PYTHON") {
@@ -17,16 +17,6 @@ fn python() -> PathBuf {
         "the Python mcap reader is missing: run scripts/setup-pyreader.sh (scripts/test.sh does), or set DEXRIG_PYTHON"
     );
     local
-}
-
-fn wait_until(mono_ns: u64) {
-    loop {
-        let now = dexrig_capture::clock::monotonic_ns();
-        if now >= mono_ns {
-            return;
-        }
-        std::thread::sleep(Duration::from_nanos((mono_ns - now).min(100_000_000)));
-    }
 }
 
 #[test]
