@@ -22,7 +22,13 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
     .unwrap();
     let summary = dir.join("summary.json");
     let log = std::fs::File::create(dir.join("fitd.log")).unwrap();
+    // systemd's notification socket, played by the test.
+    let notify_path = dir.join("notify.sock");
+    let _ = std::fs::remove_file(&notify_path);
+    let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
+    notify.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
     let mut daemon = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig-fitd"))
+        .env("NOTIFY_SOCKET", &notify_path)
         .arg("--config")
         .arg(&cfg)
         .args(["--seconds", "4"])
@@ -79,6 +85,16 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
         std::thread::sleep(Duration::from_millis(33));
     }
     let status = daemon.wait().unwrap();
+    let mut notes = String::new();
+    let mut buf = [0u8; 4096];
+    while let Ok(n) = notify.recv(&mut buf) {
+        notes.push_str(&String::from_utf8_lossy(&buf[..n]));
+        notes.push('\n');
+    }
+    assert!(notes.contains("READY=1"), "{notes}");
+    assert!(notes.contains("STATUS=") && notes.contains("cameras 1/2"), "{notes}");
+    assert!(notes.contains("absent: sim01"), "{notes}");
+    assert!(notes.contains("STOPPING=1"), "{notes}");
     let _guard = Kill(daemon);
     assert!(status.success(), "{status}");
     let s: serde_json::Value =
