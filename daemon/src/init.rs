@@ -2,14 +2,16 @@
 //!
 //! What it does: takes the fused points between 1 cm and 40 cm above the table, drops those
 //! near the tracked hand, groups the rest into clusters on a 1 cm voxel grid (26-connected),
-//! and gives the largest clusters to the objects still without a pose, in configuration order.
-//! For each, it seeds the object upright (its model frame's z along the table normal, its
-//! lowest vertex on the table top) under the cluster's centroid at 12 yaw angles, solves each
-//! seed with the rigid LM on the cluster's points, and keeps the lowest energy.
+//! and tries the objects still without a pose, in configuration order, on the largest clusters
+//! not yet taken (up to [`CANDIDATES`]). For each cluster, it seeds the object upright (its
+//! model frame's z along the table normal, its lowest vertex on the table top) under the
+//! cluster's centroid at 12 yaw angles and solves each seed with the rigid LM on the cluster's
+//! points; the object takes the cluster and pose of the lowest energy (so an arm resting on
+//! the table is not mistaken for a can: it fits badly).
 //!
 //! What it cannot do: objects lying on their side or stacked, objects touching each other
-//! (one cluster), objects held in the hand, or telling two objects apart by shape (the largest
-//! cluster goes to the first object). Rotationally symmetric objects get an arbitrary yaw.
+//! (one cluster), or objects held in the hand; two similar objects may be swapped.
+//! Rotationally symmetric objects get an arbitrary yaw.
 
 use std::collections::BTreeMap;
 
@@ -73,6 +75,33 @@ pub fn table_clusters(
     // Largest first; ties keep discovery order (stable sort).
     clusters.sort_by_key(|c| std::cmp::Reverse(c.len()));
     clusters
+}
+
+/// Clusters an object is tried on.
+pub const CANDIDATES: usize = 3;
+
+/// The best of the largest [`CANDIDATES`] clusters not `taken` for `sdf`'s object: (cluster
+/// index, pose), by the robust energy of [`fit_upright`].
+pub fn best_cluster(
+    sdf: &MeshSdf,
+    table: &Pose,
+    clusters: &[Vec<Vec3>],
+    taken: &[bool],
+) -> Option<(usize, Pose)> {
+    let mut best: Option<(usize, Pose, f64)> = None;
+    for (i, c) in clusters
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !taken.get(*i).copied().unwrap_or(false))
+        .take(CANDIDATES)
+    {
+        if let Some((pose, e)) = fit_upright(sdf, table, c) {
+            if best.as_ref().is_none_or(|b| e < b.2) {
+                best = Some((i, pose, e));
+            }
+        }
+    }
+    best.map(|(i, p, _)| (i, p))
 }
 
 /// The best upright pose of `sdf`'s object on the table under `cluster`, and its robust
@@ -154,5 +183,26 @@ mod tests {
         let masked = table_clusters(&cloud, &Pose::identity(), &|p| p.x > 0.0, 50);
         assert_eq!(masked.len(), 1);
         assert!(masked[0].iter().all(|p| p.x < 0.0));
+    }
+
+    #[test]
+    fn the_object_takes_the_cluster_it_fits_not_the_largest() {
+        let can = builtin("cylinder").unwrap();
+        let sdf = MeshSdf::new(&can, "can").unwrap();
+        let lowest = can.vertices().iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        let truth = Pose::translation(0.12, 0.05, -lowest);
+        // A large box lying on the table beside it: the biggest cluster, a bad fit for a can.
+        let slab = dexrig_fit::mesh::shapes::box_mesh(Vec3::new(0.36, 0.24, 0.08), 0.01);
+        let slab_pose = Pose::translation(-0.2, -0.05, 0.04);
+        let mut rig = SimRig::dexycb_like(3);
+        rig.noise = None;
+        let cloud = rig.observe(&[(&can, truth), (&slab, slab_pose)]);
+        let clusters = table_clusters(&cloud, &Pose::identity(), &|_| false, 50);
+        assert_eq!(clusters.len(), 2);
+        assert!(clusters[0].iter().all(|p| p.x < 0.0), "the slab is the largest cluster");
+        let (i, pose) = best_cluster(&sdf, &Pose::identity(), &clusters, &[false, false]).unwrap();
+        assert_eq!(i, 1);
+        let e = dexrig_fit::metrics::add_s(&sdf, &pose, &truth);
+        assert!(e < 0.003, "ADD-S {e} m");
     }
 }

@@ -243,14 +243,15 @@ pub fn run(
         if object_poses.iter().any(Option::is_none) {
             let near_hand = |p: &Vec3| hand_sdf.is_some_and(|s| s.closest_within(p, 0.03).is_some());
             let clusters = crate::init::table_clusters(&cloud, &cfg.table, &near_hand, 60);
-            let mut ci = clusters.iter();
+            let mut taken = vec![false; clusters.len()];
             for (k, p) in object_poses.iter_mut().enumerate() {
                 if p.is_none() {
-                    if let Some(c) = ci.next() {
-                        if let Some((pose, _)) = crate::init::fit_upright(&sdfs[k], &cfg.table, c) {
-                            *p = Some(pose);
-                            reinit += 1;
-                        }
+                    if let Some((ci, pose)) =
+                        crate::init::best_cluster(&sdfs[k], &cfg.table, &clusters, &taken)
+                    {
+                        taken[ci] = true;
+                        *p = Some(pose);
+                        reinit += 1;
                     }
                 }
             }
