@@ -274,6 +274,14 @@ impl RigRun {
         }
     }
 
+    /// Kills the daemon with SIGKILL (a crash: no chance to finalise its recording).
+    pub fn kill_daemon(&mut self) {
+        if let Some(mut d) = self.daemon.take() {
+            let _ = d.kill();
+            let _ = d.wait();
+        }
+    }
+
     /// Process ids: the daemon's, then the cameras' (0 where not running).
     pub fn pids(&self) -> (u32, Vec<u32>) {
         (

@@ -11,8 +11,22 @@ stored in the file; JSON messages with json.loads.
 import json
 import sys
 
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 from mcap_protobuf.decoder import DecoderFactory
+
+
+def recover(path):
+    """A file whose writer was killed has no summary or footer: read it linearly, as far as it
+    goes, and count the messages per topic."""
+    counts = {}
+    error = None
+    with open(path, "rb") as f:
+        try:
+            for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        except Exception as e:  # the cut-off last chunk
+            error = f"{type(e).__name__}: {e}"
+    print(json.dumps({"counts": counts, "stopped_by": error}))
 
 
 def main(path):
@@ -69,4 +83,7 @@ def main(path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    if sys.argv[1] == "--recover":
+        recover(sys.argv[2])
+    else:
+        main(sys.argv[1])

@@ -1,0 +1,59 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! A daemon killed with SIGKILL mid-run leaves a recording without summary or footer. The
+//! logger flushes at least once a second, so an independent linear reader (the Python `mcap`
+//! package's NonSeekingReader) recovers all but about the last second.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use dexrig::rig::{find_bin_dir, sleep_until_monotonic, RigRun, RigSpec};
+
+fn python() -> PathBuf {
+    if let Ok(p) = std::env::var("DEXRIG_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let local = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/py-mcap/bin/python");
+    assert!(
+        local.is_file(),
+        "the Python mcap reader is missing: run scripts/setup-pyreader.sh (scripts/test.sh does), or set DEXRIG_PYTHON"
+    );
+    local
+}
+
+#[test]
+fn a_killed_daemon_loses_at_most_about_a_second_of_recording() {
+    let work = std::env::temp_dir().join(format!("dexrig-crash-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    let mcap = work.join("crash.mcap");
+    let spec = RigSpec {
+        bin_dir: find_bin_dir().unwrap(),
+        rig: format!("crash{}", std::process::id()),
+        cameras: 8,
+        fps: 30.0,
+        work_dir: work.clone(),
+        mcap: Some(mcap.clone()),
+        prerender: true,
+        extra_config: String::new(),
+        init_from_truth: true,
+    };
+    let mut run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
+    let e = run.epoch_ns();
+    sleep_until_monotonic(e + 5_000_000_000);
+    run.kill_daemon();
+    drop(run);
+    let out = std::process::Command::new(python())
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/py/read_mcap.py"))
+        .arg("--recover")
+        .arg(&mcap)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{r}");
+    let poses = r["counts"]["/fit/poses"].as_u64().unwrap_or(0);
+    // 5 s at 30 sets/s is 150 sets; a flush a second (plus the set the tracker was on, and
+    // a loaded CI box) must leave well over 3 s of them.
+    assert!(poses >= 90, "only {poses} pose messages recovered: {r}");
+    assert!(r["counts"]["/cam/sim00/depth"].as_u64().unwrap_or(0) >= 30, "{r}");
+    let _ = std::fs::remove_dir_all(&work);
+}
