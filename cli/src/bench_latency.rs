@@ -113,23 +113,37 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
     };
     let run = RigRun::start(spec, Duration::from_millis(500))?;
     let (dpid, cpids) = run.pids();
-    let cpu_of = |pid: u32| dexrig_fitd::ingest::process_cpu_seconds(&pid.to_string()).unwrap_or(0.0);
-    let start_cpu: Vec<f64> = std::iter::once(dpid).chain(cpids.iter().copied()).map(cpu_of).collect();
+    let cpu_of =
+        |pid: u32| dexrig_fitd::ingest::process_cpu_seconds(&pid.to_string()).unwrap_or(0.0);
+    let start_cpu: Vec<f64> = std::iter::once(dpid)
+        .chain(cpids.iter().copied())
+        .map(cpu_of)
+        .collect();
     let end_ns = run.epoch_ns() + (o.seconds * 1e9) as u64;
     crate::rig::sleep_until_monotonic(end_ns);
-    let end_cpu: Vec<f64> = std::iter::once(dpid).chain(cpids.iter().copied()).map(cpu_of).collect();
+    let end_cpu: Vec<f64> = std::iter::once(dpid)
+        .chain(cpids.iter().copied())
+        .map(cpu_of)
+        .collect();
     let s = run.stop()?;
     let _ = std::fs::remove_dir_all(&work);
     let mut cpu = Vec::new();
     for (k, (a, b)) in start_cpu.iter().zip(&end_cpu).enumerate() {
-        let name = if k == 0 { "dexrig-fitd".to_owned() } else { format!("dexrig-capture sim{:02}", k - 1) };
+        let name = if k == 0 {
+            "dexrig-fitd".to_owned()
+        } else {
+            format!("dexrig-capture sim{:02}", k - 1)
+        };
         cpu.push(Cpu {
             name,
             cpu_s: *b,
             percent: 100.0 * (b - a) / o.seconds,
         });
     }
-    let order: Vec<String> = dexrig_fitd::stats::STAGES.iter().map(|s| (*s).to_owned()).collect();
+    let order: Vec<String> = dexrig_fitd::stats::STAGES
+        .iter()
+        .map(|s| (*s).to_owned())
+        .collect();
     let mut slowest = String::new();
     let mut worst = f64::MIN;
     let mut prev = 0.0;
@@ -160,7 +174,12 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
         seconds: o.seconds,
         cameras: o.cameras,
         fps: o.fps,
-        source: if o.live { "sim-live" } else { "sim-prerendered" }.into(),
+        source: if o.live {
+            "sim-live"
+        } else {
+            "sim-prerendered"
+        }
+        .into(),
         points_p50: s.points_p50,
         cpu,
         object_add_s_mm: s.object_add_s_mm,
@@ -180,11 +199,21 @@ pub fn print(r: &LatencyReport) {
     println!("  stage (from capture)      p50      p90      p99      max   ms");
     for name in &r.stage_order {
         if let Some(q) = r.stages.get(name) {
-            println!("  {name:22} {:8.2} {:8.2} {:8.2} {:8.2}", q.p50, q.p90, q.p99, q.max);
+            println!(
+                "  {name:22} {:8.2} {:8.2} {:8.2} {:8.2}",
+                q.p50, q.p90, q.p99, q.max
+            );
         }
     }
-    for (label, q) in [("fit (joint solve)", r.fit_ms), ("fusion (merge+voxel)", r.fusion_ms), ("tracker, all", r.tracker_ms)] {
-        println!("  {label:22} {:8.2} {:8.2} {:8.2} {:8.2}", q.p50, q.p90, q.p99, q.max);
+    for (label, q) in [
+        ("fit (joint solve)", r.fit_ms),
+        ("fusion (merge+voxel)", r.fusion_ms),
+        ("tracker, all", r.tracker_ms),
+    ] {
+        println!(
+            "  {label:22} {:8.2} {:8.2} {:8.2} {:8.2}",
+            q.p50, q.p90, q.p99, q.max
+        );
     }
     for c in &r.cpu {
         println!("  cpu {:24} {:6.1} % of a core", c.name, c.percent);

@@ -116,9 +116,18 @@ pub fn sleep_until_monotonic(mono_ns: u64) {
 pub fn sim_config(spec: &RigSpec) -> String {
     let logging = match &spec.mcap {
         Some(p) => {
-            let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-            let name = p.file_name().map_or("demo.mcap".into(), |n| n.to_string_lossy().into_owned());
-            format!("[logging]\ndir = {:?}\nfile = {:?}\n", dir.display().to_string(), name)
+            let dir = p
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            let name = p
+                .file_name()
+                .map_or("demo.mcap".into(), |n| n.to_string_lossy().into_owned());
+            format!(
+                "[logging]\ndir = {:?}\nfile = {:?}\n",
+                dir.display().to_string(),
+                name
+            )
         }
         None => "[logging]\nenabled = false\n".into(),
     };
@@ -159,9 +168,9 @@ impl RigRun {
         if spec.init_from_truth {
             cmd.arg("--init-from-truth");
         }
-        let daemon = cmd.spawn().map_err(|e| {
-            anyhow::anyhow!("{}: {e}", spec.bin_dir.join("dexrig-fitd").display())
-        })?;
+        let daemon = cmd
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", spec.bin_dir.join("dexrig-fitd").display()))?;
         let mut run = Self {
             epoch_ns: 0,
             cameras: (0..spec.cameras).map(|_| None).collect(),
@@ -172,7 +181,8 @@ impl RigRun {
         // Ready: the daemon logs READY once its services are open.
         let t = Instant::now();
         loop {
-            let text = std::fs::read_to_string(run.spec.work_dir.join("fitd.log")).unwrap_or_default();
+            let text =
+                std::fs::read_to_string(run.spec.work_dir.join("fitd.log")).unwrap_or_default();
             if text.contains("READY") {
                 break;
             }
@@ -212,7 +222,10 @@ impl RigRun {
                 }
             }
             if t.elapsed() > Duration::from_secs(300) {
-                anyhow::bail!("only {ready} of {} cameras ready after 300 s", run.spec.cameras);
+                anyhow::bail!(
+                    "only {ready} of {} cameras ready after 300 s",
+                    run.spec.cameras
+                );
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -242,12 +255,19 @@ impl RigRun {
             .append(true)
             .open(self.spec.work_dir.join(format!("capture{i}.log")))?;
         let mut cmd = Command::new(self.spec.bin_dir.join("dexrig-capture"));
-        cmd.args(["--source", "sim", "--camera", &i.to_string(), "--rig", &self.spec.rig])
-            .args(["--fps", &self.spec.fps.to_string()])
-            .arg("--epoch-file")
-            .arg(self.epoch_file())
-            .stdout(Stdio::null())
-            .stderr(log);
+        cmd.args([
+            "--source",
+            "sim",
+            "--camera",
+            &i.to_string(),
+            "--rig",
+            &self.spec.rig,
+        ])
+        .args(["--fps", &self.spec.fps.to_string()])
+        .arg("--epoch-file")
+        .arg(self.epoch_file())
+        .stdout(Stdio::null())
+        .stderr(log);
         if i == 0 {
             cmd.arg("--publish-truth");
         }
@@ -255,7 +275,10 @@ impl RigRun {
             cmd.arg("--prerender");
         }
         let child = cmd.spawn().map_err(|e| {
-            anyhow::anyhow!("{}: {e}", self.spec.bin_dir.join("dexrig-capture").display())
+            anyhow::anyhow!(
+                "{}: {e}",
+                self.spec.bin_dir.join("dexrig-capture").display()
+            )
         })?;
         if let Some(slot) = self.cameras.get_mut(i) {
             if let Some(mut old) = slot.replace(child) {
@@ -286,7 +309,10 @@ impl RigRun {
     pub fn pids(&self) -> (u32, Vec<u32>) {
         (
             self.daemon.as_ref().map_or(0, Child::id),
-            self.cameras.iter().map(|c| c.as_ref().map_or(0, Child::id)).collect(),
+            self.cameras
+                .iter()
+                .map(|c| c.as_ref().map_or(0, Child::id))
+                .collect(),
         )
     }
 
@@ -323,7 +349,11 @@ impl RigRun {
             }
         }
         let text = std::fs::read_to_string(&self.summary_path).map_err(|e| {
-            anyhow::anyhow!("{}: {e} (daemon log: {})", self.summary_path.display(), log_path.display())
+            anyhow::anyhow!(
+                "{}: {e} (daemon log: {})",
+                self.summary_path.display(),
+                log_path.display()
+            )
         })?;
         Ok(serde_json::from_str(&text)?)
     }

@@ -84,14 +84,20 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     let daemon = run.stop()?;
     let frames_late = (0..opts.cameras)
         .map(|i| {
-            let text = std::fs::read_to_string(work_dir.join(format!("capture{i}.log"))).unwrap_or_default();
+            let text = std::fs::read_to_string(work_dir.join(format!("capture{i}.log")))
+                .unwrap_or_default();
             last_counter(&text, "late")
         })
         .sum();
     let _ = std::fs::remove_dir_all(&work_dir);
     Ok(RigDemoSummary {
         daemon,
-        source: if opts.live { "sim-live" } else { "sim-prerendered" }.into(),
+        source: if opts.live {
+            "sim-live"
+        } else {
+            "sim-prerendered"
+        }
+        .into(),
         frames_late,
     })
 }
@@ -132,7 +138,10 @@ pub fn print(s: &RigDemoSummary) {
         "  latency capture → pose   p50 {:.1} ms, p99 {:.1} ms",
         d.latency_ms.p50, d.latency_ms.p99
     );
-    println!("  fit (joint solve)        p50 {:.1} ms, p99 {:.1} ms", d.fit_ms.p50, d.fit_ms.p99);
+    println!(
+        "  fit (joint solve)        p50 {:.1} ms, p99 {:.1} ms",
+        d.fit_ms.p50, d.fit_ms.p99
+    );
     println!(
         "  object ADD-S vs truth    mean {:.2} mm, max {:.2} mm ({} sets)",
         d.object_add_s_mm.mean, d.object_add_s_mm.max, d.object_add_s_mm.n
@@ -154,7 +163,13 @@ mod tests {
 
     #[test]
     fn counters_are_read_from_either_log_format() {
-        assert_eq!(last_counter("dexrig-capture sim03: published 10 late 4 dropped 0", "late"), 4);
+        assert_eq!(
+            last_counter(
+                "dexrig-capture sim03: published 10 late 4 dropped 0",
+                "late"
+            ),
+            4
+        );
         assert_eq!(last_counter("x published=10 late=7 dropped=0\n", "late"), 7);
         assert_eq!(last_counter("nothing here", "late"), 0);
     }

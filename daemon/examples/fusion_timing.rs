@@ -33,7 +33,8 @@ fn main() {
                     voxel_m: 0.002,
                 },
             );
-            let input: Vec<Option<(&[u16], f32)>> = frames.iter().map(|d| Some((&d[..], 0.001f32))).collect();
+            let input: Vec<Option<(&[u16], f32)>> =
+                frames.iter().map(|d| Some((&d[..], 0.001f32))).collect();
             let mut out = Vec::new();
             let mut ts = Vec::new();
             let mut st = Default::default();
@@ -43,7 +44,10 @@ fn main() {
                 ts.push(t.elapsed().as_secs_f64() * 1e3);
             }
             ts.sort_by(f64::total_cmp);
-            println!("stride {stride} budget {budget}: {:.2} ms p50, {st:?}", ts[10]);
+            println!(
+                "stride {stride} budget {budget}: {:.2} ms p50, {st:?}",
+                ts[10]
+            );
         }
     }
 }

@@ -186,7 +186,10 @@ mod tests {
         for k in 0..4u64 {
             let t = 1_000_000_000 + k * P;
             for c in 0..3 {
-                assert_eq!(a.offer(arr(c, t + c as u64 * 1_000_000, t + 5_000_000), &mut out), Offered::Joined);
+                assert_eq!(
+                    a.offer(arr(c, t + c as u64 * 1_000_000, t + 5_000_000), &mut out),
+                    Offered::Joined
+                );
             }
         }
         assert_eq!(out.len(), 4);
@@ -232,7 +235,10 @@ mod tests {
         assert_eq!(out[0].missing(), vec![1]);
         // Camera 1's frame for the first slot arrives late: stale.
         assert_eq!(a.offer(arr(1, t, t + P + 2_000), &mut out), Offered::Stale);
-        assert_eq!(a.offer(arr(1, t + P + 100, t + P + 3_000), &mut out), Offered::Joined);
+        assert_eq!(
+            a.offer(arr(1, t + P + 100, t + P + 3_000), &mut out),
+            Offered::Joined
+        );
         assert_eq!(out.len(), 2);
         assert!(out[1].is_complete());
     }

@@ -515,7 +515,12 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
                     source,
                 }
             })?;
-            (rig.id, rig.fps, rig.cameras, rig.table.unwrap_or_else(Pose::identity))
+            (
+                rig.id,
+                rig.fps,
+                rig.cameras,
+                rig.table.unwrap_or_else(Pose::identity),
+            )
         }
         (None, Some(n)) => {
             let all = dexrig_capture::sim::sim_cameras();
@@ -542,7 +547,10 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
         fps = f;
     }
     if !(fps.is_finite() && fps > 0.0) {
-        return Err(value("cameras.fps", format!("{fps} is not a positive rate")));
+        return Err(value(
+            "cameras.fps",
+            format!("{fps} is not a positive rate"),
+        ));
     }
     if let Some(r) = &file.services.rig {
         rig_id.clone_from(r);
@@ -553,7 +561,10 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
         if !(ws.min[i].is_finite() && ws.max[i].is_finite() && ws.min[i] < ws.max[i]) {
             return Err(value(
                 "workspace",
-                format!("min {:?} must be below max {:?} on every axis", ws.min, ws.max),
+                format!(
+                    "min {:?} must be below max {:?} on every axis",
+                    ws.min, ws.max
+                ),
             ));
         }
     }
@@ -584,7 +595,12 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     }
     for (i, o) in file.objects.iter().enumerate() {
         let key = |k: &str| format!("object[{i}].{k}");
-        if o.name.is_empty() || !o.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        if o.name.is_empty()
+            || !o
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
             return Err(value(
                 &key("name"),
                 format!("'{}': use letters, digits, '_' or '-'", o.name),
@@ -637,13 +653,21 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     let side = match file.hand.side.as_str() {
         "right" => Side::Right,
         "left" => Side::Left,
-        s => return Err(value("hand.side", format!("'{s}': use \"right\" or \"left\""))),
+        s => {
+            return Err(value(
+                "hand.side",
+                format!("'{s}': use \"right\" or \"left\""),
+            ))
+        }
     };
     let model = match file.hand.model.as_str() {
         "builtin" => default_hand(side),
         "mano" => {
             let p = file.hand.file.as_ref().ok_or_else(|| {
-                value("hand.file", "model = \"mano\" needs file = <MANO JSON>".into())
+                value(
+                    "hand.file",
+                    "model = \"mano\" needs file = <MANO JSON>".into(),
+                )
             })?;
             let full = base.join(p);
             let (m, _) = dexrig_fit::hand::load_mano_json_file(&full)
@@ -684,13 +708,22 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     // Solver.
     let s = file.solver;
     if s.points < 100 {
-        return Err(value("solver.points", format!("{}: use at least 100", s.points)));
+        return Err(value(
+            "solver.points",
+            format!("{}: use at least 100", s.points),
+        ));
     }
     if !(s.voxel_m.is_finite() && s.voxel_m > 0.0) {
-        return Err(value("solver.voxel_m", format!("{} is not positive", s.voxel_m)));
+        return Err(value(
+            "solver.voxel_m",
+            format!("{} is not positive", s.voxel_m),
+        ));
     }
     if !(s.max_rms_mm.is_finite() && s.max_rms_mm > 0.0) {
-        return Err(value("solver.max_rms_mm", format!("{} is not positive", s.max_rms_mm)));
+        return Err(value(
+            "solver.max_rms_mm",
+            format!("{} is not positive", s.max_rms_mm),
+        ));
     }
     if !(s.prior.is_finite() && s.prior >= 0.0) {
         return Err(value("solver.prior", format!("{} is not ≥ 0", s.prior)));
@@ -699,11 +732,17 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     let period_ms = 1e3 / fps;
     let deadline_ms = file.ingest.deadline_ms.unwrap_or(0.6 * period_ms);
     if !(deadline_ms.is_finite() && deadline_ms > 0.0) {
-        return Err(value("ingest.deadline_ms", format!("{deadline_ms} is not positive")));
+        return Err(value(
+            "ingest.deadline_ms",
+            format!("{deadline_ms} is not positive"),
+        ));
     }
     let absent_ms = file.ingest.absent_after_ms.unwrap_or(10.0 * period_ms);
     if !(absent_ms.is_finite() && absent_ms > 0.0) {
-        return Err(value("ingest.absent_after_ms", format!("{absent_ms} is not positive")));
+        return Err(value(
+            "ingest.absent_after_ms",
+            format!("{absent_ms} is not positive"),
+        ));
     }
     // Logging.
     let l = &file.logging;
@@ -788,18 +827,28 @@ mod tests {
         let e = err(&format!("{OK}[solver]\npointz = 3\n"));
         assert!(e.contains("fitd.toml") && e.contains("pointz"), "{e}");
         let e = err("[cameras]\nsim = 8\n[[object]]\nname = \"a\"\nmesh = \"nope/missing.obj\"\n");
-        assert!(e.contains("object[0].mesh") && e.contains("missing.obj"), "{e}");
-        let e = err(&format!("{OK}[[object]]\nname = \"can\"\nbuiltin = \"box\"\n"));
+        assert!(
+            e.contains("object[0].mesh") && e.contains("missing.obj"),
+            "{e}"
+        );
+        let e = err(&format!(
+            "{OK}[[object]]\nname = \"can\"\nbuiltin = \"box\"\n"
+        ));
         assert!(e.contains("object[1].name") && e.contains("twice"), "{e}");
         let e = err("[cameras]\nsim = 9\n");
         assert!(e.contains("cameras.sim"), "{e}");
         let e = err("[cameras]\n");
         assert!(e.contains("'cameras'"), "{e}");
         let e = err(&format!("{OK}[hand]\nmodel = \"gltf\"\n"));
-        assert!(e.contains("hand.model") && e.contains("not supported"), "{e}");
+        assert!(
+            e.contains("hand.model") && e.contains("not supported"),
+            "{e}"
+        );
         let e = err(&format!("{OK}[hand]\ninitial_params = [0.0, 1.0]\n"));
         assert!(e.contains("hand.initial_params") && e.contains("51"), "{e}");
-        let e = err(&format!("{OK}[workspace]\nmin = [0.0, 0.0, 1.0]\nmax = [1.0, 1.0, 0.5]\n"));
+        let e = err(&format!(
+            "{OK}[workspace]\nmin = [0.0, 0.0, 1.0]\nmax = [1.0, 1.0, 0.5]\n"
+        ));
         assert!(e.contains("workspace"), "{e}");
         let e = err(&format!("{OK}[logging]\ncompression = \"gzip\"\n"));
         assert!(e.contains("logging.compression"), "{e}");
@@ -829,7 +878,8 @@ mod tests {
 
     #[test]
     fn the_example_configs_use_only_known_keys() {
-        let f: ConfigFile = toml::from_str(include_str!("../../systemd/fitd.example.toml")).unwrap();
+        let f: ConfigFile =
+            toml::from_str(include_str!("../../systemd/fitd.example.toml")).unwrap();
         assert_eq!(f.objects.len(), 1);
         let r: dexrig_capture::calibration::RigFile =
             toml::from_str(include_str!("../../systemd/rig.example.toml")).unwrap();

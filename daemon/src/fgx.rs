@@ -3,9 +3,9 @@
 //! `object/<name>`, `hand` (the hand's root joint).
 
 use foxglove::schemas::{
-    packed_element_field::NumericType, CameraCalibration, Color, FrameTransform, PackedElementField,
-    Point3, PointCloud, Pose as FgPose, Quaternion, RawImage, SceneEntity, Timestamp,
-    TriangleListPrimitive, Vector3,
+    packed_element_field::NumericType, CameraCalibration, Color, FrameTransform,
+    PackedElementField, Point3, PointCloud, Pose as FgPose, Quaternion, RawImage, SceneEntity,
+    Timestamp, TriangleListPrimitive, Vector3,
 };
 
 use dexrig_fit::camera::Camera;
@@ -13,7 +13,10 @@ use dexrig_fit::math::{Pose, Vec3};
 
 /// A Foxglove timestamp from Unix-epoch nanoseconds.
 pub fn ts(unix_ns: u64) -> Timestamp {
-    Timestamp::new((unix_ns / 1_000_000_000) as u32, (unix_ns % 1_000_000_000) as u32)
+    Timestamp::new(
+        (unix_ns / 1_000_000_000) as u32,
+        (unix_ns % 1_000_000_000) as u32,
+    )
 }
 
 /// A Foxglove pose.
@@ -76,7 +79,9 @@ pub fn calibration(c: &Camera, unix_ns: u64) -> CameraCalibration {
         d: vec![0.0; 5],
         k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
         r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: vec![
+            k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
     }
 }
 
@@ -147,4 +152,5 @@ pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","pr
 pub const TRUTH_SCHEMA: &str = r#"{"title":"dexrig.TruthPoses","type":"object","properties":{"frame_slot":{"type":"integer"},"hand_params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"objects":{"type":"array","items":{"type":"array","items":{"type":"number"}}}}}"#;
 
 /// JSON schema of `/diag/stats`.
-pub const STATS_SCHEMA: &str = r#"{"title":"dexrig.DiagStats","type":"object","additionalProperties":true}"#;
+pub const STATS_SCHEMA: &str =
+    r#"{"title":"dexrig.DiagStats","type":"object","additionalProperties":true}"#;

@@ -113,7 +113,10 @@ impl Fusion {
         if depth.len() < n {
             return 0;
         }
-        let (lo32, hi32) = (self.opts.min.map(|x| x as f32), self.opts.max.map(|x| x as f32));
+        let (lo32, hi32) = (
+            self.opts.min.map(|x| x as f32),
+            self.opts.max.map(|x| x as f32),
+        );
         let (zmin, zmax) = (self.opts.min_depth_m as f32, self.opts.max_depth_m as f32);
         let o = cam.origin.map(|x| x as f32);
         let mut valid = 0;
@@ -147,7 +150,10 @@ impl Fusion {
     pub fn combine(&self, parts: &[&[Vec3]], out: &mut Vec<Vec3>) -> FusionStats {
         let mut pts: Vec<Vec3> = Vec::with_capacity(parts.iter().map(|p| p.len()).sum());
         for p in parts {
-            pts.extend(p.iter().map(|q| self.table.transform_point(&(*q).into()).coords));
+            pts.extend(
+                p.iter()
+                    .map(|q| self.table.transform_point(&(*q).into()).coords),
+            );
         }
         let cropped = pts.len();
         *out = if self.opts.budget > 0 && pts.len() > self.opts.budget {

@@ -48,7 +48,11 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let _ = node.try_cleanup_dead_nodes();
     struct Cam {
         serial: String,
-        sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, [u16], dexrig_ipc_schema::FrameHeader>,
+        sub: iceoryx2::port::subscriber::Subscriber<
+            ipc::Service,
+            [u16],
+            dexrig_ipc_schema::FrameHeader,
+        >,
         listener: iceoryx2::port::listener::Listener<ipc::Service>,
         width: u32,
         height: u32,
@@ -109,7 +113,10 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let log_stats = log_tx.as_ref().map(|t| Arc::clone(t.stats()));
 
     // Tracker thread.
-    let stats = Arc::new(Mutex::new(RunStats::new(cfg.cameras.len(), cfg.objects.len())));
+    let stats = Arc::new(Mutex::new(RunStats::new(
+        cfg.cameras.len(),
+        cfg.objects.len(),
+    )));
     let mailbox = Arc::new(Mailbox::default());
     let (pool_tx, pool_rx) = crossbeam_channel::bounded::<Vec<u16>>(4 * cfg.cameras.len() + 8);
     let tracker_stop = Arc::new(AtomicBool::new(false));
@@ -117,7 +124,11 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let tracker = {
         let cfg = cfg.clone();
         let fu = Arc::clone(&fusion);
-        let (mb, st, ts) = (Arc::clone(&mailbox), Arc::clone(&stats), Arc::clone(&tracker_stop));
+        let (mb, st, ts) = (
+            Arc::clone(&mailbox),
+            Arc::clone(&stats),
+            Arc::clone(&tracker_stop),
+        );
         let flags = opts.flags;
         let log = log_tx.clone();
         std::thread::Builder::new()
@@ -137,7 +148,10 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     tracing::info!(
         "dexrig-fitd: READY; {} cameras ({}), {} objects, poses on {}",
         cfg.cameras.len(),
-        cams.iter().map(|c| c.serial.as_str()).collect::<Vec<_>>().join(" "),
+        cams.iter()
+            .map(|c| c.serial.as_str())
+            .collect::<Vec<_>>()
+            .join(" "),
         cfg.objects.len(),
         names.poses()
     );
@@ -146,18 +160,17 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let mut last_tick = Instant::now();
     let mut tick_sets = 0u64;
     let mut ticks = 0u64;
-    let mut assembler: Assembler<Frame> = Assembler::new(cfg.cameras.len(), cfg.fps, cfg.deadline_ns);
+    let mut assembler: Assembler<Frame> =
+        Assembler::new(cfg.cameras.len(), cfg.fps, cfg.deadline_ns);
     let mut out = Vec::new();
     // Per camera: last frame received (ns), last error logged.
     let mut last_ns = vec![0u64; cams.len()];
     let mut last_error_log: Vec<[Option<Instant>; 3]> = vec![[None; 3]; cams.len()];
     while !stop.load(Ordering::Relaxed) && opts.duration.is_none_or(|d| started.elapsed() < d) {
         // Sleep until a camera notifies, or the set deadline / a 10 ms tick.
-        let timeout = assembler
-            .deadline()
-            .map_or(Duration::from_millis(10), |d| {
-                Duration::from_nanos(d.saturating_sub(monotonic_ns()).clamp(200_000, 10_000_000))
-            });
+        let timeout = assembler.deadline().map_or(Duration::from_millis(10), |d| {
+            Duration::from_nanos(d.saturating_sub(monotonic_ns()).clamp(200_000, 10_000_000))
+        });
         let r = waitset.wait_and_process_once_with_timeout(
             |id| {
                 for (g, c) in guards.iter().zip(&cams) {
@@ -198,7 +211,11 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                     )),
                     Ok(()) if h.serial_str() != c.serial => Some((
                         2,
-                        format!("camera {}: frame carries serial '{}'", c.serial, h.serial_str()),
+                        format!(
+                            "camera {}: frame carries serial '{}'",
+                            c.serial,
+                            h.serial_str()
+                        ),
                     )),
                     Ok(()) => None,
                 };
@@ -304,7 +321,8 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 },
             );
             if let (Some(tx), Ok(st)) = (&diag_tx, stats.lock()) {
-                let unix = (now as i128 + i128::from(dexrig_capture::clock::realtime_offset_ns())).max(0) as u64;
+                let unix = (now as i128 + i128::from(dexrig_capture::clock::realtime_offset_ns()))
+                    .max(0) as u64;
                 let j = serde_json::json!({
                     "sets_per_s": tick_sets as f64 / dt,
                     "frames": st.frames,
@@ -359,7 +377,9 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         Ok(Err(e)) => return Err(e.context("tracker")),
         Err(_) => anyhow::bail!("the tracker thread panicked"),
     }
-    let st = stats.lock().map_err(|_| anyhow::anyhow!("stats poisoned"))?;
+    let st = stats
+        .lock()
+        .map_err(|_| anyhow::anyhow!("stats poisoned"))?;
     let mut s = Summary {
         seconds,
         cameras: cfg.cameras.len(),

@@ -154,7 +154,11 @@ mod tests {
     fn finds_a_box_standing_on_the_table() {
         let mesh = builtin("box").unwrap();
         let sdf = MeshSdf::new(&mesh, "box").unwrap();
-        let lowest = mesh.vertices().iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        let lowest = mesh
+            .vertices()
+            .iter()
+            .map(|v| v.z)
+            .fold(f64::INFINITY, f64::min);
         let truth = Pose::from_parts(
             nalgebra::Translation3::new(0.05, -0.03, -lowest),
             nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), 0.7),
@@ -172,7 +176,11 @@ mod tests {
     #[test]
     fn separate_objects_are_separate_clusters_and_the_hand_mask_removes_points() {
         let mesh = builtin("cylinder").unwrap();
-        let lowest = mesh.vertices().iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        let lowest = mesh
+            .vertices()
+            .iter()
+            .map(|v| v.z)
+            .fold(f64::INFINITY, f64::min);
         let a = Pose::translation(-0.15, 0.0, -lowest);
         let b = Pose::translation(0.15, 0.0, -lowest);
         let mut rig = SimRig::dexycb_like(3);
@@ -189,7 +197,11 @@ mod tests {
     fn the_object_takes_the_cluster_it_fits_not_the_largest() {
         let can = builtin("cylinder").unwrap();
         let sdf = MeshSdf::new(&can, "can").unwrap();
-        let lowest = can.vertices().iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        let lowest = can
+            .vertices()
+            .iter()
+            .map(|v| v.z)
+            .fold(f64::INFINITY, f64::min);
         let truth = Pose::translation(0.12, 0.05, -lowest);
         // A large box lying on the table beside it: the biggest cluster, a bad fit for a can.
         let slab = dexrig_fit::mesh::shapes::box_mesh(Vec3::new(0.36, 0.24, 0.08), 0.01);
@@ -199,7 +211,10 @@ mod tests {
         let cloud = rig.observe(&[(&can, truth), (&slab, slab_pose)]);
         let clusters = table_clusters(&cloud, &Pose::identity(), &|_| false, 50);
         assert_eq!(clusters.len(), 2);
-        assert!(clusters[0].iter().all(|p| p.x < 0.0), "the slab is the largest cluster");
+        assert!(
+            clusters[0].iter().all(|p| p.x < 0.0),
+            "the slab is the largest cluster"
+        );
         let (i, pose) = best_cluster(&sdf, &Pose::identity(), &clusters, &[false, false]).unwrap();
         assert_eq!(i, 1);
         let e = dexrig_fit::metrics::add_s(&sdf, &pose, &truth);

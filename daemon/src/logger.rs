@@ -138,9 +138,8 @@ impl Logger {
     /// # Errors
     /// The folder cannot be created, or the thread cannot start.
     pub fn start(opts: LoggerOptions) -> std::io::Result<(Self, LogSender)> {
-        std::fs::create_dir_all(&opts.dir).map_err(|e| {
-            std::io::Error::new(e.kind(), format!("{}: {e}", opts.dir.display()))
-        })?;
+        std::fs::create_dir_all(&opts.dir)
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", opts.dir.display())))?;
         let (tx, rx) = crossbeam_channel::bounded(opts.queue.max(1));
         let stats = Arc::new(LoggerStats::default());
         let s2 = Arc::clone(&stats);
@@ -219,8 +218,18 @@ fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, S
 
 fn schema_of<T: Encode>() -> (String, String, Vec<u8>, String) {
     match T::get_schema() {
-        Some(s) => (s.name, s.encoding, s.data.into_owned(), T::get_message_encoding()),
-        None => (String::new(), String::new(), Vec::new(), T::get_message_encoding()),
+        Some(s) => (
+            s.name,
+            s.encoding,
+            s.data.into_owned(),
+            T::get_message_encoding(),
+        ),
+        None => (
+            String::new(),
+            String::new(),
+            Vec::new(),
+            T::get_message_encoding(),
+        ),
     }
 }
 
@@ -357,15 +366,22 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
             match &mut current {
                 Some(o) => match write(o, &item) {
                     Ok(n) => {
-                        if let (Some(c), Ok(mut l)) = (item.capture_mono_ns, stats.logged_ms.lock()) {
-                            l.push(dexrig_capture::clock::monotonic_ns().saturating_sub(c) as f64 * 1e-6);
+                        if let (Some(c), Ok(mut l)) = (item.capture_mono_ns, stats.logged_ms.lock())
+                        {
+                            l.push(
+                                dexrig_capture::clock::monotonic_ns().saturating_sub(c) as f64
+                                    * 1e-6,
+                            );
                         }
                         o.bytes += n;
                         stats.written.fetch_add(1, Ordering::Relaxed);
                         stats.bytes.fetch_add(n, Ordering::Relaxed);
                     }
                     Err(e) => {
-                        fail(stats, &format!("{e}; abandoning this file, retrying in 10 s"));
+                        fail(
+                            stats,
+                            &format!("{e}; abandoning this file, retrying in 10 s"),
+                        );
                         stats.dropped_error.fetch_add(1, Ordering::Relaxed);
                         // Do not finish a failed file (that would write again); drop it.
                         if let Some(o) = current.take() {
@@ -383,7 +399,10 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
             last_flush = Instant::now();
             if let Some(o) = &mut current {
                 if let Err(e) = o.writer.flush() {
-                    fail(stats, &format!("{}: flush: {e}; abandoning this file", o.path.display()));
+                    fail(
+                        stats,
+                        &format!("{}: flush: {e}; abandoning this file", o.path.display()),
+                    );
                     if let Some(o) = current.take() {
                         drop(o.writer.into_inner());
                     }
@@ -391,9 +410,9 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
                 }
             }
         }
-        let rotate = current
-            .as_ref()
-            .is_some_and(|o| o.bytes >= opts.rotate_bytes || o.opened.elapsed() >= opts.rotate_after);
+        let rotate = current.as_ref().is_some_and(|o| {
+            o.bytes >= opts.rotate_bytes || o.opened.elapsed() >= opts.rotate_after
+        });
         if rotate {
             if let Some(o) = current.take() {
                 finish(o, stats);

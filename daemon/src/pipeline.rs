@@ -11,7 +11,9 @@ use iceoryx2::prelude::*;
 use dexrig_capture::clock::{monotonic_ns, realtime_offset_ns};
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::hand::HandPose;
-use dexrig_fit::joint::{solve_joint, HandHistory, HandState, JointOptions, JointTracker, ModelFit, ObjectState};
+use dexrig_fit::joint::{
+    solve_joint, HandHistory, HandState, JointOptions, JointTracker, ModelFit, ObjectState,
+};
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_ipc_schema::{
@@ -128,7 +130,11 @@ fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
 ///
 /// # Errors
 /// Setting up the models or the pose publisher.
-#[allow(clippy::too_many_lines, clippy::needless_range_loop, clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_lines,
+    clippy::needless_range_loop,
+    clippy::too_many_arguments
+)]
 pub fn run(
     cfg: &Resolved,
     flags: PipelineFlags,
@@ -173,7 +179,8 @@ pub fn run(
         max_rms_m: cfg.solver.max_rms_mm * 1e-3,
     };
     let mut object_poses: Vec<Option<Pose>> = cfg.objects.iter().map(|o| o.initial).collect();
-    let mut hand_init: Option<HandPose> = cfg.hand.initial_params.map(|p| HandPose::from_params(&p));
+    let mut hand_init: Option<HandPose> =
+        cfg.hand.initial_params.map(|p| HandPose::from_params(&p));
     let mut tracker: Option<JointTracker<'_>> = None;
     let mut lost_run_hand = 0u32;
     let mut lost_run_obj = vec![0u32; cfg.objects.len()];
@@ -241,7 +248,8 @@ pub fn run(
         let hand_sdf = tracker.as_ref().map(|t| t.hand.sdf());
         let mut reinit = 0;
         if object_poses.iter().any(Option::is_none) {
-            let near_hand = |p: &Vec3| hand_sdf.is_some_and(|s| s.closest_within(p, 0.03).is_some());
+            let near_hand =
+                |p: &Vec3| hand_sdf.is_some_and(|s| s.closest_within(p, 0.03).is_some());
             let clusters = crate::init::table_clusters(&cloud, &cfg.table, &near_hand, 60);
             let mut taken = vec![false; clusters.len()];
             for (k, p) in object_poses.iter_mut().enumerate() {
@@ -284,7 +292,12 @@ pub fn run(
                 }
             }
             let f = threads.install(|| t.update(&cloud));
-            (Some(f.report.hand), f.report.objects, f.hand_lost, f.objects_lost)
+            (
+                Some(f.report.hand),
+                f.report.objects,
+                f.hand_lost,
+                f.objects_lost,
+            )
         } else {
             // No hand yet: objects alone, warm-started from their last pose.
             let mut objs: Vec<ObjectState<'_>> = object_poses
@@ -298,7 +311,8 @@ pub fn run(
                     })
                 })
                 .collect();
-            let r = threads.install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &opts));
+            let r = threads
+                .install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &opts));
             let mut fits = vec![ModelFit::default(); cfg.objects.len()];
             let mut lost = vec![true; cfg.objects.len()];
             let mut it = objs.iter().zip(&r.objects);
@@ -478,17 +492,32 @@ pub fn run(
                         format!("/cam/{}/calibration", c.serial),
                         Payload::Calibration(fgx::calibration(c, capture_unix)),
                     ));
-                    tfs.push(fgx::transform("world", &format!("cam/{}", c.serial), &c.pose, capture_unix));
+                    tfs.push(fgx::transform(
+                        "world",
+                        &format!("cam/{}", c.serial),
+                        &c.pose,
+                        capture_unix,
+                    ));
                 }
                 tfs.push(fgx::transform("world", "table", &cfg.table, capture_unix));
-                log.send(item("/tf".into(), Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs })));
+                log.send(item(
+                    "/tf".into(),
+                    Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
+                ));
                 if cfg.logging.scene {
                     let entities = cfg
                         .objects
                         .iter()
                         .zip(&sdfs)
                         .map(|(o, s)| {
-                            fgx::mesh_entity(&o.name, &format!("object/{}", o.name), s.vertices(), o.mesh.faces(), OBJECT_COLOR, capture_unix)
+                            fgx::mesh_entity(
+                                &o.name,
+                                &format!("object/{}", o.name),
+                                s.vertices(),
+                                o.mesh.faces(),
+                                OBJECT_COLOR,
+                                capture_unix,
+                            )
                         })
                         .collect();
                     log.send(item(
@@ -507,20 +536,34 @@ pub fn run(
                     log.send(LogItem {
                         topic: format!("/cam/{serial}/depth"),
                         log_ns: unix(a.receive_ns),
-                        publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns)).max(0) as u64,
+                        publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns))
+                            .max(0) as u64,
                         capture_mono_ns: None,
-                        payload: Payload::RawImage(fgx::depth_image(serial, h.width, h.height, &a.frame.depth, capture_unix)),
+                        payload: Payload::RawImage(fgx::depth_image(
+                            serial,
+                            h.width,
+                            h.height,
+                            &a.frame.depth,
+                            capture_unix,
+                        )),
                     });
                 }
             }
             if cfg.logging.points {
-                log.send(item("/fit/points".into(), Payload::PointCloud(fgx::point_cloud(&cloud, capture_unix))));
+                log.send(item(
+                    "/fit/points".into(),
+                    Payload::PointCloud(fgx::point_cloud(&cloud, capture_unix)),
+                ));
             }
             let mut tfs: Vec<_> = cfg
                 .objects
                 .iter()
                 .zip(&current)
-                .filter_map(|(o, p)| p.map(|p| fgx::transform("world", &format!("object/{}", o.name), &p, capture_unix)))
+                .filter_map(|(o, p)| {
+                    p.map(|p| {
+                        fgx::transform("world", &format!("object/{}", o.name), &p, capture_unix)
+                    })
+                })
                 .collect();
             if let Some(t) = &tracker {
                 let root = dexrig_fit::grasp::hand_root_pose(&t.hand.shaped, &t.hand.pose);
@@ -530,14 +573,31 @@ pub fn run(
                         "/fit/scene".into(),
                         Payload::Scene(foxglove::schemas::SceneUpdate {
                             deletions: Vec::new(),
-                            entities: vec![fgx::mesh_entity("hand", "world", &t.hand.posed.vertices, &t.hand.model.faces, HAND_COLOR, capture_unix)],
+                            entities: vec![fgx::mesh_entity(
+                                "hand",
+                                "world",
+                                &t.hand.posed.vertices,
+                                &t.hand.model.faces,
+                                HAND_COLOR,
+                                capture_unix,
+                            )],
                         }),
                     ));
                 }
             }
-            log.send(item("/tf".into(), Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs })));
-            let present: Vec<&str> = (0..serials.len()).filter(|i| set.present >> i & 1 == 1).map(|i| serials[i].as_str()).collect();
-            let missing: Vec<&str> = set.missing().into_iter().map(|i| serials[i].as_str()).collect();
+            log.send(item(
+                "/tf".into(),
+                Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
+            ));
+            let present: Vec<&str> = (0..serials.len())
+                .filter(|i| set.present >> i & 1 == 1)
+                .map(|i| serials[i].as_str())
+                .collect();
+            let missing: Vec<&str> = set
+                .missing()
+                .into_iter()
+                .map(|i| serials[i].as_str())
+                .collect();
             let objects: Vec<serde_json::Value> = cfg
                 .objects
                 .iter()
@@ -586,7 +646,8 @@ pub fn run(
                 },
             });
             if let Some(t) = &truth {
-                let objs: Vec<Vec<f64>> = t.object_poses[..usize::from(t.object_count).min(t.object_poses.len())]
+                let objs: Vec<Vec<f64>> = t.object_poses
+                    [..usize::from(t.object_count).min(t.object_poses.len())]
                     .iter()
                     .map(|p| p.to_vec())
                     .collect();

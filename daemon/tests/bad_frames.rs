@@ -26,7 +26,9 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
     let notify_path = dir.join("notify.sock");
     let _ = std::fs::remove_file(&notify_path);
     let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
-    notify.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
+    notify
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
     let mut daemon = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig-fitd"))
         .env("NOTIFY_SOCKET", &notify_path)
         .arg("--config")
@@ -44,7 +46,10 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
         }
     }
     let t = Instant::now();
-    while !std::fs::read_to_string(dir.join("fitd.log")).unwrap().contains("READY") {
+    while !std::fs::read_to_string(dir.join("fitd.log"))
+        .unwrap()
+        .contains("READY")
+    {
         assert!(t.elapsed() < Duration::from_secs(20), "daemon not ready");
         assert!(daemon.try_wait().unwrap().is_none(), "daemon exited");
         std::thread::sleep(Duration::from_millis(20));
@@ -92,7 +97,10 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
         notes.push('\n');
     }
     assert!(notes.contains("READY=1"), "{notes}");
-    assert!(notes.contains("STATUS=") && notes.contains("cameras 1/2"), "{notes}");
+    assert!(
+        notes.contains("STATUS=") && notes.contains("cameras 1/2"),
+        "{notes}"
+    );
     assert!(notes.contains("absent: sim01"), "{notes}");
     assert!(notes.contains("STOPPING=1"), "{notes}");
     let _guard = Kill(daemon);
@@ -104,7 +112,10 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
     assert_eq!(s["cameras_seen"].as_u64(), Some(1));
     // sim01 never published: every set is partial and names it.
     assert_eq!(s["framesets_partial"], s["framesets"]);
-    assert!(s["camera_missing"]["sim01"].as_u64().unwrap() >= good - 1, "{s}");
+    assert!(
+        s["camera_missing"]["sim01"].as_u64().unwrap() >= good - 1,
+        "{s}"
+    );
     let text = std::fs::read_to_string(dir.join("fitd.log")).unwrap();
     assert!(text.contains("version 99"), "{text}");
     assert!(text.contains("320×240"), "{text}");

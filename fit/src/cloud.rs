@@ -124,7 +124,11 @@ pub fn downsample_to_budget_warm(points: &[Vec3], budget: usize, guess: f64) -> 
     if points.len() <= budget || budget == 0 {
         return (points.to_vec(), guess);
     }
-    let mut v = if guess.is_finite() && guess > 1e-4 { guess } else { 0.002 };
+    let mut v = if guess.is_finite() && guess > 1e-4 {
+        guess
+    } else {
+        0.002
+    };
     let mut best: Option<(Vec<Vec3>, f64)> = None;
     for _ in 0..6 {
         let out = voxel_downsample(points, v);
@@ -180,7 +184,11 @@ mod tests {
             .collect();
         for guess in [1e-3, 0.002, 0.01, 0.05] {
             let (out, v) = downsample_to_budget_warm(&pts, 5000, guess);
-            assert!(out.len() <= 5000 && out.len() >= 3000, "{guess}: {} points", out.len());
+            assert!(
+                out.len() <= 5000 && out.len() >= 3000,
+                "{guess}: {} points",
+                out.len()
+            );
             // Warm from the returned size: the same result in one pass.
             let (again, v2) = downsample_to_budget_warm(&pts, 5000, v);
             assert_eq!(again.len(), out.len());
@@ -195,7 +203,11 @@ mod tests {
         let pts: Vec<Vec3> = (0..5000)
             .map(|i| {
                 let t = f64::from(i);
-                Vec3::new((t * 0.37).sin() * 0.1, (t * 0.11).cos() * 0.1, (t * 0.05).sin() * 0.05)
+                Vec3::new(
+                    (t * 0.37).sin() * 0.1,
+                    (t * 0.11).cos() * 0.1,
+                    (t * 0.05).sin() * 0.05,
+                )
             })
             .collect();
         let shift = Vec3::new(4096.0, 0.0, 0.0); // 2^21 voxels of 2 mm: beyond 21-bit keys

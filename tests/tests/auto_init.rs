@@ -32,6 +32,9 @@ fn the_daemon_finds_the_can_on_the_table_by_itself() {
     assert!(s.reinits >= 1, "the initialiser never ran");
     assert!(s.object_add_s_mm.n >= 40, "{:?}", s.object_add_s_mm);
     assert!(s.object_add_s_mm.mean < 3.0, "{:?}", s.object_add_s_mm);
-    assert_eq!(s.hand_mpjpe_mm.n, 0, "the hand had no starting pose and must not be scored");
+    assert_eq!(
+        s.hand_mpjpe_mm.n, 0,
+        "the hand had no starting pose and must not be scored"
+    );
     let _ = std::fs::remove_dir_all(&work);
 }

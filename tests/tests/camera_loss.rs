@@ -56,20 +56,46 @@ fn a_killed_camera_gives_marked_partial_sets_and_rejoins_when_restarted() {
             continue;
         }
         let j: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-        let present: Vec<&str> = j["cameras_present"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
+        let present: Vec<&str> = j["cameras_present"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|v| v.as_str())
+            .collect();
         let has3 = present.contains(&"sim03");
         if !has3 && present.len() == 7 {
             seven_camera_sets += 1;
-            assert!(j["cameras_missing"].as_array().unwrap().iter().any(|v| v == "sim03"));
+            assert!(j["cameras_missing"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|v| v == "sim03"));
         }
         phases.push(has3);
     }
     let first_missing = phases.iter().position(|p| !p).expect("sim03 never missing");
-    let back = phases[first_missing..].iter().position(|p| *p).expect("sim03 never came back") + first_missing;
-    assert!(first_missing >= 20, "sim03 missing from the start: {first_missing}");
-    assert!(back - first_missing >= 30, "loss lasted {} sets", back - first_missing);
+    let back = phases[first_missing..]
+        .iter()
+        .position(|p| *p)
+        .expect("sim03 never came back")
+        + first_missing;
+    assert!(
+        first_missing >= 20,
+        "sim03 missing from the start: {first_missing}"
+    );
+    assert!(
+        back - first_missing >= 30,
+        "loss lasted {} sets",
+        back - first_missing
+    );
     let after = phases[back..].iter().filter(|p| **p).count();
-    assert!(after >= 30, "only {after} sets with sim03 after the restart");
-    assert!(seven_camera_sets >= 30, "{seven_camera_sets} sets tracked on the other seven");
+    assert!(
+        after >= 30,
+        "only {after} sets with sim03 after the restart"
+    );
+    assert!(
+        seven_camera_sets >= 30,
+        "{seven_camera_sets} sets tracked on the other seven"
+    );
     let _ = std::fs::remove_dir_all(&work);
 }

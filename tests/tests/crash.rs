@@ -47,13 +47,20 @@ fn a_killed_daemon_loses_at_most_about_a_second_of_recording() {
         .arg(&mcap)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{r}");
     let poses = r["counts"]["/fit/poses"].as_u64().unwrap_or(0);
     // 5 s at 30 sets/s is 150 sets; a flush a second (plus the set the tracker was on, and
     // a loaded CI box) must leave well over 3 s of them.
     assert!(poses >= 90, "only {poses} pose messages recovered: {r}");
-    assert!(r["counts"]["/cam/sim00/depth"].as_u64().unwrap_or(0) >= 30, "{r}");
+    assert!(
+        r["counts"]["/cam/sim00/depth"].as_u64().unwrap_or(0) >= 30,
+        "{r}"
+    );
     let _ = std::fs::remove_dir_all(&work);
 }

@@ -47,8 +47,16 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
     // Accuracy against the simulator's truth (this run measured about 0.2 mm ADD-S and
     // 0.5 mm MPJPE on a quiet machine; the thresholds leave room for a loaded CI box).
     assert!(s.object_add_s_mm.n >= 60, "{:?}", s.object_add_s_mm);
-    assert!(s.object_add_s_mm.mean < 2.0 && s.object_add_s_mm.max < 10.0, "{:?}", s.object_add_s_mm);
-    assert!(s.hand_mpjpe_mm.mean < 5.0 && s.hand_mpjpe_mm.max < 20.0, "{:?}", s.hand_mpjpe_mm);
+    assert!(
+        s.object_add_s_mm.mean < 2.0 && s.object_add_s_mm.max < 10.0,
+        "{:?}",
+        s.object_add_s_mm
+    );
+    assert!(
+        s.hand_mpjpe_mm.mean < 5.0 && s.hand_mpjpe_mm.max < 20.0,
+        "{:?}",
+        s.hand_mpjpe_mm
+    );
     assert_eq!(s.mcap_path, mcap.display().to_string());
 
     // The recording, read by the Python mcap package (needs the summary: SIGTERM finalised it).
@@ -57,9 +65,16 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
         .arg(&mcap)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(r["summary"], true, "no summary section: the file was not finalised");
+    assert_eq!(
+        r["summary"], true,
+        "no summary section: the file was not finalised"
+    );
     let topic = |t: &str| &r["topics"][t];
     let count = |t: &str| topic(t)["count"].as_u64().unwrap_or(0);
     let expect = [
@@ -80,7 +95,11 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
         assert_eq!(topic(&c)["schema"], "foxglove.CameraCalibration", "{c}");
         // Depth of every third set that reached the tracker.
         let n = count(&d);
-        assert!(n >= s.frames / 3 - 2 && n <= s.frames / 3 + 2, "{d}: {n} of {} sets", s.frames);
+        assert!(
+            n >= s.frames / 3 - 2 && n <= s.frames / 3 + 2,
+            "{d}: {n} of {} sets",
+            s.frames
+        );
         assert!(count(&c) >= 1);
     }
     assert_eq!(count("/fit/poses"), s.frames);
@@ -90,9 +109,15 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
     assert!(count("/diag/stats") >= 3);
     let depth = &r["decoded"]["/cam/sim03/depth"];
     assert_eq!(depth["encoding"], "16UC1");
-    assert_eq!((depth["width"].as_u64(), depth["height"].as_u64()), (Some(640), Some(480)));
+    assert_eq!(
+        (depth["width"].as_u64(), depth["height"].as_u64()),
+        (Some(640), Some(480))
+    );
     assert_eq!(depth["data_len"].as_u64(), Some(640 * 480 * 2));
-    assert!(depth["publish_time"].as_u64() <= depth["log_time"].as_u64(), "publish = capture ≤ log = receive");
+    assert!(
+        depth["publish_time"].as_u64() <= depth["log_time"].as_u64(),
+        "publish = capture ≤ log = receive"
+    );
     let scene = &r["decoded"]["/fit/scene"];
     assert!(scene["triangles"].as_u64().unwrap_or(0) > 100, "{scene}");
     let last = &r["poses"][1];
