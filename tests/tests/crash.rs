@@ -3,22 +3,9 @@
 //! logger flushes at least once a second, so an independent linear reader (the Python `mcap`
 //! package's NonSeekingReader) recovers all but about the last second.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use dexrig::rig::{find_bin_dir, sleep_until_monotonic, RigRun, RigSpec};
-
-fn python() -> PathBuf {
-    if let Ok(p) = std::env::var("DEXRIG_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let local = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/py-mcap/bin/python");
-    assert!(
-        local.is_file(),
-        "the Python mcap reader is missing: run scripts/setup-pyreader.sh (scripts/test.sh does), or set DEXRIG_PYTHON"
-    );
-    local
-}
 
 #[test]
 fn a_killed_daemon_loses_at_most_about_a_second_of_recording() {
@@ -41,8 +28,8 @@ fn a_killed_daemon_loses_at_most_about_a_second_of_recording() {
     sleep_until_monotonic(e + 5_000_000_000);
     run.kill_daemon();
     drop(run);
-    let out = std::process::Command::new(python())
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/py/read_mcap.py"))
+    let out = std::process::Command::new(dexrig_e2e::python_reader())
+        .arg(dexrig_e2e::read_mcap_script())
         .arg("--recover")
         .arg(&mcap)
         .output()

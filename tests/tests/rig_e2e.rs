@@ -2,22 +2,9 @@
 //! The full rig as processes: 8 simulated cameras and the daemon for 6 s of the scripted
 //! grasp; SIGTERM to the daemon; the recording read back by the Python `mcap` reader.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use dexrig::rig::{find_bin_dir, sleep_until_monotonic as wait_until, RigRun, RigSpec};
-
-fn python() -> PathBuf {
-    if let Ok(p) = std::env::var("DEXRIG_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let local = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/py-mcap/bin/python");
-    assert!(
-        local.is_file(),
-        "the Python mcap reader is missing: run scripts/setup-pyreader.sh (scripts/test.sh does), or set DEXRIG_PYTHON"
-    );
-    local
-}
 
 #[test]
 fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
@@ -60,8 +47,8 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
     assert_eq!(s.mcap_path, mcap.display().to_string());
 
     // The recording, read by the Python mcap package (needs the summary: SIGTERM finalised it).
-    let out = std::process::Command::new(python())
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/py/read_mcap.py"))
+    let out = std::process::Command::new(dexrig_e2e::python_reader())
+        .arg(dexrig_e2e::read_mcap_script())
         .arg(&mcap)
         .output()
         .unwrap();
