@@ -31,9 +31,8 @@ pub fn voxel_downsample(points: &[Vec3], voxel: f64) -> Vec<Vec3> {
         .iter()
         .filter(|p| finite(p))
         .all(|p| index(p).iter().all(|i| (-OFF..OFF).contains(i)));
-    let mut out = Vec::new();
     if fits {
-        let mut keyed: Vec<(u64, u32)> = points
+        let keyed = points
             .iter()
             .enumerate()
             .filter(|(_, p)| finite(p))
@@ -45,35 +44,28 @@ pub fn voxel_downsample(points: &[Vec3], voxel: f64) -> Vec<Vec3> {
                 (key, i as u32)
             })
             .collect();
-        keyed.sort_unstable();
-        let mut i = 0;
-        while i < keyed.len() {
-            let key = keyed[i].0;
-            let mut sum = Vec3::zeros();
-            let mut n = 0.0;
-            while i < keyed.len() && keyed[i].0 == key {
-                sum += points[keyed[i].1 as usize];
-                n += 1.0;
-                i += 1;
-            }
-            out.push(sum / n);
-        }
-        return out;
+        return centroids(points, keyed);
     }
-    let mut keyed: Vec<([i64; 3], usize)> = points
+    let keyed = points
         .iter()
         .enumerate()
         .filter(|(_, p)| finite(p))
-        .map(|(i, p)| (index(p), i))
+        .map(|(i, p)| (index(p), i as u32))
         .collect();
+    centroids(points, keyed)
+}
+
+/// Sorts `(voxel key, point index)` pairs and returns one centroid per key, in key order.
+fn centroids<K: Ord + Copy>(points: &[Vec3], mut keyed: Vec<(K, u32)>) -> Vec<Vec3> {
     keyed.sort_unstable();
+    let mut out = Vec::new();
     let mut i = 0;
     while i < keyed.len() {
         let key = keyed[i].0;
         let mut sum = Vec3::zeros();
         let mut n = 0.0;
         while i < keyed.len() && keyed[i].0 == key {
-            sum += points[keyed[i].1];
+            sum += points[keyed[i].1 as usize];
             n += 1.0;
             i += 1;
         }
