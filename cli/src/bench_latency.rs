@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use dexrig_fitd::stats::Quantiles;
 
-use crate::rig::{find_bin_dir, RigRun, RigSpec};
+use crate::rig::{RigRun, RigSpec};
 
 /// Settings.
 #[derive(Debug, Clone)]
@@ -101,15 +101,10 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
     let work = std::env::temp_dir().join(format!("dexrig-bench-latency-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let spec = RigSpec {
-        bin_dir: find_bin_dir()?,
-        rig: format!("lat{}", std::process::id()),
         cameras: o.cameras,
         fps: o.fps,
-        work_dir: work.clone(),
-        mcap: Some(work.join("latency.mcap")),
         prerender: !o.live,
-        extra_config: String::new(),
-        init_from_truth: true,
+        ..RigSpec::sim("lat", work.clone(), Some(work.join("latency.mcap")))?
     };
     let run = RigRun::start(spec, Duration::from_millis(500))?;
     let (dpid, cpids) = run.pids();

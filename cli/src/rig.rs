@@ -33,6 +33,27 @@ pub struct RigSpec {
     pub init_from_truth: bool,
 }
 
+impl RigSpec {
+    /// The default simulated rig: 8 pre-rendering cameras at 30 fps, binaries next to this
+    /// executable, rig id `<name><pid>`, models started from truth, nothing extra configured.
+    ///
+    /// # Errors
+    /// The binaries cannot be found ([`find_bin_dir`]).
+    pub fn sim(name: &str, work_dir: PathBuf, mcap: Option<PathBuf>) -> anyhow::Result<Self> {
+        Ok(Self {
+            bin_dir: find_bin_dir()?,
+            rig: format!("{name}{}", std::process::id()),
+            cameras: 8,
+            fps: 30.0,
+            work_dir,
+            mcap,
+            prerender: true,
+            extra_config: String::new(),
+            init_from_truth: true,
+        })
+    }
+}
+
 /// A running rig.
 pub struct RigRun {
     spec: RigSpec,

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use dexrig_fitd::Summary;
 
-use crate::rig::{find_bin_dir, RigRun, RigSpec};
+use crate::rig::{RigRun, RigSpec};
 
 /// Demo settings.
 #[derive(Debug, Clone)]
@@ -51,7 +51,6 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     if !(1..=8).contains(&opts.cameras) {
         anyhow::bail!("--cameras {}: the sim rig has 1–8 cameras", opts.cameras);
     }
-    let bin_dir = find_bin_dir()?;
     let mcap = if opts.mcap.is_absolute() {
         opts.mcap.clone()
     } else {
@@ -60,15 +59,9 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     let _ = std::fs::remove_file(&mcap);
     let work_dir = std::env::temp_dir().join(format!("dexrig-demo-{}", std::process::id()));
     let spec = RigSpec {
-        bin_dir,
-        rig: format!("demo{}", std::process::id()),
         cameras: opts.cameras,
-        fps: 30.0,
-        work_dir: work_dir.clone(),
-        mcap: Some(mcap),
         prerender: !opts.live,
-        extra_config: String::new(),
-        init_from_truth: true,
+        ..RigSpec::sim("demo", work_dir.clone(), Some(mcap))?
     };
     let lead = lead();
     eprintln!(

@@ -6,22 +6,15 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{find_bin_dir, sleep_until_monotonic, RigRun, RigSpec};
+use dexrig::rig::{sleep_until_monotonic, RigRun, RigSpec};
 
 #[test]
 fn the_daemon_finds_the_can_on_the_table_by_itself() {
     let work = std::env::temp_dir().join(format!("dexrig-autoinit-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let spec = RigSpec {
-        bin_dir: find_bin_dir().unwrap(),
-        rig: format!("auto{}", std::process::id()),
-        cameras: 8,
-        fps: 30.0,
-        work_dir: work.clone(),
-        mcap: None,
-        prerender: true,
-        extra_config: String::new(),
         init_from_truth: false,
+        ..RigSpec::sim("auto", work.clone(), None).unwrap()
     };
     let run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
     // The first 3 s of the script are the approach: the hand is still away from the can.

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{find_bin_dir, sleep_until_monotonic as wait_until, RigRun, RigSpec};
+use dexrig::rig::{sleep_until_monotonic as wait_until, RigRun, RigSpec};
 
 #[test]
 fn a_killed_camera_gives_marked_partial_sets_and_rejoins_when_restarted() {
@@ -12,15 +12,8 @@ fn a_killed_camera_gives_marked_partial_sets_and_rejoins_when_restarted() {
     let _ = std::fs::remove_dir_all(&work);
     let mcap = work.join("loss.mcap");
     let spec = RigSpec {
-        bin_dir: find_bin_dir().unwrap(),
-        rig: format!("loss{}", std::process::id()),
-        cameras: 8,
-        fps: 30.0,
-        work_dir: work.clone(),
-        mcap: Some(mcap.clone()),
-        prerender: true,
         extra_config: "depth = false\n".into(),
-        init_from_truth: true,
+        ..RigSpec::sim("loss", work.clone(), Some(mcap.clone())).unwrap()
     };
     let mut run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
     let e = run.epoch_ns();

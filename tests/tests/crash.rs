@@ -5,24 +5,14 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{find_bin_dir, sleep_until_monotonic, RigRun, RigSpec};
+use dexrig::rig::{sleep_until_monotonic, RigRun, RigSpec};
 
 #[test]
 fn a_killed_daemon_loses_at_most_about_a_second_of_recording() {
     let work = std::env::temp_dir().join(format!("dexrig-crash-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let mcap = work.join("crash.mcap");
-    let spec = RigSpec {
-        bin_dir: find_bin_dir().unwrap(),
-        rig: format!("crash{}", std::process::id()),
-        cameras: 8,
-        fps: 30.0,
-        work_dir: work.clone(),
-        mcap: Some(mcap.clone()),
-        prerender: true,
-        extra_config: String::new(),
-        init_from_truth: true,
-    };
+    let spec = RigSpec::sim("crash", work.clone(), Some(mcap.clone())).unwrap();
     let mut run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
     let e = run.epoch_ns();
     sleep_until_monotonic(e + 5_000_000_000);

@@ -4,24 +4,14 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{find_bin_dir, sleep_until_monotonic as wait_until, RigRun, RigSpec};
+use dexrig::rig::{sleep_until_monotonic as wait_until, RigRun, RigSpec};
 
 #[test]
 fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
     let work = std::env::temp_dir().join(format!("dexrig-e2e-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let mcap = work.join("e2e.mcap");
-    let spec = RigSpec {
-        bin_dir: find_bin_dir().unwrap(),
-        rig: format!("e2e{}", std::process::id()),
-        cameras: 8,
-        fps: 30.0,
-        work_dir: work.clone(),
-        mcap: Some(mcap.clone()),
-        prerender: true,
-        extra_config: String::new(),
-        init_from_truth: true,
-    };
+    let spec = RigSpec::sim("e2e", work.clone(), Some(mcap.clone())).unwrap();
     let run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
     wait_until(run.epoch_ns() + 6_000_000_000);
     let s = run.stop().unwrap();
