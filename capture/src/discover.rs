@@ -135,6 +135,22 @@ fn serial_above(device: &Path, sysfs: &Path) -> Option<String> {
     None
 }
 
+/// Lists `dir`; `None` when it does not exist (no cameras there), an error naming it otherwise.
+fn read_dir_if_present(
+    dir: &std::path::Path,
+    serial: &str,
+) -> Result<Option<std::fs::ReadDir>, DiscoverError> {
+    match std::fs::read_dir(dir) {
+        Ok(rd) => Ok(Some(rd)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(source) => Err(DiscoverError::Io {
+            serial: serial.to_owned(),
+            path: dir.display().to_string(),
+            source,
+        }),
+    }
+}
+
 /// Every video node under `<sysfs>/class/video4linux`, sorted by path. An absent class
 /// directory gives an empty list; nodes whose `index` is unreadable are skipped.
 ///
@@ -142,16 +158,8 @@ fn serial_above(device: &Path, sysfs: &Path) -> Option<String> {
 /// The class directory exists but cannot be listed.
 pub fn scan_sysfs(roots: &DiscoveryRoots, serial: &str) -> Result<Vec<VideoNode>, DiscoverError> {
     let class = roots.sysfs.join("class/video4linux");
-    let rd = match std::fs::read_dir(&class) {
-        Ok(rd) => rd,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(source) => {
-            return Err(DiscoverError::Io {
-                serial: serial.to_owned(),
-                path: class.display().to_string(),
-                source,
-            })
-        }
+    let Some(rd) = read_dir_if_present(&class, serial)? else {
+        return Ok(Vec::new());
     };
     let mut nodes = Vec::new();
     for entry in rd.flatten() {
@@ -192,16 +200,8 @@ fn split_by_id(name: &str) -> Option<(&str, u32)> {
 /// The directory exists but cannot be listed.
 pub fn scan_by_id(roots: &DiscoveryRoots, serial: &str) -> Result<Vec<VideoNode>, DiscoverError> {
     let dir = roots.dev.join("v4l/by-id");
-    let rd = match std::fs::read_dir(&dir) {
-        Ok(rd) => rd,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(source) => {
-            return Err(DiscoverError::Io {
-                serial: serial.to_owned(),
-                path: dir.display().to_string(),
-                source,
-            })
-        }
+    let Some(rd) = read_dir_if_present(&dir, serial)? else {
+        return Ok(Vec::new());
     };
     let mut nodes = Vec::new();
     for entry in rd.flatten() {
