@@ -26,7 +26,8 @@
 //! betas = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 //!
 //! [solver]
-//! points = 6000
+//! max_points = 6000           # the control loop lowers it (to min_points) on a slow machine
+//! min_points = 1500
 //!
 //! [logging]
 //! dir = "/var/lib/dexrig"
@@ -260,9 +261,28 @@ impl Default for HandSection {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SolverSection {
-    /// Point budget of the fused cloud.
-    #[serde(default = "default_points")]
-    pub points: usize,
+    /// The old name of `max_points` (kept; giving both with different values is an error).
+    #[serde(default)]
+    pub points: Option<usize>,
+    /// Most points of the fused cloud (the budget on a machine that keeps up). Default 6000.
+    #[serde(default)]
+    pub max_points: Option<usize>,
+    /// Fewest points the control loop may lower the budget to. Default 1500.
+    #[serde(default = "default_min_points")]
+    pub min_points: usize,
+    /// Most LM passes (linearisations) per set. Default 4.
+    #[serde(default = "default_max_passes")]
+    pub max_passes: usize,
+    /// Fewest LM passes the control loop may lower the cap to. Default 2.
+    #[serde(default = "default_min_passes")]
+    pub min_passes: usize,
+    /// Adapt points and passes to the machine's speed (the control loop of
+    /// [`crate::budget`]). `false`: every set at `max_points` and `max_passes`.
+    #[serde(default = "default_adaptive")]
+    pub adaptive: bool,
+    /// The share of the frame period the tracker aims to use per set (0.1–1). Default 0.8.
+    #[serde(default = "default_target_load")]
+    pub target_load: f64,
     /// Starting voxel size of the budget search (m).
     #[serde(default = "default_voxel")]
     pub voxel_m: f64,
@@ -283,8 +303,23 @@ pub struct SolverSection {
     pub reinit_after: u32,
 }
 
-fn default_points() -> usize {
-    6000
+/// Default `[solver] max_points`.
+pub const DEFAULT_MAX_POINTS: usize = 6000;
+
+fn default_min_points() -> usize {
+    1500
+}
+fn default_max_passes() -> usize {
+    dexrig_fit::joint::JointOptions::default().max_iterations
+}
+fn default_min_passes() -> usize {
+    2
+}
+fn default_adaptive() -> bool {
+    true
+}
+fn default_target_load() -> f64 {
+    0.8
 }
 fn default_voxel() -> f64 {
     0.002
@@ -308,7 +343,13 @@ fn default_reinit() -> u32 {
 impl Default for SolverSection {
     fn default() -> Self {
         Self {
-            points: default_points(),
+            points: None,
+            max_points: None,
+            min_points: default_min_points(),
+            max_passes: default_max_passes(),
+            min_passes: default_min_passes(),
+            adaptive: default_adaptive(),
+            target_load: default_target_load(),
             voxel_m: default_voxel(),
             threads: default_threads(),
             prior: default_prior(),
@@ -455,6 +496,9 @@ pub struct Resolved {
     pub hand: HandSpec,
     /// Solver.
     pub solver: SolverSection,
+    /// The tracker's control loop: point and pass bounds, frame period, target (from
+    /// `[solver]`; `max_points` resolved from `points`/`max_points`).
+    pub budget: crate::budget::BudgetOptions,
     /// Assembler deadline after a set's first frame (ns).
     pub deadline_ns: u64,
     /// A camera silent this long is absent (ns).
@@ -707,10 +751,58 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     };
     // Solver.
     let s = file.solver;
-    if s.points < 100 {
-        return Err(value(
+    let max_points = match (s.points, s.max_points) {
+        (Some(a), Some(b)) if a != b => return Err(value(
             "solver.points",
-            format!("{}: use at least 100", s.points),
+            format!(
+                "{a} and solver.max_points {b}: `points` is the old name of `max_points`; give one"
+            ),
+        )),
+        (Some(a), _) | (None, Some(a)) => a,
+        (None, None) => DEFAULT_MAX_POINTS,
+    };
+    let points_key = if s.points.is_some() {
+        "solver.points"
+    } else {
+        "solver.max_points"
+    };
+    if max_points < 100 {
+        return Err(value(points_key, format!("{max_points}: use at least 100")));
+    }
+    if max_points > 2_000_000 {
+        return Err(value(
+            points_key,
+            format!("{max_points}: use at most 2000000"),
+        ));
+    }
+    if s.min_points < 100 || s.min_points > max_points {
+        return Err(value(
+            "solver.min_points",
+            format!("{}: use 100 to {points_key} ({max_points})", s.min_points),
+        ));
+    }
+    if !(1..=50).contains(&s.max_passes) {
+        return Err(value(
+            "solver.max_passes",
+            format!("{}: use 1 to 50", s.max_passes),
+        ));
+    }
+    if s.min_passes < 1 || s.min_passes > s.max_passes {
+        return Err(value(
+            "solver.min_passes",
+            format!(
+                "{}: use 1 to solver.max_passes ({})",
+                s.min_passes, s.max_passes
+            ),
+        ));
+    }
+    if !(s.target_load.is_finite() && (0.1..=1.0).contains(&s.target_load)) {
+        return Err(value(
+            "solver.target_load",
+            format!(
+                "{}: use 0.1 to 1 (a share of the frame period)",
+                s.target_load
+            ),
         ));
     }
     if !(s.voxel_m.is_finite() && s.voxel_m > 0.0) {
@@ -780,6 +872,15 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             initial_params,
         },
         solver: s,
+        budget: crate::budget::BudgetOptions {
+            adaptive: s.adaptive,
+            min_points: s.min_points,
+            max_points,
+            min_passes: s.min_passes,
+            max_passes: s.max_passes,
+            period_ms,
+            target_fraction: s.target_load,
+        },
         deadline_ns: (deadline_ms * 1e6) as u64,
         absent_after_ns: (absent_ms * 1e6) as u64,
         logging: file.logging,

@@ -146,8 +146,14 @@ impl Fusion {
     }
 
     /// Merges per-camera cropped points (table frame, from [`Fusion::project`], in camera
-    /// order) into `out` (world frame, m), downsampled to the budget.
+    /// order) into `out` (world frame, m), downsampled to the configured budget.
     pub fn combine(&self, parts: &[&[Vec3]], out: &mut Vec<Vec3>) -> FusionStats {
+        self.combine_to(parts, self.opts.budget, out)
+    }
+
+    /// [`Fusion::combine`] to a point budget of this set's (the tracker's control loop sets
+    /// it per set; 0 = no budget).
+    pub fn combine_to(&self, parts: &[&[Vec3]], budget: usize, out: &mut Vec<Vec3>) -> FusionStats {
         let mut pts: Vec<Vec3> = Vec::with_capacity(parts.iter().map(|p| p.len()).sum());
         for p in parts {
             pts.extend(
@@ -156,11 +162,10 @@ impl Fusion {
             );
         }
         let cropped = pts.len();
-        *out = if self.opts.budget > 0 && pts.len() > self.opts.budget {
+        *out = if budget > 0 && pts.len() > budget {
             // Warm-started from the voxel size the previous set needed.
             let guess = self.voxel.lock().map_or(self.opts.voxel_m, |g| *g);
-            let (o, v) =
-                dexrig_fit::cloud::downsample_to_budget_warm(&pts, self.opts.budget, guess);
+            let (o, v) = dexrig_fit::cloud::downsample_to_budget_warm(&pts, budget, guess);
             if let Ok(mut g) = self.voxel.lock() {
                 *g = v;
             }

@@ -121,6 +121,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let (pool_tx, pool_rx) = crossbeam_channel::bounded::<Vec<u16>>(4 * cfg.cameras.len() + 8);
     let tracker_stop = Arc::new(AtomicBool::new(false));
     let fusion = Arc::new(crate::pipeline::fusion_for(cfg));
+    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
     let tracker = {
         let cfg = cfg.clone();
         let fu = Arc::clone(&fusion);
@@ -133,9 +134,37 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         let log = log_tx.clone();
         std::thread::Builder::new()
             .name("dexrig-track".into())
-            .spawn(move || crate::pipeline::run(&cfg, flags, &mb, &st, log, &ts, &pool_tx, &fu))?
+            .spawn(move || {
+                crate::pipeline::run(&cfg, flags, &mb, &st, log, &ts, &pool_tx, &fu, &ready_tx)
+            })?
     };
     let diag_tx = log_tx;
+    // READY only once the tracker has built its models (BVHs, distance grids): sets that
+    // arrived before would be dropped for no reason the log shows.
+    let t_models = Instant::now();
+    loop {
+        match ready_rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(()) => break,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
+                if stop.load(Ordering::Relaxed) {
+                    break;
+                }
+            }
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
+                // The tracker ended during set-up: its error comes out of join below.
+                break;
+            }
+        }
+    }
+    if tracker.is_finished() {
+        tracker_stop.store(true, Ordering::Relaxed);
+        return match tracker.join() {
+            Ok(Ok(())) => anyhow::bail!("the tracker thread ended during set-up"),
+            Ok(Err(e)) => Err(e.context("tracker set-up")),
+            Err(_) => anyhow::bail!("the tracker thread panicked during set-up"),
+        };
+    }
+    tracing::info!("models built in {:.1} s", t_models.elapsed().as_secs_f64());
 
     notify(&[
         sd_notify::NotifyState::Ready,
@@ -297,7 +326,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 .filter(|i| !live(*i))
                 .map(|i| cams[i].serial.as_str())
                 .collect();
-            let (lat, partial, dropped) = match stats.lock() {
+            let (lat, partial, dropped, work, fitted) = match stats.lock() {
                 Ok(st) => (
                     st.stages.get("pose_published").and_then(|v| {
                         let n = v.len().min(30);
@@ -305,11 +334,13 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                     }),
                     st.framesets_partial,
                     st.framesets_dropped,
+                    st.budget_now,
+                    st.framesets_fitted,
                 ),
-                Err(_) => (None, 0, 0),
+                Err(_) => (None, 0, 0, crate::budget::Work::default(), 0),
             };
             let status = format!(
-                "{:.1} sets/s, latency p50 {} ms, cameras {}/{}{}, partial {partial}, dropped {dropped}",
+                "{:.1} sets/s, latency p50 {} ms, cameras {}/{}{}, fitted {fitted}, partial {partial}, dropped {dropped}, budget {} points × {} passes",
                 tick_sets as f64 / dt,
                 lat.map_or("-".into(), |l| format!("{l:.1}")),
                 present.len(),
@@ -319,6 +350,8 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 } else {
                     format!(" (absent: {})", absent.join(" "))
                 },
+                work.points,
+                work.passes,
             );
             if let (Some(tx), Ok(st)) = (&diag_tx, stats.lock()) {
                 let unix = (now as i128 + i128::from(dexrig_capture::clock::realtime_offset_ns()))
@@ -331,6 +364,11 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                     "framesets": st.framesets,
                     "framesets_partial": st.framesets_partial,
                     "framesets_dropped": st.framesets_dropped,
+                    "framesets_fitted": st.framesets_fitted,
+                    "points_last": st.points.last().copied().unwrap_or(0.0),
+                    "budget_points": st.budget_now.points,
+                    "budget_passes": st.budget_now.passes,
+                    "budget_adapted_sets": st.budget_adapted_sets,
                     "cameras_present": present,
                     "cameras_absent": absent,
                     "latency_p50_ms": lat,
@@ -402,6 +440,10 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         fusion_ms: quantiles(&st.fusion_ms),
         tracker_ms: quantiles(&st.tracker_ms),
         points_p50: quantiles(&st.points).p50,
+        points: crate::stats::median_range(&st.points),
+        budget_adapted_sets: st.budget_adapted_sets,
+        budget_points_range: [cfg.budget.min_points, cfg.budget.max_points],
+        budget_final: st.budget_now,
         object_add_s_mm: mean_max(&st.object_add_s_mm.concat()),
         hand_mpjpe_mm: mean_max(&st.hand_mpjpe_mm),
         hand_lost: st.hand_lost,
@@ -423,6 +465,12 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         }
         s.mcap_path = s.mcap_paths.first().cloned().unwrap_or_default();
         s.log_written = l.written.load(Ordering::Relaxed);
+        if let Ok(m) = l.written_by_topic.lock() {
+            s.log_written_by_topic = m.clone();
+        }
+        if let Ok(m) = l.dropped_by_topic.lock() {
+            s.log_dropped_by_topic = m.clone();
+        }
         s.log_dropped_queue = l.dropped_queue.load(Ordering::Relaxed);
         s.log_dropped_error = l.dropped_error.load(Ordering::Relaxed);
         s.log_errors = l.errors.load(Ordering::Relaxed);

@@ -6,6 +6,7 @@
 //! | [`config`] | the TOML configuration and its validation (errors name key and value) |
 //! | [`assembler`] | groups frames into sets by capture time, with a per-set deadline |
 //! | [`fusion`] | back-projection, world frame, workspace crop, point budget |
+//! | [`budget`] | the tracker's control loop: point budget and LM pass cap per set, to keep up |
 //! | [`init`] | the automatic initialiser for objects standing on the table |
 //! | [`pipeline`] | the tracker thread: newest set only, fit, publish, score, record |
 //! | [`logger`] | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
@@ -14,6 +15,7 @@
 //! | [`ingest`] | the main loop: subscribers, WaitSet, systemd notifications |
 
 pub mod assembler;
+pub mod budget;
 pub mod config;
 pub mod fgx;
 pub mod fusion;

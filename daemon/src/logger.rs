@@ -93,6 +93,9 @@ pub struct LoggerStats {
     pub files_finished: AtomicU64,
     /// Per topic: messages dropped (queue full). Topic order is the BTreeMap's.
     pub dropped_by_topic: Mutex<BTreeMap<String, u64>>,
+    /// Per topic: messages written (as `written`; calibration re-written at the head of a
+    /// rotated file is not counted).
+    pub written_by_topic: Mutex<BTreeMap<String, u64>>,
     /// Files this logger opened, in order.
     pub files: Mutex<Vec<PathBuf>>,
     /// The last error, for the status line.
@@ -375,6 +378,13 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
                         }
                         o.bytes += n;
                         stats.written.fetch_add(1, Ordering::Relaxed);
+                        if let Ok(mut m) = stats.written_by_topic.lock() {
+                            if let Some(c) = m.get_mut(&item.topic) {
+                                *c += 1;
+                            } else {
+                                m.insert(item.topic.clone(), 1);
+                            }
+                        }
                         stats.bytes.fetch_add(n, Ordering::Relaxed);
                     }
                     Err(e) => {

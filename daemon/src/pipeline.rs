@@ -22,6 +22,7 @@ use dexrig_ipc_schema::{
 };
 
 use crate::assembler::FrameSet;
+use crate::budget::Budget;
 use crate::config::Resolved;
 use crate::fgx;
 use crate::fusion::{Fusion, FusionOptions};
@@ -37,7 +38,7 @@ pub fn fusion_for(cfg: &Resolved) -> Fusion {
             min_depth_m: cfg.workspace.min_depth_m,
             max_depth_m: cfg.workspace.max_depth_m,
             pixel_stride: cfg.workspace.pixel_stride,
-            budget: cfg.solver.points,
+            budget: cfg.budget.max_points,
             voxel_m: cfg.solver.voxel_m,
         },
     )
@@ -128,6 +129,11 @@ fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
 
 /// Runs the tracker thread until `stop`; returns when it is set and the mailbox is empty.
 ///
+/// The models (object BVHs and distance grids) are built first, each build timed and logged;
+/// then `ready` is sent, so the daemon says READY only once the tracker can fit the first
+/// set. Each set's work (point budget, LM pass cap) comes from the control loop of
+/// [`crate::budget`].
+///
 /// # Errors
 /// Setting up the models or the pose publisher.
 #[allow(
@@ -144,6 +150,7 @@ pub fn run(
     stop: &AtomicBool,
     pool: &crossbeam_channel::Sender<Vec<u16>>,
     fusion: &Fusion,
+    ready: &crossbeam_channel::Sender<()>,
 ) -> anyhow::Result<()> {
     let names = ServiceNames::new(&cfg.rig);
     let node = NodeBuilder::new()
@@ -161,17 +168,33 @@ pub fn run(
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe to {}: {e:?}", names.truth()))?;
 
-    // Models.
-    let sdfs: Vec<MeshSdf> = cfg
-        .objects
-        .iter()
-        .map(|o| MeshSdf::new(&o.mesh, &o.name))
-        .collect::<Result<_, _>>()?;
-    let grids: Vec<SdfGrid> = sdfs
-        .iter()
-        .zip(&cfg.objects)
-        .map(|(s, o)| SdfGrid::new(s, &o.name, 0.002, 0.02))
-        .collect::<Result<_, _>>()?;
+    // Models, before READY: a set must never wait (and be dropped) for a grid build.
+    let mut sdfs: Vec<MeshSdf> = Vec::with_capacity(cfg.objects.len());
+    let mut grids: Vec<SdfGrid> = Vec::with_capacity(cfg.objects.len());
+    for o in &cfg.objects {
+        let t0 = std::time::Instant::now();
+        let sdf = MeshSdf::new(&o.mesh, &o.name)?;
+        let t1 = std::time::Instant::now();
+        let grid = SdfGrid::new(&sdf, &o.name, 0.002, 0.02)?;
+        tracing::info!(
+            "model {}: {} triangles; BVH built in {:.0} ms, distance grid in {:.0} ms",
+            o.name,
+            o.mesh.faces().len(),
+            (t1 - t0).as_secs_f64() * 1e3,
+            t1.elapsed().as_secs_f64() * 1e3
+        );
+        sdfs.push(sdf);
+        grids.push(grid);
+    }
+    {
+        let t0 = std::time::Instant::now();
+        let hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, HandPose::default())?;
+        tracing::info!(
+            "model hand: {} triangles; shaped, posed and BVH built in {:.0} ms",
+            hs.model.faces.len(),
+            t0.elapsed().as_secs_f64() * 1e3
+        );
+    }
     let mut opts = JointOptions::default();
     opts.weights.prior = cfg.solver.prior;
     let loss = dexrig_fit::joint::LossThresholds {
@@ -197,12 +220,16 @@ pub fn run(
     let mut last_static_log = 0u64;
     let offset = realtime_offset_ns();
     let unix = |mono: u64| (mono as i128 + i128::from(offset)).max(0) as u64;
+    let mut budget = Budget::new(cfg.budget);
+    let mut last_waiting_log: Option<std::time::Instant> = None;
+    let _ = ready.send(());
 
     while !stop.load(Ordering::Relaxed) {
         let Some(set) = mailbox.take(std::time::Duration::from_millis(100)) else {
             continue;
         };
         let t_start = monotonic_ns();
+        let work = budget.work();
         // Truth (simulated sources).
         while let Ok(Some(s)) = truth_sub.receive() {
             let t = *s.payload();
@@ -228,7 +255,7 @@ pub fn run(
             .flatten()
             .map(|a| a.frame.points.as_slice())
             .collect();
-        let fstats = fusion.combine(&parts, &mut cloud);
+        let fstats = fusion.combine_to(&parts, work.points, &mut cloud);
         let t_fused = monotonic_ns();
 
         // Initialise from truth where asked.
@@ -282,51 +309,87 @@ pub fn run(
                 tracker = Some(t);
             }
         }
+        // Why sets are not (fully) fitted yet, once every 5 s while it lasts.
+        if tracker.is_none() && last_waiting_log.is_none_or(|t| t.elapsed().as_secs() >= 5) {
+            last_waiting_log = Some(std::time::Instant::now());
+            let unposed: Vec<&str> = cfg
+                .objects
+                .iter()
+                .zip(&object_poses)
+                .filter(|(_, p)| p.is_none())
+                .map(|(o, _)| o.name.as_str())
+                .collect();
+            let hand_why = if flags.init_from_truth {
+                "no truth message received yet"
+            } else {
+                "no [hand] initial_params and no hand detector"
+            };
+            tracing::info!(
+                "set {}: hand not tracked yet ({hand_why}); {}",
+                set.sequence,
+                if unposed.is_empty() {
+                    "objects tracked alone".to_owned()
+                } else {
+                    format!(
+                        "objects without a pose yet (the table initialiser found no fitting cluster{}): {}",
+                        if flags.init_from_truth { ", or no truth yet" } else { "" },
+                        unposed.join(", ")
+                    )
+                }
+            );
+        }
         // Fit.
         let t_solve0 = monotonic_ns();
-        let (hand_fit, object_fits, hand_lost, objects_lost) = if let Some(t) = tracker.as_mut() {
-            // A re-initialised object pose (after loss) replaces the tracked one.
-            for (k, o) in t.objects.iter_mut().enumerate() {
-                if let Some(p) = object_poses[k] {
-                    o.pose = p;
-                }
-            }
-            let f = threads.install(|| t.update(&cloud));
-            (
-                Some(f.report.hand),
-                f.report.objects,
-                f.hand_lost,
-                f.objects_lost,
-            )
-        } else {
-            // No hand yet: objects alone, warm-started from their last pose.
-            let mut objs: Vec<ObjectState<'_>> = object_poses
-                .iter()
-                .enumerate()
-                .filter_map(|(k, p)| {
-                    p.map(|pose| ObjectState {
-                        sdf: &sdfs[k],
-                        grid: Some(&grids[k]),
-                        pose,
-                    })
-                })
-                .collect();
-            let r = threads
-                .install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &opts));
-            let mut fits = vec![ModelFit::default(); cfg.objects.len()];
-            let mut lost = vec![true; cfg.objects.len()];
-            let mut it = objs.iter().zip(&r.objects);
-            for k in 0..cfg.objects.len() {
-                if object_poses[k].is_some() {
-                    if let Some((o, f)) = it.next() {
-                        object_poses[k] = Some(o.pose);
-                        fits[k] = *f;
-                        lost[k] = f.inliers < loss.min_inliers || f.rms_m > loss.max_rms_m;
+        let (hand_fit, object_fits, hand_lost, objects_lost, passes) =
+            if let Some(t) = tracker.as_mut() {
+                // A re-initialised object pose (after loss) replaces the tracked one.
+                for (k, o) in t.objects.iter_mut().enumerate() {
+                    if let Some(p) = object_poses[k] {
+                        o.pose = p;
                     }
                 }
-            }
-            (None, fits, true, lost)
-        };
+                t.opts.max_iterations = work.passes;
+                let f = threads.install(|| t.update(&cloud));
+                (
+                    Some(f.report.hand),
+                    f.report.objects,
+                    f.hand_lost,
+                    f.objects_lost,
+                    f.report.iterations,
+                )
+            } else {
+                // No hand yet: objects alone, warm-started from their last pose.
+                let mut objs: Vec<ObjectState<'_>> = object_poses
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, p)| {
+                        p.map(|pose| ObjectState {
+                            sdf: &sdfs[k],
+                            grid: Some(&grids[k]),
+                            pose,
+                        })
+                    })
+                    .collect();
+                let o = JointOptions {
+                    max_iterations: work.passes,
+                    ..opts
+                };
+                let r = threads
+                    .install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &o));
+                let mut fits = vec![ModelFit::default(); cfg.objects.len()];
+                let mut lost = vec![true; cfg.objects.len()];
+                let mut it = objs.iter().zip(&r.objects);
+                for k in 0..cfg.objects.len() {
+                    if object_poses[k].is_some() {
+                        if let Some((o, f)) = it.next() {
+                            object_poses[k] = Some(o.pose);
+                            fits[k] = *f;
+                            lost[k] = f.inliers < loss.min_inliers || f.rms_m > loss.max_rms_m;
+                        }
+                    }
+                }
+                (None, fits, true, lost, r.iterations)
+            };
         let t_solved = monotonic_ns();
         // Poses now, and loss handling: a model lost for `reinit_after` sets starts again.
         let current: Vec<Option<Pose>> = match &tracker {
@@ -441,6 +504,10 @@ pub fn run(
             st.fusion_ms.push((t_fused - t_start) as f64 * 1e-6);
             st.tracker_ms.push((t_solved - t_start) as f64 * 1e-6);
             st.points.push(fstats.points as f64);
+            st.budget_now = work;
+            if work.points < cfg.budget.max_points {
+                st.budget_adapted_sets += 1;
+            }
             st.reinits += reinit;
             if tracker.is_some() && hand_lost {
                 st.hand_lost += 1;
@@ -633,6 +700,9 @@ pub fn run(
                 "hand": hand,
                 "fit_ms": (t_solved - t_solve0) as f64 * 1e-6,
                 "points": fstats.points,
+                "budget_points": work.points,
+                "max_passes": work.passes,
+                "passes": passes,
             });
             log.send(LogItem {
                 topic: "/fit/poses".into(),
@@ -671,6 +741,14 @@ pub fn run(
         for a in set.frames.into_iter().flatten() {
             let _ = pool.try_send(a.frame.depth);
         }
+        // The control loop: this set's cost sets the next set's work. One-off work (the
+        // table initialiser, building the tracker) is left out of it.
+        let t_end = monotonic_ns();
+        let ms = |a: u64, b: u64| b.saturating_sub(a) as f64 * 1e-6;
+        let solve_ms = ms(t_solve0, t_solved);
+        let init_ms = ms(t_fused, t_solve0);
+        let overhead_ms = (ms(t_start, t_end) - solve_ms - init_ms).max(0.0);
+        budget.observe(solve_ms, fstats.points, passes, overhead_ms);
     }
     Ok(())
 }

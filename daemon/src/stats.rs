@@ -32,6 +32,29 @@ pub fn quantiles(xs: &[f64]) -> Quantiles {
     }
 }
 
+/// Median, minimum and maximum of a count (points per set).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct MedianRange {
+    /// Median (nearest rank).
+    pub p50: f64,
+    /// Minimum.
+    pub min: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// Median, minimum and maximum (all 0 for an empty sample).
+pub fn median_range(xs: &[f64]) -> MedianRange {
+    if xs.is_empty() {
+        return MedianRange::default();
+    }
+    MedianRange {
+        p50: quantiles(xs).p50,
+        min: xs.iter().copied().fold(f64::MAX, f64::min),
+        max: xs.iter().copied().fold(f64::MIN, f64::max),
+    }
+}
+
 /// Mean and max (mm).
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct MeanMax {
@@ -97,6 +120,10 @@ pub struct RunStats {
     pub tracker_ms: Vec<f64>,
     /// Points per fitted set.
     pub points: Vec<f64>,
+    /// The work the control loop set for the last set fitted.
+    pub budget_now: crate::budget::Work,
+    /// Sets fitted with a point budget below `max_points`.
+    pub budget_adapted_sets: u64,
     /// Per object (config order): ADD-S against truth (mm).
     pub object_add_s_mm: Vec<Vec<f64>>,
     /// Hand MPJPE against truth (mm).
@@ -171,6 +198,14 @@ pub struct Summary {
     pub stages: BTreeMap<String, Quantiles>,
     /// Median fused points per set.
     pub points_p50: f64,
+    /// Points fitted per set: median, min, max.
+    pub points: MedianRange,
+    /// Sets fitted with a point budget below `max_points` (the control loop lowered it).
+    pub budget_adapted_sets: u64,
+    /// The control loop's bounds: `[solver] min_points`, `max_points`.
+    pub budget_points_range: [usize; 2],
+    /// The work in force at the end of the run.
+    pub budget_final: crate::budget::Work,
     /// ADD-S against truth over all objects and sets (mm).
     pub object_add_s_mm: MeanMax,
     /// Hand MPJPE against truth (mm).
@@ -187,6 +222,10 @@ pub struct Summary {
     pub mcap_path: String,
     /// Messages written to MCAP.
     pub log_written: u64,
+    /// Per topic: messages written to MCAP (the logger's own count).
+    pub log_written_by_topic: BTreeMap<String, u64>,
+    /// Per topic: messages the logger dropped (queue full).
+    pub log_dropped_by_topic: BTreeMap<String, u64>,
     /// Messages the logger dropped (queue full).
     pub log_dropped_queue: u64,
     /// Messages lost to write errors.
@@ -207,6 +246,9 @@ mod tests {
         let q = quantiles(&xs);
         assert_eq!((q.p50, q.p90, q.p99, q.max), (50.0, 90.0, 99.0, 100.0));
         assert_eq!(quantiles(&[]).max, 0.0);
+        let r = median_range(&[5.0, 1.0, 3.0]);
+        assert_eq!((r.p50, r.min, r.max), (3.0, 1.0, 5.0));
+        assert_eq!(median_range(&[]), MedianRange::default());
         let m = mean_max(&[1.0, 3.0]);
         assert_eq!((m.mean, m.max, m.n), (2.0, 3.0, 2));
     }

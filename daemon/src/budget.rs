@@ -1,0 +1,283 @@
+//! The tracker's control loop: it measures what each frame set cost and sets the work for the
+//! next one (the point budget of the fused cloud and the cap on LM passes) so that the tracker
+//! keeps up with the frame rate it is given, on a slow or loaded machine too.
+//!
+//! The cost model is the one the tracker has: the solve costs about `k` ms per point and LM
+//! pass, and everything else on the set (merge, downsample, publish, recording) a roughly
+//! fixed `overhead` ms. Both are tracked by exponential averages that rise fast and fall
+//! slowly, so a spike of load cuts the work at once and the work grows back only when the
+//! machine has stayed quiet. The work for the next set is the most that fits
+//! `target_fraction × period − overhead`: the points first go down to `min_points`, then the
+//! passes down to `min_passes`; growing back, passes are restored before points. Sets are
+//! only dropped (by the mailbox, counted) when even the floor does not fit.
+//!
+//! Pure: it takes measured milliseconds and never reads a clock, so it is tested on numbers.
+
+/// The bounds and the goal of the control loop (`[solver]` of the daemon's config).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BudgetOptions {
+    /// Adapt at all; `false` runs every set at `max_points` and `max_passes` (lockstep
+    /// replay, benchmarks of a fixed workload).
+    pub adaptive: bool,
+    /// Fewest points the budget may go down to.
+    pub min_points: usize,
+    /// Most points (the budget on a machine that keeps up).
+    pub max_points: usize,
+    /// Fewest LM passes (linearisations) per set.
+    pub min_passes: usize,
+    /// Most LM passes per set.
+    pub max_passes: usize,
+    /// The frame period (ms).
+    pub period_ms: f64,
+    /// The share of the period the tracker aims to use (0–1; default 0.8).
+    pub target_fraction: f64,
+}
+
+impl BudgetOptions {
+    /// The tracker's time goal per set (ms).
+    pub fn target_ms(&self) -> f64 {
+        self.period_ms * self.target_fraction
+    }
+}
+
+/// What one set may use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Work {
+    /// Point budget of the fused cloud.
+    pub points: usize,
+    /// Cap on LM passes.
+    pub passes: usize,
+}
+
+/// The control loop's state.
+#[derive(Debug, Clone)]
+pub struct Budget {
+    opts: BudgetOptions,
+    work: Work,
+    /// Solve cost per point and pass (ms).
+    k_ms: Option<f64>,
+    /// Per-set cost outside the solve (ms).
+    overhead_ms: Option<f64>,
+}
+
+/// Exponential average that follows a rise at once-ish (`up`) and a fall slowly (`down`).
+fn follow(old: Option<f64>, x: f64, up: f64, down: f64) -> f64 {
+    match old {
+        None => x,
+        Some(o) => {
+            let a = if x > o { up } else { down };
+            o + a * (x - o)
+        }
+    }
+}
+
+impl Budget {
+    /// Starts at the full work (`max_points`, `max_passes`). Bounds are put in order: a
+    /// minimum above its maximum is lowered to it.
+    pub fn new(mut opts: BudgetOptions) -> Self {
+        opts.max_points = opts.max_points.max(1);
+        opts.min_points = opts.min_points.clamp(1, opts.max_points);
+        opts.max_passes = opts.max_passes.max(1);
+        opts.min_passes = opts.min_passes.clamp(1, opts.max_passes);
+        Self {
+            work: Work {
+                points: opts.max_points,
+                passes: opts.max_passes,
+            },
+            opts,
+            k_ms: None,
+            overhead_ms: None,
+        }
+    }
+
+    /// The bounds in force.
+    pub fn options(&self) -> &BudgetOptions {
+        &self.opts
+    }
+
+    /// The work for the next set.
+    pub fn work(&self) -> Work {
+        self.work
+    }
+
+    /// Whether the next set runs below the full work.
+    pub fn adapted(&self) -> bool {
+        self.work.points < self.opts.max_points || self.work.passes < self.opts.max_passes
+    }
+
+    /// Feeds one set's measurements: the solve's time (ms) with the points and LM passes it
+    /// actually used, and the rest of the set's work (ms, without one-off initialisation).
+    /// Non-finite or negative times are ignored.
+    pub fn observe(&mut self, solve_ms: f64, points: usize, passes: usize, overhead_ms: f64) {
+        if !self.opts.adaptive {
+            return;
+        }
+        if overhead_ms.is_finite() && overhead_ms >= 0.0 {
+            self.overhead_ms = Some(follow(self.overhead_ms, overhead_ms, 0.5, 0.1));
+        }
+        let units = (points.max(1) * passes.max(1)) as f64;
+        if solve_ms.is_finite() && solve_ms >= 0.0 && points > 0 {
+            self.k_ms = Some(follow(self.k_ms, solve_ms / units, 0.5, 0.1));
+        }
+        let Some(k) = self.k_ms.filter(|k| *k > 0.0) else {
+            return;
+        };
+        let room = self.opts.target_ms() - self.overhead_ms.unwrap_or(0.0);
+        // Units of work (points × passes) that fit, planned for the pass cap in full (a solve
+        // may stop early, never late).
+        let fits = (room / k).max(0.0);
+        let o = &self.opts;
+        let mut next = Work {
+            points: o.max_points,
+            passes: o.max_passes,
+        };
+        if (o.max_points * o.max_passes) as f64 > fits {
+            // Fewer points first, keeping the passes…
+            let p = (fits / o.max_passes as f64).floor() as usize;
+            if p >= o.min_points {
+                next.points = p;
+            } else {
+                // …then fewer passes at the point floor.
+                next.points = o.min_points;
+                let passes = (fits / o.min_points as f64).floor() as usize;
+                next.passes = passes.clamp(o.min_passes, o.max_passes);
+            }
+        }
+        // Shrinking is immediate. Growth is at most 10 % a set, and growth under 2 % is not
+        // taken, so the budget does not flicker.
+        if next.points > self.work.points {
+            if next.points * 50 < self.work.points * 51 && next.passes == self.work.passes {
+                next.points = self.work.points;
+            } else {
+                let cap = self.work.points + (self.work.points / 10).max(1);
+                next.points = next.points.min(cap);
+            }
+        }
+        self.work = next;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts() -> BudgetOptions {
+        BudgetOptions {
+            adaptive: true,
+            min_points: 1500,
+            max_points: 6000,
+            min_passes: 2,
+            max_passes: 4,
+            period_ms: 100.0 / 3.0,
+            target_fraction: 0.8,
+        }
+    }
+
+    /// A machine whose solve costs `k` ms per point-pass and `overhead` ms beside it; runs
+    /// `sets` sets and returns the budget.
+    fn run(b: &mut Budget, k: f64, overhead: f64, sets: usize) -> Vec<f64> {
+        let mut costs = Vec::new();
+        for _ in 0..sets {
+            let w = b.work();
+            let solve = k * (w.points * w.passes) as f64;
+            costs.push(solve + overhead);
+            b.observe(solve, w.points, w.passes, overhead);
+        }
+        costs
+    }
+
+    #[test]
+    fn a_fast_machine_keeps_the_full_work() {
+        let mut b = Budget::new(opts());
+        run(&mut b, 0.2e-3, 2.0, 50);
+        assert_eq!(
+            b.work(),
+            Work {
+                points: 6000,
+                passes: 4
+            }
+        );
+        assert!(!b.adapted());
+    }
+
+    #[test]
+    fn a_slow_machine_gets_fewer_points_and_meets_the_target() {
+        // 24 points·passes at 1 µs is 24 ms, plus 6 ms: 30 ms of a 33 ms period at full work.
+        let mut b = Budget::new(opts());
+        let costs = run(&mut b, 1e-3, 6.0, 60);
+        let w = b.work();
+        assert!(w.points < 6000 && w.points >= 1500, "{w:?}");
+        assert_eq!(w.passes, 4);
+        let last = costs[costs.len() - 1];
+        assert!(last <= opts().target_ms() + 1e-9, "{last} ms");
+        assert!(last > 0.9 * opts().target_ms(), "{last} ms: too cautious");
+        assert!(b.adapted());
+    }
+
+    #[test]
+    fn at_the_point_floor_the_passes_go_down_and_never_below_their_floor() {
+        let mut b = Budget::new(opts());
+        // 1500 points × 4 passes at 3 µs = 18 ms + 10 ms overhead: over 26.7 ms.
+        run(&mut b, 3e-3, 10.0, 60);
+        let w = b.work();
+        assert_eq!(w.points, 1500);
+        assert_eq!(w.passes, 3, "{w:?}");
+        // Hopeless: the floor holds.
+        run(&mut b, 1.0, 50.0, 20);
+        assert_eq!(
+            b.work(),
+            Work {
+                points: 1500,
+                passes: 2
+            }
+        );
+    }
+
+    #[test]
+    fn load_that_goes_away_gives_the_work_back_passes_first_and_gradually() {
+        let mut b = Budget::new(opts());
+        run(&mut b, 3e-3, 10.0, 40);
+        assert_eq!(b.work().points, 1500);
+        let mut seen = Vec::new();
+        for _ in 0..200 {
+            run(&mut b, 0.2e-3, 2.0, 1);
+            seen.push(b.work());
+        }
+        assert_eq!(
+            b.work(),
+            Work {
+                points: 6000,
+                passes: 4
+            }
+        );
+        // Never more than 10 % growth of the points from one set to the next.
+        for w in seen.windows(2) {
+            assert!(w[1].points <= w[0].points + w[0].points / 10 + 1, "{w:?}");
+        }
+        // The passes came back before the points left the floor.
+        let first_up = seen.iter().position(|w| w.points > 1500).unwrap_or(0);
+        assert_eq!(seen[first_up].passes, 4);
+    }
+
+    #[test]
+    fn not_adaptive_never_changes_and_bad_numbers_are_ignored() {
+        let mut b = Budget::new(BudgetOptions {
+            adaptive: false,
+            ..opts()
+        });
+        run(&mut b, 1.0, 100.0, 10);
+        assert_eq!(b.work().points, 6000);
+        let mut a = Budget::new(opts());
+        a.observe(f64::NAN, 6000, 4, f64::INFINITY);
+        a.observe(-1.0, 0, 0, -3.0);
+        assert_eq!(a.work().points, 6000);
+        // Bounds out of order are put in order.
+        let c = Budget::new(BudgetOptions {
+            min_points: 9000,
+            min_passes: 7,
+            ..opts()
+        });
+        assert_eq!(c.options().min_points, 6000);
+        assert_eq!(c.options().min_passes, 4);
+    }
+}
