@@ -150,6 +150,11 @@ struct Args {
     /// memory: eight live sim cameras need about all of a 2-core machine.
     #[arg(long)]
     prerender: bool,
+    /// Hold the sim's scripted grasp at this scene time (s, 0–10): every frame shows that
+    /// instant, a static scene (the noise still changes). With --prerender only one second of
+    /// frames is rendered.
+    #[arg(long)]
+    hold_at: Option<f64>,
     /// Wait, once the source is ready (pre-rendered), for this file to hold the slot clock
     /// epoch (CLOCK_MONOTONIC ns, decimal), and use it instead of --epoch-ns. A launcher
     /// writes it once every camera says it is ready, so all start on the same slot.
@@ -251,6 +256,9 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
     {
         bail!("--recording, --speed and --fast are for --source replay");
     }
+    if args.source != SourceKind::Sim && args.hold_at.is_some() {
+        bail!("--hold-at is for --source sim");
+    }
     Ok(match args.source {
         SourceKind::Replay => {
             let Some(rec) = &args.recording else {
@@ -283,12 +291,17 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
                     bail!("--source sim: serial {serial} is not camera {index} (sim cameras are sim00–sim07; use --camera)");
                 }
             }
-            let src = SimSource::new(index as usize, s.fps, !args.no_noise, args.seed)?;
+            let mut src = SimSource::new(index as usize, s.fps, !args.no_noise, args.seed)?;
+            if let Some(t) = args.hold_at {
+                src = src.hold_at(t)?;
+            }
             if args.prerender {
-                let p = dexrig_capture::prerender::Prerendered::new(
-                    src,
-                    dexrig_fit::grasp::GRASP_FRAMES,
-                )?;
+                let frames = if args.hold_at.is_some() {
+                    30
+                } else {
+                    dexrig_fit::grasp::GRASP_FRAMES
+                };
+                let p = dexrig_capture::prerender::Prerendered::new(src, frames)?;
                 (Box::new(p), index, None)
             } else {
                 (Box::new(src), index, None)

@@ -124,6 +124,7 @@ pub struct SimSource {
     rng: Rng,
     image: DepthImage,
     fps: f64,
+    hold: Option<u64>,
 }
 
 impl SimSource {
@@ -153,12 +154,36 @@ impl SimSource {
             rng: Rng::new(seed ^ (index as u64).wrapping_mul(0x9E37_79B9)),
             image: DepthImage::empty(k.width, k.height),
             fps,
+            hold: None,
         })
+    }
+
+    /// Holds the scene at `seconds` of the scripted grasp: every frame shows that instant (a
+    /// static scene; the noise still changes per frame). For tests whose premise is one
+    /// moment of the script (the can alone on the table), whatever the machine's speed.
+    ///
+    /// # Errors
+    /// A time that is not finite or not within the 10 s loop.
+    pub fn hold_at(mut self, seconds: f64) -> Result<Self, SourceError> {
+        let loop_s = dexrig_fit::grasp::GRASP_FRAMES as f64 / 30.0;
+        if !(seconds.is_finite() && (0.0..loop_s).contains(&seconds)) {
+            return Err(SourceError::Device {
+                serial: self.camera.serial.clone(),
+                message: format!("--hold-at {seconds}: use 0 to {loop_s} s (the grasp loop)"),
+            });
+        }
+        self.hold = Some((seconds * 30.0).round() as u64);
+        Ok(self)
+    }
+
+    /// The scene slot that `slot` shows (the held one, if any).
+    fn scene_slot(&self, slot: u64) -> u64 {
+        self.hold.unwrap_or(slot)
     }
 
     /// The true hand pose and object pose at `slot` (the script loops every 10 s).
     pub fn truth(&self, slot: u64) -> (dexrig_fit::hand::HandPose, Pose) {
-        self.scene.truth(slot)
+        self.scene.truth(self.scene_slot(slot))
     }
 }
 
@@ -177,7 +202,7 @@ impl Source for SimSource {
 
     fn truth(&self, slot: u64) -> Option<dexrig_ipc_schema::TruthMessage> {
         let (hand, object) = SimSource::truth(self, slot);
-        let kp = self.scene.keypoints(slot);
+        let kp = self.scene.keypoints(self.scene_slot(slot));
         let q = object.rotation.coords; // x, y, z, w
         let t = object.translation.vector;
         let mut poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; dexrig_ipc_schema::MAX_TRUTH_OBJECTS];
@@ -201,7 +226,8 @@ impl Source for SimSource {
                 want: self.image.data.len(),
             });
         }
-        self.scene.render(self.index, slot, &mut self.image);
+        self.scene
+            .render(self.index, self.scene_slot(slot), &mut self.image);
         if let Some(n) = &self.noise {
             n.apply(&mut self.image, self.camera.intrinsics.fx, &mut self.rng);
         }

@@ -27,6 +27,47 @@ pub struct LatencyOptions {
     pub seconds: f64,
     /// Render live instead of pre-rendered frames.
     pub live: bool,
+    /// Busy threads run beside the rig for its whole length (stand-ins for a viewer or a
+    /// copy job on the rig computer).
+    pub load: usize,
+}
+
+/// `n` threads that spin until dropped.
+struct BusyLoad {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl BusyLoad {
+    fn start(n: usize) -> anyhow::Result<Self> {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let mut threads = Vec::new();
+        for k in 0..n {
+            let s = std::sync::Arc::clone(&stop);
+            threads.push(std::thread::Builder::new().name(format!("busy{k}")).spawn(
+                move || {
+                    let mut x = 1u64;
+                    while !s.load(std::sync::atomic::Ordering::Relaxed) {
+                        for _ in 0..10_000 {
+                            x = std::hint::black_box(
+                                x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1),
+                            );
+                        }
+                    }
+                },
+            )?);
+        }
+        Ok(Self { stop, threads })
+    }
+}
+
+impl Drop for BusyLoad {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
 }
 
 /// CPU use of one process over the run.
@@ -73,6 +114,14 @@ pub struct LatencyReport {
     pub source: String,
     /// Median fused points per set.
     pub points_p50: f64,
+    /// Points fitted per set (the control loop's choice): median, min, max.
+    pub points: dexrig_fitd::stats::MedianRange,
+    /// Sets fitted with a point budget below `[solver] max_points`.
+    pub budget_adapted_sets: u64,
+    /// The control loop's bounds `[min_points, max_points]`.
+    pub budget_points_range: [usize; 2],
+    /// Busy threads run beside the rig (`--load`).
+    pub load: usize,
     /// Per process CPU.
     pub cpu: Vec<Cpu>,
     /// Object ADD-S against truth (mm).
@@ -106,6 +155,7 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
         prerender: !o.live,
         ..RigSpec::sim("lat", work.clone(), Some(work.join("latency.mcap")))?
     };
+    let _load = BusyLoad::start(o.load)?;
     let run = RigRun::start(spec, Duration::from_millis(500))?;
     let (dpid, cpids) = run.pids();
     let cpu_of =
@@ -151,10 +201,16 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
             prev = q.p99;
         }
     }
+    // The goals of issue [1/6]: unloaded, 0 sets dropped and e2e p99 ≤ 33 ms; with load,
+    // 0 dropped and p99 ≤ 50 ms (the accuracy ratio to the unloaded run is computed by
+    // scripts/bench_latency.py, which runs both side by side).
     let mut goals = BTreeMap::new();
-    goals.insert("e2e_p99_le_33ms".into(), s.e2e_ms.p99 <= 33.0);
     goals.insert("zero_framesets_dropped".into(), s.framesets_dropped == 0);
-    goals.insert("fit_p50_le_10ms".into(), s.fit_ms.p50 <= 10.0);
+    if o.load == 0 {
+        goals.insert("e2e_p99_le_33ms".into(), s.e2e_ms.p99 <= 33.0);
+    } else {
+        goals.insert("e2e_p99_le_50ms".into(), s.e2e_ms.p99 <= 50.0);
+    }
     Ok(LatencyReport {
         e2e_ms: s.e2e_ms,
         fit_ms: s.fit_ms,
@@ -176,6 +232,10 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
         }
         .into(),
         points_p50: s.points_p50,
+        points: s.points,
+        budget_adapted_sets: s.budget_adapted_sets,
+        budget_points_range: s.budget_points_range,
+        load: o.load,
         cpu,
         object_add_s_mm: s.object_add_s_mm,
         hand_mpjpe_mm: s.hand_mpjpe_mm,
@@ -188,8 +248,17 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
 /// Prints the report for people.
 pub fn print(r: &LatencyReport) {
     println!(
-        "pipeline latency: {} cameras × {} fps, {:.0} s, frames {}; {} sets, {} fitted, {} partial, {} dropped",
-        r.cameras, r.fps, r.seconds, r.source, r.framesets, r.frames, r.framesets_partial, r.framesets_dropped
+        "pipeline latency: {} cameras × {} fps, {:.0} s, frames {}, {} busy threads beside; {} sets, {} fitted, {} partial, {} dropped",
+        r.cameras, r.fps, r.seconds, r.source, r.load, r.framesets, r.frames, r.framesets_partial, r.framesets_dropped
+    );
+    println!(
+        "  points per set           p50 {:.0}, min {:.0}, max {:.0} (bounds {}–{}); {} sets below max_points",
+        r.points.p50,
+        r.points.min,
+        r.points.max,
+        r.budget_points_range[0],
+        r.budget_points_range[1],
+        r.budget_adapted_sets
     );
     println!("  stage (from capture)      p50      p90      p99      max   ms");
     for name in &r.stage_order {

@@ -227,6 +227,10 @@ enum BenchCommand {
         /// Render live instead of publishing pre-rendered frames.
         #[arg(long)]
         live: bool,
+        /// Run N busy threads beside the rig for its whole length (the other work of a rig
+        /// computer: a viewer, a copy job). The JSON records it as `load`.
+        #[arg(long, default_value_t = 0)]
+        load: usize,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -497,13 +501,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             fps,
             seconds,
             live,
+            load,
             json,
         }) => {
+            if load > 64 {
+                anyhow::bail!("--load {load}: use 0 to 64 busy threads");
+            }
             let r = dexrig::bench_latency::run(&dexrig::bench_latency::LatencyOptions {
                 cameras,
                 fps,
                 seconds,
                 live,
+                load,
             })?;
             if json {
                 print_json(&r)?;

@@ -31,6 +31,9 @@ pub struct RigSpec {
     pub extra_config: String,
     /// Start the models from the truth service.
     pub init_from_truth: bool,
+    /// Hold the scripted grasp at this scene time (s): a static scene
+    /// (`dexrig-capture --hold-at`). `None`: the 10 s grasp loop.
+    pub hold_at_s: Option<f64>,
 }
 
 impl RigSpec {
@@ -50,6 +53,7 @@ impl RigSpec {
             prerender: true,
             extra_config: String::new(),
             init_from_truth: true,
+            hold_at_s: None,
         })
     }
 }
@@ -119,6 +123,65 @@ fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<std::process::Ex
             return None;
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The rig's pose messages as a downstream consumer sees them: an iceoryx2 subscriber on
+/// `[<rig>/]dexrig/fit/poses`. Tests wait on what the daemon reports it did (sets fitted,
+/// cameras present), never on a wall-clock rate. The subscriber's queue drops its oldest
+/// message when full, so what a watch counts is a lower bound of what was published.
+pub struct PoseWatch {
+    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    sub: iceoryx2::port::subscriber::Subscriber<
+        iceoryx2::prelude::ipc::Service,
+        dexrig_ipc_schema::PoseMessage,
+        (),
+    >,
+    /// Pose messages received so far.
+    pub seen: u64,
+}
+
+impl PoseWatch {
+    /// Subscribes to the poses of rig `rig`.
+    ///
+    /// # Errors
+    /// The iceoryx2 node or subscriber cannot be created (the error names the service).
+    pub fn new(rig: &str) -> anyhow::Result<Self> {
+        use iceoryx2::prelude::*;
+        let name = dexrig_ipc_schema::ServiceNames::new(rig).poses();
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("pose watch: create node: {e:?}"))?;
+        let svc = dexrig_ipc_schema::open_pose_service(&node, &name)?;
+        let sub = svc
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("pose watch: subscribe to {name}: {e:?}"))?;
+        Ok(Self {
+            _node: node,
+            sub,
+            seen: 0,
+        })
+    }
+
+    /// Hands every pose message received now to `on_pose`; returns true as soon as it does.
+    fn drain(
+        &mut self,
+        on_pose: &mut dyn FnMut(&dexrig_ipc_schema::PoseMessage) -> bool,
+    ) -> anyhow::Result<bool> {
+        loop {
+            match self.sub.receive() {
+                Ok(Some(s)) => {
+                    self.seen += 1;
+                    if on_pose(s.payload()) {
+                        return Ok(true);
+                    }
+                }
+                Ok(None) => return Ok(false),
+                Err(e) => anyhow::bail!("pose watch: receive: {e:?}"),
+            }
+        }
     }
 }
 
@@ -295,6 +358,9 @@ impl RigRun {
         if self.spec.prerender {
             cmd.arg("--prerender");
         }
+        if let Some(t) = self.spec.hold_at_s {
+            cmd.args(["--hold-at", &t.to_string()]);
+        }
         let child = cmd.spawn().map_err(|e| {
             anyhow::anyhow!(
                 "{}: {e}",
@@ -324,6 +390,57 @@ impl RigRun {
             let _ = d.kill();
             let _ = d.wait();
         }
+    }
+
+    /// A watch on this rig's pose messages ([`PoseWatch`]); make it before waiting on it.
+    ///
+    /// # Errors
+    /// As [`PoseWatch::new`].
+    pub fn watch_poses(&self) -> anyhow::Result<PoseWatch> {
+        PoseWatch::new(&self.spec.rig)
+    }
+
+    /// Waits until `on_pose`, given each pose message the daemon publishes, returns true.
+    /// Fails, naming `what` and quoting the daemon's log, when the daemon exits or after
+    /// `timeout` (generous: a condition, not a speed, is waited for).
+    ///
+    /// # Errors
+    /// The daemon exited, the timeout passed, or the watch failed.
+    pub fn wait_for_poses(
+        &mut self,
+        watch: &mut PoseWatch,
+        what: &str,
+        timeout: Duration,
+        mut on_pose: impl FnMut(&dexrig_ipc_schema::PoseMessage) -> bool,
+    ) -> anyhow::Result<()> {
+        let t = Instant::now();
+        let log =
+            || std::fs::read_to_string(self.spec.work_dir.join("fitd.log")).unwrap_or_default();
+        loop {
+            if watch.drain(&mut on_pose)? {
+                return Ok(());
+            }
+            if let Some(d) = &mut self.daemon {
+                if let Ok(Some(s)) = d.try_wait() {
+                    anyhow::bail!("waiting for {what}: dexrig-fitd exited ({s}):\n{}", log());
+                }
+            }
+            if t.elapsed() > timeout {
+                anyhow::bail!(
+                    "waiting for {what}: not reached after {:.0} s ({} pose messages seen); daemon log:\n{}",
+                    timeout.as_secs_f64(),
+                    watch.seen,
+                    log()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Camera `i`'s bit in the pose messages' `cameras_present` (config order = camera index
+    /// of the sim rig).
+    pub fn camera_bit(i: usize) -> u64 {
+        1u64 << i
     }
 
     /// Process ids: the daemon's, then the cameras' (0 where not running).

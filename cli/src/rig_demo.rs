@@ -136,6 +136,10 @@ pub fn print(s: &RigDemoSummary) {
         d.fit_ms.p50, d.fit_ms.p99
     );
     println!(
+        "  points per set           p50 {:.0}, min {:.0}, max {:.0}; {} of {} sets below max_points {} (the control loop kept up)",
+        d.points.p50, d.points.min, d.points.max, d.budget_adapted_sets, d.frames, d.budget_points_range[1]
+    );
+    println!(
         "  object ADD-S vs truth    mean {:.2} mm, max {:.2} mm ({} sets)",
         d.object_add_s_mm.mean, d.object_add_s_mm.max, d.object_add_s_mm.n
     );
