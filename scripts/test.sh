@@ -1,13 +1,45 @@
 #!/usr/bin/env bash
 # The one command that passes dexrig's whole test suite on a fresh Debian machine with the Rust
-# toolchain. Tests that need ../shared/data (or $DEXRIG_DATA) skip with a message when it is absent.
+# toolchain. Tests that need ../shared/data (or $DEXRIG_DATA) skip with a message when it is
+# absent (under CI=true its absence is a failure).
 # The end-to-end tests run the workspace's binaries as real processes and read the recordings
 # back with the Python `mcap` package (installed into target/py-mcap).
+#
+#   scripts/test.sh                    the suite
+#   scripts/test.sh --under-load [N]   the suite with N busy loops (default 2) running beside
+#                                      it for its whole length: no test may depend on speed
+#   scripts/test.sh ARGS…              other arguments go to `cargo test` (e.g. a test name)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+load=0
+if [[ "${1:-}" == "--under-load" ]]; then
+    shift
+    load=2
+    if [[ "${1:-}" =~ ^[0-9]+$ ]]; then
+        load=$1
+        shift
+    fi
+fi
 bash scripts/setup-deps.sh
 bash scripts/setup-pyreader.sh
 export DEXRIG_PYTHON="$PWD/target/py-mcap/bin/python"
 # The end-to-end tests start dexrig-capture and dexrig-fitd from target/release.
 cargo build --workspace --release --locked --bins
-exec cargo test --workspace --release --locked "$@"
+busy=()
+stop_load() {
+    if ((${#busy[@]})); then
+        kill "${busy[@]}" 2>/dev/null || true
+        wait "${busy[@]}" 2>/dev/null || true
+    fi
+}
+trap stop_load EXIT
+if ((load > 0)); then
+    # Build the tests first, so the loops run beside the tests and not the compiler.
+    cargo test --workspace --release --locked --no-run "$@"
+    for _ in $(seq "$load"); do
+        bash -c 'while :; do :; done' &
+        busy+=("$!")
+    done
+    echo "test.sh: ${load} busy loops running beside the suite (pids ${busy[*]})"
+fi
+cargo test --workspace --release --locked "$@"

@@ -1,7 +1,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 //! Bad frames reach a running daemon: wrong schema version and wrong size are dropped with a
 //! counter and a log line naming the camera; a camera that never publishes gives partial sets.
-//! The daemon keeps running and exits cleanly at the end.
+//! The daemon keeps running and exits cleanly on SIGTERM, sent once it has reported (two
+//! STATUS lines after the last frame) rather than after a fixed time.
 
 use std::time::{Duration, Instant};
 
@@ -33,7 +34,6 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
         .env("NOTIFY_SOCKET", &notify_path)
         .arg("--config")
         .arg(&cfg)
-        .args(["--seconds", "4"])
         .arg("--summary-json")
         .arg(&summary)
         .stderr(log)
@@ -50,7 +50,7 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
         .unwrap()
         .contains("READY")
     {
-        assert!(t.elapsed() < Duration::from_secs(20), "daemon not ready");
+        assert!(t.elapsed() < Duration::from_secs(120), "daemon not ready");
         assert!(daemon.try_wait().unwrap().is_none(), "daemon exited");
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -89,9 +89,36 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
         }
         std::thread::sleep(Duration::from_millis(33));
     }
-    let status = daemon.wait().unwrap();
+    // The daemon drains its subscribers before each STATUS tick: two ticks after the last
+    // frame went out, it has taken every frame it will take.
     let mut notes = String::new();
     let mut buf = [0u8; 4096];
+    // What was sent while the test published is queued: take it first, uncounted.
+    while let Ok(n) = notify.recv(&mut buf) {
+        notes.push_str(&String::from_utf8_lossy(&buf[..n]));
+        notes.push('\n');
+    }
+    let mut ticks_after = 0;
+    let t = Instant::now();
+    while ticks_after < 2 {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "no STATUS from the daemon: {notes}"
+        );
+        assert!(daemon.try_wait().unwrap().is_none(), "daemon exited");
+        if let Ok(n) = notify.recv(&mut buf) {
+            let note = String::from_utf8_lossy(&buf[..n]).into_owned();
+            ticks_after += usize::from(note.contains("STATUS="));
+            notes.push_str(&note);
+            notes.push('\n');
+        }
+    }
+    rustix::process::kill_process(
+        rustix::process::Pid::from_child(&daemon),
+        rustix::process::Signal::TERM,
+    )
+    .unwrap();
+    let status = daemon.wait().unwrap();
     while let Ok(n) = notify.recv(&mut buf) {
         notes.push_str(&String::from_utf8_lossy(&buf[..n]));
         notes.push('\n');

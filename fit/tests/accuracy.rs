@@ -38,6 +38,12 @@ fn ycb(name: &str) -> Option<Mesh> {
         });
     let path = dir.join("ycb").join(format!("{name}.obj"));
     if !path.exists() {
+        // Under CI the data folder is part of the set-up: its absence is a failure.
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI=true but the YCB mesh {name} is not at {} (../shared/data or $DEXRIG_DATA)",
+            path.display()
+        );
         eprintln!(
             "skipping {name}: YCB mesh not found at {} (set DEXRIG_DATA)",
             path.display()

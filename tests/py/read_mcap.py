@@ -5,6 +5,10 @@ Rust code). Prints one JSON object:
   {"summary": bool, "topics": {topic: {"schema": name, "encoding": enc, "count": n}},
    "decoded": {topic: {...fields of the first message...}}, "poses": [first/last /fit/poses]}
 
+With --recover FILE (a file without summary), reads linearly as far as it goes:
+
+  {"counts": {topic: n}, "poses": [[sequence, cameras_present], ...], "stopped_by": error}
+
 Protobuf messages (Foxglove schemas) are decoded with mcap-protobuf-support from the schema
 stored in the file; JSON messages with json.loads.
 """
@@ -19,14 +23,18 @@ def recover(path):
     """A file whose writer was killed has no summary or footer: read it linearly, as far as it
     goes, and count the messages per topic."""
     counts = {}
+    poses = []
     error = None
     with open(path, "rb") as f:
         try:
             for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                if channel.topic == "/fit/poses":
+                    body = json.loads(message.data)
+                    poses.append([body["sequence"], body["cameras_present"]])
         except Exception as e:  # the cut-off last chunk
             error = f"{type(e).__name__}: {e}"
-    print(json.dumps({"counts": counts, "stopped_by": error}))
+    print(json.dumps({"counts": counts, "poses": poses, "stopped_by": error}))
 
 
 def main(path):

@@ -4,7 +4,7 @@
 //! tests never share services, and read the recordings back with the Python `mcap` package
 //! (`$DEXRIG_PYTHON`, set up by `scripts/setup-pyreader.sh`) and the Rust `mcap` crate.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The Python interpreter of the `mcap` reader venv: `$DEXRIG_PYTHON`, else
 /// `target/py-mcap/bin/python`.
@@ -26,4 +26,64 @@ pub fn python_reader() -> PathBuf {
 /// `tests/py/read_mcap.py`, the independent reader.
 pub fn read_mcap_script() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("py/read_mcap.py")
+}
+
+/// One `/fit/poses` message of a recording: the fields the end-to-end tests count with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitPose {
+    /// Frame-set sequence.
+    pub sequence: u64,
+    /// Frame slot.
+    pub frame_slot: u64,
+    /// Serials of the cameras in the set.
+    pub cameras_present: Vec<String>,
+    /// Serials of the cameras missing from it.
+    pub cameras_missing: Vec<String>,
+    /// Points fitted.
+    pub points: usize,
+    /// The point budget in force for the set.
+    pub budget_points: usize,
+}
+
+/// The `/fit/poses` messages of `path` in file order, read linearly with the Rust `mcap` crate
+/// as far as the file is readable (a cut file gives the messages before the cut).
+///
+/// # Panics
+/// When the file cannot be read or a pose message is not the JSON the daemon writes.
+pub fn fit_poses(path: &Path) -> Vec<FitPose> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut out = Vec::new();
+    let Ok(stream) = mcap::MessageStream::new(&bytes) else {
+        return out;
+    };
+    for m in stream {
+        let Ok(m) = m else { break };
+        if m.channel.topic != "/fit/poses" {
+            continue;
+        }
+        let j: serde_json::Value = serde_json::from_slice(&m.data)
+            .unwrap_or_else(|e| panic!("{}: /fit/poses is not JSON: {e}", path.display()));
+        let names = |k: &str| -> Vec<String> {
+            j[k].as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|v| v.as_str().map(str::to_owned))
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        let num = |k: &str| {
+            j[k].as_u64()
+                .unwrap_or_else(|| panic!("{}: /fit/poses without {k}: {j}", path.display()))
+        };
+        out.push(FitPose {
+            sequence: num("sequence"),
+            frame_slot: num("frame_slot"),
+            cameras_present: names("cameras_present"),
+            cameras_missing: names("cameras_missing"),
+            points: num("points") as usize,
+            budget_points: num("budget_points") as usize,
+        });
+    }
+    out
 }

@@ -1,10 +1,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-//! The full rig as processes: 8 simulated cameras and the daemon for 6 s of the scripted
-//! grasp; SIGTERM to the daemon; the recording read back by the Python `mcap` reader.
+//! The full rig as processes: 8 simulated cameras and the daemon on the scripted grasp until
+//! the daemon has published 90 pose sets (however long that takes on this machine); SIGTERM
+//! to the daemon; the recording read back by the Python `mcap` reader. Every count is checked
+//! against what the daemon and its logger report they did, never against a rate.
 
 use std::time::Duration;
 
-use dexrig::rig::{sleep_until_monotonic as wait_until, RigRun, RigSpec};
+use dexrig::rig::{RigRun, RigSpec};
 
 #[test]
 fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
@@ -12,17 +14,41 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
     let _ = std::fs::remove_dir_all(&work);
     let mcap = work.join("e2e.mcap");
     let spec = RigSpec::sim("e2e", work.clone(), Some(mcap.clone())).unwrap();
-    let run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
-    wait_until(run.epoch_ns() + 6_000_000_000);
+    let mut run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
+    let mut watch = run.watch_poses().unwrap();
+    let mut n = 0;
+    run.wait_for_poses(&mut watch, "90 pose sets", Duration::from_secs(240), |_| {
+        n += 1;
+        n >= 90
+    })
+    .unwrap();
     let s = run.stop().unwrap();
     eprintln!("{}", serde_json::to_string_pretty(&s).unwrap());
 
-    // Ingest and tracking.
+    // Ingest and tracking: the daemon fitted at least what the watch saw.
     assert_eq!(s.cameras_seen, 8);
-    assert!(s.frames >= 90, "{} sets fitted in 6 s", s.frames);
+    assert!(
+        s.frames >= 90,
+        "{} sets fitted, 90 pose messages seen",
+        s.frames
+    );
     assert_eq!(s.frames_bad, 0);
-    // Accuracy against the simulator's truth (this run measured about 0.2 mm ADD-S and
-    // 0.5 mm MPJPE on a quiet machine; the thresholds leave room for a loaded CI box).
+    assert_eq!(
+        s.framesets,
+        s.frames + s.framesets_dropped,
+        "every set that went out was fitted or counted as dropped"
+    );
+    // The control loop reports the points it fitted, within its bounds.
+    let [lo, hi] = s.budget_points_range;
+    assert!(
+        s.points.max <= hi as f64 && s.points.min > 0.0,
+        "{:?}",
+        s.points
+    );
+    assert!(s.points.p50 >= (lo as f64) * 0.8, "{:?}", s.points);
+    assert!(s.budget_adapted_sets <= s.frames);
+    // Accuracy against the simulator's truth (a quiet machine measures about 0.2 mm ADD-S
+    // and 0.6 mm MPJPE; two busy loops beside it about 0.3 mm and 1.8 mm).
     assert!(s.object_add_s_mm.n >= 60, "{:?}", s.object_add_s_mm);
     assert!(
         s.object_add_s_mm.mean < 2.0 && s.object_add_s_mm.max < 10.0,
@@ -54,6 +80,8 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
     );
     let topic = |t: &str| &r["topics"][t];
     let count = |t: &str| topic(t)["count"].as_u64().unwrap_or(0);
+    let written = |t: &str| s.log_written_by_topic.get(t).copied().unwrap_or(0);
+    let dropped = |t: &str| s.log_dropped_by_topic.get(t).copied().unwrap_or(0);
     let expect = [
         ("/fit/poses", "dexrig.FitPoses"),
         ("/fit/points", "foxglove.PointCloud"),
@@ -64,26 +92,49 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
     ];
     for (t, schema) in expect {
         assert_eq!(topic(t)["schema"], schema, "{t}: {}", topic(t));
+        // What the file holds is what the logger says it wrote.
+        assert_eq!(count(t), written(t), "{t}");
+        assert!(count(t) >= 1, "{t}");
     }
+    // One /fit/poses and one /fit/points per fitted set, unless the logger's queue dropped it
+    // (counted).
+    for t in ["/fit/poses", "/fit/points"] {
+        assert_eq!(count(t) + dropped(t), s.frames, "{t}");
+    }
+    assert!(count("/tf") >= count("/fit/poses"));
+    // One truth message per set scored against truth (one object in the scene).
+    assert_eq!(
+        count("/truth/poses") + dropped("/truth/poses"),
+        s.object_add_s_mm.n as u64
+    );
+
+    // Depth: every third set (by sequence) that the tracker fitted, of each camera in it.
+    let poses = dexrig_e2e::fit_poses(&mcap);
+    assert_eq!(poses.len() as u64, count("/fit/poses"));
     for i in 0..8 {
-        let d = format!("/cam/sim{i:02}/depth");
-        let c = format!("/cam/sim{i:02}/calibration");
+        let serial = format!("sim{i:02}");
+        let d = format!("/cam/{serial}/depth");
+        let c = format!("/cam/{serial}/calibration");
         assert_eq!(topic(&d)["schema"], "foxglove.RawImage", "{d}");
         assert_eq!(topic(&c)["schema"], "foxglove.CameraCalibration", "{c}");
-        // Depth of every third set that reached the tracker.
-        let n = count(&d);
-        assert!(
-            n >= s.frames / 3 - 2 && n <= s.frames / 3 + 2,
-            "{d}: {n} of {} sets",
-            s.frames
-        );
+        assert_eq!(count(&d), written(&d), "{d}");
+        let expected = poses
+            .iter()
+            .filter(|p| p.sequence % 3 == 0 && p.cameras_present.contains(&serial))
+            .count() as u64;
+        if s.log_dropped_queue == 0 {
+            assert_eq!(count(&d), expected, "{d}: {} fitted sets", s.frames);
+        } else {
+            assert!(count(&d) <= expected + dropped(&d), "{d}");
+        }
+        assert!(count(&d) >= 1, "{d}");
         assert!(count(&c) >= 1);
     }
-    assert_eq!(count("/fit/poses"), s.frames);
-    assert_eq!(count("/fit/points"), s.frames);
-    assert!(count("/tf") >= s.frames);
-    assert!(count("/truth/poses") >= s.frames * 9 / 10);
-    assert!(count("/diag/stats") >= 3);
+    // The points recorded per set are those fitted, within the budget in force.
+    for p in &poses {
+        assert!(p.points <= p.budget_points, "{p:?}");
+        assert!(p.budget_points >= lo && p.budget_points <= hi, "{p:?}");
+    }
     let depth = &r["decoded"]["/cam/sim03/depth"];
     assert_eq!(depth["encoding"], "16UC1");
     assert_eq!(

@@ -1450,6 +1450,12 @@ mod tests {
             Err(_) => Vec::new(),
         };
         if paths.is_empty() {
+            // Under CI the data folder is part of the set-up: its absence is a failure.
+            assert!(
+                std::env::var("CI").as_deref() != Ok("true"),
+                "CI=true but no YCB meshes at {} (../shared/data or $DEXRIG_DATA)",
+                dir.display()
+            );
             println!("skipping: YCB meshes not found at {}", dir.display());
             return None;
         }
