@@ -2,14 +2,21 @@
 //! next one (the point budget of the fused cloud and the cap on LM passes) so that the tracker
 //! keeps up with the frame rate it is given, on a slow or loaded machine too.
 //!
+//! The goal is latency as well as throughput: from capture to the solved pose, a set should
+//! take at most `target_fraction × period` (default 0.8 × 33.3 ms), not counting the
+//! assembler's wait for a missing camera. A tracker within it also keeps up, since its own
+//! work per set is then less than a period.
+//!
 //! The cost model is the one the tracker has: the solve costs about `k` ms per point and LM
-//! pass, and everything else on the set (merge, downsample, publish, recording) a roughly
-//! fixed `overhead` ms. Both are tracked by exponential averages that rise fast and fall
-//! slowly, so a spike of load cuts the work at once and the work grows back only when the
-//! machine has stayed quiet. The work for the next set is the most that fits
-//! `target_fraction × period − overhead`: the points first go down to `min_points`, then the
-//! passes down to `min_passes`; growing back, passes are restored before points. Sets are
-//! only dropped (by the mailbox, counted) when even the floor does not fit.
+//! pass; everything else the tracker does per set (merge, downsample, publish, recording) a
+//! roughly fixed `overhead` ms; and before the tracker starts on a set, `ingest` ms have
+//! passed since capture (transport, back-projection, waiting in the mailbox). All three are
+//! tracked by exponential averages that rise fast and fall slowly, so a spike of load cuts
+//! the work at once and the work grows back only when the machine has stayed quiet. The work
+//! for the next set is the most that fits `target_fraction × period − ingest − overhead`: the
+//! points first go down to `min_points`, then the passes down to `min_passes`; growing back,
+//! passes are restored before points. Sets are only dropped (by the mailbox, counted) when
+//! even the floor does not keep up.
 //!
 //! Pure: it takes measured milliseconds and never reads a clock, so it is tested on numbers.
 
@@ -49,6 +56,22 @@ pub struct Work {
     pub passes: usize,
 }
 
+/// What one set cost, as the tracker measured it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cost {
+    /// The joint solve (ms).
+    pub solve_ms: f64,
+    /// Points it fitted.
+    pub points: usize,
+    /// LM passes (linearisations) it ran.
+    pub passes: usize,
+    /// The tracker's other work on the set (ms), one-off initialisation left out.
+    pub overhead_ms: f64,
+    /// Capture → the tracker took the set (ms), less the assembler's wait for a missing
+    /// camera: the newest frame's arrival, plus the time the set waited in the mailbox.
+    pub ingest_ms: f64,
+}
+
 /// The control loop's state.
 #[derive(Debug, Clone)]
 pub struct Budget {
@@ -58,6 +81,8 @@ pub struct Budget {
     k_ms: Option<f64>,
     /// Per-set cost outside the solve (ms).
     overhead_ms: Option<f64>,
+    /// Capture → the tracker starts on the set, less any wait for a missing camera (ms).
+    ingest_ms: Option<f64>,
 }
 
 /// Exponential average that follows a rise at once-ish (`up`) and a fall slowly (`down`).
@@ -87,6 +112,7 @@ impl Budget {
             opts,
             k_ms: None,
             overhead_ms: None,
+            ingest_ms: None,
         }
     }
 
@@ -105,15 +131,23 @@ impl Budget {
         self.work.points < self.opts.max_points || self.work.passes < self.opts.max_passes
     }
 
-    /// Feeds one set's measurements: the solve's time (ms) with the points and LM passes it
-    /// actually used, and the rest of the set's work (ms, without one-off initialisation).
-    /// Non-finite or negative times are ignored.
-    pub fn observe(&mut self, solve_ms: f64, points: usize, passes: usize, overhead_ms: f64) {
+    /// Feeds one set's measurements ([`Cost`]). Non-finite or negative times are ignored.
+    pub fn observe(&mut self, c: &Cost) {
+        let Cost {
+            solve_ms,
+            points,
+            passes,
+            overhead_ms,
+            ingest_ms,
+        } = *c;
         if !self.opts.adaptive {
             return;
         }
         if overhead_ms.is_finite() && overhead_ms >= 0.0 {
             self.overhead_ms = Some(follow(self.overhead_ms, overhead_ms, 0.5, 0.1));
+        }
+        if ingest_ms.is_finite() && ingest_ms >= 0.0 {
+            self.ingest_ms = Some(follow(self.ingest_ms, ingest_ms, 0.5, 0.1));
         }
         let units = (points.max(1) * passes.max(1)) as f64;
         if solve_ms.is_finite() && solve_ms >= 0.0 && points > 0 {
@@ -122,7 +156,8 @@ impl Budget {
         let Some(k) = self.k_ms.filter(|k| *k > 0.0) else {
             return;
         };
-        let room = self.opts.target_ms() - self.overhead_ms.unwrap_or(0.0);
+        let room =
+            self.opts.target_ms() - self.overhead_ms.unwrap_or(0.0) - self.ingest_ms.unwrap_or(0.0);
         // Units of work (points × passes) that fit, planned for the pass cap in full (a solve
         // may stop early, never late).
         let fits = (room / k).max(0.0);
@@ -173,17 +208,28 @@ mod tests {
         }
     }
 
-    /// A machine whose solve costs `k` ms per point-pass and `overhead` ms beside it; runs
-    /// `sets` sets and returns the budget.
-    fn run(b: &mut Budget, k: f64, overhead: f64, sets: usize) -> Vec<f64> {
+    /// A machine whose solve costs `k` ms per point-pass and `overhead` ms beside it, each
+    /// set `ingest` ms old when the tracker takes it; runs `sets` sets and returns capture →
+    /// solved per set.
+    fn run_with(b: &mut Budget, k: f64, overhead: f64, ingest: f64, sets: usize) -> Vec<f64> {
         let mut costs = Vec::new();
         for _ in 0..sets {
             let w = b.work();
             let solve = k * (w.points * w.passes) as f64;
-            costs.push(solve + overhead);
-            b.observe(solve, w.points, w.passes, overhead);
+            costs.push(ingest + solve + overhead);
+            b.observe(&Cost {
+                solve_ms: solve,
+                points: w.points,
+                passes: w.passes,
+                overhead_ms: overhead,
+                ingest_ms: ingest,
+            });
         }
         costs
+    }
+
+    fn run(b: &mut Budget, k: f64, overhead: f64, sets: usize) -> Vec<f64> {
+        run_with(b, k, overhead, 0.0, sets)
     }
 
     #[test]
@@ -212,6 +258,21 @@ mod tests {
         assert!(last <= opts().target_ms() + 1e-9, "{last} ms");
         assert!(last > 0.9 * opts().target_ms(), "{last} ms: too cautious");
         assert!(b.adapted());
+    }
+
+    #[test]
+    fn time_before_the_tracker_counts_against_the_target() {
+        // The same machine as above, but sets are 8 ms old when the tracker takes them.
+        let mut quick = Budget::new(opts());
+        run(&mut quick, 1e-3, 6.0, 60);
+        let mut late = Budget::new(opts());
+        let costs = run_with(&mut late, 1e-3, 6.0, 8.0, 60);
+        assert!(late.work().points < quick.work().points);
+        let last = costs[costs.len() - 1];
+        assert!(
+            last <= opts().target_ms() + 1e-9,
+            "capture → solved {last} ms"
+        );
     }
 
     #[test]
@@ -268,8 +329,15 @@ mod tests {
         run(&mut b, 1.0, 100.0, 10);
         assert_eq!(b.work().points, 6000);
         let mut a = Budget::new(opts());
-        a.observe(f64::NAN, 6000, 4, f64::INFINITY);
-        a.observe(-1.0, 0, 0, -3.0);
+        let bad = |solve_ms, points, passes, x| Cost {
+            solve_ms,
+            points,
+            passes,
+            overhead_ms: x,
+            ingest_ms: x,
+        };
+        a.observe(&bad(f64::NAN, 6000, 4, f64::INFINITY));
+        a.observe(&bad(-1.0, 0, 0, -3.0));
         assert_eq!(a.work().points, 6000);
         // Bounds out of order are put in order.
         let c = Budget::new(BudgetOptions {

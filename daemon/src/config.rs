@@ -752,12 +752,14 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     // Solver.
     let s = file.solver;
     let max_points = match (s.points, s.max_points) {
-        (Some(a), Some(b)) if a != b => return Err(value(
-            "solver.points",
-            format!(
+        (Some(a), Some(b)) if a != b => {
+            return Err(value(
+                "solver.points",
+                format!(
                 "{a} and solver.max_points {b}: `points` is the old name of `max_points`; give one"
             ),
-        )),
+            ))
+        }
         (Some(a), _) | (None, Some(a)) => a,
         (None, None) => DEFAULT_MAX_POINTS,
     };
@@ -921,6 +923,38 @@ mod tests {
         assert_eq!(r.objects[0].name, "can");
         assert!((r.fps - 30.0).abs() < 1e-12);
         assert_eq!(r.deadline_ns, 20_000_000);
+    }
+
+    #[test]
+    fn the_control_loop_bounds_resolve_and_bad_ones_name_the_key() {
+        let r = parse(OK, "fitd.toml", Path::new(".")).unwrap();
+        let b = r.budget;
+        assert!(b.adaptive);
+        assert_eq!((b.min_points, b.max_points), (1500, DEFAULT_MAX_POINTS));
+        assert_eq!((b.min_passes, b.max_passes), (2, 4));
+        assert!((b.period_ms - 100.0 / 3.0).abs() < 1e-9);
+        assert!((b.target_ms() - 0.8 * 100.0 / 3.0).abs() < 1e-9);
+        // `points`, the old name, still sets the maximum.
+        let r = parse(
+            &format!("{OK}[solver]\npoints = 4000\nmin_points = 500\nadaptive = false\n"),
+            "fitd.toml",
+            Path::new("."),
+        )
+        .unwrap();
+        assert_eq!((r.budget.min_points, r.budget.max_points), (500, 4000));
+        assert!(!r.budget.adaptive);
+        for (text, key) in [
+            ("points = 4000\nmax_points = 5000", "solver.points"),
+            ("max_points = 50", "solver.max_points"),
+            ("min_points = 7000", "solver.min_points"),
+            ("max_passes = 0", "solver.max_passes"),
+            ("min_passes = 5", "solver.min_passes"),
+            ("target_load = 1.5", "solver.target_load"),
+            ("target_load = nan", "solver.target_load"),
+        ] {
+            let e = err(&format!("{OK}[solver]\n{text}\n"));
+            assert!(e.contains(key) && e.contains("fitd.toml"), "{text}: {e}");
+        }
     }
 
     #[test]

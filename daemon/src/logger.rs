@@ -488,9 +488,9 @@ mod tests {
                 ..Default::default()
             }),
         });
+        // Rotation is checked after every write, so no pacing is needed.
         for t in 0..40 {
             tx.send(item("/x", 10 + t));
-            std::thread::sleep(Duration::from_millis(2));
         }
         drop(tx);
         let stats = logger.finish();
@@ -543,7 +543,16 @@ mod tests {
         for t in 0..3 {
             tx.send(item("/z", t));
         }
-        std::thread::sleep(Duration::from_millis(1300));
+        // The writer buffers: the error shows at a write or at the once-a-second flush. Wait
+        // for it (a condition, with a generous bound), not for a fixed time.
+        let t = Instant::now();
+        while tx.stats().errors.load(Ordering::Relaxed) == 0 {
+            assert!(
+                t.elapsed() < Duration::from_secs(60),
+                "no write error reported"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
         tx.send(item("/z", 99));
         drop(tx);
         let stats = logger.finish();

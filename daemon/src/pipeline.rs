@@ -748,7 +748,16 @@ pub fn run(
         let solve_ms = ms(t_solve0, t_solved);
         let init_ms = ms(t_fused, t_solve0);
         let overhead_ms = (ms(t_start, t_end) - solve_ms - init_ms).max(0.0);
-        budget.observe(solve_ms, fstats.points, passes, overhead_ms);
+        // Capture → the newest frame's arrival, plus the set's wait in the mailbox: the time
+        // before the tracker started, less the assembler's wait for a missing camera.
+        let ingest_ms = ms(set.capture_ns, received) + ms(set.complete_ns, t_start);
+        budget.observe(&crate::budget::Cost {
+            solve_ms,
+            points: fstats.points,
+            passes,
+            overhead_ms,
+            ingest_ms,
+        });
     }
     Ok(())
 }
