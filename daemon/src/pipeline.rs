@@ -221,6 +221,9 @@ pub fn run(
     let offset = realtime_offset_ns();
     let unix = |mono: u64| (mono as i128 + i128::from(offset)).max(0) as u64;
     let mut budget = Budget::new(cfg.budget);
+    if let Ok(mut st) = stats.lock() {
+        st.budget_now = budget.work();
+    }
     let mut last_waiting_log: Option<std::time::Instant> = None;
     let _ = ready.send(());
 
