@@ -6,7 +6,12 @@ and recording, the per-stage latency from capture, dropped and partial sets, the
 control loop chose, CPU per process. `--load N` runs N busy threads beside the rig.
 Raw JSON goes to bench-out/latency-load<N>.json.
 
-Usage: python3 scripts/bench_latency.py [--cameras 8] [--fps 30] [--seconds 60] [--loads 0,1]"""
+With --baseline DIR (a checkout of an earlier commit, built with `cargo build --release
+--workspace --bins`), the same runs of that build follow in the same invocation, its load
+made by busy `bash` loops (older builds have no --load), as extra columns.
+
+Usage: python3 scripts/bench_latency.py [--cameras 8] [--fps 30] [--seconds 60] [--loads 0,1]
+                                        [--baseline DIR]"""
 import argparse, json, subprocess, sys, time
 
 from benchcommon import machine, replace_block
@@ -32,6 +37,7 @@ def main():
     ap.add_argument("--seconds", default="60")
     ap.add_argument("--loads", default="0,1")
     ap.add_argument("--out", default=str(ROOT / "BENCHMARKS.md"))
+    ap.add_argument("--baseline", help="checkout of an earlier commit, built in release")
     a = ap.parse_args()
     subprocess.run(["cargo", "build", "--release", "--locked", "-q", "--workspace", "--bins"], cwd=ROOT, check=True)
     OUT.mkdir(exist_ok=True)
@@ -45,11 +51,39 @@ def main():
         if out.returncode != 0:
             sys.exit(f"dexrig {' '.join(cmd)} failed ({out.returncode}):\n{out.stderr}")
         r = json.loads(out.stdout)
+        r["label"] = f"load {load}"
         (OUT / f"latency-load{load}.json").write_text(json.dumps(r, indent=1))
         runs.append(r)
         cmds.append(f"`dexrig {' '.join(cmd)}`")
+    if a.baseline:
+        base_dir = Path(a.baseline)
+        base_bin = base_dir / "target" / "release" / "dexrig"
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=base_dir, capture_output=True,
+                             text=True).stdout.strip()
+        for load in loads:
+            cmd = ["bench", "latency", "--cameras", a.cameras, "--fps", a.fps, "--seconds", a.seconds, "--json"]
+            busy = [subprocess.Popen(["bash", "-c", "while :; do :; done"]) for _ in range(load)]
+            try:
+                out = subprocess.run([str(base_bin), *cmd], capture_output=True, text=True)
+            finally:
+                for b in busy:
+                    b.kill()
+                    b.wait()
+            if out.returncode != 0:
+                sys.exit(f"{base_bin} {' '.join(cmd)} failed ({out.returncode}):\n{out.stderr}")
+            r = json.loads(out.stdout)
+            r["label"] = f"{rev} load {load}"
+            r["load"] = load
+            # Older builds fitted a fixed budget and report only its median.
+            r.setdefault("points", {"p50": r["points_p50"], "min": float("nan"), "max": float("nan")})
+            r.setdefault("budget_adapted_sets", 0)
+            r.setdefault("budget_points_range", ["-", "-"])
+            (OUT / f"latency-{rev}-load{load}.json").write_text(json.dumps(r, indent=1))
+            runs.append(r)
+        cmds.append(f"the same at commit {rev} (`{base_bin.relative_to(base_dir)} {' '.join(cmd)}` "
+                    f"beside {', '.join(str(l) for l in loads)} busy bash loops)")
     f = lambda x: f"{x:.2f}"
-    head = "| | " + " | ".join(f"load {r['load']}" for r in runs) + " |"
+    head = "| | " + " | ".join(r["label"] for r in runs) + " |"
     sep = "|---|" + "---|" * len(runs)
     row = lambda label, fn: f"| {label} | " + " | ".join(fn(r) for r in runs) + " |"
     lines = [
@@ -89,10 +123,12 @@ def main():
         lines.append(row(label, lambda r: f"{f(r[key]['p50'])} / {f(r[key]['p99'])} ({f(r[key]['max'])})"))
     lines += ["", "Back-projection and cropping run in the ingest thread as each frame arrives (inside "
               "`received`), so the tracker only merges and downsamples.", ""]
-    base = next((r for r in runs if r["load"] == 0), None)
+    base = next((r for r in runs if r["label"] == "load 0"), None)
     verdict = lambda ok: "met" if ok else "**missed**"
     lines.append("Goals of issue [1/6] (set for a 2-core 2.0 GHz Xeon about 2× slower than this machine):")
     for r in runs:
+        if not r["label"].startswith("load"):
+            continue
         e2e = r["e2e_ms"]["p99"]
         bound = 33.0 if r["load"] == 0 else 50.0
         text = (f"- load {r['load']}: {r['framesets_dropped']} sets dropped, "

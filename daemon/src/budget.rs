@@ -11,12 +11,13 @@
 //! pass; everything else the tracker does per set (merge, downsample, publish, recording) a
 //! roughly fixed `overhead` ms; and before the tracker starts on a set, `ingest` ms have
 //! passed since capture (transport, back-projection, waiting in the mailbox). All three are
-//! tracked by exponential averages that rise fast and fall slowly, so a spike of load cuts
-//! the work at once and the work grows back only when the machine has stayed quiet. The work
+//! exponential averages over about the last five sets (weight [`WEIGHT`]), so the work follows
+//! the machine's typical cost, not its worst set: aiming the worst set at the target cost
+//! half the points under load in a measured run, for a p99 no better (BENCHMARKS.md). The work
 //! for the next set is the most that fits `target_fraction × period − ingest − overhead`: the
 //! points first go down to `min_points`, then the passes down to `min_passes`; growing back,
-//! passes are restored before points. Sets are only dropped (by the mailbox, counted) when
-//! even the floor does not keep up.
+//! passes are restored before points, and the points grow by at most 10 % a set; they shrink at
+//! once. Sets are only dropped (by the mailbox, counted) when even the floor does not keep up.
 //!
 //! Pure: it takes measured milliseconds and never reads a clock, so it is tested on numbers.
 
@@ -85,14 +86,14 @@ pub struct Budget {
     ingest_ms: Option<f64>,
 }
 
-/// Exponential average that follows a rise at once-ish (`up`) and a fall slowly (`down`).
-fn follow(old: Option<f64>, x: f64, up: f64, down: f64) -> f64 {
+/// Weight of a new set's measurement in the control loop's averages.
+pub const WEIGHT: f64 = 0.2;
+
+/// Exponential average: the first measurement, then `WEIGHT` of each new one.
+fn follow(old: Option<f64>, x: f64) -> f64 {
     match old {
         None => x,
-        Some(o) => {
-            let a = if x > o { up } else { down };
-            o + a * (x - o)
-        }
+        Some(o) => o + WEIGHT * (x - o),
     }
 }
 
@@ -144,14 +145,14 @@ impl Budget {
             return;
         }
         if overhead_ms.is_finite() && overhead_ms >= 0.0 {
-            self.overhead_ms = Some(follow(self.overhead_ms, overhead_ms, 0.5, 0.1));
+            self.overhead_ms = Some(follow(self.overhead_ms, overhead_ms));
         }
         if ingest_ms.is_finite() && ingest_ms >= 0.0 {
-            self.ingest_ms = Some(follow(self.ingest_ms, ingest_ms, 0.5, 0.1));
+            self.ingest_ms = Some(follow(self.ingest_ms, ingest_ms));
         }
         let units = (points.max(1) * passes.max(1)) as f64;
         if solve_ms.is_finite() && solve_ms >= 0.0 && points > 0 {
-            self.k_ms = Some(follow(self.k_ms, solve_ms / units, 0.5, 0.1));
+            self.k_ms = Some(follow(self.k_ms, solve_ms / units));
         }
         let Some(k) = self.k_ms.filter(|k| *k > 0.0) else {
             return;
@@ -272,6 +273,33 @@ mod tests {
         assert!(
             last <= opts().target_ms() + 1e-9,
             "capture → solved {last} ms"
+        );
+    }
+
+    #[test]
+    fn a_noisy_machine_is_run_at_its_typical_cost_not_its_worst() {
+        // The solve's cost per unit jitters ±40 % from set to set around 1 µs.
+        let mut b = Budget::new(opts());
+        let mut costs = Vec::new();
+        for i in 0..200 {
+            let k = if i % 2 == 0 { 0.6e-3 } else { 1.4e-3 };
+            let w = b.work();
+            let solve = k * (w.points * w.passes) as f64;
+            costs.push(solve + 6.0);
+            b.observe(&Cost {
+                solve_ms: solve,
+                points: w.points,
+                passes: w.passes,
+                overhead_ms: 6.0,
+                ingest_ms: 0.0,
+            });
+        }
+        let tail = &costs[100..];
+        let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+        let t = opts().target_ms();
+        assert!(
+            mean <= 1.05 * t && mean >= 0.85 * t,
+            "mean {mean} ms, target {t}"
         );
     }
 
