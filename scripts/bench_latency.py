@@ -75,9 +75,7 @@ def main():
             r["label"] = f"{rev} load {load}"
             r["load"] = load
             # Older builds fitted a fixed budget and report only its median.
-            r.setdefault("points", {"p50": r["points_p50"], "min": float("nan"), "max": float("nan")})
-            r.setdefault("budget_adapted_sets", 0)
-            r.setdefault("budget_points_range", ["-", "-"])
+            r.setdefault("points", {"p50": r["points_p50"], "fixed": True})
             (OUT / f"latency-{rev}-load{load}.json").write_text(json.dumps(r, indent=1))
             runs.append(r)
         cmds.append(f"the same at commit {rev} (`{base_bin.relative_to(base_dir)} {' '.join(cmd)}` "
@@ -103,8 +101,10 @@ def main():
         head, sep,
         row("frame sets / fitted", lambda r: f"{r['framesets']} / {r['frames']}"),
         row("**dropped** / partial", lambda r: f"**{r['framesets_dropped']}** / {r['framesets_partial']}"),
-        row("points per set p50 (min–max)", lambda r: f"{r['points']['p50']:.0f} ({r['points']['min']:.0f}–{r['points']['max']:.0f})"),
-        row("sets below max_points", lambda r: f"{r['budget_adapted_sets']} of {r['frames']} (bounds {r['budget_points_range'][0]}–{r['budget_points_range'][1]})"),
+        row("points per set p50 (min–max)", lambda r: f"{r['points']['p50']:.0f} (fixed budget)" if r['points'].get('fixed')
+            else f"{r['points']['p50']:.0f} ({r['points']['min']:.0f}–{r['points']['max']:.0f})"),
+        row("sets below max_points", lambda r: "— (no control loop)" if "budget_adapted_sets" not in r
+            else f"{r['budget_adapted_sets']} of {r['frames']} (bounds {r['budget_points_range'][0]}–{r['budget_points_range'][1]})"),
         row("object ADD-S mean (max), mm", lambda r: f"{r['object_add_s_mm']['mean']:.2f} ({r['object_add_s_mm']['max']:.2f})"),
         row("hand MPJPE mean (max), mm", lambda r: f"{r['hand_mpjpe_mm']['mean']:.2f} ({r['hand_mpjpe_mm']['max']:.2f})"),
         row("dexrig-fitd CPU, % of a core", lambda r: f"{r['cpu'][0]['percent']:.0f}"),
