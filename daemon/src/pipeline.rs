@@ -322,7 +322,9 @@ pub fn run(
                 .filter(|(_, p)| p.is_none())
                 .map(|(o, _)| o.name.as_str())
                 .collect();
-            let hand_why = if flags.init_from_truth {
+            let hand_why = if hand_init.is_some() {
+                "it starts once every object has a pose"
+            } else if flags.init_from_truth {
                 "no truth message received yet"
             } else {
                 "no [hand] initial_params and no hand detector"
