@@ -107,3 +107,45 @@ fn sim_noise_is_seeded_and_its_holes_sit_at_depth_edges() {
         "{stray} of {new_holes} holes away from any depth edge"
     );
 }
+
+/// `--hold-at`: a held sim shows one instant of the script in every frame (the truth and,
+/// with noise off, the depth do not change from slot to slot), and a time outside the 10 s
+/// loop, or the flag on another source, is refused with a message naming it.
+#[test]
+fn a_held_sim_scene_is_static_and_bad_hold_times_are_refused() {
+    use dexrig_capture::sim::SimSource;
+    use dexrig_capture::source::Source;
+    let mut held = SimSource::new(2, 30.0, false, 7)
+        .unwrap()
+        .hold_at(1.0)
+        .unwrap();
+    let live = SimSource::new(2, 30.0, false, 7).unwrap();
+    let (h0, o0) = held.truth(0);
+    let (h1, o1) = held.truth(250);
+    assert_eq!(h0.to_params(), h1.to_params());
+    assert_eq!(o0, o1);
+    // The held instant is slot 30 of the script (1 s at 30 fps).
+    assert_eq!(h0.to_params(), live.truth(30).0.to_params());
+    assert_ne!(live.truth(30).0.to_params(), live.truth(250).0.to_params());
+    let n = 640 * 480;
+    let (mut a, mut b) = (vec![0u16; n], vec![0u16; n]);
+    held.next_frame(3, &mut a).unwrap();
+    held.next_frame(200, &mut b).unwrap();
+    assert!(a == b, "noise off: a held scene renders the same depth");
+    for bad in [-1.0, 10.0, f64::NAN] {
+        let e = SimSource::new(0, 30.0, false, 1)
+            .unwrap()
+            .hold_at(bad)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("--hold-at") && e.contains("sim00"), "{e}");
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig-capture"))
+        .args(["--source", "dexycb", "--hold-at", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--hold-at is for --source sim"), "{err}");
+}
