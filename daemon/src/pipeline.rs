@@ -186,7 +186,8 @@ pub fn run(
         sdfs.push(sdf);
         grids.push(grid);
     }
-    {
+    // The hand too: the tracker takes this state (posed at its start) when it is built.
+    let mut hand_built = {
         let t0 = std::time::Instant::now();
         let hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, HandPose::default())?;
         tracing::info!(
@@ -194,7 +195,8 @@ pub fn run(
             hs.model.faces.len(),
             t0.elapsed().as_secs_f64() * 1e3
         );
-    }
+        Some(hs)
+    };
     let mut opts = JointOptions::default();
     opts.weights.prior = cfg.solver.prior;
     let loss = dexrig_fit::joint::LossThresholds {
@@ -297,7 +299,13 @@ pub fn run(
         // Build the tracker once the hand and every object have a starting pose.
         if tracker.is_none() && object_poses.iter().all(Option::is_some) {
             if let Some(h) = hand_init {
-                let hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, h)?;
+                let hs = match hand_built.take() {
+                    Some(mut hs) => {
+                        hs.set_pose(h);
+                        hs
+                    }
+                    None => HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, h)?,
+                };
                 let objs = object_poses
                     .iter()
                     .enumerate()
