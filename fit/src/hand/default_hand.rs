@@ -138,7 +138,7 @@ fn hand_sdf(
     d
 }
 
-fn limits() -> JointLimits {
+pub(super) fn limits() -> JointLimits {
     let mcp = [(-0.25, 0.25), (-0.35, 1.6), (-0.35, 0.35)];
     let pip = [(-0.15, 0.15), (-0.05, 1.9), (-0.15, 0.15)];
     let dip = [(-0.15, 0.15), (-0.05, 1.5), (-0.15, 0.15)];
@@ -256,6 +256,7 @@ pub fn default_hand(side: Side) -> HandModel {
         hands_components: components,
         hands_mean: [0.0; 45],
         tips: tip_ids,
+        tip_offsets: None,
         limits: lim,
         no_association,
     }

@@ -385,7 +385,7 @@ impl Ctx<'_> {
 /// The 4 largest (positive) weights of a dense row, largest first, renormalised to sum 1, and
 /// the largest weight dropped as a share of the row's total positive weight. `None` when the
 /// row has no positive weight or its sum is not finite.
-fn top4(row: &[f64]) -> Option<(SkinWeights, f64)> {
+pub(super) fn top4(row: &[f64]) -> Option<(SkinWeights, f64)> {
     let total: f64 = row.iter().filter(|w| **w > 0.0).sum();
     if !total.is_finite() || total <= 0.0 {
         return None;
@@ -771,6 +771,7 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
         hands_components,
         hands_mean,
         tips,
+        tip_offsets: None,
         limits,
         no_association,
     };

@@ -8,14 +8,19 @@
 //! is added (DexYCB convention, dex-ycb-toolkit issue #23).
 
 mod default_hand;
+mod gltf_hand;
 mod mano;
 mod model;
 mod surface_nets;
 
 pub use default_hand::{default_hand, DEFAULT_HAND_CELL_M};
+pub use gltf_hand::{
+    load_gltf_hand, load_gltf_hand_file, GltfHandError, GltfHandReport, MANO_FROM_WEBXR,
+    WEBXR_JOINTS, WEBXR_TIPS,
+};
 pub use mano::{load_mano_json, load_mano_json_file, ManoError, ManoLoadReport};
 pub use model::{
     joint_parent, HandModel, HandPose, JointLimits, Posed, ShapedHand, Side, SkinWeights,
-    DEXYCB_KEYPOINTS, NUM_JOINTS, NUM_KEYPOINTS, NUM_POSE_PARAMS,
+    DEXYCB_KEYPOINTS, NUM_JOINTS, NUM_KEYPOINTS, NUM_POSE_PARAMS, TIP_JOINTS,
 };
 pub use surface_nets::surface_nets;

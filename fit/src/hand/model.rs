@@ -25,6 +25,9 @@ pub const DEXYCB_KEYPOINTS: [usize; NUM_KEYPOINTS] = [
     0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20,
 ];
 
+/// The MANO joint that ends in each fingertip (thumb, index, middle, ring, pinky).
+pub const TIP_JOINTS: [usize; 5] = [15, 3, 6, 12, 9];
+
 /// Which hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
@@ -72,6 +75,10 @@ pub struct HandModel {
     pub hands_mean: [f64; 45],
     /// Fingertip vertex indices: thumb, index, middle, ring, pinky.
     pub tips: [u32; 5],
+    /// Fingertip keypoints carried rigidly by each finger's last joint instead of the tip
+    /// vertices: the rest offset (m, hand frame) from that joint (15, 3, 6, 12, 9) to the tip.
+    /// A skeleton file's own tip joints (glTF); `None`: the keypoints are the tip vertices.
+    pub tip_offsets: Option<[Vec3; 5]>,
     /// Per-DoF joint limits.
     pub limits: JointLimits,
     /// Faces that data points must not associate with (the open wrist end, where the forearm
@@ -197,17 +204,56 @@ impl Posed {
             all[j] = self.joints.get(j).copied().unwrap_or_else(Vec3::zeros);
         }
         for (t, &v) in model.tips.iter().enumerate() {
-            all[16 + t] = self
-                .vertices
-                .get(v as usize)
-                .copied()
-                .unwrap_or_else(Vec3::zeros);
+            all[16 + t] = match &model.tip_offsets {
+                Some(off) => {
+                    let k = TIP_JOINTS[t];
+                    match (self.joints.get(k), self.rotations.get(k)) {
+                        (Some(p), Some(r)) => p + r * off[t],
+                        _ => Vec3::zeros(),
+                    }
+                }
+                None => self
+                    .vertices
+                    .get(v as usize)
+                    .copied()
+                    .unwrap_or_else(Vec3::zeros),
+            };
         }
         DEXYCB_KEYPOINTS.map(|i| all[i])
     }
 }
 
 impl HandModel {
+    /// The same hand uniformly scaled by `s` about the wrist's hand-frame origin (a subject's
+    /// hand size): vertices, joints, tip offsets and blend shapes; limits are unchanged.
+    pub fn scaled(&self, s: f64) -> HandModel {
+        let mut m = self.clone();
+        for v in &mut m.v_template {
+            *v *= s;
+        }
+        for j in &mut m.joints_template {
+            *j *= s;
+        }
+        if let Some(off) = &mut m.tip_offsets {
+            for o in off.iter_mut() {
+                *o *= s;
+            }
+        }
+        if let Some(sd) = &mut m.shapedirs {
+            for row in sd.iter_mut() {
+                for x in row.iter_mut() {
+                    *x *= s;
+                }
+            }
+        }
+        if let Some(pd) = &mut m.posedirs {
+            for x in pd.iter_mut() {
+                *x *= s;
+            }
+        }
+        m
+    }
+
     /// Applies shape blend shapes for `betas` (and re-regresses the joints when a regressor is
     /// present). Betas are ignored when the model has no shape blend shapes.
     pub fn shaped(&self, betas: &[f64; 10]) -> ShapedHand {
