@@ -155,6 +155,21 @@ struct Args {
     /// frames is rendered.
     #[arg(long)]
     hold_at: Option<f64>,
+    /// The hand the sim renders: `default` (the built-in hand the tracker fits by default) or
+    /// `webxr` (the WebXR generic hand from the data folder, another shape).
+    #[arg(long, value_parser = ["default", "webxr"])]
+    hand_model: Option<String>,
+    /// The rendered hand's size about its wrist (0.8–1.2): the subject's hand.
+    #[arg(long)]
+    hand_scale: Option<f64>,
+    /// The rendered hand: `right` or `left` (the mirror image of the grasp).
+    #[arg(long, value_parser = ["right", "left"])]
+    side: Option<String>,
+    /// The sim's objects: `builtin` (the built-in can alone) or `ycb` (the 002 can scan
+    /// grasped, 003 cracker box and 035 drill on the table; built-in shapes stand in for
+    /// scans missing from the data folder).
+    #[arg(long, value_parser = ["builtin", "ycb"])]
+    objects: Option<String>,
     /// Wait, once the source is ready (pre-rendered), for this file to hold the slot clock
     /// epoch (CLOCK_MONOTONIC ns, decimal), and use it instead of --epoch-ns. A launcher
     /// writes it once every camera says it is ready, so all start on the same slot.
@@ -256,8 +271,14 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
     {
         bail!("--recording, --speed and --fast are for --source replay");
     }
-    if args.source != SourceKind::Sim && args.hold_at.is_some() {
-        bail!("--hold-at is for --source sim");
+    if args.source != SourceKind::Sim
+        && (args.hold_at.is_some()
+            || args.hand_model.is_some()
+            || args.hand_scale.is_some()
+            || args.side.is_some()
+            || args.objects.is_some())
+    {
+        bail!("--hold-at, --hand-model, --hand-scale, --side and --objects are for --source sim");
     }
     Ok(match args.source {
         SourceKind::Replay => {
@@ -291,7 +312,26 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
                     bail!("--source sim: serial {serial} is not camera {index} (sim cameras are sim00–sim07; use --camera)");
                 }
             }
-            let mut src = SimSource::new(index as usize, s.fps, !args.no_noise, args.seed)?;
+            let spec = dexrig_capture::sim::SceneSpec {
+                hand: match args.hand_model.as_deref() {
+                    Some("webxr") => dexrig_capture::sim::SimHand::Webxr,
+                    _ => dexrig_capture::sim::SimHand::Default,
+                },
+                hand_scale: args.hand_scale.unwrap_or(1.0),
+                side: match args.side.as_deref() {
+                    Some("left") => dexrig_fit::hand::Side::Left,
+                    _ => dexrig_fit::hand::Side::Right,
+                },
+                objects: match args.objects.as_deref() {
+                    Some("ycb") => dexrig_capture::sim::SimObjects::Ycb,
+                    _ => dexrig_capture::sim::SimObjects::Builtin,
+                },
+            };
+            let mut src =
+                SimSource::with_scene(index as usize, s.fps, !args.no_noise, args.seed, &spec)?;
+            for (i, source) in src.scene().object_sources().iter().enumerate() {
+                tracing::info!("sim object {i}: {}", source);
+            }
             if let Some(t) = args.hold_at {
                 src = src.hold_at(t)?;
             }

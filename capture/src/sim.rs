@@ -4,7 +4,9 @@
 //! [`D415Noise::with_edge_artifacts`]), quantised to millimetres. Deterministic for a given seed.
 
 use dexrig_fit::camera::{ring_rig, Camera, Intrinsics};
-use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GraspScript, GRASP_FRAMES};
+use dexrig_fit::grasp::{
+    forearm_mesh, grasp_script_at, hand_with_forearm, GraspScript, GRASP_FRAMES,
+};
 use dexrig_fit::hand::{default_hand, HandModel, ShapedHand, Side};
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
@@ -31,39 +33,266 @@ pub fn sim_cameras() -> Vec<Camera> {
     )
 }
 
-/// The scripted grasp scene every sim camera renders: the default right hand with a forearm
-/// closing on a can (the built-in cylinder) on the table, looping every 10 s, seen by the 8
-/// cameras of [`sim_cameras`]. Shared by [`SimSource`] and the benchmarks.
+/// Which hand the sim renders.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimHand {
+    /// The built-in default hand (the model the tracker fits by default).
+    Default,
+    /// The WebXR generic hand (`hand/webxr_generic_hand_{left,right}.glb` in the data folder),
+    /// another shape than the tracker's.
+    Webxr,
+}
+
+impl SimHand {
+    /// `default` or `webxr`.
+    pub fn name(self) -> &'static str {
+        match self {
+            SimHand::Default => "default",
+            SimHand::Webxr => "webxr",
+        }
+    }
+
+    /// From `default` or `webxr`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "default" => Some(SimHand::Default),
+            "webxr" => Some(SimHand::Webxr),
+            _ => None,
+        }
+    }
+}
+
+/// Which objects the sim puts on the table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimObjects {
+    /// The built-in cylinder (the grasped can) alone.
+    Builtin,
+    /// The YCB scans: `002_master_chef_can` (grasped), `003_cracker_box` standing and
+    /// `035_power_drill` lying on the table (from the data folder's `ycb/`).
+    Ycb,
+}
+
+/// What the sim scene holds: hand model, size and side, and objects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneSpec {
+    /// The rendered hand.
+    pub hand: SimHand,
+    /// The rendered hand's size (0.8–1.2), about its wrist.
+    pub hand_scale: f64,
+    /// Right or left hand (a left hand does the mirror image of the grasp).
+    pub side: Side,
+    /// The objects.
+    pub objects: SimObjects,
+}
+
+impl Default for SceneSpec {
+    /// The original scene: the default right hand, scale 1, the built-in can.
+    fn default() -> Self {
+        Self {
+            hand: SimHand::Default,
+            hand_scale: 1.0,
+            side: Side::Right,
+            objects: SimObjects::Builtin,
+        }
+    }
+}
+
+/// The YCB object names the sim uses, in scene order (grasped can first), and where each
+/// stands: `(name, x, y, rotation about world z in degrees, built-in stand-in)`.
+pub const SIM_YCB_OBJECTS: [(&str, f64, f64, f64, &str); 3] = [
+    ("002_master_chef_can", 0.0, 0.0, 0.0, "cylinder"),
+    ("003_cracker_box", 0.13, -0.17, 25.0, "box"),
+    ("035_power_drill", 0.15, 0.17, -40.0, "sphere"),
+];
+
+/// The data folder: `$DEXRIG_DATA`, else `../shared/data` beside the working directory, else
+/// beside this source tree. `None` when none exists.
+pub fn data_dir() -> Option<std::path::PathBuf> {
+    if let Some(d) = std::env::var_os("DEXRIG_DATA") {
+        return Some(std::path::PathBuf::from(d));
+    }
+    let candidates = [
+        std::path::PathBuf::from("../shared/data"),
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"),
+    ];
+    candidates.into_iter().find(|d| d.is_dir())
+}
+
+/// One object of the scene.
+pub struct SceneObject {
+    /// Name (the YCB name, or the built-in shape's).
+    pub name: String,
+    /// The mesh (object frame, m).
+    pub mesh: Mesh,
+    /// Where the mesh came from (a file path, or `builtin:<shape>`).
+    pub source: String,
+    /// `T_world_object` at rest on the table (the grasped can moves with the script).
+    pub rest: Pose,
+}
+
+/// The scripted grasp scene every sim camera renders: a hand with a forearm closing on a can
+/// on the table, looping every 10 s, with up to two more objects standing by, seen by the 8
+/// cameras of [`sim_cameras`]. Shared by [`SimSource`], the benchmarks and `bench accuracy`.
 pub struct SimScene {
     cameras: Vec<Camera>,
     model: HandModel,
     shaped: ShapedHand,
-    can: Mesh,
+    objects: Vec<SceneObject>,
     arm: Mesh,
     table: Mesh,
     script: GraspScript,
+    spec: SceneSpec,
+}
+
+/// Loads a YCB scan, standing it on the table at `(x, y)` turned by `deg` about world z.
+fn ycb_object(
+    dir: &std::path::Path,
+    name: &str,
+    x: f64,
+    y: f64,
+    deg: f64,
+) -> Result<SceneObject, String> {
+    let path = dir.join("ycb").join(format!("{name}.obj"));
+    let (mesh, _) =
+        dexrig_fit::mesh::load_mesh_repaired(&path, dexrig_fit::mesh::MeshUnits::Metres)
+            .map_err(|e| e.to_string())?;
+    let (lo, _) = mesh.bounds();
+    let rest = Pose::translation(x, y, -lo.z) * Pose::rotation(Vec3::z() * deg.to_radians());
+    Ok(SceneObject {
+        name: name.to_owned(),
+        mesh,
+        source: path.display().to_string(),
+        rest,
+    })
 }
 
 impl SimScene {
-    /// Builds the scene (the grasp script needs the can's BVH: tens of ms).
+    /// The original scene ([`SceneSpec::default`]).
     ///
     /// # Errors
     /// A missing built-in mesh or a failed BVH build.
     pub fn new() -> Result<Self, String> {
-        let model = default_hand(Side::Right);
+        Self::with_spec(&SceneSpec::default())
+    }
+
+    /// Builds the scene of `spec` (the grasp script needs the can's BVH: tens of ms). YCB
+    /// objects that are not in the data folder ([`data_dir`]) are replaced by the built-in
+    /// shapes, and [`SimScene::object_sources`] says so.
+    ///
+    /// # Errors
+    /// A hand scale outside 0.8–1.2, a WebXR hand file that is missing or invalid (named), a
+    /// YCB file that exists but does not load (named), or a failed BVH build.
+    pub fn with_spec(spec: &SceneSpec) -> Result<Self, String> {
+        if !(spec.hand_scale.is_finite() && (0.8..=1.2).contains(&spec.hand_scale)) {
+            return Err(format!(
+                "--hand-scale {}: use 0.8 to 1.2 (a subject's hand size)",
+                spec.hand_scale
+            ));
+        }
+        let base = match spec.hand {
+            SimHand::Default => default_hand(spec.side),
+            SimHand::Webxr => {
+                let side = if spec.side == Side::Left {
+                    "left"
+                } else {
+                    "right"
+                };
+                let dir = data_dir().ok_or_else(|| {
+                    "--hand-model webxr: no data folder ($DEXRIG_DATA or ../shared/data) with hand/webxr_generic_hand_*.glb".to_owned()
+                })?;
+                let path = dir
+                    .join("hand")
+                    .join(format!("webxr_generic_hand_{side}.glb"));
+                dexrig_fit::hand::load_gltf_hand_file(&path, spec.side)
+                    .map_err(|e| e.to_string())?
+                    .0
+            }
+        };
+        let model = if spec.hand_scale == 1.0 {
+            base
+        } else {
+            base.scaled(spec.hand_scale)
+        };
         let shaped = model.shaped(&[0.0; 10]);
-        let can = builtin("cylinder").ok_or_else(|| "no built-in cylinder".to_owned())?;
-        let can_sdf = MeshSdf::new(&can, "can").map_err(|e| e.to_string())?;
-        let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+        let builtin_object = |shape: &str, name: &str, rest: Pose| -> Result<SceneObject, String> {
+            let mesh = builtin(shape).ok_or_else(|| format!("no built-in {shape}"))?;
+            Ok(SceneObject {
+                name: name.to_owned(),
+                mesh,
+                source: format!("builtin:{shape}"),
+                rest,
+            })
+        };
+        let mut objects = Vec::new();
+        match spec.objects {
+            SimObjects::Builtin => {
+                objects.push(builtin_object(
+                    "cylinder",
+                    "can",
+                    Pose::translation(0.0, 0.0, 0.07),
+                )?);
+            }
+            SimObjects::Ycb => {
+                let dir = data_dir();
+                for (name, x, y, deg, shape) in SIM_YCB_OBJECTS {
+                    let path = dir
+                        .as_ref()
+                        .map(|d| d.join("ycb").join(format!("{name}.obj")));
+                    match (&dir, path) {
+                        (Some(d), Some(p)) if p.is_file() => {
+                            objects.push(ycb_object(d, name, x, y, deg)?);
+                        }
+                        _ => {
+                            let m = builtin(shape).ok_or_else(|| format!("no built-in {shape}"))?;
+                            let (lo, _) = m.bounds();
+                            let rest = Pose::translation(x, y, -lo.z)
+                                * Pose::rotation(Vec3::z() * deg.to_radians());
+                            objects.push(SceneObject {
+                                name: name.to_owned(),
+                                mesh: m,
+                                source: format!(
+                                    "builtin:{shape} (no {name}.obj in the data folder)"
+                                ),
+                                rest,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        let can = &objects[0];
+        let can_sdf = MeshSdf::new(&can.mesh, &can.name).map_err(|e| e.to_string())?;
+        let script = grasp_script_at(&model, &shaped, &can_sdf, can.rest, GRASP_FRAMES);
         Ok(Self {
             cameras: sim_cameras(),
             model,
             shaped,
-            can,
+            objects,
             arm: forearm_mesh(),
             table: table_mesh(),
             script,
+            spec: spec.clone(),
         })
+    }
+
+    /// The scene's specification.
+    pub fn spec(&self) -> &SceneSpec {
+        &self.spec
+    }
+
+    /// The rendered hand model (scaled) and its shaped rest state.
+    pub fn hand_model(&self) -> (&HandModel, &ShapedHand) {
+        (&self.model, &self.shaped)
+    }
+
+    /// The objects, in scene order (the grasped can first).
+    pub fn objects(&self) -> &[SceneObject] {
+        &self.objects
+    }
+
+    /// Where each object's mesh came from, in scene order.
+    pub fn object_sources(&self) -> Vec<String> {
+        self.objects.iter().map(|o| o.source.clone()).collect()
     }
 
     /// Camera `i` of the rig (indices beyond 8 repeat the ring).
@@ -71,13 +300,21 @@ impl SimScene {
         &self.cameras[i % self.cameras.len()]
     }
 
-    /// The true hand pose and object pose (`T_world_object`) at `slot`.
+    /// The true hand pose and the grasped object's pose (`T_world_object`) at `slot`.
     pub fn truth(&self, slot: u64) -> (dexrig_fit::hand::HandPose, Pose) {
         let k = (slot % GRASP_FRAMES as u64) as usize;
         (self.script.hand[k], self.script.object[k])
     }
 
-    /// The 21 true hand keypoints at `slot` (m, world).
+    /// Every object's pose (`T_world_object`) at `slot`, in scene order.
+    pub fn object_poses(&self, slot: u64) -> Vec<Pose> {
+        let (_, can) = self.truth(slot);
+        let mut out = vec![can];
+        out.extend(self.objects.iter().skip(1).map(|o| o.rest));
+        out
+    }
+
+    /// The 21 true hand keypoints at `slot` (m, world): the rendered hand's own joints.
     pub fn keypoints(&self, slot: u64) -> [Vec3; 21] {
         let (hand, _) = self.truth(slot);
         self.model.pose(&self.shaped, &hand).keypoints(&self.model)
@@ -85,24 +322,24 @@ impl SimScene {
 
     /// Renders exact depth (m) of `slot` for camera `i` into `img` (pose, skin, raster).
     pub fn render(&self, i: usize, slot: u64, img: &mut DepthImage) {
-        let (hand, object) = self.truth(slot);
+        let (hand, _) = self.truth(slot);
+        let poses = self.object_poses(slot);
         let posed = self.model.pose(&self.shaped, &hand);
         let [hand_item, arm_item] =
             hand_with_forearm(&self.model, &self.shaped, &hand, &posed, &self.arm);
-        let items = [
-            hand_item,
-            arm_item,
-            RenderItem {
-                vertices: self.can.vertices(),
-                faces: self.can.faces(),
-                pose: object,
-            },
-            RenderItem {
-                vertices: self.table.vertices(),
-                faces: self.table.faces(),
-                pose: table_pose(),
-            },
-        ];
+        let mut items = vec![hand_item, arm_item];
+        for (o, pose) in self.objects.iter().zip(poses) {
+            items.push(RenderItem {
+                vertices: o.mesh.vertices(),
+                faces: o.mesh.faces(),
+                pose,
+            });
+        }
+        items.push(RenderItem {
+            vertices: self.table.vertices(),
+            faces: self.table.faces(),
+            pose: table_pose(),
+        });
         render_depth(self.camera(i), &items, img);
     }
 }
@@ -134,6 +371,20 @@ impl SimSource {
     /// # Errors
     /// An index outside the rig.
     pub fn new(index: usize, fps: f64, noise: bool, seed: u64) -> Result<Self, SourceError> {
+        Self::with_scene(index, fps, noise, seed, &SceneSpec::default())
+    }
+
+    /// Like [`SimSource::new`], rendering the scene of `spec`.
+    ///
+    /// # Errors
+    /// An index outside the rig, or a scene that cannot be built ([`SimScene::with_spec`]).
+    pub fn with_scene(
+        index: usize,
+        fps: f64,
+        noise: bool,
+        seed: u64,
+        spec: &SceneSpec,
+    ) -> Result<Self, SourceError> {
         let camera = sim_cameras()
             .into_iter()
             .nth(index)
@@ -141,7 +392,7 @@ impl SimSource {
                 serial: sim_serial(index),
                 message: "the sim rig has cameras 0–7".into(),
             })?;
-        let scene = SimScene::new().map_err(|message| SourceError::Device {
+        let scene = SimScene::with_spec(spec).map_err(|message| SourceError::Device {
             serial: camera.serial.clone(),
             message,
         })?;
@@ -181,6 +432,11 @@ impl SimSource {
         self.hold.unwrap_or(slot)
     }
 
+    /// The scene this camera renders.
+    pub fn scene(&self) -> &SimScene {
+        &self.scene
+    }
+
     /// The true hand pose and object pose at `slot` (the script loops every 10 s).
     pub fn truth(&self, slot: u64) -> (dexrig_fit::hand::HandPose, Pose) {
         self.scene.truth(self.scene_slot(slot))
@@ -201,16 +457,19 @@ impl Source for SimSource {
     }
 
     fn truth(&self, slot: u64) -> Option<dexrig_ipc_schema::TruthMessage> {
-        let (hand, object) = SimSource::truth(self, slot);
+        let (hand, _) = SimSource::truth(self, slot);
         let kp = self.scene.keypoints(self.scene_slot(slot));
-        let q = object.rotation.coords; // x, y, z, w
-        let t = object.translation.vector;
         let mut poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; dexrig_ipc_schema::MAX_TRUTH_OBJECTS];
-        poses[0] = [q.x, q.y, q.z, q.w, t.x, t.y, t.z];
+        let objects = self.scene.object_poses(self.scene_slot(slot));
+        for (out, object) in poses.iter_mut().zip(&objects) {
+            let q = object.rotation.coords; // x, y, z, w
+            let t = object.translation.vector;
+            *out = [q.x, q.y, q.z, q.w, t.x, t.y, t.z];
+        }
         Some(dexrig_ipc_schema::TruthMessage {
             magic: dexrig_ipc_schema::SCHEMA_MAGIC,
             version: dexrig_ipc_schema::SCHEMA_VERSION,
-            object_count: 1,
+            object_count: objects.len().min(dexrig_ipc_schema::MAX_TRUTH_OBJECTS) as u16,
             frame_slot: slot,
             hand_params: hand.to_params(),
             keypoints: kp.map(|k| [k.x, k.y, k.z]),

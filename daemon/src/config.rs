@@ -22,7 +22,7 @@
 //!
 //! [hand]
 //! side = "right"
-//! model = "builtin"            # builtin | mano (file = converted MANO JSON) | gltf (not yet)
+//! model = "builtin"            # builtin | mano (file = converted MANO JSON) | gltf (file = WebXR .glb)
 //! betas = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 //!
 //! [solver]
@@ -225,11 +225,14 @@ pub struct HandSection {
     #[serde(default = "default_side")]
     pub side: String,
     /// `builtin` (the generated default hand), `mano` (a MANO JSON file from
-    /// `scripts/mano_pkl_to_json.py`), or `gltf` (not supported yet).
+    /// `scripts/mano_pkl_to_json.py`), or `gltf` (a WebXR skinned hand, `.glb`).
     #[serde(default = "default_model")]
     pub model: String,
-    /// Model file for `mano`, relative to the config file.
+    /// Model file for `mano` or `gltf`, relative to the config file.
     pub file: Option<PathBuf>,
+    /// The subject's hand size: the model is scaled uniformly about the wrist (0.5–2).
+    #[serde(default = "default_scale")]
+    pub scale: f64,
     /// Shape coefficients.
     #[serde(default)]
     pub betas: [f64; 10],
@@ -238,6 +241,9 @@ pub struct HandSection {
     pub initial_params: Option<Vec<f64>>,
 }
 
+fn default_scale() -> f64 {
+    1.0
+}
 fn default_side() -> String {
     "right".into()
 }
@@ -251,6 +257,7 @@ impl Default for HandSection {
             side: default_side(),
             model: default_model(),
             file: None,
+            scale: 1.0,
             betas: [0.0; 10],
             initial_params: None,
         }
@@ -719,10 +726,16 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             m
         }
         "gltf" => {
-            return Err(value(
-                "hand.model",
-                "\"gltf\" hand models are not supported yet; use \"builtin\" or \"mano\"".into(),
-            ))
+            let p = file.hand.file.as_ref().ok_or_else(|| {
+                value(
+                    "hand.file",
+                    "model = \"gltf\" needs file = <WebXR hand .glb>".into(),
+                )
+            })?;
+            let full = base.join(p);
+            let (m, _) = dexrig_fit::hand::load_gltf_hand_file(&full, side)
+                .map_err(|e| value("hand.file", e.to_string()))?;
+            m
         }
         m => {
             return Err(value(
@@ -730,6 +743,18 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
                 format!("'{m}': use \"builtin\", \"mano\" or \"gltf\""),
             ))
         }
+    };
+    let scale = file.hand.scale;
+    if !(scale.is_finite() && (0.5..=2.0).contains(&scale)) {
+        return Err(value(
+            "hand.scale",
+            format!("{scale}: use 0.5 to 2 (1 = the model's own size)"),
+        ));
+    }
+    let model = if scale == 1.0 {
+        model
+    } else {
+        model.scaled(scale)
     };
     if file.hand.betas.iter().any(|b| !b.is_finite()) {
         return Err(value("hand.betas", "must be finite".into()));
@@ -975,10 +1000,16 @@ mod tests {
         let e = err("[cameras]\n");
         assert!(e.contains("'cameras'"), "{e}");
         let e = err(&format!("{OK}[hand]\nmodel = \"gltf\"\n"));
+        assert!(e.contains("hand.file") && e.contains(".glb"), "{e}");
+        let e = err(&format!(
+            "{OK}[hand]\nmodel = \"gltf\"\nfile = \"/nonexistent/hand.glb\"\n"
+        ));
         assert!(
-            e.contains("hand.model") && e.contains("not supported"),
+            e.contains("hand.file") && e.contains("/nonexistent/hand.glb"),
             "{e}"
         );
+        let e = err(&format!("{OK}[hand]\nscale = 3.0\n"));
+        assert!(e.contains("hand.scale"), "{e}");
         let e = err(&format!("{OK}[hand]\ninitial_params = [0.0, 1.0]\n"));
         assert!(e.contains("hand.initial_params") && e.contains("51"), "{e}");
         let e = err(&format!(

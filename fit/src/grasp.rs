@@ -63,14 +63,15 @@ pub struct GraspScript {
     pub object: Vec<Pose>,
 }
 
-fn flexed(base: &HandPose, s: f64) -> HandPose {
+fn flexed(base: &HandPose, s: f64, m: f64) -> HandPose {
     let mut p = *base;
     for f in 0..4 {
         p.joints[3 * f] = Vec3::new(0.0, 0.9 * s, 0.0);
         p.joints[3 * f + 1] = Vec3::new(0.0, 1.2 * s, 0.0);
         p.joints[3 * f + 2] = Vec3::new(0.0, 0.8 * s, 0.0);
     }
-    p.joints[12] = Vec3::new(0.3 * s, 0.2 * s, -0.4 * s);
+    // A left hand is the mirror image in its y: axis-angles negate their x and z.
+    p.joints[12] = Vec3::new(0.3 * s * m, 0.2 * s, -0.4 * s * m);
     p.joints[13] = Vec3::new(0.0, 0.5 * s, 0.0);
     p.joints[14] = Vec3::new(0.0, 0.6 * s, 0.0);
     p
@@ -84,18 +85,43 @@ pub fn grasp_script(
     can: &MeshSdf,
     frames: usize,
 ) -> GraspScript {
+    grasp_script_at(
+        model,
+        shaped,
+        can,
+        Pose::translation(0.0, 0.0, 0.07),
+        frames,
+    )
+}
+
+/// Builds the script for `model` grasping `can`, a can of about 51 mm radius whose axis is its
+/// object z, standing at `can_rest` (`T_world_object`; its axis through world x = y = 0), over
+/// `frames` frames. A left hand (`model.side`) does the mirror image of the right hand's grasp
+/// (world y mirrored): it comes from the same side, thumb up, and hands over towards −y.
+pub fn grasp_script_at(
+    model: &HandModel,
+    shaped: &ShapedHand,
+    can: &MeshSdf,
+    can_rest: Pose,
+    frames: usize,
+) -> GraspScript {
     let n = frames.max(4);
-    let can_rest = Pose::translation(0.0, 0.0, 0.07);
-    // Palm facing +x towards the can, fingers along −y, thumb up.
+    let m = if model.side == crate::hand::Side::Left {
+        -1.0
+    } else {
+        1.0
+    };
+    // Palm facing +x towards the can, fingers along −y (+y for a left hand), thumb up.
     let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-        Vec3::new(0.0, -1.0, 0.0),
-        Vec3::new(0.0, 0.0, 1.0),
+        Vec3::new(0.0, -m, 0.0),
+        Vec3::new(0.0, 0.0, m),
         Vec3::new(-1.0, 0.0, 0.0),
     ]));
     let rq = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
     let j0 = shaped.joints[0];
     // Wrist so the palm mid-plane is 66 mm from the can axis and the palm centre at its middle.
-    let wrist = Vec3::new(-0.066, 0.04, 0.07);
+    let mid = can_rest.translation.vector.z;
+    let wrist = Vec3::new(-0.066, 0.04 * m, mid);
     let grasp = HandPose {
         global: rq.scaled_axis(),
         joints: [Vec3::zeros(); 15],
@@ -106,7 +132,7 @@ pub fn grasp_script(
     let mut close = 0.0;
     for step in 1..=50 {
         let s = f64::from(step) * 0.02;
-        let posed = model.pose(shaped, &flexed(&grasp, s));
+        let posed = model.pose(shaped, &flexed(&grasp, s, m));
         let inside = posed.vertices.iter().any(|v| {
             let p = inv.transform_point(&(*v).into()).coords;
             can.closest_within(&p, 0.02)
@@ -129,12 +155,12 @@ pub fn grasp_script(
         if k < approach {
             let t = 1.0 - smooth(k as f64 / approach as f64);
             p.trans += Vec3::new(-0.12, 0.0, 0.08) * t;
-            p = flexed(&p, 0.1 * close);
+            p = flexed(&p, 0.1 * close, m);
         } else if k < approach + closing {
             let t = smooth((k - approach) as f64 / closing as f64);
-            p = flexed(&p, close * (0.1 + 0.9 * t));
+            p = flexed(&p, close * (0.1 + 0.9 * t), m);
         } else {
-            p = flexed(&p, close);
+            p = flexed(&p, close, m);
             let t_lift = smooth(((k - approach - closing) as f64 / lift as f64).min(1.0));
             let t_over = smooth(
                 ((k as f64 - (approach + closing + lift) as f64)
@@ -142,8 +168,8 @@ pub fn grasp_script(
                     .clamp(0.0, 1.0),
             );
             // Lift 12 cm, then hand over: 10 cm along +y and 30° about the world z axis.
-            let motion = Pose::translation(0.0, 0.10 * t_over, 0.12 * t_lift)
-                * Pose::rotation(Vec3::z() * (30f64.to_radians() * t_over));
+            let motion = Pose::translation(0.0, 0.10 * t_over * m, 0.12 * t_lift)
+                * Pose::rotation(Vec3::z() * (30f64.to_radians() * t_over * m));
             // Apply the motion about the can's axis so hand and can move together.
             let pivot = can_rest.translation.vector;
             let m = Pose::translation(pivot.x, pivot.y, pivot.z)
