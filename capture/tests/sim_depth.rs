@@ -147,7 +147,10 @@ fn a_held_sim_scene_is_static_and_bad_hold_times_are_refused() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("--hold-at is for --source sim"), "{err}");
+    assert!(
+        err.contains("--hold-at") && err.contains("are for --source sim"),
+        "{err}"
+    );
 }
 
 /// The foreign-model scene: the WebXR hand at several sizes and both sides grasps the YCB can
