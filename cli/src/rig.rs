@@ -34,6 +34,10 @@ pub struct RigSpec {
     /// Hold the scripted grasp at this scene time (s): a static scene
     /// (`dexrig-capture --hold-at`). `None`: the 10 s grasp loop.
     pub hold_at_s: Option<f64>,
+    /// What the sim cameras render (hand model, size, side, objects).
+    pub scene: dexrig_capture::sim::SceneSpec,
+    /// The `[hand]` lines of the daemon's config: the model the tracker fits.
+    pub tracker_hand: String,
 }
 
 impl RigSpec {
@@ -54,6 +58,8 @@ impl RigSpec {
             extra_config: String::new(),
             init_from_truth: true,
             hold_at_s: None,
+            scene: dexrig_capture::sim::SceneSpec::default(),
+            tracker_hand: "side = \"right\"\nmodel = \"builtin\"\n".into(),
         })
     }
 }
@@ -196,6 +202,59 @@ pub fn sleep_until_monotonic(mono_ns: u64) {
     }
 }
 
+/// The `[[object]]` tables for the objects of `scene`, as the sim renders them: the YCB scans
+/// from the data folder (by absolute path), or the built-in shapes standing in for them.
+pub fn object_config(scene: &dexrig_capture::sim::SceneSpec) -> String {
+    use dexrig_capture::sim::{data_dir, SimObjects, SIM_YCB_OBJECTS};
+    match scene.objects {
+        SimObjects::Builtin => {
+            "[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\nycb_id = 1\n\n".into()
+        }
+        SimObjects::Ycb => {
+            let dir = data_dir();
+            let mut out = String::new();
+            for ((name, _, _, _, shape), id) in SIM_YCB_OBJECTS.iter().zip([1, 2, 15]) {
+                let path = dir
+                    .as_ref()
+                    .map(|d| d.join("ycb").join(format!("{name}.obj")));
+                let source = match path.filter(|p| p.is_file()) {
+                    Some(p) => {
+                        let abs = std::fs::canonicalize(&p).unwrap_or(p);
+                        format!("mesh = {:?}", abs.display().to_string())
+                    }
+                    None => format!("builtin = {shape:?}"),
+                };
+                out.push_str(&format!(
+                    "[[object]]\nname = {name:?}\n{source}\nycb_id = {id}\n\n"
+                ));
+            }
+            out
+        }
+    }
+}
+
+/// The capture flags that make a sim camera render `scene`.
+pub fn scene_args(scene: &dexrig_capture::sim::SceneSpec) -> Vec<String> {
+    use dexrig_capture::sim::SimObjects;
+    vec![
+        "--hand-model".into(),
+        scene.hand.name().into(),
+        "--hand-scale".into(),
+        scene.hand_scale.to_string(),
+        "--side".into(),
+        if scene.side == dexrig_fit::hand::Side::Left {
+            "left".into()
+        } else {
+            "right".into()
+        },
+        "--objects".into(),
+        match scene.objects {
+            SimObjects::Builtin => "builtin".into(),
+            SimObjects::Ycb => "ycb".into(),
+        },
+    ]
+}
+
 /// The daemon configuration of the simulated demo rig.
 pub fn sim_config(spec: &RigSpec) -> String {
     let logging = match &spec.mcap {
@@ -217,10 +276,15 @@ pub fn sim_config(spec: &RigSpec) -> String {
     };
     format!(
         "# dexrig demo: the built-in simulated rig.\n[services]\nrig = {:?}\n\n[cameras]\nsim = {}\nfps = {}\n\n\
-         [[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\nycb_id = 1\n\n[hand]\nside = \"right\"\nmodel = \"builtin\"\n\n\
+         {}[hand]\n{}\n\
          # The sim's grasp loop jumps back to its start every 10 s: start again from truth\n\
          # after 2 lost sets rather than 5.\n[solver]\nreinit_after = 2\n\n{logging}{}\n",
-        spec.rig, spec.cameras, spec.fps, spec.extra_config
+        spec.rig,
+        spec.cameras,
+        spec.fps,
+        object_config(&spec.scene),
+        spec.tracker_hand,
+        spec.extra_config
     )
 }
 
@@ -361,6 +425,7 @@ impl RigRun {
         if let Some(t) = self.spec.hold_at_s {
             cmd.args(["--hold-at", &t.to_string()]);
         }
+        cmd.args(scene_args(&self.spec.scene));
         let child = cmd.spawn().map_err(|e| {
             anyhow::anyhow!(
                 "{}: {e}",

@@ -10,15 +10,19 @@ use crate::sdf::MeshSdf;
 /// Frames of the scripted grasp at 30 fps (10 s).
 pub const GRASP_FRAMES: usize = 300;
 
-/// The forearm: a 0.25 m cylinder of 27 mm radius, continuing the hand beyond the wrist.
+/// Length of the sim's forearm (m): long enough to reach the workspace boundary, where a
+/// real arm enters.
+pub const FOREARM_LENGTH_M: f64 = 0.40;
+
+/// The forearm: a 0.40 m cylinder of 27 mm radius, continuing the hand beyond the wrist.
 pub fn forearm_mesh() -> Mesh {
-    cylinder_mesh(0.027, 0.25, 32, 6)
+    cylinder_mesh(0.027, FOREARM_LENGTH_M, 32, 8)
 }
 
 /// `T_hand_forearm`: the forearm along −x of the hand frame, starting 12 mm behind the wrist.
 pub fn forearm_in_hand() -> Pose {
     Pose::from_parts(
-        Vec3::new(-0.012 - 0.125, 0.0, 0.0).into(),
+        Vec3::new(-0.012 - FOREARM_LENGTH_M / 2.0, 0.0, 0.0).into(),
         nalgebra::UnitQuaternion::from_axis_angle(&Vec3::y_axis(), std::f64::consts::FRAC_PI_2),
     )
 }

@@ -7,6 +7,7 @@
 //!
 //! | module | what |
 //! |---|---|
+//! | [`acquire`] | hand acquisition from depth alone (no starting pose, no truth) |
 //! | [`math`] | pose and twist types, the SE(3) update convention |
 //! | [`geometry`] | exact point–triangle closest point |
 //! | [`mesh`] | validated meshes, OBJ/PLY loading, generated demo objects |
@@ -30,6 +31,7 @@
 // clearer there than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
+pub mod acquire;
 pub mod camera;
 pub mod cloud;
 pub mod energy;

@@ -1,0 +1,278 @@
+//! Hand acquisition from depth alone: no starting pose, no truth.
+//!
+//! What it does, on one fused cloud (world frame, m):
+//! 1. **Unexplained points:** those above the table that no tracked object explains (the
+//!    caller's `explained` test), grouped into 1 cm-voxel clusters ([`crate::cloud`]-style,
+//!    26-connected, deterministic order). The largest cluster that touches the workspace
+//!    boundary is the arm entering the workspace; it ends in the hand.
+//! 2. **The hand end:** the cluster's principal axis (PCA) gives the arm's direction; the
+//!    hand is at the end farther from the boundary. The wrist is sought a hand length
+//!    (`hand_length_m`) back from that end along the axis, at a few offsets.
+//! 3. **Hypotheses:** wrist position × 8 rotations of the palm about the arm axis × 3
+//!    canonical poses (open, relaxed, power grasp); the fingers point along the axis towards
+//!    the end.
+//! 4. **Fit and choose:** each is fitted coarse-to-fine (global pose with the fingers held at
+//!    40 and 20 mm gates, then everything at 20 and 10 mm) on the points within 25 cm of the
+//!    end, and scored by its robust energy and inlier share. The best wins if enough of the
+//!    points near the end lie on it ([`AcquireOptions::min_inlier_share`]).
+//!
+//! Ideas taken from depth-only trackers: a set of hypotheses each refined by local
+//! optimisation and the best kept by its energy (Oikonomidis et al. 2011 score particles,
+//! Qian et al. 2014 refine them by ICP-like steps); the forearm fixing the root (Tagliasacchi
+//! et al. 2015's wrist band); re-initialisation whenever the track is lost. Not taken (yet):
+//! a free-space (model-to-data) term, fingertip detection and PSO across frames.
+
+use crate::hand::{HandPose, Side};
+use crate::joint::{solve_joint_coarse_to_fine, HandState, JointOptions};
+use crate::math::{Pose, Vec3};
+
+/// Acquisition settings.
+#[derive(Debug, Clone, Copy)]
+pub struct AcquireOptions {
+    /// Workspace crop, table frame (m): points this close to its side faces touch the boundary.
+    pub workspace_min: Vec3,
+    /// Workspace crop, table frame (m).
+    pub workspace_max: Vec3,
+    /// Distance to a side face of the crop that counts as touching the boundary (m).
+    pub boundary_m: f64,
+    /// The smallest cluster considered (points).
+    pub min_points: usize,
+    /// Wrist to the end of the extended fingers (m): the model's own length.
+    pub hand_length_m: f64,
+    /// Share of the points near the end that must lie within 1 cm of the fitted hand.
+    pub min_inlier_share: f64,
+    /// LM passes per stage.
+    pub iterations: usize,
+}
+
+impl Default for AcquireOptions {
+    fn default() -> Self {
+        Self {
+            workspace_min: Vec3::new(-0.35, -0.35, 0.005),
+            workspace_max: Vec3::new(0.35, 0.35, 0.5),
+            boundary_m: 0.04,
+            min_points: 150,
+            hand_length_m: 0.19,
+            min_inlier_share: 0.6,
+            iterations: 8,
+        }
+    }
+}
+
+/// An acquired hand.
+#[derive(Debug, Clone, Copy)]
+pub struct Acquired {
+    /// The fitted pose.
+    pub pose: HandPose,
+    /// Share of the points near the hand end within 1 cm of the fitted hand.
+    pub inlier_share: f64,
+    /// RMS distance of the fitted hand's inliers (m).
+    pub rms_m: f64,
+    /// Hypotheses fitted.
+    pub hypotheses: usize,
+}
+
+/// Why no hand was acquired.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NotAcquired {
+    /// No unexplained cluster large enough that touches the workspace boundary.
+    NoArm,
+    /// The best hypothesis did not explain enough points (its inlier share).
+    PoorFit(f64),
+}
+
+/// The three canonical poses: open, relaxed, power grasp (finger flexion per joint, rad).
+fn canonical(side: Side, k: usize) -> [Vec3; 15] {
+    let s = [0.0, 0.45, 0.9][k.min(2)];
+    let m = if side == Side::Left { -1.0 } else { 1.0 };
+    let mut j = [Vec3::zeros(); 15];
+    for f in 0..4 {
+        j[3 * f] = Vec3::new(0.0, 0.9 * s, 0.0);
+        j[3 * f + 1] = Vec3::new(0.0, 1.2 * s, 0.0);
+        j[3 * f + 2] = Vec3::new(0.0, 0.8 * s, 0.0);
+    }
+    j[12] = Vec3::new(0.3 * s * m, 0.2 * s, -0.4 * s * m);
+    j[13] = Vec3::new(0.0, 0.5 * s, 0.0);
+    j[14] = Vec3::new(0.0, 0.6 * s, 0.0);
+    j
+}
+
+/// Voxel clusters (1 cm, 26-connected) of `points`, largest first; deterministic.
+fn clusters(points: &[Vec3]) -> Vec<Vec<Vec3>> {
+    use std::collections::BTreeMap;
+    let cell = 0.01;
+    let key = |p: &Vec3| {
+        (
+            (p.x / cell).floor() as i32,
+            (p.y / cell).floor() as i32,
+            (p.z / cell).floor() as i32,
+        )
+    };
+    let mut cells: BTreeMap<(i32, i32, i32), Vec<usize>> = BTreeMap::new();
+    for (i, p) in points.iter().enumerate() {
+        cells.entry(key(p)).or_default().push(i);
+    }
+    let mut seen: BTreeMap<(i32, i32, i32), ()> = BTreeMap::new();
+    let mut out = Vec::new();
+    for &k in cells.keys() {
+        if seen.contains_key(&k) {
+            continue;
+        }
+        seen.insert(k, ());
+        let mut stack = vec![k];
+        let mut pts = Vec::new();
+        while let Some(c) = stack.pop() {
+            if let Some(ix) = cells.get(&c) {
+                pts.extend(ix.iter().map(|i| points[*i]));
+            }
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let n = (c.0 + dx, c.1 + dy, c.2 + dz);
+                        if cells.contains_key(&n) && !seen.contains_key(&n) {
+                            seen.insert(n, ());
+                            stack.push(n);
+                        }
+                    }
+                }
+            }
+        }
+        out.push(pts);
+    }
+    out.sort_by_key(|c| std::cmp::Reverse(c.len()));
+    out
+}
+
+/// Finds the hand in `points` (world, m) from no prior. `hand` is the model to fit (its pose
+/// is overwritten with the result, or left at the best hypothesis on failure); `table` is
+/// `T_world_table`; `explained(p)` is true for points a tracked object accounts for.
+///
+/// # Errors
+/// [`NotAcquired`] says why nothing was found.
+pub fn acquire_hand(
+    hand: &mut HandState,
+    points: &[Vec3],
+    table: &Pose,
+    explained: &dyn Fn(&Vec3) -> bool,
+    opts: &AcquireOptions,
+) -> Result<Acquired, NotAcquired> {
+    let inv = table.inverse();
+    let free: Vec<Vec3> = points
+        .iter()
+        .filter(|p| {
+            let q = inv.transform_point(&(**p).into()).coords;
+            q.z > 0.012 && !explained(p)
+        })
+        .copied()
+        .collect();
+    let near_boundary = |p: &Vec3| {
+        let q = inv.transform_point(&(*p).into()).coords;
+        (q.x - opts.workspace_min.x) < opts.boundary_m
+            || (opts.workspace_max.x - q.x) < opts.boundary_m
+            || (q.y - opts.workspace_min.y) < opts.boundary_m
+            || (opts.workspace_max.y - q.y) < opts.boundary_m
+            || (opts.workspace_max.z - q.z) < opts.boundary_m
+    };
+    let arm = clusters(&free)
+        .into_iter()
+        .filter(|c| c.len() >= opts.min_points)
+        .find(|c| c.iter().any(near_boundary))
+        .ok_or(NotAcquired::NoArm)?;
+    // Principal axis.
+    let n = arm.len() as f64;
+    let mean: Vec3 = arm.iter().sum::<Vec3>() / n;
+    let mut cov = nalgebra::Matrix3::zeros();
+    for p in &arm {
+        let d = p - mean;
+        cov += d * d.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(cov / n);
+    let mut best_i = 0;
+    for i in 1..3 {
+        if eig.eigenvalues[i] > eig.eigenvalues[best_i] {
+            best_i = i;
+        }
+    }
+    let mut axis: Vec3 = eig.eigenvectors.column(best_i).into();
+    // Towards the end away from the boundary: the boundary points' mean lies behind.
+    let entry: Vec<&Vec3> = arm.iter().filter(|p| near_boundary(p)).collect();
+    let entry_mean: Vec3 = entry.iter().copied().sum::<Vec3>() / entry.len().max(1) as f64;
+    if (mean - entry_mean).dot(&axis) < 0.0 {
+        axis = -axis;
+    }
+    let end = arm
+        .iter()
+        .map(|p| (p - mean).dot(&axis))
+        .fold(f64::MIN, f64::max);
+    let tip = mean + axis * end;
+    let local: Vec<Vec3> = arm
+        .iter()
+        .filter(|p| (*p - tip).norm() < opts.hand_length_m + 0.02)
+        .copied()
+        .collect();
+    // A frame about the axis: u ⟂ axis, w = axis × u.
+    let helper = if axis.z.abs() < 0.9 {
+        Vec3::z()
+    } else {
+        Vec3::x()
+    };
+    let u = axis.cross(&helper).normalize();
+    let w = axis.cross(&u);
+    let side = hand.model.side;
+    let j0 = hand.shaped.joints[0];
+    let jopts = JointOptions {
+        max_iterations: opts.iterations,
+        ..JointOptions::default()
+    };
+    let mut best: Option<(f64, HandPose, f64, f64)> = None;
+    let mut hypotheses = 0;
+    for back in [1.0, 0.85] {
+        let wrist = tip - axis * (opts.hand_length_m * back);
+        for roll in 0..8 {
+            let a = f64::from(roll) * std::f64::consts::FRAC_PI_4;
+            // Hand x (fingers) along the axis; hand z (back of the hand) turned about it.
+            let z = u * a.cos() + w * a.sin();
+            let y = z.cross(&axis);
+            let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+                axis, y, z,
+            ]));
+            let rq = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
+            for k in 0..3 {
+                let pose = HandPose {
+                    global: rq.scaled_axis(),
+                    joints: canonical(side, k),
+                    trans: wrist - rq * j0,
+                };
+                hand.set_pose(pose);
+                let rep = solve_joint_coarse_to_fine(
+                    Some(hand),
+                    &mut [],
+                    &local,
+                    &jopts,
+                    &[0.04, 0.02, 0.01],
+                );
+                hypotheses += 1;
+                let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
+                // Lower is better: the share of points left unexplained first, then the RMS
+                // (a 1 mm RMS weighs as 1 % of the points).
+                let score = (1.0 - share) + rep.hand.rms_m * 10.0;
+                if best.as_ref().is_none_or(|b| score < b.0) {
+                    best = Some((score, hand.pose, share, rep.hand.rms_m));
+                }
+            }
+        }
+    }
+    let Some((_, pose, share, rms)) = best else {
+        return Err(NotAcquired::NoArm);
+    };
+    hand.set_pose(pose);
+    if share < opts.min_inlier_share {
+        return Err(NotAcquired::PoorFit(share));
+    }
+    Ok(Acquired {
+        pose,
+        inlier_share: share,
+        rms_m: rms,
+        hypotheses,
+    })
+}

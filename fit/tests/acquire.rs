@@ -1,0 +1,113 @@
+//! Hand acquisition from no prior on a static hand: a hand the tracker was not built from (the
+//! WebXR hand when the data folder has it, else the default hand at 1.1×) with its forearm,
+//! seen by the 8-camera rig with D415 noise, is found from depth alone and fitted with the
+//! default hand.
+
+use dexrig_fit::acquire::{acquire_hand, AcquireOptions, NotAcquired};
+use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandModel, HandPose, Side};
+use dexrig_fit::joint::HandState;
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::mesh::shapes::builtin;
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_fit::synth::SimRig;
+
+fn rendered_hand() -> HandModel {
+    let dir = std::env::var_os("DEXRIG_DATA")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
+        });
+    let path = dir.join("hand/webxr_generic_hand_right.glb");
+    if path.exists() {
+        load_gltf_hand_file(&path, Side::Right).unwrap().0
+    } else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI=true but no {}",
+            path.display()
+        );
+        eprintln!(
+            "no WebXR hand at {}: rendering the default hand at 1.1x",
+            path.display()
+        );
+        default_hand(Side::Right).scaled(1.1)
+    }
+}
+
+fn mpjpe(a: &[Vec3; 21], b: &[Vec3; 21]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).norm()).sum::<f64>() / 21.0
+}
+
+#[test]
+fn a_static_foreign_hand_is_found_from_depth_alone() {
+    let truth_model = rendered_hand();
+    let shaped = truth_model.shaped(&[0.0; 10]);
+    let can = builtin("cylinder").unwrap();
+    let can_sdf = MeshSdf::new(&can, "can").unwrap();
+    let script = grasp_script(&truth_model, &shaped, &can_sdf, GRASP_FRAMES);
+    let arm = forearm_mesh();
+    let mut rig = SimRig::dexycb_like(3);
+    rig.budget = 6000;
+    let tracker_model = default_hand(Side::Right);
+    let mut worst: f64 = 0.0;
+    // The approach (hand alone, open) and the moment before closing (beside the can).
+    for k in [0usize, 60] {
+        let pose = script.hand[k];
+        let posed = truth_model.pose(&shaped, &pose);
+        let mut items = hand_with_forearm(&truth_model, &shaped, &pose, &posed, &arm).to_vec();
+        items.push(dexrig_fit::render::RenderItem {
+            vertices: can.vertices(),
+            faces: can.faces(),
+            pose: script.object[k],
+        });
+        let points = rig.observe_items(&items);
+        let can_pose = script.object[k];
+        let inv = can_pose.inverse();
+        // The can is tracked: its points are explained.
+        let explained = |p: &Vec3| {
+            let q = inv.transform_point(&(*p).into()).coords;
+            can_sdf.closest_within(&q, 0.012).is_some()
+        };
+        let mut hand =
+            HandState::new(tracker_model.clone(), &[0.0; 10], HandPose::default()).unwrap();
+        let got = acquire_hand(
+            &mut hand,
+            &points,
+            &Pose::identity(),
+            &explained,
+            &AcquireOptions::default(),
+        )
+        .unwrap_or_else(|e| panic!("frame {k}: {e:?}"));
+        let truth_kp = posed.keypoints(&truth_model);
+        let e = mpjpe(&hand.keypoints(), &truth_kp);
+        eprintln!(
+            "frame {k}: MPJPE {:.1} mm, inlier share {:.2}, RMS {:.1} mm, {} hypotheses",
+            e * 1e3,
+            got.inlier_share,
+            got.rms_m * 1e3,
+            got.hypotheses
+        );
+        worst = worst.max(e);
+    }
+    // A foreign hand: the wrist and fingers are found, not matched to the millimetre.
+    assert!(worst < 0.02, "MPJPE {:.1} mm", worst * 1e3);
+}
+
+#[test]
+fn no_arm_means_no_hand() {
+    let can = builtin("cylinder").unwrap();
+    let mut rig = SimRig::dexycb_like(4);
+    let points = rig.observe(&[(&can, Pose::translation(0.0, 0.0, 0.07))]);
+    let mut hand =
+        HandState::new(default_hand(Side::Right), &[0.0; 10], HandPose::default()).unwrap();
+    // Nothing explains the can here, but it does not touch the workspace boundary.
+    let r = acquire_hand(
+        &mut hand,
+        &points,
+        &Pose::identity(),
+        &|_| false,
+        &AcquireOptions::default(),
+    );
+    assert_eq!(r.err(), Some(NotAcquired::NoArm));
+}
