@@ -447,6 +447,15 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         object_add_s_mm: mean_max(&st.object_add_s_mm.concat()),
         hand_mpjpe_mm: mean_max(&st.hand_mpjpe_mm),
         hand_lost: st.hand_lost,
+        init: st.init.to_owned(),
+        hand_state: st.hand_state.to_owned(),
+        hand_state_sets: st
+            .hand_state_sets
+            .iter()
+            .map(|(k, v)| ((*k).to_owned(), *v))
+            .collect(),
+        hand_acquisitions: st.hand_acquisitions,
+        hand_acquisition_failures: st.hand_acquisition_failures,
         object_lost: st.object_lost.iter().sum(),
         reinits: st.reinits,
         cpu_s: cpu_seconds(),

@@ -17,7 +17,7 @@ use dexrig_fit::joint::{
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_ipc_schema::{
-    open_pose_service, open_truth_service, FitQuality, FrameHeader, PoseMessage, ServiceNames,
+    open_pose_service, open_truth_service, FitQuality, HAND_LOST, HAND_SEARCHING, HAND_TRACKING, FrameHeader, PoseMessage, ServiceNames,
     TruthMessage, MAX_POSE_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION,
 };
 
@@ -102,6 +102,13 @@ pub struct PipelineFlags {
 const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
 const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
 
+/// Wrist to the middle fingertip at rest (m): the model's own length, for acquisition.
+fn hand_length(model: &dexrig_fit::hand::HandModel) -> f64 {
+    let shaped = model.shaped(&[0.0; 10]);
+    let kp = model.pose(&shaped, &HandPose::default()).keypoints(model);
+    (kp[12] - kp[0]).norm().clamp(0.12, 0.26)
+}
+
 fn quality(m: &ModelFit, lost: bool) -> FitQuality {
     FitQuality {
         inliers: u32::try_from(m.inliers).unwrap_or(u32::MAX),
@@ -162,11 +169,20 @@ pub fn run(
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("create publisher on {}: {e:?}", names.poses()))?;
-    let truth_service = open_truth_service(&node, &names.truth())?;
-    let truth_sub = truth_service
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("subscribe to {}: {e:?}", names.truth()))?;
+    // Truth enters the daemon only with --init-from-truth: without it, nothing subscribes.
+    let truth_service = if flags.init_from_truth {
+        Some(open_truth_service(&node, &names.truth())?)
+    } else {
+        None
+    };
+    let truth_sub = match &truth_service {
+        Some(t) => Some(
+            t.subscriber_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("subscribe to {}: {e:?}", names.truth()))?,
+        ),
+        None => None,
+    };
 
     // Models, before READY: a set must never wait (and be dropped) for a grid build.
     let mut sdfs: Vec<MeshSdf> = Vec::with_capacity(cfg.objects.len());
@@ -227,6 +243,55 @@ pub fn run(
         st.budget_now = budget.work();
     }
     let mut last_waiting_log: Option<std::time::Instant> = None;
+    // Hand acquisition from depth alone, off the critical path: a worker thread takes the
+    // unexplained points of the newest set when it is idle; objects keep being tracked at the
+    // full rate meanwhile.
+    let acquire = !flags.init_from_truth && cfg.hand.initial_params.is_none();
+    let (acq_tx, acq_rx) = crossbeam_channel::bounded::<(u64, Vec<Vec3>)>(1);
+    let (res_tx, res_rx) = crossbeam_channel::bounded::<(
+        u64,
+        f64,
+        Result<dexrig_fit::acquire::Acquired, dexrig_fit::acquire::NotAcquired>,
+    )>(1);
+    let mut acq_busy = false;
+    let _worker = if acquire {
+        let mut hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, HandPose::default())?;
+        let table = cfg.table;
+        let aopts = dexrig_fit::acquire::AcquireOptions {
+            workspace_min: Vec3::from(cfg.workspace.min),
+            workspace_max: Vec3::from(cfg.workspace.max),
+            hand_length_m: hand_length(&cfg.hand.model),
+            ..Default::default()
+        };
+        Some(
+            std::thread::Builder::new()
+                .name("hand-acquire".into())
+                .spawn(move || {
+                    while let Ok((seq, pts)) = acq_rx.recv() {
+                        let t0 = std::time::Instant::now();
+                        let r = dexrig_fit::acquire::acquire_hand(
+                            &mut hs,
+                            &pts,
+                            &table,
+                            &|_| false,
+                            &aopts,
+                        );
+                        if res_tx
+                            .send((seq, t0.elapsed().as_secs_f64() * 1e3, r))
+                            .is_err()
+                        {
+                            break;
+                        }
+                    }
+                })?,
+        )
+    } else {
+        None
+    };
+    if let Ok(mut st) = stats.lock() {
+        st.init = if flags.init_from_truth { "truth" } else { "none" };
+        st.hand_state = "searching";
+    }
     let _ = ready.send(());
 
     while !stop.load(Ordering::Relaxed) {
@@ -236,7 +301,7 @@ pub fn run(
         let t_start = monotonic_ns();
         let work = budget.work();
         // Truth (simulated sources).
-        while let Ok(Some(s)) = truth_sub.receive() {
+        while let Some(Ok(Some(s))) = truth_sub.as_ref().map(|t| t.receive()) {
             let t = *s.payload();
             if t.magic == SCHEMA_MAGIC && t.version == SCHEMA_VERSION {
                 truths.insert(t.frame_slot, t);
@@ -296,6 +361,50 @@ pub fn run(
                 }
             }
         }
+        // Hand acquisition: collect a result, or hand the worker this set's unexplained points.
+        let mut acquired_now = false;
+        if acquire && tracker.is_none() && hand_init.is_none() {
+            if let Ok((seq, ms, r)) = res_rx.try_recv() {
+                acq_busy = false;
+                match r {
+                    Ok(a) => {
+                        tracing::info!(
+                            "hand acquired from set {seq} in {ms:.0} ms: {:.0} % of the points near the hand end on it, RMS {:.1} mm, {} hypotheses",
+                            a.inlier_share * 100.0,
+                            a.rms_m * 1e3,
+                            a.hypotheses
+                        );
+                        hand_init = Some(a.pose);
+                        acquired_now = true;
+                    }
+                    Err(e) => {
+                        tracing::debug!("set {seq}: no hand acquired ({e:?}, {ms:.0} ms)");
+                        if let Ok(mut st) = stats.lock() {
+                            st.hand_acquisition_failures += 1;
+                        }
+                    }
+                }
+            }
+            if !acq_busy && hand_init.is_none() {
+                let explained = |p: &Vec3| {
+                    object_poses.iter().enumerate().any(|(k, pose)| {
+                        pose.is_some_and(|pose| {
+                            let q = pose.inverse().transform_point(&(*p).into()).coords;
+                            sdfs[k].closest_within(&q, 0.012).is_some()
+                        })
+                    })
+                };
+                let pts: Vec<Vec3> = cloud.iter().filter(|p| !explained(p)).copied().collect();
+                if acq_tx.try_send((set.sequence, pts)).is_ok() {
+                    acq_busy = true;
+                }
+            }
+        }
+        if acquired_now {
+            if let Ok(mut st) = stats.lock() {
+                st.hand_acquisitions += 1;
+            }
+        }
         // Build the tracker once the hand and every object have a starting pose.
         if tracker.is_none() && object_poses.iter().all(Option::is_some) {
             if let Some(h) = hand_init {
@@ -335,7 +444,7 @@ pub fn run(
             } else if flags.init_from_truth {
                 "no truth message received yet"
             } else {
-                "no [hand] initial_params and no hand detector"
+                "searching: no arm entering the workspace fitted well yet"
             };
             tracing::info!(
                 "set {}: hand not tracked yet ({hand_why}); {}",
@@ -434,6 +543,17 @@ pub fn run(
                 reinit += 1;
             }
         }
+        if lost_run_hand >= cfg.solver.reinit_after && acquire {
+            // No truth and no configured start: the hand is searched for again; objects go
+            // on alone from their tracked poses.
+            lost_run_hand = 0;
+            if let Some(t) = tracker.take() {
+                tracing::info!("set {}: hand lost; searching again", set.sequence);
+                hand_built = Some(t.hand);
+                hand_init = None;
+                reinit += 1;
+            }
+        }
         if lost_run_hand >= cfg.solver.reinit_after {
             lost_run_hand = 0;
             if let Some(t) = tracker.as_mut() {
@@ -469,6 +589,8 @@ pub fn run(
                 lost: 1,
                 ..FitQuality::default()
             },
+            hand_state: HAND_SEARCHING,
+            reserved: 0,
         };
         for k in 0..cfg.objects.len().min(MAX_POSE_OBJECTS) {
             if let Some(p) = current[k] {
@@ -484,6 +606,7 @@ pub fn run(
             msg.hand_params = t.hand.pose.to_params();
             msg.keypoints = kp.map(|k| [k.x, k.y, k.z]);
             msg.hand_quality = quality(hf, hand_lost);
+            msg.hand_state = if hand_lost { HAND_LOST } else { HAND_TRACKING };
         }
         let t_pub = monotonic_ns();
         msg.publish_monotonic_ns = t_pub;
@@ -522,6 +645,9 @@ pub fn run(
                 st.budget_adapted_sets += 1;
             }
             st.reinits += reinit;
+            let state = dexrig_ipc_schema::hand_state_name(msg.hand_state);
+            st.hand_state = state;
+            *st.hand_state_sets.entry(state).or_insert(0) += 1;
             if tracker.is_some() && hand_lost {
                 st.hand_lost += 1;
             }
@@ -711,6 +837,7 @@ pub fn run(
                 "cameras_missing": missing,
                 "objects": objects,
                 "hand": hand,
+                "hand_state": dexrig_ipc_schema::hand_state_name(msg.hand_state),
                 "fit_ms": (t_solved - t_solve0) as f64 * 1e-6,
                 "points": fstats.points,
                 "budget_points": work.points,

@@ -134,6 +134,16 @@ pub struct RunStats {
     pub object_lost: Vec<u64>,
     /// Re-initialisations (hand and objects).
     pub reinits: u64,
+    /// How the models start: `truth` (`--init-from-truth`) or `none`.
+    pub init: &'static str,
+    /// The hand's state in the last set fitted (`searching`, `tracking`, `lost`).
+    pub hand_state: &'static str,
+    /// Sets fitted per hand state.
+    pub hand_state_sets: BTreeMap<&'static str, u64>,
+    /// Hands found by acquisition from depth alone.
+    pub hand_acquisitions: u64,
+    /// Acquisition attempts that found no hand.
+    pub hand_acquisition_failures: u64,
 }
 
 impl RunStats {
@@ -216,6 +226,22 @@ pub struct Summary {
     pub object_lost: u64,
     /// Re-initialisations.
     pub reinits: u64,
+    /// How the models started: `truth` (`--init-from-truth`; truth enters the daemon only
+    /// then) or `none`.
+    #[serde(default)]
+    pub init: String,
+    /// The hand's state in the last set fitted: `searching`, `tracking` or `lost`.
+    #[serde(default)]
+    pub hand_state: String,
+    /// Sets fitted per hand state.
+    #[serde(default)]
+    pub hand_state_sets: BTreeMap<String, u64>,
+    /// Hands found by acquisition from depth alone.
+    #[serde(default)]
+    pub hand_acquisitions: u64,
+    /// Acquisition attempts that found no hand.
+    #[serde(default)]
+    pub hand_acquisition_failures: u64,
     /// MCAP files written.
     pub mcap_paths: Vec<String>,
     /// The first MCAP file.

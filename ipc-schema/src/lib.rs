@@ -18,7 +18,7 @@ use iceoryx2::prelude::*;
 /// `b"DXRG"` as a little-endian u32: the first field of every header.
 pub const SCHEMA_MAGIC: u32 = u32::from_le_bytes(*b"DXRG");
 /// Bumped on any layout or meaning change of [`FrameHeader`].
-pub const SCHEMA_VERSION: u16 = 1;
+pub const SCHEMA_VERSION: u16 = 2;
 /// `pixel_format` value: 16-bit depth, little endian (V4L2 'Z16 ').
 pub const PIXEL_FORMAT_Z16: u16 = 1;
 /// Camera serials are stored NUL-padded in this many bytes.
@@ -301,11 +301,33 @@ pub struct PoseMessage {
     pub keypoints: [[f64; 3]; 21],
     /// Hand fit quality.
     pub hand_quality: FitQuality,
+    /// The hand's state: [`HAND_SEARCHING`], [`HAND_TRACKING`] or [`HAND_LOST`].
+    pub hand_state: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// `PoseMessage::hand_state`: no hand pose yet; the daemon is looking for the hand (its
+/// parameters and keypoints are zero).
+pub const HAND_SEARCHING: u32 = 0;
+/// `PoseMessage::hand_state`: the hand is tracked.
+pub const HAND_TRACKING: u32 = 1;
+/// `PoseMessage::hand_state`: the tracked hand failed its loss test this set (its pose is the
+/// fit's; after `reinit_after` such sets it is searched for again).
+pub const HAND_LOST: u32 = 2;
+
+/// The name of a `hand_state` value: `searching`, `tracking` or `lost`.
+pub fn hand_state_name(state: u32) -> &'static str {
+    match state {
+        HAND_TRACKING => "tracking",
+        HAND_LOST => "lost",
+        _ => "searching",
+    }
 }
 
 const _: () = assert!(
     core::mem::size_of::<PoseMessage>()
-        == 8 + 5 * 8 + MAX_POSE_OBJECTS * (56 + 16) + 51 * 8 + 21 * 24 + 16
+        == 8 + 5 * 8 + MAX_POSE_OBJECTS * (56 + 16) + 51 * 8 + 21 * 24 + 16 + 8
 );
 
 /// The pose publish-subscribe service type.
