@@ -64,6 +64,23 @@ impl RigSpec {
     }
 }
 
+/// Subscribers on rig `rig`'s truth service (`dexrig/sim/truth`), counted by iceoryx2. The
+/// daemon subscribes only with `--init-from-truth`.
+///
+/// # Errors
+/// The node or service cannot be opened (named).
+pub fn truth_subscribers(rig: &str) -> anyhow::Result<usize> {
+    use iceoryx2::prelude::*;
+    use iceoryx2::service::port_factory::PortFactory;
+    let name = dexrig_ipc_schema::ServiceNames::new(rig).truth();
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("truth check: create node: {e:?}"))?;
+    let svc = dexrig_ipc_schema::open_truth_service(&node, &name)?;
+    Ok(svc.dynamic_config().number_of_subscribers())
+}
+
 /// A running rig.
 pub struct RigRun {
     spec: RigSpec,
@@ -500,6 +517,11 @@ impl RigRun {
             }
             std::thread::sleep(Duration::from_millis(2));
         }
+    }
+
+    /// The rig id (service prefix).
+    pub fn rig(&self) -> &str {
+        &self.spec.rig
     }
 
     /// Camera `i`'s bit in the pose messages' `cameras_present` (config order = camera index

@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::rig::{truth_subscribers, RigRun, RigSpec};
 
 #[test]
 fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
@@ -22,8 +22,11 @@ fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {
         n >= 90
     })
     .unwrap();
+    // With --init-from-truth the daemon is the truth service's one subscriber.
+    assert_eq!(truth_subscribers(run.rig()).unwrap(), 1);
     let s = run.stop().unwrap();
     eprintln!("{}", serde_json::to_string_pretty(&s).unwrap());
+    assert_eq!(s.init, "truth");
 
     // Ingest and tracking: the daemon fitted at least what the watch saw.
     assert_eq!(s.cameras_seen, 8);
