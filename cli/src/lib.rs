@@ -9,11 +9,13 @@
 //! | [`demo`] | `dexrig demo --offline`: single-process rigid tracking demo |
 //! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
+//! | [`bench_accuracy`] | `dexrig bench accuracy`: the tracker against a foreign hand and YCB scans |
 //! | [`bench_latency`] | `dexrig bench latency`: the pipeline as processes, per-stage latency |
 //! | [`bench_transport`] | `dexrig bench transport` (shared memory vs Unix socket) and `bench sim-render` |
 //! | [`points_io`] | raw f32 xyz point files |
 
 pub mod bench;
+pub mod bench_accuracy;
 pub mod bench_latency;
 pub mod bench_transport;
 pub mod bop_io;

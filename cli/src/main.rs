@@ -235,6 +235,29 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The tracker against a scene it was not built from: the sim renders the chosen hand
+    /// (default: the WebXR hand) and the YCB scans as real processes, dexrig-fitd fits the
+    /// default hand; every pose set is scored against the sim scene outside the daemon.
+    Accuracy {
+        /// The rendered hand: `default` or `webxr`.
+        #[arg(long, default_value = "webxr", value_parser = ["default", "webxr"])]
+        hand_model: String,
+        /// The rendered hand's size (0.8–1.2).
+        #[arg(long, default_value_t = 1.0)]
+        hand_scale: f64,
+        /// `right` or `left`.
+        #[arg(long, default_value = "right", value_parser = ["right", "left"])]
+        side: String,
+        /// `truth` (start from the truth service) or `none` (acquire from depth alone).
+        #[arg(long, default_value = "none", value_parser = ["truth", "none"])]
+        init: String,
+        /// Seconds of pose sets scored.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Internal: one publisher process of `bench transport` (frame and start time on stdin).
     #[command(hide = true)]
     TransportPublisher {
@@ -494,6 +517,32 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     "  socket / shared memory: p50 {:.1}×, p99 {:.1}×",
                     r.ratio_p50, r.ratio_p99
                 );
+            }
+        }
+        Command::Bench(BenchCommand::Accuracy {
+            hand_model,
+            hand_scale,
+            side,
+            init,
+            seconds,
+            json,
+        }) => {
+            let r = dexrig::bench_accuracy::run(&dexrig::bench_accuracy::AccuracyOptions {
+                hand: dexrig_capture::sim::SimHand::parse(&hand_model)
+                    .ok_or_else(|| anyhow::anyhow!("--hand-model {hand_model}"))?,
+                hand_scale,
+                side: if side == "left" {
+                    dexrig_fit::hand::Side::Left
+                } else {
+                    dexrig_fit::hand::Side::Right
+                },
+                init_truth: init == "truth",
+                seconds,
+            })?;
+            if json {
+                print_json(&r)?;
+            } else {
+                println!("{}", serde_json::to_string_pretty(&r)?);
             }
         }
         Command::Bench(BenchCommand::Latency {

@@ -17,8 +17,9 @@ use dexrig_fit::joint::{
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_ipc_schema::{
-    open_pose_service, open_truth_service, FitQuality, HAND_LOST, HAND_SEARCHING, HAND_TRACKING, FrameHeader, PoseMessage, ServiceNames,
-    TruthMessage, MAX_POSE_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION,
+    open_pose_service, open_truth_service, FitQuality, FrameHeader, PoseMessage, ServiceNames,
+    TruthMessage, HAND_LOST, HAND_SEARCHING, HAND_TRACKING, MAX_POSE_OBJECTS, SCHEMA_MAGIC,
+    SCHEMA_VERSION,
 };
 
 use crate::assembler::FrameSet;
@@ -289,7 +290,11 @@ pub fn run(
         None
     };
     if let Ok(mut st) = stats.lock() {
-        st.init = if flags.init_from_truth { "truth" } else { "none" };
+        st.init = if flags.init_from_truth {
+            "truth"
+        } else {
+            "none"
+        };
         st.hand_state = "searching";
     }
     let _ = ready.send(());

@@ -1,0 +1,287 @@
+//! `dexrig bench accuracy`: the tracker against a scene it was not built from.
+//!
+//! It runs the rig as real processes ([`crate::rig`]): 8 pre-rendering `dexrig-capture --source
+//! sim` cameras rendering the chosen hand (`--hand-model`, `--hand-scale`, `--side`) and the
+//! YCB scans, and `dexrig-fitd` fitting the built-in default hand and the scans. It watches the
+//! pose service as a downstream consumer would and scores every set against the sim scene,
+//! computed here from the set's frame slot: truth never enters the daemon unless `--init
+//! truth`. Truth keypoints are the *rendered* hand's own joints, so MPJPE includes the model
+//! mismatch.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use dexrig_capture::sim::{SceneSpec, SimHand, SimObjects, SimScene};
+use dexrig_fit::hand::Side;
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_ipc_schema::{HAND_LOST, HAND_TRACKING};
+
+use crate::rig::{RigRun, RigSpec};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct AccuracyOptions {
+    /// The rendered hand.
+    pub hand: SimHand,
+    /// Its size (0.8–1.2).
+    pub hand_scale: f64,
+    /// Its side.
+    pub side: Side,
+    /// Start from truth (`true`) or from nothing.
+    pub init_truth: bool,
+    /// Seconds of pose sets to score (after the rig is ready).
+    pub seconds: f64,
+}
+
+/// Mean, 90th percentile, max.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Spread {
+    /// Mean.
+    pub mean: f64,
+    /// 90th percentile (nearest rank).
+    pub p90: f64,
+    /// Maximum.
+    pub max: f64,
+    /// Samples.
+    pub n: usize,
+}
+
+fn spread(xs: &[f64]) -> Spread {
+    if xs.is_empty() {
+        return Spread::default();
+    }
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    let rank = ((0.9 * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    Spread {
+        mean: v.iter().sum::<f64>() / v.len() as f64,
+        p90: v[rank - 1],
+        max: v[v.len() - 1],
+        n: v.len(),
+    }
+}
+
+/// The result (`--json` keys).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct AccuracyReport {
+    /// MPJPE (mm) over the sets where the hand is tracked.
+    pub hand_mpjpe_mm: Spread,
+    /// Procrustes-aligned MPJPE (scale, rotation, translation), mm.
+    pub hand_pa_mpjpe_mm: Spread,
+    /// Area under the PCK curve, 0–50 mm in 100 steps (dex-ycb-toolkit / FreiHAND `EvalUtil`).
+    pub hand_auc_50mm: f64,
+    /// Sets from the first scored set to the first with the hand `tracking`.
+    pub hand_acquire_sets: Option<u64>,
+    /// Not measured yet: the scripted grasp has no second in which the hand leaves all views.
+    pub hand_reacquire_sets: Option<u64>,
+    /// Share of the scored sets with the hand `tracking`.
+    pub hand_tracked_share: f64,
+    /// Per object name: ADD-S (mm) over the sets where it has a pose.
+    pub object_add_s_mm: BTreeMap<String, Spread>,
+    /// Sets in which some object was declared lost.
+    pub object_losses: u64,
+    /// Sets in which the hand was declared lost.
+    pub hand_losses: u64,
+    /// `truth` or `none`.
+    pub init: String,
+    /// `default` or `webxr`.
+    pub hand_model: String,
+    /// The rendered hand's size.
+    pub hand_scale: f64,
+    /// `right` or `left`.
+    pub side: String,
+    /// Where each object's mesh came from (scan path or built-in stand-in).
+    pub source: Vec<String>,
+    /// Pose sets scored.
+    pub sets: u64,
+    /// Processes: real (`dexrig-capture` × 8 and `dexrig-fitd`).
+    pub mode: String,
+}
+
+/// Procrustes-aligned MPJPE (m): `b` aligned to `a` with scale, rotation and translation.
+pub fn pa_mpjpe(est: &[Vec3; 21], truth: &[Vec3; 21]) -> f64 {
+    let mu_e: Vec3 = est.iter().sum::<Vec3>() / 21.0;
+    let mu_t: Vec3 = truth.iter().sum::<Vec3>() / 21.0;
+    let mut cov = nalgebra::Matrix3::zeros();
+    let mut var_e = 0.0;
+    for (e, t) in est.iter().zip(truth) {
+        let (de, dt) = (e - mu_e, t - mu_t);
+        cov += dt * de.transpose();
+        var_e += de.norm_squared();
+    }
+    let svd = cov.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return f64::NAN;
+    };
+    let mut d = nalgebra::Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = u * d * vt;
+    let s = (svd.singular_values.component_mul(&d.diagonal())).sum() / var_e.max(1e-18);
+    est.iter()
+        .zip(truth)
+        .map(|(e, t)| ((r * (e - mu_e)) * s + mu_t - t).norm())
+        .sum::<f64>()
+        / 21.0
+}
+
+/// AUC of PCK over 0–50 mm (100 thresholds), from per-keypoint errors (mm).
+pub fn auc_50mm(errors_mm: &[f64]) -> f64 {
+    if errors_mm.is_empty() {
+        return 0.0;
+    }
+    let n = 100;
+    let th: Vec<f64> = (0..n).map(|i| 50.0 * i as f64 / (n - 1) as f64).collect();
+    let pck: Vec<f64> = th
+        .iter()
+        .map(|t| errors_mm.iter().filter(|e| **e <= *t).count() as f64 / errors_mm.len() as f64)
+        .collect();
+    let mut area = 0.0;
+    for i in 1..n {
+        area += (th[i] - th[i - 1]) * (pck[i] + pck[i - 1]) / 2.0;
+    }
+    area / 50.0
+}
+
+fn pose_of(a: &[f64; 7]) -> Pose {
+    Pose::from_parts(
+        nalgebra::Translation3::new(a[4], a[5], a[6]),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            a[3], a[0], a[1], a[2],
+        )),
+    )
+}
+
+/// Runs the benchmark.
+///
+/// # Errors
+/// The scene cannot be built, or the rig fails (its logs are quoted).
+pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
+    let scene_spec = SceneSpec {
+        hand: o.hand,
+        hand_scale: o.hand_scale,
+        side: o.side,
+        objects: SimObjects::Ycb,
+    };
+    let scene = SimScene::with_spec(&scene_spec).map_err(|e| anyhow::anyhow!(e))?;
+    let sdfs: Vec<MeshSdf> = scene
+        .objects()
+        .iter()
+        .map(|ob| MeshSdf::new(&ob.mesh, &ob.name))
+        .collect::<Result<_, _>>()?;
+    let work = std::env::temp_dir().join(format!("dexrig-accuracy-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    let side = if o.side == Side::Left {
+        "left"
+    } else {
+        "right"
+    };
+    let spec = RigSpec {
+        init_from_truth: o.init_truth,
+        scene: scene_spec.clone(),
+        tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
+        ..RigSpec::sim("acc", work.clone(), None)?
+    };
+    let mut run = RigRun::start(spec, Duration::from_millis(500))?;
+    let mut watch = run.watch_poses()?;
+    let names: Vec<String> = scene.objects().iter().map(|x| x.name.clone()).collect();
+    let mut mpjpe = Vec::new();
+    let mut pa = Vec::new();
+    let mut kp_err = Vec::new();
+    let mut adds: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    let (mut sets, mut tracked, mut hand_losses, mut object_losses) = (0u64, 0u64, 0u64, 0u64);
+    let mut acquire: Option<u64> = None;
+    let t0 = Instant::now();
+    let seconds = o.seconds.max(1.0);
+    run.wait_for_poses(
+        &mut watch,
+        "the benchmark's seconds of pose sets",
+        Duration::from_secs_f64(seconds + 240.0),
+        |p| {
+            sets += 1;
+            let slot = p.frame_slot;
+            if p.hand_state == HAND_TRACKING {
+                tracked += 1;
+                acquire.get_or_insert(sets - 1);
+                let truth = scene.keypoints(slot);
+                let est: [Vec3; 21] = p.keypoints.map(Vec3::from);
+                let errs: Vec<f64> = est
+                    .iter()
+                    .zip(&truth)
+                    .map(|(a, b)| (a - b).norm() * 1e3)
+                    .collect();
+                mpjpe.push(errs.iter().sum::<f64>() / 21.0);
+                kp_err.extend(errs);
+                pa.push(pa_mpjpe(&est, &truth) * 1e3);
+            }
+            if p.hand_state == HAND_LOST {
+                hand_losses += 1;
+            }
+            let truth_objects = scene.object_poses(slot);
+            let mut any_lost = false;
+            for k in 0..names.len().min(usize::from(p.object_count)) {
+                let q = p.object_quality[k];
+                any_lost |= q.lost != 0 && q.inliers > 0;
+                if q.inliers > 0 {
+                    let est = pose_of(&p.object_poses[k]);
+                    adds[k]
+                        .push(dexrig_fit::metrics::add_s(&sdfs[k], &est, &truth_objects[k]) * 1e3);
+                }
+            }
+            object_losses += u64::from(any_lost);
+            t0.elapsed().as_secs_f64() >= seconds
+        },
+    )?;
+    let _ = run.stop();
+    let _ = std::fs::remove_dir_all(&work);
+    Ok(AccuracyReport {
+        hand_mpjpe_mm: spread(&mpjpe),
+        hand_pa_mpjpe_mm: spread(&pa),
+        hand_auc_50mm: auc_50mm(&kp_err),
+        hand_acquire_sets: acquire,
+        hand_reacquire_sets: None,
+        hand_tracked_share: tracked as f64 / sets.max(1) as f64,
+        object_add_s_mm: names
+            .iter()
+            .cloned()
+            .zip(adds.iter().map(|a| spread(a)))
+            .collect(),
+        object_losses,
+        hand_losses,
+        init: if o.init_truth { "truth" } else { "none" }.into(),
+        hand_model: o.hand.name().into(),
+        hand_scale: o.hand_scale,
+        side: side.into(),
+        source: scene.object_sources(),
+        sets,
+        mode: "processes: 8 dexrig-capture --source sim --prerender, dexrig-fitd".into(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pa_mpjpe_removes_scale_rotation_and_translation_and_auc_is_a_share() {
+        let truth: [Vec3; 21] = std::array::from_fn(|i| {
+            Vec3::new(
+                i as f64 * 0.01,
+                (i * i) as f64 * 1e-3,
+                (i % 3) as f64 * 0.02,
+            )
+        });
+        let r = nalgebra::UnitQuaternion::from_scaled_axis(Vec3::new(0.3, -0.2, 0.5));
+        let est = truth.map(|p| r * p * 1.2 + Vec3::new(0.1, 0.2, 0.3));
+        assert!(pa_mpjpe(&est, &truth) < 1e-12);
+        let mut off = est;
+        off[3] += Vec3::new(0.01, 0.0, 0.0);
+        assert!(pa_mpjpe(&off, &truth) > 1e-4);
+        assert!((auc_50mm(&[0.0; 10]) - 1.0).abs() < 0.011);
+        assert_eq!(auc_50mm(&[100.0; 10]), 0.0);
+        let half = auc_50mm(&[25.0; 10]);
+        assert!((half - 0.5).abs() < 0.02, "{half}");
+    }
+}
