@@ -220,6 +220,13 @@ pub fn default_hand(side: Side) -> HandModel {
         .iter()
         .map(|f| f.iter().map(|&i| vertices[i as usize].x).sum::<f64>() / 3.0 < 0.0)
         .collect();
+    // Fingertip keypoints: the centre of each fingertip's end cap (the end of the finger's
+    // bone axis, one tip radius inside the skin), as the WebXR Hand Input spec places its
+    // `*-tip` joints; carried by the finger's last joint.
+    let mut tip_offsets = [Vec3::zeros(); 5];
+    for (t, k) in super::model::TIP_JOINTS.iter().enumerate() {
+        tip_offsets[t] = tips[t] - joints[*k];
+    }
     let mut joints_out = joints;
     let mut lim = limits();
     if side == Side::Left {
@@ -228,6 +235,9 @@ pub fn default_hand(side: Side) -> HandModel {
         }
         for j in &mut joints_out {
             j.y = -j.y;
+        }
+        for o in &mut tip_offsets {
+            o.y = -o.y;
         }
         for f in &mut faces {
             f.swap(1, 2);
@@ -256,7 +266,7 @@ pub fn default_hand(side: Side) -> HandModel {
         hands_components: components,
         hands_mean: [0.0; 45],
         tips: tip_ids,
-        tip_offsets: None,
+        tip_offsets: Some(tip_offsets),
         limits: lim,
         no_association,
     }
