@@ -299,12 +299,21 @@ pub struct SolverSection {
     /// Pose-prior weight.
     #[serde(default = "default_prior")]
     pub prior: f64,
-    /// Loss of track: fewer associated points than this.
+    /// Loss of track: fewer associated points than this is no evidence at all (lost at once).
     #[serde(default = "default_min_inliers")]
     pub min_inliers: usize,
-    /// Loss of track: RMS residual above this (mm).
+    /// Loss of track: an RMS residual above this (mm) is bad whatever the model's history.
     #[serde(default = "default_max_rms_mm")]
     pub max_rms_mm: f64,
+    /// Loss of track: bad when the RMS exceeds this × the model's own running RMS (+ 1 mm).
+    #[serde(default = "default_loss_rise")]
+    pub loss_rise: f64,
+    /// Loss of track: bad when the inliers fall below this × the model's running count.
+    #[serde(default = "default_loss_collapse")]
+    pub loss_collapse: f64,
+    /// Loss of track: bad this many sets in a row is lost.
+    #[serde(default = "default_loss_sustain")]
+    pub loss_sustain: u32,
     /// Re-initialise a model after this many consecutive lost frames.
     #[serde(default = "default_reinit")]
     pub reinit_after: u32,
@@ -343,6 +352,15 @@ fn default_min_inliers() -> usize {
 fn default_max_rms_mm() -> f64 {
     dexrig_fit::joint::LossThresholds::default().max_rms_m * 1e3
 }
+fn default_loss_rise() -> f64 {
+    dexrig_fit::joint::LossThresholds::default().rise
+}
+fn default_loss_collapse() -> f64 {
+    dexrig_fit::joint::LossThresholds::default().collapse
+}
+fn default_loss_sustain() -> u32 {
+    dexrig_fit::joint::LossThresholds::default().sustain
+}
 fn default_reinit() -> u32 {
     5
 }
@@ -362,6 +380,9 @@ impl Default for SolverSection {
             prior: default_prior(),
             min_inliers: default_min_inliers(),
             max_rms_mm: default_max_rms_mm(),
+            loss_rise: default_loss_rise(),
+            loss_collapse: default_loss_collapse(),
+            loss_sustain: default_loss_sustain(),
             reinit_after: default_reinit(),
         }
     }
@@ -843,6 +864,21 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             "solver.max_rms_mm",
             format!("{} is not positive", s.max_rms_mm),
         ));
+    }
+    if !(s.loss_rise.is_finite() && s.loss_rise >= 1.0) {
+        return Err(value(
+            "solver.loss_rise",
+            format!("{} is not ≥ 1", s.loss_rise),
+        ));
+    }
+    if !(s.loss_collapse.is_finite() && (0.0..1.0).contains(&s.loss_collapse)) {
+        return Err(value(
+            "solver.loss_collapse",
+            format!("{}: use 0 to below 1", s.loss_collapse),
+        ));
+    }
+    if s.loss_sustain == 0 {
+        return Err(value("solver.loss_sustain", "must be ≥ 1".into()));
     }
     if !(s.prior.is_finite() && s.prior >= 0.0) {
         return Err(value("solver.prior", format!("{} is not ≥ 0", s.prior)));

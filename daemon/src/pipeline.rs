@@ -110,11 +110,12 @@ fn hand_length(model: &dexrig_fit::hand::HandModel) -> f64 {
     (kp[12] - kp[0]).norm().clamp(0.12, 0.26)
 }
 
-fn quality(m: &ModelFit, lost: bool) -> FitQuality {
+fn quality(m: &ModelFit, lost: bool, confidence: f64) -> FitQuality {
     FitQuality {
         inliers: u32::try_from(m.inliers).unwrap_or(u32::MAX),
         lost: u32::from(lost),
         rms_m: m.rms_m,
+        confidence,
     }
 }
 
@@ -219,7 +220,13 @@ pub fn run(
     let loss = dexrig_fit::joint::LossThresholds {
         min_inliers: cfg.solver.min_inliers,
         max_rms_m: cfg.solver.max_rms_mm * 1e-3,
+        rise: cfg.solver.loss_rise,
+        collapse: cfg.solver.loss_collapse,
+        sustain: cfg.solver.loss_sustain,
     };
+    // Objects' running fit statistics while they are tracked without the hand (the tracker
+    // takes them over when it is built, and hands them back when the hand is lost).
+    let mut object_health = vec![dexrig_fit::joint::ModelHealth::default(); cfg.objects.len()];
     let mut object_poses: Vec<Option<Pose>> = cfg.objects.iter().map(|o| o.initial).collect();
     let mut hand_init: Option<HandPose> =
         cfg.hand.initial_params.map(|p| HandPose::from_params(&p));
@@ -431,6 +438,7 @@ pub fn run(
                     .collect();
                 let mut t = JointTracker::new(hs, objs, opts);
                 t.loss = loss;
+                t.object_health.clone_from(&object_health);
                 tracker = Some(t);
             }
         }
@@ -467,7 +475,7 @@ pub fn run(
         }
         // Fit.
         let t_solve0 = monotonic_ns();
-        let (hand_fit, object_fits, hand_lost, objects_lost, passes) =
+        let (hand_fit, object_fits, hand_lost, objects_lost, passes, hand_conf, object_conf) =
             if let Some(t) = tracker.as_mut() {
                 // A re-initialised object pose (after loss) replaces the tracked one.
                 for (k, o) in t.objects.iter_mut().enumerate() {
@@ -483,6 +491,8 @@ pub fn run(
                     f.hand_lost,
                     f.objects_lost,
                     f.report.iterations,
+                    f.hand_verdict.confidence,
+                    f.object_verdicts.iter().map(|v| v.confidence).collect(),
                 )
             } else {
                 // No hand yet: objects alone, warm-started from their last pose.
@@ -505,17 +515,22 @@ pub fn run(
                     .install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &o));
                 let mut fits = vec![ModelFit::default(); cfg.objects.len()];
                 let mut lost = vec![true; cfg.objects.len()];
+                let mut conf = vec![0.0; cfg.objects.len()];
                 let mut it = objs.iter().zip(&r.objects);
                 for k in 0..cfg.objects.len() {
                     if object_poses[k].is_some() {
                         if let Some((o, f)) = it.next() {
-                            object_poses[k] = Some(o.pose);
+                            let v = object_health[k].judge(f, &loss);
+                            if !v.lost {
+                                object_poses[k] = Some(o.pose);
+                            }
                             fits[k] = *f;
-                            lost[k] = f.inliers < loss.min_inliers || f.rms_m > loss.max_rms_m;
+                            lost[k] = v.lost;
+                            conf[k] = v.confidence;
                         }
                     }
                 }
-                (None, fits, true, lost, r.iterations)
+                (None, fits, true, lost, r.iterations, 0.0, conf)
             };
         let t_solved = monotonic_ns();
         // Poses now, and loss handling: a model lost for `reinit_after` sets starts again.
@@ -540,6 +555,12 @@ pub fn run(
             if lost_run_obj[k] >= cfg.solver.reinit_after {
                 lost_run_obj[k] = 0;
                 // Back to the configured pose, truth, or the table initialiser.
+                object_health[k].reset();
+                if let Some(t) = tracker.as_mut() {
+                    if let Some(h) = t.object_health.get_mut(k) {
+                        h.reset();
+                    }
+                }
                 object_poses[k] = if flags.init_from_truth {
                     None
                 } else {
@@ -554,6 +575,7 @@ pub fn run(
             lost_run_hand = 0;
             if let Some(t) = tracker.take() {
                 tracing::info!("set {}: hand lost; searching again", set.sequence);
+                object_health.clone_from(&t.object_health);
                 hand_built = Some(t.hand);
                 hand_init = None;
                 reinit += 1;
@@ -569,6 +591,7 @@ pub fn run(
                 };
                 if let Some(h) = restart {
                     t.hand.set_pose(h);
+                    t.hand_health.reset();
                     reinit += 1;
                 }
             }
@@ -603,14 +626,15 @@ pub fn run(
             }
             let lost = objects_lost.get(k).copied().unwrap_or(true);
             if let Some(f) = object_fits.get(k) {
-                msg.object_quality[k] = quality(f, lost);
+                msg.object_quality[k] =
+                    quality(f, lost, object_conf.get(k).copied().unwrap_or(0.0));
             }
         }
         let keypoints = tracker.as_ref().map(|t| t.hand.keypoints());
         if let (Some(t), Some(kp), Some(hf)) = (&tracker, &keypoints, &hand_fit) {
             msg.hand_params = t.hand.pose.to_params();
             msg.keypoints = kp.map(|k| [k.x, k.y, k.z]);
-            msg.hand_quality = quality(hf, hand_lost);
+            msg.hand_quality = quality(hf, hand_lost, hand_conf);
             msg.hand_state = if hand_lost { HAND_LOST } else { HAND_TRACKING };
         }
         let t_pub = monotonic_ns();
@@ -821,6 +845,7 @@ pub fn run(
                         "inliers": f.inliers,
                         "rms_mm": f.rms_m * 1e3,
                         "lost": objects_lost.get(k).copied().unwrap_or(true),
+                        "confidence": object_conf.get(k).copied().unwrap_or(0.0),
                     })
                 })
                 .collect();
@@ -831,6 +856,7 @@ pub fn run(
                     "inliers": hf.inliers,
                     "rms_mm": hf.rms_m * 1e3,
                     "lost": hand_lost,
+                    "confidence": hand_conf,
                 }),
                 _ => serde_json::Value::Null,
             };

@@ -647,21 +647,98 @@ pub fn hand_energy_and_gradient(
     (lin.cost, g)
 }
 
-/// Quality thresholds for loss-of-track detection, per model.
+/// Loss-of-track settings, per model. A model is declared lost on evidence that its fit is
+/// wrong, judged against its *own* running statistics rather than thresholds tuned on a
+/// simulator's complete depth ([`ModelHealth`]): an object whose depth is largely missing
+/// (glossy, dark, occluded) fits few points, and keeps its track with a low confidence.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LossThresholds {
-    /// Fewer associated points than this: lost.
+    /// Fewer associated points than this is no evidence at all: lost at once.
     pub min_inliers: usize,
-    /// RMS residual above this (m): lost.
+    /// An RMS residual above this (m) is bad whatever the model's history.
     pub max_rms_m: f64,
+    /// Bad when the RMS exceeds `rise` × the model's running RMS, plus 1 mm.
+    pub rise: f64,
+    /// Bad when the inliers fall below `collapse` × the model's running inlier count.
+    pub collapse: f64,
+    /// Bad for this many sets in a row: lost.
+    pub sustain: u32,
 }
 
 impl Default for LossThresholds {
     fn default() -> Self {
         Self {
-            min_inliers: 40,
-            max_rms_m: 0.006,
+            min_inliers: 12,
+            max_rms_m: 0.010,
+            rise: 2.0,
+            collapse: 0.15,
+            sustain: 3,
         }
+    }
+}
+
+/// One model's running fit statistics and loss verdicts.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ModelHealth {
+    /// Running (exponential, α = 0.1) inlier count over the sets judged good.
+    pub typical_inliers: f64,
+    /// Running RMS residual (m) over the sets judged good.
+    pub typical_rms_m: f64,
+    /// Sets judged good so far.
+    pub good_sets: u32,
+    /// Bad sets in a row now.
+    pub bad_run: u32,
+}
+
+/// A loss verdict.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdict {
+    /// Lost: bad for [`LossThresholds::sustain`] sets in a row, or no evidence at all.
+    pub lost: bool,
+    /// This set's fit looked wrong (not yet sustained).
+    pub bad: bool,
+    /// 0–1: how much evidence the fit has against its own typical count, times how well it
+    /// fits against its own typical RMS.
+    pub confidence: f64,
+}
+
+impl ModelHealth {
+    /// Judges this set's fit and updates the statistics (good sets only).
+    pub fn judge(&mut self, fit: &ModelFit, th: &LossThresholds) -> Verdict {
+        let inl = fit.inliers as f64;
+        let warm = self.good_sets >= 5;
+        let no_evidence = fit.inliers < th.min_inliers || !fit.rms_m.is_finite();
+        let rms_bad =
+            fit.rms_m > th.max_rms_m || (warm && fit.rms_m > th.rise * self.typical_rms_m + 0.001);
+        let collapsed = warm && inl < th.collapse * self.typical_inliers;
+        let bad = no_evidence || rms_bad || collapsed;
+        if bad {
+            self.bad_run += 1;
+        } else {
+            self.bad_run = 0;
+            let a = if self.good_sets == 0 { 1.0 } else { 0.1 };
+            self.typical_inliers += a * (inl - self.typical_inliers);
+            self.typical_rms_m += a * (fit.rms_m - self.typical_rms_m);
+            self.good_sets += 1;
+        }
+        let lost = no_evidence || self.bad_run >= th.sustain.max(1);
+        let confidence = if no_evidence {
+            0.0
+        } else {
+            let evidence = (inl / self.typical_inliers.max(1.0)).min(1.0);
+            let fit_q = (self.typical_rms_m.max(0.0005) / fit.rms_m.max(1e-6)).min(1.0);
+            evidence * fit_q
+        };
+        Verdict {
+            lost,
+            bad,
+            confidence,
+        }
+    }
+
+    /// Forgets the history (a model started again).
+    pub fn reset(&mut self) {
+        *self = Self::default();
     }
 }
 
@@ -674,6 +751,10 @@ pub struct JointFrame {
     pub hand_lost: bool,
     /// Per object: lost this frame.
     pub objects_lost: Vec<bool>,
+    /// The hand's verdict.
+    pub hand_verdict: Verdict,
+    /// Per object: its verdict.
+    pub object_verdicts: Vec<Verdict>,
 }
 
 /// Frame-to-frame tracker of one hand and rigid objects: constant-velocity prediction on the
@@ -687,6 +768,10 @@ pub struct JointTracker<'a> {
     pub opts: JointOptions,
     /// Loss thresholds.
     pub loss: LossThresholds,
+    /// The hand's running fit statistics.
+    pub hand_health: ModelHealth,
+    /// Per object: running fit statistics.
+    pub object_health: Vec<ModelHealth>,
     history: HandHistory,
     object_velocity: Vec<Option<Pose>>,
 }
@@ -700,6 +785,8 @@ impl<'a> JointTracker<'a> {
             objects,
             opts,
             loss: LossThresholds::default(),
+            hand_health: ModelHealth::default(),
+            object_health: vec![ModelHealth::default(); n],
             history: HandHistory::default(),
             object_velocity: vec![None; n],
         }
@@ -733,12 +820,23 @@ impl<'a> JointTracker<'a> {
             &hist,
             &self.opts,
         );
-        let lost =
-            |m: &ModelFit| m.inliers < self.loss.min_inliers || m.rms_m > self.loss.max_rms_m;
-        let hand_lost = lost(&report.hand);
-        let objects_lost: Vec<bool> = report.objects.iter().map(lost).collect();
+        let loss = self.loss;
+        let hand_verdict = self.hand_health.judge(&report.hand, &loss);
+        self.object_health
+            .resize(self.objects.len(), ModelHealth::default());
+        let object_verdicts: Vec<Verdict> = report
+            .objects
+            .iter()
+            .zip(self.object_health.iter_mut())
+            .map(|(f, h)| h.judge(f, &loss))
+            .collect();
+        let hand_lost = hand_verdict.lost;
+        let objects_lost: Vec<bool> = object_verdicts.iter().map(|v| v.lost).collect();
         if hand_lost {
             self.hand.set_pose(HandPose::from_params(&x));
+            self.history = HandHistory::default();
+        } else if hand_verdict.bad {
+            // Keep the fit, but do not extrapolate a doubtful motion.
             self.history = HandHistory::default();
         } else {
             self.history = hist;
@@ -746,6 +844,8 @@ impl<'a> JointTracker<'a> {
         for (k, o) in self.objects.iter_mut().enumerate() {
             if objects_lost[k] {
                 o.pose = before[k];
+                self.object_velocity[k] = None;
+            } else if object_verdicts[k].bad {
                 self.object_velocity[k] = None;
             } else {
                 self.object_velocity[k] =
@@ -756,6 +856,8 @@ impl<'a> JointTracker<'a> {
             report,
             hand_lost,
             objects_lost,
+            hand_verdict,
+            object_verdicts,
         }
     }
 }

@@ -267,6 +267,9 @@ pub struct FitQuality {
     pub lost: u32,
     /// RMS point-to-surface residual of the associated points (m).
     pub rms_m: f64,
+    /// 0–1: the fit's evidence against the model's own typical inlier count, times its fit
+    /// against its own typical RMS (low: largely missing depth, or a doubtful fit).
+    pub confidence: f64,
 }
 
 /// The daemon's fitted poses for one frame set, on `[<rig>/]dexrig/fit/poses` (world frame,
@@ -327,7 +330,7 @@ pub fn hand_state_name(state: u32) -> &'static str {
 
 const _: () = assert!(
     core::mem::size_of::<PoseMessage>()
-        == 8 + 5 * 8 + MAX_POSE_OBJECTS * (56 + 16) + 51 * 8 + 21 * 24 + 16 + 8
+        == 8 + 5 * 8 + MAX_POSE_OBJECTS * (56 + 24) + 51 * 8 + 21 * 24 + 24 + 8
 );
 
 /// The pose publish-subscribe service type.
