@@ -213,6 +213,17 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
                     .map(|(a, b)| (a - b).norm() * 1e3)
                     .collect();
                 mpjpe.push(errs.iter().sum::<f64>() / 21.0);
+                if std::env::var_os("DEXRIG_TRACE").is_some() {
+                    eprintln!(
+                        "set {sets} slot {slot}: MPJPE {:.1} mm, wrist est {:?} truth {:?}, inliers {} rms {:.1} conf {:.2}",
+                        errs.iter().sum::<f64>() / 21.0,
+                        est[0].map(|x| (x * 1e3).round()),
+                        truth[0].map(|x| (x * 1e3).round()),
+                        p.hand_quality.inliers,
+                        p.hand_quality.rms_m * 1e3,
+                        p.hand_quality.confidence
+                    );
+                }
                 kp_err.extend(errs);
                 pa.push(pa_mpjpe(&est, &truth) * 1e3);
             }
@@ -235,7 +246,12 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         },
     )?;
     let _ = run.stop();
-    let _ = std::fs::remove_dir_all(&work);
+    // DEXRIG_TRACE keeps the daemon's config and log for a look.
+    if std::env::var_os("DEXRIG_TRACE").is_none() {
+        let _ = std::fs::remove_dir_all(&work);
+    } else {
+        eprintln!("kept {}", work.display());
+    }
     Ok(AccuracyReport {
         hand_mpjpe_mm: spread(&mpjpe),
         hand_pa_mpjpe_mm: spread(&pa),

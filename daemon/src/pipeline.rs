@@ -100,6 +100,12 @@ pub struct PipelineFlags {
     pub init_from_truth: bool,
 }
 
+/// A model whose checked surface points are seen through more often than this share is
+/// contradicted by free space (see [`dexrig_fit::freespace`]). Measured on the sim: the true
+/// hand 4–7 % (silhouette pixels), the default hand posed where the WebXR hand is 24–33 %
+/// (model mismatch), the true hand 5 cm off 55–63 %.
+const FREE_SPACE_SHARE: f64 = 0.45;
+
 const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
 const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
 
@@ -233,6 +239,8 @@ pub fn run(
     let mut tracker: Option<JointTracker<'_>> = None;
     let mut lost_run_hand = 0u32;
     let mut lost_run_obj = vec![0u32; cfg.objects.len()];
+    let mut free_run_hand = 0u32;
+    let mut free_run_obj = vec![0u32; cfg.objects.len()];
     let threads = rayon::ThreadPoolBuilder::new()
         .num_threads(if cfg.solver.threads == 0 {
             std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
@@ -255,12 +263,17 @@ pub fn run(
     // unexplained points of the newest set when it is idle; objects keep being tracked at the
     // full rate meanwhile.
     let acquire = !flags.init_from_truth && cfg.hand.initial_params.is_none();
-    let (acq_tx, acq_rx) = crossbeam_channel::bounded::<(u64, Vec<Vec3>)>(1);
+    // A request: the set, its unexplained points, and a pose to refine (a search's result,
+    // now some sets old) or none (search).
+    let (acq_tx, acq_rx) = crossbeam_channel::bounded::<(u64, Vec<Vec3>, Option<HandPose>)>(1);
     let (res_tx, res_rx) = crossbeam_channel::bounded::<(
         u64,
         f64,
-        Result<dexrig_fit::acquire::Acquired, dexrig_fit::acquire::NotAcquired>,
+        Result<(dexrig_fit::acquire::Acquired, bool), dexrig_fit::acquire::NotAcquired>,
     )>(1);
+    // A found hand waiting to be refined on a newer set (search results are sets old).
+    let mut to_refine: Option<HandPose> = None;
+    let mut refines = 0u32;
     let mut acq_busy = false;
     let _worker = if acquire {
         let mut hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, HandPose::default())?;
@@ -275,15 +288,21 @@ pub fn run(
             std::thread::Builder::new()
                 .name("hand-acquire".into())
                 .spawn(move || {
-                    while let Ok((seq, pts)) = acq_rx.recv() {
+                    while let Ok((seq, pts, refine)) = acq_rx.recv() {
                         let t0 = std::time::Instant::now();
-                        let r = dexrig_fit::acquire::acquire_hand(
-                            &mut hs,
-                            &pts,
-                            &table,
-                            &|_| false,
-                            &aopts,
-                        );
+                        let r = match refine {
+                            Some(pose) => {
+                                dexrig_fit::acquire::refine_hand(&mut hs, &pts, pose, &aopts)
+                            }
+                            None => dexrig_fit::acquire::acquire_hand(
+                                &mut hs,
+                                &pts,
+                                &table,
+                                &|_| false,
+                                &aopts,
+                            ),
+                        }
+                        .map(|a| (a, refine.is_some()));
                         if res_tx
                             .send((seq, t0.elapsed().as_secs_f64() * 1e3, r))
                             .is_err()
@@ -379,12 +398,28 @@ pub fn run(
             if let Ok((seq, ms, r)) = res_rx.try_recv() {
                 acq_busy = false;
                 match r {
-                    Ok(a) => {
+                    Ok((a, false)) => {
                         tracing::info!(
-                            "hand acquired from set {seq} in {ms:.0} ms: {:.0} % of the points near the hand end on it, RMS {:.1} mm, {} hypotheses",
+                            "hand found in set {seq} in {ms:.0} ms: {:.0} % of the points near the hand end on it, RMS {:.1} mm, {} hypotheses; refining on set {}",
                             a.inlier_share * 100.0,
                             a.rms_m * 1e3,
-                            a.hypotheses
+                            a.hypotheses,
+                            set.sequence
+                        );
+                        to_refine = Some(a.pose);
+                        refines = 0;
+                    }
+                    Ok((a, true)) if set.sequence > seq + 2 && refines < 3 => {
+                        // Still sets behind: refine again on a newer set.
+                        refines += 1;
+                        to_refine = Some(a.pose);
+                    }
+                    Ok((a, true)) => {
+                        refines = 0;
+                        tracing::info!(
+                            "hand acquired: refined on set {seq} in {ms:.0} ms, {:.0} % of the points near it on it, RMS {:.1} mm",
+                            a.inlier_share * 100.0,
+                            a.rms_m * 1e3
                         );
                         hand_init = Some(a.pose);
                         acquired_now = true;
@@ -407,7 +442,10 @@ pub fn run(
                     })
                 };
                 let pts: Vec<Vec3> = cloud.iter().filter(|p| !explained(p)).copied().collect();
-                if acq_tx.try_send((set.sequence, pts)).is_ok() {
+                if acq_tx
+                    .try_send((set.sequence, pts, to_refine.take()))
+                    .is_ok()
+                {
                     acq_busy = true;
                 }
             }
@@ -475,63 +513,134 @@ pub fn run(
         }
         // Fit.
         let t_solve0 = monotonic_ns();
-        let (hand_fit, object_fits, hand_lost, objects_lost, passes, hand_conf, object_conf) =
-            if let Some(t) = tracker.as_mut() {
-                // A re-initialised object pose (after loss) replaces the tracked one.
-                for (k, o) in t.objects.iter_mut().enumerate() {
-                    if let Some(p) = object_poses[k] {
-                        o.pose = p;
-                    }
+        let (
+            hand_fit,
+            object_fits,
+            mut hand_lost,
+            mut objects_lost,
+            passes,
+            hand_conf,
+            object_conf,
+        ) = if let Some(t) = tracker.as_mut() {
+            // A re-initialised object pose (after loss) replaces the tracked one.
+            for (k, o) in t.objects.iter_mut().enumerate() {
+                if let Some(p) = object_poses[k] {
+                    o.pose = p;
                 }
-                t.opts.max_iterations = work.passes;
-                let f = threads.install(|| t.update(&cloud));
-                (
-                    Some(f.report.hand),
-                    f.report.objects,
-                    f.hand_lost,
-                    f.objects_lost,
-                    f.report.iterations,
-                    f.hand_verdict.confidence,
-                    f.object_verdicts.iter().map(|v| v.confidence).collect(),
-                )
-            } else {
-                // No hand yet: objects alone, warm-started from their last pose.
-                let mut objs: Vec<ObjectState<'_>> = object_poses
-                    .iter()
-                    .enumerate()
-                    .filter_map(|(k, p)| {
-                        p.map(|pose| ObjectState {
-                            sdf: &sdfs[k],
-                            grid: Some(&grids[k]),
-                            pose,
-                        })
+            }
+            t.opts.max_iterations = work.passes;
+            let f = threads.install(|| t.update(&cloud));
+            (
+                Some(f.report.hand),
+                f.report.objects,
+                f.hand_lost,
+                f.objects_lost,
+                f.report.iterations,
+                f.hand_verdict.confidence,
+                f.object_verdicts.iter().map(|v| v.confidence).collect(),
+            )
+        } else {
+            // No hand yet: objects alone, warm-started from their last pose.
+            let mut objs: Vec<ObjectState<'_>> = object_poses
+                .iter()
+                .enumerate()
+                .filter_map(|(k, p)| {
+                    p.map(|pose| ObjectState {
+                        sdf: &sdfs[k],
+                        grid: Some(&grids[k]),
+                        pose,
                     })
-                    .collect();
-                let o = JointOptions {
-                    max_iterations: work.passes,
-                    ..opts
-                };
-                let r = threads
-                    .install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &o));
-                let mut fits = vec![ModelFit::default(); cfg.objects.len()];
-                let mut lost = vec![true; cfg.objects.len()];
-                let mut conf = vec![0.0; cfg.objects.len()];
-                let mut it = objs.iter().zip(&r.objects);
-                for k in 0..cfg.objects.len() {
-                    if object_poses[k].is_some() {
-                        if let Some((o, f)) = it.next() {
-                            let v = object_health[k].judge(f, &loss);
-                            if !v.lost {
-                                object_poses[k] = Some(o.pose);
-                            }
-                            fits[k] = *f;
-                            lost[k] = v.lost;
-                            conf[k] = v.confidence;
+                })
+                .collect();
+            let o = JointOptions {
+                max_iterations: work.passes,
+                ..opts
+            };
+            let r = threads
+                .install(|| solve_joint(None, &mut objs, &cloud, &HandHistory::default(), &o));
+            let mut fits = vec![ModelFit::default(); cfg.objects.len()];
+            let mut lost = vec![true; cfg.objects.len()];
+            let mut conf = vec![0.0; cfg.objects.len()];
+            let mut it = objs.iter().zip(&r.objects);
+            for k in 0..cfg.objects.len() {
+                if object_poses[k].is_some() {
+                    if let Some((o, f)) = it.next() {
+                        let v = object_health[k].judge(f, &loss);
+                        if !v.lost {
+                            object_poses[k] = Some(o.pose);
                         }
+                        fits[k] = *f;
+                        lost[k] = v.lost;
+                        conf[k] = v.confidence;
                     }
                 }
-                (None, fits, true, lost, r.iterations, 0.0, conf)
+            }
+            (None, fits, true, lost, r.iterations, 0.0, conf)
+        };
+        // Free space: a model that cameras see through, set after set, is lost whatever its
+        // residual says (depth measured more than 25 mm behind its surface).
+        {
+            let views: Vec<dexrig_fit::freespace::DepthView<'_>> = set
+                .frames
+                .iter()
+                .enumerate()
+                .filter_map(|(i, f)| {
+                    let f = f.as_ref()?;
+                    Some(dexrig_fit::freespace::DepthView {
+                        camera: cfg.cameras.get(i)?,
+                        depth: &f.frame.depth,
+                        stride_px: f.frame.header.stride_px as usize,
+                        unit_m: f64::from(f.frame.header.depth_unit_m),
+                    })
+                })
+                .collect();
+            let seen_through = |fs: dexrig_fit::freespace::FreeSpace| {
+                fs.checked >= 40 && fs.share() > FREE_SPACE_SHARE
             };
+            if let Some(t) = &tracker {
+                let fs =
+                    dexrig_fit::freespace::free_space(&t.hand.posed.vertices, 4, &views, 0.025);
+                free_run_hand = if seen_through(fs) {
+                    free_run_hand + 1
+                } else {
+                    0
+                };
+                if free_run_hand >= cfg.solver.loss_sustain && !hand_lost {
+                    tracing::debug!(
+                        "set {}: hand seen through ({:.0} % of {})",
+                        set.sequence,
+                        fs.share() * 100.0,
+                        fs.checked
+                    );
+                    hand_lost = true;
+                }
+            }
+            let poses_now: Vec<Option<Pose>> = match &tracker {
+                Some(t) => t.objects.iter().map(|o| Some(o.pose)).collect(),
+                None => object_poses.clone(),
+            };
+            for (k, pose) in poses_now.iter().enumerate() {
+                let Some(pose) = pose else { continue };
+                let verts = cfg.objects[k].mesh.vertices();
+                let step = (verts.len() / 400).max(1);
+                let world: Vec<Vec3> = verts
+                    .iter()
+                    .step_by(step)
+                    .map(|v| pose.transform_point(&(*v).into()).coords)
+                    .collect();
+                let fs = dexrig_fit::freespace::free_space(&world, 1, &views, 0.025);
+                free_run_obj[k] = if seen_through(fs) {
+                    free_run_obj[k] + 1
+                } else {
+                    0
+                };
+                if free_run_obj[k] >= cfg.solver.loss_sustain {
+                    if let Some(l) = objects_lost.get_mut(k) {
+                        *l = true;
+                    }
+                }
+            }
+        }
         let t_solved = monotonic_ns();
         // Poses now, and loss handling: a model lost for `reinit_after` sets starts again.
         let current: Vec<Option<Pose>> = match &tracker {

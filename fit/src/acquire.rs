@@ -11,9 +11,10 @@
 //! 3. **Hypotheses:** wrist position × 8 rotations of the palm about the arm axis × 3
 //!    canonical poses (open, relaxed, power grasp); the fingers point along the axis towards
 //!    the end.
-//! 4. **Fit and choose:** each is fitted coarse-to-fine (global pose with the fingers held at
-//!    40 and 20 mm gates, then everything at 20 and 10 mm) on the points within 25 cm of the
-//!    end, and scored by its robust energy and inlier share. The best wins if enough of the
+//! 4. **Fit and choose:** each hypothesis's global pose is fitted with the fingers held (40 mm
+//!    gate) on the points within a hand length of the end, and scored by the share of those
+//!    points it leaves unexplained plus its RMS; the best eight are then fitted whole,
+//!    coarse-to-fine (40, 20 and 10 mm gates), and the best of those wins if enough of the
 //!    points near the end lie on it ([`AcquireOptions::min_inlier_share`]).
 //!
 //! Ideas taken from depth-only trackers: a set of hypotheses each refined by local
@@ -224,8 +225,10 @@ pub fn acquire_hand(
         max_iterations: opts.iterations,
         ..JointOptions::default()
     };
-    let mut best: Option<(f64, HandPose, f64, f64)> = None;
+    // Stage 1: every hypothesis, global pose only (fingers held), at a 40 mm gate.
+    let mut coarse: Vec<(f64, HandPose)> = Vec::new();
     let mut hypotheses = 0;
+    let score = |share: f64, rms: f64| (1.0 - share) + rms * 10.0;
     for back in [1.0, 0.85] {
         let wrist = tip - axis * (opts.hand_length_m * back);
         for roll in 0..8 {
@@ -244,22 +247,36 @@ pub fn acquire_hand(
                     trans: wrist - rq * j0,
                 };
                 hand.set_pose(pose);
-                let rep = solve_joint_coarse_to_fine(
+                let o = JointOptions {
+                    gate: 0.04,
+                    freeze_fingers: true,
+                    max_iterations: 4,
+                    ..jopts
+                };
+                let rep = crate::joint::solve_joint(
                     Some(hand),
                     &mut [],
                     &local,
-                    &jopts,
-                    &[0.04, 0.02, 0.01],
+                    &crate::joint::HandHistory::default(),
+                    &o,
                 );
                 hypotheses += 1;
                 let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
-                // Lower is better: the share of points left unexplained first, then the RMS
-                // (a 1 mm RMS weighs as 1 % of the points).
-                let score = (1.0 - share) + rep.hand.rms_m * 10.0;
-                if best.as_ref().is_none_or(|b| score < b.0) {
-                    best = Some((score, hand.pose, share, rep.hand.rms_m));
-                }
+                coarse.push((score(share, rep.hand.rms_m), hand.pose));
             }
+        }
+    }
+    coarse.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Stage 2: the best few, everything, coarse to fine.
+    let mut best: Option<(f64, HandPose, f64, f64)> = None;
+    for (_, start) in coarse.iter().take(8) {
+        hand.set_pose(*start);
+        let rep =
+            solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.04, 0.02, 0.01]);
+        let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
+        let sc = score(share, rep.hand.rms_m);
+        if best.as_ref().is_none_or(|b| sc < b.0) {
+            best = Some((sc, hand.pose, share, rep.hand.rms_m));
         }
     }
     let Some((_, pose, share, rms)) = best else {
@@ -274,5 +291,50 @@ pub fn acquire_hand(
         inlier_share: share,
         rms_m: rms,
         hypotheses,
+    })
+}
+
+/// Refines an acquired `pose` on a newer cloud (`points`, already without the points tracked
+/// objects explain): acquisition runs off the tracker's path, so its result is some sets old
+/// when it arrives. The points within a hand length of the pose's palm are fitted
+/// coarse-to-fine (30, 15 and 10 mm gates).
+///
+/// # Errors
+/// [`NotAcquired::PoorFit`] when too few of those points lie on the refined hand.
+pub fn refine_hand(
+    hand: &mut HandState,
+    points: &[Vec3],
+    pose: HandPose,
+    opts: &AcquireOptions,
+) -> Result<Acquired, NotAcquired> {
+    hand.set_pose(pose);
+    let kp = hand.keypoints();
+    // Wrist (0) and middle MCP (9): the palm's middle; the forearm lies behind the wrist.
+    let centre = (kp[0] + kp[9]) * 0.5;
+    let forward = (kp[9] - kp[0]).normalize();
+    let local: Vec<Vec3> = points
+        .iter()
+        .filter(|p| {
+            (*p - centre).norm() < opts.hand_length_m * 0.75 && (*p - kp[0]).dot(&forward) > -0.01
+        })
+        .copied()
+        .collect();
+    if local.len() < opts.min_points / 2 {
+        return Err(NotAcquired::PoorFit(0.0));
+    }
+    let jopts = JointOptions {
+        max_iterations: opts.iterations,
+        ..JointOptions::default()
+    };
+    let rep = solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.03, 0.015, 0.01]);
+    let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
+    if share < opts.min_inlier_share {
+        return Err(NotAcquired::PoorFit(share));
+    }
+    Ok(Acquired {
+        pose: hand.pose,
+        inlier_share: share,
+        rms_m: rep.hand.rms_m,
+        hypotheses: 1,
     })
 }

@@ -9,6 +9,7 @@
 //! |---|---|
 //! | [`acquire`] | hand acquisition from depth alone (no starting pose, no truth) |
 //! | [`math`] | pose and twist types, the SE(3) update convention |
+//! | [`freespace`] | free-space evidence: depth measured behind a fitted model's surface |
 //! | [`geometry`] | exact point–triangle closest point |
 //! | [`mesh`] | validated meshes, OBJ/PLY loading, generated demo objects |
 //! | [`sdf`] | BVH closest-point / signed-distance queries |
@@ -35,6 +36,7 @@ pub mod acquire;
 pub mod camera;
 pub mod cloud;
 pub mod energy;
+pub mod freespace;
 pub mod geometry;
 pub mod grasp;
 pub mod grid;

@@ -52,7 +52,7 @@ fn a_static_foreign_hand_is_found_from_depth_alone() {
     let tracker_model = default_hand(Side::Right);
     let mut worst: f64 = 0.0;
     // The approach (hand alone, open) and the moment before closing (beside the can).
-    for k in [0usize, 60] {
+    for k in [0usize, 60, 120] {
         let pose = script.hand[k];
         let posed = truth_model.pose(&shaped, &pose);
         let mut items = hand_with_forearm(&truth_model, &shaped, &pose, &posed, &arm).to_vec();
@@ -61,7 +61,10 @@ fn a_static_foreign_hand_is_found_from_depth_alone() {
             faces: can.faces(),
             pose: script.object[k],
         });
-        let points = rig.observe_items(&items);
+        let mut points = rig.observe_items(&items);
+        // The daemon's workspace crop: the forearm leaves it at the boundary.
+        let o = AcquireOptions::default();
+        dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
         let can_pose = script.object[k];
         let inv = can_pose.inverse();
         // The can is tracked: its points are explained.
