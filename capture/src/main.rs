@@ -170,6 +170,10 @@ struct Args {
     /// scans missing from the data folder).
     #[arg(long, value_parser = ["builtin", "ycb"])]
     objects: Option<String>,
+    /// After the sim's handover the hand leaves every view for 1 s, then the grasp starts
+    /// again (an 11 s loop): a tracker must find the hand again.
+    #[arg(long)]
+    hand_leaves: bool,
     /// Wait, once the source is ready (pre-rendered), for this file to hold the slot clock
     /// epoch (CLOCK_MONOTONIC ns, decimal), and use it instead of --epoch-ns. A launcher
     /// writes it once every camera says it is ready, so all start on the same slot.
@@ -276,9 +280,10 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
             || args.hand_model.is_some()
             || args.hand_scale.is_some()
             || args.side.is_some()
-            || args.objects.is_some())
+            || args.objects.is_some()
+            || args.hand_leaves)
     {
-        bail!("--hold-at, --hand-model, --hand-scale, --side and --objects are for --source sim");
+        bail!("--hold-at, --hand-model, --hand-scale, --side, --objects and --hand-leaves are for --source sim");
     }
     Ok(match args.source {
         SourceKind::Replay => {
@@ -326,6 +331,7 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
                     Some("ycb") => dexrig_capture::sim::SimObjects::Ycb,
                     _ => dexrig_capture::sim::SimObjects::Builtin,
                 },
+                hand_leaves: args.hand_leaves,
             };
             let mut src =
                 SimSource::with_scene(index as usize, s.fps, !args.no_noise, args.seed, &spec)?;
@@ -339,7 +345,7 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
                 let frames = if args.hold_at.is_some() {
                     30
                 } else {
-                    dexrig_fit::grasp::GRASP_FRAMES
+                    src.scene().frames()
                 };
                 let p = dexrig_capture::prerender::Prerendered::new(src, frames)?;
                 (Box::new(p), index, None)

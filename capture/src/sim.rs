@@ -83,7 +83,13 @@ pub struct SceneSpec {
     pub side: Side,
     /// The objects.
     pub objects: SimObjects,
+    /// After the handover the hand leaves every view for 1 s (the can back on the table),
+    /// then the grasp starts again: the loop is 11 s, and the hand must be found again.
+    pub hand_leaves: bool,
 }
+
+/// Frames of the 1 s in which the hand is away ([`SceneSpec::hand_leaves`]).
+pub const HAND_AWAY_FRAMES: usize = 30;
 
 impl Default for SceneSpec {
     /// The original scene: the default right hand, scale 1, the built-in can.
@@ -93,6 +99,7 @@ impl Default for SceneSpec {
             hand_scale: 1.0,
             side: Side::Right,
             objects: SimObjects::Builtin,
+            hand_leaves: false,
         }
     }
 }
@@ -300,9 +307,31 @@ impl SimScene {
         &self.cameras[i % self.cameras.len()]
     }
 
-    /// The true hand pose and the grasped object's pose (`T_world_object`) at `slot`.
+    /// Frames of one loop of the scene (30 fps): the 300 of the grasp, plus the second the
+    /// hand is away when it leaves.
+    pub fn frames(&self) -> usize {
+        GRASP_FRAMES
+            + if self.spec.hand_leaves {
+                HAND_AWAY_FRAMES
+            } else {
+                0
+            }
+    }
+
+    /// Whether the hand is in the scene (in view) at `slot`: false while it is away.
+    pub fn hand_present(&self, slot: u64) -> bool {
+        (slot % self.frames() as u64) < GRASP_FRAMES as u64
+    }
+
+    /// The true hand pose and the grasped object's pose (`T_world_object`) at `slot`. While
+    /// the hand is away it is 5 m above the table, out of every view.
     pub fn truth(&self, slot: u64) -> (dexrig_fit::hand::HandPose, Pose) {
-        let k = (slot % GRASP_FRAMES as u64) as usize;
+        let k = (slot % self.frames() as u64) as usize;
+        if k >= GRASP_FRAMES {
+            let mut away = self.script.hand[0];
+            away.trans.z += 5.0;
+            return (away, self.script.object[0]);
+        }
         (self.script.hand[k], self.script.object[k])
     }
 
@@ -416,7 +445,7 @@ impl SimSource {
     /// # Errors
     /// A time that is not finite or not within the 10 s loop.
     pub fn hold_at(mut self, seconds: f64) -> Result<Self, SourceError> {
-        let loop_s = dexrig_fit::grasp::GRASP_FRAMES as f64 / 30.0;
+        let loop_s = self.scene.frames() as f64 / 30.0;
         if !(seconds.is_finite() && (0.0..loop_s).contains(&seconds)) {
             return Err(SourceError::Device {
                 serial: self.camera.serial.clone(),

@@ -178,9 +178,17 @@ fn the_webxr_hand_grasps_ycb_scans_and_its_keypoints_are_its_own() {
             hand_scale: scale,
             side,
             objects: SimObjects::Ycb,
+            hand_leaves: true,
         };
         let scene = SimScene::with_spec(&spec).unwrap();
         assert_eq!(scene.objects().len(), 3);
+        // The hand leaves every view for the last second of the 11 s loop, the can back on
+        // the table, and is back at the approach's start after it.
+        assert_eq!(scene.frames(), 330);
+        assert!(!scene.hand_present(310) && scene.hand_present(330) && scene.hand_present(299));
+        assert!(scene.keypoints(310).iter().all(|k| k.z > 4.0));
+        assert_eq!(scene.truth(330), scene.truth(0));
+        assert_eq!(scene.object_poses(310)[0], scene.object_poses(0)[0]);
         for s in scene.object_sources() {
             assert!(s.ends_with(".obj"), "{s}");
         }

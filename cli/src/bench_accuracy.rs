@@ -6,7 +6,8 @@
 //! pose service as a downstream consumer would and scores every set against the sim scene,
 //! computed here from the set's frame slot: truth never enters the daemon unless `--init
 //! truth`. Truth keypoints are the *rendered* hand's own joints, so MPJPE includes the model
-//! mismatch.
+//! mismatch. The scene loops every 11 s: the 10 s grasp, then 1 s in which the hand is away
+//! from every view (`--hand-leaves`), so the hand must be found again.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -73,15 +74,18 @@ pub struct AccuracyReport {
     pub hand_auc_50mm: f64,
     /// Sets from the first scored set to the first with the hand `tracking`.
     pub hand_acquire_sets: Option<u64>,
-    /// Not measured yet: the scripted grasp has no second in which the hand leaves all views.
+    /// After the hand left every view for 1 s and came back: sets from its return to
+    /// `tracking` (the worst return seen; `None`: no return seen, or never tracked again).
     pub hand_reacquire_sets: Option<u64>,
-    /// Share of the scored sets with the hand `tracking`.
+    /// Returns of the hand seen.
+    pub hand_returns: u64,
+    /// Share of the sets with the hand in view in which it is `tracking`.
     pub hand_tracked_share: f64,
     /// Per object name: ADD-S (mm) over the sets where it has a pose.
     pub object_add_s_mm: BTreeMap<String, Spread>,
     /// Sets in which some object was declared lost.
     pub object_losses: u64,
-    /// Sets in which the hand was declared lost.
+    /// Sets, with the hand in view, in which it was declared lost.
     pub hand_losses: u64,
     /// `truth` or `none`.
     pub init: String,
@@ -164,6 +168,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         hand_scale: o.hand_scale,
         side: o.side,
         objects: SimObjects::Ycb,
+        hand_leaves: true,
     };
     let scene = SimScene::with_spec(&scene_spec).map_err(|e| anyhow::anyhow!(e))?;
     let sdfs: Vec<MeshSdf> = scene
@@ -193,6 +198,12 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     let mut adds: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
     let (mut sets, mut tracked, mut hand_losses, mut object_losses) = (0u64, 0u64, 0u64, 0u64);
     let mut acquire: Option<u64> = None;
+    // The set the hand came back at (waiting for `tracking`), and the worst wait so far.
+    let mut returned_at: Option<u64> = None;
+    let mut reacquire: Option<u64> = None;
+    let mut returns = 0u64;
+    let mut was_present = true;
+    let mut present_sets = 0u64;
     let t0 = Instant::now();
     let seconds = o.seconds.max(1.0);
     run.wait_for_poses(
@@ -202,7 +213,20 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         |p| {
             sets += 1;
             let slot = p.frame_slot;
-            if p.hand_state == HAND_TRACKING {
+            let present = scene.hand_present(slot);
+            if present && !was_present {
+                returns += 1;
+                returned_at = Some(sets);
+            }
+            was_present = present;
+            present_sets += u64::from(present);
+            if p.hand_state == HAND_TRACKING && present {
+                if let Some(r) = returned_at.take() {
+                    let wait = sets - r;
+                    reacquire = Some(reacquire.map_or(wait, |w: u64| w.max(wait)));
+                }
+            }
+            if p.hand_state == HAND_TRACKING && present {
                 tracked += 1;
                 acquire.get_or_insert(sets - 1);
                 let truth = scene.keypoints(slot);
@@ -227,7 +251,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
                 kp_err.extend(errs);
                 pa.push(pa_mpjpe(&est, &truth) * 1e3);
             }
-            if p.hand_state == HAND_LOST {
+            if p.hand_state == HAND_LOST && present {
                 hand_losses += 1;
             }
             let truth_objects = scene.object_poses(slot);
@@ -257,8 +281,13 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         hand_pa_mpjpe_mm: spread(&pa),
         hand_auc_50mm: auc_50mm(&kp_err),
         hand_acquire_sets: acquire,
-        hand_reacquire_sets: None,
-        hand_tracked_share: tracked as f64 / sets.max(1) as f64,
+        hand_reacquire_sets: if returned_at.is_some() {
+            None
+        } else {
+            reacquire
+        },
+        hand_returns: returns,
+        hand_tracked_share: tracked as f64 / present_sets.max(1) as f64,
         object_add_s_mm: names
             .iter()
             .cloned()

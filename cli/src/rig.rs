@@ -253,7 +253,7 @@ pub fn object_config(scene: &dexrig_capture::sim::SceneSpec) -> String {
 /// The capture flags that make a sim camera render `scene`.
 pub fn scene_args(scene: &dexrig_capture::sim::SceneSpec) -> Vec<String> {
     use dexrig_capture::sim::SimObjects;
-    vec![
+    let mut args = vec![
         "--hand-model".into(),
         scene.hand.name().into(),
         "--hand-scale".into(),
@@ -269,7 +269,11 @@ pub fn scene_args(scene: &dexrig_capture::sim::SceneSpec) -> Vec<String> {
             SimObjects::Builtin => "builtin".into(),
             SimObjects::Ycb => "ycb".into(),
         },
-    ]
+    ];
+    if scene.hand_leaves {
+        args.push("--hand-leaves".into());
+    }
+    args
 }
 
 /// The daemon configuration of the simulated demo rig.

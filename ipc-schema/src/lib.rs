@@ -511,7 +511,8 @@ mod tests {
         v.version = 7;
         let e = check_frame(&v, 8).unwrap_err();
         assert!(
-            e.to_string().contains("version 7") && e.to_string().contains("version 1"),
+            e.to_string().contains("version 7")
+                && e.to_string().contains(&format!("version {SCHEMA_VERSION}")),
             "{e}"
         );
         let mut m = h;
