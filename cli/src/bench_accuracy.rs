@@ -171,11 +171,6 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         hand_leaves: true,
     };
     let scene = SimScene::with_spec(&scene_spec).map_err(|e| anyhow::anyhow!(e))?;
-    let sdfs: Vec<MeshSdf> = scene
-        .objects()
-        .iter()
-        .map(|ob| MeshSdf::new(&ob.mesh, &ob.name))
-        .collect::<Result<_, _>>()?;
     let work = std::env::temp_dir().join(format!("dexrig-accuracy-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let side = if o.side == Side::Left {
@@ -191,19 +186,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     };
     let mut run = RigRun::start(spec, Duration::from_millis(500))?;
     let mut watch = run.watch_poses()?;
-    let names: Vec<String> = scene.objects().iter().map(|x| x.name.clone()).collect();
-    let mut mpjpe = Vec::new();
-    let mut pa = Vec::new();
-    let mut kp_err = Vec::new();
-    let mut adds: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
-    let (mut sets, mut tracked, mut hand_losses, mut object_losses) = (0u64, 0u64, 0u64, 0u64);
-    let mut acquire: Option<u64> = None;
-    // The set the hand came back at (waiting for `tracking`), and the worst wait so far.
-    let mut returned_at: Option<u64> = None;
-    let mut reacquire: Option<u64> = None;
-    let mut returns = 0u64;
-    let mut was_present = true;
-    let mut present_sets = 0u64;
+    let mut scorer = Scorer::new(&scene)?;
     let t0 = Instant::now();
     let seconds = o.seconds.max(1.0);
     run.wait_for_poses(
@@ -211,61 +194,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         "the benchmark's seconds of pose sets",
         Duration::from_secs_f64(seconds + 240.0),
         |p| {
-            sets += 1;
-            let slot = p.frame_slot;
-            let present = scene.hand_present(slot);
-            if present && !was_present {
-                returns += 1;
-                returned_at = Some(sets);
-            }
-            was_present = present;
-            present_sets += u64::from(present);
-            if p.hand_state == HAND_TRACKING && present {
-                if let Some(r) = returned_at.take() {
-                    let wait = sets - r;
-                    reacquire = Some(reacquire.map_or(wait, |w: u64| w.max(wait)));
-                }
-            }
-            if p.hand_state == HAND_TRACKING && present {
-                tracked += 1;
-                acquire.get_or_insert(sets - 1);
-                let truth = scene.keypoints(slot);
-                let est: [Vec3; 21] = p.keypoints.map(Vec3::from);
-                let errs: Vec<f64> = est
-                    .iter()
-                    .zip(&truth)
-                    .map(|(a, b)| (a - b).norm() * 1e3)
-                    .collect();
-                mpjpe.push(errs.iter().sum::<f64>() / 21.0);
-                if std::env::var_os("DEXRIG_TRACE").is_some() {
-                    eprintln!(
-                        "set {sets} slot {slot}: MPJPE {:.1} mm, wrist est {:?} truth {:?}, inliers {} rms {:.1} conf {:.2}",
-                        errs.iter().sum::<f64>() / 21.0,
-                        est[0].map(|x| (x * 1e3).round()),
-                        truth[0].map(|x| (x * 1e3).round()),
-                        p.hand_quality.inliers,
-                        p.hand_quality.rms_m * 1e3,
-                        p.hand_quality.confidence
-                    );
-                }
-                kp_err.extend(errs);
-                pa.push(pa_mpjpe(&est, &truth) * 1e3);
-            }
-            if p.hand_state == HAND_LOST && present {
-                hand_losses += 1;
-            }
-            let truth_objects = scene.object_poses(slot);
-            let mut any_lost = false;
-            for k in 0..names.len().min(usize::from(p.object_count)) {
-                let q = p.object_quality[k];
-                any_lost |= q.lost != 0 && q.inliers > 0;
-                if q.inliers > 0 {
-                    let est = pose_of(&p.object_poses[k]);
-                    adds[k]
-                        .push(dexrig_fit::metrics::add_s(&sdfs[k], &est, &truth_objects[k]) * 1e3);
-                }
-            }
-            object_losses += u64::from(any_lost);
+            scorer.observe(p);
             t0.elapsed().as_secs_f64() >= seconds
         },
     )?;
@@ -276,33 +205,148 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     } else {
         eprintln!("kept {}", work.display());
     }
-    Ok(AccuracyReport {
-        hand_mpjpe_mm: spread(&mpjpe),
-        hand_pa_mpjpe_mm: spread(&pa),
-        hand_auc_50mm: auc_50mm(&kp_err),
-        hand_acquire_sets: acquire,
-        hand_reacquire_sets: if returned_at.is_some() {
-            None
-        } else {
-            reacquire
-        },
-        hand_returns: returns,
-        hand_tracked_share: tracked as f64 / present_sets.max(1) as f64,
-        object_add_s_mm: names
+    Ok(scorer.report(o.init_truth))
+}
+
+/// Scores pose messages against the sim scene they came from, by frame slot, outside the
+/// daemon (as a downstream consumer would).
+pub struct Scorer<'a> {
+    scene: &'a SimScene,
+    sdfs: Vec<MeshSdf>,
+    mpjpe: Vec<f64>,
+    pa: Vec<f64>,
+    kp_err: Vec<f64>,
+    adds: Vec<Vec<f64>>,
+    sets: u64,
+    tracked: u64,
+    hand_losses: u64,
+    object_losses: u64,
+    acquire: Option<u64>,
+    returned_at: Option<u64>,
+    reacquire: Option<u64>,
+    returns: u64,
+    was_present: bool,
+    present_sets: u64,
+}
+
+impl<'a> Scorer<'a> {
+    /// A scorer for `scene` (builds its objects' BVHs).
+    ///
+    /// # Errors
+    /// An object mesh the BVH refuses.
+    pub fn new(scene: &'a SimScene) -> anyhow::Result<Self> {
+        let sdfs: Vec<MeshSdf> = scene
+            .objects()
             .iter()
-            .cloned()
-            .zip(adds.iter().map(|a| spread(a)))
-            .collect(),
-        object_losses,
-        hand_losses,
-        init: if o.init_truth { "truth" } else { "none" }.into(),
-        hand_model: o.hand.name().into(),
-        hand_scale: o.hand_scale,
-        side: side.into(),
-        source: scene.object_sources(),
-        sets,
-        mode: "processes: 8 dexrig-capture --source sim --prerender, dexrig-fitd".into(),
-    })
+            .map(|ob| MeshSdf::new(&ob.mesh, &ob.name))
+            .collect::<Result<_, _>>()?;
+        let n = sdfs.len();
+        Ok(Self {
+            scene,
+            sdfs,
+            mpjpe: Vec::new(),
+            pa: Vec::new(),
+            kp_err: Vec::new(),
+            adds: vec![Vec::new(); n],
+            sets: 0,
+            tracked: 0,
+            hand_losses: 0,
+            object_losses: 0,
+            acquire: None,
+            returned_at: None,
+            reacquire: None,
+            returns: 0,
+            was_present: true,
+            present_sets: 0,
+        })
+    }
+
+    /// Scores one pose message.
+    pub fn observe(&mut self, p: &dexrig_ipc_schema::PoseMessage) {
+        let scene = self.scene;
+        self.sets += 1;
+        let sets = self.sets;
+        let slot = p.frame_slot;
+        let present = scene.hand_present(slot);
+        if present && !self.was_present {
+            self.returns += 1;
+            self.returned_at = Some(sets);
+        }
+        self.was_present = present;
+        self.present_sets += u64::from(present);
+        if p.hand_state == HAND_TRACKING && present {
+            if let Some(r) = self.returned_at.take() {
+                let wait = sets - r;
+                self.reacquire = Some(self.reacquire.map_or(wait, |w| w.max(wait)));
+            }
+            self.tracked += 1;
+            self.acquire.get_or_insert(sets - 1);
+            let truth = scene.keypoints(slot);
+            let est: [Vec3; 21] = p.keypoints.map(Vec3::from);
+            let errs: Vec<f64> = est
+                .iter()
+                .zip(&truth)
+                .map(|(a, b)| (a - b).norm() * 1e3)
+                .collect();
+            self.mpjpe.push(errs.iter().sum::<f64>() / 21.0);
+            self.kp_err.extend(errs);
+            self.pa.push(pa_mpjpe(&est, &truth) * 1e3);
+        }
+        if p.hand_state == HAND_LOST && present {
+            self.hand_losses += 1;
+        }
+        let truth_objects = scene.object_poses(slot);
+        let mut any_lost = false;
+        for k in 0..self.sdfs.len().min(usize::from(p.object_count)) {
+            let q = p.object_quality[k];
+            any_lost |= q.lost != 0 && q.inliers > 0;
+            if q.inliers > 0 {
+                let est = pose_of(&p.object_poses[k]);
+                self.adds[k]
+                    .push(dexrig_fit::metrics::add_s(&self.sdfs[k], &est, &truth_objects[k]) * 1e3);
+            }
+        }
+        self.object_losses += u64::from(any_lost);
+    }
+
+    /// The figures so far.
+    pub fn report(&self, init_truth: bool) -> AccuracyReport {
+        let spec = self.scene.spec();
+        AccuracyReport {
+            hand_mpjpe_mm: spread(&self.mpjpe),
+            hand_pa_mpjpe_mm: spread(&self.pa),
+            hand_auc_50mm: auc_50mm(&self.kp_err),
+            hand_acquire_sets: self.acquire,
+            hand_reacquire_sets: if self.returned_at.is_some() {
+                None
+            } else {
+                self.reacquire
+            },
+            hand_returns: self.returns,
+            hand_tracked_share: self.tracked as f64 / self.present_sets.max(1) as f64,
+            object_add_s_mm: self
+                .scene
+                .objects()
+                .iter()
+                .map(|o| o.name.clone())
+                .zip(self.adds.iter().map(|a| spread(a)))
+                .collect(),
+            object_losses: self.object_losses,
+            hand_losses: self.hand_losses,
+            init: if init_truth { "truth" } else { "none" }.into(),
+            hand_model: spec.hand.name().into(),
+            hand_scale: spec.hand_scale,
+            side: if spec.side == Side::Left {
+                "left"
+            } else {
+                "right"
+            }
+            .into(),
+            source: self.scene.object_sources(),
+            sets: self.sets,
+            mode: "processes: 8 dexrig-capture --source sim --prerender, dexrig-fitd".into(),
+        }
+    }
 }
 
 #[cfg(test)]

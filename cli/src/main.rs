@@ -23,9 +23,10 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// The rig as real processes: 8 simulated dexrig-capture cameras and dexrig-fitd run the
-    /// scripted grasp, record demo.mcap (open it in Foxglove) and print frames, partial and
-    /// dropped sets, latency, ADD-S and MPJPE against truth. `--offline` runs the older
+    /// The rig as real processes: 8 simulated dexrig-capture cameras render the WebXR hand
+    /// grasping YCB scans, dexrig-fitd finds and tracks them from depth alone, records
+    /// demo.mcap (open it in Foxglove); prints frames, partial and dropped sets, latency, and
+    /// ADD-S and MPJPE scored against the sim outside the daemon. `--offline` runs the older
     /// single-process rigid demo instead.
     Demo(DemoArgs),
     /// Refine 6D pose estimates (BOP results CSV) against depth images of a BOP scene.
@@ -59,6 +60,21 @@ struct DemoArgs {
     /// 2-core machine live rendering of 8 cameras takes most of the CPU, so frames run late).
     #[arg(long)]
     live: bool,
+    /// The hand the sim renders: `webxr` (the WebXR generic hand from the data folder, not
+    /// the model the tracker fits; the default hand stands in when the file is absent) or
+    /// `default` (the tracker's own model).
+    #[arg(long, default_value = "webxr", value_parser = ["default", "webxr"])]
+    hand_model: String,
+    /// The rendered hand's size (0.8–1.2).
+    #[arg(long, default_value_t = 1.0)]
+    hand_scale: f64,
+    /// `right` or `left`.
+    #[arg(long, default_value = "right", value_parser = ["right", "left"])]
+    side: String,
+    /// `none`: the daemon finds hand and objects from depth alone; `truth`: it starts (and
+    /// restarts) them from the sim's truth service.
+    #[arg(long, default_value = "none", value_parser = ["truth", "none"])]
+    init: String,
     /// The single-process offline rigid demo (the options below apply to it only).
     #[arg(long)]
     offline: bool,
@@ -346,6 +362,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 cameras: a.cameras,
                 mcap: a.out,
                 live: a.live,
+                hand: dexrig_capture::sim::SimHand::parse(&a.hand_model)
+                    .ok_or_else(|| anyhow::anyhow!("--hand-model {}", a.hand_model))?,
+                hand_scale: a.hand_scale,
+                side: if a.side == "left" {
+                    dexrig_fit::hand::Side::Left
+                } else {
+                    dexrig_fit::hand::Side::Right
+                },
+                init_truth: a.init == "truth",
             })?;
             if a.json {
                 print_json(&s)?;

@@ -1,7 +1,8 @@
 //! `dexrig demo`: the whole rig as real processes. Eight simulated `dexrig-capture` cameras
 //! publish the scripted grasp over shared memory, `dexrig-fitd` fuses, tracks and records
 //! `demo.mcap`, and the daemon's summary is printed: frames, partial and dropped sets, latency
-//! (capture → pose published), object ADD-S and hand MPJPE against the simulator's truth.
+//! (capture → pose published), and object ADD-S and hand MPJPE of the poses it published,
+//! scored against the sim scene here, outside the daemon.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -21,6 +22,15 @@ pub struct RigDemoOptions {
     pub mcap: PathBuf,
     /// Render live instead of pre-rendering the grasp loop.
     pub live: bool,
+    /// The rendered hand (the WebXR hand falls back to the default hand when the data folder
+    /// lacks it; `source` says so).
+    pub hand: dexrig_capture::sim::SimHand,
+    /// The rendered hand's size.
+    pub hand_scale: f64,
+    /// Its side (the tracker fits the default hand of the same side).
+    pub side: dexrig_fit::hand::Side,
+    /// Start from the truth service (`--init truth`) instead of from nothing.
+    pub init_truth: bool,
 }
 
 /// The demo's summary: the daemon's, plus how the frames were made.
@@ -29,10 +39,14 @@ pub struct RigDemoSummary {
     /// The daemon's summary.
     #[serde(flatten)]
     pub daemon: Summary,
-    /// `sim-live` or `sim-prerendered`.
+    /// `sim-live` or `sim-prerendered`, then what the sim rendered: the hand model, and the
+    /// YCB scans or the built-in shapes standing in for them.
     pub source: String,
     /// Frames the cameras reported late (rendering could not keep up).
     pub frames_late: u64,
+    /// The poses the daemon published, scored against the sim scene outside the daemon
+    /// (the keys of `dexrig bench accuracy`).
+    pub accuracy: crate::bench_accuracy::AccuracyReport,
 }
 
 /// The lead before slot 0, once every camera is ready: they open their services.
@@ -58,9 +72,39 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     };
     let _ = std::fs::remove_file(&mcap);
     let work_dir = std::env::temp_dir().join(format!("dexrig-demo-{}", std::process::id()));
+    let mut notes = Vec::new();
+    let hand = match opts.hand {
+        dexrig_capture::sim::SimHand::Webxr
+            if !dexrig_capture::sim::data_dir()
+                .is_some_and(|d| d.join("hand/webxr_generic_hand_right.glb").is_file()) =>
+        {
+            notes.push("the WebXR hand is not in the data folder ($DEXRIG_DATA or ../shared/data): the default hand stands in".to_owned());
+            dexrig_capture::sim::SimHand::Default
+        }
+        h => h,
+    };
+    let scene_spec = dexrig_capture::sim::SceneSpec {
+        hand,
+        hand_scale: opts.hand_scale,
+        side: opts.side,
+        objects: dexrig_capture::sim::SimObjects::Ycb,
+        hand_leaves: false,
+    };
+    let scene =
+        dexrig_capture::sim::SimScene::with_spec(&scene_spec).map_err(|e| anyhow::anyhow!(e))?;
+    let sources = scene.object_sources();
+    let scans = sources.iter().all(|s| !s.starts_with("builtin:"));
+    let side = if opts.side == dexrig_fit::hand::Side::Left {
+        "left"
+    } else {
+        "right"
+    };
     let spec = RigSpec {
         cameras: opts.cameras,
         prerender: !opts.live,
+        init_from_truth: opts.init_truth,
+        scene: scene_spec,
+        tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
         ..RigSpec::sim("demo", work_dir.clone(), Some(mcap))?
     };
     let lead = lead();
@@ -71,9 +115,22 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         if opts.live { "rendering live" } else { "cameras pre-render the grasp loop first" },
         opts.seconds
     );
-    let run = RigRun::start(spec, lead)?;
+    for n in &notes {
+        eprintln!("dexrig demo: {n}");
+    }
+    let mut run = RigRun::start(spec, lead)?;
     let end = run.epoch_ns() + (opts.seconds * 1e9) as u64;
-    crate::rig::sleep_until_monotonic(end);
+    let mut watch = run.watch_poses()?;
+    let mut scorer = crate::bench_accuracy::Scorer::new(&scene)?;
+    run.wait_for_poses(
+        &mut watch,
+        "the demo's seconds",
+        Duration::from_secs_f64(opts.seconds + 240.0),
+        |p| {
+            scorer.observe(p);
+            dexrig_capture::clock::monotonic_ns() >= end
+        },
+    )?;
     let daemon = run.stop()?;
     let frames_late = (0..opts.cameras)
         .map(|i| {
@@ -85,13 +142,22 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     let _ = std::fs::remove_dir_all(&work_dir);
     Ok(RigDemoSummary {
         daemon,
-        source: if opts.live {
-            "sim-live"
-        } else {
-            "sim-prerendered"
-        }
-        .into(),
+        source: format!(
+            "{}, hand {}, objects {}",
+            if opts.live {
+                "sim-live"
+            } else {
+                "sim-prerendered"
+            },
+            hand.name(),
+            if scans {
+                "YCB scans".to_owned()
+            } else {
+                format!("with built-in stand-ins ({})", sources.join(", "))
+            }
+        ),
         frames_late,
+        accuracy: scorer.report(opts.init_truth),
     })
 }
 
@@ -139,13 +205,24 @@ pub fn print(s: &RigDemoSummary) {
         "  points per set           p50 {:.0}, min {:.0}, max {:.0}; {} of {} sets below max_points {} (the control loop kept up)",
         d.points.p50, d.points.min, d.points.max, d.budget_adapted_sets, d.frames, d.budget_points_range[1]
     );
+    let a = &s.accuracy;
     println!(
-        "  object ADD-S vs truth    mean {:.2} mm, max {:.2} mm ({} sets)",
-        d.object_add_s_mm.mean, d.object_add_s_mm.max, d.object_add_s_mm.n
+        "  init                     {} (hand state at the end: {}; found from depth {} times)",
+        d.init, d.hand_state, d.hand_acquisitions
     );
+    for (name, e) in &a.object_add_s_mm {
+        println!(
+            "  ADD-S {:<18} mean {:.2} mm, max {:.2} mm ({} sets)",
+            name, e.mean, e.max, e.n
+        );
+    }
     println!(
-        "  hand MPJPE vs truth      mean {:.2} mm, max {:.2} mm ({} sets)",
-        d.hand_mpjpe_mm.mean, d.hand_mpjpe_mm.max, d.hand_mpjpe_mm.n
+        "  hand MPJPE vs sim        mean {:.1} mm, p90 {:.1} mm ({} sets; tracked in {:.0} % of the sets, from set {})",
+        a.hand_mpjpe_mm.mean,
+        a.hand_mpjpe_mm.p90,
+        a.hand_mpjpe_mm.n,
+        a.hand_tracked_share * 100.0,
+        a.hand_acquire_sets.map_or("-".into(), |x| x.to_string())
     );
     println!(
         "  recording                {} ({} messages, {} dropped)",
