@@ -307,6 +307,23 @@ impl<'a> Scorer<'a> {
             }
         }
         self.object_losses += u64::from(any_lost);
+        if std::env::var_os("DEXRIG_TRACE").is_some() {
+            let last = |v: &Vec<f64>| v.last().copied().unwrap_or(f64::NAN);
+            eprintln!(
+                "set {sets} slot {slot}: hand {} MPJPE {:.1} mm wrist {:?}; ADD-S {:?} mm",
+                dexrig_ipc_schema::hand_state_name(p.hand_state),
+                if p.hand_state == HAND_TRACKING {
+                    last(&self.mpjpe)
+                } else {
+                    f64::NAN
+                },
+                p.keypoints[0].map(|x| (x * 1e3).round()),
+                self.adds
+                    .iter()
+                    .map(|a| (last(a) * 10.0).round() / 10.0)
+                    .collect::<Vec<_>>()
+            );
+        }
     }
 
     /// The figures so far.

@@ -77,6 +77,29 @@ pub fn table_clusters(
     clusters
 }
 
+/// Drops the clusters with a point within `margin` (m) of a side or the top of the workspace
+/// crop (`min`, `max`, table frame): an arm entering the workspace, never an object standing
+/// on the table.
+pub fn drop_boundary_clusters(
+    clusters: &mut Vec<Vec<Vec3>>,
+    table: &Pose,
+    min: &Vec3,
+    max: &Vec3,
+    margin: f64,
+) {
+    let inv = table.inverse();
+    clusters.retain(|c| {
+        !c.iter().any(|p| {
+            let q = inv.transform_point(&(*p).into()).coords;
+            q.x - min.x < margin
+                || max.x - q.x < margin
+                || q.y - min.y < margin
+                || max.y - q.y < margin
+                || max.z - q.z < margin
+        })
+    });
+}
+
 /// Clusters an object is tried on.
 pub const CANDIDATES: usize = 3;
 
@@ -149,6 +172,25 @@ mod tests {
     use super::*;
     use dexrig_fit::mesh::shapes::builtin;
     use dexrig_fit::synth::SimRig;
+
+    #[test]
+    fn clusters_touching_the_workspace_boundary_are_dropped() {
+        let blob = |c: Vec3| -> Vec<Vec3> {
+            (0..50)
+                .map(|i| c + Vec3::new(f64::from(i) * 1e-3, 0.0, 0.0))
+                .collect()
+        };
+        let mut clusters = vec![
+            blob(Vec3::new(0.0, 0.0, 0.05)),   // an object in the middle
+            blob(Vec3::new(0.0, 0.33, 0.08)),  // an arm at the +y side
+            blob(Vec3::new(-0.34, 0.0, 0.08)), // … at the −x side
+            blob(Vec3::new(0.1, 0.1, 0.48)),   // … coming from above
+        ];
+        let (min, max) = (Vec3::new(-0.35, -0.35, 0.005), Vec3::new(0.35, 0.35, 0.5));
+        drop_boundary_clusters(&mut clusters, &Pose::identity(), &min, &max, 0.04);
+        assert_eq!(clusters.len(), 1);
+        assert!(clusters[0][0].norm() < 0.1);
+    }
 
     #[test]
     fn finds_a_box_standing_on_the_table() {

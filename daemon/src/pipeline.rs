@@ -378,7 +378,14 @@ pub fn run(
         if object_poses.iter().any(Option::is_none) {
             let near_hand =
                 |p: &Vec3| hand_sdf.is_some_and(|s| s.closest_within(p, 0.03).is_some());
-            let clusters = crate::init::table_clusters(&cloud, &cfg.table, &near_hand, 60);
+            let mut clusters = crate::init::table_clusters(&cloud, &cfg.table, &near_hand, 60);
+            crate::init::drop_boundary_clusters(
+                &mut clusters,
+                &cfg.table,
+                &Vec3::from(cfg.workspace.min),
+                &Vec3::from(cfg.workspace.max),
+                0.04,
+            );
             let mut taken = vec![false; clusters.len()];
             for (k, p) in object_poses.iter_mut().enumerate() {
                 if p.is_none() {
