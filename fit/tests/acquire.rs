@@ -1,7 +1,7 @@
 //! Hand acquisition from no prior on a static hand: a hand the tracker was not built from (the
-//! WebXR hand when the data folder has it, else the default hand at 1.1×) with its forearm,
-//! seen by the 8-camera rig with D415 noise, is found from depth alone and fitted with the
-//! default hand.
+//! WebXR hand when the data folder has it, else the default hand at 1.1×), right and left, with
+//! its forearm, at three instants of the grasp, seen by the 8-camera rig with D415 noise and
+//! cropped to the workspace, is found from depth alone and fitted with the default hand.
 
 use dexrig_fit::acquire::{acquire_hand, AcquireOptions, NotAcquired};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
@@ -12,15 +12,16 @@ use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::synth::SimRig;
 
-fn rendered_hand() -> HandModel {
+fn rendered_hand(side: Side) -> HandModel {
     let dir = std::env::var_os("DEXRIG_DATA")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
         });
-    let path = dir.join("hand/webxr_generic_hand_right.glb");
+    let name = if side == Side::Left { "left" } else { "right" };
+    let path = dir.join(format!("hand/webxr_generic_hand_{name}.glb"));
     if path.exists() {
-        load_gltf_hand_file(&path, Side::Right).unwrap().0
+        load_gltf_hand_file(&path, side).unwrap().0
     } else {
         assert!(
             std::env::var("CI").as_deref() != Ok("true"),
@@ -31,7 +32,7 @@ fn rendered_hand() -> HandModel {
             "no WebXR hand at {}: rendering the default hand at 1.1x",
             path.display()
         );
-        default_hand(Side::Right).scaled(1.1)
+        default_hand(side).scaled(1.1)
     }
 }
 
@@ -41,7 +42,13 @@ fn mpjpe(a: &[Vec3; 21], b: &[Vec3; 21]) -> f64 {
 
 #[test]
 fn a_static_foreign_hand_is_found_from_depth_alone() {
-    let truth_model = rendered_hand();
+    for side in [Side::Right, Side::Left] {
+        static_hand_is_found(side);
+    }
+}
+
+fn static_hand_is_found(side: Side) {
+    let truth_model = rendered_hand(side);
     let shaped = truth_model.shaped(&[0.0; 10]);
     let can = builtin("cylinder").unwrap();
     let can_sdf = MeshSdf::new(&can, "can").unwrap();
@@ -49,7 +56,7 @@ fn a_static_foreign_hand_is_found_from_depth_alone() {
     let arm = forearm_mesh();
     let mut rig = SimRig::dexycb_like(3);
     rig.budget = 6000;
-    let tracker_model = default_hand(Side::Right);
+    let tracker_model = default_hand(side);
     let mut worst: f64 = 0.0;
     // The approach (hand alone, open) and the moment before closing (beside the can).
     for k in [0usize, 60, 120] {
@@ -85,7 +92,7 @@ fn a_static_foreign_hand_is_found_from_depth_alone() {
         let truth_kp = posed.keypoints(&truth_model);
         let e = mpjpe(&hand.keypoints(), &truth_kp);
         eprintln!(
-            "frame {k}: MPJPE {:.1} mm, inlier share {:.2}, RMS {:.1} mm, {} hypotheses",
+            "{side:?} frame {k}: MPJPE {:.1} mm, inlier share {:.2}, RMS {:.1} mm, {} hypotheses",
             e * 1e3,
             got.inlier_share,
             got.rms_m * 1e3,
@@ -94,7 +101,7 @@ fn a_static_foreign_hand_is_found_from_depth_alone() {
         worst = worst.max(e);
     }
     // A foreign hand: the wrist and fingers are found, not matched to the millimetre.
-    assert!(worst < 0.02, "MPJPE {:.1} mm", worst * 1e3);
+    assert!(worst < 0.02, "{side:?}: MPJPE {:.1} mm", worst * 1e3);
 }
 
 #[test]
