@@ -297,13 +297,20 @@ impl<'a> Scorer<'a> {
         }
         let truth_objects = scene.object_poses(slot);
         let mut any_lost = false;
-        for k in 0..self.sdfs.len().min(usize::from(p.object_count)) {
+        let n = usize::from(p.object_count);
+        for (k, ((sdf, adds), truth)) in self
+            .sdfs
+            .iter()
+            .zip(self.adds.iter_mut())
+            .zip(&truth_objects)
+            .enumerate()
+            .take(n)
+        {
             let q = p.object_quality[k];
             any_lost |= q.lost != 0 && q.inliers > 0;
             if q.inliers > 0 {
                 let est = pose_of(&p.object_poses[k]);
-                self.adds[k]
-                    .push(dexrig_fit::metrics::add_s(&self.sdfs[k], &est, &truth_objects[k]) * 1e3);
+                adds.push(dexrig_fit::metrics::add_s(sdf, &est, truth) * 1e3);
             }
         }
         self.object_losses += u64::from(any_lost);

@@ -45,6 +45,41 @@ enum Command {
     },
 }
 
+/// The sim scene and start of `dexrig demo` and `dexrig bench accuracy`.
+#[derive(Args, Debug)]
+struct SceneArgs {
+    /// The hand the sim renders: `webxr` (the WebXR generic hand from the data folder, not
+    /// the model the tracker fits; the demo falls back to the default hand when the file is
+    /// absent) or `default` (the tracker's own model).
+    #[arg(long, default_value = "webxr", value_parser = ["default", "webxr"])]
+    hand_model: String,
+    /// The rendered hand's size (0.8–1.2).
+    #[arg(long, default_value_t = 1.0)]
+    hand_scale: f64,
+    /// `right` or `left`.
+    #[arg(long, default_value = "right", value_parser = ["right", "left"])]
+    side: String,
+    /// `none`: the daemon finds hand and objects from depth alone; `truth`: it starts (and
+    /// restarts) them from the sim's truth service.
+    #[arg(long, default_value = "none", value_parser = ["truth", "none"])]
+    init: String,
+}
+
+impl SceneArgs {
+    fn hand(&self) -> anyhow::Result<dexrig_capture::sim::SimHand> {
+        dexrig_capture::sim::SimHand::parse(&self.hand_model)
+            .ok_or_else(|| anyhow::anyhow!("--hand-model {}", self.hand_model))
+    }
+
+    fn side(&self) -> dexrig_fit::hand::Side {
+        if self.side == "left" {
+            dexrig_fit::hand::Side::Left
+        } else {
+            dexrig_fit::hand::Side::Right
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 struct DemoArgs {
     /// Seconds of the scripted grasp (30 fps).
@@ -60,21 +95,8 @@ struct DemoArgs {
     /// 2-core machine live rendering of 8 cameras takes most of the CPU, so frames run late).
     #[arg(long)]
     live: bool,
-    /// The hand the sim renders: `webxr` (the WebXR generic hand from the data folder, not
-    /// the model the tracker fits; the default hand stands in when the file is absent) or
-    /// `default` (the tracker's own model).
-    #[arg(long, default_value = "webxr", value_parser = ["default", "webxr"])]
-    hand_model: String,
-    /// The rendered hand's size (0.8–1.2).
-    #[arg(long, default_value_t = 1.0)]
-    hand_scale: f64,
-    /// `right` or `left`.
-    #[arg(long, default_value = "right", value_parser = ["right", "left"])]
-    side: String,
-    /// `none`: the daemon finds hand and objects from depth alone; `truth`: it starts (and
-    /// restarts) them from the sim's truth service.
-    #[arg(long, default_value = "none", value_parser = ["truth", "none"])]
-    init: String,
+    #[command(flatten)]
+    scene: SceneArgs,
     /// The single-process offline rigid demo (the options below apply to it only).
     #[arg(long)]
     offline: bool,
@@ -255,18 +277,8 @@ enum BenchCommand {
     /// (default: the WebXR hand) and the YCB scans as real processes, dexrig-fitd fits the
     /// default hand; every pose set is scored against the sim scene outside the daemon.
     Accuracy {
-        /// The rendered hand: `default` or `webxr`.
-        #[arg(long, default_value = "webxr", value_parser = ["default", "webxr"])]
-        hand_model: String,
-        /// The rendered hand's size (0.8–1.2).
-        #[arg(long, default_value_t = 1.0)]
-        hand_scale: f64,
-        /// `right` or `left`.
-        #[arg(long, default_value = "right", value_parser = ["right", "left"])]
-        side: String,
-        /// `truth` (start from the truth service) or `none` (acquire from depth alone).
-        #[arg(long, default_value = "none", value_parser = ["truth", "none"])]
-        init: String,
+        #[command(flatten)]
+        scene: SceneArgs,
         /// Seconds of pose sets scored.
         #[arg(long, default_value_t = 20.0)]
         seconds: f64,
@@ -362,15 +374,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 cameras: a.cameras,
                 mcap: a.out,
                 live: a.live,
-                hand: dexrig_capture::sim::SimHand::parse(&a.hand_model)
-                    .ok_or_else(|| anyhow::anyhow!("--hand-model {}", a.hand_model))?,
-                hand_scale: a.hand_scale,
-                side: if a.side == "left" {
-                    dexrig_fit::hand::Side::Left
-                } else {
-                    dexrig_fit::hand::Side::Right
-                },
-                init_truth: a.init == "truth",
+                hand: a.scene.hand()?,
+                hand_scale: a.scene.hand_scale,
+                side: a.scene.side(),
+                init_truth: a.scene.init == "truth",
             })?;
             if a.json {
                 print_json(&s)?;
@@ -545,23 +552,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Bench(BenchCommand::Accuracy {
-            hand_model,
-            hand_scale,
-            side,
-            init,
+            scene,
             seconds,
             json,
         }) => {
             let r = dexrig::bench_accuracy::run(&dexrig::bench_accuracy::AccuracyOptions {
-                hand: dexrig_capture::sim::SimHand::parse(&hand_model)
-                    .ok_or_else(|| anyhow::anyhow!("--hand-model {hand_model}"))?,
-                hand_scale,
-                side: if side == "left" {
-                    dexrig_fit::hand::Side::Left
-                } else {
-                    dexrig_fit::hand::Side::Right
-                },
-                init_truth: init == "truth",
+                hand: scene.hand()?,
+                hand_scale: scene.hand_scale,
+                side: scene.side(),
+                init_truth: scene.init == "truth",
                 seconds,
             })?;
             if json {

@@ -13,8 +13,6 @@
 //! (one cluster), or objects held in the hand; two similar objects may be swapped.
 //! Rotationally symmetric objects get an arbitrary yaw.
 
-use std::collections::BTreeMap;
-
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::solver::{solve_lm, LmOptions};
@@ -27,53 +25,18 @@ pub fn table_clusters(
     min_points: usize,
 ) -> Vec<Vec<Vec3>> {
     let inv = table.inverse();
-    let cell = 0.01;
-    let mut cells: BTreeMap<(i32, i32, i32), Vec<usize>> = BTreeMap::new();
-    for (i, p) in points.iter().enumerate() {
-        let q = inv.transform_point(&(*p).into()).coords;
-        if q.z < 0.01 || q.z > 0.4 || near_hand(p) {
-            continue;
-        }
-        let key = (
-            (q.x / cell).floor() as i32,
-            (q.y / cell).floor() as i32,
-            (q.z / cell).floor() as i32,
-        );
-        cells.entry(key).or_default().push(i);
-    }
-    // Connected components over occupied cells, in key order (deterministic).
-    let keys: Vec<(i32, i32, i32)> = cells.keys().copied().collect();
-    let mut label: BTreeMap<(i32, i32, i32), usize> = BTreeMap::new();
-    let mut clusters: Vec<Vec<Vec3>> = Vec::new();
-    for k in keys {
-        if label.contains_key(&k) {
-            continue;
-        }
-        let id = clusters.len();
-        let mut stack = vec![k];
-        label.insert(k, id);
-        let mut pts = Vec::new();
-        while let Some(c) = stack.pop() {
-            if let Some(ix) = cells.get(&c) {
-                pts.extend(ix.iter().map(|i| points[*i]));
-            }
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        let n = (c.0 + dx, c.1 + dy, c.2 + dz);
-                        if cells.contains_key(&n) && !label.contains_key(&n) {
-                            label.insert(n, id);
-                            stack.push(n);
-                        }
-                    }
-                }
-            }
-        }
-        clusters.push(pts);
-    }
+    let to_table = |p: &Vec3| inv.transform_point(&(*p).into()).coords;
+    let kept: Vec<Vec3> = points
+        .iter()
+        .filter(|p| {
+            let q = to_table(p);
+            q.z >= 0.01 && q.z <= 0.4 && !near_hand(p)
+        })
+        .copied()
+        .collect();
+    // Connected components on a 1 cm grid in the table frame, largest first.
+    let mut clusters = dexrig_fit::cloud::voxel_clusters(&kept, 0.01, &to_table);
     clusters.retain(|c| c.len() >= min_points);
-    // Largest first; ties keep discovery order (stable sort).
-    clusters.sort_by_key(|c| std::cmp::Reverse(c.len()));
     clusters
 }
 

@@ -98,52 +98,6 @@ fn canonical(side: Side, k: usize) -> [Vec3; 15] {
     j
 }
 
-/// Voxel clusters (1 cm, 26-connected) of `points`, largest first; deterministic.
-fn clusters(points: &[Vec3]) -> Vec<Vec<Vec3>> {
-    use std::collections::BTreeMap;
-    let cell = 0.01;
-    let key = |p: &Vec3| {
-        (
-            (p.x / cell).floor() as i32,
-            (p.y / cell).floor() as i32,
-            (p.z / cell).floor() as i32,
-        )
-    };
-    let mut cells: BTreeMap<(i32, i32, i32), Vec<usize>> = BTreeMap::new();
-    for (i, p) in points.iter().enumerate() {
-        cells.entry(key(p)).or_default().push(i);
-    }
-    let mut seen: BTreeMap<(i32, i32, i32), ()> = BTreeMap::new();
-    let mut out = Vec::new();
-    for &k in cells.keys() {
-        if seen.contains_key(&k) {
-            continue;
-        }
-        seen.insert(k, ());
-        let mut stack = vec![k];
-        let mut pts = Vec::new();
-        while let Some(c) = stack.pop() {
-            if let Some(ix) = cells.get(&c) {
-                pts.extend(ix.iter().map(|i| points[*i]));
-            }
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        let n = (c.0 + dx, c.1 + dy, c.2 + dz);
-                        if cells.contains_key(&n) && !seen.contains_key(&n) {
-                            seen.insert(n, ());
-                            stack.push(n);
-                        }
-                    }
-                }
-            }
-        }
-        out.push(pts);
-    }
-    out.sort_by_key(|c| std::cmp::Reverse(c.len()));
-    out
-}
-
 /// Finds the hand in `points` (world, m) from no prior. `hand` is the model to fit (its pose
 /// is overwritten with the result, or left at the best hypothesis on failure); `table` is
 /// `T_world_table`; `explained(p)` is true for points a tracked object accounts for.
@@ -174,7 +128,7 @@ pub fn acquire_hand(
             || (opts.workspace_max.y - q.y) < opts.boundary_m
             || (opts.workspace_max.z - q.z) < opts.boundary_m
     };
-    let arm = clusters(&free)
+    let arm = crate::cloud::voxel_clusters(&free, 0.01, &|p| *p)
         .into_iter()
         .filter(|c| c.len() >= opts.min_points)
         .find(|c| c.iter().any(near_boundary))

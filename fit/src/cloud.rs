@@ -1,4 +1,5 @@
-//! Point-cloud helpers for fusion: cropping and deterministic voxel-grid downsampling.
+//! Point-cloud helpers for fusion: cropping, deterministic voxel-grid downsampling and
+//! voxel-connected clustering.
 
 use crate::math::Vec3;
 
@@ -140,6 +141,58 @@ pub fn downsample_to_budget_warm(points: &[Vec3], budget: usize, guess: f64) -> 
         let out = downsample_to_budget(points, budget, v);
         (out, v)
     })
+}
+
+/// Clusters of `points`: connected components (26-neighbourhood) of the occupied cubes of side
+/// `cell` (m) on a grid in the frame `to_grid` maps points into; returns the points themselves
+/// (unmapped), largest cluster first. Deterministic: cells are visited in index order, points
+/// keep their input order, and equal sizes keep discovery order.
+pub fn voxel_clusters(
+    points: &[Vec3],
+    cell: f64,
+    to_grid: &dyn Fn(&Vec3) -> Vec3,
+) -> Vec<Vec<Vec3>> {
+    use std::collections::BTreeMap;
+    let mut cells: BTreeMap<(i32, i32, i32), Vec<usize>> = BTreeMap::new();
+    for (i, p) in points.iter().enumerate() {
+        let q = to_grid(p);
+        let key = (
+            (q.x / cell).floor() as i32,
+            (q.y / cell).floor() as i32,
+            (q.z / cell).floor() as i32,
+        );
+        cells.entry(key).or_default().push(i);
+    }
+    let keys: Vec<(i32, i32, i32)> = cells.keys().copied().collect();
+    let mut seen: BTreeMap<(i32, i32, i32), ()> = BTreeMap::new();
+    let mut clusters: Vec<Vec<Vec3>> = Vec::new();
+    for k in keys {
+        if seen.contains_key(&k) {
+            continue;
+        }
+        seen.insert(k, ());
+        let mut stack = vec![k];
+        let mut pts = Vec::new();
+        while let Some(c) = stack.pop() {
+            if let Some(ix) = cells.get(&c) {
+                pts.extend(ix.iter().map(|i| points[*i]));
+            }
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let n = (c.0 + dx, c.1 + dy, c.2 + dz);
+                        if cells.contains_key(&n) && !seen.contains_key(&n) {
+                            seen.insert(n, ());
+                            stack.push(n);
+                        }
+                    }
+                }
+            }
+        }
+        clusters.push(pts);
+    }
+    clusters.sort_by_key(|c| std::cmp::Reverse(c.len()));
+    clusters
 }
 
 #[cfg(test)]

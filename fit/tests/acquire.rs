@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 //! Hand acquisition from no prior on a static hand: a hand the tracker was not built from (the
 //! WebXR hand when the data folder has it, else the default hand at 1.1×), right and left, with
 //! its forearm, at three instants of the grasp, seen by the 8-camera rig with D415 noise and

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 //! The glTF (WebXR) hand loader, checked against the file's own joint positions: the JSON
 //! chunk of the GLB is parsed here independently (serde_json, node TRS composed by hand) and
 //! every MANO joint and keypoint of the loaded model must sit where the file puts its joint.

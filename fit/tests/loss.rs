@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 //! Loss detection that holds on degraded depth: an object with 40 % of its pixels missing (in
 //! 8×8-pixel patches, like a glossy surface) and its rim pixels at the background's depth (as
 //! a D415 mixes edges into the background) keeps its track through the scripted grasp. The

@@ -250,10 +250,6 @@ pub fn default_hand(side: Side) -> HandModel {
             }
         }
     }
-    let mut components = vec![0.0; 45 * 45];
-    for i in 0..45 {
-        components[i * 45 + i] = 1.0;
-    }
     HandModel {
         side,
         v_template: vertices,
@@ -263,7 +259,7 @@ pub fn default_hand(side: Side) -> HandModel {
         j_regressor: None,
         shapedirs: None,
         posedirs: None,
-        hands_components: components,
+        hands_components: super::model::identity_pca(),
         hands_mean: [0.0; 45],
         tips: tip_ids,
         tip_offsets: Some(tip_offsets),

@@ -349,7 +349,7 @@ pub fn load_gltf_hand(
             vweights.len()
         )));
     }
-    if indices.len() % 3 != 0 {
+    if !indices.len().is_multiple_of(3) {
         return Err(content(format!(
             "{} triangle indices, not a multiple of 3",
             indices.len()
@@ -463,10 +463,6 @@ pub fn load_gltf_hand(
         .iter()
         .map(|f| f.iter().map(|&i| v_template[i as usize].x).sum::<f64>() / 3.0 < 0.0)
         .collect();
-    let mut components = vec![0.0; 45 * 45];
-    for i in 0..45 {
-        components[i * 45 + i] = 1.0;
-    }
     let report = GltfHandReport {
         file_vertices: nv,
         vertices: v_template.len(),
@@ -485,7 +481,7 @@ pub fn load_gltf_hand(
         j_regressor: None,
         shapedirs: None,
         posedirs: None,
-        hands_components: components,
+        hands_components: super::model::identity_pca(),
         hands_mean: [0.0; 45],
         tips,
         tip_offsets: Some(tip_offsets),

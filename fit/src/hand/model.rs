@@ -28,6 +28,16 @@ pub const DEXYCB_KEYPOINTS: [usize; NUM_KEYPOINTS] = [
 /// The MANO joint that ends in each fingertip (thumb, index, middle, ring, pinky).
 pub const TIP_JOINTS: [usize; 5] = [15, 3, 6, 12, 9];
 
+/// The identity PCA basis (45 × 45, row-major): PCA coefficients are the joint axis-angles,
+/// for models without MANO's PCA space.
+pub fn identity_pca() -> Vec<f64> {
+    let mut c = vec![0.0; 45 * 45];
+    for i in 0..45 {
+        c[i * 45 + i] = 1.0;
+    }
+    c
+}
+
 /// Which hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
