@@ -82,20 +82,9 @@ pub enum NotAcquired {
     PoorFit(f64),
 }
 
-/// The three canonical poses: open, relaxed, power grasp (finger flexion per joint, rad).
+/// The three canonical poses: open, relaxed, power grasp.
 fn canonical(side: Side, k: usize) -> [Vec3; 15] {
-    let s = [0.0, 0.45, 0.9][k.min(2)];
-    let m = if side == Side::Left { -1.0 } else { 1.0 };
-    let mut j = [Vec3::zeros(); 15];
-    for f in 0..4 {
-        j[3 * f] = Vec3::new(0.0, 0.9 * s, 0.0);
-        j[3 * f + 1] = Vec3::new(0.0, 1.2 * s, 0.0);
-        j[3 * f + 2] = Vec3::new(0.0, 0.8 * s, 0.0);
-    }
-    j[12] = Vec3::new(0.3 * s * m, 0.2 * s, -0.4 * s * m);
-    j[13] = Vec3::new(0.0, 0.5 * s, 0.0);
-    j[14] = Vec3::new(0.0, 0.6 * s, 0.0);
-    j
+    crate::hand::closed_joints(side, [0.0, 0.45, 0.9][k.min(2)])
 }
 
 /// Finds the hand in `points` (world, m) from no prior. `hand` is the model to fit (its pose

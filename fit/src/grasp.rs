@@ -67,18 +67,11 @@ pub struct GraspScript {
     pub object: Vec<Pose>,
 }
 
-fn flexed(base: &HandPose, s: f64, m: f64) -> HandPose {
-    let mut p = *base;
-    for f in 0..4 {
-        p.joints[3 * f] = Vec3::new(0.0, 0.9 * s, 0.0);
-        p.joints[3 * f + 1] = Vec3::new(0.0, 1.2 * s, 0.0);
-        p.joints[3 * f + 2] = Vec3::new(0.0, 0.8 * s, 0.0);
+fn flexed(base: &HandPose, s: f64, side: crate::hand::Side) -> HandPose {
+    HandPose {
+        joints: crate::hand::closed_joints(side, s),
+        ..*base
     }
-    // A left hand is the mirror image in its y: axis-angles negate their x and z.
-    p.joints[12] = Vec3::new(0.3 * s * m, 0.2 * s, -0.4 * s * m);
-    p.joints[13] = Vec3::new(0.0, 0.5 * s, 0.0);
-    p.joints[14] = Vec3::new(0.0, 0.6 * s, 0.0);
-    p
 }
 
 /// Builds the script for `model` grasping `can` (the built-in cylinder, standing on the table
@@ -136,7 +129,7 @@ pub fn grasp_script_at(
     let mut close = 0.0;
     for step in 1..=50 {
         let s = f64::from(step) * 0.02;
-        let posed = model.pose(shaped, &flexed(&grasp, s, m));
+        let posed = model.pose(shaped, &flexed(&grasp, s, model.side));
         let inside = posed.vertices.iter().any(|v| {
             let p = inv.transform_point(&(*v).into()).coords;
             can.closest_within(&p, 0.02)
@@ -159,12 +152,12 @@ pub fn grasp_script_at(
         if k < approach {
             let t = 1.0 - smooth(k as f64 / approach as f64);
             p.trans += Vec3::new(-0.12, 0.0, 0.08) * t;
-            p = flexed(&p, 0.1 * close, m);
+            p = flexed(&p, 0.1 * close, model.side);
         } else if k < approach + closing {
             let t = smooth((k - approach) as f64 / closing as f64);
-            p = flexed(&p, close * (0.1 + 0.9 * t), m);
+            p = flexed(&p, close * (0.1 + 0.9 * t), model.side);
         } else {
-            p = flexed(&p, close, m);
+            p = flexed(&p, close, model.side);
             let t_lift = smooth(((k - approach - closing) as f64 / lift as f64).min(1.0));
             let t_over = smooth(
                 ((k as f64 - (approach + closing + lift) as f64)

@@ -38,6 +38,24 @@ pub fn identity_pca() -> Vec<f64> {
     c
 }
 
+/// The 15 joint rotations of a hand closed by `s` (0 open, 1 a power grasp around a can):
+/// every finger joint flexed about +y (MCP 0.9 s, PIP 1.2 s, DIP 0.8 s rad), the thumb turned
+/// across the palm. A left hand is the mirror image in its y, so the thumb's axis-angles negate
+/// their x and z.
+pub fn closed_joints(side: Side, s: f64) -> [Vec3; 15] {
+    let m = if side == Side::Left { -1.0 } else { 1.0 };
+    let mut j = [Vec3::zeros(); 15];
+    for f in 0..4 {
+        j[3 * f] = Vec3::new(0.0, 0.9 * s, 0.0);
+        j[3 * f + 1] = Vec3::new(0.0, 1.2 * s, 0.0);
+        j[3 * f + 2] = Vec3::new(0.0, 0.8 * s, 0.0);
+    }
+    j[12] = Vec3::new(0.3 * s * m, 0.2 * s, -0.4 * s * m);
+    j[13] = Vec3::new(0.0, 0.5 * s, 0.0);
+    j[14] = Vec3::new(0.0, 0.6 * s, 0.0);
+    j
+}
+
 /// Which hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
