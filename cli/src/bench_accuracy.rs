@@ -227,6 +227,8 @@ pub struct Scorer<'a> {
     returns: u64,
     was_present: bool,
     present_sets: u64,
+    /// `DEXRIG_TRACE` is set: one line per set on stderr.
+    trace: bool,
 }
 
 impl<'a> Scorer<'a> {
@@ -258,6 +260,7 @@ impl<'a> Scorer<'a> {
             returns: 0,
             was_present: true,
             present_sets: 0,
+            trace: std::env::var_os("DEXRIG_TRACE").is_some(),
         })
     }
 
@@ -314,7 +317,7 @@ impl<'a> Scorer<'a> {
             }
         }
         self.object_losses += u64::from(any_lost);
-        if std::env::var_os("DEXRIG_TRACE").is_some() {
+        if self.trace {
             let last = |v: &Vec<f64>| v.last().copied().unwrap_or(f64::NAN);
             eprintln!(
                 "set {sets} slot {slot}: hand {} MPJPE {:.1} mm wrist {:?}; ADD-S {:?} mm",

@@ -241,6 +241,17 @@ pub fn run(
     let mut lost_run_obj = vec![0u32; cfg.objects.len()];
     let mut free_run_hand = 0u32;
     let mut free_run_obj = vec![0u32; cfg.objects.len()];
+    // About 400 surface points per object (object frame) for the free-space test, and a
+    // reused buffer for them in the world frame.
+    let free_samples: Vec<Vec<Vec3>> = cfg
+        .objects
+        .iter()
+        .map(|o| {
+            let v = o.mesh.vertices();
+            v.iter().step_by((v.len() / 400).max(1)).copied().collect()
+        })
+        .collect();
+    let mut free_world: Vec<Vec3> = Vec::with_capacity(512);
     let threads = rayon::ThreadPoolBuilder::new()
         .num_threads(if cfg.solver.threads == 0 {
             std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
@@ -440,12 +451,15 @@ pub fn run(
                 }
             }
             if !acq_busy && hand_init.is_none() {
+                let inverses: Vec<(usize, Pose)> = object_poses
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, p)| p.map(|p| (k, p.inverse())))
+                    .collect();
                 let explained = |p: &Vec3| {
-                    object_poses.iter().enumerate().any(|(k, pose)| {
-                        pose.is_some_and(|pose| {
-                            let q = pose.inverse().transform_point(&(*p).into()).coords;
-                            sdfs[k].closest_within(&q, 0.012).is_some()
-                        })
+                    inverses.iter().any(|(k, inv)| {
+                        let q = inv.transform_point(&(*p).into()).coords;
+                        sdfs[*k].closest_within(&q, 0.012).is_some()
                     })
                 };
                 let pts: Vec<Vec3> = cloud.iter().filter(|p| !explained(p)).copied().collect();
@@ -628,14 +642,13 @@ pub fn run(
             };
             for (k, pose) in poses_now.iter().enumerate() {
                 let Some(pose) = pose else { continue };
-                let verts = cfg.objects[k].mesh.vertices();
-                let step = (verts.len() / 400).max(1);
-                let world: Vec<Vec3> = verts
-                    .iter()
-                    .step_by(step)
-                    .map(|v| pose.transform_point(&(*v).into()).coords)
-                    .collect();
-                let fs = dexrig_fit::freespace::free_space(&world, 1, &views, 0.025);
+                free_world.clear();
+                free_world.extend(
+                    free_samples[k]
+                        .iter()
+                        .map(|v| pose.transform_point(&(*v).into()).coords),
+                );
+                let fs = dexrig_fit::freespace::free_space(&free_world, 1, &views, 0.025);
                 free_run_obj[k] = if seen_through(fs) {
                     free_run_obj[k] + 1
                 } else {
