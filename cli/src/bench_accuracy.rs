@@ -33,6 +33,8 @@ pub struct AccuracyOptions {
     pub init_truth: bool,
     /// Seconds of pose sets to score (after the rig is ready).
     pub seconds: f64,
+    /// Busy threads beside the rig for its whole length (a slower machine).
+    pub load: usize,
 }
 
 /// Mean, 90th percentile, max.
@@ -101,6 +103,10 @@ pub struct AccuracyReport {
     pub sets: u64,
     /// Processes: real (`dexrig-capture` × 8 and `dexrig-fitd`).
     pub mode: String,
+    /// Busy threads beside the rig.
+    pub load: usize,
+    /// The daemon's fused points per set, median.
+    pub points_p50: f64,
 }
 
 /// Procrustes-aligned MPJPE (m): `b` aligned to `a` with scale, rotation and translation.
@@ -184,6 +190,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
         ..RigSpec::sim("acc", work.clone(), None)?
     };
+    let _load = crate::bench_latency::BusyLoad::start(o.load)?;
     let mut run = RigRun::start(spec, Duration::from_millis(500))?;
     let mut watch = run.watch_poses()?;
     let mut scorer = Scorer::new(&scene)?;
@@ -198,14 +205,17 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
             t0.elapsed().as_secs_f64() >= seconds
         },
     )?;
-    let _ = run.stop();
+    let summary = run.stop();
     // DEXRIG_TRACE keeps the daemon's config and log for a look.
     if std::env::var_os("DEXRIG_TRACE").is_none() {
         let _ = std::fs::remove_dir_all(&work);
     } else {
         eprintln!("kept {}", work.display());
     }
-    Ok(scorer.report(o.init_truth))
+    let mut r = scorer.report(o.init_truth);
+    r.load = o.load;
+    r.points_p50 = summary.map_or(f64::NAN, |s| s.points_p50);
+    Ok(r)
 }
 
 /// Scores pose messages against the sim scene they came from, by frame slot, outside the
@@ -372,6 +382,8 @@ impl<'a> Scorer<'a> {
             source: self.scene.object_sources(),
             sets: self.sets,
             mode: "processes: 8 dexrig-capture --source sim --prerender, dexrig-fitd".into(),
+            load: 0,
+            points_p50: f64::NAN,
         }
     }
 }

@@ -33,13 +33,14 @@ pub struct LatencyOptions {
 }
 
 /// `n` threads that spin until dropped.
-struct BusyLoad {
+pub(crate) struct BusyLoad {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
 
 impl BusyLoad {
-    fn start(n: usize) -> anyhow::Result<Self> {
+    /// Starts `n` spinning threads.
+    pub(crate) fn start(n: usize) -> anyhow::Result<Self> {
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let mut threads = Vec::new();
         for k in 0..n {

@@ -282,6 +282,9 @@ enum BenchCommand {
         /// Seconds of pose sets scored.
         #[arg(long, default_value_t = 20.0)]
         seconds: f64,
+        /// Busy threads beside the rig for its whole length (a slower machine).
+        #[arg(long, default_value_t = 0)]
+        load: usize,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -554,6 +557,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bench(BenchCommand::Accuracy {
             scene,
             seconds,
+            load,
             json,
         }) => {
             let r = dexrig::bench_accuracy::run(&dexrig::bench_accuracy::AccuracyOptions {
@@ -562,6 +566,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 side: scene.side(),
                 init_truth: scene.init == "truth",
                 seconds,
+                load,
             })?;
             if json {
                 print_json(&r)?;
