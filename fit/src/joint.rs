@@ -19,7 +19,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::energy::Loss;
 use crate::grid::DistanceField;
-use crate::hand::{HandModel, HandPose, Posed, ShapedHand, NUM_POSE_PARAMS};
+use crate::hand::{HandModel, HandPose, HandShape, Posed, ShapedHand, NUM_POSE_PARAMS};
 use crate::math::{retract, Pose, Twist, Vec3};
 use crate::mesh::Mesh;
 use crate::par::map_reduce_with_state;
@@ -95,8 +95,9 @@ impl Default for JointOptions {
 pub struct HandState {
     /// The model.
     pub model: HandModel,
-    /// Its subject's shape.
+    /// Its subject's shape, applied ([`HandState::set_shape`] changes both).
     pub shaped: ShapedHand,
+    shape: HandShape,
     /// Current pose.
     pub pose: HandPose,
     /// Posed geometry at `pose`.
@@ -120,7 +121,19 @@ impl HandState {
     /// # Errors
     /// If the model's mesh is invalid.
     pub fn new(model: HandModel, betas: &[f64; 10], pose: HandPose) -> Result<Self, SdfError> {
-        let shaped = model.shaped(betas);
+        Self::with_shape(model, &HandShape::from_betas(betas), pose)
+    }
+
+    /// Prepares a hand of a subject's shape at `pose`.
+    ///
+    /// # Errors
+    /// If the model's mesh is invalid.
+    pub fn with_shape(
+        model: HandModel,
+        shape: &HandShape,
+        pose: HandPose,
+    ) -> Result<Self, SdfError> {
+        let shaped = model.shaped_by(shape);
         let posed = model.pose(&shaped, &pose);
         let mesh = Mesh::new(posed.vertices.clone(), model.faces.clone(), "hand").map_err(|e| {
             SdfError::Build {
@@ -141,12 +154,25 @@ impl HandState {
         }
         Ok(Self {
             model,
+            shape: *shape,
             shaped,
             pose,
             posed,
             bvh,
             vertex_face,
         })
+    }
+
+    /// Gives the hand a subject's shape (same pose) and refits the BVH.
+    pub fn set_shape(&mut self, shape: &HandShape) {
+        self.shape = *shape;
+        self.shaped = self.model.shaped_by(shape);
+        self.set_pose(self.pose);
+    }
+
+    /// The subject's shape the hand has.
+    pub fn shape(&self) -> &HandShape {
+        &self.shape
     }
 
     /// Re-poses and refits the BVH.

@@ -8,6 +8,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`acquire`] | hand acquisition from depth alone (no starting pose, no truth) |
+//! | [`calibrate`] | the subject's hand shape, estimated jointly over several sets, then frozen |
 //! | [`math`] | pose and twist types, the SE(3) update convention |
 //! | [`freespace`] | free-space evidence: depth measured behind a fitted model's surface |
 //! | [`geometry`] | exact point–triangle closest point |
@@ -33,6 +34,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod acquire;
+pub mod calibrate;
 pub mod camera;
 pub mod cloud;
 pub mod energy;

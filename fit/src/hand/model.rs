@@ -77,6 +77,73 @@ pub struct SkinWeights {
 /// Per-joint, per-axis-angle-component limits (rad) for joints 1–15, as soft barriers.
 pub type JointLimits = [[(f64, f64); 3]; 15];
 
+/// Which finger each MANO joint belongs to, in [`HandShape::fingers`] order (thumb, index,
+/// middle, ring, pinky); the wrist's entry is unused.
+pub const FINGER_OF_JOINT: [usize; NUM_JOINTS] = [0, 1, 1, 1, 2, 2, 2, 4, 4, 4, 3, 3, 3, 0, 0, 0];
+
+/// A subject's hand shape, estimated once per subject and then frozen: for models without
+/// shape blend shapes (the default hand, glTF hands) a global scale, a palm length, a girth and
+/// per-finger bone-length scales; for MANO files the 10 β. Both apply to any model (β are ignored without blend
+/// shapes).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HandShape {
+    /// Global scale about the wrist joint (1: the model's size).
+    pub scale: f64,
+    /// Palm length (wrist to the MCPs, along the wrist → middle MCP direction), on top of
+    /// `scale`; across the palm only `scale` applies.
+    #[serde(default = "one")]
+    pub palm: f64,
+    /// Girth: the surface's distance from the bones, across them (palm thickness and width,
+    /// finger thickness), on top of `scale`; joints do not move with it.
+    #[serde(default = "one")]
+    pub girth: f64,
+    /// Bone-length scales within each finger (thumb, index, middle, ring, pinky), on top of
+    /// `scale`.
+    pub fingers: [f64; 5],
+    /// MANO shape coefficients.
+    pub betas: [f64; 10],
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl Default for HandShape {
+    fn default() -> Self {
+        Self {
+            scale: 1.0,
+            palm: 1.0,
+            girth: 1.0,
+            fingers: [1.0; 5],
+            betas: [0.0; 10],
+        }
+    }
+}
+
+impl HandShape {
+    /// The model's own size with shape coefficients `betas`.
+    pub fn from_betas(betas: &[f64; 10]) -> Self {
+        Self {
+            betas: *betas,
+            ..Self::default()
+        }
+    }
+
+    /// No bone scaling (scale and every finger exactly 1).
+    pub fn is_unscaled(&self) -> bool {
+        self.scale == 1.0 && self.palm == 1.0 && self.girth == 1.0 && self.fingers.iter().all(|f| *f == 1.0)
+    }
+
+    /// Every value finite.
+    pub fn is_finite(&self) -> bool {
+        self.scale.is_finite()
+            && self.palm.is_finite()
+            && self.girth.is_finite()
+            && self.fingers.iter().all(|f| f.is_finite())
+            && self.betas.iter().all(|b| b.is_finite())
+    }
+}
+
 /// A hand model in its hand frame (metres).
 #[derive(Debug, Clone)]
 pub struct HandModel {
@@ -121,6 +188,9 @@ pub struct ShapedHand {
     pub vertices: Vec<Vec3>,
     /// Shaped rest joints (m, hand frame).
     pub joints: [Vec3; NUM_JOINTS],
+    /// The model's fingertip offsets ([`HandModel::tip_offsets`]) with the shape's bone scales
+    /// applied (m, hand frame); `None` when the model's tips are vertices.
+    pub tip_offsets: Option<[Vec3; 5]>,
 }
 
 /// A hand pose: global axis-angle about the rest root joint, 15 joint axis-angles (each in its
@@ -217,6 +287,8 @@ pub struct Posed {
     pub joints: Vec<Vec3>,
     /// World rotation of each joint's frame.
     pub rotations: Vec<Matrix3<f64>>,
+    /// Fingertip offsets of the shaped hand (copied from [`ShapedHand::tip_offsets`]).
+    pub tip_offsets: Option<[Vec3; 5]>,
     /// For each joint k and axis a: the world rotation axis `ω_{k,a}` a unit change of
     /// parameter (k, a) turns the subtree of k about `joints[k]` (k = 0: global).
     pub axes: Vec<[Vec3; 3]>,
@@ -232,7 +304,7 @@ impl Posed {
             all[j] = self.joints.get(j).copied().unwrap_or_else(Vec3::zeros);
         }
         for (t, &v) in model.tips.iter().enumerate() {
-            all[16 + t] = match &model.tip_offsets {
+            all[16 + t] = match self.tip_offsets.as_ref().or(model.tip_offsets.as_ref()) {
                 Some(off) => {
                     let k = TIP_JOINTS[t];
                     match (self.joints.get(k), self.rotations.get(k)) {
@@ -285,6 +357,20 @@ impl HandModel {
     /// Applies shape blend shapes for `betas` (and re-regresses the joints when a regressor is
     /// present). Betas are ignored when the model has no shape blend shapes.
     pub fn shaped(&self, betas: &[f64; 10]) -> ShapedHand {
+        self.shaped_by(&HandShape::from_betas(betas))
+    }
+
+    /// Applies a subject's [`HandShape`]: shape blend shapes for its betas (re-regressing the
+    /// joints when a regressor is present), then its bone scales about the wrist joint.
+    ///
+    /// Bone scales: every rest bone `j_k − j_parent` is scaled by `scale`, and the bones within
+    /// a finger (parent not the wrist) also by that finger's scale, so the palm keeps its
+    /// proportions and the MCPs stay on it. A vertex follows its skinning joints: `v' = Σ_j w_j
+    /// (j'_j + s (f_j a_j a_jᵀ u_j + γ (u_j − a_j a_jᵀ u_j)))` with `u_j = v − j_j`, `a_j` the
+    /// direction of the segment joint `j` moves, `f_j` its length scale (palm or finger) and
+    /// `γ` the girth: segments lengthen by their scale and thicken by the girth.
+    pub fn shaped_by(&self, shape: &HandShape) -> ShapedHand {
+        let betas = &shape.betas;
         let mut vertices = self.v_template.clone();
         if let Some(sd) = &self.shapedirs {
             for (v, s) in vertices.iter_mut().zip(sd) {
@@ -312,7 +398,75 @@ impl HandModel {
             }
             _ => self.joints_template,
         };
-        ShapedHand { vertices, joints }
+        let tip_offsets = self.tip_offsets.map(|off| {
+            let mut o = off;
+            for (t, x) in o.iter_mut().enumerate() {
+                *x *= shape.scale * shape.fingers[t];
+            }
+            o
+        });
+        if shape.is_unscaled() {
+            return ShapedHand {
+                vertices,
+                joints,
+                tip_offsets,
+            };
+        }
+        // Per joint: the length scale of the segment it moves, and that segment's direction
+        // (to its child; the last joint of a finger continues its parent's bone).
+        let mut g = [1.0; NUM_JOINTS];
+        let mut axis = [Vec3::zeros(); NUM_JOINTS];
+        let mut scaled = joints;
+        // The palm: lengthwise along the wrist → middle MCP direction by `palm`.
+        g[0] = shape.palm;
+        axis[0] = (joints[4] - joints[0])
+            .try_normalize(1e-12)
+            .unwrap_or_else(Vec3::zeros);
+        for k in 1..NUM_JOINTS {
+            let p = PARENTS[k];
+            g[k] = shape.fingers[FINGER_OF_JOINT[k]];
+            let d = joints[k] - joints[p];
+            scaled[k] = scaled[p]
+                + if p == 0 {
+                    (d + axis[0] * axis[0].dot(&d) * (shape.palm - 1.0)) * shape.scale
+                } else {
+                    d * (g[k] * shape.scale)
+                };
+            let child = (k + 1..NUM_JOINTS).find(|c| PARENTS[*c] == k);
+            let dir = match child {
+                Some(c) => joints[c] - joints[k],
+                None => joints[k] - joints[p],
+            };
+            axis[k] = dir.try_normalize(1e-12).unwrap_or_else(Vec3::zeros);
+        }
+        for (i, v) in vertices.iter_mut().enumerate() {
+            let sw = self.weights.get(i).copied().unwrap_or(SkinWeights {
+                joints: [0; 4],
+                weights: [1.0, 0.0, 0.0, 0.0],
+            });
+            let mut out = Vec3::zeros();
+            let mut total = 0.0;
+            for s in 0..4 {
+                let j = sw.joints[s] as usize;
+                if sw.weights[s] == 0.0 || j >= NUM_JOINTS {
+                    continue;
+                }
+                // Lengthwise by the segment's scale, across by the girth (both × the scale).
+                let u = *v - joints[j];
+                let along = axis[j] * axis[j].dot(&u);
+                out += (scaled[j] + ((u - along) * shape.girth + along * g[j]) * shape.scale)
+                    * sw.weights[s];
+                total += sw.weights[s];
+            }
+            if total > 0.0 {
+                *v = out / total;
+            }
+        }
+        ShapedHand {
+            vertices,
+            joints: scaled,
+            tip_offsets,
+        }
     }
 
     /// Forward kinematics and skinning into `out` (buffers reused).
@@ -356,6 +510,7 @@ impl HandModel {
                 }
             }
         }
+        out.tip_offsets = shaped.tip_offsets;
         let n = shaped.vertices.len();
         out.vertices.resize(n, Vec3::zeros());
         out.partial.resize(n, [Vec3::zeros(); 4]);
