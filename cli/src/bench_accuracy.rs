@@ -35,6 +35,8 @@ pub struct AccuracyOptions {
     pub seconds: f64,
     /// Busy threads beside the rig for its whole length (a slower machine).
     pub load: usize,
+    /// The daemon estimates the subject's hand shape (`[hand] estimate_shape`).
+    pub estimate_shape: bool,
 }
 
 /// Mean, 90th percentile, max.
@@ -107,6 +109,10 @@ pub struct AccuracyReport {
     pub load: usize,
     /// The daemon's fused points per set, median.
     pub points_p50: f64,
+    /// The tracker's estimate of the subject's hand shape (its model's scale, palm, girth and
+    /// finger scales) and its state (`estimating`, `estimated`, `kept`), from the daemon's
+    /// summary.
+    pub hand_shape: Option<dexrig_fitd::stats::HandShapeReport>,
 }
 
 /// Procrustes-aligned MPJPE (m): `b` aligned to `a` with scale, rotation and translation.
@@ -187,7 +193,10 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     let spec = RigSpec {
         init_from_truth: o.init_truth,
         scene: scene_spec.clone(),
-        tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
+        tracker_hand: format!(
+            "side = {side:?}\nmodel = \"builtin\"\nestimate_shape = {}\n",
+            o.estimate_shape
+        ),
         ..RigSpec::sim("acc", work.clone(), None)?
     };
     let _load = crate::bench_latency::BusyLoad::start(o.load)?;
@@ -214,7 +223,8 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     }
     let mut r = scorer.report(o.init_truth);
     r.load = o.load;
-    r.points_p50 = summary.map_or(f64::NAN, |s| s.points_p50);
+    r.points_p50 = summary.as_ref().map_or(f64::NAN, |s| s.points_p50);
+    r.hand_shape = summary.ok().map(|s| s.hand_shape);
     Ok(r)
 }
 
@@ -329,15 +339,32 @@ impl<'a> Scorer<'a> {
         self.object_losses += u64::from(any_lost);
         if self.trace {
             let last = |v: &Vec<f64>| v.last().copied().unwrap_or(f64::NAN);
+            // Per keypoint group (DexYCB order): wrist, MCPs, PIP/DIP, tips (mm).
+            let n = self.kp_err.len();
+            let group = |ks: &[usize]| {
+                if p.hand_state == HAND_TRACKING && n >= 21 {
+                    ks.iter().map(|k| self.kp_err[n - 21 + k]).sum::<f64>() / ks.len() as f64
+                } else {
+                    f64::NAN
+                }
+            };
             eprintln!(
-                "set {sets} slot {slot}: hand {} MPJPE {:.1} mm wrist {:?}; ADD-S {:?} mm",
+                "set {sets} slot {slot}: hand {} MPJPE {:.1} mm (wrist {:.0}, mcp {:.0}, pip/dip {:.0}, tip {:.0}) wrist at {:?} (truth {:?}); ADD-S {:?} mm",
                 dexrig_ipc_schema::hand_state_name(p.hand_state),
                 if p.hand_state == HAND_TRACKING {
                     last(&self.mpjpe)
                 } else {
                     f64::NAN
                 },
+                group(&[0]),
+                group(&[1, 5, 9, 13, 17]),
+                group(&[2, 3, 6, 7, 10, 11, 14, 15, 18, 19]),
+                group(&[4, 8, 12, 16, 20]),
                 p.keypoints[0].map(|x| (x * 1e3).round()),
+                {
+                    let t = scene.keypoints(slot)[0];
+                    [t.x, t.y, t.z].map(|x| (x * 1e3).round())
+                },
                 self.adds
                     .iter()
                     .map(|a| (last(a) * 10.0).round() / 10.0)
@@ -384,6 +411,7 @@ impl<'a> Scorer<'a> {
             mode: "processes: 8 dexrig-capture --source sim --prerender, dexrig-fitd".into(),
             load: 0,
             points_p50: f64::NAN,
+            hand_shape: None,
         }
     }
 }

@@ -285,6 +285,10 @@ enum BenchCommand {
         /// Busy threads beside the rig for its whole length (a slower machine).
         #[arg(long, default_value_t = 0)]
         load: usize,
+        /// `estimate`: the daemon estimates the subject's hand shape from its first tracked
+        /// sets, then freezes it; `fixed`: it keeps its model's own shape.
+        #[arg(long, default_value = "estimate", value_parser = ["estimate", "fixed"])]
+        shape: String,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -558,6 +562,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             scene,
             seconds,
             load,
+            shape,
             json,
         }) => {
             let r = dexrig::bench_accuracy::run(&dexrig::bench_accuracy::AccuracyOptions {
@@ -567,6 +572,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 init_truth: scene.init == "truth",
                 seconds,
                 load,
+                estimate_shape: shape == "estimate",
             })?;
             if json {
                 print_json(&r)?;

@@ -24,6 +24,8 @@
 //! side = "right"
 //! model = "builtin"            # builtin | mano (file = converted MANO JSON) | gltf (file = WebXR .glb)
 //! betas = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+//! shape_file = "subject-07.json" # loaded if it exists (shape frozen), else written once estimated
+//! estimate_shape = true         # estimate the subject's shape from the first tracked sets
 //!
 //! [solver]
 //! max_points = 6000           # the control loop lowers it (to min_points) on a slow machine
@@ -37,7 +39,7 @@
 use std::path::{Path, PathBuf};
 
 use dexrig_fit::camera::Camera;
-use dexrig_fit::hand::{default_hand, HandModel, Side};
+use dexrig_fit::hand::{default_hand, HandModel, HandShape, Side};
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::mesh::{load_mesh_repaired, Mesh, MeshUnits};
@@ -239,6 +241,16 @@ pub struct HandSection {
     /// Initial 51 pose parameters; absent: the hand starts when truth arrives
     /// (`--init-from-truth`) and is not tracked otherwise.
     pub initial_params: Option<Vec<f64>>,
+    /// The subject's hand shape (JSON, relative to the config file): loaded when it exists
+    /// (the shape is then frozen and not estimated), else written once the shape is estimated.
+    pub shape_file: Option<PathBuf>,
+    /// Estimate the subject's shape from the first tracked sets (default true).
+    #[serde(default = "default_true")]
+    pub estimate_shape: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_scale() -> f64 {
@@ -260,6 +272,8 @@ impl Default for HandSection {
             scale: 1.0,
             betas: [0.0; 10],
             initial_params: None,
+            shape_file: None,
+            estimate_shape: true,
         }
     }
 }
@@ -501,6 +515,17 @@ pub struct HandSpec {
     pub betas: [f64; 10],
     /// Initial 51 parameters.
     pub initial_params: Option<[f64; 51]>,
+    /// The model name (`builtin`, `mano`, `gltf`).
+    pub model_name: String,
+    /// The subject's shape to start from: the shape file's when it was loaded, else the model's
+    /// own size with `betas`.
+    pub shape: HandShape,
+    /// `[hand] shape_file`, resolved against the config file's folder.
+    pub shape_file: Option<PathBuf>,
+    /// The shape came from `shape_file` (and is frozen).
+    pub shape_loaded: bool,
+    /// Estimate the shape from the first tracked sets (false once loaded).
+    pub estimate_shape: bool,
 }
 
 /// A validated configuration.
@@ -795,6 +820,33 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             Some(a)
         }
     };
+    // The subject's shape: a saved one, or the model's own size.
+    let shape_file = file.hand.shape_file.as_ref().map(|p| base.join(p));
+    let (shape, shape_loaded) = match &shape_file {
+        Some(p) if p.exists() => {
+            let rec =
+                crate::shape_file::load(p).map_err(|e| value("hand.shape_file", e.to_string()))?;
+            let mut sh = rec.shape;
+            if file.hand.betas.iter().any(|b| *b != 0.0) && sh.betas.iter().all(|b| *b == 0.0) {
+                sh.betas = file.hand.betas;
+            }
+            (sh, true)
+        }
+        Some(p) => {
+            let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
+            if dir.is_some_and(|d| !d.is_dir()) {
+                return Err(value(
+                    "hand.shape_file",
+                    format!(
+                        "{}: its folder does not exist, so the estimated shape could not be saved",
+                        p.display()
+                    ),
+                ));
+            }
+            (HandShape::from_betas(&file.hand.betas), false)
+        }
+        None => (HandShape::from_betas(&file.hand.betas), false),
+    };
     // Solver.
     let s = file.solver;
     let max_points = match (s.points, s.max_points) {
@@ -933,6 +985,11 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             model,
             betas: file.hand.betas,
             initial_params,
+            model_name: file.hand.model.clone(),
+            shape,
+            shape_file,
+            shape_loaded,
+            estimate_shape: file.hand.estimate_shape && !shape_loaded,
         },
         solver: s,
         budget: crate::budget::BudgetOptions {
@@ -1048,6 +1105,24 @@ mod tests {
         assert!(e.contains("hand.scale"), "{e}");
         let e = err(&format!("{OK}[hand]\ninitial_params = [0.0, 1.0]\n"));
         assert!(e.contains("hand.initial_params") && e.contains("51"), "{e}");
+        let e = err(&format!(
+            "{OK}[hand]\nshape_file = \"/nonexistent/dir/subject.json\"\n"
+        ));
+        assert!(
+            e.contains("hand.shape_file") && e.contains("/nonexistent/dir/subject.json"),
+            "{e}"
+        );
+        let bad = std::env::temp_dir().join(format!("dexrig-badshape-{}.json", std::process::id()));
+        std::fs::write(&bad, r#"{"shape": {"scale": "big"}}"#).unwrap();
+        let e = err(&format!(
+            "{OK}[hand]\nshape_file = {:?}\n",
+            bad.display().to_string()
+        ));
+        assert!(
+            e.contains("hand.shape_file") && e.contains("dexrig-badshape"),
+            "{e}"
+        );
+        let _ = std::fs::remove_file(&bad);
         let e = err(&format!(
             "{OK}[workspace]\nmin = [0.0, 0.0, 1.0]\nmax = [1.0, 1.0, 0.5]\n"
         ));

@@ -7,8 +7,10 @@
 //! | [`assembler`] | groups frames into sets by capture time, with a per-set deadline |
 //! | [`fusion`] | back-projection, world frame, workspace crop, point budget |
 //! | [`budget`] | the tracker's control loop: point budget and LM pass cap per set, to keep up |
+//! | [`hand_shape`] | the subject's hand shape: collected, estimated in the hand worker, frozen |
 //! | [`init`] | the automatic initialiser for objects standing on the table |
 //! | [`pipeline`] | the tracker thread: newest set only, fit, publish, score, record |
+//! | [`shape_file`] | `[hand] shape_file`: a subject's hand shape, saved and loaded |
 //! | [`logger`] | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
 //! | [`fgx`] | Foxglove message builders and the JSON schemas of dexrig's topics |
 //! | [`stats`] | counters, stage latencies, the exit summary |
@@ -19,10 +21,12 @@ pub mod budget;
 pub mod config;
 pub mod fgx;
 pub mod fusion;
+pub mod hand_shape;
 pub mod ingest;
 pub mod init;
 pub mod logger;
 pub mod pipeline;
+pub mod shape_file;
 pub mod stats;
 
 pub use ingest::{run, RunOptions};

@@ -27,6 +27,7 @@ use crate::budget::Budget;
 use crate::config::Resolved;
 use crate::fgx;
 use crate::fusion::{Fusion, FusionOptions};
+use crate::hand_shape::{shape_accepted, Done, FindResult, Job, ShapeProgress};
 
 /// The fusion settings of a configuration.
 pub fn fusion_for(cfg: &Resolved) -> Fusion {
@@ -213,7 +214,8 @@ pub fn run(
     // The hand too: the tracker takes this state (posed at its start) when it is built.
     let mut hand_built = {
         let t0 = std::time::Instant::now();
-        let hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, HandPose::default())?;
+        let hs =
+            HandState::with_shape(cfg.hand.model.clone(), &cfg.hand.shape, HandPose::default())?;
         tracing::info!(
             "model hand: {} triangles; shaped, posed and BVH built in {:.0} ms",
             hs.model.faces.len(),
@@ -274,20 +276,18 @@ pub fn run(
     // unexplained points of the newest set when it is idle; objects keep being tracked at the
     // full rate meanwhile.
     let acquire = !flags.init_from_truth && cfg.hand.initial_params.is_none();
-    // A request: the set, its unexplained points, and a pose to refine (a search's result,
-    // now some sets old) or none (search).
-    let (acq_tx, acq_rx) = crossbeam_channel::bounded::<(u64, Vec<Vec3>, Option<HandPose>)>(1);
-    let (res_tx, res_rx) = crossbeam_channel::bounded::<(
-        u64,
-        f64,
-        Result<(dexrig_fit::acquire::Acquired, bool), dexrig_fit::acquire::NotAcquired>,
-    )>(1);
+    // The subject's shape: estimated once from tracked sets (in the same worker), then frozen.
+    let estimate_shape = cfg.hand.estimate_shape;
+    let mut shape = ShapeProgress::new(&cfg.hand);
+    let (acq_tx, acq_rx) = crossbeam_channel::bounded::<Job>(1);
+    let (res_tx, res_rx) = crossbeam_channel::bounded::<Done>(1);
     // A found hand waiting to be refined on a newer set (search results are sets old).
     let mut to_refine: Option<HandPose> = None;
     let mut refines = 0u32;
     let mut acq_busy = false;
-    let _worker = if acquire {
-        let mut hs = HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, HandPose::default())?;
+    let _worker = if acquire || estimate_shape {
+        let mut hs =
+            HandState::with_shape(cfg.hand.model.clone(), &cfg.hand.shape, HandPose::default())?;
         let table = cfg.table;
         let aopts = dexrig_fit::acquire::AcquireOptions {
             workspace_min: Vec3::from(cfg.workspace.min),
@@ -299,25 +299,47 @@ pub fn run(
             std::thread::Builder::new()
                 .name("hand-acquire".into())
                 .spawn(move || {
-                    while let Ok((seq, pts, refine)) = acq_rx.recv() {
+                    while let Ok(job) = acq_rx.recv() {
                         let t0 = std::time::Instant::now();
-                        let r = match refine {
-                            Some(pose) => {
-                                dexrig_fit::acquire::refine_hand(&mut hs, &pts, pose, &aopts)
+                        let ms = || t0.elapsed().as_secs_f64() * 1e3;
+                        let done = match job {
+                            Job::Find {
+                                seq,
+                                points,
+                                refine,
+                            } => {
+                                let r = match refine {
+                                    Some(pose) => dexrig_fit::acquire::refine_hand(
+                                        &mut hs, &points, pose, &aopts,
+                                    ),
+                                    None => dexrig_fit::acquire::acquire_hand(
+                                        &mut hs,
+                                        &points,
+                                        &table,
+                                        &|_| false,
+                                        &aopts,
+                                    ),
+                                }
+                                .map(|a| (a, refine.is_some()));
+                                Done::Find(seq, ms(), r)
                             }
-                            None => dexrig_fit::acquire::acquire_hand(
-                                &mut hs,
-                                &pts,
-                                &table,
-                                &|_| false,
-                                &aopts,
-                            ),
-                        }
-                        .map(|a| (a, refine.is_some()));
-                        if res_tx
-                            .send((seq, t0.elapsed().as_secs_f64() * 1e3, r))
-                            .is_err()
-                        {
+                            Job::Shape { sets, start } => {
+                                let r = dexrig_fit::calibrate::estimate_shape(
+                                    &hs.model,
+                                    &start,
+                                    &sets,
+                                    &dexrig_fit::calibrate::ShapeOptions::default(),
+                                );
+                                if let Ok(e) = &r {
+                                    if shape_accepted(e) {
+                                        // Later searches use the subject's shape too.
+                                        hs.set_shape(&e.shape);
+                                    }
+                                }
+                                Done::Shape(ms(), r.map_err(|e| e.to_string()))
+                            }
+                        };
+                        if res_tx.send(done).is_err() {
                             break;
                         }
                     }
@@ -333,6 +355,7 @@ pub fn run(
             "none"
         };
         st.hand_state = "searching";
+        st.hand_shape = shape.report().clone();
     }
     let _ = ready.send(());
 
@@ -412,9 +435,24 @@ pub fn run(
         }
         // Hand acquisition: collect a result, or hand the worker this set's unexplained points.
         let mut acquired_now = false;
-        if acquire && tracker.is_none() && hand_init.is_none() {
-            if let Ok((seq, ms, r)) = res_rx.try_recv() {
+        let mut found: Option<(u64, f64, FindResult)> = None;
+        match res_rx.try_recv() {
+            Ok(Done::Find(seq, ms, r)) => {
                 acq_busy = false;
+                found = Some((seq, ms, r));
+            }
+            Ok(Done::Shape(ms, r)) => {
+                acq_busy = false;
+                let hand = match tracker.as_mut() {
+                    Some(t) => Some(&mut t.hand),
+                    None => hand_built.as_mut(),
+                };
+                shape.finish(ms, r, hand, &cfg.hand, stats);
+            }
+            Err(_) => {}
+        }
+        if acquire && tracker.is_none() && hand_init.is_none() {
+            if let Some((seq, ms, r)) = found {
                 match r {
                     Ok((a, false)) => {
                         tracing::info!(
@@ -463,10 +501,12 @@ pub fn run(
                     })
                 };
                 let pts: Vec<Vec3> = cloud.iter().filter(|p| !explained(p)).copied().collect();
-                if acq_tx
-                    .try_send((set.sequence, pts, to_refine.take()))
-                    .is_ok()
-                {
+                let job = Job::Find {
+                    seq: set.sequence,
+                    points: pts,
+                    refine: to_refine.take(),
+                };
+                if acq_tx.try_send(job).is_ok() {
                     acq_busy = true;
                 }
             }
@@ -484,7 +524,9 @@ pub fn run(
                         hs.set_pose(h);
                         hs
                     }
-                    None => HandState::new(cfg.hand.model.clone(), &cfg.hand.betas, h)?,
+                    None => {
+                        HandState::with_shape(cfg.hand.model.clone(), &shape.report().shape, h)?
+                    }
                 };
                 let objs = object_poses
                     .iter()
@@ -727,6 +769,28 @@ pub fn run(
         }
         // Objects sent back for re-initialisation (None) keep the tracker's pose until they
         // are re-seeded on a later set.
+        // The subject's shape: collect this set if the hand is tracked well; estimate when
+        // enough are in and the worker is idle.
+        if estimate_shape {
+            let objs: Vec<(&MeshSdf, Pose)> = current
+                .iter()
+                .enumerate()
+                .filter_map(|(k, p)| p.map(|p| (&sdfs[k], p)))
+                .collect();
+            let job = shape.observe(
+                tracker.as_ref().map(|t| &t.hand),
+                hand_lost,
+                hand_conf,
+                &cloud,
+                &objs,
+            );
+            if let Some(job) = job {
+                if !acq_busy && acq_tx.try_send(job).is_ok() {
+                    acq_busy = true;
+                    shape.sent();
+                }
+            }
+        }
 
         // Publish.
         let mut msg = PoseMessage {
@@ -998,6 +1062,7 @@ pub fn run(
                 "objects": objects,
                 "hand": hand,
                 "hand_state": dexrig_ipc_schema::hand_state_name(msg.hand_state),
+                "hand_shape": shape.report(),
                 "fit_ms": (t_solved - t_solve0) as f64 * 1e-6,
                 "points": fstats.points,
                 "budget_points": work.points,

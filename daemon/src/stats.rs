@@ -144,6 +144,25 @@ pub struct RunStats {
     pub hand_acquisitions: u64,
     /// Acquisition attempts that found no hand.
     pub hand_acquisition_failures: u64,
+    /// The subject's hand shape and where it stands.
+    pub hand_shape: HandShapeReport,
+}
+
+/// The subject's hand shape in the summary and in `/fit/poses`.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct HandShapeReport {
+    /// `estimating` (collecting tracked sets, or solving), `estimated` (frozen at the
+    /// estimate), `kept` (the estimate did not lower the energy: the model's own shape is kept),
+    /// `loaded` (from `[hand] shape_file`), or `fixed` (`estimate_shape = false`).
+    pub state: String,
+    /// The shape in use.
+    pub shape: dexrig_fit::hand::HandShape,
+    /// Sets the estimate used (0 until there is one).
+    pub sets: usize,
+    /// Mean joint energy over those sets at the model's own shape and at the estimate (m²).
+    pub energy_before: f64,
+    /// See `energy_before`.
+    pub energy_after: f64,
 }
 
 impl RunStats {
@@ -242,6 +261,9 @@ pub struct Summary {
     /// Acquisition attempts that found no hand.
     #[serde(default)]
     pub hand_acquisition_failures: u64,
+    /// The subject's hand shape.
+    #[serde(default)]
+    pub hand_shape: HandShapeReport,
     /// MCAP files written.
     pub mcap_paths: Vec<String>,
     /// The first MCAP file.

@@ -147,7 +147,9 @@ fn shape_set(shape: &mut HandShape, betas: bool, m: usize, v: f64) {
 fn clamp_shape(shape: &mut HandShape, opts: &ShapeOptions) {
     shape.scale = shape.scale.clamp(opts.scale_bounds.0, opts.scale_bounds.1);
     shape.palm = shape.palm.clamp(opts.finger_bounds.0, opts.finger_bounds.1);
-    shape.girth = shape.girth.clamp(opts.finger_bounds.0, opts.finger_bounds.1);
+    shape.girth = shape
+        .girth
+        .clamp(opts.finger_bounds.0, opts.finger_bounds.1);
     for f in &mut shape.fingers {
         *f = f.clamp(opts.finger_bounds.0, opts.finger_bounds.1);
     }

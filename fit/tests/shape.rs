@@ -154,7 +154,11 @@ fn the_shape_estimate_brings_the_keypoints_to_the_subject() {
     if !webxr {
         // The model itself with other bone lengths: the shape is recovered.
         assert!((est.shape.scale - 1.1).abs() < 0.03, "{:?}", est.shape);
-        assert!((est.shape.fingers[1] - 1.08).abs() < 0.03, "{:?}", est.shape);
+        assert!(
+            (est.shape.fingers[1] - 1.08).abs() < 0.03,
+            "{:?}",
+            est.shape
+        );
         assert!(after < 0.002, "MPJPE {:.1} mm", after * 1e3);
     }
 }

@@ -21,7 +21,7 @@ pub use gltf_hand::{
 pub use mano::{load_mano_json, load_mano_json_file, ManoError, ManoLoadReport};
 pub use model::{
     closed_joints, identity_pca, joint_parent, HandModel, HandPose, HandShape, JointLimits, Posed,
-    ShapedHand, FINGER_OF_JOINT,
-    Side, SkinWeights, DEXYCB_KEYPOINTS, NUM_JOINTS, NUM_KEYPOINTS, NUM_POSE_PARAMS, TIP_JOINTS,
+    ShapedHand, Side, SkinWeights, DEXYCB_KEYPOINTS, FINGER_OF_JOINT, NUM_JOINTS, NUM_KEYPOINTS,
+    NUM_POSE_PARAMS, TIP_JOINTS,
 };
 pub use surface_nets::surface_nets;

@@ -131,7 +131,10 @@ impl HandShape {
 
     /// No bone scaling (scale and every finger exactly 1).
     pub fn is_unscaled(&self) -> bool {
-        self.scale == 1.0 && self.palm == 1.0 && self.girth == 1.0 && self.fingers.iter().all(|f| *f == 1.0)
+        self.scale == 1.0
+            && self.palm == 1.0
+            && self.girth == 1.0
+            && self.fingers.iter().all(|f| *f == 1.0)
     }
 
     /// Every value finite.

@@ -1,0 +1,259 @@
+//! The subject's hand shape in the daemon: tracked sets are collected after acquisition, the
+//! shape is estimated over them jointly in the hand worker ([`dexrig_fit::calibrate`]), and
+//! then frozen, applied to the tracked hand and to later searches, and saved to
+//! `[hand] shape_file`.
+//!
+//! Also the hand worker's jobs: acquisition searches and refinements, and the shape estimate.
+
+use std::sync::Mutex;
+
+use dexrig_fit::acquire::{Acquired, NotAcquired};
+use dexrig_fit::calibrate::{ShapeEstimate, ShapeSet};
+use dexrig_fit::hand::{HandPose, HandShape};
+use dexrig_fit::joint::HandState;
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::sdf::MeshSdf;
+
+use crate::config::HandSpec;
+use crate::stats::{HandShapeReport, RunStats};
+
+/// Tracked sets the estimate is solved over.
+pub const SHAPE_SETS: usize = 8;
+/// Tracked sets after (re-)acquisition before the first is collected (the fit settles).
+const SETTLE_SETS: u32 = 10;
+/// Tracked sets between two collected ones (poses differ more).
+const EVERY_SETS: u32 = 4;
+/// Points near the hand kept per set.
+const MAX_POINTS_PER_SET: usize = 2000;
+/// Estimates tried before the model's own shape is kept.
+const MAX_ATTEMPTS: u32 = 3;
+/// A collected set's hand must fit with at least this confidence.
+const MIN_CONFIDENCE: f64 = 0.5;
+
+/// A search or refinement's outcome: the hand and whether it was a refinement.
+pub type FindResult = Result<(Acquired, bool), NotAcquired>;
+
+/// Work for the hand worker thread (one at a time, by value: the size of a variant does not
+/// matter).
+#[allow(clippy::large_enum_variant)]
+pub enum Job {
+    /// Search the set's unexplained points for the hand, or refine a found pose on them.
+    Find {
+        /// Set sequence.
+        seq: u64,
+        /// Points no tracked object explains (m, world).
+        points: Vec<Vec3>,
+        /// A pose to refine; `None`: search.
+        refine: Option<HandPose>,
+    },
+    /// Estimate the subject's shape over tracked sets.
+    Shape {
+        /// The sets.
+        sets: Vec<ShapeSet>,
+        /// The shape they were tracked with.
+        start: HandShape,
+    },
+}
+
+/// What the hand worker sends back (with the time it took, ms).
+#[allow(clippy::large_enum_variant)]
+pub enum Done {
+    /// A search or refinement on set `seq`.
+    Find(u64, f64, FindResult),
+    /// A shape estimate.
+    Shape(f64, Result<ShapeEstimate, String>),
+}
+
+/// An estimate is taken when it lowers the joint energy over its sets by at least 2 %.
+pub fn shape_accepted(e: &ShapeEstimate) -> bool {
+    e.shape.is_finite() && e.energy_after < 0.98 * e.energy_before
+}
+
+/// Where the shape stands.
+pub struct ShapeProgress {
+    report: HandShapeReport,
+    sets: Vec<ShapeSet>,
+    tracked_run: u32,
+    attempts: u32,
+    busy: bool,
+}
+
+impl ShapeProgress {
+    /// From the configured hand: loaded, fixed, or to be estimated.
+    pub fn new(hand: &HandSpec) -> Self {
+        let state = if hand.shape_loaded {
+            "loaded"
+        } else if hand.estimate_shape {
+            "estimating"
+        } else {
+            "fixed"
+        };
+        Self {
+            report: HandShapeReport {
+                state: state.into(),
+                shape: hand.shape,
+                ..HandShapeReport::default()
+            },
+            sets: Vec::new(),
+            tracked_run: 0,
+            attempts: 0,
+            busy: false,
+        }
+    }
+
+    /// The shape and its state, for `/fit/poses` and the summary.
+    pub fn report(&self) -> &HandShapeReport {
+        &self.report
+    }
+
+    /// After a set is fitted: collects it when the hand is tracked well, and returns the
+    /// estimate's job once enough sets are in (the caller sends it when the worker is idle;
+    /// [`ShapeProgress::sent`] then marks it).
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        hand: Option<&HandState>,
+        lost: bool,
+        confidence: f64,
+        cloud: &[Vec3],
+        objects: &[(&MeshSdf, Pose)],
+    ) -> Option<Job> {
+        if self.report.state != "estimating" || self.busy {
+            return None;
+        }
+        let Some(h) = hand.filter(|_| !lost) else {
+            self.tracked_run = 0;
+            return None;
+        };
+        self.tracked_run += 1;
+        if self.sets.len() < SHAPE_SETS
+            && self.tracked_run >= SETTLE_SETS
+            && (self.tracked_run - SETTLE_SETS).is_multiple_of(EVERY_SETS)
+            && confidence >= MIN_CONFIDENCE
+        {
+            let inv: Vec<(&MeshSdf, Pose)> =
+                objects.iter().map(|(s, p)| (*s, p.inverse())).collect();
+            let gate = dexrig_fit::calibrate::ShapeOptions::default().gates_m[0];
+            let stride = (cloud.len() / (4 * MAX_POINTS_PER_SET)).max(1);
+            let mut points: Vec<Vec3> = cloud
+                .iter()
+                .step_by(stride)
+                .filter(|p| {
+                    let Some(c) = h.sdf().closest_within(p, gate) else {
+                        return false;
+                    };
+                    // Not an object's point (contact regions go to the nearer model).
+                    !inv.iter().any(|(s, i)| {
+                        let q = i.transform_point(&(**p).into()).coords;
+                        s.closest_within(&q, c.distance.min(0.012)).is_some()
+                    })
+                })
+                .copied()
+                .collect();
+            if points.len() > MAX_POINTS_PER_SET {
+                let k = points.len().div_ceil(MAX_POINTS_PER_SET);
+                points = points.into_iter().step_by(k).collect();
+            }
+            if points.len() >= 50 {
+                self.sets.push(ShapeSet {
+                    points,
+                    pose: h.pose,
+                });
+            }
+        }
+        (self.sets.len() >= SHAPE_SETS).then(|| Job::Shape {
+            sets: self.sets.clone(),
+            start: self.report.shape,
+        })
+    }
+
+    /// The estimate's job went to the worker.
+    pub fn sent(&mut self) {
+        self.busy = true;
+        self.sets.clear();
+    }
+
+    /// The worker's estimate: frozen and applied to `hand` when it lowers the energy (and
+    /// saved to `[hand] shape_file`), else tried again on new sets, up to 3 times.
+    pub fn finish(
+        &mut self,
+        ms: f64,
+        r: Result<ShapeEstimate, String>,
+        hand: Option<&mut HandState>,
+        spec: &HandSpec,
+        stats: &Mutex<RunStats>,
+    ) {
+        self.busy = false;
+        self.attempts += 1;
+        match r {
+            Ok(e) if shape_accepted(&e) => {
+                let s = e.shape;
+                tracing::info!(
+                    "hand shape estimated over {SHAPE_SETS} sets ({} points) in {ms:.0} ms: scale {:.3}, palm {:.3}, girth {:.3}, fingers {:.3?}; energy {:.3e} → {:.3e}, on-hand share {:.2} → {:.2}; frozen",
+                    e.points,
+                    s.scale,
+                    s.palm,
+                    s.girth,
+                    s.fingers,
+                    e.energy_before,
+                    e.energy_after,
+                    e.inlier_share.0,
+                    e.inlier_share.1
+                );
+                if let Some(h) = hand {
+                    h.set_shape(&s);
+                }
+                self.report = HandShapeReport {
+                    state: "estimated".into(),
+                    shape: s,
+                    sets: SHAPE_SETS,
+                    energy_before: e.energy_before,
+                    energy_after: e.energy_after,
+                };
+                if let Some(path) = &spec.shape_file {
+                    let rec = crate::shape_file::ShapeRecord {
+                        model: spec.model_name.clone(),
+                        side: if spec.model.side == dexrig_fit::hand::Side::Left {
+                            "left".into()
+                        } else {
+                            "right".into()
+                        },
+                        shape: s,
+                        sets: SHAPE_SETS,
+                        points: e.points,
+                        energy_before: e.energy_before,
+                        energy_after: e.energy_after,
+                    };
+                    match crate::shape_file::save(path, &rec) {
+                        Ok(()) => tracing::info!("hand shape saved to {}", path.display()),
+                        Err(err) => tracing::warn!("hand shape not saved: {err}"),
+                    }
+                }
+            }
+            other => {
+                let why = match &other {
+                    Ok(e) => format!(
+                        "energy {:.3e} → {:.3e}, not 2 % lower",
+                        e.energy_before, e.energy_after
+                    ),
+                    Err(err) => err.clone(),
+                };
+                if self.attempts >= MAX_ATTEMPTS {
+                    tracing::info!(
+                        "hand shape: estimate {} of {MAX_ATTEMPTS} not taken ({why}); the model's own shape is kept",
+                        self.attempts
+                    );
+                    self.report.state = "kept".into();
+                } else {
+                    tracing::info!(
+                        "hand shape: estimate {} not taken ({why}); collecting new sets",
+                        self.attempts
+                    );
+                }
+            }
+        }
+        if let Ok(mut st) = stats.lock() {
+            st.hand_shape = self.report.clone();
+        }
+    }
+}
