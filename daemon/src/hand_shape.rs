@@ -21,8 +21,9 @@ use crate::stats::{HandShapeReport, RunStats};
 pub const SHAPE_SETS: usize = 8;
 /// Tracked sets after (re-)acquisition before the first is collected (the fit settles).
 const SETTLE_SETS: u32 = 10;
-/// Tracked sets between two collected ones (poses differ more).
-const EVERY_SETS: u32 = 4;
+/// Tracked sets between two collected ones: 8 sets span about 3 s of a 30 fps rig, so the
+/// poses differ (an approach, a grasp).
+const EVERY_SETS: u32 = 12;
 /// Points near the hand kept per set.
 const MAX_POINTS_PER_SET: usize = 2000;
 /// Estimates tried before the model's own shape is kept.
@@ -109,13 +110,16 @@ impl ShapeProgress {
     /// After a set is fitted: collects it when the hand is tracked well, and returns the
     /// estimate's job once enough sets are in (the caller sends it when the worker is idle;
     /// [`ShapeProgress::sent`] then marks it).
-    #[allow(clippy::too_many_arguments)]
+    ///
+    /// The points come from the cameras' clouds before downsampling (`parts`, m, world): the
+    /// estimate wants the hand's surface at full density, and runs off the critical path. Only
+    /// points in the posed hand's bounding box (plus the gate) are queried.
     pub fn observe(
         &mut self,
         hand: Option<&HandState>,
         lost: bool,
         confidence: f64,
-        cloud: &[Vec3],
+        parts: &[&[Vec3]],
         objects: &[(&MeshSdf, Pose)],
     ) -> Option<Job> {
         if self.report.state != "estimating" || self.busy {
@@ -131,29 +135,7 @@ impl ShapeProgress {
             && (self.tracked_run - SETTLE_SETS).is_multiple_of(EVERY_SETS)
             && confidence >= MIN_CONFIDENCE
         {
-            let inv: Vec<(&MeshSdf, Pose)> =
-                objects.iter().map(|(s, p)| (*s, p.inverse())).collect();
-            let gate = dexrig_fit::calibrate::ShapeOptions::default().gates_m[0];
-            let stride = (cloud.len() / (4 * MAX_POINTS_PER_SET)).max(1);
-            let mut points: Vec<Vec3> = cloud
-                .iter()
-                .step_by(stride)
-                .filter(|p| {
-                    let Some(c) = h.sdf().closest_within(p, gate) else {
-                        return false;
-                    };
-                    // Not an object's point (contact regions go to the nearer model).
-                    !inv.iter().any(|(s, i)| {
-                        let q = i.transform_point(&(**p).into()).coords;
-                        s.closest_within(&q, c.distance.min(0.012)).is_some()
-                    })
-                })
-                .copied()
-                .collect();
-            if points.len() > MAX_POINTS_PER_SET {
-                let k = points.len().div_ceil(MAX_POINTS_PER_SET);
-                points = points.into_iter().step_by(k).collect();
-            }
+            let points = near_hand(h, parts, objects);
             if points.len() >= 50 {
                 self.sets.push(ShapeSet {
                     points,
@@ -177,6 +159,7 @@ impl ShapeProgress {
     /// saved to `[hand] shape_file`), else tried again on new sets, up to 3 times.
     pub fn finish(
         &mut self,
+        seq: u64,
         ms: f64,
         r: Result<ShapeEstimate, String>,
         hand: Option<&mut HandState>,
@@ -189,7 +172,7 @@ impl ShapeProgress {
             Ok(e) if shape_accepted(&e) => {
                 let s = e.shape;
                 tracing::info!(
-                    "hand shape estimated over {SHAPE_SETS} sets ({} points) in {ms:.0} ms: scale {:.3}, palm {:.3}, girth {:.3}, fingers {:.3?}; energy {:.3e} → {:.3e}, on-hand share {:.2} → {:.2}; frozen",
+                    "set {seq}: hand shape estimated over {SHAPE_SETS} sets ({} points) in {ms:.0} ms: scale {:.3}, palm {:.3}, girth {:.3}, fingers {:.3?}; energy {:.3e} → {:.3e}, on-hand share {:.2} → {:.2}; frozen",
                     e.points,
                     s.scale,
                     s.palm,
@@ -256,4 +239,45 @@ impl ShapeProgress {
             st.hand_shape = self.report.clone();
         }
     }
+}
+
+/// Points within the estimate's coarse gate of the posed hand and not nearer an object (at most
+/// [`MAX_POINTS_PER_SET`], evenly spread).
+fn near_hand(h: &HandState, parts: &[&[Vec3]], objects: &[(&MeshSdf, Pose)]) -> Vec<Vec3> {
+    let gate = dexrig_fit::calibrate::ShapeOptions::default().gates_m[0];
+    let mut lo = Vec3::repeat(f64::INFINITY);
+    let mut hi = Vec3::repeat(f64::NEG_INFINITY);
+    for v in &h.posed.vertices {
+        lo = lo.inf(v);
+        hi = hi.sup(v);
+    }
+    let (lo, hi) = (lo.add_scalar(-gate), hi.add_scalar(gate));
+    let in_box: Vec<Vec3> = parts
+        .iter()
+        .flat_map(|p| p.iter())
+        .filter(|p| (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i]))
+        .copied()
+        .collect();
+    let stride = in_box.len().div_ceil(4 * MAX_POINTS_PER_SET).max(1);
+    let inv: Vec<(&MeshSdf, Pose)> = objects.iter().map(|(s, p)| (*s, p.inverse())).collect();
+    let mut points: Vec<Vec3> = in_box
+        .iter()
+        .step_by(stride)
+        .filter(|p| {
+            let Some(c) = h.sdf().closest_within(p, gate) else {
+                return false;
+            };
+            // Not an object's point (contact regions go to the nearer model).
+            !inv.iter().any(|(s, i)| {
+                let q = i.transform_point(&(**p).into()).coords;
+                s.closest_within(&q, c.distance.min(0.012)).is_some()
+            })
+        })
+        .copied()
+        .collect();
+    if points.len() > MAX_POINTS_PER_SET {
+        let k = points.len().div_ceil(MAX_POINTS_PER_SET);
+        points = points.into_iter().step_by(k).collect();
+    }
+    points
 }

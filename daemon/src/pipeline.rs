@@ -447,7 +447,7 @@ pub fn run(
                     Some(t) => Some(&mut t.hand),
                     None => hand_built.as_mut(),
                 };
-                shape.finish(ms, r, hand, &cfg.hand, stats);
+                shape.finish(set.sequence, ms, r, hand, &cfg.hand, stats);
             }
             Err(_) => {}
         }
@@ -777,11 +777,17 @@ pub fn run(
                 .enumerate()
                 .filter_map(|(k, p)| p.map(|p| (&sdfs[k], p)))
                 .collect();
+            let parts: Vec<&[Vec3]> = set
+                .frames
+                .iter()
+                .flatten()
+                .map(|a| a.frame.points.as_slice())
+                .collect();
             let job = shape.observe(
                 tracker.as_ref().map(|t| &t.hand),
                 hand_lost,
                 hand_conf,
-                &cloud,
+                &parts,
                 &objs,
             );
             if let Some(job) = job {
