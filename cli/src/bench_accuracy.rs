@@ -87,8 +87,16 @@ pub struct AccuracyReport {
     pub hand_tracked_share: f64,
     /// Per object name: ADD-S (mm) over the sets where it has a pose.
     pub object_add_s_mm: BTreeMap<String, Spread>,
-    /// Sets in which some object was declared lost.
+    /// Sets in which some object was declared lost, other than right after it jumped (see
+    /// `object_jumps`).
     pub object_losses: u64,
+    /// The sim's loop jumps back to its start: the lifted can is back on the table at once.
+    /// Declaring it lost there is right; from the jump until the daemon reports it tracked again
+    /// (at least 5 sets, at most 90), its sets count in `object_relocate_sets`, not in its ADD-S
+    /// or in `object_losses`.
+    pub object_jumps: u64,
+    /// The longest wait, in sets, from an object's jump to its being reported tracked again.
+    pub object_relocate_sets: Option<u64>,
     /// Sets, with the hand in view, in which it was declared lost.
     pub hand_losses: u64,
     /// `truth` or `none`.
@@ -241,6 +249,11 @@ pub struct Scorer<'a> {
     tracked: u64,
     hand_losses: u64,
     object_losses: u64,
+    object_jumps: u64,
+    /// Per object: sets since it jumped, while it is not re-tracked.
+    jump_wait: Vec<Option<u64>>,
+    relocate: Option<u64>,
+    last_truth: Option<Vec<Pose>>,
     acquire: Option<u64>,
     returned_at: Option<u64>,
     reacquire: Option<u64>,
@@ -274,6 +287,10 @@ impl<'a> Scorer<'a> {
             tracked: 0,
             hand_losses: 0,
             object_losses: 0,
+            object_jumps: 0,
+            jump_wait: vec![None; n],
+            relocate: None,
+            last_truth: None,
             acquire: None,
             returned_at: None,
             reacquire: None,
@@ -330,6 +347,26 @@ impl<'a> Scorer<'a> {
             .take(n)
         {
             let q = p.object_quality[k];
+            // A jump of the truth (the loop's restart): wait for the daemon to find it again.
+            let jumped = self
+                .last_truth
+                .as_ref()
+                .and_then(|l| l.get(k))
+                .is_some_and(|l| (l.translation.vector - truth.translation.vector).norm() > 0.05);
+            if jumped {
+                self.object_jumps += 1;
+                self.jump_wait[k] = Some(0);
+            }
+            if let Some(w) = self.jump_wait[k] {
+                let tracked = q.lost == 0 && q.inliers > 0;
+                if (w >= 5 && tracked) || w >= 90 {
+                    self.relocate = Some(self.relocate.map_or(w, |r| r.max(w)));
+                    self.jump_wait[k] = None;
+                } else {
+                    self.jump_wait[k] = Some(w + 1);
+                    continue;
+                }
+            }
             any_lost |= q.lost != 0 && q.inliers > 0;
             if q.inliers > 0 {
                 let est = pose_of(&p.object_poses[k]);
@@ -337,6 +374,7 @@ impl<'a> Scorer<'a> {
             }
         }
         self.object_losses += u64::from(any_lost);
+        self.last_truth = Some(truth_objects);
         if self.trace {
             let last = |v: &Vec<f64>| v.last().copied().unwrap_or(f64::NAN);
             // Per keypoint group (DexYCB order): wrist, MCPs, PIP/DIP, tips (mm).
@@ -349,8 +387,10 @@ impl<'a> Scorer<'a> {
                 }
             };
             eprintln!(
-                "set {sets} slot {slot}: hand {} MPJPE {:.1} mm (wrist {:.0}, mcp {:.0}, pip/dip {:.0}, tip {:.0}) wrist at {:?} (truth {:?}); ADD-S {:?} mm",
+                "set {sets} slot {slot}: hand {} rms {:.1} mm conf {:.2} MPJPE {:.1} mm (wrist {:.0}, mcp {:.0}, pip/dip {:.0}, tip {:.0}) wrist at {:?} (truth {:?}); ADD-S {:?} mm",
                 dexrig_ipc_schema::hand_state_name(p.hand_state),
+                p.hand_quality.rms_m * 1e3,
+                p.hand_quality.confidence,
                 if p.hand_state == HAND_TRACKING {
                     last(&self.mpjpe)
                 } else {
@@ -396,6 +436,8 @@ impl<'a> Scorer<'a> {
                 .zip(self.adds.iter().map(|a| spread(a)))
                 .collect(),
             object_losses: self.object_losses,
+            object_jumps: self.object_jumps,
+            object_relocate_sets: self.relocate,
             hand_losses: self.hand_losses,
             init: if init_truth { "truth" } else { "none" }.into(),
             hand_model: spec.hand.name().into(),

@@ -20,7 +20,7 @@ use crate::stats::{HandShapeReport, RunStats};
 /// Tracked sets the estimate is solved over.
 pub const SHAPE_SETS: usize = 8;
 /// Tracked sets after (re-)acquisition before the first is collected (the fit settles).
-const SETTLE_SETS: u32 = 10;
+const SETTLE_SETS: u32 = 20;
 /// Tracked sets between two collected ones: 8 sets span about 3 s of a 30 fps rig, so the
 /// poses differ (an approach, a grasp).
 const EVERY_SETS: u32 = 12;
@@ -28,8 +28,12 @@ const EVERY_SETS: u32 = 12;
 const MAX_POINTS_PER_SET: usize = 2000;
 /// Estimates tried before the model's own shape is kept.
 const MAX_ATTEMPTS: u32 = 3;
-/// A collected set's hand must fit with at least this confidence.
+/// A collected set's hand must fit with at least this confidence (against its own history)…
 const MIN_CONFIDENCE: f64 = 0.5;
+/// … and an RMS residual at most this (m): a hand caught in a wrong pose (fingers in the wrong
+/// place after a poor acquisition) fits at 5–7 mm, a good fit of another subject's hand at
+/// 3–4 mm with D415 noise.
+const MAX_RMS_M: f64 = 0.004;
 
 /// A search or refinement's outcome: the hand and whether it was a refinement.
 pub type FindResult = Result<(Acquired, bool), NotAcquired>;
@@ -119,6 +123,7 @@ impl ShapeProgress {
         hand: Option<&HandState>,
         lost: bool,
         confidence: f64,
+        rms_m: f64,
         parts: &[&[Vec3]],
         objects: &[(&MeshSdf, Pose)],
     ) -> Option<Job> {
@@ -134,6 +139,7 @@ impl ShapeProgress {
             && self.tracked_run >= SETTLE_SETS
             && (self.tracked_run - SETTLE_SETS).is_multiple_of(EVERY_SETS)
             && confidence >= MIN_CONFIDENCE
+            && rms_m <= MAX_RMS_M
         {
             let points = near_hand(h, parts, objects);
             if points.len() >= 50 {

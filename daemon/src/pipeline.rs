@@ -787,6 +787,7 @@ pub fn run(
                 tracker.as_ref().map(|t| &t.hand),
                 hand_lost,
                 hand_conf,
+                hand_fit.map_or(f64::INFINITY, |f| f.rms_m),
                 &parts,
                 &objs,
             );
