@@ -11,12 +11,14 @@
 //! | [`bench`] | `dexrig bench …` |
 //! | [`bench_accuracy`] | `dexrig bench accuracy`: the tracker against a foreign hand and YCB scans |
 //! | [`bench_latency`] | `dexrig bench latency`: the pipeline as processes, per-stage latency |
+//! | [`bench_refine`] | `dexrig bench refine`: refinement on generated scenes (small, glossy, occluded) |
 //! | [`bench_transport`] | `dexrig bench transport` (shared memory vs Unix socket) and `bench sim-render` |
 //! | [`points_io`] | raw f32 xyz point files |
 
 pub mod bench;
 pub mod bench_accuracy;
 pub mod bench_latency;
+pub mod bench_refine;
 pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;

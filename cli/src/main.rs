@@ -169,6 +169,23 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// `dexrig refine`'s refinement on generated scenes with real YCB scans: small objects,
+    /// glossy depth holes, a hand in front; starts 2 cm / 10° off the truth.
+    Refine {
+        /// Trials per object and condition.
+        #[arg(long, default_value_t = 8)]
+        trials: usize,
+        /// Seed of the scenes and starts.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The refinement without its multi-start and supporting-plane removal (one start, every
+        /// point), for comparison.
+        #[arg(long)]
+        plain: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Iterations and time to converge: Levenberg–Marquardt vs gradient descent.
     Solve {
         /// Mesh (.obj/.ply, metres) or builtin:NAME.
@@ -463,6 +480,32 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         g.voxel_m, g.queries_per_s / 1e6, g.build_ms, g.memory_mb, g.rms_error_m * 1e3, g.max_error_m * 1e3
                     );
                 }
+            }
+        }
+        Command::Bench(BenchCommand::Refine {
+            trials,
+            seed,
+            plain,
+            json,
+        }) => {
+            if trials == 0 {
+                anyhow::bail!("--trials 0: use at least 1");
+            }
+            let mut refine = dexrig::refine::RefineOptions::default();
+            if plain {
+                refine.start_offset_m = 0.0;
+                refine.plane_m = 0.0;
+            }
+            let r = dexrig::bench_refine::run(&dexrig::bench_refine::RefineBenchOptions {
+                trials,
+                seed,
+                refine,
+                ..Default::default()
+            })?;
+            if json {
+                print_json(&r)?;
+            } else {
+                dexrig::bench_refine::print(&r);
             }
         }
         Command::Bench(BenchCommand::Solve {

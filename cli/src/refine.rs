@@ -13,9 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use dexrig_fit::camera::{Camera, Intrinsics};
-use dexrig_fit::math::{
-    pose_from_rt, rotation_angle_between, rotation_row_major, translation_distance, Pose, Vec3,
-};
+use dexrig_fit::math::{pose_from_rt, rotation_row_major, Pose, Vec3};
 use dexrig_fit::mesh::{load_mesh_repaired, Mesh, MeshUnits};
 use dexrig_fit::render::{render_depth, DepthImage as RenderedDepth, RenderItem};
 use dexrig_fit::sdf::MeshSdf;
@@ -39,10 +37,17 @@ pub struct RefineOptions {
     pub max_points: usize,
     /// Fewer inliers than this at the end and the estimate is kept unrefined.
     pub min_inliers: usize,
-    /// A refinement that moves the estimate farther than this (m) is rejected as a divergence.
+    /// A refinement whose result is farther than this from the estimate (ADD-S between the
+    /// two, m, so a symmetric object turning about its axis is not a divergence) is rejected
+    /// as a divergence.
     pub max_shift_m: f64,
-    /// … or rotates it more than this (rad).
-    pub max_rotation_rad: f64,
+    /// Ring points (outside the model's silhouette at the estimate) within this (m) of one
+    /// plane, if at least half of them are, mark a supporting surface; points within 1.5× this
+    /// of it are dropped (0: keep everything).
+    pub plane_m: f64,
+    /// Besides the estimate itself, the refinement also starts from the estimate moved by ± this
+    /// (m) along each camera axis, and keeps the best result (0: the estimate only).
+    pub start_offset_m: f64,
 }
 
 impl Default for RefineOptions {
@@ -53,8 +58,9 @@ impl Default for RefineOptions {
             margin_px: 12,
             max_points: 4000,
             min_inliers: 50,
-            max_shift_m: 0.05,
-            max_rotation_rad: 30f64.to_radians(),
+            max_shift_m: 0.04,
+            start_offset_m: 0.012,
+            plane_m: 0.004,
         }
     }
 }
@@ -81,10 +87,38 @@ pub struct RefineSummary {
     pub malformed: Vec<String>,
 }
 
-struct Model {
-    mesh: Mesh,
-    sdf: MeshSdf,
+/// A model ready for refinement: its mesh (for the region of interest) and its BVH (object
+/// frame, m).
+pub struct RefineModel {
+    /// The mesh.
+    pub mesh: Mesh,
+    /// Its BVH.
+    pub sdf: MeshSdf,
 }
+
+impl RefineModel {
+    /// Builds the BVH.
+    ///
+    /// # Errors
+    /// The mesh is degenerate (named).
+    pub fn new(mesh: Mesh, name: &str) -> Result<Self, dexrig_fit::sdf::SdfError> {
+        let sdf = MeshSdf::new(&mesh, name)?;
+        Ok(Self { mesh, sdf })
+    }
+}
+
+/// Why one estimate was not refined.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NotRefined {
+    /// Fewer depth points near the estimate than `min_inliers`.
+    FewPoints(usize),
+    /// Fewer points within the finest gate of the refined model than `min_inliers`.
+    FewInliers(usize),
+    /// The refinement moved it farther than `max_shift_m` or `max_rotation_rad`.
+    Diverged,
+}
+
+type Model = RefineModel;
 
 /// Errors that stop the whole run (the estimates or camera file cannot be read, or the output
 /// cannot be written). Per-estimate problems are [`Skipped`] instead.
@@ -225,35 +259,184 @@ fn refine_one(
         .map_err(|e| format!("{est_name}:{}: field 'obj_id': {e}", est.line))?;
     let t = Vec3::new(est.t_mm[0], est.t_mm[1], est.t_mm[2]) / 1000.0;
     let init = pose_from_rt(&est.r, &t);
-    let points = roi_points(model, &init, cam, depth, opts);
-    if points.len() < opts.min_inliers {
-        return Err(format!(
-            "{est_name}:{}: only {} depth points near the estimate",
+    refine_estimate(model, &init, cam, depth, opts).map_err(|e| match e {
+        NotRefined::FewPoints(n) => format!(
+            "{est_name}:{}: only {n} depth points near the estimate",
+            est.line
+        ),
+        NotRefined::FewInliers(n) => format!(
+            "{est_name}:{}: only {n} depth points within {} m of the model",
             est.line,
-            points.len()
-        ));
-    }
-    let r = solve_lm_schedule(
-        &model.sdf,
-        &init,
-        &points,
-        &LmOptions::default(),
-        &opts.gates_m,
-    );
-    if r.inliers < opts.min_inliers {
-        return Err(format!(
-            "{est_name}:{}: only {} depth points within {} m of the model",
-            est.line,
-            r.inliers,
             opts.gates_m.last().copied().unwrap_or(0.0)
-        ));
+        ),
+        NotRefined::Diverged => format!(
+            "{est_name}:{}: refinement diverged (every start ended more than {} m ADD-S from the estimate); kept the estimate",
+            est.line,
+            opts.max_shift_m
+        ),
+    })
+}
+
+/// Refines one estimate `init` (`T_camera_object`) on one depth image: the region of interest
+/// around the model rendered at `init`, then a coarse-to-fine robust LM solve
+/// ([`RefineOptions::gates_m`]). What `dexrig refine` does per row, and what `dexrig bench
+/// refine` measures.
+///
+/// # Errors
+/// [`NotRefined`]: too few points, too few inliers, or a divergence.
+pub fn refine_estimate(
+    model: &RefineModel,
+    init: &Pose,
+    cam: &SceneCamera,
+    depth: &DepthImage,
+    opts: &RefineOptions,
+) -> Result<Pose, NotRefined> {
+    let (points, step) = roi_points(model, init, cam, depth, opts);
+    if points.len() < opts.min_inliers {
+        return Err(NotRefined::FewPoints(points.len()));
     }
-    if translation_distance(&r.pose, &init) > opts.max_shift_m
-        || rotation_angle_between(&r.pose, &init) > opts.max_rotation_rad
-    {
-        return Err(format!("{est_name}:{}: refinement diverged (moved more than {} m or {:.0}°); kept the estimate", est.line, opts.max_shift_m, opts.max_rotation_rad.to_degrees()));
+    let camera = pinhole(cam, depth);
+    // Multi-start: the estimate, and the estimate moved by ±`start_offset_m` along each camera
+    // axis. Each is refined coarse to fine; the best by rendering and comparing with the depth
+    // wins.
+    let mut starts = vec![*init];
+    if opts.start_offset_m > 0.0 {
+        for axis in 0..3 {
+            for sign in [-1.0, 1.0] {
+                let mut d = Vec3::zeros();
+                d[axis] = sign * opts.start_offset_m;
+                starts.push(Pose::from_parts(
+                    nalgebra::Translation3::from(init.translation.vector + d),
+                    init.rotation,
+                ));
+            }
+        }
     }
-    Ok(r.pose)
+    let mut best: Option<(f64, dexrig_fit::solver::SolveReport)> = None;
+    let mut rendered = RenderedDepth::empty(depth.width, depth.height);
+    for start in &starts {
+        let r = solve_lm_schedule(
+            &model.sdf,
+            start,
+            &points,
+            &LmOptions::default(),
+            &opts.gates_m,
+        );
+        if r.inliers < opts.min_inliers
+            || dexrig_fit::metrics::add_s(&model.sdf, &r.pose, init) > opts.max_shift_m
+        {
+            continue;
+        }
+        let score = render_score(model, &r.pose, &camera, cam, depth, step, &mut rendered);
+        if best.as_ref().is_none_or(|(b, _)| score > *b) {
+            best = Some((score, r));
+        }
+    }
+    match best {
+        Some((_, r)) => Ok(r.pose),
+        None => {
+            // Say why the estimate's own start failed.
+            let r = solve_lm_schedule(
+                &model.sdf,
+                init,
+                &points,
+                &LmOptions::default(),
+                &opts.gates_m,
+            );
+            if r.inliers < opts.min_inliers {
+                Err(NotRefined::FewInliers(r.inliers))
+            } else {
+                Err(NotRefined::Diverged)
+            }
+        }
+    }
+}
+
+/// The plane (unit normal n, offset d: n·p = d) that at least half of `pts` lie within `tol`
+/// (m) of, by RANSAC (200 deterministic draws); `None` without one.
+fn dominant_plane(pts: &[Vec3], tol: f64) -> Option<(Vec3, f64)> {
+    if pts.len() < 50 {
+        return None;
+    }
+    let mut rng = dexrig_fit::noise::Rng::new(0x5eed);
+    let step = pts.len().div_ceil(2000).max(1);
+    let sample: Vec<&Vec3> = pts.iter().step_by(step).collect();
+    let mut best: Option<(usize, Vec3, f64)> = None;
+    for _ in 0..200 {
+        let pick = |r: &mut dexrig_fit::noise::Rng| pts[(r.next_u64() % pts.len() as u64) as usize];
+        let (a, b, c) = (pick(&mut rng), pick(&mut rng), pick(&mut rng));
+        let Some(n) = (b - a).cross(&(c - a)).try_normalize(1e-9) else {
+            continue;
+        };
+        let d = n.dot(&a);
+        let count = sample.iter().filter(|p| (n.dot(p) - d).abs() < tol).count();
+        if best.as_ref().is_none_or(|(k, _, _)| count > *k) {
+            best = Some((count, n, d));
+        }
+    }
+    best.filter(|(k, _, _)| 2 * k >= sample.len())
+        .map(|(_, n, d)| (n, d))
+}
+
+/// The BOP camera as a pinhole at the camera frame's origin.
+fn pinhole(cam: &SceneCamera, depth: &DepthImage) -> Camera {
+    Camera {
+        serial: String::new(),
+        intrinsics: Intrinsics {
+            width: depth.width,
+            height: depth.height,
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+        },
+        pose: Pose::identity(),
+    }
+}
+
+/// Render-and-compare score of `pose`: of every `step`-th pixel where the model renders, those
+/// whose measured depth agrees with the model's within 5 mm, less those whose measured depth
+/// lies more than 10 mm behind it (the camera sees through where the model would be). Pixels
+/// where something is measured in front (an occluder) count neither way.
+fn render_score(
+    model: &RefineModel,
+    pose: &Pose,
+    camera: &Camera,
+    cam: &SceneCamera,
+    depth: &DepthImage,
+    step: usize,
+    rendered: &mut RenderedDepth,
+) -> f64 {
+    rendered.clear();
+    let item = RenderItem {
+        vertices: model.mesh.vertices(),
+        faces: model.mesh.faces(),
+        pose: *pose,
+    };
+    render_depth(camera, &[item], rendered);
+    let mut score = 0.0;
+    let mut k = 0usize;
+    for (i, z) in rendered.data.iter().enumerate() {
+        if *z <= 0.0 {
+            continue;
+        }
+        k += 1;
+        if !k.is_multiple_of(step.max(1)) {
+            continue;
+        }
+        let raw = depth.data.get(i).copied().unwrap_or(0);
+        if raw == 0 {
+            continue;
+        }
+        let measured = f64::from(raw) * cam.depth_scale_mm / 1000.0;
+        let diff = measured - f64::from(*z);
+        if diff.abs() < 0.005 {
+            score += 1.0;
+        } else if diff > 0.01 {
+            score -= 1.0;
+        }
+    }
+    score
 }
 
 fn load_model(models_dir: &Path, obj_id: u32, units: MeshUnits) -> Result<Model, String> {
@@ -264,19 +447,19 @@ fn load_model(models_dir: &Path, obj_id: u32, units: MeshUnits) -> Result<Model,
         )
     })?;
     let (mesh, _repair) = load_mesh_repaired(&path, units).map_err(|e| e.to_string())?;
-    let sdf = MeshSdf::new(&mesh, &path.display().to_string()).map_err(|e| e.to_string())?;
-    Ok(Model { mesh, sdf })
+    RefineModel::new(mesh, &path.display().to_string()).map_err(|e| e.to_string())
 }
 
 /// Depth points (camera frame, m) in the rendered model's bounding box plus a margin, within
-/// the model's rendered depth range ± the coarsest gate, evenly subsampled to the budget.
+/// the model's rendered depth range ± the coarsest gate, evenly subsampled to the budget; and
+/// the subsampling step.
 fn roi_points(
     model: &Model,
     pose: &Pose,
     cam: &SceneCamera,
     depth: &DepthImage,
     opts: &RefineOptions,
-) -> Vec<Vec3> {
+) -> (Vec<Vec3>, usize) {
     let intrinsics = Intrinsics {
         width: depth.width,
         height: depth.height,
@@ -297,7 +480,7 @@ fn roi_points(
         pose: *pose,
     };
     if render_depth(&camera, &[item], &mut rendered) == 0 {
-        return Vec::new();
+        return (Vec::new(), 1);
     }
     let (mut u0, mut v0, mut u1, mut v1) = (u32::MAX, u32::MAX, 0, 0);
     let (mut zmin, mut zmax) = (f64::INFINITY, 0.0_f64);
@@ -322,6 +505,8 @@ fn roi_points(
     );
     let slack = opts.gates_m.first().copied().unwrap_or(0.02);
     let mut pts = Vec::new();
+    // Outside the model's silhouette at the estimate: what it stands on or lies in front of.
+    let mut ring = Vec::new();
     for v in v0..=v1 {
         for u in u0..=u1 {
             let Some(raw) = depth.get(u, v) else { continue };
@@ -332,12 +517,24 @@ fn roi_points(
             if z < zmin - slack || z > zmax + slack {
                 continue;
             }
-            pts.push(intrinsics.back_project(f64::from(u), f64::from(v), z));
+            let p = intrinsics.back_project(f64::from(u), f64::from(v), z);
+            if rendered.data[(v * depth.width + u) as usize] <= 0.0 {
+                ring.push(p);
+            }
+            pts.push(p);
         }
     }
+    // The supporting plane (a table, a shelf): when most of the ring lies on one plane, its
+    // points are dropped, so they cannot pull a small object into it.
+    if opts.plane_m > 0.0 {
+        if let Some((n, d)) = dominant_plane(&ring, opts.plane_m) {
+            pts.retain(|p| (n.dot(p) - d).abs() > 1.5 * opts.plane_m);
+        }
+    }
+    let mut step = 1;
     if pts.len() > opts.max_points {
-        let step = pts.len().div_ceil(opts.max_points);
+        step = pts.len().div_ceil(opts.max_points);
         pts = pts.into_iter().step_by(step).collect();
     }
-    pts
+    (pts, step)
 }

@@ -296,3 +296,26 @@ fn unreadable_inputs_fail_with_the_file_named() {
     assert!(stderr.contains("scene_camera.json"), "{stderr}");
     std::fs::remove_dir_all(&root).ok();
 }
+
+/// The failure modes of real frames, reproduced in generated scenes (`dexrig bench refine`):
+/// small and thin YCB objects on a table, glossy holes with the rim at the table's depth,
+/// starts 2 cm / 10° off. Clean and glossy scenes end within 5 mm ADD-S in at least 95 % of the
+/// trials, and nothing diverges; with a hand in front, the trials that still show half the
+/// object do too.
+#[test]
+fn small_glossy_and_occluded_objects_refine_from_2cm_10deg() {
+    let r = dexrig::bench_refine::run(&dexrig::bench_refine::RefineBenchOptions {
+        trials: 2,
+        seed: 7,
+        ..Default::default()
+    })
+    .unwrap();
+    eprintln!("{}", serde_json::to_string_pretty(&r.by_condition).unwrap());
+    for c in ["clean", "glossy"] {
+        let g = &r.by_condition[c];
+        assert!(g.within_5mm_share >= 0.95, "{c}: {g:?}");
+        assert_eq!(g.diverged, 0, "{c}: {g:?}");
+    }
+    let h = &r.by_condition["hand"];
+    assert!(h.visible_half_within_5mm_share >= 0.9, "hand: {h:?}");
+}
