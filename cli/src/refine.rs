@@ -314,6 +314,8 @@ pub fn refine_estimate(
     }
     let mut best: Option<(f64, dexrig_fit::solver::SolveReport)> = None;
     let mut rendered = RenderedDepth::empty(depth.width, depth.height);
+    // The estimate's own start's inliers, to say why nothing was refined.
+    let mut first_inliers = None;
     for start in &starts {
         let r = solve_lm_schedule(
             &model.sdf,
@@ -322,6 +324,7 @@ pub fn refine_estimate(
             &LmOptions::default(),
             &opts.gates_m,
         );
+        first_inliers.get_or_insert(r.inliers);
         if r.inliers < opts.min_inliers
             || dexrig_fit::metrics::add_s(&model.sdf, &r.pose, init) > opts.max_shift_m
         {
@@ -334,21 +337,10 @@ pub fn refine_estimate(
     }
     match best {
         Some((_, r)) => Ok(r.pose),
-        None => {
-            // Say why the estimate's own start failed.
-            let r = solve_lm_schedule(
-                &model.sdf,
-                init,
-                &points,
-                &LmOptions::default(),
-                &opts.gates_m,
-            );
-            if r.inliers < opts.min_inliers {
-                Err(NotRefined::FewInliers(r.inliers))
-            } else {
-                Err(NotRefined::Diverged)
-            }
-        }
+        None => match first_inliers {
+            Some(n) if n < opts.min_inliers => Err(NotRefined::FewInliers(n)),
+            _ => Err(NotRefined::Diverged),
+        },
     }
 }
 
@@ -460,19 +452,8 @@ fn roi_points(
     depth: &DepthImage,
     opts: &RefineOptions,
 ) -> (Vec<Vec3>, usize) {
-    let intrinsics = Intrinsics {
-        width: depth.width,
-        height: depth.height,
-        fx: cam.fx,
-        fy: cam.fy,
-        cx: cam.cx,
-        cy: cam.cy,
-    };
-    let camera = Camera {
-        serial: String::new(),
-        intrinsics,
-        pose: Pose::identity(),
-    };
+    let camera = pinhole(cam, depth);
+    let intrinsics = camera.intrinsics;
     let mut rendered = RenderedDepth::empty(depth.width, depth.height);
     let item = RenderItem {
         vertices: model.mesh.vertices(),

@@ -777,12 +777,6 @@ pub fn run(
                 .enumerate()
                 .filter_map(|(k, p)| p.map(|p| (&sdfs[k], p)))
                 .collect();
-            let parts: Vec<&[Vec3]> = set
-                .frames
-                .iter()
-                .flatten()
-                .map(|a| a.frame.points.as_slice())
-                .collect();
             let job = shape.observe(
                 tracker.as_ref().map(|t| &t.hand),
                 hand_lost,

@@ -2,6 +2,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
+
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
@@ -31,25 +33,7 @@ fn truth_pose() -> Pose {
 }
 
 fn ycb(name: &str) -> Option<Mesh> {
-    let dir = std::env::var_os("DEXRIG_DATA")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| {
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
-        });
-    let path = dir.join("ycb").join(format!("{name}.obj"));
-    if !path.exists() {
-        // Under CI the data folder is part of the set-up: its absence is a failure.
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "CI=true but the YCB mesh {name} is not at {} (../shared/data or $DEXRIG_DATA)",
-            path.display()
-        );
-        eprintln!(
-            "skipping {name}: YCB mesh not found at {} (set DEXRIG_DATA)",
-            path.display()
-        );
-        return None;
-    }
+    let path = support::data_file(&format!("ycb/{name}.obj"))?;
     Some(load_mesh_repaired(&path, MeshUnits::Metres).unwrap().0)
 }
 

@@ -4,9 +4,11 @@
 //! its forearm, at three instants of the grasp, seen by the 8-camera rig with D415 noise and
 //! cropped to the workspace, is found from depth alone and fitted with the default hand.
 
+mod support;
+
 use dexrig_fit::acquire::{acquire_hand, AcquireOptions, NotAcquired};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
-use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandModel, HandPose, Side};
+use dexrig_fit::hand::{default_hand, HandModel, HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
@@ -14,27 +16,7 @@ use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::synth::SimRig;
 
 fn rendered_hand(side: Side) -> HandModel {
-    let dir = std::env::var_os("DEXRIG_DATA")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| {
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
-        });
-    let name = if side == Side::Left { "left" } else { "right" };
-    let path = dir.join(format!("hand/webxr_generic_hand_{name}.glb"));
-    if path.exists() {
-        load_gltf_hand_file(&path, side).unwrap().0
-    } else {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "CI=true but no {}",
-            path.display()
-        );
-        eprintln!(
-            "no WebXR hand at {}: rendering the default hand at 1.1x",
-            path.display()
-        );
-        default_hand(side).scaled(1.1)
-    }
+    support::webxr_hand(side).unwrap_or_else(|| default_hand(side).scaled(1.1))
 }
 
 fn mpjpe(a: &[Vec3; 21], b: &[Vec3; 21]) -> f64 {

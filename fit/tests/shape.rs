@@ -5,9 +5,11 @@
 //! tracked on each set at its own size, then the shape is estimated over the six sets jointly;
 //! the estimated hand's keypoints must be closer to the rendered hand's own joints.
 
+mod support;
+
 use dexrig_fit::calibrate::{estimate_shape, ShapeOptions, ShapeSet};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
-use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandModel, HandPose, HandShape, Side};
+use dexrig_fit::hand::{default_hand, HandModel, HandPose, HandShape, Side};
 use dexrig_fit::joint::{solve_joint_coarse_to_fine, HandState, JointOptions};
 use dexrig_fit::math::Vec3;
 use dexrig_fit::mesh::shapes::builtin;
@@ -16,34 +18,18 @@ use dexrig_fit::synth::SimRig;
 
 /// The rendered subject, and whether it is the WebXR hand.
 fn rendered_hand(side: Side) -> (HandModel, HandShape, bool) {
-    let dir = std::env::var_os("DEXRIG_DATA")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| {
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
-        });
-    let name = if side == Side::Left { "left" } else { "right" };
-    let path = dir.join(format!("hand/webxr_generic_hand_{name}.glb"));
-    if path.exists() {
-        let m = load_gltf_hand_file(&path, side).unwrap().0;
-        (m.scaled(1.1), HandShape::default(), true)
-    } else {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "CI=true but no {}",
-            path.display()
-        );
-        eprintln!(
-            "no WebXR hand at {}: rendering the default hand with other bone lengths",
-            path.display()
-        );
-        let shape = HandShape {
-            scale: 1.1,
-            palm: 0.95,
-            girth: 1.05,
-            fingers: [1.0, 1.08, 0.95, 1.0, 1.05],
-            betas: [0.0; 10],
-        };
-        (default_hand(side), shape, false)
+    match support::webxr_hand(side) {
+        Some(m) => (m.scaled(1.1), HandShape::default(), true),
+        None => {
+            let shape = HandShape {
+                scale: 1.1,
+                palm: 0.95,
+                girth: 1.05,
+                fingers: [1.0, 1.08, 0.95, 1.0, 1.05],
+                betas: [0.0; 10],
+            };
+            (default_hand(side), shape, false)
+        }
     }
 }
 
