@@ -5,7 +5,7 @@
 //! the hand frame (x: wrist → middle MCP), then the mean.
 //!
 //! `cargo run --release -p dexrig-fit --example grasp_drift [-- --no-penetration]
-//! [-- --shape scale,palm,girth,f1,f2,f3,f4,f5]`. Needs the WebXR hand
+//! [-- --penetration W] [-- --shape scale,palm,girth,f1,f2,f3,f4,f5]`. Needs the WebXR hand
 //! (`$DEXRIG_DATA/hand` or `../shared/data/hand`).
 
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
@@ -51,6 +51,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if args.iter().any(|a| a == "--no-penetration") {
         opts.weights.penetration = 0.0;
     }
+    if let Some(i) = args.iter().position(|a| a == "--penetration") {
+        opts.weights.penetration = args
+            .get(i + 1)
+            .ok_or("--penetration needs a weight")?
+            .parse()?;
+    }
     let mut rig = SimRig::dexycb_like(7);
     rig.budget = 5000;
     let start = 40;
@@ -63,6 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut t = JointTracker::new(hs, objs, opts);
     let mut sum = 0.0;
     let mut n = 0.0;
+    let mut deepest = 0.0_f64;
     for k in start..200 {
         let pose = script.hand[k];
         let posed = m.pose(&shaped, &pose);
@@ -79,6 +86,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &Vec3::new(0.35, 0.35, 0.5),
         );
         t.update(&points);
+        // The deepest hand vertex inside the can (m).
+        let inv = t.objects[0].pose.inverse();
+        let depth = t
+            .hand
+            .posed
+            .vertices
+            .iter()
+            .filter_map(|v| {
+                let q = inv.transform_point(&(*v).into()).coords;
+                can_sdf
+                    .closest_within(&q, 0.03)
+                    .filter(|c| c.inside)
+                    .map(|c| c.distance)
+            })
+            .fold(0.0_f64, f64::max);
+        deepest = deepest.max(depth);
         let truth = posed.keypoints(&m);
         let est = t.hand.keypoints();
         let mpjpe = est
@@ -101,8 +124,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!(
-        "mean MPJPE over frames {start}–199: {:.1} mm",
-        sum / n * 1e3
+        "mean MPJPE over frames {start}–199: {:.1} mm; deepest hand vertex inside the can: {:.1} mm",
+        sum / n * 1e3,
+        deepest * 1e3
     );
     Ok(())
 }
