@@ -843,6 +843,22 @@ pub fn run(
         }
         let t_published = monotonic_ns();
 
+        // Scoring against truth (sim sources with --init-from-truth): ADD-S over at most 500
+        // vertices per object, timed apart so the control loop does not charge it to the fit.
+        let t_score0 = monotonic_ns();
+        let add_s_now: Vec<(usize, f64)> = match &truth {
+            Some(t) => (0..cfg.objects.len().min(usize::from(t.object_count)))
+                .filter_map(|k| {
+                    let (est, tp) = (current[k]?, from_xyzw_t(&t.object_poses[k])?);
+                    Some((
+                        k,
+                        dexrig_fit::metrics::add_s_sampled(&sdfs[k], &est, &tp, 500) * 1e3,
+                    ))
+                })
+                .collect(),
+            None => Vec::new(),
+        };
+        let score_ms = monotonic_ns().saturating_sub(t_score0) as f64 * 1e-6;
         // Stats.
         let ms = |t: u64| t.saturating_sub(set.capture_ns) as f64 * 1e-6;
         let received = set
@@ -882,10 +898,9 @@ pub fn run(
                 }
             }
             if let Some(t) = &truth {
-                for k in 0..cfg.objects.len().min(usize::from(t.object_count)) {
-                    if let (Some(est), Some(tp)) = (current[k], from_xyzw_t(&t.object_poses[k])) {
-                        let e = dexrig_fit::metrics::add_s(&sdfs[k], &est, &tp) * 1e3;
-                        st.object_add_s_mm[k].push(e);
+                for (k, e) in &add_s_now {
+                    if let Some(v) = st.object_add_s_mm.get_mut(*k) {
+                        v.push(*e);
                     }
                 }
                 if let Some(kp) = &keypoints {
@@ -1108,12 +1123,13 @@ pub fn run(
             let _ = pool.try_send(a.frame.depth);
         }
         // The control loop: this set's cost sets the next set's work. One-off work (the
-        // table initialiser, building the tracker) is left out of it.
+        // table initialiser, building the tracker) and the scoring against truth are left out
+        // of it.
         let t_end = monotonic_ns();
         let ms = |a: u64, b: u64| b.saturating_sub(a) as f64 * 1e-6;
         let solve_ms = ms(t_solve0, t_solved);
         let init_ms = ms(t_fused, t_solve0);
-        let overhead_ms = (ms(t_start, t_end) - solve_ms - init_ms).max(0.0);
+        let overhead_ms = (ms(t_start, t_end) - solve_ms - init_ms - score_ms).max(0.0);
         // Capture → the newest frame's arrival, plus the set's wait in the mailbox: the time
         // before the tracker started, less the assembler's wait for a missing camera.
         let ingest_ms = ms(set.capture_ns, received) + ms(set.complete_ns, t_start);
