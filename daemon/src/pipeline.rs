@@ -770,7 +770,8 @@ pub fn run(
         // Objects sent back for re-initialisation (None) keep the tracker's pose until they
         // are re-seeded on a later set.
         // The subject's shape: collect this set if the hand is tracked well; estimate when
-        // enough are in and the worker is idle.
+        // enough are in and the worker is idle. One-off work, timed apart from the fit.
+        let t_shape0 = monotonic_ns();
         if estimate_shape {
             let objs: Vec<(&MeshSdf, Pose)> = current
                 .iter()
@@ -792,6 +793,7 @@ pub fn run(
                 }
             }
         }
+        let shape_ms = monotonic_ns().saturating_sub(t_shape0) as f64 * 1e-6;
 
         // Publish.
         let mut msg = PoseMessage {
@@ -1123,13 +1125,13 @@ pub fn run(
             let _ = pool.try_send(a.frame.depth);
         }
         // The control loop: this set's cost sets the next set's work. One-off work (the
-        // table initialiser, building the tracker) and the scoring against truth are left out
-        // of it.
+        // table initialiser, building the tracker, collecting a set for the shape estimate) and
+        // the scoring against truth are left out of it.
         let t_end = monotonic_ns();
         let ms = |a: u64, b: u64| b.saturating_sub(a) as f64 * 1e-6;
         let solve_ms = ms(t_solve0, t_solved);
         let init_ms = ms(t_fused, t_solve0);
-        let overhead_ms = (ms(t_start, t_end) - solve_ms - init_ms - score_ms).max(0.0);
+        let overhead_ms = (ms(t_start, t_end) - solve_ms - init_ms - score_ms - shape_ms).max(0.0);
         // Capture → the newest frame's arrival, plus the set's wait in the mailbox: the time
         // before the tracker started, less the assembler's wait for a missing camera.
         let ingest_ms = ms(set.capture_ns, received) + ms(set.complete_ns, t_start);
