@@ -15,7 +15,7 @@ use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 
 use crate::config::HandSpec;
-use crate::stats::{HandShapeReport, RunStats};
+use crate::stats::{HandShapeReport, RunStats, ShapeState};
 
 /// Tracked sets the estimate is solved over.
 pub const SHAPE_SETS: usize = 8;
@@ -74,6 +74,19 @@ pub fn shape_accepted(e: &ShapeEstimate) -> bool {
     e.shape.is_finite() && e.energy_after < 0.98 * e.energy_before
 }
 
+/// The tracked hand after a set's fit, as the shape collection judges it.
+#[derive(Clone, Copy)]
+pub struct TrackedHand<'a> {
+    /// The hand.
+    pub state: &'a HandState,
+    /// Declared lost this set.
+    pub lost: bool,
+    /// Its confidence (against its own history, 0–1).
+    pub confidence: f64,
+    /// RMS residual of its points (m).
+    pub rms_m: f64,
+}
+
 /// Where the shape stands.
 pub struct ShapeProgress {
     report: HandShapeReport,
@@ -87,15 +100,15 @@ impl ShapeProgress {
     /// From the configured hand: loaded, fixed, or to be estimated.
     pub fn new(hand: &HandSpec) -> Self {
         let state = if hand.shape_loaded {
-            "loaded"
+            ShapeState::Loaded
         } else if hand.estimate_shape {
-            "estimating"
+            ShapeState::Estimating
         } else {
-            "fixed"
+            ShapeState::Fixed
         };
         Self {
             report: HandShapeReport {
-                state: state.into(),
+                state,
                 shape: hand.shape,
                 ..HandShapeReport::default()
             },
@@ -112,25 +125,28 @@ impl ShapeProgress {
     }
 
     /// After a set is fitted: collects it when the hand is tracked well, and returns the
-    /// estimate's job once enough sets are in (the caller sends it when the worker is idle;
-    /// [`ShapeProgress::sent`] then marks it).
+    /// estimate's job (the sets move into it) once enough are in and the hand worker is idle.
     ///
     /// The points come from the cameras' clouds before downsampling (`parts`, m, world): the
     /// estimate wants the hand's surface at full density, and runs off the critical path. Only
     /// points in the posed hand's bounding box (plus the gate) are queried.
     pub fn observe(
         &mut self,
-        hand: Option<&HandState>,
-        lost: bool,
-        confidence: f64,
-        rms_m: f64,
+        hand: Option<TrackedHand<'_>>,
         parts: &[&[Vec3]],
         objects: &[(&MeshSdf, Pose)],
+        worker_idle: bool,
     ) -> Option<Job> {
-        if self.report.state != "estimating" || self.busy {
+        if self.report.state != ShapeState::Estimating || self.busy {
             return None;
         }
-        let Some(h) = hand.filter(|_| !lost) else {
+        let Some(TrackedHand {
+            state: h,
+            confidence,
+            rms_m,
+            ..
+        }) = hand.filter(|t| !t.lost)
+        else {
             self.tracked_run = 0;
             return None;
         };
@@ -149,16 +165,19 @@ impl ShapeProgress {
                 });
             }
         }
-        (self.sets.len() >= SHAPE_SETS).then(|| Job::Shape {
-            sets: self.sets.clone(),
+        if self.sets.len() < SHAPE_SETS || !worker_idle {
+            return None;
+        }
+        self.busy = true;
+        Some(Job::Shape {
+            sets: std::mem::take(&mut self.sets),
             start: self.report.shape,
         })
     }
 
-    /// The estimate's job went to the worker.
-    pub fn sent(&mut self) {
-        self.busy = true;
-        self.sets.clear();
+    /// The job [`ShapeProgress::observe`] returned could not be sent: collect again.
+    pub fn not_sent(&mut self) {
+        self.busy = false;
     }
 
     /// The worker's estimate: frozen and applied to `hand` when it lowers the energy (and
@@ -193,7 +212,7 @@ impl ShapeProgress {
                     h.set_shape(&s);
                 }
                 self.report = HandShapeReport {
-                    state: "estimated".into(),
+                    state: ShapeState::Estimated,
                     shape: s,
                     sets: SHAPE_SETS,
                     energy_before: e.energy_before,
@@ -232,7 +251,7 @@ impl ShapeProgress {
                         "hand shape: estimate {} of {MAX_ATTEMPTS} not taken ({why}); the model's own shape is kept",
                         self.attempts
                     );
-                    self.report.state = "kept".into();
+                    self.report.state = ShapeState::Kept;
                 } else {
                     tracing::info!(
                         "hand shape: estimate {} not taken ({why}); collecting new sets",

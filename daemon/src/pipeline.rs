@@ -779,17 +779,21 @@ pub fn run(
                 .filter_map(|(k, p)| p.map(|p| (&sdfs[k], p)))
                 .collect();
             let job = shape.observe(
-                tracker.as_ref().map(|t| &t.hand),
-                hand_lost,
-                hand_conf,
-                hand_fit.map_or(f64::INFINITY, |f| f.rms_m),
+                tracker.as_ref().map(|t| crate::hand_shape::TrackedHand {
+                    state: &t.hand,
+                    lost: hand_lost,
+                    confidence: hand_conf,
+                    rms_m: hand_fit.map_or(f64::INFINITY, |f| f.rms_m),
+                }),
                 &parts,
                 &objs,
+                !acq_busy,
             );
             if let Some(job) = job {
-                if !acq_busy && acq_tx.try_send(job).is_ok() {
+                if acq_tx.try_send(job).is_ok() {
                     acq_busy = true;
-                    shape.sent();
+                } else {
+                    shape.not_sent();
                 }
             }
         }

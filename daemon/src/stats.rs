@@ -148,13 +148,28 @@ pub struct RunStats {
     pub hand_shape: HandShapeReport,
 }
 
+/// Where the subject's shape estimate stands (lower-case names in JSON).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShapeState {
+    /// `estimate_shape = false`: the model's own shape (with the configured betas).
+    #[default]
+    Fixed,
+    /// Collecting tracked sets, or solving.
+    Estimating,
+    /// Frozen at the estimate.
+    Estimated,
+    /// No estimate lowered the energy: the model's own shape is kept.
+    Kept,
+    /// Loaded from `[hand] shape_file`.
+    Loaded,
+}
+
 /// The subject's hand shape in the summary and in `/fit/poses`.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct HandShapeReport {
-    /// `estimating` (collecting tracked sets, or solving), `estimated` (frozen at the
-    /// estimate), `kept` (the estimate did not lower the energy: the model's own shape is kept),
-    /// `loaded` (from `[hand] shape_file`), or `fixed` (`estimate_shape = false`).
-    pub state: String,
+    /// Where the estimate stands.
+    pub state: ShapeState,
     /// The shape in use.
     pub shape: dexrig_fit::hand::HandShape,
     /// Sets the estimate used (0 until there is one).

@@ -158,6 +158,9 @@ fn clamp_shape(shape: &mut HandShape, opts: &ShapeOptions) {
     }
 }
 
+/// Longest Jacobian row: 10 shape columns (β) and one set's 51 pose parameters.
+const MAX_ROW: usize = 10 + NUM_POSE_PARAMS;
+
 struct System {
     cost: f64,
     h: DMatrix<f64>,
@@ -239,31 +242,34 @@ fn linearize(
             let Some(face) = hs.model.faces.get(c.triangle as usize) else {
                 continue;
             };
-            // Dense row over (shape, this set's pose).
-            let mut idx = Vec::with_capacity(ds + NUM_POSE_PARAMS);
-            let mut val = Vec::with_capacity(ds + NUM_POSE_PARAMS);
+            // Sparse row over (shape, this set's pose): at most 10 + 51 entries, on the stack.
+            let mut idx = [0usize; MAX_ROW];
+            let mut val = [0.0f64; MAX_ROW];
+            let mut len = 0;
             for (m, dv) in dverts.iter().enumerate() {
                 let dx: Vec3 = face
                     .iter()
                     .zip(&c.bary)
                     .map(|(&v, b)| dv.get(v as usize).copied().unwrap_or_else(Vec3::zeros) * *b)
                     .sum();
-                idx.push(m);
-                val.push(-nrm.dot(&dx));
+                idx[len] = m;
+                val[len] = -nrm.dot(&dx);
+                len += 1;
             }
             for (i, v) in row.iter().enumerate() {
                 if *v != 0.0 {
-                    idx.push(off + i);
-                    val.push(*v);
+                    idx[len] = off + i;
+                    val[len] = *v;
+                    len += 1;
                 }
             }
             let w = opts.loss.weight(e) / n;
             sys.cost += opts.loss.rho(e) / n;
             sys.inliers += 1;
-            for a in 0..idx.len() {
+            for a in 0..len {
                 let sa = w * val[a];
                 sys.g[idx[a]] += sa * e;
-                for b in a..idx.len() {
+                for b in a..len {
                     sys.h[(idx[a], idx[b])] += sa * val[b];
                 }
             }

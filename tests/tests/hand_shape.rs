@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use dexrig::rig::{RigRun, RigSpec};
 use dexrig_capture::sim::{SceneSpec, SimHand};
+use dexrig_fitd::stats::ShapeState;
 
 fn spec(name: &str, work: &std::path::Path, shape_file: &std::path::Path) -> RigSpec {
     RigSpec {
@@ -52,7 +53,7 @@ fn the_daemon_estimates_the_subjects_shape_once_and_reuses_it() {
     let s = run.stop().unwrap();
     let r = &s.hand_shape;
     eprintln!("{}", serde_json::to_string_pretty(r).unwrap());
-    assert_eq!(r.state, "estimated");
+    assert_eq!(r.state, ShapeState::Estimated);
     assert_eq!(r.sets, dexrig_fitd::hand_shape::SHAPE_SETS);
     assert!(r.energy_after < r.energy_before, "{r:?}");
     // The hand is 1.1× the model: its length (scale × palm, scale × fingers) is found.
@@ -83,7 +84,7 @@ fn the_daemon_estimates_the_subjects_shape_once_and_reuses_it() {
     })
     .unwrap();
     let s = run.stop().unwrap();
-    assert_eq!(s.hand_shape.state, "loaded");
+    assert_eq!(s.hand_shape.state, ShapeState::Loaded);
     assert_eq!(s.hand_shape.shape, sh);
     let _ = std::fs::remove_dir_all(&work);
 }
