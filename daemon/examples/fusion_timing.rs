@@ -31,6 +31,7 @@ fn main() {
                     pixel_stride: stride,
                     budget,
                     voxel_m: 0.002,
+                    edge_step_m: 0.01,
                 },
             );
             let input: Vec<Option<(&[u16], f32)>> =

@@ -151,6 +151,11 @@ pub struct WorkspaceSection {
     /// Take every n-th pixel in each direction when back-projecting.
     #[serde(default = "default_pixel_stride")]
     pub pixel_stride: usize,
+    /// Drop pixels on a depth step larger than this (m) between 4-neighbours: the flying
+    /// pixels stereo depth puts at silhouettes, between foreground and background. 0 keeps
+    /// them. Default 0.01.
+    #[serde(default = "default_edge_step")]
+    pub edge_step_m: f64,
 }
 
 fn default_ws_min() -> [f64; 3] {
@@ -168,6 +173,9 @@ fn default_max_depth() -> f64 {
 fn default_pixel_stride() -> usize {
     2
 }
+fn default_edge_step() -> f64 {
+    0.01
+}
 
 impl Default for WorkspaceSection {
     fn default() -> Self {
@@ -177,6 +185,7 @@ impl Default for WorkspaceSection {
             min_depth_m: default_min_depth(),
             max_depth_m: default_max_depth(),
             pixel_stride: default_pixel_stride(),
+            edge_step_m: default_edge_step(),
         }
     }
 }
@@ -672,6 +681,12 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
                 "depth range [{}, {}] m is empty",
                 ws.min_depth_m, ws.max_depth_m
             ),
+        ));
+    }
+    if !(ws.edge_step_m.is_finite() && ws.edge_step_m >= 0.0) {
+        return Err(value(
+            "workspace.edge_step_m",
+            format!("{} is not a step ≥ 0 (m)", ws.edge_step_m),
         ));
     }
     if ws.pixel_stride == 0 {

@@ -27,6 +27,9 @@ pub struct FusionOptions {
     /// Voxel size the budget search starts from on the first set (m); later sets start from
     /// the previous set's.
     pub voxel_m: f64,
+    /// Drop pixels on a depth step larger than this (m; 0 keeps them): the flying pixels of
+    /// stereo depth at silhouettes ([`dexrig_fit::camera::on_depth_edge`]).
+    pub edge_step_m: f64,
 }
 
 struct CameraRays {
@@ -119,6 +122,9 @@ impl Fusion {
         );
         let (zmin, zmax) = (self.opts.min_depth_m as f32, self.opts.max_depth_m as f32);
         let o = cam.origin.map(|x| x as f32);
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        // The step in the frame's own units.
+        let edge_step = self.opts.edge_step_m / f64::from(unit);
         let mut valid = 0;
         for (idx, r) in &cam.rays {
             let raw = depth[*idx as usize];
@@ -139,6 +145,13 @@ impl Fusion {
                 || p[2] > hi32.z
             {
                 continue;
+            }
+            // After the crop: most pixels are table or background, and never tested.
+            if edge_step > 0.0 {
+                let i = *idx as usize;
+                if dexrig_fit::camera::on_depth_edge(&depth[..n], w, h, i % w, i / w, edge_step) {
+                    continue;
+                }
             }
             out.push(Vec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
         }
@@ -236,6 +249,7 @@ mod tests {
             pixel_stride: 1,
             budget: 0,
             voxel_m: 0.002,
+            edge_step_m: 0.0,
         }
     }
 
@@ -259,12 +273,52 @@ mod tests {
         // Matches Camera::depth_to_world_points.
         let dm: Vec<f32> = depth.iter().map(|d| f32::from(*d) * 0.001).collect();
         let mut reference = Vec::new();
-        cam.depth_to_world_points(&dm, 1, 0.1, 3.0, &mut reference);
+        cam.depth_to_world_points(&dm, 1, 0.1, 3.0, 0.0, &mut reference);
         reference.retain(|p| p.z >= 0.05);
         assert_eq!(reference.len(), out.len());
         for (a, b) in reference.iter().zip(&out) {
             assert!((a - b).norm() < 1e-5);
         }
+    }
+
+    #[test]
+    fn flying_pixels_on_a_depth_step_are_dropped_and_both_sides_kept() {
+        let cam = looking_down(1.0);
+        // Near plane at 0.6 m (rows 0–23), far plane at 0.9 m (rows 25–47), and between them
+        // row 24 of flying pixels at 0.75 m: what stereo depth puts on a silhouette.
+        let mut depth = vec![600u16; 64 * 48];
+        for d in depth.iter_mut().skip(64 * 24) {
+            *d = 900;
+        }
+        for d in depth.iter_mut().skip(64 * 24).take(64) {
+            *d = 750;
+        }
+        let flying = |out: &[Vec3]| out.iter().filter(|p| (p.z - 0.25).abs() < 0.01).count();
+        let mut out = Vec::new();
+        let keep = Fusion::new(std::slice::from_ref(&cam), Pose::identity(), opts());
+        keep.fuse(&[Some((&depth, 0.001))], &mut out);
+        assert_eq!(
+            flying(&out),
+            64,
+            "without the filter the flying row is kept"
+        );
+        let mut o = opts();
+        o.edge_step_m = 0.01;
+        let filter = Fusion::new(std::slice::from_ref(&cam), Pose::identity(), o);
+        let s = filter.fuse(&[Some((&depth, 0.001))], &mut out);
+        assert_eq!(flying(&out), 0);
+        // The rows either side of it go too (each steps to the flying row); the rest of both
+        // planes stays.
+        assert_eq!(out.len(), 64 * 45);
+        assert_eq!(
+            s.valid,
+            64 * 48,
+            "dropped pixels still count as valid returns"
+        );
+        // A smooth slope (1 mm a pixel) is not an edge.
+        let slope: Vec<u16> = (0..64 * 48).map(|i| 600 + (i / 64) as u16).collect();
+        filter.fuse(&[Some((&slope, 0.001))], &mut out);
+        assert_eq!(out.len(), 64 * 48);
     }
 
     #[test]

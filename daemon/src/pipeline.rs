@@ -42,6 +42,7 @@ pub fn fusion_for(cfg: &Resolved) -> Fusion {
             pixel_stride: cfg.workspace.pixel_stride,
             budget: cfg.budget.max_points,
             voxel_m: cfg.solver.voxel_m,
+            edge_step_m: cfg.workspace.edge_step_m,
         },
     )
 }

@@ -4,9 +4,13 @@
 //! `bench accuracy` (BENCHMARKS.md). Prints every 10th frame's MPJPE and the wrist's error in
 //! the hand frame (x: wrist → middle MCP), then the mean.
 //!
-//! `cargo run --release -p dexrig-fit --example grasp_drift [-- --no-penetration]
-//! [-- --penetration W] [-- --shape scale,palm,girth,f1,f2,f3,f4,f5]`. Needs the WebXR hand
-//! (`$DEXRIG_DATA/hand` or `../shared/data/hand`).
+//! `cargo run --release -p dexrig-fit --example grasp_drift -- [--no-penetration]
+//! [--penetration W] [--shape scale,palm,girth,f1,f2,f3,f4,f5] [--points N] [--no-forearm]
+//! [--edges] [--edge-step M]`. `--edges` renders the capture sim's edge artefacts (flying
+//! pixels, stereo shadows) and turns on the daemon's flying-pixel filter (1 cm;
+//! `--edge-step 0` turns it off again). Prints the mean error per keypoint group (wrist, MCP,
+//! PIP/DIP, tips) at the end. Needs the WebXR hand (`$DEXRIG_DATA/hand` or
+//! `../shared/data/hand`).
 
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandShape, Side};
@@ -29,6 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let grid = dexrig_fit::grid::SdfGrid::new(&can_sdf, "can", 0.002, 0.02)?;
     let script = grasp_script(&m, &shaped, &can_sdf, GRASP_FRAMES);
     let arm = forearm_mesh();
+    let no_arm = args.iter().any(|a| a == "--no-forearm");
     let mut shape = HandShape::default();
     if let Some(i) = args.iter().position(|a| a == "--shape") {
         let x: Vec<f64> = args
@@ -58,7 +63,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .parse()?;
     }
     let mut rig = SimRig::dexycb_like(7);
-    rig.budget = 5000;
+    rig.budget = match args.iter().position(|a| a == "--points") {
+        Some(i) => args.get(i + 1).ok_or("--points needs a count")?.parse()?,
+        None => 5000,
+    };
+    if args.iter().any(|a| a == "--edges") {
+        // The capture sim's noise, and the daemon's flying-pixel filter.
+        rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
+        rig.edge_step_m = 0.01;
+    }
+    if let Some(i) = args.iter().position(|a| a == "--edge-step") {
+        rig.edge_step_m = args.get(i + 1).ok_or("--edge-step needs metres")?.parse()?;
+    }
     let start = 40;
     let hs = HandState::with_shape(default_hand(Side::Right), &shape, script.hand[start])?;
     let objs = vec![ObjectState {
@@ -70,10 +86,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut sum = 0.0;
     let mut n = 0.0;
     let mut deepest = 0.0_f64;
+    let mut groups = [0.0_f64; 4];
+    let mut counts = [0.0_f64; 4];
     for k in start..200 {
         let pose = script.hand[k];
         let posed = m.pose(&shaped, &pose);
         let mut items = hand_with_forearm(&m, &shaped, &pose, &posed, &arm).to_vec();
+        if no_arm {
+            items.truncate(1);
+        }
         items.push(dexrig_fit::render::RenderItem {
             vertices: can.vertices(),
             faces: can.faces(),
@@ -112,6 +133,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             / 21.0;
         sum += mpjpe;
         n += 1.0;
+        // Per group: wrist, MCP (incl. thumb CMC), PIP/DIP, tips (DexYCB order).
+        for (j, (a, b)) in est.iter().zip(&truth).enumerate() {
+            let g = match j {
+                0 => 0,
+                _ if (j - 1) % 4 == 0 => 1,
+                _ if (j - 1) % 4 == 3 => 3,
+                _ => 2,
+            };
+            groups[g] += (a - b).norm();
+            counts[g] += 1.0;
+        }
         if k % 10 == 0 {
             let w = posed.rotations[0].transpose() * (est[0] - truth[0]) * 1e3;
             println!(
@@ -127,6 +159,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "mean MPJPE over frames {start}–199: {:.1} mm; deepest hand vertex inside the can: {:.1} mm",
         sum / n * 1e3,
         deepest * 1e3
+    );
+    println!(
+        "mean error by group: wrist {:.1}, MCP {:.1}, PIP/DIP {:.1}, tips {:.1} mm",
+        groups[0] / counts[0] * 1e3,
+        groups[1] / counts[1] * 1e3,
+        groups[2] / counts[2] * 1e3,
+        groups[3] / counts[3] * 1e3
     );
     Ok(())
 }

@@ -42,8 +42,12 @@ pub struct ShapeOptions {
     pub beta_prior: f64,
     /// Allowed global scale. Default 0.7–1.4.
     pub scale_bounds: (f64, f64),
-    /// Allowed palm-length, girth and finger scales (on top of the global one). Default 0.8–1.25.
+    /// Allowed finger scales (on top of the global one). Default 0.8–1.25.
     pub finger_bounds: (f64, f64),
+    /// Allowed palm-length scale (on top of the global one). Default 0.8–1.25.
+    pub palm_bounds: (f64, f64),
+    /// Allowed girth scale (on top of the global one). Default 0.8–1.25.
+    pub girth_bounds: (f64, f64),
     /// Linearisations per gate. Default 15.
     pub iterations: usize,
 }
@@ -58,6 +62,8 @@ impl Default for ShapeOptions {
             beta_prior: 1e-7,
             scale_bounds: (0.7, 1.4),
             finger_bounds: (0.8, 1.25),
+            palm_bounds: (0.8, 1.25),
+            girth_bounds: (0.8, 1.25),
             iterations: 15,
         }
     }
@@ -146,10 +152,8 @@ fn shape_set(shape: &mut HandShape, betas: bool, m: usize, v: f64) {
 
 fn clamp_shape(shape: &mut HandShape, opts: &ShapeOptions) {
     shape.scale = shape.scale.clamp(opts.scale_bounds.0, opts.scale_bounds.1);
-    shape.palm = shape.palm.clamp(opts.finger_bounds.0, opts.finger_bounds.1);
-    shape.girth = shape
-        .girth
-        .clamp(opts.finger_bounds.0, opts.finger_bounds.1);
+    shape.palm = shape.palm.clamp(opts.palm_bounds.0, opts.palm_bounds.1);
+    shape.girth = shape.girth.clamp(opts.girth_bounds.0, opts.girth_bounds.1);
     for f in &mut shape.fingers {
         *f = f.clamp(opts.finger_bounds.0, opts.finger_bounds.1);
     }

@@ -82,13 +82,15 @@ pub struct Camera {
 impl Camera {
     /// Appends the world-frame points of a depth image (row-major, metres, 0 or non-finite =
     /// no return) to `out`, taking every `stride`-th pixel in each direction. Depths outside
-    /// `[min_m, max_m]` are dropped.
+    /// `[min_m, max_m]` are dropped, and so are pixels on a depth step larger than
+    /// `edge_step_m` ([`on_depth_edge`]; 0 keeps them).
     pub fn depth_to_world_points(
         &self,
         depth_m: &[f32],
         stride: usize,
         min_m: f64,
         max_m: f64,
+        edge_step_m: f64,
         out: &mut Vec<Vec3>,
     ) {
         let w = self.intrinsics.width as usize;
@@ -103,11 +105,45 @@ impl Camera {
                 if !z.is_finite() || z <= 0.0 || z < min_m || z > max_m {
                     continue;
                 }
+                if edge_step_m > 0.0 && on_depth_edge(depth_m, w, h, u, v, edge_step_m) {
+                    continue;
+                }
                 let pc = self.intrinsics.back_project(u as f64, v as f64, z);
                 out.push(self.pose.transform_point(&pc.into()).coords);
             }
         }
     }
+}
+
+/// Whether pixel (`u`, `v`) of a row-major `width`×`height` depth image lies on a depth
+/// discontinuity: one of its 4-neighbours has a return whose depth differs from its own by more
+/// than `max_step` (in the image's units; pixels without a return, 0 or non-finite, are not
+/// compared). Stereo depth puts "flying pixels" on such steps, at depths between the
+/// foreground and the background (the D415 does, and so does [`crate::noise::EdgeArtifacts`]);
+/// they lie off every surface, and a fit pulls the model's silhouette towards them. Dropping
+/// every pixel on a step of a centimetre removes them and costs a ring of one or two pixels
+/// around each silhouette. A slanted surface steps by (pixel footprint) × tan(slant) per pixel:
+/// at 0.8 m with a 600 px focal length 1 cm is a slant of about 82°.
+pub fn on_depth_edge<T: Copy + Into<f64>>(
+    depth: &[T],
+    width: usize,
+    height: usize,
+    u: usize,
+    v: usize,
+    max_step: f64,
+) -> bool {
+    let at = |x: usize, y: usize| -> Option<f64> {
+        let z: f64 = (*depth.get(y * width + x)?).into();
+        (z.is_finite() && z > 0.0).then_some(z)
+    };
+    let Some(z) = at(u, v) else {
+        return false;
+    };
+    let step = |x: usize, y: usize| at(x, y).is_some_and(|n| (n - z).abs() > max_step);
+    (u > 0 && step(u - 1, v))
+        || (u + 1 < width && step(u + 1, v))
+        || (v > 0 && step(u, v - 1))
+        || (v + 1 < height && step(u, v + 1))
 }
 
 /// The built-in simulated rig, like DexYCB's: `n` cameras on a ring of `radius` (m) around the

@@ -19,7 +19,8 @@ pub fn table_pose() -> Pose {
 }
 
 /// Renders `items` for every camera (reusing `buffers`), adds noise when given, and appends the
-/// world points (pixel stride `stride`) above `min_world_z` (m) to `out`.
+/// world points (pixel stride `stride`) above `min_world_z` (m) to `out`, dropping pixels on
+/// depth steps over `edge_step_m` (m; 0 keeps them; [`crate::camera::on_depth_edge`]).
 #[allow(clippy::too_many_arguments)]
 pub fn observe(
     cameras: &[Camera],
@@ -28,6 +29,7 @@ pub fn observe(
     rng: &mut Rng,
     stride: usize,
     min_world_z: f64,
+    edge_step_m: f64,
     buffers: &mut Vec<DepthImage>,
     out: &mut Vec<Vec3>,
 ) {
@@ -38,7 +40,7 @@ pub fn observe(
             n.apply(img, cam.intrinsics.fx, rng);
         }
         let start = out.len();
-        cam.depth_to_world_points(&img.data, stride, 0.1, 3.0, out);
+        cam.depth_to_world_points(&img.data, stride, 0.1, 3.0, edge_step_m, out);
         let mut k = start;
         for i in start..out.len() {
             if out[i].z > min_world_z {
@@ -84,6 +86,10 @@ pub struct SimRig {
     pub budget: usize,
     /// Smallest voxel (m) tried when downsampling.
     pub voxel_m: f64,
+    /// Drop pixels on depth steps larger than this (m; 0 keeps them): the flying-pixel filter
+    /// of the daemon's fusion ([`crate::camera::on_depth_edge`]). Off in
+    /// [`SimRig::dexycb_like`], whose noise has no edge artefacts.
+    pub edge_step_m: f64,
     rng: Rng,
     table: Mesh,
     buffers: Vec<DepthImage>,
@@ -107,6 +113,7 @@ impl SimRig {
             stride: 1,
             budget: 6000,
             voxel_m: 0.002,
+            edge_step_m: 0.0,
             rng: Rng::new(seed),
             table: table_mesh(),
             buffers: Vec::new(),
@@ -145,6 +152,7 @@ impl SimRig {
             &mut self.rng,
             self.stride,
             self.min_world_z,
+            self.edge_step_m,
             &mut self.buffers,
             &mut pts,
         );

@@ -94,7 +94,7 @@ fn observe_degraded(
         img.data = out;
         noise.apply(&mut img, k.fx, rng);
         let start = pts.len();
-        cam.depth_to_world_points(&img.data, 2, 0.1, 3.0, &mut pts);
+        cam.depth_to_world_points(&img.data, 2, 0.1, 3.0, 0.0, &mut pts);
         let mut n = start;
         for i in start..pts.len() {
             if pts[i].z > 0.01 {
