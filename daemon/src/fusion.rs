@@ -193,6 +193,22 @@ impl Fusion {
         }
     }
 
+    /// Like [`Fusion::combine_to`], to a fixed `budget`, returning the cloud (world frame, m):
+    /// for work off the tracker's path that wants its own density whatever the control loop
+    /// set (the hand search). Leaves the tracker's warm start of the voxel size alone.
+    pub fn combine_fixed(&self, parts: &[&[Vec3]], budget: usize) -> Vec<Vec3> {
+        let pts: Vec<Vec3> = parts
+            .iter()
+            .flat_map(|p| p.iter())
+            .map(|q| self.table.transform_point(&(*q).into()).coords)
+            .collect();
+        if budget > 0 && pts.len() > budget {
+            dexrig_fit::cloud::downsample_to_budget(&pts, budget, self.opts.voxel_m)
+        } else {
+            pts
+        }
+    }
+
     /// Fuses the given frames (per camera: depth values and metres per unit; `None` = the
     /// camera is missing from the set) into `out` (world frame, m), replacing its contents:
     /// [`Fusion::project`] for each camera, then [`Fusion::combine`].

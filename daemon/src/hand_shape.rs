@@ -46,8 +46,11 @@ pub enum Job {
     Find {
         /// Set sequence.
         seq: u64,
-        /// Points no tracked object explains (m, world).
+        /// The set's fused cloud (m, world).
         points: Vec<Vec3>,
+        /// Per point: a tracked object explains it (searched for no arm, refined on by no
+        /// hand, but support for the hand's surface).
+        explained: Vec<bool>,
         /// A pose to refine; `None`: search.
         refine: Option<HandPose>,
     },
@@ -127,13 +130,15 @@ impl ShapeProgress {
     /// After a set is fitted: collects it when the hand is tracked well, and returns the
     /// estimate's job (the sets move into it) once enough are in and the hand worker is idle.
     ///
-    /// The points come from the cameras' clouds before downsampling (`parts`, m, world): the
-    /// estimate wants the hand's surface at full density, and runs off the critical path. Only
-    /// points in the posed hand's bounding box (plus the gate) are queried.
+    /// The points come from the cameras' clouds before downsampling (`parts`, m, in the frame
+    /// of `table`, `T_world_table`, as fusion crops them): the estimate wants the hand's
+    /// surface at full density, and runs off the critical path. Only points in the posed
+    /// hand's bounding box (plus the gate) are queried.
     pub fn observe(
         &mut self,
         hand: Option<TrackedHand<'_>>,
         parts: &[&[Vec3]],
+        table: &Pose,
         objects: &[(&MeshSdf, Pose)],
         worker_idle: bool,
     ) -> Option<Job> {
@@ -157,7 +162,7 @@ impl ShapeProgress {
             && confidence >= MIN_CONFIDENCE
             && rms_m <= MAX_RMS_M
         {
-            let points = near_hand(h, parts, objects);
+            let points = near_hand(h, parts, table, objects);
             if points.len() >= 50 {
                 self.sets.push(ShapeSet {
                     points,
@@ -266,9 +271,14 @@ impl ShapeProgress {
     }
 }
 
-/// Points within the estimate's coarse gate of the posed hand and not nearer an object (at most
-/// [`MAX_POINTS_PER_SET`], evenly spread).
-fn near_hand(h: &HandState, parts: &[&[Vec3]], objects: &[(&MeshSdf, Pose)]) -> Vec<Vec3> {
+/// Points (world frame) within the estimate's coarse gate of the posed hand and not nearer an
+/// object (at most [`MAX_POINTS_PER_SET`], evenly spread); `parts` are in the frame of `table`.
+fn near_hand(
+    h: &HandState,
+    parts: &[&[Vec3]],
+    table: &Pose,
+    objects: &[(&MeshSdf, Pose)],
+) -> Vec<Vec3> {
     let gate = dexrig_fit::calibrate::ShapeOptions::default().gates_m[0];
     let mut lo = Vec3::repeat(f64::INFINITY);
     let mut hi = Vec3::repeat(f64::NEG_INFINITY);
@@ -280,8 +290,8 @@ fn near_hand(h: &HandState, parts: &[&[Vec3]], objects: &[(&MeshSdf, Pose)]) -> 
     let in_box: Vec<Vec3> = parts
         .iter()
         .flat_map(|p| p.iter())
+        .map(|q| table.transform_point(&(*q).into()).coords)
         .filter(|p| (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i]))
-        .copied()
         .collect();
     let stride = in_box.len().div_ceil(4 * MAX_POINTS_PER_SET).max(1);
     let inv: Vec<(&MeshSdf, Pose)> = objects.iter().map(|(s, p)| (*s, p.inverse())).collect();
@@ -305,4 +315,34 @@ fn near_hand(h: &HandState, parts: &[&[Vec3]], objects: &[(&MeshSdf, Pose)]) -> 
         points = points.into_iter().step_by(k).collect();
     }
     points
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use dexrig_fit::hand::{default_hand, HandPose, Side};
+
+    #[test]
+    fn points_near_the_hand_come_back_in_the_world_frame_whatever_the_table() {
+        let h = HandState::new(default_hand(Side::Right), &[0.0; 10], HandPose::default()).unwrap();
+        // The table half a metre away and turned: fusion's points are in its frame.
+        let table = Pose::from_parts(
+            nalgebra::Translation3::new(0.3, -0.2, 0.5),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0),
+        );
+        let world: Vec<Vec3> = h.posed.vertices.iter().step_by(10).copied().collect();
+        let in_table: Vec<Vec3> = world
+            .iter()
+            .map(|p| table.inverse().transform_point(&(*p).into()).coords)
+            .collect();
+        let got = near_hand(&h, &[&in_table], &table, &[]);
+        assert_eq!(got.len(), world.len().min(MAX_POINTS_PER_SET));
+        for p in &got {
+            assert!(
+                world.iter().any(|w| (w - p).norm() < 1e-9),
+                "{p:?} is not a hand point in the world frame"
+            );
+        }
+    }
 }

@@ -107,6 +107,8 @@ pub struct PipelineFlags {
 /// hand 4–7 % (silhouette pixels), the default hand posed where the WebXR hand is 24–33 %
 /// (model mismatch), the true hand 5 cm off 55–63 %.
 const FREE_SPACE_SHARE: f64 = 0.45;
+/// Points of the cloud the hand search gets (world frame), whatever the tracker's budget.
+const ACQUIRE_POINTS: usize = 3000;
 
 const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
 const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
@@ -307,18 +309,23 @@ pub fn run(
                             Job::Find {
                                 seq,
                                 points,
+                                explained,
                                 refine,
                             } => {
                                 let r = match refine {
-                                    Some(pose) => dexrig_fit::acquire::refine_hand(
-                                        &mut hs, &points, pose, &aopts,
-                                    ),
+                                    Some(pose) => {
+                                        let free: Vec<Vec3> = points
+                                            .iter()
+                                            .zip(&explained)
+                                            .filter(|(_, e)| !**e)
+                                            .map(|(p, _)| *p)
+                                            .collect();
+                                        dexrig_fit::acquire::refine_hand(
+                                            &mut hs, &free, pose, &aopts,
+                                        )
+                                    }
                                     None => dexrig_fit::acquire::acquire_hand(
-                                        &mut hs,
-                                        &points,
-                                        &table,
-                                        &|_| false,
-                                        &aopts,
+                                        &mut hs, &points, &table, &explained, &aopts,
                                     ),
                                 }
                                 .map(|a| (a, refine.is_some()));
@@ -501,10 +508,14 @@ pub fn run(
                         sdfs[*k].closest_within(&q, 0.012).is_some()
                     })
                 };
-                let pts: Vec<Vec3> = cloud.iter().filter(|p| !explained(p)).copied().collect();
+                // The search gets its own cloud, at a fixed density: the tracker's budget goes
+                // down to its floor on a slow machine, and at 1,500 points a set one search in
+                // six picked a wrong hand in the sim (fit/examples/acquire_scales.rs).
+                let dense = fusion.combine_fixed(&parts, ACQUIRE_POINTS);
                 let job = Job::Find {
                     seq: set.sequence,
-                    points: pts,
+                    explained: dense.iter().map(explained).collect(),
+                    points: dense,
                     refine: to_refine.take(),
                 };
                 if acq_tx.try_send(job).is_ok() {
@@ -787,6 +798,7 @@ pub fn run(
                     rms_m: hand_fit.map_or(f64::INFINITY, |f| f.rms_m),
                 }),
                 &parts,
+                &cfg.table,
                 &objs,
                 !acq_busy,
             );
@@ -1140,6 +1152,11 @@ pub fn run(
         // Capture → the newest frame's arrival, plus the set's wait in the mailbox: the time
         // before the tracker started, less the assembler's wait for a missing camera.
         let ingest_ms = ms(set.capture_ns, received) + ms(set.complete_ns, t_start);
+        tracing::trace!(
+            "set {}: solve {solve_ms:.2} ms, {} points × {passes} passes, overhead {overhead_ms:.2} ms, ingest {ingest_ms:.2} ms",
+            set.sequence,
+            fstats.points
+        );
         budget.observe(&crate::budget::Cost {
             solve_ms,
             points: fstats.points,

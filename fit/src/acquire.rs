@@ -13,15 +13,21 @@
 //!    the end.
 //! 4. **Fit and choose:** each hypothesis's global pose is fitted with the fingers held (40 mm
 //!    gate) on the points within a hand length of the end, and scored by the share of those
-//!    points it leaves unexplained plus its RMS; the best eight are then fitted whole,
-//!    coarse-to-fine (40, 20 and 10 mm gates), and the best of those wins if enough of the
-//!    points near the end lie on it ([`AcquireOptions::min_inlier_share`]).
+//!    points it leaves unexplained, its RMS, and the share of its own surface that no measured
+//!    point supports (model to data: a hand rolled palm-for-back puts its thumb where the
+//!    cameras measured nothing, though it may explain every point as well as the right one;
+//!    points of tracked objects count as support, since they hide the hand's contact side);
+//!    the best eight are then fitted whole, coarse-to-fine (40, 20 and 10 mm gates), and the
+//!    best of those wins if enough of the points near the end lie on it
+//!    ([`AcquireOptions::min_inlier_share`]).
 //!
 //! Ideas taken from depth-only trackers: a set of hypotheses each refined by local
 //! optimisation and the best kept by its energy (Oikonomidis et al. 2011 score particles,
 //! Qian et al. 2014 refine them by ICP-like steps); the forearm fixing the root (Tagliasacchi
-//! et al. 2015's wrist band); re-initialisation whenever the track is lost. Not taken (yet):
-//! a free-space (model-to-data) term, fingertip detection and PSO across frames.
+//! et al. 2015's wrist band); a model-to-data term in the score (Tagliasacchi et al. 2015's
+//! E_m2d, here as point support rather than a silhouette distance transform);
+//! re-initialisation whenever the track is lost. Not taken (yet): fingertip detection and PSO
+//! across frames.
 
 use crate::hand::{HandPose, Side};
 use crate::joint::{solve_joint_coarse_to_fine, HandState, JointOptions};
@@ -44,6 +50,12 @@ pub struct AcquireOptions {
     pub min_inlier_share: f64,
     /// LM passes per stage.
     pub iterations: usize,
+    /// Weight of the model-to-data term in a hypothesis's score: the share of the fitted
+    /// hand's surface with no measured point within [`AcquireOptions::support_m`]. 0 scores by
+    /// the data-to-model terms alone.
+    pub support_weight: f64,
+    /// Radius within which a measured point supports a point of the model's surface (m).
+    pub support_m: f64,
 }
 
 impl Default for AcquireOptions {
@@ -56,6 +68,8 @@ impl Default for AcquireOptions {
             hand_length_m: 0.19,
             min_inlier_share: 0.6,
             iterations: 8,
+            support_weight: 1.0,
+            support_m: 0.012,
         }
     }
 }
@@ -82,6 +96,74 @@ pub enum NotAcquired {
     PoorFit(f64),
 }
 
+/// Measured points hashed into cubic cells of the support radius, for "is there a point within
+/// r" lookups (27 cells each). Lookups only: no iteration over the map, so nothing depends on
+/// its order.
+struct Support {
+    cell: f64,
+    cells: std::collections::HashMap<(i64, i64, i64), Vec<Vec3>>,
+}
+
+impl Support {
+    fn new(points: impl Iterator<Item = Vec3>, radius: f64) -> Self {
+        let cell = radius.max(1e-4);
+        let mut cells: std::collections::HashMap<(i64, i64, i64), Vec<Vec3>> =
+            std::collections::HashMap::new();
+        for p in points {
+            cells.entry(Self::key(&p, cell)).or_default().push(p);
+        }
+        Self { cell, cells }
+    }
+
+    fn key(p: &Vec3, cell: f64) -> (i64, i64, i64) {
+        (
+            (p.x / cell).floor() as i64,
+            (p.y / cell).floor() as i64,
+            (p.z / cell).floor() as i64,
+        )
+    }
+
+    fn supported(&self, p: &Vec3) -> bool {
+        let (x, y, z) = Self::key(p, self.cell);
+        let r2 = self.cell * self.cell;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(c) = self.cells.get(&(x + dx, y + dy, z + dz)) {
+                        if c.iter().any(|q| (q - p).norm_squared() <= r2) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    /// Share of every `step`-th vertex with no point within the radius.
+    fn unsupported_share(&self, vertices: &[Vec3], step: usize) -> f64 {
+        let mut n = 0usize;
+        let mut bare = 0usize;
+        for v in vertices.iter().step_by(step.max(1)) {
+            n += 1;
+            if !self.supported(v) {
+                bare += 1;
+            }
+        }
+        if n == 0 {
+            0.0
+        } else {
+            bare as f64 / n as f64
+        }
+    }
+}
+
+/// Most points the first stage (every hypothesis, fingers held) fits on.
+const COARSE_POINTS: usize = 600;
+
+/// Hypotheses the second stage fits whole.
+const STAGE2: usize = 4;
+
 /// The three canonical poses: open, relaxed, power grasp.
 fn canonical(side: Side, k: usize) -> [Vec3; 15] {
     crate::hand::closed_joints(side, [0.0, 0.45, 0.9][k.min(2)])
@@ -89,7 +171,9 @@ fn canonical(side: Side, k: usize) -> [Vec3; 15] {
 
 /// Finds the hand in `points` (world, m) from no prior. `hand` is the model to fit (its pose
 /// is overwritten with the result, or left at the best hypothesis on failure); `table` is
-/// `T_world_table`; `explained(p)` is true for points a tracked object accounts for.
+/// `T_world_table`; `explained[i]` is true where a tracked object accounts for `points[i]`
+/// (missing entries are false). Explained points are not searched for the arm, but they do
+/// support the hand's surface (an object hides the side of the hand that touches it).
 ///
 /// # Errors
 /// [`NotAcquired`] says why nothing was found.
@@ -97,17 +181,18 @@ pub fn acquire_hand(
     hand: &mut HandState,
     points: &[Vec3],
     table: &Pose,
-    explained: &dyn Fn(&Vec3) -> bool,
+    explained: &[bool],
     opts: &AcquireOptions,
 ) -> Result<Acquired, NotAcquired> {
     let inv = table.inverse();
     let free: Vec<Vec3> = points
         .iter()
-        .filter(|p| {
+        .enumerate()
+        .filter(|(i, p)| {
             let q = inv.transform_point(&(**p).into()).coords;
-            q.z > 0.012 && !explained(p)
+            q.z > 0.012 && !explained.get(*i).copied().unwrap_or(false)
         })
-        .copied()
+        .map(|(_, p)| *p)
         .collect();
     let near_boundary = |p: &Vec3| {
         let q = inv.transform_point(&(*p).into()).coords;
@@ -154,6 +239,21 @@ pub fn acquire_hand(
         .filter(|p| (*p - tip).norm() < opts.hand_length_m + 0.02)
         .copied()
         .collect();
+    // Model-to-data support: every measured point near the hand end, objects' included.
+    let support = Support::new(
+        points
+            .iter()
+            .filter(|p| (*p - tip).norm() < opts.hand_length_m + 0.05)
+            .copied(),
+        opts.support_m,
+    );
+    let bare = |h: &HandState| {
+        if opts.support_weight > 0.0 {
+            opts.support_weight * support.unsupported_share(&h.posed.vertices, 4)
+        } else {
+            0.0
+        }
+    };
     // A frame about the axis: u ⟂ axis, w = axis × u.
     let helper = if axis.z.abs() < 0.9 {
         Vec3::z()
@@ -168,7 +268,10 @@ pub fn acquire_hand(
         max_iterations: opts.iterations,
         ..JointOptions::default()
     };
-    // Stage 1: every hypothesis, global pose only (fingers held), at a 40 mm gate.
+    // Stage 1: every hypothesis, global pose only (fingers held), at a 40 mm gate, on at most
+    // `COARSE_POINTS` of the local points (evenly strided): a 40 mm gate needs no density.
+    let stride = local.len().div_ceil(COARSE_POINTS).max(1);
+    let sparse: Vec<Vec3> = local.iter().step_by(stride).copied().collect();
     let mut coarse: Vec<(f64, HandPose)> = Vec::new();
     let mut hypotheses = 0;
     let score = |share: f64, rms: f64| (1.0 - share) + rms * 10.0;
@@ -199,25 +302,25 @@ pub fn acquire_hand(
                 let rep = crate::joint::solve_joint(
                     Some(hand),
                     &mut [],
-                    &local,
+                    &sparse,
                     &crate::joint::HandHistory::default(),
                     &o,
                 );
                 hypotheses += 1;
-                let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
-                coarse.push((score(share, rep.hand.rms_m), hand.pose));
+                let share = rep.hand.inliers as f64 / sparse.len().max(1) as f64;
+                coarse.push((score(share, rep.hand.rms_m) + bare(hand), hand.pose));
             }
         }
     }
     coarse.sort_by(|a, b| a.0.total_cmp(&b.0));
     // Stage 2: the best few, everything, coarse to fine.
     let mut best: Option<(f64, HandPose, f64, f64)> = None;
-    for (_, start) in coarse.iter().take(8) {
+    for (_, start) in coarse.iter().take(STAGE2) {
         hand.set_pose(*start);
         let rep =
             solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.04, 0.02, 0.01]);
         let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
-        let sc = score(share, rep.hand.rms_m);
+        let sc = score(share, rep.hand.rms_m) + bare(hand);
         if best.as_ref().is_none_or(|b| sc < b.0) {
             best = Some((sc, hand.pose, share, rep.hand.rms_m));
         }

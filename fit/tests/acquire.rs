@@ -26,12 +26,22 @@ fn mpjpe(a: &[Vec3; 21], b: &[Vec3; 21]) -> f64 {
 #[test]
 fn a_static_foreign_hand_is_found_from_depth_alone() {
     for side in [Side::Right, Side::Left] {
-        static_hand_is_found(side);
+        static_hand_is_found(side, 1.0);
     }
 }
 
-fn static_hand_is_found(side: Side) {
-    let truth_model = rendered_hand(side);
+/// A hand smaller than the model: without the model-to-data term in the score, the default
+/// hand rolled palm-for-back explained the 0.9× WebXR hand's points as well as the right pose
+/// did, and won (MPJPE 62–67 mm at every instant, both sides).
+#[test]
+fn a_small_hand_is_not_found_upside_down() {
+    for side in [Side::Right, Side::Left] {
+        static_hand_is_found(side, 0.9);
+    }
+}
+
+fn static_hand_is_found(side: Side, scale: f64) {
+    let truth_model = rendered_hand(side).scaled(scale);
     let shaped = truth_model.shaped(&[0.0; 10]);
     let can = builtin("cylinder").unwrap();
     let can_sdf = MeshSdf::new(&can, "can").unwrap();
@@ -58,10 +68,13 @@ fn static_hand_is_found(side: Side) {
         let can_pose = script.object[k];
         let inv = can_pose.inverse();
         // The can is tracked: its points are explained.
-        let explained = |p: &Vec3| {
-            let q = inv.transform_point(&(*p).into()).coords;
-            can_sdf.closest_within(&q, 0.012).is_some()
-        };
+        let explained: Vec<bool> = points
+            .iter()
+            .map(|p| {
+                let q = inv.transform_point(&(*p).into()).coords;
+                can_sdf.closest_within(&q, 0.012).is_some()
+            })
+            .collect();
         let mut hand =
             HandState::new(tracker_model.clone(), &[0.0; 10], HandPose::default()).unwrap();
         let got = acquire_hand(
@@ -75,7 +88,7 @@ fn static_hand_is_found(side: Side) {
         let truth_kp = posed.keypoints(&truth_model);
         let e = mpjpe(&hand.keypoints(), &truth_kp);
         eprintln!(
-            "{side:?} frame {k}: MPJPE {:.1} mm, inlier share {:.2}, RMS {:.1} mm, {} hypotheses",
+            "{side:?} {scale}× frame {k}: MPJPE {:.1} mm, inlier share {:.2}, RMS {:.1} mm, {} hypotheses",
             e * 1e3,
             got.inlier_share,
             got.rms_m * 1e3,
@@ -84,7 +97,11 @@ fn static_hand_is_found(side: Side) {
         worst = worst.max(e);
     }
     // A foreign hand: the wrist and fingers are found, not matched to the millimetre.
-    assert!(worst < 0.02, "{side:?}: MPJPE {:.1} mm", worst * 1e3);
+    assert!(
+        worst < 0.02,
+        "{side:?} {scale}×: MPJPE {:.1} mm",
+        worst * 1e3
+    );
 }
 
 #[test]
@@ -99,7 +116,7 @@ fn no_arm_means_no_hand() {
         &mut hand,
         &points,
         &Pose::identity(),
-        &|_| false,
+        &[],
         &AcquireOptions::default(),
     );
     assert_eq!(r.err(), Some(NotAcquired::NoArm));

@@ -1,0 +1,143 @@
+//! Hand acquisition from no prior across subjects' sizes: the WebXR hand at 0.9, 1.0 and 1.1×,
+//! right and left, with its forearm and the built-in can, at several instants of the scripted
+//! grasp, seen by the 8-camera rig with the capture sim's noise (edge artefacts) and the
+//! daemon's flying-pixel filter, cropped to the workspace; `acquire::acquire_hand` fits the
+//! default hand. Prints each acquisition's MPJPE against the rendered hand's joints; over
+//! 30 mm counts as a wrong acquisition.
+//!
+//! `cargo run --release -p dexrig-fit --example acquire_scales`. Needs the WebXR hand
+//! (`$DEXRIG_DATA/hand` or `../shared/data/hand`).
+
+use dexrig_fit::acquire::{acquire_hand, refine_hand, AcquireOptions};
+use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandPose, Side};
+use dexrig_fit::joint::HandState;
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::mesh::shapes::builtin;
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_fit::synth::SimRig;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let dir = std::env::var_os("DEXRIG_DATA")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from("../shared/data"));
+    let can = builtin("cylinder").ok_or("no builtin cylinder")?;
+    let can_sdf = MeshSdf::new(&can, "can")?;
+    let arm = forearm_mesh();
+    let args: Vec<String> = std::env::args().collect();
+    // Refine on the cloud this many frames later, as the daemon does (its search runs off
+    // the tracker's path and is some sets old when it lands).
+    let later: usize = match args.iter().position(|a| a == "--refine-after") {
+        Some(i) => args
+            .get(i + 1)
+            .ok_or("--refine-after needs frames")?
+            .parse()?,
+        None => 0,
+    };
+    let mut wrong = 0;
+    let mut search_ms: Vec<f64> = Vec::new();
+    let mut total = 0;
+    for side in [Side::Right, Side::Left] {
+        let file = match side {
+            Side::Right => "hand/webxr_generic_hand_right.glb",
+            Side::Left => "hand/webxr_generic_hand_left.glb",
+        };
+        let base = load_gltf_hand_file(&dir.join(file), side)?.0;
+        for scale in [0.9, 1.0, 1.1] {
+            let m = base.scaled(scale);
+            let shaped = m.shaped(&[0.0; 10]);
+            let script = grasp_script(&m, &shaped, &can_sdf, GRASP_FRAMES);
+            let mut rig = SimRig::dexycb_like(3);
+            rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
+            rig.edge_step_m = 0.01;
+            rig.budget = std::env::var("ACQ_POINTS")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(4000);
+            let mut line = format!("{side:?} {scale:.1}:");
+            let o = AcquireOptions::default();
+            let mut observe = |k: usize| {
+                let pose = script.hand[k];
+                let posed = m.pose(&shaped, &pose);
+                let mut items = hand_with_forearm(&m, &shaped, &pose, &posed, &arm).to_vec();
+                items.push(dexrig_fit::render::RenderItem {
+                    vertices: can.vertices(),
+                    faces: can.faces(),
+                    pose: script.object[k],
+                });
+                let mut points = rig.observe_items(&items);
+                dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
+                let inv = script.object[k].inverse();
+                let explained: Vec<bool> = points
+                    .iter()
+                    .map(|p| {
+                        let q = inv.transform_point(&(*p).into()).coords;
+                        can_sdf.closest_within(&q, 0.012).is_some()
+                    })
+                    .collect();
+                (points, explained, posed.keypoints(&m))
+            };
+            for k0 in [0usize, 20, 40, 60, 90, 120] {
+                let (points, explained, mut truth) = observe(k0);
+                let mut hand = HandState::new(default_hand(side), &[0.0; 10], HandPose::default())?;
+                let t0 = std::time::Instant::now();
+                let mut got = acquire_hand(&mut hand, &points, &Pose::identity(), &explained, &o);
+                search_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                let k = k0 + later;
+                if later > 0 {
+                    if let Ok(a) = got {
+                        let (points, explained, t) = observe(k);
+                        let free: Vec<Vec3> = points
+                            .iter()
+                            .zip(&explained)
+                            .filter(|(_, e)| !**e)
+                            .map(|(p, _)| *p)
+                            .collect();
+                        got = refine_hand(&mut hand, &free, a.pose, &o);
+                        truth = t;
+                    }
+                }
+                let e = hand
+                    .keypoints()
+                    .iter()
+                    .zip(&truth)
+                    .map(|(a, b)| (a - b).norm())
+                    .sum::<f64>()
+                    / 21.0;
+                total += 1;
+                if std::env::var_os("ACQ_DEBUG").is_some() && k == 0 {
+                    let est = hand.keypoints();
+                    for j in [0usize, 1, 4, 5, 8, 9, 12, 17, 20] {
+                        let d = (est[j] - truth[j]) * 1e3;
+                        eprintln!("  kp {j}: est-truth [{:.0} {:.0} {:.0}] mm", d.x, d.y, d.z);
+                    }
+                    let ax = |kp: &[Vec3; 21]| (kp[9] - kp[0]).normalize();
+                    let pn = |kp: &[Vec3; 21]| (kp[5] - kp[0]).cross(&(kp[17] - kp[0])).normalize();
+                    eprintln!(
+                        "  hand axis angle {:.0}°, palm normal angle {:.0}°, est wrist-MCP {:.0} mm truth {:.0} mm",
+                        ax(&est).angle(&ax(&truth)).to_degrees(),
+                        pn(&est).angle(&pn(&truth)).to_degrees(),
+                        (est[9] - est[0]).norm() * 1e3,
+                        (truth[9] - truth[0]).norm() * 1e3
+                    );
+                }
+                match got {
+                    Ok(_) => {
+                        if e > 0.03 {
+                            wrong += 1;
+                        }
+                        line += &format!(" f{k} {:.0}", e * 1e3);
+                    }
+                    Err(err) => line += &format!(" f{k} ({err:?})"),
+                }
+            }
+            println!("{line} (MPJPE mm)");
+        }
+    }
+    search_ms.sort_by(f64::total_cmp);
+    println!(
+        "{wrong} of {total} acquisitions wrong (MPJPE > 30 mm); search {:.0} ms median",
+        search_ms.get(search_ms.len() / 2).copied().unwrap_or(0.0)
+    );
+    Ok(())
+}
