@@ -313,17 +313,9 @@ pub fn run(
                                 refine,
                             } => {
                                 let r = match refine {
-                                    Some(pose) => {
-                                        let free: Vec<Vec3> = points
-                                            .iter()
-                                            .zip(&explained)
-                                            .filter(|(_, e)| !**e)
-                                            .map(|(p, _)| *p)
-                                            .collect();
-                                        dexrig_fit::acquire::refine_hand(
-                                            &mut hs, &free, pose, &aopts,
-                                        )
-                                    }
+                                    Some(pose) => dexrig_fit::acquire::refine_hand(
+                                        &mut hs, &points, &explained, pose, &aopts,
+                                    ),
                                     None => dexrig_fit::acquire::acquire_hand(
                                         &mut hs, &points, &table, &explained, &aopts,
                                     ),

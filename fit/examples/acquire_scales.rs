@@ -5,14 +5,17 @@
 //! default hand. Prints each acquisition's MPJPE against the rendered hand's joints; over
 //! 30 mm counts as a wrong acquisition.
 //!
-//! `cargo run --release -p dexrig-fit --example acquire_scales`. Needs the WebXR hand
-//! (`$DEXRIG_DATA/hand` or `../shared/data/hand`).
+//! `cargo run --release -p dexrig-fit --example acquire_scales -- [--points N]
+//! [--refine-after F]`: the search's cloud of N points (default 3,000, the daemon's); with F,
+//! each result is refined on the cloud F frames later (`acquire::refine_hand`), as the daemon
+//! does with a search that lands some sets late. Needs the WebXR hand (`$DEXRIG_DATA/hand` or
+//! `../shared/data/hand`).
 
 use dexrig_fit::acquire::{acquire_hand, refine_hand, AcquireOptions};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandPose, Side};
 use dexrig_fit::joint::HandState;
-use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::math::Pose;
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::synth::SimRig;
@@ -34,6 +37,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .parse()?,
         None => 0,
     };
+    // Points of the search's cloud (the daemon's: 3,000).
+    let cloud_points: usize = match args.iter().position(|a| a == "--points") {
+        Some(i) => args.get(i + 1).ok_or("--points needs a count")?.parse()?,
+        None => 3000,
+    };
     let mut wrong = 0;
     let mut search_ms: Vec<f64> = Vec::new();
     let mut total = 0;
@@ -50,10 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut rig = SimRig::dexycb_like(3);
             rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
             rig.edge_step_m = 0.01;
-            rig.budget = std::env::var("ACQ_POINTS")
-                .ok()
-                .and_then(|s| s.parse().ok())
-                .unwrap_or(4000);
+            rig.budget = cloud_points;
             let mut line = format!("{side:?} {scale:.1}:");
             let o = AcquireOptions::default();
             let mut observe = |k: usize| {
@@ -87,13 +92,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if later > 0 {
                     if let Ok(a) = got {
                         let (points, explained, t) = observe(k);
-                        let free: Vec<Vec3> = points
-                            .iter()
-                            .zip(&explained)
-                            .filter(|(_, e)| !**e)
-                            .map(|(p, _)| *p)
-                            .collect();
-                        got = refine_hand(&mut hand, &free, a.pose, &o);
+                        got = refine_hand(&mut hand, &points, &explained, a.pose, &o);
                         truth = t;
                     }
                 }
@@ -105,22 +104,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .sum::<f64>()
                     / 21.0;
                 total += 1;
-                if std::env::var_os("ACQ_DEBUG").is_some() && k == 0 {
-                    let est = hand.keypoints();
-                    for j in [0usize, 1, 4, 5, 8, 9, 12, 17, 20] {
-                        let d = (est[j] - truth[j]) * 1e3;
-                        eprintln!("  kp {j}: est-truth [{:.0} {:.0} {:.0}] mm", d.x, d.y, d.z);
-                    }
-                    let ax = |kp: &[Vec3; 21]| (kp[9] - kp[0]).normalize();
-                    let pn = |kp: &[Vec3; 21]| (kp[5] - kp[0]).cross(&(kp[17] - kp[0])).normalize();
-                    eprintln!(
-                        "  hand axis angle {:.0}°, palm normal angle {:.0}°, est wrist-MCP {:.0} mm truth {:.0} mm",
-                        ax(&est).angle(&ax(&truth)).to_degrees(),
-                        pn(&est).angle(&pn(&truth)).to_degrees(),
-                        (est[9] - est[0]).norm() * 1e3,
-                        (truth[9] - truth[0]).norm() * 1e3
-                    );
-                }
                 match got {
                     Ok(_) => {
                         if e > 0.03 {

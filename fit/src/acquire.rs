@@ -340,16 +340,18 @@ pub fn acquire_hand(
     })
 }
 
-/// Refines an acquired `pose` on a newer cloud (`points`, already without the points tracked
-/// objects explain): acquisition runs off the tracker's path, so its result is some sets old
-/// when it arrives. The points within a hand length of the pose's palm are fitted
-/// coarse-to-fine (30, 15 and 10 mm gates).
+/// Refines an acquired `pose` on a newer cloud (`points`, world, m; `explained[i]` true where
+/// a tracked object accounts for `points[i]`, as in [`acquire_hand`]; those are left out):
+/// acquisition runs off the tracker's path, so its result is some sets old when it arrives.
+/// The points within a hand length of the pose's palm are fitted coarse-to-fine (30, 15 and
+/// 10 mm gates).
 ///
 /// # Errors
 /// [`NotAcquired::PoorFit`] when too few of those points lie on the refined hand.
 pub fn refine_hand(
     hand: &mut HandState,
     points: &[Vec3],
+    explained: &[bool],
     pose: HandPose,
     opts: &AcquireOptions,
 ) -> Result<Acquired, NotAcquired> {
@@ -360,10 +362,13 @@ pub fn refine_hand(
     let forward = (kp[9] - kp[0]).normalize();
     let local: Vec<Vec3> = points
         .iter()
-        .filter(|p| {
-            (*p - centre).norm() < opts.hand_length_m * 0.75 && (*p - kp[0]).dot(&forward) > -0.01
+        .enumerate()
+        .filter(|(i, p)| {
+            !explained.get(*i).copied().unwrap_or(false)
+                && (*p - centre).norm() < opts.hand_length_m * 0.75
+                && (*p - kp[0]).dot(&forward) > -0.01
         })
-        .copied()
+        .map(|(_, p)| *p)
         .collect();
     if local.len() < opts.min_points / 2 {
         return Err(NotAcquired::PoorFit(0.0));
