@@ -45,6 +45,8 @@ struct CameraRays {
 /// Precomputed back-projection for a rig.
 pub struct Fusion {
     voxel: std::sync::Mutex<f64>,
+    /// The voxel size [`Fusion::combine_fixed`] needed last (its own warm start).
+    voxel_fixed: std::sync::Mutex<f64>,
     cams: Vec<CameraRays>,
     table: Pose,
     opts: FusionOptions,
@@ -90,6 +92,7 @@ impl Fusion {
             .collect();
         Self {
             voxel: std::sync::Mutex::new(opts.voxel_m),
+            voxel_fixed: std::sync::Mutex::new(opts.voxel_m),
             cams,
             table,
             opts,
@@ -195,18 +198,23 @@ impl Fusion {
 
     /// Like [`Fusion::combine_to`], to a fixed `budget`, returning the cloud (world frame, m):
     /// for work off the tracker's path that wants its own density whatever the control loop
-    /// set (the hand search). Leaves the tracker's warm start of the voxel size alone.
+    /// set (the hand search). Warm-started from the voxel size its own last call needed; the
+    /// tracker's warm start is left alone.
     pub fn combine_fixed(&self, parts: &[&[Vec3]], budget: usize) -> Vec<Vec3> {
         let pts: Vec<Vec3> = parts
             .iter()
             .flat_map(|p| p.iter())
             .map(|q| self.table.transform_point(&(*q).into()).coords)
             .collect();
-        if budget > 0 && pts.len() > budget {
-            dexrig_fit::cloud::downsample_to_budget(&pts, budget, self.opts.voxel_m)
-        } else {
-            pts
+        if budget == 0 || pts.len() <= budget {
+            return pts;
         }
+        let guess = self.voxel_fixed.lock().map_or(self.opts.voxel_m, |g| *g);
+        let (out, v) = dexrig_fit::cloud::downsample_to_budget_warm(&pts, budget, guess);
+        if let Ok(mut g) = self.voxel_fixed.lock() {
+            *g = v;
+        }
+        out
     }
 
     /// Fuses the given frames (per camera: depth values and metres per unit; `None` = the
@@ -360,5 +368,16 @@ mod tests {
         let mut out = Vec::new();
         let s = f.fuse(&[Some((&depth, 0.001))], &mut out);
         assert!(s.points <= 500 && s.points > 100, "{s:?}");
+        // The search's own cloud: its budget, in the world frame, and the tracker's voxel
+        // warm start untouched.
+        let mut parts = Vec::new();
+        f.project(0, &depth, 0.001, &mut parts);
+        let before = *f.voxel.lock().unwrap();
+        for _ in 0..3 {
+            let dense = f.combine_fixed(&[&parts], 1200);
+            assert!(dense.len() <= 1200 && dense.len() > 600, "{}", dense.len());
+            assert!(dense.iter().all(|p| (p.z - 0.2).abs() < 0.01));
+        }
+        assert_eq!(*f.voxel.lock().unwrap(), before);
     }
 }
