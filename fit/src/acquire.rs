@@ -17,9 +17,9 @@
 //!    point supports (model to data: a hand rolled palm-for-back puts its thumb where the
 //!    cameras measured nothing, though it may explain every point as well as the right one;
 //!    points of tracked objects count as support, since they hide the hand's contact side);
-//!    the best eight are then fitted whole, coarse-to-fine (40, 20 and 10 mm gates), and the
-//!    best of those wins if enough of the points near the end lie on it
-//!    ([`AcquireOptions::min_inlier_share`]).
+//!    the first stage runs on at most 600 of the points. The best four are then fitted
+//!    whole, coarse-to-fine (40, 20 and 10 mm gates), and the best of those wins if enough of
+//!    the points near the end lie on it ([`AcquireOptions::min_inlier_share`]).
 //!
 //! Ideas taken from depth-only trackers: a set of hypotheses each refined by local
 //! optimisation and the best kept by its energy (Oikonomidis et al. 2011 score particles,
