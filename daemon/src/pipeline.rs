@@ -489,24 +489,18 @@ pub fn run(
                 }
             }
             if !acq_busy && hand_init.is_none() {
-                let inverses: Vec<(usize, Pose)> = object_poses
+                let tracked: Vec<(&MeshSdf, Pose)> = object_poses
                     .iter()
                     .enumerate()
-                    .filter_map(|(k, p)| p.map(|p| (k, p.inverse())))
+                    .filter_map(|(k, p)| p.map(|p| (&sdfs[k], p)))
                     .collect();
-                let explained = |p: &Vec3| {
-                    inverses.iter().any(|(k, inv)| {
-                        let q = inv.transform_point(&(*p).into()).coords;
-                        sdfs[*k].closest_within(&q, 0.012).is_some()
-                    })
-                };
                 // The search gets its own cloud, at a fixed density: the tracker's budget goes
                 // down to its floor on a slow machine, and at 1,500 points a set one search in
                 // six picked a wrong hand in the sim (fit/examples/acquire_scales.rs).
                 let dense = fusion.combine_fixed(&parts, ACQUIRE_POINTS);
                 let job = Job::Find {
                     seq: set.sequence,
-                    explained: dense.iter().map(explained).collect(),
+                    explained: dexrig_fit::acquire::explained_by(&dense, &tracked, 0.012),
                     points: dense,
                     refine: to_refine.take(),
                 };

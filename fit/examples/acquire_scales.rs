@@ -11,7 +11,7 @@
 //! does with a search that lands some sets late. Needs the WebXR hand (`$DEXRIG_DATA/hand` or
 //! `../shared/data/hand`).
 
-use dexrig_fit::acquire::{acquire_hand, refine_hand, AcquireOptions};
+use dexrig_fit::acquire::{acquire_hand, explained_by, refine_hand, AcquireOptions};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandPose, Side};
 use dexrig_fit::joint::HandState;
@@ -72,14 +72,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 });
                 let mut points = rig.observe_items(&items);
                 dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
-                let inv = script.object[k].inverse();
-                let explained: Vec<bool> = points
-                    .iter()
-                    .map(|p| {
-                        let q = inv.transform_point(&(*p).into()).coords;
-                        can_sdf.closest_within(&q, 0.012).is_some()
-                    })
-                    .collect();
+                let explained = explained_by(&points, &[(&can_sdf, script.object[k])], 0.012);
                 (points, explained, posed.keypoints(&m))
             };
             for k0 in [0usize, 20, 40, 60, 90, 120] {

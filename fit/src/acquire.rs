@@ -158,6 +158,27 @@ impl Support {
     }
 }
 
+/// The `explained` mask of [`acquire_hand`] and [`refine_hand`]: per point of `points`
+/// (world, m), whether it lies within `margin_m` of one of `objects` (a mesh and its
+/// `T_world_object`), i.e. a tracked object accounts for it.
+pub fn explained_by(
+    points: &[Vec3],
+    objects: &[(&crate::sdf::MeshSdf, Pose)],
+    margin_m: f64,
+) -> Vec<bool> {
+    let inverses: Vec<(&crate::sdf::MeshSdf, Pose)> =
+        objects.iter().map(|(s, p)| (*s, p.inverse())).collect();
+    points
+        .iter()
+        .map(|p| {
+            inverses.iter().any(|(s, inv)| {
+                let q = inv.transform_point(&(*p).into()).coords;
+                s.closest_within(&q, margin_m).is_some()
+            })
+        })
+        .collect()
+}
+
 /// Most points the first stage (every hypothesis, fingers held) fits on.
 const COARSE_POINTS: usize = 600;
 

@@ -6,7 +6,7 @@
 
 mod support;
 
-use dexrig_fit::acquire::{acquire_hand, AcquireOptions, NotAcquired};
+use dexrig_fit::acquire::{acquire_hand, explained_by, AcquireOptions, NotAcquired};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, HandModel, HandPose, Side};
 use dexrig_fit::joint::HandState;
@@ -65,16 +65,8 @@ fn static_hand_is_found(side: Side, scale: f64) {
         // The daemon's workspace crop: the forearm leaves it at the boundary.
         let o = AcquireOptions::default();
         dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
-        let can_pose = script.object[k];
-        let inv = can_pose.inverse();
         // The can is tracked: its points are explained.
-        let explained: Vec<bool> = points
-            .iter()
-            .map(|p| {
-                let q = inv.transform_point(&(*p).into()).coords;
-                can_sdf.closest_within(&q, 0.012).is_some()
-            })
-            .collect();
+        let explained = explained_by(&points, &[(&can_sdf, script.object[k])], 0.012);
         let mut hand =
             HandState::new(tracker_model.clone(), &[0.0; 10], HandPose::default()).unwrap();
         let got = acquire_hand(
