@@ -8,10 +8,13 @@
 //! `cargo run --release -p dexrig-fit --example acquire_scales -- [--points N]
 //! [--refine-after F]`: the search's cloud of N points (default 3,000, the daemon's); with F,
 //! each result is refined on the cloud F frames later (`acquire::refine_hand`), as the daemon
-//! does with a search that lands some sets late. Needs the WebXR hand (`$DEXRIG_DATA/hand` or
-//! `../shared/data/hand`).
+//! does with a search that lands some sets late. `--check-after C`: then, C frames later, the
+//! result (followed there by `refine_hand`) is checked against a fresh search on that cloud
+//! (`acquire::check_hand`), as the daemon does after each acquisition, and the better one
+//! kept; the line shows the MPJPE kept and, in brackets, the tracked and found scores and the
+//! MPJPE each had. Needs the WebXR hand (`$DEXRIG_DATA/hand` or `../shared/data/hand`).
 
-use dexrig_fit::acquire::{acquire_hand, explained_by, refine_hand, AcquireOptions};
+use dexrig_fit::acquire::{acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandPose, Side};
 use dexrig_fit::joint::HandState;
@@ -19,6 +22,9 @@ use dexrig_fit::math::Pose;
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::synth::SimRig;
+
+/// A search must score this much better than the tracked hand to replace it (the daemon's).
+const CHECK_MARGIN: f64 = 0.02;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = std::env::var_os("DEXRIG_DATA")
@@ -34,6 +40,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some(i) => args
             .get(i + 1)
             .ok_or("--refine-after needs frames")?
+            .parse()?,
+        None => 0,
+    };
+    let check: usize = match args.iter().position(|a| a == "--check-after") {
+        Some(i) => args
+            .get(i + 1)
+            .ok_or("--check-after needs frames")?
             .parse()?,
         None => 0,
     };
@@ -89,20 +102,58 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         truth = t;
                     }
                 }
-                let e = hand
-                    .keypoints()
-                    .iter()
-                    .zip(&truth)
-                    .map(|(a, b)| (a - b).norm())
-                    .sum::<f64>()
-                    / 21.0;
+                let mpjpe = |hand: &HandState, truth: &[dexrig_fit::math::Vec3; 21]| {
+                    hand.keypoints()
+                        .iter()
+                        .zip(truth)
+                        .map(|(a, b)| (a - b).norm())
+                        .sum::<f64>()
+                        / 21.0
+                };
+                let mut k = k;
+                let mut note = String::new();
+                if check > 0 {
+                    if let Ok(a) = got {
+                        k += check;
+                        let (points, explained, t) = observe(k);
+                        truth = t;
+                        if let Ok(r) = refine_hand(&mut hand, &points, &explained, a.pose, &o) {
+                            let c = check_hand(
+                                &mut hand,
+                                &points,
+                                &Pose::identity(),
+                                &explained,
+                                r.pose,
+                                &o,
+                            );
+                            if let Ok(c) = c {
+                                hand.set_pose(c.tracked);
+                                let et = mpjpe(&hand, &truth);
+                                hand.set_pose(c.found.pose);
+                                let ef = mpjpe(&hand, &truth);
+                                let keep_found = c.found.score + CHECK_MARGIN < c.tracked_score
+                                    && c.keypoint_gap_m > 0.02;
+                                hand.set_pose(if keep_found { c.found.pose } else { c.tracked });
+                                note = format!(
+                                    " [tracked {:.3} {:.0} mm, found {:.3} {:.0} mm{}]",
+                                    c.tracked_score,
+                                    et * 1e3,
+                                    c.found.score,
+                                    ef * 1e3,
+                                    if keep_found { ", switched" } else { "" }
+                                );
+                            }
+                        }
+                    }
+                }
+                let e = mpjpe(&hand, &truth);
                 total += 1;
                 match got {
                     Ok(_) => {
                         if e > 0.03 {
                             wrong += 1;
                         }
-                        line += &format!(" f{k} {:.0}", e * 1e3);
+                        line += &format!(" f{k} {:.0}{note}", e * 1e3);
                     }
                     Err(err) => line += &format!(" f{k} ({err:?})"),
                 }

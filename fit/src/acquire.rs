@@ -2,7 +2,7 @@
 //!
 //! What it does, on one fused cloud (world frame, m):
 //! 1. **Unexplained points:** those above the table that no tracked object explains (the
-//!    caller's `explained` test), grouped into 1 cm-voxel clusters ([`crate::cloud`]-style,
+//!    caller's `explained` test), grouped into 2 cm-voxel clusters ([`crate::cloud`]-style,
 //!    26-connected, deterministic order). The largest cluster that touches the workspace
 //!    boundary is the arm entering the workspace; it ends in the hand.
 //! 2. **The hand end:** the cluster's principal axis (PCA) gives the arm's direction; the
@@ -20,18 +20,30 @@
 //!    the first stage runs on at most 600 of the points. The best four are then fitted
 //!    whole, coarse-to-fine (40, 20 and 10 mm gates), and the best of those wins if enough of
 //!    the points near the end lie on it ([`AcquireOptions::min_inlier_share`]).
+//! 5. **Follow and check** (the daemon's use): a found pose is some sets old when it lands, so
+//!    [`refine_hand`] first follows the hand to the newer cloud; and a new track is checked
+//!    against fresh searches on later clouds ([`check_hand`]): a track started palm-for-back
+//!    explains its points well enough that no loss test fires, but a later view usually lets
+//!    the search score the right hand better.
 //!
 //! Ideas taken from depth-only trackers: a set of hypotheses each refined by local
 //! optimisation and the best kept by its energy (Oikonomidis et al. 2011 score particles,
 //! Qian et al. 2014 refine them by ICP-like steps); the forearm fixing the root (Tagliasacchi
 //! et al. 2015's wrist band); a model-to-data term in the score (Tagliasacchi et al. 2015's
 //! E_m2d, here as point support rather than a silhouette distance transform);
-//! re-initialisation whenever the track is lost. Not taken (yet): fingertip detection and PSO
+//! re-initialisation whenever the track is lost; the tracked pose competing with fresh
+//! hypotheses (Sharp et al. 2015 re-initialise from a pool that includes the last pose). Not
+//! taken (yet): fingertip detection and PSO
 //! across frames.
 
 use crate::hand::{HandPose, Side};
 use crate::joint::{solve_joint_coarse_to_fine, HandState, JointOptions};
 use crate::math::{Pose, Vec3};
+
+/// Translation steps of [`refine_hand`]'s follow stage.
+const FOLLOW_STEPS: usize = 10;
+/// Residuals over this are left out of a follow step (m).
+const FOLLOW_GATE_M: f64 = 0.08;
 
 /// Acquisition settings.
 #[derive(Debug, Clone, Copy)]
@@ -85,6 +97,24 @@ pub struct Acquired {
     pub rms_m: f64,
     /// Hypotheses fitted.
     pub hypotheses: usize,
+    /// The search's score of the pose (lower is better): the share of the points near the
+    /// hand end it leaves unexplained, plus 10 × its RMS (m), plus the share of its surface
+    /// no measured point supports. 0 from [`refine_hand`], which does not score.
+    pub score: f64,
+}
+
+/// A tracked hand checked against a fresh search on the same cloud ([`check_hand`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Checked {
+    /// The search's best pose, fitted and scored.
+    pub found: Acquired,
+    /// The tracked pose, fitted the same way on the same points, and its score.
+    pub tracked: HandPose,
+    /// Its score, comparable with `found.score` (lower is better).
+    pub tracked_score: f64,
+    /// Mean distance between the two poses' 21 keypoints (m): near 0 when the search found
+    /// the tracked hand again.
+    pub keypoint_gap_m: f64,
 }
 
 /// Why no hand was acquired.
@@ -179,6 +209,13 @@ pub fn explained_by(
         .collect()
 }
 
+/// Voxel of the arm's clustering (m): two points in 26-neighbouring cells join. The search's
+/// cloud is downsampled to a few thousand points (voxels of about 1 cm), so at 1 cm the
+/// forearm and the hand often fell apart at the wrist, and the forearm alone was taken for the
+/// arm: the hand was then placed on it, 25 cm from the true one (the bench's scene at 1.1×,
+/// three noise seeds in five, `cli/examples/search_scene.rs`).
+const CLUSTER_VOXEL_M: f64 = 0.02;
+
 /// Most points the first stage (every hypothesis, fingers held) fits on.
 const COARSE_POINTS: usize = 600;
 
@@ -205,6 +242,51 @@ pub fn acquire_hand(
     explained: &[bool],
     opts: &AcquireOptions,
 ) -> Result<Acquired, NotAcquired> {
+    search(hand, points, table, explained, opts, None).map(|(a, _)| a)
+}
+
+/// Checks a tracked hand (`tracked`, its pose on this cloud) against a fresh search on the
+/// same cloud, as [`acquire_hand`] does it: the tracked pose joins the search's last stage as
+/// one more candidate, fitted and scored the same way on the same points. A track that
+/// started from a wrong acquisition explains its points about as well as it did then, so no
+/// loss test fires; a search on a later view scores the right hand better. `hand` ends at the
+/// search's best pose.
+///
+/// # Errors
+/// [`NotAcquired`] when the search finds nothing on this cloud.
+pub fn check_hand(
+    hand: &mut HandState,
+    points: &[Vec3],
+    table: &Pose,
+    explained: &[bool],
+    tracked: HandPose,
+    opts: &AcquireOptions,
+) -> Result<Checked, NotAcquired> {
+    let (found, seed) = search(hand, points, table, explained, opts, Some(tracked))?;
+    let (tracked, tracked_score) = seed.ok_or(NotAcquired::NoArm)?;
+    hand.set_pose(tracked);
+    let kt = hand.keypoints();
+    hand.set_pose(found.pose);
+    let kf = hand.keypoints();
+    let gap = kt.iter().zip(&kf).map(|(a, b)| (a - b).norm()).sum::<f64>() / 21.0;
+    Ok(Checked {
+        found,
+        tracked,
+        tracked_score,
+        keypoint_gap_m: gap,
+    })
+}
+
+/// The search; with `seed`, that pose is also fitted in the last stage, and comes back
+/// fitted with its score.
+fn search(
+    hand: &mut HandState,
+    points: &[Vec3],
+    table: &Pose,
+    explained: &[bool],
+    opts: &AcquireOptions,
+    seed: Option<HandPose>,
+) -> Result<(Acquired, Option<(HandPose, f64)>), NotAcquired> {
     let inv = table.inverse();
     let free: Vec<Vec3> = points
         .iter()
@@ -223,7 +305,7 @@ pub fn acquire_hand(
             || (opts.workspace_max.y - q.y) < opts.boundary_m
             || (opts.workspace_max.z - q.z) < opts.boundary_m
     };
-    let arm = crate::cloud::voxel_clusters(&free, 0.01, &|p| *p)
+    let arm = crate::cloud::voxel_clusters(&free, CLUSTER_VOXEL_M, &|p| *p)
         .into_iter()
         .filter(|c| c.len() >= opts.min_points)
         .find(|c| c.iter().any(near_boundary))
@@ -346,26 +428,38 @@ pub fn acquire_hand(
             best = Some((sc, hand.pose, share, rep.hand.rms_m));
         }
     }
-    let Some((_, pose, share, rms)) = best else {
+    let seeded = seed.map(|start| {
+        hand.set_pose(start);
+        let rep =
+            solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.04, 0.02, 0.01]);
+        let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
+        (hand.pose, score(share, rep.hand.rms_m) + bare(hand))
+    });
+    let Some((sc, pose, share, rms)) = best else {
         return Err(NotAcquired::NoArm);
     };
     hand.set_pose(pose);
     if share < opts.min_inlier_share {
         return Err(NotAcquired::PoorFit(share));
     }
-    Ok(Acquired {
-        pose,
-        inlier_share: share,
-        rms_m: rms,
-        hypotheses,
-    })
+    Ok((
+        Acquired {
+            pose,
+            inlier_share: share,
+            rms_m: rms,
+            hypotheses,
+            score: sc,
+        },
+        seeded,
+    ))
 }
 
 /// Refines an acquired `pose` on a newer cloud (`points`, world, m; `explained[i]` true where
 /// a tracked object accounts for `points[i]`, as in [`acquire_hand`]; those are left out):
 /// acquisition runs off the tracker's path, so its result is some sets old when it arrives.
-/// The points within a hand length of the pose's palm are fitted coarse-to-fine (30, 15 and
-/// 10 mm gates).
+/// The pose first follows the hand (translation-only ICP steps on the unexplained points near
+/// it); then the points within 0.75 hand lengths of its palm are fitted coarse-to-fine (30, 15
+/// and 10 mm gates).
 ///
 /// # Errors
 /// [`NotAcquired::PoorFit`] when too few of those points lie on the refined hand.
@@ -377,20 +471,49 @@ pub fn refine_hand(
     opts: &AcquireOptions,
 ) -> Result<Acquired, NotAcquired> {
     hand.set_pose(pose);
-    let kp = hand.keypoints();
-    // Wrist (0) and middle MCP (9): the palm's middle; the forearm lies behind the wrist.
-    let centre = (kp[0] + kp[9]) * 0.5;
-    let forward = (kp[9] - kp[0]).normalize();
-    let local: Vec<Vec3> = points
-        .iter()
-        .enumerate()
-        .filter(|(i, p)| {
-            !explained.get(*i).copied().unwrap_or(false)
-                && (*p - centre).norm() < opts.hand_length_m * 0.75
-                && (*p - kp[0]).dot(&forward) > -0.01
-        })
-        .map(|(_, p)| *p)
-        .collect();
+    // The unexplained points near the hand (world, m): within `reach` hand lengths of the
+    // palm's middle (wrist 0 and middle MCP 9), and not behind the wrist (the forearm).
+    let near = |hand: &HandState, reach: f64| -> Vec<Vec3> {
+        let kp = hand.keypoints();
+        let centre = (kp[0] + kp[9]) * 0.5;
+        let forward = (kp[9] - kp[0]).normalize();
+        points
+            .iter()
+            .enumerate()
+            .filter(|(i, p)| {
+                !explained.get(*i).copied().unwrap_or(false)
+                    && (*p - centre).norm() < opts.hand_length_m * reach
+                    && (*p - kp[0]).dot(&forward) > -0.01
+            })
+            .map(|(_, p)| *p)
+            .collect()
+    };
+    // Follow the hand first: the search's pose is some sets old, and a hand entering the
+    // workspace moves several cm in that time, beyond the solver's 30 mm gate. Translation
+    // only (ICP's mean residual, data to model, residuals under `FOLLOW_GATE_M`), re-selecting
+    // the points near the hand each step, until a step is under 2 mm.
+    for _ in 0..FOLLOW_STEPS {
+        let around = near(hand, 1.0);
+        let mut sum = Vec3::zeros();
+        let mut n = 0usize;
+        for p in &around {
+            if let Some(c) = hand.sdf().closest_within(p, FOLLOW_GATE_M) {
+                sum += p - c.point;
+                n += 1;
+            }
+        }
+        if n < opts.min_points / 2 {
+            break;
+        }
+        let step = sum / n as f64;
+        let mut moved = hand.pose;
+        moved.trans += step;
+        hand.set_pose(moved);
+        if step.norm() < 0.002 {
+            break;
+        }
+    }
+    let local = near(hand, 0.75);
     if local.len() < opts.min_points / 2 {
         return Err(NotAcquired::PoorFit(0.0));
     }
@@ -408,5 +531,6 @@ pub fn refine_hand(
         inlier_share: share,
         rms_m: rep.hand.rms_m,
         hypotheses: 1,
+        score: 0.0,
     })
 }

@@ -6,7 +6,9 @@
 
 mod support;
 
-use dexrig_fit::acquire::{acquire_hand, explained_by, AcquireOptions, NotAcquired};
+use dexrig_fit::acquire::{
+    acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions, NotAcquired,
+};
 use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, HandModel, HandPose, Side};
 use dexrig_fit::joint::HandState;
@@ -94,6 +96,152 @@ fn static_hand_is_found(side: Side, scale: f64) {
         "{side:?} {scale}×: MPJPE {:.1} mm",
         worst * 1e3
     );
+}
+
+/// The daemon's search runs off the tracker's path, so its pose is sets old when it lands and
+/// is refined on a newer set. A hand entering the workspace moves several cm in 40 frames
+/// (1.3 s, as at the daemon's start-up): without the follow stage of `refine_hand` the
+/// refine either found too few points near the old pose or settled in a wrong hand
+/// (72 mm MPJPE for the right hand found at frame 40).
+#[test]
+fn a_hand_found_sets_ago_is_followed_before_it_is_refined() {
+    for side in [Side::Right, Side::Left] {
+        let truth_model = rendered_hand(side).scaled(1.1);
+        let shaped = truth_model.shaped(&[0.0; 10]);
+        let can = builtin("cylinder").unwrap();
+        let can_sdf = MeshSdf::new(&can, "can").unwrap();
+        let script = grasp_script(&truth_model, &shaped, &can_sdf, GRASP_FRAMES);
+        let arm = forearm_mesh();
+        let mut rig = SimRig::dexycb_like(3);
+        rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
+        rig.edge_step_m = 0.01;
+        rig.budget = 3000;
+        let o = AcquireOptions::default();
+        let mut observe = |k: usize| {
+            let pose = script.hand[k];
+            let posed = truth_model.pose(&shaped, &pose);
+            let mut items = hand_with_forearm(&truth_model, &shaped, &pose, &posed, &arm).to_vec();
+            items.push(dexrig_fit::render::RenderItem {
+                vertices: can.vertices(),
+                faces: can.faces(),
+                pose: script.object[k],
+            });
+            let mut points = rig.observe_items(&items);
+            dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
+            let explained = explained_by(&points, &[(&can_sdf, script.object[k])], 0.012);
+            (points, explained, posed.keypoints(&truth_model))
+        };
+        for k in [20usize, 40] {
+            let (points, explained, _) = observe(k);
+            let mut hand =
+                HandState::new(default_hand(side), &[0.0; 10], HandPose::default()).unwrap();
+            let found = acquire_hand(&mut hand, &points, &Pose::identity(), &explained, &o)
+                .unwrap_or_else(|e| panic!("{side:?} frame {k}: {e:?}"));
+            let (points, explained, truth) = observe(k + 40);
+            let moved = mpjpe(&hand.keypoints(), &truth);
+            let got = refine_hand(&mut hand, &points, &explained, found.pose, &o)
+                .unwrap_or_else(|e| panic!("{side:?} refined at frame {}: {e:?}", k + 40));
+            let e = mpjpe(&hand.keypoints(), &truth);
+            eprintln!(
+                "{side:?} found at frame {k}, {:.0} mm from frame {}'s hand; refined there: MPJPE {:.1} mm, inlier share {:.2}",
+                moved * 1e3,
+                k + 40,
+                e * 1e3,
+                got.inlier_share
+            );
+            assert!(
+                e < 0.02,
+                "{side:?} found at frame {k}, refined at {}: MPJPE {:.1} mm",
+                k + 40,
+                e * 1e3
+            );
+        }
+    }
+}
+
+/// A track that started palm-for-back explains its points well enough that no loss test
+/// fires; the daemon checks each new track against fresh searches (`check_hand`). The check
+/// must keep a right track and prefer the search over one rolled palm-for-back.
+#[test]
+fn a_check_keeps_a_right_track_and_replaces_one_palm_for_back() {
+    for side in [Side::Right, Side::Left] {
+        let truth_model = rendered_hand(side).scaled(1.1);
+        let shaped = truth_model.shaped(&[0.0; 10]);
+        let can = builtin("cylinder").unwrap();
+        let can_sdf = MeshSdf::new(&can, "can").unwrap();
+        let script = grasp_script(&truth_model, &shaped, &can_sdf, GRASP_FRAMES);
+        let arm = forearm_mesh();
+        let mut rig = SimRig::dexycb_like(5);
+        rig.budget = 3000;
+        let k = 40;
+        let pose = script.hand[k];
+        let posed = truth_model.pose(&shaped, &pose);
+        let mut items = hand_with_forearm(&truth_model, &shaped, &pose, &posed, &arm).to_vec();
+        items.push(dexrig_fit::render::RenderItem {
+            vertices: can.vertices(),
+            faces: can.faces(),
+            pose: script.object[k],
+        });
+        let mut points = rig.observe_items(&items);
+        let o = AcquireOptions::default();
+        dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
+        let explained = explained_by(&points, &[(&can_sdf, script.object[k])], 0.012);
+        let truth = posed.keypoints(&truth_model);
+        let mut hand = HandState::new(default_hand(side), &[0.0; 10], HandPose::default()).unwrap();
+        let right = acquire_hand(&mut hand, &points, &Pose::identity(), &explained, &o).unwrap();
+        assert!(mpjpe(&hand.keypoints(), &truth) < 0.02);
+        // The right track: kept.
+        let c = check_hand(
+            &mut hand,
+            &points,
+            &Pose::identity(),
+            &explained,
+            right.pose,
+            &o,
+        )
+        .unwrap();
+        eprintln!(
+            "{side:?} right track: scores {:.3}, search {:.3}, {:.0} mm apart",
+            c.tracked_score,
+            c.found.score,
+            c.keypoint_gap_m * 1e3
+        );
+        assert!(
+            c.keypoint_gap_m < 0.02 || c.tracked_score <= c.found.score + 0.02,
+            "{side:?}: a right track would be replaced"
+        );
+        // The same hand rolled palm-for-back about its own fingers (wrist to middle MCP).
+        hand.set_pose(right.pose);
+        let kp = hand.keypoints();
+        let axis = (kp[9] - kp[0]).normalize();
+        let flip = nalgebra::UnitQuaternion::from_scaled_axis(axis * std::f64::consts::PI);
+        let r = flip * nalgebra::UnitQuaternion::from_scaled_axis(right.pose.global);
+        let centre = (kp[0] + kp[9]) * 0.5;
+        let mut wrong = right.pose;
+        wrong.global = r.scaled_axis();
+        // The wrist stays put: the root's translation turns about the palm's middle.
+        hand.set_pose(wrong);
+        let moved = (hand.keypoints()[0] + hand.keypoints()[9]) * 0.5;
+        wrong.trans += centre - moved;
+        let c = check_hand(&mut hand, &points, &Pose::identity(), &explained, wrong, &o).unwrap();
+        hand.set_pose(c.tracked);
+        let tracked_err = mpjpe(&hand.keypoints(), &truth);
+        eprintln!(
+            "{side:?} palm-for-back track: scores {:.3} ({:.0} mm), search {:.3}, {:.0} mm apart",
+            c.tracked_score,
+            tracked_err * 1e3,
+            c.found.score,
+            c.keypoint_gap_m * 1e3
+        );
+        assert!(
+            tracked_err > 0.03,
+            "{side:?}: the rolled track fitted back to the right hand"
+        );
+        assert!(
+            c.found.score + 0.02 < c.tracked_score && c.keypoint_gap_m > 0.02,
+            "{side:?}: the check keeps a track palm-for-back"
+        );
+    }
 }
 
 #[test]
