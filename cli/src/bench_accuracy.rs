@@ -121,6 +121,9 @@ pub struct AccuracyReport {
     /// finger scales) and its state (`estimating`, `estimated`, `kept`), from the daemon's
     /// summary.
     pub hand_shape: Option<dexrig_fitd::stats::HandShapeReport>,
+    /// Tracks the daemon replaced because a fresh search explained the points better (its
+    /// checks of each new track), from its summary.
+    pub hand_switches: u64,
 }
 
 /// Procrustes-aligned MPJPE (m): `b` aligned to `a` with scale, rotation and translation.
@@ -232,6 +235,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     let mut r = scorer.report(o.init_truth);
     r.load = o.load;
     r.points_p50 = summary.as_ref().map_or(f64::NAN, |s| s.points_p50);
+    r.hand_switches = summary.as_ref().map_or(0, |s| s.hand_switches);
     r.hand_shape = summary.ok().map(|s| s.hand_shape);
     Ok(r)
 }
@@ -454,6 +458,7 @@ impl<'a> Scorer<'a> {
             load: 0,
             points_p50: f64::NAN,
             hand_shape: None,
+            hand_switches: 0,
         }
     }
 }

@@ -14,6 +14,7 @@
 //! | [`bench_refine`] | `dexrig bench refine`: refinement on generated scenes (small, glossy, occluded) |
 //! | [`bench_transport`] | `dexrig bench transport` (shared memory vs Unix socket) and `bench sim-render` |
 //! | [`points_io`] | raw f32 xyz point files |
+//! | [`scene_cloud`] | the daemon's hand-search cloud of the sim scene, in-process |
 
 pub mod bench;
 pub mod bench_accuracy;
@@ -26,3 +27,4 @@ pub mod points_io;
 pub mod refine;
 pub mod rig;
 pub mod rig_demo;
+pub mod scene_cloud;

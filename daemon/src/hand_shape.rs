@@ -7,7 +7,7 @@
 
 use std::sync::Mutex;
 
-use dexrig_fit::acquire::{Acquired, NotAcquired};
+use dexrig_fit::acquire::{Acquired, Checked, NotAcquired};
 use dexrig_fit::calibrate::{ShapeEstimate, ShapeSet};
 use dexrig_fit::hand::{HandPose, HandShape};
 use dexrig_fit::joint::HandState;
@@ -54,6 +54,18 @@ pub enum Job {
         /// A pose to refine; `None`: search.
         refine: Option<HandPose>,
     },
+    /// Check the tracked hand against a fresh search on the set's points
+    /// (`dexrig_fit::acquire::check_hand`).
+    Check {
+        /// Set sequence.
+        seq: u64,
+        /// The set's fused cloud (m, world).
+        points: Vec<Vec3>,
+        /// Per point: a tracked object explains it.
+        explained: Vec<bool>,
+        /// The tracker's hand pose on this set.
+        tracked: HandPose,
+    },
     /// Estimate the subject's shape over tracked sets.
     Shape {
         /// The sets.
@@ -68,6 +80,8 @@ pub enum Job {
 pub enum Done {
     /// A search or refinement on set `seq`.
     Find(u64, f64, FindResult),
+    /// A check of the tracked hand on set `seq`.
+    Check(u64, f64, Result<Checked, NotAcquired>),
     /// A shape estimate.
     Shape(f64, Result<ShapeEstimate, String>),
 }
@@ -125,6 +139,12 @@ impl ShapeProgress {
     /// The shape and its state, for `/fit/poses` and the summary.
     pub fn report(&self) -> &HandShapeReport {
         &self.report
+    }
+
+    /// Forgets the sets collected so far: the hand they were tracked on was a wrong one.
+    pub fn discard_sets(&mut self) {
+        self.sets.clear();
+        self.tracked_run = 0;
     }
 
     /// After a set is fitted: collects it when the hand is tracked well, and returns the

@@ -456,6 +456,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
             .collect(),
         hand_acquisitions: st.hand_acquisitions,
         hand_acquisition_failures: st.hand_acquisition_failures,
+        hand_switches: st.hand_switches,
         hand_shape: st.hand_shape.clone(),
         object_lost: st.object_lost.iter().sum(),
         reinits: st.reinits,

@@ -109,6 +109,22 @@ pub struct PipelineFlags {
 const FREE_SPACE_SHARE: f64 = 0.45;
 /// Points of the cloud the hand search gets (world frame), whatever the tracker's budget.
 const ACQUIRE_POINTS: usize = 3000;
+/// A refine of a found hand whose inlier share falls this far below the search's is
+/// refused and the hand searched for again. In the sim a right refine gains share (81 % →
+/// 91–97 %); one that followed a hand 10 cm away into a wrong pose fell from 89 % to 68–71 %.
+const REFINE_SHARE_DROP: f64 = 0.15;
+/// Fresh searches a new track is checked against (`acquire::check_hand`), this many sets
+/// apart, counted from the result of the last.
+const CHECKS: u32 = 2;
+const CHECK_EVERY_SETS: u64 = 10;
+/// A search replaces the tracked hand when its score is this much lower (better) and its
+/// keypoints lie `CHECK_GAP_M` (m) or more from the track's on average. Measured: in-process
+/// (`fit/examples/acquire_scales.rs --check-after 20`, 36 tracks) the three switches this
+/// allowed each took a better hand (23 → 13, 21 → 9, 22 → 14 mm MPJPE) and none a worse one;
+/// in the daemon (`bench accuracy --hand-scale 0.9`) the tracks started palm-for-back were
+/// replaced by searches 62–72 mm away scoring 0.06–0.35 better.
+const CHECK_MARGIN: f64 = 0.02;
+const CHECK_GAP_M: f64 = 0.02;
 
 const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
 const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
@@ -287,6 +303,11 @@ pub fn run(
     // A found hand waiting to be refined on a newer set (search results are sets old).
     let mut to_refine: Option<HandPose> = None;
     let mut refines = 0u32;
+    // The search's inlier share for the hand now being refined.
+    let mut found_share = 0.0f64;
+    // Checks of a new track against a fresh search still to run, and the set of the next.
+    let mut checks_left = 0u32;
+    let mut next_check = 0u64;
     let mut acq_busy = false;
     let _worker = if acquire || estimate_shape {
         let mut hs =
@@ -322,6 +343,17 @@ pub fn run(
                                 }
                                 .map(|a| (a, refine.is_some()));
                                 Done::Find(seq, ms(), r)
+                            }
+                            Job::Check {
+                                seq,
+                                points,
+                                explained,
+                                tracked,
+                            } => {
+                                let r = dexrig_fit::acquire::check_hand(
+                                    &mut hs, &points, &table, &explained, tracked, &aopts,
+                                );
+                                Done::Check(seq, ms(), r)
                             }
                             Job::Shape { sets, start } => {
                                 let r = dexrig_fit::calibrate::estimate_shape(
@@ -441,6 +473,46 @@ pub fn run(
                 acq_busy = false;
                 found = Some((seq, ms, r));
             }
+            Ok(Done::Check(seq, ms, r)) => {
+                acq_busy = false;
+                checks_left = checks_left.saturating_sub(1);
+                next_check = set.sequence + CHECK_EVERY_SETS;
+                match r {
+                    Ok(c) if tracker.is_some()
+                        && c.found.score + CHECK_MARGIN < c.tracked_score
+                        && c.keypoint_gap_m > CHECK_GAP_M =>
+                    {
+                        // A search on a later view explains the points better than the
+                        // track does: the acquisition was wrong. Start again from the
+                        // search's pose (refined on a newer set, as any found hand).
+                        tracing::info!(
+                            "set {seq}: a search scores {:.3} against the tracked hand's {:.3}, {:.0} mm apart ({ms:.0} ms): re-acquiring from it",
+                            c.found.score,
+                            c.tracked_score,
+                            c.keypoint_gap_m * 1e3
+                        );
+                        if let Some(t) = tracker.take() {
+                            object_health.clone_from(&t.object_health);
+                            hand_built = Some(t.hand);
+                        }
+                        hand_init = None;
+                        to_refine = Some(c.found.pose);
+                        found_share = c.found.inlier_share;
+                        refines = 0;
+                        shape.discard_sets();
+                        if let Ok(mut st) = stats.lock() {
+                            st.hand_switches += 1;
+                        }
+                    }
+                    Ok(c) => tracing::debug!(
+                        "set {seq}: hand check kept the track ({:.3} against a search's {:.3}, {:.0} mm apart, {ms:.0} ms)",
+                        c.tracked_score,
+                        c.found.score,
+                        c.keypoint_gap_m * 1e3
+                    ),
+                    Err(e) => tracing::debug!("set {seq}: hand check found no hand ({e:?})"),
+                }
+            }
             Ok(Done::Shape(ms, r)) => {
                 acq_busy = false;
                 let hand = match tracker.as_mut() {
@@ -463,7 +535,21 @@ pub fn run(
                             set.sequence
                         );
                         to_refine = Some(a.pose);
+                        found_share = a.inlier_share;
                         refines = 0;
+                    }
+                    Ok((a, true)) if a.inlier_share < found_share - REFINE_SHARE_DROP => {
+                        // The refine explains the newer set much worse than the search did
+                        // its own: the hand moved out of the refine's reach. Search afresh.
+                        tracing::info!(
+                            "refine on set {seq} kept {:.0} % of the points near the hand against the search's {:.0} %: searching again",
+                            a.inlier_share * 100.0,
+                            found_share * 100.0
+                        );
+                        refines = 0;
+                        if let Ok(mut st) = stats.lock() {
+                            st.hand_acquisition_failures += 1;
+                        }
                     }
                     Ok((a, true)) if set.sequence > seq + 2 && refines < 3 => {
                         // Still sets behind: refine again on a newer set.
@@ -498,6 +584,12 @@ pub fn run(
                 // down to its floor on a slow machine, and at 1,500 points a set one search in
                 // six picked a wrong hand in the sim (fit/examples/acquire_scales.rs).
                 let dense = fusion.combine_fixed(&parts, ACQUIRE_POINTS);
+                tracing::debug!(
+                    "set {}: hand search on {} cameras, {} points",
+                    set.sequence,
+                    set.present.count_ones(),
+                    parts.iter().map(|p| p.len()).sum::<usize>()
+                );
                 let job = Job::Find {
                     seq: set.sequence,
                     explained: dexrig_fit::acquire::explained_by(&dense, &tracked, 0.012),
@@ -513,6 +605,8 @@ pub fn run(
             if let Ok(mut st) = stats.lock() {
                 st.hand_acquisitions += 1;
             }
+            checks_left = CHECKS;
+            next_check = set.sequence + CHECK_EVERY_SETS;
         }
         // Build the tracker once the hand and every object have a starting pose.
         if tracker.is_none() && object_poses.iter().all(Option::is_some) {
@@ -767,6 +861,29 @@ pub fn run(
         }
         // Objects sent back for re-initialisation (None) keep the tracker's pose until they
         // are re-seeded on a later set.
+        // A new track is checked against fresh searches on later sets (off the critical
+        // path, as the search): a wrong acquisition fits its points well enough that no loss
+        // test fires.
+        if acquire && !acq_busy && checks_left > 0 && set.sequence >= next_check {
+            if let Some(t) = &tracker {
+                let tracked: Vec<(&MeshSdf, Pose)> = t
+                    .objects
+                    .iter()
+                    .enumerate()
+                    .map(|(k, o)| (&sdfs[k], o.pose))
+                    .collect();
+                let dense = fusion.combine_fixed(&parts, ACQUIRE_POINTS);
+                let job = Job::Check {
+                    seq: set.sequence,
+                    explained: dexrig_fit::acquire::explained_by(&dense, &tracked, 0.012),
+                    points: dense,
+                    tracked: t.hand.pose,
+                };
+                if acq_tx.try_send(job).is_ok() {
+                    acq_busy = true;
+                }
+            }
+        }
         // The subject's shape: collect this set if the hand is tracked well; estimate when
         // enough are in and the worker is idle. One-off work, timed apart from the fit.
         let t_shape0 = monotonic_ns();

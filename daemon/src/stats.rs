@@ -144,6 +144,8 @@ pub struct RunStats {
     pub hand_acquisitions: u64,
     /// Acquisition attempts that found no hand.
     pub hand_acquisition_failures: u64,
+    /// Tracks replaced because a fresh search explained the points better.
+    pub hand_switches: u64,
     /// The subject's hand shape and where it stands.
     pub hand_shape: HandShapeReport,
 }
@@ -276,6 +278,9 @@ pub struct Summary {
     /// Acquisition attempts that found no hand.
     #[serde(default)]
     pub hand_acquisition_failures: u64,
+    /// Tracks replaced because a fresh search explained the points better.
+    #[serde(default)]
+    pub hand_switches: u64,
     /// The subject's hand shape.
     #[serde(default)]
     pub hand_shape: HandShapeReport,
