@@ -5,14 +5,16 @@
 //! (`acquire::check_hand`) after following it there (`acquire::refine_hand`).
 //!
 //! `cargo run --release -p dexrig --example search_scene -- [--hand-model default|webxr]
-//! [--hand-scale S] [--side left|right] [--slots 0,4,8] [--check-after C] [--seed N]`.
+//! [--hand-scale S] [--side left|right] [--slots 0,4,8] [--check-after C] [--seed N]
+//! [--model-scale K] [--sizes 0.9,1.0,1.1]`: K scales the tracker's model (as a known
+//! subject size would); the search tries each size (`acquire::acquire_sized`).
 //! Needs the data folder (`$DEXRIG_DATA` or `../shared/data`) for the WebXR hand and the scans.
 #![allow(clippy::print_stdout)]
 
 use anyhow::{anyhow, Context};
 use dexrig::scene_cloud::SceneCloud;
 use dexrig_capture::sim::{SceneSpec, SimHand, SimObjects};
-use dexrig_fit::acquire::{acquire_hand, check_hand, refine_hand};
+use dexrig_fit::acquire::{acquire_sized, check_hand, refine_hand};
 use dexrig_fit::hand::{HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fit::math::Vec3;
@@ -75,14 +77,33 @@ fn main() -> anyhow::Result<()> {
     let opts = sc.acquire_options();
     let table = sc.table();
     let (model, shape) = sc.tracker_hand();
-    let mut hand = HandState::with_shape(model.clone(), shape, HandPose::default())?;
+    // `--model-scale K`: the tracker's model scaled by K (what a known subject size would give).
+    let k: f64 = arg(&args, "--model-scale").unwrap_or("1").parse()?;
+    let mut opts = opts;
+    opts.hand_length_m *= k;
+    let mut hand = HandState::with_shape(model.scaled(k), shape, HandPose::default())?;
+    let base = *hand.shape();
+    // `--sizes 0.9,1.0,1.1`: the search tries these sizes (acquire::acquire_sized).
+    let sizes: Vec<f64> = match arg(&args, "--sizes") {
+        Some(s) => s
+            .split(',')
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .context("--sizes")?,
+        None => vec![1.0],
+    };
     let mut wrong = 0;
     for &slot in &slots {
         let c = sc.observe(slot);
         let mut line = format!("slot {slot:3}: ");
-        match acquire_hand(&mut hand, &c.points, &table, &c.explained, &opts) {
+        hand.set_shape(&base);
+        let t0 = std::time::Instant::now();
+        let r = acquire_sized(&mut hand, &c.points, &table, &c.explained, &opts, &sizes);
+        line += &format!("{:.0} ms, ", t0.elapsed().as_secs_f64() * 1e3);
+        match r {
             Err(e) => line += &format!("{e:?}"),
-            Ok(a) => {
+            Ok((a, scale)) => {
+                line += &format!("scale {scale:.2}, ");
                 let e = mpjpe_mm(&hand, &c.truth);
                 if e > 30.0 {
                     wrong += 1;

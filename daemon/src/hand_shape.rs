@@ -34,9 +34,16 @@ const MIN_CONFIDENCE: f64 = 0.5;
 /// place after a poor acquisition) fits at 5–7 mm, a good fit of another subject's hand at
 /// 3–4 mm with D415 noise.
 const MAX_RMS_M: f64 = 0.004;
+/// Sizes (factors on the model's global scale) a search tries while the subject's shape is
+/// unknown: the best score wins (`cli/examples/search_scene.rs --sizes`: the WebXR hand at
+/// 0.9×, 1.0× and 1.1× came out at 0.85, 0.85 and 1.00, no search wrong in 15; at the model's
+/// size alone the 0.9× hand was found palm-for-back in 5 of 8 slots).
+pub const SEARCH_SIZES: [f64; 3] = [1.0, 0.85, 1.15];
 
-/// A search or refinement's outcome: the hand and whether it was a refinement.
-pub type FindResult = Result<(Acquired, bool), NotAcquired>;
+/// A search or refinement's outcome: the hand, whether it was a refinement, and the global
+/// scale of the shape it was found at (a search tries several sizes while the subject's shape
+/// is still being estimated).
+pub type FindResult = Result<(Acquired, bool, f64), NotAcquired>;
 
 /// Work for the hand worker thread (one at a time, by value: the size of a variant does not
 /// matter).
@@ -53,6 +60,11 @@ pub enum Job {
         explained: Vec<bool>,
         /// A pose to refine; `None`: search.
         refine: Option<HandPose>,
+        /// For a search: the shape to start from.
+        base: HandShape,
+        /// For a search: the sizes to try, factors on `base`'s global scale
+        /// (`dexrig_fit::acquire::acquire_sized`).
+        sizes: Vec<f64>,
     },
     /// Check the tracked hand against a fresh search on the set's points
     /// (`dexrig_fit::acquire::check_hand`).
@@ -139,6 +151,28 @@ impl ShapeProgress {
     /// The shape and its state, for `/fit/poses` and the summary.
     pub fn report(&self) -> &HandShapeReport {
         &self.report
+    }
+
+    /// The sizes a search tries: several while the subject's shape is being estimated (its
+    /// size unknown), else the shape's own.
+    pub fn search_sizes(&self) -> Vec<f64> {
+        if self.report.state == ShapeState::Estimating {
+            SEARCH_SIZES.to_vec()
+        } else {
+            vec![1.0]
+        }
+    }
+
+    /// A hand acquired at global scale `scale`: while the shape is being estimated, the
+    /// estimate starts from that size (sets collected at another are dropped).
+    pub fn sized(&mut self, scale: f64, stats: &Mutex<RunStats>) {
+        if self.report.state == ShapeState::Estimating && scale != self.report.shape.scale {
+            self.report.shape.scale = scale;
+            self.discard_sets();
+            if let Ok(mut st) = stats.lock() {
+                st.hand_shape = self.report.clone();
+            }
+        }
     }
 
     /// Forgets the sets collected so far: the hand they were tracked on was a wrong one.
@@ -273,7 +307,7 @@ impl ShapeProgress {
                 };
                 if self.attempts >= MAX_ATTEMPTS {
                     tracing::info!(
-                        "hand shape: estimate {} of {MAX_ATTEMPTS} not taken ({why}); the model's own shape is kept",
+                        "hand shape: estimate {} of {MAX_ATTEMPTS} not taken ({why}); the shape it started from is kept",
                         self.attempts
                     );
                     self.report.state = ShapeState::Kept;

@@ -305,6 +305,8 @@ pub fn run(
     let mut refines = 0u32;
     // The search's inlier share for the hand now being refined.
     let mut found_share = 0.0f64;
+    // The global scale of the shape it was found at.
+    let mut found_scale = 1.0f64;
     // Checks of a new track against a fresh search still to run, and the set of the next.
     let mut checks_left = 0u32;
     let mut next_check = 0u64;
@@ -332,16 +334,22 @@ pub fn run(
                                 points,
                                 explained,
                                 refine,
+                                base,
+                                sizes,
                             } => {
                                 let r = match refine {
                                     Some(pose) => dexrig_fit::acquire::refine_hand(
                                         &mut hs, &points, &explained, pose, &aopts,
-                                    ),
-                                    None => dexrig_fit::acquire::acquire_hand(
-                                        &mut hs, &points, &table, &explained, &aopts,
-                                    ),
-                                }
-                                .map(|a| (a, refine.is_some()));
+                                    )
+                                    .map(|a| (a, true, hs.shape().scale)),
+                                    None => {
+                                        hs.set_shape(&base);
+                                        dexrig_fit::acquire::acquire_sized(
+                                            &mut hs, &points, &table, &explained, &aopts, &sizes,
+                                        )
+                                        .map(|(a, scale)| (a, false, scale))
+                                    }
+                                };
                                 Done::Find(seq, ms(), r)
                             }
                             Job::Check {
@@ -526,19 +534,20 @@ pub fn run(
         if acquire && tracker.is_none() && hand_init.is_none() {
             if let Some((seq, ms, r)) = found {
                 match r {
-                    Ok((a, false)) => {
+                    Ok((a, false, scale)) => {
                         tracing::info!(
-                            "hand found in set {seq} in {ms:.0} ms: {:.0} % of the points near the hand end on it, RMS {:.1} mm, {} hypotheses; refining on set {}",
+                            "hand found in set {seq} in {ms:.0} ms at scale {scale:.2}: {:.0} % of the points near the hand end on it, RMS {:.1} mm, {} hypotheses; refining on set {}",
                             a.inlier_share * 100.0,
                             a.rms_m * 1e3,
                             a.hypotheses,
                             set.sequence
                         );
+                        found_scale = scale;
                         to_refine = Some(a.pose);
                         found_share = a.inlier_share;
                         refines = 0;
                     }
-                    Ok((a, true)) if a.inlier_share < found_share - REFINE_SHARE_DROP => {
+                    Ok((a, true, _)) if a.inlier_share < found_share - REFINE_SHARE_DROP => {
                         // The refine explains the newer set much worse than the search did
                         // its own: the hand moved out of the refine's reach. Search afresh.
                         tracing::info!(
@@ -551,13 +560,14 @@ pub fn run(
                             st.hand_acquisition_failures += 1;
                         }
                     }
-                    Ok((a, true)) if set.sequence > seq + 2 && refines < 3 => {
+                    Ok((a, true, _)) if set.sequence > seq + 2 && refines < 3 => {
                         // Still sets behind: refine again on a newer set.
                         refines += 1;
                         to_refine = Some(a.pose);
                     }
-                    Ok((a, true)) => {
+                    Ok((a, true, _)) => {
                         refines = 0;
+                        shape.sized(found_scale, stats);
                         tracing::info!(
                             "hand acquired: refined on set {seq} in {ms:.0} ms, {:.0} % of the points near it on it, RMS {:.1} mm",
                             a.inlier_share * 100.0,
@@ -595,6 +605,8 @@ pub fn run(
                     explained: dexrig_fit::acquire::explained_by(&dense, &tracked, 0.012),
                     points: dense,
                     refine: to_refine.take(),
+                    base: shape.report().shape,
+                    sizes: shape.search_sizes(),
                 };
                 if acq_tx.try_send(job).is_ok() {
                     acq_busy = true;
@@ -613,6 +625,7 @@ pub fn run(
             if let Some(h) = hand_init {
                 let hs = match hand_built.take() {
                     Some(mut hs) => {
+                        hs.set_shape(&shape.report().shape);
                         hs.set_pose(h);
                         hs
                     }

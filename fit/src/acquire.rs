@@ -68,6 +68,10 @@ pub struct AcquireOptions {
     pub support_weight: f64,
     /// Radius within which a measured point supports a point of the model's surface (m).
     pub support_m: f64,
+    /// [`acquire_sized`] stops at the first size whose score is this low or lower (speed
+    /// only: a poorer score tries the other sizes and the best wins). In the sim a right hand
+    /// of about the model's size scores 0.20–0.28, one at the wrong size 0.35–0.52.
+    pub good_score: f64,
 }
 
 impl Default for AcquireOptions {
@@ -82,6 +86,7 @@ impl Default for AcquireOptions {
             iterations: 8,
             support_weight: 1.0,
             support_m: 0.012,
+            good_score: 0.3,
         }
     }
 }
@@ -243,6 +248,59 @@ pub fn acquire_hand(
     opts: &AcquireOptions,
 ) -> Result<Acquired, NotAcquired> {
     search(hand, points, table, explained, opts, None).map(|(a, _)| a)
+}
+
+/// [`acquire_hand`] at several sizes, the subject's being unknown: each of `sizes` multiplies
+/// the global scale of `hand`'s shape (and the hand length the search places the wrist by);
+/// they are tried in order until one scores [`AcquireOptions::good_score`] or better, and the
+/// best score wins. A model larger than the subject's hand fits it palm-for-back
+/// about as well as the right way up, and the search then often chose the flipped pose
+/// (`cli/examples/search_scene.rs --hand-scale 0.9`: 5 of 8 slots at the model's size, none
+/// at 0.9×, whose right poses also score better than the flipped one did). `hand` ends at the
+/// winning shape and pose; the second value is that shape's global scale.
+///
+/// # Errors
+/// The last size's [`NotAcquired`] when no size finds a hand.
+pub fn acquire_sized(
+    hand: &mut HandState,
+    points: &[Vec3],
+    table: &Pose,
+    explained: &[bool],
+    opts: &AcquireOptions,
+    sizes: &[f64],
+) -> Result<(Acquired, f64), NotAcquired> {
+    let base = *hand.shape();
+    let mut best: Option<(Acquired, f64)> = None;
+    let mut last = NotAcquired::NoArm;
+    for &k in sizes {
+        let mut shape = base;
+        shape.scale = base.scale * k;
+        hand.set_shape(&shape);
+        let o = AcquireOptions {
+            hand_length_m: opts.hand_length_m * k,
+            ..*opts
+        };
+        match acquire_hand(hand, points, table, explained, &o) {
+            Ok(a) => {
+                if best.as_ref().is_none_or(|(b, _)| a.score < b.score) {
+                    best = Some((a, shape.scale));
+                }
+                if a.score <= opts.good_score {
+                    break;
+                }
+            }
+            Err(e) => last = e,
+        }
+    }
+    let Some((a, scale)) = best else {
+        hand.set_shape(&base);
+        return Err(last);
+    };
+    let mut shape = base;
+    shape.scale = scale;
+    hand.set_shape(&shape);
+    hand.set_pose(a.pose);
+    Ok((a, scale))
 }
 
 /// Checks a tracked hand (`tracked`, its pose on this cloud) against a fresh search on the
