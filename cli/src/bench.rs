@@ -17,29 +17,7 @@ use dexrig_fit::solver::{
 };
 use dexrig_fit::synth::SimRig;
 
-/// Median of a list of values (NaN-free).
-pub fn median(xs: &mut [f64]) -> f64 {
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    xs.sort_by(f64::total_cmp);
-    let n = xs.len();
-    if n % 2 == 1 {
-        xs[n / 2]
-    } else {
-        0.5 * (xs[n / 2 - 1] + xs[n / 2])
-    }
-}
-
-/// Percentile `p` ∈ [0, 100] (nearest rank).
-pub fn percentile(xs: &mut [f64], p: f64) -> f64 {
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    xs.sort_by(f64::total_cmp);
-    let rank = ((p / 100.0) * (xs.len() - 1) as f64).round() as usize;
-    xs[rank.min(xs.len() - 1)]
-}
+pub use dexrig_ipc_schema::stats::{median, percentile, Quantiles};
 
 /// Result of `dexrig bench sdf`.
 #[derive(Debug, Serialize)]
@@ -129,19 +107,18 @@ pub fn bench_sdf(
             .collect();
         (times, eg)
     });
-    let mut times = times;
-    let p50 = median(&mut times);
+    let p50 = median(&times);
     let time_passes = |f: &(dyn Fn() + Sync)| {
         pool.install(|| {
             f();
-            let mut ts: Vec<f64> = (0..passes.max(1))
+            let ts: Vec<f64> = (0..passes.max(1))
                 .map(|_| {
                     let t = Instant::now();
                     f();
                     t.elapsed().as_secs_f64()
                 })
                 .collect();
-            median(&mut ts)
+            median(&ts)
         })
     };
     let hints = std::sync::Mutex::new(Vec::new());
@@ -174,7 +151,7 @@ pub fn bench_sdf(
     };
     Ok(SdfBench {
         queries_per_s: points.len() as f64 / p50,
-        build_ms: median(&mut builds),
+        build_ms: median(&builds),
         threads: threads.max(1),
         points: points.len(),
         triangles: sdf.triangle_count(),
@@ -269,13 +246,13 @@ pub fn bench_solve(
         ));
     }
     let figures = |runs: &[(f64, f64, Pose)]| {
-        let mut it: Vec<f64> = runs.iter().map(|r| r.0).collect();
-        let mut ms: Vec<f64> = runs.iter().map(|r| r.1).collect();
-        let mut te: Vec<f64> = runs
+        let it: Vec<f64> = runs.iter().map(|r| r.0).collect();
+        let ms: Vec<f64> = runs.iter().map(|r| r.1).collect();
+        let te: Vec<f64> = runs
             .iter()
             .map(|r| translation_distance(&r.2, &truth) * 1e3)
             .collect();
-        let mut re: Vec<f64> = runs
+        let re: Vec<f64> = runs
             .iter()
             .map(|r| rotation_angle_between(&r.2, &truth).to_degrees())
             .collect();
@@ -284,10 +261,10 @@ pub fn bench_solve(
             .map(|r| add_s(&sdf, &r.2, &truth) * 1e3)
             .fold(0.0, f64::max);
         SolverFigures {
-            iterations_p50: median(&mut it),
-            time_ms_p50: median(&mut ms),
-            translation_error_mm_p50: median(&mut te),
-            rotation_error_deg_p50: median(&mut re),
+            iterations_p50: median(&it),
+            time_ms_p50: median(&ms),
+            translation_error_mm_p50: median(&te),
+            rotation_error_deg_p50: median(&re),
             add_s_mm_max: adds,
         }
     };
@@ -300,15 +277,6 @@ pub fn bench_solve(
         lm: figures(&lm),
         gradient_descent: figures(&gd),
     })
-}
-
-/// p50 / p99 of a timing.
-#[derive(Debug, Serialize, Clone, Copy)]
-pub struct Quantiles {
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
 }
 
 /// p50 of a count.
@@ -460,18 +428,13 @@ pub fn bench_fit(
             ));
             lin.push(t.elapsed().as_secs_f64() * 1e3);
         }
-        (median(&mut fk), median(&mut lin))
+        (median(&fk), median(&lin))
     });
     let n_points = clouds.last().map_or(0, Vec::len);
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     Ok(FitBench {
-        fit_ms: Quantiles {
-            p50: median(&mut ms.clone()),
-            p99: percentile(&mut ms, 99.0),
-        },
-        iterations: Median {
-            p50: median(&mut its),
-        },
+        fit_ms: Quantiles::of(&ms),
+        iterations: Median { p50: median(&its) },
         points: n_points,
         threads: threads.max(1),
         frames,

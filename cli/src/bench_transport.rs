@@ -46,7 +46,7 @@ use dexrig_ipc_schema::{
     ServiceNames, LIMITS,
 };
 
-use crate::bench::{median, percentile};
+use crate::bench::Quantiles;
 
 /// Bytes of a [`FrameHeader`] on the socket (its `repr(C)` layout, little endian).
 pub const HEADER_BYTES: usize = core::mem::size_of::<FrameHeader>();
@@ -441,31 +441,6 @@ pub struct TransportOptions {
     pub stagger: bool,
 }
 
-/// Latency quantiles (ms).
-#[derive(Debug, Serialize, Clone, Copy, PartialEq)]
-pub struct LatencyMs {
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile (nearest rank).
-    pub p99: f64,
-    /// Largest.
-    pub max: f64,
-    /// Mean.
-    pub mean: f64,
-}
-
-impl LatencyMs {
-    fn of(mut ms: Vec<f64>) -> Self {
-        let mean = ms.iter().sum::<f64>() / ms.len().max(1) as f64;
-        Self {
-            p50: median(&mut ms),
-            p99: percentile(&mut ms, 99.0),
-            max: ms.iter().copied().fold(f64::NAN, f64::max),
-            mean,
-        }
-    }
-}
-
 /// Counts of one transport's run.
 #[derive(Debug, Serialize, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Counts {
@@ -485,9 +460,9 @@ pub struct Counts {
 #[derive(Debug, Serialize)]
 pub struct TransportBench {
     /// Shared-memory publish → receive latency (ms).
-    pub shm_ms: LatencyMs,
+    pub shm_ms: Quantiles,
     /// Unix-socket publish → receive latency (ms).
-    pub uds_ms: LatencyMs,
+    pub uds_ms: Quantiles,
     /// `uds_ms.p50 / shm_ms.p50`.
     pub ratio_p50: f64,
     /// `uds_ms.p99 / shm_ms.p99`.
@@ -1036,8 +1011,8 @@ pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, Transport
     let rig = format!("dexrig-bench-transport-{}-{nanos}", std::process::id());
     let (shm, shm_ms) = run_shm(o, &rig, (w, h), &frames)?;
     let (uds, uds_ms) = run_uds(o, &rig, (w, h), &frames)?;
-    let shm_ms = LatencyMs::of(shm_ms);
-    let uds_ms = LatencyMs::of(uds_ms);
+    let shm_ms = Quantiles::of(&shm_ms);
+    let uds_ms = Quantiles::of(&uds_ms);
     Ok(TransportBench {
         ratio_p50: uds_ms.p50 / shm_ms.p50,
         ratio_p99: uds_ms.p99 / shm_ms.p99,
@@ -1062,42 +1037,24 @@ pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, Transport
 // ---------------------------------------------------------------------------------------------
 // Sim render time.
 
-/// p50 / p99 (ms).
-#[derive(Debug, Serialize, Clone, Copy, PartialEq)]
-pub struct Ms {
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile (nearest rank).
-    pub p99: f64,
-}
-
-impl Ms {
-    fn of(mut v: Vec<f64>) -> Self {
-        Self {
-            p50: median(&mut v),
-            p99: percentile(&mut v, 99.0),
-        }
-    }
-}
-
 /// Result of `dexrig bench sim-render`: per frame per camera, one thread.
 #[derive(Debug, Serialize)]
 pub struct SimRenderBench {
     /// Hand pose + skinning + z-buffer render (ms).
-    pub render_ms: Ms,
+    pub render_ms: Quantiles,
     /// The noise code as it was before edge artefacts (Box–Muller normals, libm rounding),
     /// σ(z) + quantisation + minimum range (ms).
-    pub noise_old_ms: Ms,
+    pub noise_old_ms: Quantiles,
     /// σ(z) + quantisation + minimum range with the table normals, no edge artefacts (ms).
-    pub noise_basic_ms: Ms,
+    pub noise_basic_ms: Quantiles,
     /// With stereo shadows, edge holes and flying pixels (the sim source's model) (ms).
-    pub noise_edges_ms: Ms,
+    pub noise_edges_ms: Quantiles,
     /// Metres → u16 mm (ms).
-    pub quantise_ms: Ms,
+    pub quantise_ms: Quantiles,
     /// Before: render + the old noise code + the old quantisation, per frame (ms).
-    pub frame_before_ms: Ms,
+    pub frame_before_ms: Quantiles,
     /// Now: render + noise with edge artefacts + quantise, per frame (ms).
-    pub frame_ms: Ms,
+    pub frame_ms: Quantiles,
     /// Cores busy for `cameras` cameras at `fps` at the p50 frame time (now).
     pub cores_needed: f64,
     /// Share of pixels the edge artefacts turned into holes (mean over frames).
@@ -1219,14 +1176,14 @@ pub fn bench_sim_render(
         }
     }
     let count = (frames * cameras) as f64;
-    let frame_ms = Ms::of(now);
+    let frame_ms = Quantiles::of(&now);
     Ok(SimRenderBench {
-        render_ms: Ms::of(render),
-        noise_old_ms: Ms::of(no),
-        noise_basic_ms: Ms::of(nb),
-        noise_edges_ms: Ms::of(ne),
-        quantise_ms: Ms::of(q),
-        frame_before_ms: Ms::of(before),
+        render_ms: Quantiles::of(&render),
+        noise_old_ms: Quantiles::of(&no),
+        noise_basic_ms: Quantiles::of(&nb),
+        noise_edges_ms: Quantiles::of(&ne),
+        quantise_ms: Quantiles::of(&q),
+        frame_before_ms: Quantiles::of(&before),
         cores_needed: cameras as f64 * fps * frame_ms.p50 / 1e3,
         frame_ms,
         edge_hole_fraction: holes / count,

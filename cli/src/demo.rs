@@ -16,7 +16,7 @@ use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::synth::{demo_trajectory, SimRig};
 use dexrig_fit::tracker::{RigidTracker, TrackerOptions};
 
-use crate::bench::{median, percentile};
+use crate::bench::{median, Quantiles};
 
 /// Demo settings.
 #[derive(Debug, Clone)]
@@ -43,15 +43,6 @@ pub struct MeanMax {
     pub max: f64,
 }
 
-/// p50 and p99 of a per-frame figure.
-#[derive(Debug, Serialize, Clone, Copy)]
-pub struct P50P99 {
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
-}
-
 /// What the demo prints.
 #[derive(Debug, Serialize)]
 pub struct DemoSummary {
@@ -76,25 +67,17 @@ pub struct DemoSummary {
     /// Frames flagged as lost.
     pub frames_lost: usize,
     /// LM closest-point passes per frame.
-    pub iterations: P50P99,
+    pub iterations: Quantiles,
     /// Fit time per frame (ms, this machine).
-    pub fit_ms: P50P99,
+    pub fit_ms: Quantiles,
     /// Render + fusion time per frame (ms).
-    pub sim_ms: P50P99,
+    pub sim_ms: Quantiles,
 }
 
 fn mean_max(xs: &[f64]) -> MeanMax {
     MeanMax {
         mean: xs.iter().sum::<f64>() / xs.len().max(1) as f64,
         max: xs.iter().copied().fold(0.0, f64::max),
-    }
-}
-
-fn p50_p99(xs: &[f64]) -> P50P99 {
-    let mut v = xs.to_vec();
-    P50P99 {
-        p50: median(&mut v),
-        p99: percentile(&mut v, 99.0),
     }
 }
 
@@ -150,14 +133,14 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoSummary> {
         object: opts.object.clone(),
         noise: opts.noise,
         grid_voxel_m: opts.grid_voxel_m,
-        points_p50: median(&mut npts),
+        points_p50: median(&npts),
         object_add_s_mm: mean_max(&adds),
         translation_error_mm: mean_max(&te),
         rotation_error_deg: mean_max(&re),
         frames_lost: lost,
-        iterations: p50_p99(&its),
-        fit_ms: p50_p99(&fit),
-        sim_ms: p50_p99(&sim),
+        iterations: Quantiles::of(&its),
+        fit_ms: Quantiles::of(&fit),
+        sim_ms: Quantiles::of(&sim),
     })
 }
 

@@ -3,33 +3,12 @@
 
 use std::collections::BTreeMap;
 
-/// p50/p90/p99/max of a sample (ms).
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
-pub struct Quantiles {
-    /// Median.
-    pub p50: f64,
-    /// 90th percentile.
-    pub p90: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// Maximum.
-    pub max: f64,
-}
+pub use dexrig_ipc_schema::stats::Quantiles;
 
-/// Nearest-rank quantiles (0 for an empty sample).
+/// [`Quantiles::of`]: nearest rank, all 0 with `n = 0` for an empty sample (the one
+/// definition, `dexrig_ipc_schema::stats`).
 pub fn quantiles(xs: &[f64]) -> Quantiles {
-    if xs.is_empty() {
-        return Quantiles::default();
-    }
-    let mut v = xs.to_vec();
-    v.sort_by(f64::total_cmp);
-    let q = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
-    Quantiles {
-        p50: q(0.5),
-        p90: q(0.9),
-        p99: q(0.99),
-        max: v[v.len() - 1],
-    }
+    Quantiles::of(xs)
 }
 
 /// Median, minimum and maximum of a count (points per set).

@@ -8,12 +8,15 @@
 //! | [`LIMITS`] | the one set of service limits every process creates services with |
 //! | [`TruthMessage`] | simulated ground truth per frame slot |
 //! | [`PoseMessage`] | the daemon's fitted hand and object poses per frame set (`dexrig/fit/poses`) |
+//! | [`stats`] | the one percentile definition (nearest rank) and [`stats::Quantiles`], for every report |
 //! | [`open_depth_service`] / [`open_depth_event`] / [`open_truth_service`] / [`open_pose_service`] | open-or-create with [`LIMITS`] |
 //!
 //! Whoever creates a service first fixes its limits, and iceoryx2's default allows only two
 //! publishers, so every process goes through the helpers here.
 
 use iceoryx2::prelude::*;
+
+pub mod stats;
 
 /// `b"DXRG"` as a little-endian u32: the first field of every header.
 pub const SCHEMA_MAGIC: u32 = u32::from_le_bytes(*b"DXRG");
