@@ -109,17 +109,8 @@ fn iox(what: String) -> impl FnOnce(&dyn std::fmt::Debug) -> TransportError {
     }
 }
 
-/// CLOCK_MONOTONIC (ns).
-pub fn monotonic_ns() -> u64 {
-    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-    u64::try_from(i128::from(t.tv_sec) * 1_000_000_000 + i128::from(t.tv_nsec)).unwrap_or(0)
-}
-
-fn realtime_offset_ns() -> i64 {
-    let r = rustix::time::clock_gettime(rustix::time::ClockId::Realtime);
-    let r = i128::from(r.tv_sec) * 1_000_000_000 + i128::from(r.tv_nsec);
-    i64::try_from(r - i128::from(monotonic_ns())).unwrap_or(0)
-}
+pub use dexrig_ipc_schema::clock::monotonic_ns;
+use dexrig_ipc_schema::clock::realtime_offset_ns;
 
 /// Serial of bench camera `i`.
 pub fn bench_serial(i: usize) -> String {

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 
-use dexrig_capture::clock::monotonic_ns;
+use dexrig_ipc_schema::clock::monotonic_ns;
 use dexrig_ipc_schema::{check_frame, open_depth_event, open_depth_service, ServiceNames};
 
 use crate::assembler::{Arrival, Assembler, Offered};
@@ -135,7 +135,20 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         std::thread::Builder::new()
             .name("dexrig-track".into())
             .spawn(move || {
-                crate::pipeline::run(&cfg, flags, &mb, &st, log, &ts, &pool_tx, &fu, &ready_tx)
+                crate::pipeline::run(
+                    &cfg,
+                    flags,
+                    crate::pipeline::TrackerIo {
+                        mailbox: &mb,
+                        stats: &st,
+                        log,
+                        stop: &ts,
+                        pool: &pool_tx,
+                        fusion: &fu,
+                        ready: &ready_tx,
+                        clock: std::sync::Arc::new(dexrig_ipc_schema::clock::SystemClock),
+                    },
+                )
             })?
     };
     let diag_tx = log_tx;
@@ -354,8 +367,9 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 work.passes,
             );
             if let (Some(tx), Ok(st)) = (&diag_tx, stats.lock()) {
-                let unix = (now as i128 + i128::from(dexrig_capture::clock::realtime_offset_ns()))
-                    .max(0) as u64;
+                let unix = (now as i128
+                    + i128::from(dexrig_ipc_schema::clock::realtime_offset_ns()))
+                .max(0) as u64;
                 let j = serde_json::json!({
                     "sets_per_s": tick_sets as f64 / dt,
                     "frames": st.frames,

@@ -372,7 +372,7 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
                         if let (Some(c), Ok(mut l)) = (item.capture_mono_ns, stats.logged_ms.lock())
                         {
                             l.push(
-                                dexrig_capture::clock::monotonic_ns().saturating_sub(c) as f64
+                                dexrig_ipc_schema::clock::monotonic_ns().saturating_sub(c) as f64
                                     * 1e-6,
                             );
                         }

@@ -8,7 +8,6 @@ use std::sync::{Condvar, Mutex};
 
 use iceoryx2::prelude::*;
 
-use dexrig_capture::clock::{monotonic_ns, realtime_offset_ns};
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::hand::HandPose;
 use dexrig_fit::joint::{
@@ -16,6 +15,7 @@ use dexrig_fit::joint::{
 };
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
+use dexrig_ipc_schema::clock::Clock;
 use dexrig_ipc_schema::{
     open_pose_service, open_truth_service, FitQuality, FrameHeader, PoseMessage, ServiceNames,
     TruthMessage, HAND_LOST, HAND_SEARCHING, HAND_TRACKING, MAX_POSE_OBJECTS, SCHEMA_MAGIC,
@@ -162,6 +162,27 @@ fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
     ))
 }
 
+/// What the tracker thread is given: where sets come from, where results go, and its clock.
+pub struct TrackerIo<'a> {
+    /// Assembled frame sets.
+    pub mailbox: &'a Mailbox,
+    /// Counters and latencies, shared with the ingest thread.
+    pub stats: &'a Mutex<RunStats>,
+    /// The recording's queue, if recording.
+    pub log: Option<LogSender>,
+    /// Set to stop.
+    pub stop: &'a AtomicBool,
+    /// Where consumed depth buffers go back for reuse.
+    pub pool: &'a crossbeam_channel::Sender<Vec<u16>>,
+    /// Back-projection, crop and downsampling.
+    pub fusion: &'a Fusion,
+    /// Sent once the models are built.
+    pub ready: &'a crossbeam_channel::Sender<()>,
+    /// Every time the tracker reads (stage stamps, timings, the recording's wall time): the
+    /// system clock in the daemon.
+    pub clock: std::sync::Arc<dyn Clock>,
+}
+
 /// Runs the tracker thread until `stop`; returns when it is set and the mailbox is empty.
 ///
 /// The models (object BVHs and distance grids) are built first, each build timed and logged;
@@ -171,22 +192,18 @@ fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
 ///
 /// # Errors
 /// Setting up the models or the pose publisher.
-#[allow(
-    clippy::too_many_lines,
-    clippy::needless_range_loop,
-    clippy::too_many_arguments
-)]
-pub fn run(
-    cfg: &Resolved,
-    flags: PipelineFlags,
-    mailbox: &Mailbox,
-    stats: &Mutex<RunStats>,
-    log: Option<LogSender>,
-    stop: &AtomicBool,
-    pool: &crossbeam_channel::Sender<Vec<u16>>,
-    fusion: &Fusion,
-    ready: &crossbeam_channel::Sender<()>,
-) -> anyhow::Result<()> {
+#[allow(clippy::too_many_lines, clippy::needless_range_loop)]
+pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::Result<()> {
+    let TrackerIo {
+        mailbox,
+        stats,
+        log,
+        stop,
+        pool,
+        fusion,
+        ready,
+        clock,
+    } = io;
     let names = ServiceNames::new(&cfg.rig);
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -216,29 +233,29 @@ pub fn run(
     let mut sdfs: Vec<MeshSdf> = Vec::with_capacity(cfg.objects.len());
     let mut grids: Vec<SdfGrid> = Vec::with_capacity(cfg.objects.len());
     for o in &cfg.objects {
-        let t0 = std::time::Instant::now();
+        let t0 = clock.monotonic_ns();
         let sdf = MeshSdf::new(&o.mesh, &o.name)?;
-        let t1 = std::time::Instant::now();
+        let t1 = clock.monotonic_ns();
         let grid = SdfGrid::new(&sdf, &o.name, 0.002, 0.02)?;
         tracing::info!(
             "model {}: {} triangles; BVH built in {:.0} ms, distance grid in {:.0} ms",
             o.name,
             o.mesh.faces().len(),
-            (t1 - t0).as_secs_f64() * 1e3,
-            t1.elapsed().as_secs_f64() * 1e3
+            t1.saturating_sub(t0) as f64 * 1e-6,
+            clock.ms_since(t1)
         );
         sdfs.push(sdf);
         grids.push(grid);
     }
     // The hand too: the tracker takes this state (posed at its start) when it is built.
     let mut hand_built = {
-        let t0 = std::time::Instant::now();
+        let t0 = clock.monotonic_ns();
         let hs =
             HandState::with_shape(cfg.hand.model.clone(), &cfg.hand.shape, HandPose::default())?;
         tracing::info!(
             "model hand: {} triangles; shaped, posed and BVH built in {:.0} ms",
             hs.model.faces.len(),
-            t0.elapsed().as_secs_f64() * 1e3
+            clock.ms_since(t0)
         );
         Some(hs)
     };
@@ -284,13 +301,13 @@ pub fn run(
     let mut cloud: Vec<Vec3> = Vec::new();
     let serials: Vec<String> = cfg.cameras.iter().map(|c| c.serial.clone()).collect();
     let mut last_static_log = 0u64;
-    let offset = realtime_offset_ns();
+    let offset = clock.realtime_offset_ns();
     let unix = |mono: u64| (mono as i128 + i128::from(offset)).max(0) as u64;
     let mut budget = Budget::new(cfg.budget);
     if let Ok(mut st) = stats.lock() {
         st.budget_now = budget.work();
     }
-    let mut last_waiting_log: Option<std::time::Instant> = None;
+    let mut last_waiting_log: Option<u64> = None;
     // Hand acquisition from depth alone, off the critical path: a worker thread takes the
     // unexplained points of the newest set when it is idle; objects keep being tracked at the
     // full rate meanwhile.
@@ -315,6 +332,7 @@ pub fn run(
         let mut hs =
             HandState::with_shape(cfg.hand.model.clone(), &cfg.hand.shape, HandPose::default())?;
         let table = cfg.table;
+        let worker_clock = std::sync::Arc::clone(&clock);
         let aopts = dexrig_fit::acquire::AcquireOptions {
             workspace_min: Vec3::from(cfg.workspace.min),
             workspace_max: Vec3::from(cfg.workspace.max),
@@ -326,8 +344,8 @@ pub fn run(
                 .name("hand-acquire".into())
                 .spawn(move || {
                     while let Ok(job) = acq_rx.recv() {
-                        let t0 = std::time::Instant::now();
-                        let ms = || t0.elapsed().as_secs_f64() * 1e3;
+                        let t0 = worker_clock.monotonic_ns();
+                        let ms = || worker_clock.ms_since(t0);
                         let done = match job {
                             Job::Find {
                                 seq,
@@ -403,7 +421,7 @@ pub fn run(
         let Some(set) = mailbox.take(std::time::Duration::from_millis(100)) else {
             continue;
         };
-        let t_start = monotonic_ns();
+        let t_start = clock.monotonic_ns();
         let work = budget.work();
         // Truth (simulated sources).
         while let Some(Ok(Some(s))) = truth_sub.as_ref().map(|t| t.receive()) {
@@ -431,7 +449,7 @@ pub fn run(
             .map(|a| a.frame.points.as_slice())
             .collect();
         let fstats = fusion.combine_to(&parts, work.points, &mut cloud);
-        let t_fused = monotonic_ns();
+        let t_fused = clock.monotonic_ns();
 
         // Initialise from truth where asked.
         if flags.init_from_truth {
@@ -649,8 +667,8 @@ pub fn run(
             }
         }
         // Why sets are not (fully) fitted yet, once every 5 s while it lasts.
-        if tracker.is_none() && last_waiting_log.is_none_or(|t| t.elapsed().as_secs() >= 5) {
-            last_waiting_log = Some(std::time::Instant::now());
+        if tracker.is_none() && last_waiting_log.is_none_or(|t| clock.ms_since(t) >= 5000.0) {
+            last_waiting_log = Some(clock.monotonic_ns());
             let unposed: Vec<&str> = cfg
                 .objects
                 .iter()
@@ -680,7 +698,7 @@ pub fn run(
             );
         }
         // Fit.
-        let t_solve0 = monotonic_ns();
+        let t_solve0 = clock.monotonic_ns();
         let (
             hand_fit,
             object_fits,
@@ -808,7 +826,7 @@ pub fn run(
                 }
             }
         }
-        let t_solved = monotonic_ns();
+        let t_solved = clock.monotonic_ns();
         // Poses now, and loss handling: a model lost for `reinit_after` sets starts again.
         let current: Vec<Option<Pose>> = match &tracker {
             Some(t) => t.objects.iter().map(|o| Some(o.pose)).collect(),
@@ -899,7 +917,7 @@ pub fn run(
         }
         // The subject's shape: collect this set if the hand is tracked well; estimate when
         // enough are in and the worker is idle. One-off work, timed apart from the fit.
-        let t_shape0 = monotonic_ns();
+        let t_shape0 = clock.monotonic_ns();
         if estimate_shape {
             let objs: Vec<(&MeshSdf, Pose)> = current
                 .iter()
@@ -926,7 +944,7 @@ pub fn run(
                 }
             }
         }
-        let shape_ms = monotonic_ns().saturating_sub(t_shape0) as f64 * 1e-6;
+        let shape_ms = clock.monotonic_ns().saturating_sub(t_shape0) as f64 * 1e-6;
 
         // Publish.
         let mut msg = PoseMessage {
@@ -966,7 +984,7 @@ pub fn run(
             msg.hand_quality = quality(hf, hand_lost, hand_conf);
             msg.hand_state = if hand_lost { HAND_LOST } else { HAND_TRACKING };
         }
-        let t_pub = monotonic_ns();
+        let t_pub = clock.monotonic_ns();
         msg.publish_monotonic_ns = t_pub;
         match publisher.loan_uninit() {
             Ok(s) => {
@@ -976,11 +994,11 @@ pub fn run(
             }
             Err(e) => tracing::warn!("poses not loaned on {}: {e:?}", names.poses()),
         }
-        let t_published = monotonic_ns();
+        let t_published = clock.monotonic_ns();
 
         // Scoring against truth (sim sources with --init-from-truth): ADD-S over at most 500
         // vertices per object, timed apart so the control loop does not charge it to the fit.
-        let t_score0 = monotonic_ns();
+        let t_score0 = clock.monotonic_ns();
         let add_s_now: Vec<(usize, f64)> = match &truth {
             Some(t) => (0..cfg.objects.len().min(usize::from(t.object_count)))
                 .filter_map(|k| {
@@ -993,7 +1011,7 @@ pub fn run(
                 .collect(),
             None => Vec::new(),
         };
-        let score_ms = monotonic_ns().saturating_sub(t_score0) as f64 * 1e-6;
+        let score_ms = clock.monotonic_ns().saturating_sub(t_score0) as f64 * 1e-6;
         // Stats.
         let ms = |t: u64| t.saturating_sub(set.capture_ns) as f64 * 1e-6;
         let received = set
@@ -1260,7 +1278,7 @@ pub fn run(
         // The control loop: this set's cost sets the next set's work. One-off work (the
         // table initialiser, building the tracker, collecting a set for the shape estimate) and
         // the scoring against truth are left out of it.
-        let t_end = monotonic_ns();
+        let t_end = clock.monotonic_ns();
         let ms = |a: u64, b: u64| b.saturating_sub(a) as f64 * 1e-6;
         let solve_ms = ms(t_solve0, t_solved);
         let init_ms = ms(t_fused, t_solve0);

@@ -8,6 +8,7 @@
 //! | [`LIMITS`] | the one set of service limits every process creates services with |
 //! | [`TruthMessage`] | simulated ground truth per frame slot |
 //! | [`PoseMessage`] | the daemon's fitted hand and object poses per frame set (`dexrig/fit/poses`) |
+//! | [`clock`] | the frame headers' timebase (CLOCK_MONOTONIC, ns) and the injectable [`clock::Clock`] (system or mock) |
 //! | [`stats`] | the one percentile definition (nearest rank) and [`stats::Quantiles`], for every report |
 //! | [`open_depth_service`] / [`open_depth_event`] / [`open_truth_service`] / [`open_pose_service`] | open-or-create with [`LIMITS`] |
 //!
@@ -16,6 +17,7 @@
 
 use iceoryx2::prelude::*;
 
+pub mod clock;
 pub mod stats;
 
 /// `b"DXRG"` as a little-endian u32: the first field of every header.
