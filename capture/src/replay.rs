@@ -154,30 +154,10 @@ impl From<ReplayError> for SourceError {
     }
 }
 
-/// What a topic is.
-#[derive(Debug, Clone, PartialEq, Eq)]
-enum Topic {
-    Depth(String),
-    Calibration(String),
-    Fit,
-    Truth,
-    Other,
-}
+use dexrig_ipc_schema::recording::{self as rec, Topic};
 
 fn topic_kind(topic: &str) -> Topic {
-    if let Some(rest) = topic.strip_prefix("/cam/") {
-        if let Some(s) = rest.strip_suffix("/depth") {
-            return Topic::Depth(s.to_owned());
-        }
-        if let Some(s) = rest.strip_suffix("/calibration") {
-            return Topic::Calibration(s.to_owned());
-        }
-    }
-    match topic {
-        "/fit/poses" => Topic::Fit,
-        "/truth/poses" => Topic::Truth,
-        _ => Topic::Other,
-    }
+    Topic::parse(topic)
 }
 
 /// What to do with a message on a topic.
@@ -401,8 +381,8 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
     let mut records = 0usize;
     let want = |t: &Topic| match t {
         Topic::Depth(s) if only.is_some_and(|o| o != s) => Want::Header,
-        Topic::Depth(_) | Topic::Calibration(_) | Topic::Fit => Want::Data,
-        Topic::Truth if truth => Want::Data,
+        Topic::Depth(_) | Topic::Calibration(_) | Topic::FitPoses => Want::Data,
+        Topic::TruthPoses if truth => Want::Data,
         _ => Want::Skip,
     };
     loop {
@@ -450,7 +430,7 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
                 );
             }
             Topic::Depth(serial) => {
-                let t = format!("/cam/{serial}/depth");
+                let t = rec::depth_topic(&serial);
                 let img = <RawImage as Decode>::decode(&m.data[..])
                     .map_err(|e| bad(t.clone(), format!("not a foxglove.RawImage: {e}")))?;
                 let cam = out.cameras.entry(serial).or_default();
@@ -475,7 +455,7 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
                 );
             }
             Topic::Calibration(serial) => {
-                let t = format!("/cam/{serial}/calibration");
+                let t = rec::calibration_topic(&serial);
                 let c = <CameraCalibration as Decode>::decode(&m.data[..]).map_err(|e| {
                     bad(t.clone(), format!("not a foxglove.CameraCalibration: {e}"))
                 })?;
@@ -487,17 +467,17 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
                     cam.calibration = Some((c.width, c.height));
                 }
             }
-            Topic::Fit => {
+            Topic::FitPoses => {
                 // A fit message without a slot only costs the slot counter (see below).
                 if let Ok(f) = serde_json::from_slice::<FitJson>(&m.data) {
                     out.slots.insert(m.header.publish_time, f.frame_slot);
                 }
             }
-            Topic::Truth => {
-                let t = parse_truth(&m.data).map_err(|e| bad("/truth/poses".into(), e))?;
+            Topic::TruthPoses => {
+                let t = parse_truth(&m.data).map_err(|e| bad(rec::TRUTH_POSES.into(), e))?;
                 out.truths.insert(m.header.publish_time, t);
             }
-            Topic::Other => {}
+            Topic::DiagStats | Topic::Other => {}
         }
     }
     if records == 0 && stream.topics.is_empty() && out.truncated.is_none() {
@@ -602,7 +582,7 @@ impl ReplaySource {
             });
         };
         let cam = sc.cameras.remove(&serial).unwrap_or_default();
-        let topic = format!("/cam/{serial}/depth");
+        let topic = rec::depth_topic(&serial);
         if let Some((index, message)) = cam.problem {
             return Err(ReplayError::Message {
                 path: name,
@@ -765,7 +745,7 @@ impl ReplaySource {
         };
         let name = self.name();
         let index = self.next;
-        let topic = format!("/cam/{}/depth", self.serial);
+        let topic = rec::depth_topic(&self.serial);
         let stream = self.stream.as_mut().ok_or_else(|| ReplayError::NotMcap {
             path: name.clone(),
             message: "no stream".into(),
@@ -836,7 +816,7 @@ impl Source for ReplaySource {
         let k = self.next;
         let m = self.read_next()?;
         let name = self.name();
-        let topic = format!("/cam/{}/depth", self.serial);
+        let topic = rec::depth_topic(&self.serial);
         let bad = |message: String| ReplayError::Message {
             path: name.clone(),
             topic: topic.clone(),
@@ -917,8 +897,8 @@ mod tests {
             topic_kind("/cam/A1/calibration"),
             Topic::Calibration("A1".into())
         );
-        assert_eq!(topic_kind("/fit/poses"), Topic::Fit);
-        assert_eq!(topic_kind("/truth/poses"), Topic::Truth);
+        assert_eq!(topic_kind("/fit/poses"), Topic::FitPoses);
+        assert_eq!(topic_kind("/truth/poses"), Topic::TruthPoses);
         assert_eq!(topic_kind("/cam/A1/color"), Topic::Other);
         assert_eq!(topic_kind("/tf"), Topic::Other);
     }

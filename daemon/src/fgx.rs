@@ -1,5 +1,5 @@
-//! Builders of the Foxglove messages the daemon records, and the JSON schemas of its own
-//! topics. Frames: `world`, `cam/<serial>` (optical frame: x right, y down, z forward),
+//! Builders of the Foxglove messages the daemon records (the topics and the JSON schemas of
+//! its own live in `dexrig_ipc_schema::recording`). Frames: `world`, `cam/<serial>` (optical frame: x right, y down, z forward),
 //! `object/<name>`, `hand` (the hand's root joint).
 
 use foxglove::schemas::{
@@ -145,12 +145,4 @@ pub fn mesh_entity(
     }
 }
 
-/// JSON schema of `/fit/poses`.
-pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}},"objects":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"pose_xyzw_t":{"type":"array","items":{"type":"number"}},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}}},"hand":{"type":"object","properties":{"params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}},"hand_state":{"type":"string"},"hand_shape":{"type":"object","properties":{"state":{"type":"string"},"shape":{"type":"object","properties":{"scale":{"type":"number"},"palm":{"type":"number"},"girth":{"type":"number"},"fingers":{"type":"array","items":{"type":"number"}},"betas":{"type":"array","items":{"type":"number"}}}},"sets":{"type":"integer"},"energy_before":{"type":"number"},"energy_after":{"type":"number"}}},"fit_ms":{"type":"number"},"points":{"type":"integer"},"budget_points":{"type":"integer"},"max_passes":{"type":"integer"},"passes":{"type":"integer"}}}"#;
-
-/// JSON schema of `/truth/poses`.
-pub const TRUTH_SCHEMA: &str = r#"{"title":"dexrig.TruthPoses","type":"object","properties":{"frame_slot":{"type":"integer"},"hand_params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"objects":{"type":"array","items":{"type":"array","items":{"type":"number"}}}}}"#;
-
-/// JSON schema of `/diag/stats`.
-pub const STATS_SCHEMA: &str =
-    r#"{"title":"dexrig.DiagStats","type":"object","additionalProperties":true}"#;
+pub use dexrig_ipc_schema::recording::{POSES_SCHEMA, STATS_SCHEMA, TRUTH_SCHEMA};

@@ -390,13 +390,13 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                     "log_errors": tx.stats().errors.load(Ordering::Relaxed),
                 });
                 tx.send(crate::logger::LogItem {
-                    topic: "/diag/stats".into(),
+                    topic: dexrig_ipc_schema::recording::DIAG_STATS.into(),
                     log_ns: unix,
                     publish_ns: unix,
                     capture_mono_ns: None,
                     payload: crate::logger::Payload::Json {
-                        schema_name: "dexrig.DiagStats",
-                        schema: crate::fgx::STATS_SCHEMA,
+                        schema_name: dexrig_ipc_schema::recording::STATS_SCHEMA_NAME,
+                        schema: dexrig_ipc_schema::recording::STATS_SCHEMA,
                         text: j.to_string(),
                     },
                 });

@@ -16,6 +16,7 @@ use dexrig_fit::joint::{
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_ipc_schema::clock::Clock;
+use dexrig_ipc_schema::recording as rec;
 use dexrig_ipc_schema::{
     open_pose_service, open_truth_service, FitQuality, FrameHeader, PoseMessage, ServiceNames,
     TruthMessage, HAND_LOST, HAND_SEARCHING, HAND_TRACKING, MAX_POSE_OBJECTS, SCHEMA_MAGIC,
@@ -1086,7 +1087,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                 let mut tfs = Vec::new();
                 for c in &cfg.cameras {
                     log.send(item(
-                        format!("/cam/{}/calibration", c.serial),
+                        rec::calibration_topic(&c.serial),
                         Payload::Calibration(fgx::calibration(c, capture_unix)),
                     ));
                     tfs.push(fgx::transform(
@@ -1118,7 +1119,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                         })
                         .collect();
                     log.send(item(
-                        "/fit/scene".into(),
+                        rec::FIT_SCENE.into(),
                         Payload::Scene(foxglove::schemas::SceneUpdate {
                             deletions: Vec::new(),
                             entities,
@@ -1131,7 +1132,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                     let h = &a.frame.header;
                     let serial = &serials[a.camera];
                     log.send(LogItem {
-                        topic: format!("/cam/{serial}/depth"),
+                        topic: rec::depth_topic(serial),
                         log_ns: unix(a.receive_ns),
                         publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns))
                             .max(0) as u64,
@@ -1148,7 +1149,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
             }
             if cfg.logging.points {
                 log.send(item(
-                    "/fit/points".into(),
+                    rec::FIT_POINTS.into(),
                     Payload::PointCloud(fgx::point_cloud(&cloud, capture_unix)),
                 ));
             }
@@ -1167,7 +1168,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                 tfs.push(fgx::transform("world", "hand", &root, capture_unix));
                 if cfg.logging.scene {
                     log.send(item(
-                        "/fit/scene".into(),
+                        rec::FIT_SCENE.into(),
                         Payload::Scene(foxglove::schemas::SceneUpdate {
                             deletions: Vec::new(),
                             entities: vec![fgx::mesh_entity(
@@ -1239,13 +1240,13 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                 "passes": passes,
             });
             log.send(LogItem {
-                topic: "/fit/poses".into(),
+                topic: rec::FIT_POSES.into(),
                 log_ns: log_unix,
                 publish_ns: capture_unix,
                 capture_mono_ns: Some(set.capture_ns),
                 payload: Payload::Json {
-                    schema_name: "dexrig.FitPoses",
-                    schema: fgx::POSES_SCHEMA,
+                    schema_name: rec::POSES_SCHEMA_NAME,
+                    schema: rec::POSES_SCHEMA,
                     text: poses.to_string(),
                 },
             });
@@ -1262,10 +1263,10 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                     "objects": objs,
                 });
                 log.send(item(
-                    "/truth/poses".into(),
+                    rec::TRUTH_POSES.into(),
                     Payload::Json {
-                        schema_name: "dexrig.TruthPoses",
-                        schema: fgx::TRUTH_SCHEMA,
+                        schema_name: rec::TRUTH_SCHEMA_NAME,
+                        schema: rec::TRUTH_SCHEMA,
                         text: tj.to_string(),
                     },
                 ));

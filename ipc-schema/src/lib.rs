@@ -9,6 +9,7 @@
 //! | [`TruthMessage`] | simulated ground truth per frame slot |
 //! | [`PoseMessage`] | the daemon's fitted hand and object poses per frame set (`dexrig/fit/poses`) |
 //! | [`clock`] | the frame headers' timebase (CLOCK_MONOTONIC, ns) and the injectable [`clock::Clock`] (system or mock) |
+//! | [`recording`] | the MCAP recording's topics, schema names and JSON schemas (writer and readers) |
 //! | [`stats`] | the one percentile definition (nearest rank) and [`stats::Quantiles`], for every report |
 //! | [`open_depth_service`] / [`open_depth_event`] / [`open_truth_service`] / [`open_pose_service`] | open-or-create with [`LIMITS`] |
 //!
@@ -18,6 +19,7 @@
 use iceoryx2::prelude::*;
 
 pub mod clock;
+pub mod recording;
 pub mod stats;
 
 /// `b"DXRG"` as a little-endian u32: the first field of every header.

@@ -1,0 +1,109 @@
+//! The layout of a dexrig MCAP recording, in one place for the writer (the daemon) and the
+//! readers (`dexrig-capture --source replay`, the tests): topic names, the schema names and
+//! JSON schemas of dexrig's own topics. Frames: `world`, `cam/<serial>` (optical frame),
+//! `object/<name>`, `hand`.
+
+/// Fitted hand and object poses per frame set (JSON, [`POSES_SCHEMA`]).
+pub const FIT_POSES: &str = "/fit/poses";
+/// The fused point cloud (foxglove.PointCloud, world frame, m).
+pub const FIT_POINTS: &str = "/fit/points";
+/// The posed meshes (foxglove.SceneUpdate).
+pub const FIT_SCENE: &str = "/fit/scene";
+/// Simulated truth per frame slot (JSON, [`TRUTH_SCHEMA`]).
+pub const TRUTH_POSES: &str = "/truth/poses";
+/// The daemon's counters and latencies, once a second (JSON, [`STATS_SCHEMA`]).
+pub const DIAG_STATS: &str = "/diag/stats";
+
+/// Schema name of [`FIT_POSES`].
+pub const POSES_SCHEMA_NAME: &str = "dexrig.FitPoses";
+/// Schema name of [`TRUTH_POSES`].
+pub const TRUTH_SCHEMA_NAME: &str = "dexrig.TruthPoses";
+/// Schema name of [`DIAG_STATS`].
+pub const STATS_SCHEMA_NAME: &str = "dexrig.DiagStats";
+
+/// A camera's depth images (foxglove.RawImage, 16UC1, mm).
+pub fn depth_topic(serial: &str) -> String {
+    format!("/cam/{serial}/depth")
+}
+
+/// A camera's intrinsics (foxglove.CameraCalibration).
+pub fn calibration_topic(serial: &str) -> String {
+    format!("/cam/{serial}/calibration")
+}
+
+/// What a topic of a recording is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Topic {
+    /// [`depth_topic`] of a serial.
+    Depth(String),
+    /// [`calibration_topic`] of a serial.
+    Calibration(String),
+    /// [`FIT_POSES`].
+    FitPoses,
+    /// [`TRUTH_POSES`].
+    TruthPoses,
+    /// [`DIAG_STATS`].
+    DiagStats,
+    /// Anything else.
+    Other,
+}
+
+impl Topic {
+    /// The kind of `topic`.
+    pub fn parse(topic: &str) -> Self {
+        if let Some(rest) = topic.strip_prefix("/cam/") {
+            if let Some(s) = rest.strip_suffix("/depth") {
+                return Topic::Depth(s.to_owned());
+            }
+            if let Some(s) = rest.strip_suffix("/calibration") {
+                return Topic::Calibration(s.to_owned());
+            }
+        }
+        match topic {
+            FIT_POSES => Topic::FitPoses,
+            TRUTH_POSES => Topic::TruthPoses,
+            DIAG_STATS => Topic::DiagStats,
+            _ => Topic::Other,
+        }
+    }
+}
+
+/// JSON schema of `/fit/poses`.
+pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}},"objects":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"pose_xyzw_t":{"type":"array","items":{"type":"number"}},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}}},"hand":{"type":"object","properties":{"params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}},"hand_state":{"type":"string"},"hand_shape":{"type":"object","properties":{"state":{"type":"string"},"shape":{"type":"object","properties":{"scale":{"type":"number"},"palm":{"type":"number"},"girth":{"type":"number"},"fingers":{"type":"array","items":{"type":"number"}},"betas":{"type":"array","items":{"type":"number"}}}},"sets":{"type":"integer"},"energy_before":{"type":"number"},"energy_after":{"type":"number"}}},"fit_ms":{"type":"number"},"points":{"type":"integer"},"budget_points":{"type":"integer"},"max_passes":{"type":"integer"},"passes":{"type":"integer"}}}"#;
+
+/// JSON schema of `/truth/poses`.
+pub const TRUTH_SCHEMA: &str = r#"{"title":"dexrig.TruthPoses","type":"object","properties":{"frame_slot":{"type":"integer"},"hand_params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"objects":{"type":"array","items":{"type":"array","items":{"type":"number"}}}}}"#;
+
+/// JSON schema of `/diag/stats`.
+pub const STATS_SCHEMA: &str =
+    r#"{"title":"dexrig.DiagStats","type":"object","additionalProperties":true}"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topics_parse_back_to_what_wrote_them() {
+        assert_eq!(Topic::parse(&depth_topic("A1")), Topic::Depth("A1".into()));
+        assert_eq!(
+            Topic::parse(&calibration_topic("A1")),
+            Topic::Calibration("A1".into())
+        );
+        assert_eq!(Topic::parse(FIT_POSES), Topic::FitPoses);
+        assert_eq!(Topic::parse(TRUTH_POSES), Topic::TruthPoses);
+        assert_eq!(Topic::parse(DIAG_STATS), Topic::DiagStats);
+        assert_eq!(Topic::parse("/cam/A1/color"), Topic::Other);
+        assert_eq!(Topic::parse(FIT_POINTS), Topic::Other);
+    }
+
+    #[test]
+    fn the_schemas_name_themselves() {
+        for (schema, name) in [
+            (POSES_SCHEMA, POSES_SCHEMA_NAME),
+            (TRUTH_SCHEMA, TRUTH_SCHEMA_NAME),
+            (STATS_SCHEMA, STATS_SCHEMA_NAME),
+        ] {
+            assert!(schema.contains(&format!("\"title\":\"{name}\"")), "{name}");
+        }
+    }
+}
