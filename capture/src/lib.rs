@@ -5,7 +5,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`source`] | the [`Source`] trait |
-//! | [`calibration`] | DexYCB intrinsics/extrinsics YAML, the rig TOML |
+//! | [`calibration`] | DexYCB intrinsics/extrinsics YAML, the rig TOML (re-exported from `dexrig_rig`) |
 //! | [`prerender`] | renders a looping source once, then serves it from memory |
 //! | [`sim`] | the simulated D415 source (scripted grasp, D415 noise) |
 //! | [`v4l_source`] | the live RealSense D4xx source over V4L2 (Z16, mmap, metadata node) |
@@ -16,7 +16,7 @@
 //! | [`clock`] | CLOCK_MONOTONIC / CLOCK_REALTIME |
 //! | [`capture`] | the publish loop, pacing, counters |
 
-pub mod calibration;
+pub use dexrig_rig::calibration;
 pub mod capture;
 pub mod clock;
 pub mod d4xx;

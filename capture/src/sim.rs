@@ -3,7 +3,7 @@
 //! (σ(z), stereo shadows, holes at depth edges and flying pixels at silhouettes:
 //! [`D415Noise::with_edge_artifacts`]), quantised to millimetres. Deterministic for a given seed.
 
-use dexrig_fit::camera::{ring_rig, Camera, Intrinsics};
+use dexrig_fit::camera::Camera;
 use dexrig_fit::grasp::{
     forearm_mesh, grasp_script_at, hand_with_forearm, GraspScript, GRASP_FRAMES,
 };
@@ -18,20 +18,7 @@ use dexrig_fit::synth::{table_mesh, table_pose};
 
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
 
-/// Serial of simulated camera `i`.
-pub fn sim_serial(i: usize) -> String {
-    format!("sim{i:02}")
-}
-
-/// The built-in sim rig's cameras (8 on a ring, 640×480).
-pub fn sim_cameras() -> Vec<Camera> {
-    ring_rig(
-        8,
-        0.55,
-        &Vec3::new(0.0, 0.0, 0.1),
-        Intrinsics::d415_640x480(),
-    )
-}
+pub use dexrig_rig::cameras::{sim_cameras, sim_serial};
 
 /// Which hand the sim renders.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

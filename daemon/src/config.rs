@@ -79,7 +79,7 @@ pub enum ConfigError {
         /// Config file.
         path: String,
         /// The calibration error (names its own file and camera).
-        source: dexrig_capture::calibration::CalibrationError,
+        source: dexrig_rig::calibration::CalibrationError,
     },
 }
 
@@ -615,7 +615,7 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             ))
         }
         (Some(rf), None) => {
-            let rig = dexrig_capture::calibration::load_rig(&base.join(rf)).map_err(|source| {
+            let rig = dexrig_rig::calibration::load_rig(&base.join(rf)).map_err(|source| {
                 ConfigError::Rig {
                     path: name.to_owned(),
                     source,
@@ -629,7 +629,7 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             )
         }
         (None, Some(n)) => {
-            let all = dexrig_capture::sim::sim_cameras();
+            let all = dexrig_rig::cameras::sim_cameras();
             if n == 0 || n > all.len() {
                 return Err(value(
                     "cameras.sim",
@@ -1173,7 +1173,7 @@ mod tests {
         let f: ConfigFile =
             toml::from_str(include_str!("../../systemd/fitd.example.toml")).unwrap();
         assert_eq!(f.objects.len(), 1);
-        let r: dexrig_capture::calibration::RigFile =
+        let r: dexrig_rig::calibration::RigFile =
             toml::from_str(include_str!("../../systemd/rig.example.toml")).unwrap();
         assert_eq!(r.camera.len(), 2);
     }
