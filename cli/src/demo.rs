@@ -1,180 +1,250 @@
-//! `dexrig demo` (offline rigid tracking): a generated object moves along a trajectory over a
-//! table, 8 simulated D415-like cameras render it to depth (with noise), the fused cloud is
-//! tracked frame to frame, and the error against the known trajectory is printed.
-//!
-//! This is the single-process demo; the multi-process capture → daemon demo replaces it later.
+//! `dexrig demo`: the whole rig as real processes. Eight simulated `dexrig-capture` cameras
+//! publish the scripted grasp over shared memory, `dexrig-fitd` fuses, tracks and records
+//! `demo.mcap`, and the daemon's summary is printed: frames, partial and dropped sets, latency
+//! (capture → pose published), and object ADD-S and hand MPJPE of the poses it published,
+//! scored against the sim scene here, outside the daemon.
 
-use std::time::Instant;
+use std::path::PathBuf;
+use std::time::Duration;
 
-use serde::Serialize;
+use dexrig_fitd::Summary;
 
-use dexrig_fit::grid::SdfGrid;
-use dexrig_fit::math::{rotation_angle_between, translation_distance};
-use dexrig_fit::mesh::shapes::builtin;
-use dexrig_fit::metrics::add_s;
-use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::{demo_trajectory, SimRig};
-use dexrig_fit::tracker::{RigidTracker, TrackerOptions};
-
-use crate::bench::{median, Quantiles};
+use crate::rig::{RigRun, RigSpec};
 
 /// Demo settings.
 #[derive(Debug, Clone)]
-pub struct DemoOptions {
-    /// Built-in object name (`box`, `cylinder`, `sphere`).
-    pub object: String,
-    /// Frames (at 30 fps, 300 = 10 s).
-    pub frames: usize,
-    /// Noise seed.
-    pub seed: u64,
-    /// Apply D415-like noise.
-    pub noise: bool,
-    /// Fit on a precomputed distance grid of this spacing (m), finishing with exact BVH
-    /// iterations (DART's scheme); `None` fits on the exact mesh throughout.
-    pub grid_voxel_m: Option<f64>,
-}
-
-/// Mean and max of a per-frame figure.
-#[derive(Debug, Serialize, Clone, Copy)]
-pub struct MeanMax {
-    /// Mean over frames.
-    pub mean: f64,
-    /// Worst frame.
-    pub max: f64,
-}
-
-/// What the demo prints.
-#[derive(Debug, Serialize)]
-pub struct DemoSummary {
-    /// Frames tracked.
-    pub frames: usize,
-    /// Cameras rendered per frame.
+pub struct RigDemoOptions {
+    /// Seconds of the scripted grasp to run (30 fps).
+    pub seconds: f64,
+    /// Cameras (1–8).
     pub cameras: usize,
-    /// Object tracked.
-    pub object: String,
-    /// Whether noise was on.
-    pub noise: bool,
-    /// Distance-grid spacing (m) used for the early iterations, or null (exact throughout).
-    pub grid_voxel_m: Option<f64>,
-    /// Fused points per frame (p50).
-    pub points_p50: f64,
-    /// ADD-S against the true trajectory (mm).
-    pub object_add_s_mm: MeanMax,
-    /// Translation error (mm).
-    pub translation_error_mm: MeanMax,
-    /// Rotation error (deg).
-    pub rotation_error_deg: MeanMax,
-    /// Frames flagged as lost.
-    pub frames_lost: usize,
-    /// LM closest-point passes per frame.
-    pub iterations: Quantiles,
-    /// Fit time per frame (ms, this machine).
-    pub fit_ms: Quantiles,
-    /// Render + fusion time per frame (ms).
-    pub sim_ms: Quantiles,
+    /// The recording.
+    pub mcap: PathBuf,
+    /// Render live instead of pre-rendering the grasp loop.
+    pub live: bool,
+    /// The rendered hand (the WebXR hand falls back to the default hand when the data folder
+    /// lacks it; `source` says so).
+    pub hand: dexrig_capture::sim::SimHand,
+    /// The rendered hand's size.
+    pub hand_scale: f64,
+    /// Its side (the tracker fits the default hand of the same side).
+    pub side: dexrig_fit::hand::Side,
+    /// Start from the truth service (`--init truth`) instead of from nothing.
+    pub init_truth: bool,
 }
 
-fn mean_max(xs: &[f64]) -> MeanMax {
-    MeanMax {
-        mean: xs.iter().sum::<f64>() / xs.len().max(1) as f64,
-        max: xs.iter().copied().fold(0.0, f64::max),
-    }
+/// The demo's summary: the daemon's, plus how the frames were made.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RigDemoSummary {
+    /// The daemon's summary.
+    #[serde(flatten)]
+    pub daemon: Summary,
+    /// `sim-live` or `sim-prerendered`, then what the sim rendered: the hand model, and the
+    /// YCB scans or the built-in shapes standing in for them.
+    pub source: String,
+    /// Frames the cameras reported late (rendering could not keep up).
+    pub frames_late: u64,
+    /// The poses the daemon published, scored against the sim scene outside the daemon
+    /// (the keys of `dexrig bench accuracy`).
+    pub accuracy: crate::bench_accuracy::AccuracyReport,
+}
+
+/// The lead before slot 0, once every camera is ready: they open their services.
+fn lead() -> Duration {
+    Duration::from_millis(500)
 }
 
 /// Runs the demo.
 ///
 /// # Errors
-/// An unknown object name.
-pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoSummary> {
-    let mesh = builtin(&opts.object).ok_or_else(|| {
-        anyhow::anyhow!(
-            "unknown object '{}': choose one of {}",
-            opts.object,
-            dexrig_fit::mesh::shapes::BUILTIN_OBJECTS
-                .map(|o| o.0)
-                .join(", ")
-        )
-    })?;
-    let sdf = MeshSdf::new(&mesh, &opts.object)?;
-    let grid = opts
-        .grid_voxel_m
-        .map(|v| SdfGrid::new(&sdf, &opts.object, v, 0.02))
-        .transpose()?;
-    let mut rig = SimRig::dexycb_like(opts.seed);
-    if !opts.noise {
-        rig.noise = None;
+/// Missing binaries, or a process that fails (its log is quoted).
+pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
+    if !(opts.seconds.is_finite() && opts.seconds > 0.0) {
+        anyhow::bail!("--seconds {}: not a positive duration", opts.seconds);
     }
-    let n = opts.frames.max(1);
-    let mut tracker = RigidTracker::new(demo_trajectory(0, n), TrackerOptions::default());
-    let (mut adds, mut te, mut re, mut its, mut fit, mut sim, mut npts) =
-        (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
-    let mut lost = 0;
-    for k in 0..n {
-        let truth = demo_trajectory(k, n);
-        let t0 = Instant::now();
-        let pts = rig.observe(&[(&mesh, truth)]);
-        let t1 = Instant::now();
-        let (pose, q) = tracker.update_with(&sdf, grid.as_ref(), &pts);
-        let t2 = Instant::now();
-        sim.push((t1 - t0).as_secs_f64() * 1e3);
-        fit.push((t2 - t1).as_secs_f64() * 1e3);
-        npts.push(pts.len() as f64);
-        its.push(q.iterations as f64);
-        if q.lost {
-            lost += 1;
+    if !(1..=8).contains(&opts.cameras) {
+        anyhow::bail!("--cameras {}: the sim rig has 1–8 cameras", opts.cameras);
+    }
+    let mcap = if opts.mcap.is_absolute() {
+        opts.mcap.clone()
+    } else {
+        std::env::current_dir()?.join(&opts.mcap)
+    };
+    let _ = std::fs::remove_file(&mcap);
+    let work_dir = std::env::temp_dir().join(format!("dexrig-demo-{}", std::process::id()));
+    let mut notes = Vec::new();
+    let hand = match opts.hand {
+        dexrig_capture::sim::SimHand::Webxr
+            if !dexrig_capture::sim::data_dir()
+                .is_some_and(|d| d.join("hand/webxr_generic_hand_right.glb").is_file()) =>
+        {
+            notes.push("the WebXR hand is not in the data folder ($DEXRIG_DATA or ../shared/data): the default hand stands in".to_owned());
+            dexrig_capture::sim::SimHand::Default
         }
-        adds.push(add_s(&sdf, &pose, &truth) * 1e3);
-        te.push(translation_distance(&pose, &truth) * 1e3);
-        re.push(rotation_angle_between(&pose, &truth).to_degrees());
+        h => h,
+    };
+    let scene_spec = dexrig_capture::sim::SceneSpec {
+        hand,
+        hand_scale: opts.hand_scale,
+        side: opts.side,
+        objects: dexrig_capture::sim::SimObjects::Ycb,
+        hand_leaves: false,
+    };
+    let scene =
+        dexrig_capture::sim::SimScene::with_spec(&scene_spec).map_err(|e| anyhow::anyhow!(e))?;
+    let sources = scene.object_sources();
+    let scans = sources.iter().all(|s| !s.starts_with("builtin:"));
+    let side = if opts.side == dexrig_fit::hand::Side::Left {
+        "left"
+    } else {
+        "right"
+    };
+    let spec = RigSpec {
+        cameras: opts.cameras,
+        prerender: !opts.live,
+        init_from_truth: opts.init_truth,
+        scene: scene_spec,
+        tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
+        ..RigSpec::sim("demo", work_dir.clone(), Some(mcap))?
+    };
+    let lead = lead();
+    eprintln!(
+        "dexrig demo: {} sim cameras + dexrig-fitd as processes (rig id {}); {}; the grasp runs {:.0} s once all cameras are ready",
+        opts.cameras,
+        spec.rig,
+        if opts.live { "rendering live" } else { "cameras pre-render the grasp loop first" },
+        opts.seconds
+    );
+    for n in &notes {
+        eprintln!("dexrig demo: {n}");
     }
-    Ok(DemoSummary {
-        frames: n,
-        cameras: rig.cameras.len(),
-        object: opts.object.clone(),
-        noise: opts.noise,
-        grid_voxel_m: opts.grid_voxel_m,
-        points_p50: median(&npts),
-        object_add_s_mm: mean_max(&adds),
-        translation_error_mm: mean_max(&te),
-        rotation_error_deg: mean_max(&re),
-        frames_lost: lost,
-        iterations: Quantiles::of(&its),
-        fit_ms: Quantiles::of(&fit),
-        sim_ms: Quantiles::of(&sim),
+    let mut run = RigRun::start(spec, lead)?;
+    let end = run.epoch_ns() + (opts.seconds * 1e9) as u64;
+    let mut watch = run.watch_poses()?;
+    let mut scorer = crate::bench_accuracy::Scorer::new(&scene)?;
+    run.wait_for_poses(
+        &mut watch,
+        "the demo's seconds",
+        Duration::from_secs_f64(opts.seconds + 240.0),
+        |p| {
+            scorer.observe(p);
+            dexrig_capture::clock::monotonic_ns() >= end
+        },
+    )?;
+    let daemon = run.stop()?;
+    let frames_late = (0..opts.cameras)
+        .map(|i| {
+            let text = std::fs::read_to_string(work_dir.join(format!("capture{i}.log")))
+                .unwrap_or_default();
+            last_counter(&text, "late")
+        })
+        .sum();
+    let _ = std::fs::remove_dir_all(&work_dir);
+    Ok(RigDemoSummary {
+        daemon,
+        source: format!(
+            "{}, hand {}, objects {}",
+            if opts.live {
+                "sim-live"
+            } else {
+                "sim-prerendered"
+            },
+            hand.name(),
+            if scans {
+                "YCB scans".to_owned()
+            } else {
+                format!("with built-in stand-ins ({})", sources.join(", "))
+            }
+        ),
+        frames_late,
+        accuracy: scorer.report(opts.init_truth),
     })
 }
 
-/// The human-readable summary.
-pub fn print_summary(s: &DemoSummary) {
-    println!("dexrig demo: offline rigid tracking of '{}' over {} frames, {} simulated cameras (640x480, noise {})", s.object, s.frames, s.cameras, if s.noise { "D415-like" } else { "off" });
-    match s.grid_voxel_m {
-        Some(v) => println!("  fit                      distance grid ({:.1} mm) for early iterations, exact BVH for the last", v * 1e3),
-        None => println!("  fit                      exact BVH closest points throughout"),
+/// The last `<name> <n>` counter in a capture log.
+fn last_counter(text: &str, name: &str) -> u64 {
+    text.lines()
+        .rev()
+        .find_map(|l| {
+            let mut it = l.split_whitespace();
+            while let Some(w) = it.next() {
+                if w.trim_end_matches(['=', ':']) == name {
+                    return it.next().and_then(|v| v.trim_end_matches(',').parse().ok());
+                }
+                if let Some(v) = w.strip_prefix(&format!("{name}=")) {
+                    return v.trim_end_matches(',').parse().ok();
+                }
+            }
+            None
+        })
+        .unwrap_or(0)
+}
+
+/// Prints the summary for people.
+pub fn print(s: &RigDemoSummary) {
+    let d = &s.daemon;
+    println!(
+        "dexrig demo: {} cameras ({} seen), {:.1} s, frames {}",
+        d.cameras, d.cameras_seen, d.seconds, s.source
+    );
+    println!("  frame sets fitted        {}", d.frames);
+    println!(
+        "  frame sets partial       {} of {} (dropped {}: tracker busy, it always takes the newest)",
+        d.framesets_partial, d.framesets, d.framesets_dropped
+    );
+    println!("  frames late at capture   {}", s.frames_late);
+    println!(
+        "  latency capture → pose   p50 {:.1} ms, p99 {:.1} ms",
+        d.latency_ms.p50, d.latency_ms.p99
+    );
+    println!(
+        "  fit (joint solve)        p50 {:.1} ms, p99 {:.1} ms",
+        d.fit_ms.p50, d.fit_ms.p99
+    );
+    println!(
+        "  points per set           p50 {:.0}, min {:.0}, max {:.0}; {} of {} sets below max_points {} (the control loop kept up)",
+        d.points.p50, d.points.min, d.points.max, d.budget_adapted_sets, d.frames, d.budget_points_range[1]
+    );
+    let a = &s.accuracy;
+    println!(
+        "  init                     {} (hand state at the end: {}; found from depth {} times)",
+        d.init, d.hand_state, d.hand_acquisitions
+    );
+    for (name, e) in &a.object_add_s_mm {
+        println!(
+            "  ADD-S {:<18} mean {:.2} mm, max {:.2} mm ({} sets)",
+            name, e.mean, e.max, e.n
+        );
     }
-    println!("  fused points per frame   p50 {:.0}", s.points_p50);
     println!(
-        "  ADD-S vs truth           mean {:.3} mm, max {:.3} mm",
-        s.object_add_s_mm.mean, s.object_add_s_mm.max
+        "  hand MPJPE vs sim        mean {:.1} mm, p90 {:.1} mm ({} sets; tracked in {:.0} % of the sets, from set {})",
+        a.hand_mpjpe_mm.mean,
+        a.hand_mpjpe_mm.p90,
+        a.hand_mpjpe_mm.n,
+        a.hand_tracked_share * 100.0,
+        a.hand_acquire_sets.map_or("-".into(), |x| x.to_string())
     );
     println!(
-        "  translation error        mean {:.3} mm, max {:.3} mm",
-        s.translation_error_mm.mean, s.translation_error_mm.max
+        "  recording                {} ({} messages, {} dropped)",
+        d.mcap_path, d.log_written, d.log_dropped_queue
     );
-    println!(
-        "  rotation error           mean {:.3} deg, max {:.3} deg",
-        s.rotation_error_deg.mean, s.rotation_error_deg.max
-    );
-    println!("  frames lost              {}", s.frames_lost);
-    println!(
-        "  LM passes per frame      p50 {:.0}, p99 {:.0}",
-        s.iterations.p50, s.iterations.p99
-    );
-    println!(
-        "  fit time per frame       p50 {:.2} ms, p99 {:.2} ms (this machine)",
-        s.fit_ms.p50, s.fit_ms.p99
-    );
-    println!(
-        "  render+fusion per frame  p50 {:.2} ms, p99 {:.2} ms",
-        s.sim_ms.p50, s.sim_ms.p99
-    );
+    println!("  open it in Foxglove: File → Open local file, then a 3D panel (/fit/scene, /fit/points, /tf)");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counters_are_read_from_either_log_format() {
+        assert_eq!(
+            last_counter(
+                "dexrig-capture sim03: published 10 late 4 dropped 0",
+                "late"
+            ),
+            4
+        );
+        assert_eq!(last_counter("x published=10 late=7 dropped=0\n", "late"), 7);
+        assert_eq!(last_counter("nothing here", "late"), 0);
+    }
 }

@@ -5,14 +5,15 @@
 //! |---|---|
 //! | [`bop_io`] | BOP files: results CSV, `scene_camera.json`, 16-bit depth PNG |
 //! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
-//! | [`rig_demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
-//! | [`demo`] | `dexrig demo --offline`: single-process rigid tracking demo |
+//! | [`demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
+//! | [`demo_offline`] | `dexrig demo --offline`: single-process rigid tracking demo |
 //! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
 //! | [`bench_accuracy`] | `dexrig bench accuracy`: the tracker against a foreign hand and YCB scans |
 //! | [`bench_latency`] | `dexrig bench latency`: the pipeline as processes, per-stage latency |
 //! | [`bench_refine`] | `dexrig bench refine`: refinement on generated scenes (small, glossy, occluded) |
-//! | [`bench_transport`] | `dexrig bench transport` (shared memory vs Unix socket) and `bench sim-render` |
+//! | [`bench_transport`] | `dexrig bench transport`: shared memory vs a Unix socket |
+//! | [`bench_sim_render`] | `dexrig bench sim-render`: the sim's render and noise time |
 //! | [`points_io`] | raw f32 xyz point files |
 //! | [`scene_cloud`] | the daemon's hand-search cloud of the sim scene, in-process |
 
@@ -20,11 +21,12 @@ pub mod bench;
 pub mod bench_accuracy;
 pub mod bench_latency;
 pub mod bench_refine;
+pub mod bench_sim_render;
 pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;
+pub mod demo_offline;
 pub mod points_io;
 pub mod refine;
 pub mod rig;
-pub mod rig_demo;
 pub mod scene_cloud;

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
-use dexrig::{bench, bench_transport, demo, points_io, refine};
+use dexrig::{bench, bench_transport, demo_offline, points_io, refine};
 use dexrig_fit::mesh::shapes::{builtin, BUILTIN_OBJECTS};
 use dexrig_fit::mesh::{load_mesh_repaired, write_obj, Mesh, MeshUnits};
 
@@ -393,7 +393,7 @@ fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Demo(a) if !a.offline => {
-            let s = dexrig::rig_demo::run(&dexrig::rig_demo::RigDemoOptions {
+            let s = dexrig::demo::run(&dexrig::demo::RigDemoOptions {
                 seconds: a.seconds,
                 cameras: a.cameras,
                 mcap: a.out,
@@ -406,11 +406,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if a.json {
                 print_json(&s)?;
             } else {
-                dexrig::rig_demo::print(&s);
+                dexrig::demo::print(&s);
             }
         }
         Command::Demo(a) => {
-            let s = demo::run(&demo::DemoOptions {
+            let s = demo_offline::run(&demo_offline::DemoOptions {
                 object: a.object,
                 frames: a.frames,
                 seed: a.seed,
@@ -420,7 +420,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if a.json {
                 print_json(&s)?;
             } else {
-                demo::print_summary(&s);
+                demo_offline::print_summary(&s);
             }
         }
         Command::Refine(a) => {
@@ -654,7 +654,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seed,
             json,
         }) => {
-            let r = bench_transport::bench_sim_render(cameras, frames, fps, seed)?;
+            let r = dexrig::bench_sim_render::bench_sim_render(cameras, frames, fps, seed)?;
             if json {
                 print_json(&r)?;
             } else {

@@ -12,14 +12,14 @@
 //! | [`pipeline`] | the tracker thread: newest set only, fit, publish, score, record |
 //! | [`shape_file`] | `[hand] shape_file`: a subject's hand shape, saved and loaded |
 //! | [`logger`] | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
-//! | [`fgx`] | Foxglove message builders and the JSON schemas of dexrig's topics |
+//! | [`foxglove_msgs`] | builders of the Foxglove messages the daemon records |
 //! | [`stats`] | counters, stage latencies, the exit summary |
 //! | [`ingest`] | the main loop: subscribers, WaitSet, systemd notifications |
 
 pub mod assembler;
 pub mod budget;
 pub mod config;
-pub mod fgx;
+pub mod foxglove_msgs;
 pub mod fusion;
 pub mod hand_shape;
 pub mod ingest;

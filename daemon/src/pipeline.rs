@@ -26,7 +26,7 @@ use dexrig_ipc_schema::{
 use crate::assembler::FrameSet;
 use crate::budget::Budget;
 use crate::config::Resolved;
-use crate::fgx;
+use crate::foxglove_msgs as fg;
 use crate::fusion::{Fusion, FusionOptions};
 use crate::hand_shape::{shape_accepted, Done, FindResult, Job, ShapeProgress};
 
@@ -1088,16 +1088,16 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                 for c in &cfg.cameras {
                     log.send(item(
                         rec::calibration_topic(&c.serial),
-                        Payload::Calibration(fgx::calibration(c, capture_unix)),
+                        Payload::Calibration(fg::calibration(c, capture_unix)),
                     ));
-                    tfs.push(fgx::transform(
+                    tfs.push(fg::transform(
                         "world",
                         &format!("cam/{}", c.serial),
                         &c.pose,
                         capture_unix,
                     ));
                 }
-                tfs.push(fgx::transform("world", "table", &cfg.table, capture_unix));
+                tfs.push(fg::transform("world", "table", &cfg.table, capture_unix));
                 log.send(item(
                     "/tf".into(),
                     Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
@@ -1108,7 +1108,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                         .iter()
                         .zip(&sdfs)
                         .map(|(o, s)| {
-                            fgx::mesh_entity(
+                            fg::mesh_entity(
                                 &o.name,
                                 &format!("object/{}", o.name),
                                 s.vertices(),
@@ -1137,7 +1137,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                         publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns))
                             .max(0) as u64,
                         capture_mono_ns: None,
-                        payload: Payload::RawImage(fgx::depth_image(
+                        payload: Payload::RawImage(fg::depth_image(
                             serial,
                             h.width,
                             h.height,
@@ -1150,7 +1150,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
             if cfg.logging.points {
                 log.send(item(
                     rec::FIT_POINTS.into(),
-                    Payload::PointCloud(fgx::point_cloud(&cloud, capture_unix)),
+                    Payload::PointCloud(fg::point_cloud(&cloud, capture_unix)),
                 ));
             }
             let mut tfs: Vec<_> = cfg
@@ -1159,19 +1159,19 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
                 .zip(&current)
                 .filter_map(|(o, p)| {
                     p.map(|p| {
-                        fgx::transform("world", &format!("object/{}", o.name), &p, capture_unix)
+                        fg::transform("world", &format!("object/{}", o.name), &p, capture_unix)
                     })
                 })
                 .collect();
             if let Some(t) = &tracker {
                 let root = dexrig_fit::grasp::hand_root_pose(&t.hand.shaped, &t.hand.pose);
-                tfs.push(fgx::transform("world", "hand", &root, capture_unix));
+                tfs.push(fg::transform("world", "hand", &root, capture_unix));
                 if cfg.logging.scene {
                     log.send(item(
                         rec::FIT_SCENE.into(),
                         Payload::Scene(foxglove::schemas::SceneUpdate {
                             deletions: Vec::new(),
-                            entities: vec![fgx::mesh_entity(
+                            entities: vec![fg::mesh_entity(
                                 "hand",
                                 "world",
                                 &t.hand.posed.vertices,
