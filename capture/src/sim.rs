@@ -145,11 +145,10 @@ fn ycb_object(
     x: f64,
     y: f64,
     deg: f64,
-) -> Result<SceneObject, String> {
+) -> Result<SceneObject, SceneError> {
     let path = dir.join("ycb").join(format!("{name}.obj"));
     let (mesh, _) =
-        dexrig_fit::mesh::load_mesh_repaired(&path, dexrig_fit::mesh::MeshUnits::Metres)
-            .map_err(|e| e.to_string())?;
+        dexrig_fit::mesh::load_mesh_repaired(&path, dexrig_fit::mesh::MeshUnits::Metres)?;
     let (lo, _) = mesh.bounds();
     let rest = Pose::translation(x, y, -lo.z) * Pose::rotation(Vec3::z() * deg.to_radians());
     Ok(SceneObject {
@@ -160,12 +159,35 @@ fn ycb_object(
     })
 }
 
+/// Why a sim scene did not build.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The hand scale is outside the sizes of subjects' hands.
+    #[error("--hand-scale {0}: use 0.8 to 1.2 (a subject's hand size)")]
+    HandScale(f64),
+    /// The WebXR hand was asked for and there is no data folder.
+    #[error("--hand-model webxr: no data folder ($DEXRIG_DATA or ../shared/data) with hand/webxr_generic_hand_*.glb")]
+    NoDataFolder,
+    /// The WebXR hand file did not load (the error names it).
+    #[error(transparent)]
+    Hand(#[from] dexrig_fit::hand::GltfHandError),
+    /// A YCB scan exists but did not load (the error names it).
+    #[error(transparent)]
+    Mesh(#[from] dexrig_fit::mesh::MeshError),
+    /// No built-in shape of that name.
+    #[error("no built-in {0}")]
+    NoBuiltin(String),
+    /// The grasped object's BVH did not build.
+    #[error(transparent)]
+    Bvh(#[from] dexrig_fit::sdf::SdfError),
+}
+
 impl SimScene {
     /// The original scene ([`SceneSpec::default`]).
     ///
     /// # Errors
     /// A missing built-in mesh or a failed BVH build.
-    pub fn new() -> Result<Self, String> {
+    pub fn new() -> Result<Self, SceneError> {
         Self::with_spec(&SceneSpec::default())
     }
 
@@ -176,12 +198,9 @@ impl SimScene {
     /// # Errors
     /// A hand scale outside 0.8–1.2, a WebXR hand file that is missing or invalid (named), a
     /// YCB file that exists but does not load (named), or a failed BVH build.
-    pub fn with_spec(spec: &SceneSpec) -> Result<Self, String> {
+    pub fn with_spec(spec: &SceneSpec) -> Result<Self, SceneError> {
         if !(spec.hand_scale.is_finite() && (0.8..=1.2).contains(&spec.hand_scale)) {
-            return Err(format!(
-                "--hand-scale {}: use 0.8 to 1.2 (a subject's hand size)",
-                spec.hand_scale
-            ));
+            return Err(SceneError::HandScale(spec.hand_scale));
         }
         let base = match spec.hand {
             SimHand::Default => default_hand(spec.side),
@@ -191,15 +210,11 @@ impl SimScene {
                 } else {
                     "right"
                 };
-                let dir = data_dir().ok_or_else(|| {
-                    "--hand-model webxr: no data folder ($DEXRIG_DATA or ../shared/data) with hand/webxr_generic_hand_*.glb".to_owned()
-                })?;
+                let dir = data_dir().ok_or(SceneError::NoDataFolder)?;
                 let path = dir
                     .join("hand")
                     .join(format!("webxr_generic_hand_{side}.glb"));
-                dexrig_fit::hand::load_gltf_hand_file(&path, spec.side)
-                    .map_err(|e| e.to_string())?
-                    .0
+                dexrig_fit::hand::load_gltf_hand_file(&path, spec.side)?.0
             }
         };
         let model = if spec.hand_scale == 1.0 {
@@ -208,15 +223,16 @@ impl SimScene {
             base.scaled(spec.hand_scale)
         };
         let shaped = model.shaped(&[0.0; 10]);
-        let builtin_object = |shape: &str, name: &str, rest: Pose| -> Result<SceneObject, String> {
-            let mesh = builtin(shape).ok_or_else(|| format!("no built-in {shape}"))?;
-            Ok(SceneObject {
-                name: name.to_owned(),
-                mesh,
-                source: format!("builtin:{shape}"),
-                rest,
-            })
-        };
+        let builtin_object =
+            |shape: &str, name: &str, rest: Pose| -> Result<SceneObject, SceneError> {
+                let mesh = builtin(shape).ok_or_else(|| SceneError::NoBuiltin(shape.to_owned()))?;
+                Ok(SceneObject {
+                    name: name.to_owned(),
+                    mesh,
+                    source: format!("builtin:{shape}"),
+                    rest,
+                })
+            };
         let mut objects = Vec::new();
         match spec.objects {
             SimObjects::Builtin => {
@@ -237,7 +253,8 @@ impl SimScene {
                             objects.push(ycb_object(d, name, x, y, deg)?);
                         }
                         _ => {
-                            let m = builtin(shape).ok_or_else(|| format!("no built-in {shape}"))?;
+                            let m = builtin(shape)
+                                .ok_or_else(|| SceneError::NoBuiltin(shape.to_owned()))?;
                             let (lo, _) = m.bounds();
                             let rest = Pose::translation(x, y, -lo.z)
                                 * Pose::rotation(Vec3::z() * deg.to_radians());
@@ -255,7 +272,7 @@ impl SimScene {
             }
         }
         let can = &objects[0];
-        let can_sdf = MeshSdf::new(&can.mesh, &can.name).map_err(|e| e.to_string())?;
+        let can_sdf = MeshSdf::new(&can.mesh, &can.name)?;
         let script = grasp_script_at(&model, &shaped, &can_sdf, can.rest, GRASP_FRAMES);
         Ok(Self {
             cameras: sim_cameras(),
@@ -408,9 +425,9 @@ impl SimSource {
                 serial: sim_serial(index),
                 message: "the sim rig has cameras 0–7".into(),
             })?;
-        let scene = SimScene::with_spec(spec).map_err(|message| SourceError::Device {
+        let scene = SimScene::with_spec(spec).map_err(|e| SourceError::Device {
             serial: camera.serial.clone(),
-            message,
+            message: e.to_string(),
         })?;
         let k = camera.intrinsics;
         Ok(Self {

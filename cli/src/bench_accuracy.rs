@@ -193,7 +193,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         objects: SimObjects::Ycb,
         hand_leaves: true,
     };
-    let scene = SimScene::with_spec(&scene_spec).map_err(|e| anyhow::anyhow!(e))?;
+    let scene = SimScene::with_spec(&scene_spec)?;
     let work = std::env::temp_dir().join(format!("dexrig-accuracy-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let side = if o.side == Side::Left {

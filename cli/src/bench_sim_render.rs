@@ -17,7 +17,7 @@ use crate::bench::Quantiles;
 pub enum SimRenderError {
     /// The sim scene did not build.
     #[error("sim scene: {0}")]
-    Scene(String),
+    Scene(#[from] dexrig_capture::sim::SceneError),
 }
 
 /// Result of `dexrig bench sim-render`: per frame per camera, one thread.
@@ -94,7 +94,7 @@ pub fn bench_sim_render(
     fps: f64,
     seed: u64,
 ) -> Result<SimRenderBench, SimRenderError> {
-    let scene = SimScene::new().map_err(SimRenderError::Scene)?;
+    let scene = SimScene::new()?;
     let k = scene.camera(0).intrinsics;
     let basic = D415Noise::default();
     let edges = D415Noise::with_edge_artifacts();

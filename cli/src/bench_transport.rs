@@ -98,7 +98,7 @@ pub enum TransportError {
     },
     /// Rendering the frames.
     #[error("sim frames: {0}")]
-    Render(String),
+    Render(#[from] dexrig_capture::sim::SceneError),
 }
 
 fn iox(what: String) -> impl FnOnce(&dyn std::fmt::Debug) -> TransportError {
@@ -135,7 +135,7 @@ pub fn render_bench_frames(
     cameras: usize,
     seed: u64,
 ) -> Result<(u32, u32, Vec<Vec<u16>>), TransportError> {
-    let scene = SimScene::new().map_err(TransportError::Render)?;
+    let scene = SimScene::new()?;
     let noise = D415Noise::with_edge_artifacts();
     let k = scene.camera(0).intrinsics;
     let mut img = DepthImage::empty(k.width, k.height);

@@ -90,8 +90,7 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         objects: dexrig_capture::sim::SimObjects::Ycb,
         hand_leaves: false,
     };
-    let scene =
-        dexrig_capture::sim::SimScene::with_spec(&scene_spec).map_err(|e| anyhow::anyhow!(e))?;
+    let scene = dexrig_capture::sim::SimScene::with_spec(&scene_spec)?;
     let sources = scene.object_sources();
     let scans = sources.iter().all(|s| !s.starts_with("builtin:"));
     let side = if opts.side == dexrig_fit::hand::Side::Left {

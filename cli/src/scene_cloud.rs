@@ -5,7 +5,6 @@
 //! with the points the objects explain at their true poses. For studying the hand search
 //! (`acquire::acquire_hand`, `check_hand`) on exactly what the daemon sees, without processes.
 
-use anyhow::anyhow;
 use dexrig_capture::sim::{SceneSpec, SimScene};
 use dexrig_fit::acquire::{explained_by, AcquireOptions};
 use dexrig_fit::hand::{HandModel, HandPose, HandShape};
@@ -13,6 +12,20 @@ use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::DepthImage;
 use dexrig_fit::sdf::MeshSdf;
+
+/// Why the scene's cloud could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneCloudError {
+    /// The sim scene did not build.
+    #[error(transparent)]
+    Scene(#[from] dexrig_capture::sim::SceneError),
+    /// The daemon's configuration of it did not parse.
+    #[error(transparent)]
+    Config(#[from] dexrig_fitd::config::ConfigError),
+    /// An object's BVH did not build.
+    #[error(transparent)]
+    Bvh(#[from] dexrig_fit::sdf::SdfError),
+}
 
 /// Points of the daemon's search cloud.
 pub const SEARCH_POINTS: usize = 3000;
@@ -43,8 +56,8 @@ impl SceneCloud {
     /// # Errors
     /// A scene that does not build (a bad hand scale, a missing or invalid hand file) or a
     /// mesh that does not load.
-    pub fn new(spec: &SceneSpec, seed: u64) -> anyhow::Result<Self> {
-        let scene = SimScene::with_spec(spec).map_err(|e| anyhow!(e))?;
+    pub fn new(spec: &SceneSpec, seed: u64) -> Result<Self, SceneCloudError> {
+        let scene = SimScene::with_spec(spec)?;
         let side = if spec.side == dexrig_fit::hand::Side::Left {
             "left"
         } else {
