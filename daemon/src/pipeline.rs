@@ -72,6 +72,14 @@ pub struct Mailbox {
 }
 
 impl Mailbox {
+    /// Whether no set is waiting.
+    pub fn is_empty(&self) -> bool {
+        match self.slot.lock() {
+            Ok(g) => g.is_none(),
+            Err(p) => p.into_inner().is_none(),
+        }
+    }
+
     /// Puts `set`; returns the set it replaced (dropped: the tracker was busy).
     pub fn put(&self, set: Set) -> Option<Set> {
         let old = match self.slot.lock() {
@@ -184,27 +192,50 @@ pub struct TrackerIo<'a> {
     pub clock: std::sync::Arc<dyn Clock>,
 }
 
+/// Where the tracker thread's truth comes from and where its poses go: iceoryx2 services in
+/// the daemon ([`run`]); anything else in a test ([`run_with`]).
+pub trait TrackerLinks {
+    /// Appends the truth messages received since the last call (simulated sources, only with
+    /// `--init-from-truth`).
+    fn truth(&mut self, out: &mut Vec<TruthMessage>);
+    /// Publishes one set's poses.
+    fn publish(&mut self, msg: PoseMessage);
+}
+
+/// The daemon's links: the pose service's publisher and, with `--init-from-truth`, a
+/// subscriber to the truth service.
+struct ShmLinks {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, PoseMessage, ()>,
+    truth: Option<iceoryx2::port::subscriber::Subscriber<ipc::Service, TruthMessage, ()>>,
+    poses_name: String,
+}
+
+impl TrackerLinks for ShmLinks {
+    fn truth(&mut self, out: &mut Vec<TruthMessage>) {
+        while let Some(Ok(Some(s))) = self.truth.as_ref().map(|t| t.receive()) {
+            out.push(*s.payload());
+        }
+    }
+
+    fn publish(&mut self, msg: PoseMessage) {
+        match self.publisher.loan_uninit() {
+            Ok(s) => {
+                if let Err(e) = s.write_payload(msg).send() {
+                    tracing::warn!("poses not sent on {}: {e:?}", self.poses_name);
+                }
+            }
+            Err(e) => tracing::warn!("poses not loaned on {}: {e:?}", self.poses_name),
+        }
+    }
+}
+
 /// Runs the tracker thread until `stop`; returns when it is set and the mailbox is empty.
-///
-/// The models (object BVHs and distance grids) are built first, each build timed and logged;
-/// then `ready` is sent, so the daemon says READY only once the tracker can fit the first
-/// set. Each set's work (point budget, LM pass cap) comes from the control loop of
-/// [`crate::budget`].
+/// Creates the pose publisher (and, with `--init-from-truth`, the truth subscriber) on
+/// iceoryx2, then [`run_with`].
 ///
 /// # Errors
-/// Setting up the models or the pose publisher.
-#[allow(clippy::too_many_lines, clippy::needless_range_loop)]
+/// Creating the services, or [`run_with`]'s.
 pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::Result<()> {
-    let TrackerIo {
-        mailbox,
-        stats,
-        log,
-        stop,
-        pool,
-        fusion,
-        ready,
-        clock,
-    } = io;
     let names = ServiceNames::new(&cfg.rig);
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -216,19 +247,51 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
         .create()
         .map_err(|e| anyhow::anyhow!("create publisher on {}: {e:?}", names.poses()))?;
     // Truth enters the daemon only with --init-from-truth: without it, nothing subscribes.
-    let truth_service = if flags.init_from_truth {
-        Some(open_truth_service(&node, &names.truth())?)
-    } else {
-        None
-    };
-    let truth_sub = match &truth_service {
-        Some(t) => Some(
+    let truth = if flags.init_from_truth {
+        let t = open_truth_service(&node, &names.truth())?;
+        Some(
             t.subscriber_builder()
                 .create()
                 .map_err(|e| anyhow::anyhow!("subscribe to {}: {e:?}", names.truth()))?,
-        ),
-        None => None,
+        )
+    } else {
+        None
     };
+    let mut links = ShmLinks {
+        publisher,
+        truth,
+        poses_name: names.poses(),
+    };
+    run_with(cfg, flags, io, &mut links)
+}
+
+/// The tracker thread's loop, with its truth and pose links given: no IPC of its own, so it
+/// runs in a test as in the daemon.
+///
+/// The models (object BVHs and distance grids) are built first, each build timed and logged;
+/// then `ready` is sent, so the daemon says READY only once the tracker can fit the first
+/// set. Each set's work (point budget, LM pass cap) comes from the control loop of
+/// [`crate::budget`], which measures each set's cost on `io.clock`.
+///
+/// # Errors
+/// Setting up the models.
+#[allow(clippy::too_many_lines, clippy::needless_range_loop)]
+pub fn run_with(
+    cfg: &Resolved,
+    flags: PipelineFlags,
+    io: TrackerIo<'_>,
+    links: &mut dyn TrackerLinks,
+) -> anyhow::Result<()> {
+    let TrackerIo {
+        mailbox,
+        stats,
+        log,
+        stop,
+        pool,
+        fusion,
+        ready,
+        clock,
+    } = io;
 
     // Models, before READY: a set must never wait (and be dropped) for a grid build.
     let mut sdfs: Vec<MeshSdf> = Vec::with_capacity(cfg.objects.len());
@@ -299,6 +362,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
         })
         .build()?;
     let mut truths: std::collections::BTreeMap<u64, TruthMessage> = Default::default();
+    let mut truth_in: Vec<TruthMessage> = Vec::new();
     let mut cloud: Vec<Vec3> = Vec::new();
     let serials: Vec<String> = cfg.cameras.iter().map(|c| c.serial.clone()).collect();
     let mut last_static_log = 0u64;
@@ -425,10 +489,11 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
         let t_start = clock.monotonic_ns();
         let work = budget.work();
         // Truth (simulated sources).
-        while let Some(Ok(Some(s))) = truth_sub.as_ref().map(|t| t.receive()) {
-            let t = *s.payload();
+        truth_in.clear();
+        links.truth(&mut truth_in);
+        for t in &truth_in {
             if t.magic == SCHEMA_MAGIC && t.version == SCHEMA_VERSION {
-                truths.insert(t.frame_slot, t);
+                truths.insert(t.frame_slot, *t);
             }
         }
         while truths.len() > 256 {
@@ -987,14 +1052,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
         }
         let t_pub = clock.monotonic_ns();
         msg.publish_monotonic_ns = t_pub;
-        match publisher.loan_uninit() {
-            Ok(s) => {
-                if let Err(e) = s.write_payload(msg).send() {
-                    tracing::warn!("poses not sent on {}: {e:?}", names.poses());
-                }
-            }
-            Err(e) => tracing::warn!("poses not loaned on {}: {e:?}", names.poses()),
-        }
+        links.publish(msg);
         let t_published = clock.monotonic_ns();
 
         // Scoring against truth (sim sources with --init-from-truth): ADD-S over at most 500

@@ -1,0 +1,173 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! The tracker thread's loop (`pipeline::run_with`) without iceoryx2: frame sets of the sim
+//! rig rendered in-process go into its mailbox one by one, truth comes from the sim source,
+//! the published poses are kept by the test. With a mock clock the control loop sees every
+//! set cost nothing, so the work per set is fixed and two runs, on two solver threads or one,
+//! must publish identical poses.
+//! The test waits for conditions (the set taken, the poses published), never a fixed time.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use dexrig_capture::sim::SimSource;
+use dexrig_capture::Source;
+use dexrig_fitd::assembler::{Arrival, FrameSet};
+use dexrig_fitd::pipeline::{
+    fusion_for, run_with, Frame, Mailbox, PipelineFlags, TrackerIo, TrackerLinks,
+};
+use dexrig_fitd::stats::RunStats;
+use dexrig_ipc_schema::clock::MockClock;
+use dexrig_ipc_schema::{FrameHeader, PoseMessage, TruthMessage};
+
+const SETS: u64 = 12;
+
+#[derive(Clone, Default)]
+struct Links {
+    truth: Arc<Mutex<Vec<TruthMessage>>>,
+    published: Arc<Mutex<Vec<PoseMessage>>>,
+}
+
+impl TrackerLinks for Links {
+    fn truth(&mut self, out: &mut Vec<TruthMessage>) {
+        out.append(&mut self.truth.lock().unwrap());
+    }
+    fn publish(&mut self, msg: PoseMessage) {
+        self.published.lock().unwrap().push(msg);
+    }
+}
+
+fn wait_for(what: &str, cond: impl Fn() -> bool) {
+    let t0 = std::time::Instant::now();
+    while !cond() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "gave up waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Runs the loop on `SETS` sets of the sim (objects and hand from truth) with `threads` solver
+/// threads and returns what it published.
+fn track(threads: usize) -> Vec<PoseMessage> {
+    let text = format!(
+        "[cameras]\nsim = 8\nfps = 30\n\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n\n\
+         [hand]\nside = \"right\"\nestimate_shape = false\n\n[solver]\nthreads = {threads}\n\n\
+         [logging]\nenabled = false\n"
+    );
+    let cfg = dexrig_fitd::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap();
+    let fusion = fusion_for(&cfg);
+    let mut cams: Vec<SimSource> = (0..8)
+        .map(|i| SimSource::new(i, 30.0, true, 7).unwrap())
+        .collect();
+    let mailbox = Mailbox::default();
+    let stats = Mutex::new(RunStats::default());
+    let stop = AtomicBool::new(false);
+    let (pool_tx, _pool_rx) = crossbeam_channel::unbounded();
+    let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
+    let links = Links::default();
+    let clock = MockClock::new(1_000_000_000, 0);
+    let mut l = links.clone();
+    std::thread::scope(|s| {
+        let tracker = s.spawn(|| {
+            run_with(
+                &cfg,
+                PipelineFlags {
+                    init_from_truth: true,
+                },
+                TrackerIo {
+                    mailbox: &mailbox,
+                    stats: &stats,
+                    log: None,
+                    stop: &stop,
+                    pool: &pool_tx,
+                    fusion: &fusion,
+                    ready: &ready_tx,
+                    clock: Arc::new(clock.clone()),
+                },
+                &mut l,
+            )
+        });
+        ready_rx.recv().unwrap();
+        for slot in 0..SETS {
+            let mut frames = Vec::new();
+            for (i, cam) in cams.iter_mut().enumerate() {
+                let info = cam.info();
+                let mut depth = vec![0u16; (info.width * info.height) as usize];
+                let meta = cam.next_frame(slot, &mut depth).unwrap();
+                if i == 0 {
+                    links
+                        .truth
+                        .lock()
+                        .unwrap()
+                        .push(Source::truth(cam, slot).unwrap());
+                }
+                let mut header = FrameHeader::new(&info.serial, i as u32, info.width, info.height);
+                header.device_frame_counter = meta.device_frame_counter;
+                header.depth_unit_m = 0.001;
+                let mut points = Vec::new();
+                fusion.project(i, &depth, 0.001, &mut points);
+                frames.push(Some(Arrival {
+                    camera: i,
+                    capture_ns: slot * 33_333_333,
+                    receive_ns: slot * 33_333_333,
+                    frame: Frame {
+                        header,
+                        depth,
+                        points,
+                    },
+                }));
+            }
+            mailbox.put(FrameSet {
+                sequence: slot,
+                frames,
+                present: 0xff,
+                capture_ns: slot * 33_333_333,
+                complete_ns: slot * 33_333_333,
+            });
+            wait_for("the set to be taken", || mailbox.is_empty());
+        }
+        wait_for("every set's poses", || {
+            links.published.lock().unwrap().len() as u64 == SETS
+        });
+        stop.store(true, Ordering::Relaxed);
+        tracker.join().unwrap().unwrap();
+    });
+    let out = links.published.lock().unwrap().clone();
+    out
+}
+
+#[test]
+fn the_loop_tracks_without_ipc_and_a_mock_clock_makes_it_repeat_exactly() {
+    let a = track(2);
+    assert_eq!(a.len() as u64, SETS);
+    for (k, m) in a.iter().enumerate() {
+        assert_eq!(m.sequence, k as u64, "sets published in order");
+    }
+    // Started from truth, the can stays within 5 mm of it (the sim's truth for the last set).
+    let cam = SimSource::new(0, 30.0, true, 7).unwrap();
+    let t = Source::truth(&cam, SETS - 1).unwrap();
+    let last = a.last().unwrap();
+    let got = &last.object_poses[0];
+    let want = &t.object_poses[0];
+    let d = ((got[4] - want[4]).powi(2) + (got[5] - want[5]).powi(2) + (got[6] - want[6]).powi(2))
+        .sqrt();
+    assert!(d < 0.005, "can {:.1} mm from truth", d * 1e3);
+    // The same sets again, and on one solver thread: identical poses, hand parameters and
+    // keypoints, set by set.
+    for (run, b) in [("again", track(2)), ("on one thread", track(1))] {
+        assert_eq!(b.len(), a.len(), "{run}");
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(
+                x.object_poses, y.object_poses,
+                "{run}, set {k}: object poses differ"
+            );
+            assert_eq!(
+                x.hand_params, y.hand_params,
+                "{run}, set {k}: hand parameters differ"
+            );
+            assert_eq!(x.keypoints, y.keypoints, "{run}, set {k}: keypoints differ");
+        }
+    }
+}
