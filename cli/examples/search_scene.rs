@@ -27,13 +27,7 @@ fn arg<'a>(args: &'a [String], name: &str) -> Option<&'a str> {
 }
 
 fn mpjpe_mm(h: &HandState, truth: &[Vec3; 21]) -> f64 {
-    h.keypoints()
-        .iter()
-        .zip(truth)
-        .map(|(a, b)| (a - b).norm())
-        .sum::<f64>()
-        / 21.0
-        * 1e3
+    dexrig_fit::metrics::mpjpe(&h.keypoints(), truth) * 1e3
 }
 
 /// Degrees between the fingers' directions (wrist to middle MCP) and between the palm normals.

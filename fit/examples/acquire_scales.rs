@@ -103,12 +103,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                 }
                 let mpjpe = |hand: &HandState, truth: &[dexrig_fit::math::Vec3; 21]| {
-                    hand.keypoints()
-                        .iter()
-                        .zip(truth)
-                        .map(|(a, b)| (a - b).norm())
-                        .sum::<f64>()
-                        / 21.0
+                    dexrig_fit::metrics::mpjpe(&hand.keypoints(), truth)
                 };
                 let mut k = k;
                 let mut note = String::new();

@@ -326,7 +326,7 @@ pub fn check_hand(
     let kt = hand.keypoints();
     hand.set_pose(found.pose);
     let kf = hand.keypoints();
-    let gap = kt.iter().zip(&kf).map(|(a, b)| (a - b).norm()).sum::<f64>() / 21.0;
+    let gap = crate::metrics::mpjpe(&kt, &kf);
     Ok(Checked {
         found,
         tracked,

@@ -3,6 +3,17 @@
 use crate::math::{Pose, Vec3};
 use crate::sdf::MeshSdf;
 
+/// MPJPE: the mean distance between two sets of the 21 hand keypoints (m; DexYCB order, any
+/// common frame).
+pub fn mpjpe(estimate: &[Vec3; 21], truth: &[Vec3; 21]) -> f64 {
+    estimate
+        .iter()
+        .zip(truth)
+        .map(|(a, b)| (a - b).norm())
+        .sum::<f64>()
+        / 21.0
+}
+
 /// ADD (m): mean distance between model vertices under the estimated and true poses.
 pub fn add(vertices: &[Vec3], estimate: &Pose, truth: &Pose) -> f64 {
     if vertices.is_empty() {

@@ -21,8 +21,55 @@ fn rendered_hand(side: Side) -> HandModel {
     support::webxr_hand(side).unwrap_or_else(|| default_hand(side).scaled(1.1))
 }
 
-fn mpjpe(a: &[Vec3; 21], b: &[Vec3; 21]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).norm()).sum::<f64>() / 21.0
+use dexrig_fit::metrics::mpjpe;
+
+/// The scripted grasp of the built-in can by a hand the tracker was not built from, with its
+/// forearm: what a rig sees of it at a frame, cropped to the daemon's workspace, with the can's
+/// points explained (it is tracked), and the rendered hand's keypoints.
+struct Grasp {
+    model: HandModel,
+    shaped: dexrig_fit::hand::ShapedHand,
+    can: dexrig_fit::mesh::Mesh,
+    can_sdf: MeshSdf,
+    script: dexrig_fit::grasp::GraspScript,
+    arm: dexrig_fit::mesh::Mesh,
+}
+
+impl Grasp {
+    fn new(side: Side, scale: f64) -> Self {
+        let model = rendered_hand(side).scaled(scale);
+        let shaped = model.shaped(&[0.0; 10]);
+        let can = builtin("cylinder").unwrap();
+        let can_sdf = MeshSdf::new(&can, "can").unwrap();
+        let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+        Self {
+            model,
+            shaped,
+            can,
+            can_sdf,
+            script,
+            arm: forearm_mesh(),
+        }
+    }
+
+    /// The cloud (world, m), its `explained` mask and the true keypoints at frame `k`.
+    fn observe(&self, rig: &mut SimRig, k: usize) -> (Vec<Vec3>, Vec<bool>, [Vec3; 21]) {
+        let pose = self.script.hand[k];
+        let posed = self.model.pose(&self.shaped, &pose);
+        let mut items =
+            hand_with_forearm(&self.model, &self.shaped, &pose, &posed, &self.arm).to_vec();
+        items.push(dexrig_fit::render::RenderItem {
+            vertices: self.can.vertices(),
+            faces: self.can.faces(),
+            pose: self.script.object[k],
+        });
+        let mut points = rig.observe_items(&items);
+        // The daemon's workspace crop: the forearm leaves it at the boundary.
+        let o = AcquireOptions::default();
+        dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
+        let explained = explained_by(&points, &[(&self.can_sdf, self.script.object[k])], 0.012);
+        (points, explained, posed.keypoints(&self.model))
+    }
 }
 
 #[test]
@@ -43,32 +90,14 @@ fn a_small_hand_is_not_found_upside_down() {
 }
 
 fn static_hand_is_found(side: Side, scale: f64) {
-    let truth_model = rendered_hand(side).scaled(scale);
-    let shaped = truth_model.shaped(&[0.0; 10]);
-    let can = builtin("cylinder").unwrap();
-    let can_sdf = MeshSdf::new(&can, "can").unwrap();
-    let script = grasp_script(&truth_model, &shaped, &can_sdf, GRASP_FRAMES);
-    let arm = forearm_mesh();
+    let grasp = Grasp::new(side, scale);
     let mut rig = SimRig::dexycb_like(3);
     rig.budget = 6000;
     let tracker_model = default_hand(side);
     let mut worst: f64 = 0.0;
     // The approach (hand alone, open) and the moment before closing (beside the can).
     for k in [0usize, 60, 120] {
-        let pose = script.hand[k];
-        let posed = truth_model.pose(&shaped, &pose);
-        let mut items = hand_with_forearm(&truth_model, &shaped, &pose, &posed, &arm).to_vec();
-        items.push(dexrig_fit::render::RenderItem {
-            vertices: can.vertices(),
-            faces: can.faces(),
-            pose: script.object[k],
-        });
-        let mut points = rig.observe_items(&items);
-        // The daemon's workspace crop: the forearm leaves it at the boundary.
-        let o = AcquireOptions::default();
-        dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
-        // The can is tracked: its points are explained.
-        let explained = explained_by(&points, &[(&can_sdf, script.object[k])], 0.012);
+        let (points, explained, truth_kp) = grasp.observe(&mut rig, k);
         let mut hand =
             HandState::new(tracker_model.clone(), &[0.0; 10], HandPose::default()).unwrap();
         let got = acquire_hand(
@@ -79,7 +108,6 @@ fn static_hand_is_found(side: Side, scale: f64) {
             &AcquireOptions::default(),
         )
         .unwrap_or_else(|e| panic!("frame {k}: {e:?}"));
-        let truth_kp = posed.keypoints(&truth_model);
         let e = mpjpe(&hand.keypoints(), &truth_kp);
         eprintln!(
             "{side:?} {scale}× frame {k}: MPJPE {:.1} mm, inlier share {:.2}, RMS {:.1} mm, {} hypotheses",
@@ -106,31 +134,13 @@ fn static_hand_is_found(side: Side, scale: f64) {
 #[test]
 fn a_hand_found_sets_ago_is_followed_before_it_is_refined() {
     for side in [Side::Right, Side::Left] {
-        let truth_model = rendered_hand(side).scaled(1.1);
-        let shaped = truth_model.shaped(&[0.0; 10]);
-        let can = builtin("cylinder").unwrap();
-        let can_sdf = MeshSdf::new(&can, "can").unwrap();
-        let script = grasp_script(&truth_model, &shaped, &can_sdf, GRASP_FRAMES);
-        let arm = forearm_mesh();
+        let grasp = Grasp::new(side, 1.1);
         let mut rig = SimRig::dexycb_like(3);
         rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
         rig.edge_step_m = 0.01;
         rig.budget = 3000;
         let o = AcquireOptions::default();
-        let mut observe = |k: usize| {
-            let pose = script.hand[k];
-            let posed = truth_model.pose(&shaped, &pose);
-            let mut items = hand_with_forearm(&truth_model, &shaped, &pose, &posed, &arm).to_vec();
-            items.push(dexrig_fit::render::RenderItem {
-                vertices: can.vertices(),
-                faces: can.faces(),
-                pose: script.object[k],
-            });
-            let mut points = rig.observe_items(&items);
-            dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
-            let explained = explained_by(&points, &[(&can_sdf, script.object[k])], 0.012);
-            (points, explained, posed.keypoints(&truth_model))
-        };
+        let mut observe = |k: usize| grasp.observe(&mut rig, k);
         for k in [20usize, 40] {
             let (points, explained, _) = observe(k);
             let mut hand =
@@ -165,28 +175,11 @@ fn a_hand_found_sets_ago_is_followed_before_it_is_refined() {
 #[test]
 fn a_check_keeps_a_right_track_and_replaces_one_palm_for_back() {
     for side in [Side::Right, Side::Left] {
-        let truth_model = rendered_hand(side).scaled(1.1);
-        let shaped = truth_model.shaped(&[0.0; 10]);
-        let can = builtin("cylinder").unwrap();
-        let can_sdf = MeshSdf::new(&can, "can").unwrap();
-        let script = grasp_script(&truth_model, &shaped, &can_sdf, GRASP_FRAMES);
-        let arm = forearm_mesh();
+        let grasp = Grasp::new(side, 1.1);
         let mut rig = SimRig::dexycb_like(5);
         rig.budget = 3000;
-        let k = 40;
-        let pose = script.hand[k];
-        let posed = truth_model.pose(&shaped, &pose);
-        let mut items = hand_with_forearm(&truth_model, &shaped, &pose, &posed, &arm).to_vec();
-        items.push(dexrig_fit::render::RenderItem {
-            vertices: can.vertices(),
-            faces: can.faces(),
-            pose: script.object[k],
-        });
-        let mut points = rig.observe_items(&items);
         let o = AcquireOptions::default();
-        dexrig_fit::cloud::crop_box(&mut points, &o.workspace_min, &o.workspace_max);
-        let explained = explained_by(&points, &[(&can_sdf, script.object[k])], 0.012);
-        let truth = posed.keypoints(&truth_model);
+        let (points, explained, truth) = grasp.observe(&mut rig, 40);
         let mut hand = HandState::new(default_hand(side), &[0.0; 10], HandPose::default()).unwrap();
         let right = acquire_hand(&mut hand, &points, &Pose::identity(), &explained, &o).unwrap();
         assert!(mpjpe(&hand.keypoints(), &truth) < 0.02);

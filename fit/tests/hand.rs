@@ -104,9 +104,7 @@ fn observe_hand(
     rig.observe_items(&items)
 }
 
-fn mpjpe(a: &[Vec3; 21], b: &[Vec3; 21]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).norm()).sum::<f64>() / 21.0
-}
+use dexrig_fit::metrics::mpjpe;
 
 fn above_table(global: Vec3) -> HandPose {
     HandPose {

@@ -33,9 +33,7 @@ fn rendered_hand(side: Side) -> (HandModel, HandShape, bool) {
     }
 }
 
-fn mpjpe(a: &[Vec3; 21], b: &[Vec3; 21]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).norm()).sum::<f64>() / 21.0
-}
+use dexrig_fit::metrics::mpjpe;
 
 #[test]
 fn uniform_bone_scales_are_a_scale_about_the_wrist() {

@@ -17,6 +17,10 @@ use dexrig_fit::hand::{HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fitd::hand_shape::SEARCH_SIZES;
 
+fn mpjpe(hand: &HandState, truth: &[dexrig_fit::math::Vec3; 21]) -> f64 {
+    dexrig_fit::metrics::mpjpe(&hand.keypoints(), truth)
+}
+
 fn have_data() -> bool {
     let ok = data_dir().is_some_and(|d| {
         d.join("hand/webxr_generic_hand_right.glb").is_file()
@@ -53,13 +57,7 @@ fn the_entering_hand_is_found_on_the_arm_not_the_forearm() {
         let table = sc.table();
         let got = acquire_hand(&mut hand, &c.points, &table, &c.explained, &opts)
             .unwrap_or_else(|e| panic!("seed {seed}: {e:?}"));
-        let e = hand
-            .keypoints()
-            .iter()
-            .zip(&c.truth)
-            .map(|(a, b)| (a - b).norm())
-            .sum::<f64>()
-            / 21.0;
+        let e = mpjpe(&hand, &c.truth);
         eprintln!(
             "seed {seed}: MPJPE {:.1} mm, score {:.3}",
             e * 1e3,
@@ -99,13 +97,7 @@ fn a_small_hand_is_found_at_a_smaller_size_the_right_way_up() {
             &SEARCH_SIZES,
         )
         .unwrap_or_else(|e| panic!("slot {slot}: {e:?}"));
-        let e = hand
-            .keypoints()
-            .iter()
-            .zip(&c.truth)
-            .map(|(a, b)| (a - b).norm())
-            .sum::<f64>()
-            / 21.0;
+        let e = mpjpe(&hand, &c.truth);
         eprintln!(
             "slot {slot}: scale {scale:.2}, MPJPE {:.1} mm, score {:.3}",
             e * 1e3,
