@@ -272,9 +272,21 @@ fn hand_offset(has_hand: bool) -> usize {
     }
 }
 
-/// A point's association: model index, distance e (m), unit direction n, the hand triangle and
-/// barycentrics (hand only), the point in the model's frame.
-type Association = (usize, f64, Vec3, Option<(u32, [f64; 3])>, Vec3);
+/// A point's association with its nearest model surface within the gate.
+#[derive(Debug, Clone, Copy)]
+struct Association {
+    /// Model index: 0 the hand when there is one, then the objects.
+    model: usize,
+    /// Distance e to the surface (m).
+    e: f64,
+    /// Unit direction from the surface to the point (model frame for objects, world for the
+    /// hand).
+    normal: Vec3,
+    /// The hand's triangle and the barycentrics of the closest point on it (hand only).
+    triangle: Option<(u32, [f64; 3])>,
+    /// The point in the model's frame (object frame for objects; world for the hand).
+    point: Vec3,
+}
 
 /// Linearises the whole energy. Model index 0 is the hand (when present), then the objects.
 fn linearize(
@@ -326,22 +338,41 @@ fn linearize(
                         } else {
                             h.sdf().face_normal(c.triangle)
                         };
-                        best = Some((0, c.distance, nrm, Some((c.triangle, c.bary)), *d));
+                        best = Some(Association {
+                            model: 0,
+                            e: c.distance,
+                            normal: nrm,
+                            triangle: Some((c.triangle, c.bary)),
+                            point: *d,
+                        });
                     }
                 }
             }
             for (k, o) in objects.iter().enumerate() {
                 let p = inv[k].transform_point(&(*d).into()).coords;
-                let limit = best.as_ref().map_or(opts.gate, |b| b.1);
+                let limit = best.as_ref().map_or(opts.gate, |b| b.e);
                 let res = match o.grid {
                     Some(g) => g.residual(&p, limit, &mut hint[1]),
                     None => o.sdf.residual(&p, limit, &mut hint[1]),
                 };
                 if let Some((e, nrm)) = res {
-                    best = Some((usize::from(hand.is_some()) + k, e, nrm, None, p));
+                    best = Some(Association {
+                        model: usize::from(hand.is_some()) + k,
+                        e,
+                        normal: nrm,
+                        triangle: None,
+                        point: p,
+                    });
                 }
             }
-            let Some((model, e, nrm, tri, p)) = best else {
+            let Some(Association {
+                model,
+                e,
+                normal: nrm,
+                triangle: tri,
+                point: p,
+            }) = best
+            else {
                 acc.cost += outlier / n;
                 return;
             };
