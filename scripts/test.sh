@@ -25,7 +25,8 @@ bash scripts/setup-pyreader.sh
 export DEXRIG_PYTHON="$PWD/target/py-mcap/bin/python"
 # The daemon links no device or capture code: no v4l, no dexrig-capture among its normal
 # dependencies.
-if cargo tree -p dexrig-fitd -e normal --locked --prefix none | grep -E '^(v4l|dexrig-capture) '; then
+fitd_deps=$(cargo tree -p dexrig-fitd -e normal --locked --prefix none)
+if grep -E '^(v4l|dexrig-capture) ' <<<"$fitd_deps"; then
     echo "test.sh: dexrig-fitd depends on the crates above; it must not (README, Crates)" >&2
     exit 1
 fi
