@@ -8,7 +8,6 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 use dexrig_capture::sim::SimSource;
 use dexrig_capture::Source;
@@ -37,14 +36,12 @@ impl TrackerLinks for Links {
     }
 }
 
-fn wait_for(what: &str, cond: impl Fn() -> bool) {
-    let t0 = std::time::Instant::now();
+/// Waits until `cond` holds; fails, naming `what`, if the tracker thread ends first (an
+/// error or a panic), however long the machine takes otherwise.
+fn wait_for(what: &str, tracker_done: impl Fn() -> bool, cond: impl Fn() -> bool) {
     while !cond() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(300),
-            "gave up waiting for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(2));
+        assert!(!tracker_done(), "the tracker loop ended before {what}");
+        std::thread::yield_now();
     }
 }
 
@@ -126,11 +123,17 @@ fn track(threads: usize) -> Vec<PoseMessage> {
                 capture_ns: slot * 33_333_333,
                 complete_ns: slot * 33_333_333,
             });
-            wait_for("the set to be taken", || mailbox.is_empty());
+            wait_for(
+                "the set was taken",
+                || tracker.is_finished(),
+                || mailbox.is_empty(),
+            );
         }
-        wait_for("every set's poses", || {
-            links.published.lock().unwrap().len() as u64 == SETS
-        });
+        wait_for(
+            "every set's poses were published",
+            || tracker.is_finished(),
+            || links.published.lock().unwrap().len() as u64 == SETS,
+        );
         stop.store(true, Ordering::Relaxed);
         tracker.join().unwrap().unwrap();
     });
