@@ -477,7 +477,7 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
                 let t = parse_truth(&m.data).map_err(|e| bad(rec::TRUTH_POSES.into(), e))?;
                 out.truths.insert(m.header.publish_time, t);
             }
-            Topic::DiagStats | Topic::Other => {}
+            Topic::DiagStats | Topic::FitState | Topic::Other => {}
         }
     }
     if records == 0 && stream.topics.is_empty() && out.truncated.is_none() {

@@ -33,7 +33,8 @@
 //!
 //! [logging]
 //! dir = "/var/lib/dexrig"
-//! depth_every = 3
+//! depth_every = 3             # 1 to fit the recording again offline (`dexrig fit`)
+//! snapshot_s = 10             # the tracker's state on /fit/state, for `dexrig fit --from-s`
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -460,6 +461,10 @@ pub struct LoggingSection {
     /// `zstd` (level 1), `lz4` or `none`.
     #[serde(default = "default_compression")]
     pub compression: String,
+    /// Record the tracker's state (`/fit/state`) every this many seconds of capture time, so
+    /// `dexrig fit --from-s` can start in the middle of the recording.
+    #[serde(default = "default_snapshot_s")]
+    pub snapshot_s: f64,
 }
 
 fn yes() -> bool {
@@ -480,6 +485,9 @@ fn default_rotate_mb() -> u64 {
 fn default_rotate_s() -> u64 {
     3600
 }
+fn default_snapshot_s() -> f64 {
+    10.0
+}
 fn default_compression() -> String {
     "lz4".into()
 }
@@ -498,6 +506,7 @@ impl Default for LoggingSection {
             rotate_mb: default_rotate_mb(),
             rotate_s: default_rotate_s(),
             compression: default_compression(),
+            snapshot_s: default_snapshot_s(),
         }
     }
 }
@@ -509,6 +518,8 @@ pub struct ObjectSpec {
     pub name: String,
     /// Mesh (m, object frame).
     pub mesh: Mesh,
+    /// The mesh file it was read from (`None`: built in).
+    pub mesh_path: Option<PathBuf>,
     /// YCB id.
     pub ycb_id: Option<u32>,
     /// Initial `T_world_object`.
@@ -542,6 +553,10 @@ pub struct HandSpec {
 pub struct Resolved {
     /// The file it came from.
     pub path: String,
+    /// Its text, as read (recorded, so a recording can be fitted again with it).
+    pub text: String,
+    /// The folder relative paths in it were resolved against.
+    pub base_dir: PathBuf,
     /// Service-name prefix.
     pub rig: String,
     /// Frame rate (Hz).
@@ -726,6 +741,7 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             "mm" => MeshUnits::Millimetres,
             u => return Err(value(&key("units"), format!("'{u}': use \"m\" or \"mm\""))),
         };
+        let mesh_path = o.mesh.as_ref().map(|p| base.join(p));
         let mesh = match (&o.mesh, &o.builtin) {
             (Some(_), Some(_)) => {
                 return Err(value(&key("mesh"), "give mesh or builtin, not both".into()))
@@ -757,6 +773,7 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
         objects.push(ObjectSpec {
             name: o.name.clone(),
             mesh,
+            mesh_path,
             ycb_id: o.ycb_id,
             initial,
         });
@@ -977,6 +994,12 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     if l.depth_every == 0 {
         return Err(value("logging.depth_every", "must be ≥ 1".into()));
     }
+    if !(l.snapshot_s.is_finite() && l.snapshot_s > 0.0) {
+        return Err(value(
+            "logging.snapshot_s",
+            format!("{}: must be a positive number of seconds", l.snapshot_s),
+        ));
+    }
     if l.queue == 0 {
         return Err(value("logging.queue", "must be ≥ 1".into()));
     }
@@ -990,6 +1013,8 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     }
     Ok(Resolved {
         path: name.to_owned(),
+        text: text.to_owned(),
+        base_dir: base.to_path_buf(),
         rig: rig_id,
         fps,
         cameras,

@@ -175,6 +175,14 @@ impl ShapeProgress {
         }
     }
 
+    /// Takes the shape and its state from a snapshot (`/fit/state`): sets collected before
+    /// it are not in the snapshot, so collection starts again.
+    pub fn restore(&mut self, report: HandShapeReport) {
+        self.report = report;
+        self.discard_sets();
+        self.busy = false;
+    }
+
     /// Forgets the sets collected so far: the hand they were tracked on was a wrong one.
     pub fn discard_sets(&mut self) {
         self.sets.clear();

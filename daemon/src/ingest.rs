@@ -104,6 +104,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 "lz4" => Some(mcap::Compression::Lz4),
                 _ => None,
             },
+            lossless: false,
         })
         .map_err(|e| anyhow::anyhow!("{}: logging.dir: {e}", cfg.path))?;
         (Some(l), Some(tx))

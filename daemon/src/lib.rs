@@ -9,7 +9,9 @@
 //! | [`budget`] | the tracker's control loop: point budget and LM pass cap per set, to keep up |
 //! | [`hand_shape`] | the subject's hand shape: collected, estimated in the hand worker, frozen |
 //! | [`init`] | the automatic initialiser for objects standing on the table |
-//! | [`pipeline`] | the tracker thread: newest set only, fit, publish, score, record |
+//! | [`tracker`] | the tracker as a task: `new`, `process` a set, `postprocess`, `stop`; no IPC, an injected clock |
+//! | [`record`] | a set's recording messages, the configuration's metadata, `/fit/state` snapshots |
+//! | [`pipeline`] | the tracker thread: newest set only, [`tracker::Tracker`], publish, record |
 //! | [`shape_file`] | `[hand] shape_file`: a subject's hand shape, saved and loaded |
 //! | [`logger`] | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
 //! | [`foxglove_msgs`] | builders of the Foxglove messages the daemon records |
@@ -26,8 +28,10 @@ pub mod ingest;
 pub mod init;
 pub mod logger;
 pub mod pipeline;
+pub mod record;
 pub mod shape_file;
 pub mod stats;
+pub mod tracker;
 
 pub use ingest::{run, RunOptions};
 pub use stats::Summary;

@@ -57,6 +57,9 @@ pub enum Payload {
         /// The message.
         text: String,
     },
+    /// An MCAP metadata record (no channel; `topic` is ignored): written at the head of
+    /// every file, like the calibration.
+    Metadata(mcap::records::Metadata),
 }
 
 /// Logger settings.
@@ -74,6 +77,9 @@ pub struct LoggerOptions {
     pub rotate_after: Duration,
     /// Compression.
     pub compression: Option<mcap::Compression>,
+    /// A full queue makes producers wait instead of dropping (offline fitting: nothing is
+    /// lost, and nothing is live to keep up with).
+    pub lossless: bool,
 }
 
 /// Counters, shared with the producers.
@@ -109,11 +115,19 @@ pub struct LoggerStats {
 pub struct LogSender {
     tx: crossbeam_channel::Sender<LogItem>,
     stats: Arc<LoggerStats>,
+    lossless: bool,
 }
 
 impl LogSender {
-    /// Queues a message; a full queue drops it (counted). Never blocks.
+    /// Queues a message; a full queue drops it (counted) and never blocks, unless the logger
+    /// is [`LoggerOptions::lossless`].
     pub fn send(&self, item: LogItem) {
+        if self.lossless {
+            if self.tx.send(item).is_err() {
+                self.stats.dropped_error.fetch_add(1, Ordering::Relaxed);
+            }
+            return;
+        }
         if let Err(e) = self.tx.try_send(item) {
             let item = e.into_inner();
             self.stats.dropped_queue.fetch_add(1, Ordering::Relaxed);
@@ -146,6 +160,7 @@ impl Logger {
         let (tx, rx) = crossbeam_channel::bounded(opts.queue.max(1));
         let stats = Arc::new(LoggerStats::default());
         let s2 = Arc::clone(&stats);
+        let lossless = opts.lossless;
         let thread = std::thread::Builder::new()
             .name("dexrig-mcap".into())
             .spawn(move || run(&opts, &rx, &s2))?;
@@ -154,7 +169,11 @@ impl Logger {
                 thread: Some(thread),
                 stats: Arc::clone(&stats),
             },
-            LogSender { tx, stats },
+            LogSender {
+                tx,
+                stats,
+                lossless,
+            },
         ))
     }
 
@@ -258,6 +277,7 @@ fn encode_payload(p: &Payload) -> Result<Encoded, String> {
         Payload::PointCloud(m) => fg!(PointCloud, "foxglove.PointCloud", m),
         Payload::Transforms(m) => fg!(FrameTransforms, "foxglove.FrameTransforms", m),
         Payload::Scene(m) => fg!(SceneUpdate, "foxglove.SceneUpdate", m),
+        Payload::Metadata(_) => Err("a metadata record has no channel".into()),
         Payload::Json {
             schema_name,
             schema,
@@ -274,6 +294,12 @@ fn encode_payload(p: &Payload) -> Result<Encoded, String> {
 }
 
 fn write(o: &mut Open, item: &LogItem) -> Result<u64, String> {
+    if let Payload::Metadata(m) = &item.payload {
+        o.writer
+            .write_metadata(m)
+            .map_err(|e| format!("{}: metadata {}: {e}", o.path.display(), m.name))?;
+        return Ok(0);
+    }
     let (key, name, enc, data, menc, bytes) = encode_payload(&item.payload)?;
     let ctx = |e: mcap::McapError| format!("{}: {e}", o.path.display());
     let schema = match o.schemas.get(key) {
@@ -363,7 +389,7 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
             }
         }
         if let Some(item) = item {
-            if matches!(item.payload, Payload::Calibration(_)) {
+            if matches!(item.payload, Payload::Calibration(_) | Payload::Metadata(_)) {
                 sticky.insert(item.topic.clone(), item.clone());
             }
             match &mut current {
@@ -474,6 +500,7 @@ mod tests {
             rotate_bytes: 200,
             rotate_after: Duration::from_secs(3600),
             compression: None,
+            lossless: false,
         })
         .unwrap();
         tx.send(LogItem {
@@ -538,6 +565,7 @@ mod tests {
             rotate_bytes: 1 << 30,
             rotate_after: Duration::from_secs(3600),
             compression: None,
+            lossless: false,
         })
         .unwrap();
         for t in 0..3 {

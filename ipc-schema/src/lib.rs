@@ -317,6 +317,33 @@ pub struct PoseMessage {
     pub reserved: u32,
 }
 
+impl Default for PoseMessage {
+    /// A set's message before any fit: this schema, identity object poses, the hand
+    /// searching (lost, zero parameters).
+    fn default() -> Self {
+        Self {
+            magic: SCHEMA_MAGIC,
+            version: SCHEMA_VERSION,
+            object_count: 0,
+            sequence: 0,
+            frame_slot: 0,
+            capture_monotonic_ns: 0,
+            publish_monotonic_ns: 0,
+            cameras_present: 0,
+            object_poses: [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; MAX_POSE_OBJECTS],
+            object_quality: [FitQuality::default(); MAX_POSE_OBJECTS],
+            hand_params: [0.0; 51],
+            keypoints: [[0.0; 3]; 21],
+            hand_quality: FitQuality {
+                lost: 1,
+                ..FitQuality::default()
+            },
+            hand_state: HAND_SEARCHING,
+            reserved: 0,
+        }
+    }
+}
+
 /// `PoseMessage::hand_state`: no hand pose yet; the daemon is looking for the hand (its
 /// parameters and keypoints are zero).
 pub const HAND_SEARCHING: u32 = 0;

@@ -13,6 +13,26 @@ pub const FIT_SCENE: &str = "/fit/scene";
 pub const TRUTH_POSES: &str = "/truth/poses";
 /// The daemon's counters and latencies, once a second (JSON, [`STATS_SCHEMA`]).
 pub const DIAG_STATS: &str = "/diag/stats";
+/// The tracker's state every `logging.snapshot_s` (JSON, [`STATE_SCHEMA`]): where offline
+/// fitting (`dexrig fit --from-s`) can start.
+pub const FIT_STATE: &str = "/fit/state";
+
+/// Name of the metadata record holding the daemon's configuration
+/// ([`CONFIG_KEY_TOML`], [`CONFIG_KEY_BASE`], [`CONFIG_KEY_FLAGS`], and per mesh
+/// `mesh/<object>`: `<path> sha256:<hex>`; per camera `depth_unit_m/<serial>`).
+pub const CONFIG_METADATA: &str = "dexrig.config";
+/// The configuration file's text, as read.
+pub const CONFIG_KEY_TOML: &str = "toml";
+/// The folder relative paths in it are resolved against.
+pub const CONFIG_KEY_BASE: &str = "base_dir";
+/// The file it was read from.
+pub const CONFIG_KEY_PATH: &str = "path";
+/// The daemon's flags, space-separated (`--init-from-truth`).
+pub const CONFIG_KEY_FLAGS: &str = "flags";
+/// Prefix of a mesh's key.
+pub const CONFIG_KEY_MESH: &str = "mesh/";
+/// Prefix of a camera's depth unit key.
+pub const CONFIG_KEY_DEPTH_UNIT: &str = "depth_unit_m/";
 
 /// Schema name of [`FIT_POSES`].
 pub const POSES_SCHEMA_NAME: &str = "dexrig.FitPoses";
@@ -20,6 +40,8 @@ pub const POSES_SCHEMA_NAME: &str = "dexrig.FitPoses";
 pub const TRUTH_SCHEMA_NAME: &str = "dexrig.TruthPoses";
 /// Schema name of [`DIAG_STATS`].
 pub const STATS_SCHEMA_NAME: &str = "dexrig.DiagStats";
+/// Schema name of [`FIT_STATE`].
+pub const STATE_SCHEMA_NAME: &str = "dexrig.FitState";
 
 /// A camera's depth images (foxglove.RawImage, 16UC1, mm).
 pub fn depth_topic(serial: &str) -> String {
@@ -44,6 +66,8 @@ pub enum Topic {
     TruthPoses,
     /// [`DIAG_STATS`].
     DiagStats,
+    /// [`FIT_STATE`].
+    FitState,
     /// Anything else.
     Other,
 }
@@ -63,16 +87,20 @@ impl Topic {
             FIT_POSES => Topic::FitPoses,
             TRUTH_POSES => Topic::TruthPoses,
             DIAG_STATS => Topic::DiagStats,
+            FIT_STATE => Topic::FitState,
             _ => Topic::Other,
         }
     }
 }
 
 /// JSON schema of `/fit/poses`.
-pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}},"objects":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"pose_xyzw_t":{"type":"array","items":{"type":"number"}},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}}},"hand":{"type":"object","properties":{"params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}},"hand_state":{"type":"string"},"hand_shape":{"type":"object","properties":{"state":{"type":"string"},"shape":{"type":"object","properties":{"scale":{"type":"number"},"palm":{"type":"number"},"girth":{"type":"number"},"fingers":{"type":"array","items":{"type":"number"}},"betas":{"type":"array","items":{"type":"number"}}}},"sets":{"type":"integer"},"energy_before":{"type":"number"},"energy_after":{"type":"number"}}},"fit_ms":{"type":"number"},"points":{"type":"integer"},"budget_points":{"type":"integer"},"max_passes":{"type":"integer"},"passes":{"type":"integer"}}}"#;
+pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}},"objects":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"pose_xyzw_t":{"type":"array","items":{"type":"number"}},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}}},"hand":{"type":"object","properties":{"params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}},"hand_state":{"type":"string"},"hand_shape":{"type":"object","properties":{"state":{"type":"string"},"shape":{"type":"object","properties":{"scale":{"type":"number"},"palm":{"type":"number"},"girth":{"type":"number"},"fingers":{"type":"array","items":{"type":"number"}},"betas":{"type":"array","items":{"type":"number"}}}},"sets":{"type":"integer"},"energy_before":{"type":"number"},"energy_after":{"type":"number"}}},"fit_ms":{"type":"number"},"points":{"type":"integer"},"budget_points":{"type":"integer"},"max_passes":{"type":"integer"},"passes":{"type":"integer"},"worker_taken":{"type":["string","null"]}}}"#;
 
 /// JSON schema of `/truth/poses`.
 pub const TRUTH_SCHEMA: &str = r#"{"title":"dexrig.TruthPoses","type":"object","properties":{"frame_slot":{"type":"integer"},"hand_params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"objects":{"type":"array","items":{"type":"array","items":{"type":"number"}}}}}"#;
+
+/// JSON schema of `/fit/state`.
+pub const STATE_SCHEMA: &str = r#"{"title":"dexrig.FitState","type":"object","properties":{"sequence":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"objects":{"type":"array","items":{"type":["array","null"],"items":{"type":"number"}}},"hand":{"type":["object","null"],"properties":{"params":{"type":"array","items":{"type":"number"}},"tracked":{"type":"boolean"}}},"hand_shape":{"type":"object"}}}"#;
 
 /// JSON schema of `/diag/stats`.
 pub const STATS_SCHEMA: &str =
@@ -92,6 +120,7 @@ mod tests {
         assert_eq!(Topic::parse(FIT_POSES), Topic::FitPoses);
         assert_eq!(Topic::parse(TRUTH_POSES), Topic::TruthPoses);
         assert_eq!(Topic::parse(DIAG_STATS), Topic::DiagStats);
+        assert_eq!(Topic::parse(FIT_STATE), Topic::FitState);
         assert_eq!(Topic::parse("/cam/A1/color"), Topic::Other);
         assert_eq!(Topic::parse(FIT_POINTS), Topic::Other);
     }
@@ -102,6 +131,7 @@ mod tests {
             (POSES_SCHEMA, POSES_SCHEMA_NAME),
             (TRUTH_SCHEMA, TRUTH_SCHEMA_NAME),
             (STATS_SCHEMA, STATS_SCHEMA_NAME),
+            (STATE_SCHEMA, STATE_SCHEMA_NAME),
         ] {
             assert!(schema.contains(&format!("\"title\":\"{name}\"")), "{name}");
         }
