@@ -31,6 +31,8 @@ pub struct RigDemoOptions {
     pub side: dexrig_fit::hand::Side,
     /// Start from the truth service (`--init truth`) instead of from nothing.
     pub init_truth: bool,
+    /// The daemon's `logging.depth_every` (1: the recording can be fitted again offline).
+    pub depth_every: u32,
 }
 
 /// The demo's summary: the daemon's, plus how the frames were made.
@@ -102,6 +104,7 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         cameras: opts.cameras,
         prerender: !opts.live,
         init_from_truth: opts.init_truth,
+        depth_every: opts.depth_every,
         scene: scene_spec,
         tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
         ..RigSpec::sim("demo", work_dir.clone(), Some(mcap))?

@@ -6,6 +6,7 @@
 //! | [`bop_io`] | BOP files: results CSV, `scene_camera.json`, 16-bit depth PNG |
 //! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
 //! | [`demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
+//! | [`fit_cmd`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
 //! | [`demo_offline`] | `dexrig demo --offline`: single-process rigid tracking demo |
 //! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
@@ -26,6 +27,7 @@ pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;
 pub mod demo_offline;
+pub mod fit_cmd;
 pub mod points_io;
 pub mod refine;
 pub mod rig;

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
-use dexrig::{bench, bench_transport, demo_offline, points_io, refine};
+use dexrig::{bench, bench_transport, demo_offline, fit_cmd, points_io, refine};
 use dexrig_fit::mesh::shapes::{builtin, BUILTIN_OBJECTS};
 use dexrig_fit::mesh::{load_mesh_repaired, write_obj, Mesh, MeshUnits};
 
@@ -29,6 +29,11 @@ enum Command {
     /// ADD-S and MPJPE scored against the sim outside the daemon. `--offline` runs the older
     /// single-process rigid demo instead.
     Demo(DemoArgs),
+    /// Fit a recording again, offline: its depth set by set through the daemon's tracker, in
+    /// one process, as fast as the CPU allows; writes the daemon's topics to --out. A recording
+    /// made with `logging.depth_every = 1` (e.g. `dexrig demo --depth-every 1`) is fitted to
+    /// the live poses exactly.
+    Fit(FitArgs),
     /// Refine 6D pose estimates (BOP results CSV) against depth images of a BOP scene.
     Refine(RefineArgs),
     /// Benchmarks (closest-point throughput, solver convergence) and their input files.
@@ -97,6 +102,10 @@ struct DemoArgs {
     live: bool,
     #[command(flatten)]
     scene: SceneArgs,
+    /// Record the depth of every N-th frame set (the daemon's `logging.depth_every`); 1 makes
+    /// a recording `dexrig fit` can fit again.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    depth_every: u32,
     /// The single-process offline rigid demo (the options below apply to it only).
     #[arg(long)]
     offline: bool,
@@ -115,6 +124,31 @@ struct DemoArgs {
     /// Fit with exact BVH closest points only (no precomputed distance grid).
     #[arg(long)]
     exact: bool,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Debug)]
+struct FitArgs {
+    /// The recording (MCAP written by dexrig-fitd, with depth of every set).
+    recording: PathBuf,
+    /// The daemon configuration; default: the one recorded in the file.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The output recording.
+    #[arg(long)]
+    out: PathBuf,
+    /// Start from the tracker's snapshot (`/fit/state`) at or before this many seconds after
+    /// the first set.
+    #[arg(long)]
+    from_s: Option<f64>,
+    /// Solver threads (default: the configuration's).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Start hand and objects from the recorded truth (default: as the recording was made).
+    #[arg(long)]
+    init_from_truth: bool,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -402,11 +436,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 hand_scale: a.scene.hand_scale,
                 side: a.scene.side(),
                 init_truth: a.scene.init == "truth",
+                depth_every: a.depth_every,
             })?;
             if a.json {
                 print_json(&s)?;
             } else {
                 dexrig::demo::print(&s);
+            }
+        }
+        Command::Fit(a) => {
+            let s = fit_cmd::run(&fit_cmd::FitCmd {
+                recording: a.recording,
+                config: a.config,
+                out: a.out,
+                from_s: a.from_s,
+                threads: a.threads,
+                init_from_truth: a.init_from_truth,
+            })?;
+            if a.json {
+                print_json(&s)?;
+            } else {
+                fit_cmd::print(&s);
             }
         }
         Command::Demo(a) => {

@@ -29,6 +29,8 @@ pub struct RigSpec {
     pub prerender: bool,
     /// Extra TOML appended to the daemon's config (e.g. `[logging]` settings).
     pub extra_config: String,
+    /// The daemon's `logging.depth_every` when recording.
+    pub depth_every: u32,
     /// Start the models from the truth service.
     pub init_from_truth: bool,
     /// Hold the scripted grasp at this scene time (s): a static scene
@@ -56,6 +58,7 @@ impl RigSpec {
             mcap,
             prerender: true,
             extra_config: String::new(),
+            depth_every: 3,
             init_from_truth: true,
             hold_at_s: None,
             scene: dexrig_capture::sim::SceneSpec::default(),
@@ -288,9 +291,10 @@ pub fn sim_config(spec: &RigSpec) -> String {
                 .file_name()
                 .map_or("demo.mcap".into(), |n| n.to_string_lossy().into_owned());
             format!(
-                "[logging]\ndir = {:?}\nfile = {:?}\n",
+                "[logging]\ndir = {:?}\nfile = {:?}\ndepth_every = {}\n",
                 dir.display().to_string(),
-                name
+                name,
+                spec.depth_every
             )
         }
         None => "[logging]\nenabled = false\n".into(),

@@ -13,6 +13,7 @@
 //! | [`record`] | a set's recording messages, the configuration's metadata, `/fit/state` snapshots |
 //! | [`pipeline`] | the tracker thread: newest set only, [`tracker::Tracker`], publish, record |
 //! | [`shape_file`] | `[hand] shape_file`: a subject's hand shape, saved and loaded |
+//! | [`offline`] | `dexrig fit`: a recording's depth fitted again by the same tracker, in lockstep |
 //! | [`logger`] | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
 //! | [`foxglove_msgs`] | builders of the Foxglove messages the daemon records |
 //! | [`stats`] | counters, stage latencies, the exit summary |
@@ -27,6 +28,7 @@ pub mod hand_shape;
 pub mod ingest;
 pub mod init;
 pub mod logger;
+pub mod offline;
 pub mod pipeline;
 pub mod record;
 pub mod shape_file;

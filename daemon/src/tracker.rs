@@ -166,8 +166,9 @@ pub struct TrackerSetup<'m> {
 pub struct Replayed {
     /// The set's point budget and LM pass cap.
     pub work: Work,
-    /// Whether the hand worker's result was taken on this set.
-    pub worker_taken: bool,
+    /// Whether the hand worker's result was taken on this set (`None`: not recorded; a
+    /// result is taken on the set after its job).
+    pub worker_taken: Option<bool>,
 }
 
 /// One set given to [`Tracker::process`].
@@ -385,7 +386,10 @@ impl HandWorker {
             Self::None => None,
             Self::Thread { rx, .. } => rx.try_recv().ok(),
             Self::Lockstep { done, .. } => match replayed {
-                Some(r) if !r.worker_taken => None,
+                Some(Replayed {
+                    worker_taken: Some(false),
+                    ..
+                }) => None,
                 _ => done.take(),
             },
         }
@@ -824,7 +828,7 @@ impl<'m> Tracker<'m> {
                         .finish(set.sequence, ms, res, hand, &self.cfg.hand, self.stats);
                 }
             }
-        } else if replayed.is_some_and(|p| p.worker_taken) {
+        } else if replayed.is_some_and(|p| p.worker_taken == Some(true)) {
             tracing::warn!(
                 "set {}: the recording took a hand worker result here, and this run has none: the fit departs from the recording",
                 set.sequence

@@ -1,0 +1,883 @@
+//! Offline fitting of a recording (`dexrig fit`): one process, no shared memory. The
+//! recording's depth is read set by set, in file order, and fitted by the same
+//! [`Tracker`] the daemon runs, as fast as the CPU allows; the output has the daemon's topics.
+//!
+//! **Equal to live.** A set is rebuilt from what the daemon recorded for it: each camera's
+//! depth (`/cam/<serial>/depth`, back-projected by the same fusion), its `/fit/poses` (sequence,
+//! frame slot, cameras, the work the control loop gave it, the set on which the hand worker's
+//! result was taken) and its `/truth/poses`. The hand worker runs in lockstep
+//! ([`WorkerMode::Lockstep`]), so a recording made with `logging.depth_every = 1` and no
+//! logger drops is fitted to the live poses, number for number.
+//!
+//! **The configuration** is the recording's own (its `dexrig.config` metadata record: the
+//! TOML text, the folder it was resolved in, the flags, the meshes by path and SHA-256) unless
+//! one is given; a mesh whose hash differs from the recorded one is warned about.
+//!
+//! **`--from-s T`** restores the last `/fit/state` snapshot at or before `T` s after the first
+//! set and fits from the set after it (the hand worker then delivers on the next set: that
+//! part of a live run is not reproduced).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use foxglove::Decode;
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+
+use dexrig_fit::math::Vec3;
+use dexrig_ipc_schema::clock::Clock;
+use dexrig_ipc_schema::recording::{self as rec, Topic};
+use dexrig_ipc_schema::{FrameHeader, TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION};
+
+use crate::assembler::{Arrival, FrameSet};
+use crate::budget::Work;
+use crate::config::{ConfigError, Resolved};
+use crate::logger::{Logger, LoggerOptions};
+use crate::pipeline::{fusion_for, Frame, PipelineFlags, Set};
+use crate::record::Snapshot;
+use crate::stats::{mean_max, MeanMax, RunStats};
+use crate::tracker::{
+    Models, Replayed, TrackInput, TrackOutput, Tracker, TrackerError, TrackerSetup, WorkerMode,
+};
+
+/// What to fit and how.
+#[derive(Debug, Clone, Default)]
+pub struct FitOptions {
+    /// The recording (MCAP, written by `dexrig-fitd`).
+    pub recording: PathBuf,
+    /// The configuration; `None`: the recording's own.
+    pub config: Option<PathBuf>,
+    /// The output recording.
+    pub out: PathBuf,
+    /// Start at the snapshot at or before this many seconds after the first set.
+    pub from_s: Option<f64>,
+    /// Solver threads (`[solver] threads`); `None`: the configuration's.
+    pub threads: Option<usize>,
+    /// Start hand and objects from the recorded truth; `None`: as the recording was made.
+    pub init_from_truth: Option<bool>,
+}
+
+/// Progress, after each fitted set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Sets fitted.
+    pub sets: u64,
+    /// Bytes of the recording read.
+    pub bytes_read: u64,
+    /// Its size.
+    pub bytes_total: u64,
+}
+
+/// What `dexrig fit --json` prints.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FitSummary {
+    /// Sets fitted.
+    pub sets: u64,
+    /// Wall time (s).
+    pub seconds: f64,
+    /// Sets per second.
+    pub sets_per_s: f64,
+    /// The recording.
+    pub recording: String,
+    /// The output recording.
+    pub out: String,
+    /// Where the configuration came from: a path, or `recording`.
+    pub config: String,
+    /// The recording ended mid-file (cut or corrupt): fitted up to its last readable set.
+    pub truncated: bool,
+    /// With `--from-s`: the sequence of the snapshot restored.
+    pub from_sequence: Option<u64>,
+    /// ADD-S against the recorded truth (mm), when truth was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_add_s_mm: Option<MeanMax>,
+    /// Hand MPJPE against the recorded truth (mm), when truth was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hand_mpjpe_mm: Option<MeanMax>,
+    /// Sets in which the hand was lost.
+    pub hand_lost: u64,
+    /// Per object summed: sets in which it was lost.
+    pub object_lost: u64,
+    /// Re-initialisations (hand and objects).
+    pub reinits: u64,
+    /// Hands found by acquisition from depth alone.
+    pub hand_acquisitions: u64,
+    /// Tracks replaced after a check.
+    pub hand_switches: u64,
+}
+
+/// Why a recording could not be fitted.
+#[derive(Debug, thiserror::Error)]
+pub enum OfflineError {
+    /// The recording could not be opened or read from the start.
+    #[error("{path}: {message}")]
+    Read {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// No configuration given and none recorded.
+    #[error("{0}: no dexrig.config metadata (recorded by an older dexrig-fitd?): give --config")]
+    NoConfig(String),
+    /// The configuration (given or recorded) is invalid.
+    #[error("configuration: {0}")]
+    Config(#[from] ConfigError),
+    /// The recording holds no depth.
+    #[error("{0}: no depth recorded: record with [logging] depth = true and depth_every = 1 (dexrig demo --depth-every 1)")]
+    NoDepth(String),
+    /// Depth was recorded for every n-th set only.
+    #[error("{path}: depth recorded for every {every}th set only: offline fitting needs every set; record with [logging] depth_every = 1 (dexrig demo --depth-every 1)")]
+    Decimated {
+        /// The file.
+        path: String,
+        /// `logging.depth_every` of the recording.
+        every: u32,
+    },
+    /// A set whose depth is missing for a camera it names.
+    #[error("{path}: set {sequence} has no depth for camera {camera} (depth_every > 1, or the logger dropped it: see log_dropped_by_topic in the daemon's summary); record with [logging] depth_every = 1")]
+    MissingDepth {
+        /// The file.
+        path: String,
+        /// The set.
+        sequence: u64,
+        /// The camera's serial.
+        camera: String,
+    },
+    /// Depth from a camera the configuration does not have.
+    #[error("{path}: depth of camera {serial}, which the configuration has no camera for")]
+    UnknownCamera {
+        /// The file.
+        path: String,
+        /// The serial.
+        serial: String,
+    },
+    /// A depth image that does not fit its camera.
+    #[error("{path}: camera {serial}: {message}")]
+    BadFrame {
+        /// The file.
+        path: String,
+        /// The serial.
+        serial: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A dexrig JSON message that does not parse.
+    #[error("{path}: {topic}: {message}")]
+    BadMessage {
+        /// The file.
+        path: String,
+        /// The topic.
+        topic: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// No snapshot to start from.
+    #[error("{path}: no /fit/state at or before {from_s} s (snapshots every logging.snapshot_s; {found})")]
+    NoSnapshot {
+        /// The file.
+        path: String,
+        /// `--from-s`.
+        from_s: f64,
+        /// What was found.
+        found: String,
+    },
+    /// The tracker.
+    #[error("tracker: {0}")]
+    Tracker(#[from] TrackerError),
+    /// The output.
+    #[error("{path}: {source}")]
+    Output {
+        /// The output file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// Timings on the monotonic clock; times of the recording are Unix ns already, so the
+/// realtime offset is 0 (the output carries the recorded times).
+struct OfflineClock;
+
+impl Clock for OfflineClock {
+    fn monotonic_ns(&self) -> u64 {
+        dexrig_ipc_schema::clock::monotonic_ns()
+    }
+    fn realtime_offset_ns(&self) -> i64 {
+        0
+    }
+}
+
+/// One message of the recording.
+enum Item {
+    Metadata(mcap::records::Metadata),
+    Message {
+        topic: Topic,
+        log_ns: u64,
+        publish_ns: u64,
+        data: Vec<u8>,
+    },
+}
+
+/// The recording, streamed in file order (never loaded whole).
+struct Stream {
+    path: String,
+    file: File,
+    reader: LinearReader,
+    topics: BTreeMap<u16, Topic>,
+    bytes_read: u64,
+    bytes_total: u64,
+    /// Skip depth payloads (the first pass of `--from-s`).
+    skip_depth: bool,
+}
+
+impl Stream {
+    fn open(path: &Path, skip_depth: bool) -> Result<Self, OfflineError> {
+        let name = path.display().to_string();
+        let file = File::open(path).map_err(|e| OfflineError::Read {
+            path: name.clone(),
+            message: e.to_string(),
+        })?;
+        let bytes_total = file.metadata().map_or(0, |m| m.len());
+        Ok(Self {
+            path: name,
+            file,
+            reader: LinearReader::new(),
+            topics: BTreeMap::new(),
+            bytes_read: 0,
+            bytes_total,
+            skip_depth,
+        })
+    }
+
+    /// The next item; `Err` when the file cannot be read further (cut or corrupt).
+    fn next(&mut self) -> Result<Option<Item>, String> {
+        while let Some(event) = self.reader.next_event() {
+            match event.map_err(|e| e.to_string())? {
+                LinearReadEvent::ReadRequest(need) => {
+                    let n = self
+                        .file
+                        .read(self.reader.insert(need))
+                        .map_err(|e| e.to_string())?;
+                    self.bytes_read += n as u64;
+                    self.reader.notify_read(n);
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
+                        Record::Channel(c) => {
+                            self.topics.insert(c.id, Topic::parse(&c.topic));
+                        }
+                        Record::Metadata(m) => return Ok(Some(Item::Metadata(m))),
+                        Record::Message { header, data } => {
+                            let Some(topic) = self.topics.get(&header.channel_id) else {
+                                continue;
+                            };
+                            let wanted = match topic {
+                                Topic::Depth(_) => !self.skip_depth,
+                                Topic::FitPoses | Topic::TruthPoses | Topic::FitState => true,
+                                _ => false,
+                            };
+                            if wanted || matches!(topic, Topic::Depth(_)) {
+                                return Ok(Some(Item::Message {
+                                    topic: topic.clone(),
+                                    log_ns: header.log_time,
+                                    publish_ns: header.publish_time,
+                                    data: if wanted { data.into_owned() } else { Vec::new() },
+                                }));
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        Ok(None)
+    }
+}
+
+/// The fields of `/fit/poses` a set is rebuilt from.
+#[derive(Debug, Clone, serde::Deserialize)]
+struct PosesRecord {
+    sequence: u64,
+    frame_slot: u64,
+    capture_unix_ns: u64,
+    cameras_present: Vec<String>,
+    budget_points: Option<usize>,
+    max_passes: Option<usize>,
+    /// Absent in recordings of older daemons; `null` when nothing was taken.
+    #[serde(default, deserialize_with = "present_or_null")]
+    worker_taken: Option<Option<String>>,
+}
+
+/// `Some(None)` for an explicit `null`, `None` (via `default`) for an absent key.
+fn present_or_null<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<Option<String>>, D::Error> {
+    use serde::Deserialize;
+    Option::<String>::deserialize(d).map(Some)
+}
+
+#[derive(Debug, Clone, serde::Deserialize)]
+struct TruthRecord {
+    frame_slot: u64,
+    hand_params: Vec<f64>,
+    keypoints: Vec<[f64; 3]>,
+    objects: Vec<Vec<f64>>,
+}
+
+fn truth_message(t: &TruthRecord) -> Result<TruthMessage, String> {
+    let hand_params: [f64; 51] = t
+        .hand_params
+        .as_slice()
+        .try_into()
+        .map_err(|_| format!("hand_params has {} values, not 51", t.hand_params.len()))?;
+    let keypoints: [[f64; 3]; 21] = t
+        .keypoints
+        .as_slice()
+        .try_into()
+        .map_err(|_| format!("keypoints has {} points, not 21", t.keypoints.len()))?;
+    let mut object_poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; MAX_TRUTH_OBJECTS];
+    for (d, s) in object_poses.iter_mut().zip(&t.objects) {
+        *d = s
+            .as_slice()
+            .try_into()
+            .map_err(|_| format!("an object pose has {} values, not 7", s.len()))?;
+    }
+    Ok(TruthMessage {
+        magic: SCHEMA_MAGIC,
+        version: SCHEMA_VERSION,
+        object_count: t.objects.len().min(MAX_TRUTH_OBJECTS) as u16,
+        frame_slot: t.frame_slot,
+        hand_params,
+        keypoints,
+        object_poses,
+    })
+}
+
+/// One camera's recorded depth frame of the set being read.
+struct Depth {
+    width: u32,
+    height: u32,
+    depth: Vec<u16>,
+    log_ns: u64,
+    publish_ns: u64,
+}
+
+/// The configuration: given, or the recording's own (with the recorded mesh hashes checked).
+fn configuration(
+    opts: &FitOptions,
+    meta: Option<&mcap::records::Metadata>,
+    path: &str,
+) -> Result<(Resolved, String), OfflineError> {
+    if let Some(c) = &opts.config {
+        return Ok((crate::config::load(c)?, c.display().to_string()));
+    }
+    let m = meta.ok_or_else(|| OfflineError::NoConfig(path.to_owned()))?;
+    let text = m
+        .metadata
+        .get(rec::CONFIG_KEY_TOML)
+        .ok_or_else(|| OfflineError::NoConfig(path.to_owned()))?;
+    let base = m
+        .metadata
+        .get(rec::CONFIG_KEY_BASE)
+        .map_or_else(|| PathBuf::from("."), PathBuf::from);
+    let name = m
+        .metadata
+        .get(rec::CONFIG_KEY_PATH)
+        .map_or_else(|| format!("{path} (recorded configuration)"), |p| {
+            format!("{p} (recorded in {path})")
+        });
+    let cfg = crate::config::parse(text, &name, &base)?;
+    for o in &cfg.objects {
+        let key = format!("{}{}", rec::CONFIG_KEY_MESH, o.name);
+        if let Some(recorded) = m.metadata.get(&key) {
+            let now = crate::record::mesh_hash(o);
+            if !recorded.ends_with(&now) {
+                tracing::warn!(
+                    "{path}: object {}: the mesh is not the one recorded ({recorded}; now {now}): the fit will differ from the recording's",
+                    o.name
+                );
+            }
+        }
+    }
+    Ok((cfg, "recording".to_owned()))
+}
+
+/// The depth unit of each camera (m per count), as recorded; 1 mm when not.
+fn depth_units(cfg: &Resolved, meta: Option<&mcap::records::Metadata>) -> Vec<f32> {
+    cfg.cameras
+        .iter()
+        .map(|c| {
+            meta.and_then(|m| {
+                m.metadata
+                    .get(&format!("{}{}", rec::CONFIG_KEY_DEPTH_UNIT, c.serial))
+            })
+            .and_then(|v| v.parse::<f32>().ok())
+            .filter(|u| u.is_finite() && *u > 0.0)
+            .unwrap_or(0.001)
+        })
+        .collect()
+}
+
+fn decode_depth(
+    path: &str,
+    serial: &str,
+    data: &[u8],
+    log_ns: u64,
+    publish_ns: u64,
+) -> Result<Depth, OfflineError> {
+    let bad = |message: String| OfflineError::BadFrame {
+        path: path.to_owned(),
+        serial: serial.to_owned(),
+        message,
+    };
+    let img = foxglove::schemas::RawImage::decode(data)
+        .map_err(|e| bad(format!("depth image does not decode: {e}")))?;
+    if img.encoding != "16UC1" {
+        return Err(bad(format!("depth encoding '{}', not 16UC1", img.encoding)));
+    }
+    let want = u64::from(img.step) * u64::from(img.height);
+    if img.step != img.width * 2 || img.data.len() as u64 != want {
+        return Err(bad(format!(
+            "depth image {}×{} with step {} has {} bytes",
+            img.width,
+            img.height,
+            img.step,
+            img.data.len()
+        )));
+    }
+    let depth = img
+        .data
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect();
+    Ok(Depth {
+        width: img.width,
+        height: img.height,
+        depth,
+        log_ns,
+        publish_ns,
+    })
+}
+
+/// The last snapshot at or before `from_s` after the first set (first pass, no depth).
+fn find_snapshot(path: &Path, from_s: f64) -> Result<Snapshot, OfflineError> {
+    let name = path.display().to_string();
+    let mut s = Stream::open(path, true)?;
+    let mut first: Option<u64> = None;
+    let mut best: Option<Snapshot> = None;
+    let mut seen = 0usize;
+    while let Ok(Some(item)) = s.next() {
+        let Item::Message { topic, data, .. } = item else {
+            continue;
+        };
+        match topic {
+            Topic::FitPoses if first.is_none() => {
+                let p: PosesRecord =
+                    serde_json::from_slice(&data).map_err(|e| OfflineError::BadMessage {
+                        path: name.clone(),
+                        topic: rec::FIT_POSES,
+                        message: e.to_string(),
+                    })?;
+                first = Some(p.capture_unix_ns);
+            }
+            Topic::FitState => {
+                let snap: Snapshot =
+                    serde_json::from_slice(&data).map_err(|e| OfflineError::BadMessage {
+                        path: name.clone(),
+                        topic: rec::FIT_STATE,
+                        message: e.to_string(),
+                    })?;
+                seen += 1;
+                let t0 = first.unwrap_or(snap.capture_unix_ns);
+                let at_s = snap.capture_unix_ns.saturating_sub(t0) as f64 * 1e-9;
+                if at_s <= from_s {
+                    best = Some(snap);
+                }
+            }
+            _ => {}
+        }
+    }
+    best.ok_or(OfflineError::NoSnapshot {
+        path: name,
+        from_s,
+        found: format!("{seen} snapshots in the recording"),
+    })
+}
+
+/// Fits `opts.recording` into `opts.out`; `progress` is called after each set.
+///
+/// # Errors
+/// See [`OfflineError`]. A recording that ends mid-file is not an error: it is fitted up to
+/// its last readable set, with a warning, and `truncated` is set.
+#[allow(clippy::too_many_lines)]
+pub fn fit_recording(
+    opts: &FitOptions,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<FitSummary, OfflineError> {
+    let t_wall = std::time::Instant::now();
+    let path = opts.recording.display().to_string();
+    let snapshot = match opts.from_s {
+        Some(t) => Some(find_snapshot(&opts.recording, t)?),
+        None => None,
+    };
+    let mut stream = Stream::open(&opts.recording, false)?;
+    // The configuration's metadata comes first in a dexrig recording; with --config given it
+    // is still read for the depth units and flags.
+    let mut meta: Option<mcap::records::Metadata> = None;
+    let mut lookahead: Vec<Item> = Vec::new();
+    let mut truncated = false;
+    loop {
+        match stream.next() {
+            Ok(Some(Item::Metadata(m))) if m.name == rec::CONFIG_METADATA => {
+                meta = Some(m);
+                break;
+            }
+            Ok(Some(Item::Metadata(_))) => {}
+            Ok(Some(item)) => {
+                let first_poses = matches!(
+                    &item,
+                    Item::Message {
+                        topic: Topic::FitPoses,
+                        ..
+                    }
+                );
+                lookahead.push(item);
+                if first_poses {
+                    break;
+                }
+            }
+            Ok(None) => break,
+            Err(e) => {
+                if lookahead.is_empty() && meta.is_none() {
+                    return Err(OfflineError::Read {
+                        path: path.clone(),
+                        message: e,
+                    });
+                }
+                tracing::warn!("{path}: {e}: the recording ends here");
+                truncated = true;
+                break;
+            }
+        }
+    }
+    let (mut cfg, config_from) = configuration(opts, meta.as_ref(), &path)?;
+    if let Some(n) = opts.threads {
+        cfg.solver.threads = n;
+    }
+    if opts.config.is_none() && (!cfg.logging.depth || cfg.logging.depth_every > 1) {
+        return Err(if cfg.logging.depth {
+            OfflineError::Decimated {
+                path,
+                every: cfg.logging.depth_every,
+            }
+        } else {
+            OfflineError::NoDepth(path)
+        });
+    }
+    let recorded_truth_flag = meta
+        .as_ref()
+        .and_then(|m| m.metadata.get(rec::CONFIG_KEY_FLAGS))
+        .is_some_and(|f| f.split_whitespace().any(|a| a == "--init-from-truth"));
+    let flags = PipelineFlags {
+        init_from_truth: opts.init_from_truth.unwrap_or(recorded_truth_flag),
+    };
+    let units = depth_units(&cfg, meta.as_ref());
+    let serial_index: BTreeMap<String, usize> = cfg
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (c.serial.clone(), i))
+        .collect();
+
+    // The output: the daemon's logger, lossless.
+    let out_dir = opts
+        .out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let out_file = opts
+        .out
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned());
+    let (logger, log) = Logger::start(LoggerOptions {
+        dir: out_dir,
+        file: out_file,
+        queue: cfg.logging.queue.max(64),
+        rotate_bytes: u64::MAX,
+        rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
+        compression: match cfg.logging.compression.as_str() {
+            "zstd" => Some(mcap::Compression::Zstd),
+            "lz4" => Some(mcap::Compression::Lz4),
+            _ => None,
+        },
+        lossless: true,
+    })
+    .map_err(|source| OfflineError::Output {
+        path: opts.out.display().to_string(),
+        source,
+    })?;
+
+    let clock: Arc<dyn Clock> = Arc::new(OfflineClock);
+    let stats = Mutex::new(RunStats::new(cfg.cameras.len(), cfg.objects.len()));
+    let fusion = fusion_for(&cfg);
+    let models = Models::build(&cfg, clock.as_ref())?;
+    let mut tracker = Tracker::new(TrackerSetup {
+        cfg: &cfg,
+        flags,
+        models: &models,
+        fusion: &fusion,
+        stats: &stats,
+        clock,
+        worker: WorkerMode::Lockstep,
+        record: true,
+    })?;
+    let skip_to = snapshot.as_ref().map(|s| s.sequence);
+    if let Some(s) = &snapshot {
+        tracker.restore(s)?;
+        tracing::info!(
+            "{path}: starting after set {} (snapshot at {} ns)",
+            s.sequence,
+            s.capture_unix_ns
+        );
+    }
+
+    let mut out = TrackOutput::default();
+    let mut pending: Vec<Option<Depth>> = (0..cfg.cameras.len()).map(|_| None).collect();
+    let mut ready: Option<(PosesRecord, Vec<Option<Depth>>)> = None;
+    let mut truth_in: Vec<TruthMessage> = Vec::new();
+    let mut sets = 0u64;
+    let mut any_depth = false;
+    let mut next_item = |stream: &mut Stream, truncated: &mut bool| -> Option<Item> {
+        if !lookahead.is_empty() {
+            return Some(lookahead.remove(0));
+        }
+        match stream.next() {
+            Ok(i) => i,
+            Err(e) => {
+                tracing::warn!("{}: {e}: fitted up to the last readable set", stream.path);
+                *truncated = true;
+                None
+            }
+        }
+    };
+    let mut fit_one = |ready: (PosesRecord, Vec<Option<Depth>>),
+                       truth_in: &mut Vec<TruthMessage>,
+                       stream: &Stream,
+                       sets: &mut u64|
+     -> Result<(), OfflineError> {
+        let (p, depth) = ready;
+        if skip_to.is_some_and(|s| p.sequence <= s) {
+            truth_in.clear();
+            return Ok(());
+        }
+        let set = rebuild_set(&path, &cfg, &fusion, &units, &serial_index, &p, depth)?;
+        let replayed = Replayed {
+            work: Work {
+                points: p.budget_points.unwrap_or(cfg.budget.max_points),
+                passes: p.max_passes.unwrap_or(cfg.budget.max_passes),
+            },
+            worker_taken: if skip_to.is_some() {
+                None
+            } else {
+                p.worker_taken.as_ref().map(Option::is_some)
+            },
+        };
+        tracker.process(
+            &TrackInput {
+                set: &set,
+                truth: truth_in,
+                replayed: Some(replayed),
+            },
+            &mut out,
+        );
+        tracker.postprocess(&set, &mut out);
+        for item in out.log.drain(..) {
+            log.send(item);
+        }
+        truth_in.clear();
+        *sets += 1;
+        progress(Progress {
+            sets: *sets,
+            bytes_read: stream.bytes_read,
+            bytes_total: stream.bytes_total,
+        });
+        Ok(())
+    };
+    while let Some(item) = next_item(&mut stream, &mut truncated) {
+        let Item::Message {
+            topic,
+            log_ns,
+            publish_ns,
+            data,
+        } = item
+        else {
+            continue;
+        };
+        match topic {
+            Topic::Depth(serial) => {
+                if let Some(r) = ready.take() {
+                    fit_one(r, &mut truth_in, &stream, &mut sets)?;
+                }
+                let Some(&i) = serial_index.get(&serial) else {
+                    return Err(OfflineError::UnknownCamera { path, serial });
+                };
+                any_depth = true;
+                pending[i] = Some(decode_depth(&path, &serial, &data, log_ns, publish_ns)?);
+            }
+            Topic::FitPoses => {
+                if let Some(r) = ready.take() {
+                    fit_one(r, &mut truth_in, &stream, &mut sets)?;
+                }
+                let p: PosesRecord =
+                    serde_json::from_slice(&data).map_err(|e| OfflineError::BadMessage {
+                        path: path.clone(),
+                        topic: rec::FIT_POSES,
+                        message: e.to_string(),
+                    })?;
+                if !any_depth && !p.cameras_present.is_empty() {
+                    return Err(OfflineError::NoDepth(path));
+                }
+                let depth = std::mem::replace(
+                    &mut pending,
+                    (0..cfg.cameras.len()).map(|_| None).collect(),
+                );
+                ready = Some((p, depth));
+            }
+            Topic::TruthPoses => {
+                let t = serde_json::from_slice::<TruthRecord>(&data)
+                    .map_err(|e| e.to_string())
+                    .and_then(|t| truth_message(&t))
+                    .map_err(|message| OfflineError::BadMessage {
+                        path: path.clone(),
+                        topic: rec::TRUTH_POSES,
+                        message,
+                    })?;
+                truth_in.push(t);
+            }
+            _ => {}
+        }
+    }
+    if let Some(r) = ready.take() {
+        fit_one(r, &mut truth_in, &stream, &mut sets)?;
+    }
+    tracker.stop();
+    drop(tracker);
+    drop(log);
+    let log_stats = logger.finish();
+    if log_stats.errors.load(std::sync::atomic::Ordering::Relaxed) > 0 {
+        let message = log_stats
+            .last_error
+            .lock()
+            .ok()
+            .and_then(|e| e.clone())
+            .unwrap_or_default();
+        return Err(OfflineError::Output {
+            path: opts.out.display().to_string(),
+            source: std::io::Error::other(message),
+        });
+    }
+    if !any_depth && sets == 0 {
+        return Err(OfflineError::NoDepth(path));
+    }
+    let seconds = t_wall.elapsed().as_secs_f64();
+    let st = stats.lock().map_err(|_| OfflineError::Read {
+        path: path.clone(),
+        message: "stats poisoned".into(),
+    })?;
+    let truth = !st.hand_mpjpe_mm.is_empty() || st.object_add_s_mm.iter().any(|v| !v.is_empty());
+    Ok(FitSummary {
+        sets,
+        seconds,
+        sets_per_s: if seconds > 0.0 {
+            sets as f64 / seconds
+        } else {
+            0.0
+        },
+        recording: path,
+        out: opts.out.display().to_string(),
+        config: config_from,
+        truncated,
+        from_sequence: skip_to,
+        object_add_s_mm: truth.then(|| mean_max(&st.object_add_s_mm.concat())),
+        hand_mpjpe_mm: truth.then(|| mean_max(&st.hand_mpjpe_mm)),
+        hand_lost: st.hand_lost,
+        object_lost: st.object_lost.iter().sum(),
+        reinits: st.reinits,
+        hand_acquisitions: st.hand_acquisitions,
+        hand_switches: st.hand_switches,
+    })
+}
+
+/// A set as the daemon fitted it: its cameras' depth, back-projected and cropped by the
+/// same fusion, with the recorded sequence, slot and times (Unix ns).
+fn rebuild_set(
+    path: &str,
+    cfg: &Resolved,
+    fusion: &crate::fusion::Fusion,
+    units: &[f32],
+    serial_index: &BTreeMap<String, usize>,
+    p: &PosesRecord,
+    mut depth: Vec<Option<Depth>>,
+) -> Result<Set, OfflineError> {
+    let mut present = 0u64;
+    let mut frames: Vec<Option<Arrival<Frame>>> = (0..cfg.cameras.len()).map(|_| None).collect();
+    for serial in &p.cameras_present {
+        let Some(&i) = serial_index.get(serial) else {
+            return Err(OfflineError::UnknownCamera {
+                path: path.to_owned(),
+                serial: serial.clone(),
+            });
+        };
+        let Some(d) = depth[i].take() else {
+            return Err(OfflineError::MissingDepth {
+                path: path.to_owned(),
+                sequence: p.sequence,
+                camera: serial.clone(),
+            });
+        };
+        let k = cfg.cameras[i].intrinsics;
+        if d.width != k.width || d.height != k.height {
+            return Err(OfflineError::BadFrame {
+                path: path.to_owned(),
+                serial: serial.clone(),
+                message: format!(
+                    "set {}: depth {}×{}, the configuration's camera is {}×{}",
+                    p.sequence, d.width, d.height, k.width, k.height
+                ),
+            });
+        }
+        let mut header = FrameHeader::new(serial, i as u32, d.width, d.height);
+        header.device_frame_counter = p.frame_slot;
+        header.depth_unit_m = units[i];
+        header.host_monotonic_ns = d.publish_ns;
+        let mut points: Vec<Vec3> = Vec::new();
+        fusion.project(i, &d.depth, units[i], &mut points);
+        present |= 1 << i;
+        frames[i] = Some(Arrival {
+            camera: i,
+            capture_ns: d.publish_ns,
+            receive_ns: d.log_ns,
+            frame: Frame {
+                header,
+                depth: d.depth,
+                points,
+            },
+        });
+    }
+    let complete_ns = frames
+        .iter()
+        .flatten()
+        .map(|a| a.receive_ns)
+        .max()
+        .unwrap_or(p.capture_unix_ns);
+    Ok(FrameSet {
+        sequence: p.sequence,
+        frames,
+        present,
+        capture_ns: p.capture_unix_ns,
+        complete_ns,
+    })
+}
