@@ -543,6 +543,7 @@ mod tests {
         let s = LogSender {
             tx,
             stats: Arc::new(LoggerStats::default()),
+            lossless: false,
         };
         for t in 0..5 {
             s.send(item("/y", t));

@@ -30,7 +30,9 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 use dexrig_fit::math::Vec3;
 use dexrig_ipc_schema::clock::Clock;
 use dexrig_ipc_schema::recording::{self as rec, Topic};
-use dexrig_ipc_schema::{FrameHeader, TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION};
+use dexrig_ipc_schema::{
+    FrameHeader, TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION,
+};
 
 use crate::assembler::{Arrival, FrameSet};
 use crate::budget::Work;
@@ -284,7 +286,11 @@ impl Stream {
                                     topic: topic.clone(),
                                     log_ns: header.log_time,
                                     publish_ns: header.publish_time,
-                                    data: if wanted { data.into_owned() } else { Vec::new() },
+                                    data: if wanted {
+                                        data.into_owned()
+                                    } else {
+                                        Vec::new()
+                                    },
                                 }));
                             }
                         }
@@ -383,12 +389,10 @@ fn configuration(
         .metadata
         .get(rec::CONFIG_KEY_BASE)
         .map_or_else(|| PathBuf::from("."), PathBuf::from);
-    let name = m
-        .metadata
-        .get(rec::CONFIG_KEY_PATH)
-        .map_or_else(|| format!("{path} (recorded configuration)"), |p| {
-            format!("{p} (recorded in {path})")
-        });
+    let name = m.metadata.get(rec::CONFIG_KEY_PATH).map_or_else(
+        || format!("{path} (recorded configuration)"),
+        |p| format!("{p} (recorded in {path})"),
+    );
     let cfg = crate::config::parse(text, &name, &base)?;
     for o in &cfg.objects {
         let key = format!("{}{}", rec::CONFIG_KEY_MESH, o.name);
@@ -740,10 +744,8 @@ pub fn fit_recording(
                 if !any_depth && !p.cameras_present.is_empty() {
                     return Err(OfflineError::NoDepth(path));
                 }
-                let depth = std::mem::replace(
-                    &mut pending,
-                    (0..cfg.cameras.len()).map(|_| None).collect(),
-                );
+                let depth =
+                    std::mem::replace(&mut pending, (0..cfg.cameras.len()).map(|_| None).collect());
                 ready = Some((p, depth));
             }
             Topic::TruthPoses => {

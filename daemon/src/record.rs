@@ -140,15 +140,19 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
         t.last_static_log = t_start.max(1);
         static_messages(t, capture_unix, &item, log);
     }
-    if cfg.logging.depth && set.sequence % u64::from(cfg.logging.depth_every) == 0 {
+    if cfg.logging.depth
+        && set
+            .sequence
+            .is_multiple_of(u64::from(cfg.logging.depth_every))
+    {
         for a in set.frames.iter().flatten() {
             let h = &a.frame.header;
             let serial = &t.serials[a.camera];
             log.push(LogItem {
                 topic: rec::depth_topic(serial),
                 log_ns: unix(a.receive_ns),
-                publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns))
-                    .max(0) as u64,
+                publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns)).max(0)
+                    as u64,
                 capture_mono_ns: None,
                 payload: Payload::RawImage(fg::depth_image(
                     serial,
@@ -233,8 +237,7 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
         ));
     }
     let every_ns = (cfg.logging.snapshot_s * 1e9) as u64;
-    if t
-        .last_snapshot_ns
+    if t.last_snapshot_ns
         .is_none_or(|s| set.capture_ns.saturating_sub(s) >= every_ns)
     {
         t.last_snapshot_ns = Some(set.capture_ns);
@@ -369,7 +372,11 @@ impl Tracker<'_> {
     pub fn snapshot(&self, sequence: u64, capture_unix_ns: u64) -> Snapshot {
         let objects = match &self.joint {
             Some(j) => j.objects.iter().map(|o| Some(xyzw_t(&o.pose))).collect(),
-            None => self.object_poses().iter().map(|p| p.map(|p| xyzw_t(&p))).collect(),
+            None => self
+                .object_poses()
+                .iter()
+                .map(|p| p.map(|p| xyzw_t(&p)))
+                .collect(),
         };
         let hand = match (&self.joint, self.hand_init()) {
             (Some(j), _) => Some(SnapshotHand {
@@ -416,7 +423,11 @@ impl Tracker<'_> {
             }
             None => None,
         };
-        let objects = s.objects.iter().map(|p| p.as_ref().and_then(from_xyzw_t)).collect();
+        let objects = s
+            .objects
+            .iter()
+            .map(|p| p.as_ref().and_then(from_xyzw_t))
+            .collect();
         self.restore_state(objects, hand, s.hand_shape.clone());
         Ok(())
     }

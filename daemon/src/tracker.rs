@@ -252,7 +252,7 @@ enum HandWorker {
     },
     Lockstep {
         exec: Box<JobRunner>,
-        done: Option<Done>,
+        done: Option<Box<Done>>,
     },
 }
 
@@ -374,7 +374,7 @@ impl HandWorker {
                 if done.is_some() {
                     return false;
                 }
-                *done = Some(exec.run(job));
+                *done = Some(Box::new(exec.run(job)));
                 true
             }
         }
@@ -390,7 +390,7 @@ impl HandWorker {
                     worker_taken: Some(false),
                     ..
                 }) => None,
-                _ => done.take(),
+                _ => done.take().map(|d| *d),
             },
         }
     }
@@ -702,9 +702,7 @@ impl<'m> Tracker<'m> {
         r.slot = set_slot(set);
         // Fuse: the ingest thread already back-projected and cropped each frame.
         let parts = set_parts(set);
-        r.fusion = self
-            .fusion
-            .combine_to(&parts, work.points, &mut self.cloud);
+        r.fusion = self.fusion.combine_to(&parts, work.points, &mut self.cloud);
         self.stamps.fused = self.clock.monotonic_ns();
         self.seed_from_truth();
         r.reinits += self.seed_objects_on_table();
@@ -1178,8 +1176,9 @@ impl<'m> Tracker<'m> {
                 })
             })
             .collect();
-        let seen_through =
-            |fs: dexrig_fit::freespace::FreeSpace| fs.checked >= 40 && fs.share() > FREE_SPACE_SHARE;
+        let seen_through = |fs: dexrig_fit::freespace::FreeSpace| {
+            fs.checked >= 40 && fs.share() > FREE_SPACE_SHARE
+        };
         if let Some(t) = &self.joint {
             let fs = dexrig_fit::freespace::free_space(&t.hand.posed.vertices, 4, &views, 0.025);
             self.free_run_hand = if seen_through(fs) {
@@ -1300,14 +1299,12 @@ impl<'m> Tracker<'m> {
             .filter_map(|(k, p)| p.map(|p| (&models.sdfs[k], p)))
             .collect();
         let job = self.shape.observe(
-            self.joint
-                .as_ref()
-                .map(|t| crate::hand_shape::TrackedHand {
-                    state: &t.hand,
-                    lost: r.hand_lost,
-                    confidence: r.hand_conf,
-                    rms_m: r.hand_fit.map_or(f64::INFINITY, |f| f.rms_m),
-                }),
+            self.joint.as_ref().map(|t| crate::hand_shape::TrackedHand {
+                state: &t.hand,
+                lost: r.hand_lost,
+                confidence: r.hand_conf,
+                rms_m: r.hand_fit.map_or(f64::INFINITY, |f| f.rms_m),
+            }),
             parts,
             &self.cfg.table,
             &objs,
@@ -1338,14 +1335,19 @@ impl<'m> Tracker<'m> {
             }
             let lost = r.objects_lost.get(k).copied().unwrap_or(true);
             if let Some(f) = r.object_fits.get(k) {
-                msg.object_quality[k] = quality(f, lost, r.object_conf.get(k).copied().unwrap_or(0.0));
+                msg.object_quality[k] =
+                    quality(f, lost, r.object_conf.get(k).copied().unwrap_or(0.0));
             }
         }
         if let (Some(t), Some(kp), Some(hf)) = (&self.joint, &r.keypoints, &r.hand_fit) {
             msg.hand_params = t.hand.pose.to_params();
             msg.keypoints = kp.map(|k| [k.x, k.y, k.z]);
             msg.hand_quality = quality(hf, r.hand_lost, r.hand_conf);
-            msg.hand_state = if r.hand_lost { HAND_LOST } else { HAND_TRACKING };
+            msg.hand_state = if r.hand_lost {
+                HAND_LOST
+            } else {
+                HAND_TRACKING
+            };
         }
     }
 
@@ -1360,7 +1362,14 @@ impl<'m> Tracker<'m> {
         let add_s_now = self.score(&out.report);
         let score_ms = self.clock.ms_since(t_score0);
         let received = set_received(set);
-        self.count(set, &out.report, &out.pose, t_published, received, &add_s_now);
+        self.count(
+            set,
+            &out.report,
+            &out.pose,
+            t_published,
+            received,
+            &add_s_now,
+        );
         if self.record {
             crate::record::set_messages(self, set, out, received);
         }
@@ -1372,7 +1381,8 @@ impl<'m> Tracker<'m> {
         let ms = |a: u64, b: u64| b.saturating_sub(a) as f64 * 1e-6;
         let solve_ms = ms(s.solve0, s.solved);
         let init_ms = ms(s.fused, s.solve0);
-        let overhead_ms = (ms(s.start, t_end) - solve_ms - init_ms - score_ms - s.shape_ms).max(0.0);
+        let overhead_ms =
+            (ms(s.start, t_end) - solve_ms - init_ms - score_ms - s.shape_ms).max(0.0);
         // Capture → the newest frame's arrival, plus the set's wait in the mailbox: the time
         // before the tracker started, less the assembler's wait for a missing camera.
         let ingest_ms = ms(set.capture_ns, received) + ms(set.complete_ns, s.start);
@@ -1428,8 +1438,10 @@ impl<'m> Tracker<'m> {
         st.stage("solved", ms(s.solved));
         st.stage("pose_published", ms(t_published));
         st.fit_ms.push(r.fit_ms);
-        st.fusion_ms.push(s.fused.saturating_sub(s.start) as f64 * 1e-6);
-        st.tracker_ms.push(s.solved.saturating_sub(s.start) as f64 * 1e-6);
+        st.fusion_ms
+            .push(s.fused.saturating_sub(s.start) as f64 * 1e-6);
+        st.tracker_ms
+            .push(s.solved.saturating_sub(s.start) as f64 * 1e-6);
         st.points.push(r.fusion.points as f64);
         st.budget_now = r.work;
         if r.work.points < self.cfg.budget.max_points {

@@ -12,10 +12,13 @@ use std::sync::{Arc, Mutex};
 use dexrig_capture::sim::SimSource;
 use dexrig_capture::Source;
 use dexrig_fitd::assembler::{Arrival, FrameSet};
+use dexrig_fitd::fusion::Fusion;
 use dexrig_fitd::pipeline::{
-    fusion_for, run_with, Frame, Mailbox, PipelineFlags, TrackerIo, TrackerLinks,
+    fusion_for, run_with, Frame, Mailbox, PipelineFlags, Set, TrackerIo, TrackerLinks,
 };
+use dexrig_fitd::record::Snapshot;
 use dexrig_fitd::stats::RunStats;
+use dexrig_fitd::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
 use dexrig_ipc_schema::clock::MockClock;
 use dexrig_ipc_schema::{FrameHeader, PoseMessage, TruthMessage};
 
@@ -45,15 +48,56 @@ fn wait_for(what: &str, tracker_done: impl Fn() -> bool, cond: impl Fn() -> bool
     }
 }
 
-/// Runs the loop on `SETS` sets of the sim (objects and hand from truth) with `threads` solver
-/// threads and returns what it published.
-fn track(threads: usize) -> Vec<PoseMessage> {
+/// Set `slot` of the 8 sim cameras, each frame back-projected as ingest does, and its truth.
+fn sim_set(cams: &mut [SimSource], fusion: &Fusion, slot: u64) -> (Set, TruthMessage) {
+    let mut frames = Vec::new();
+    let mut truth = None;
+    for (i, cam) in cams.iter_mut().enumerate() {
+        let info = cam.info();
+        let mut depth = vec![0u16; (info.width * info.height) as usize];
+        let meta = cam.next_frame(slot, &mut depth).unwrap();
+        if i == 0 {
+            truth = Some(Source::truth(cam, slot).unwrap());
+        }
+        let mut header = FrameHeader::new(&info.serial, i as u32, info.width, info.height);
+        header.device_frame_counter = meta.device_frame_counter;
+        header.depth_unit_m = 0.001;
+        let mut points = Vec::new();
+        fusion.project(i, &depth, 0.001, &mut points);
+        frames.push(Some(Arrival {
+            camera: i,
+            capture_ns: slot * 33_333_333,
+            receive_ns: slot * 33_333_333,
+            frame: Frame {
+                header,
+                depth,
+                points,
+            },
+        }));
+    }
+    let set = FrameSet {
+        sequence: slot,
+        frames,
+        present: 0xff,
+        capture_ns: slot * 33_333_333,
+        complete_ns: slot * 33_333_333,
+    };
+    (set, truth.unwrap())
+}
+
+fn sim_config(threads: usize) -> dexrig_fitd::config::Resolved {
     let text = format!(
         "[cameras]\nsim = 8\nfps = 30\n\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n\n\
          [hand]\nside = \"right\"\nestimate_shape = false\n\n[solver]\nthreads = {threads}\n\n\
          [logging]\nenabled = false\n"
     );
-    let cfg = dexrig_fitd::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap();
+    dexrig_fitd::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap()
+}
+
+/// Runs the loop on `SETS` sets of the sim (objects and hand from truth) with `threads` solver
+/// threads and returns what it published.
+fn track(threads: usize) -> Vec<PoseMessage> {
+    let cfg = sim_config(threads);
     let fusion = fusion_for(&cfg);
     let mut cams: Vec<SimSource> = (0..8)
         .map(|i| SimSource::new(i, 30.0, true, 7).unwrap())
@@ -88,41 +132,9 @@ fn track(threads: usize) -> Vec<PoseMessage> {
         });
         ready_rx.recv().unwrap();
         for slot in 0..SETS {
-            let mut frames = Vec::new();
-            for (i, cam) in cams.iter_mut().enumerate() {
-                let info = cam.info();
-                let mut depth = vec![0u16; (info.width * info.height) as usize];
-                let meta = cam.next_frame(slot, &mut depth).unwrap();
-                if i == 0 {
-                    links
-                        .truth
-                        .lock()
-                        .unwrap()
-                        .push(Source::truth(cam, slot).unwrap());
-                }
-                let mut header = FrameHeader::new(&info.serial, i as u32, info.width, info.height);
-                header.device_frame_counter = meta.device_frame_counter;
-                header.depth_unit_m = 0.001;
-                let mut points = Vec::new();
-                fusion.project(i, &depth, 0.001, &mut points);
-                frames.push(Some(Arrival {
-                    camera: i,
-                    capture_ns: slot * 33_333_333,
-                    receive_ns: slot * 33_333_333,
-                    frame: Frame {
-                        header,
-                        depth,
-                        points,
-                    },
-                }));
-            }
-            mailbox.put(FrameSet {
-                sequence: slot,
-                frames,
-                present: 0xff,
-                capture_ns: slot * 33_333_333,
-                complete_ns: slot * 33_333_333,
-            });
+            let (set, truth) = sim_set(&mut cams, &fusion, slot);
+            links.truth.lock().unwrap().push(truth);
+            mailbox.put(set);
             wait_for(
                 "the set was taken",
                 || tracker.is_finished(),
@@ -173,4 +185,116 @@ fn the_loop_tracks_without_ipc_and_a_mock_clock_makes_it_repeat_exactly() {
             assert_eq!(x.keypoints, y.keypoints, "{run}, set {k}: keypoints differ");
         }
     }
+}
+
+/// The task API alone, no thread of its own: `new`, `process` and `postprocess` set by set with
+/// caller-owned outputs. A snapshot taken mid-run (and sent through its JSON, as `/fit/state`
+/// records it) restores into a fresh tracker that goes on where the first one was.
+#[test]
+fn the_tracker_task_runs_set_by_set_and_a_snapshot_restores_it() {
+    let cfg = sim_config(2);
+    let fusion = fusion_for(&cfg);
+    let clock: Arc<dyn dexrig_ipc_schema::clock::Clock> = Arc::new(MockClock::new(1, 0));
+    let models = Models::build(&cfg, clock.as_ref()).unwrap();
+    let stats = Mutex::new(RunStats::new(8, 1));
+    let setup = || TrackerSetup {
+        cfg: &cfg,
+        flags: PipelineFlags {
+            init_from_truth: true,
+        },
+        models: &models,
+        fusion: &fusion,
+        stats: &stats,
+        clock: Arc::clone(&clock),
+        worker: WorkerMode::Lockstep,
+        record: true,
+    };
+    let mut cams: Vec<SimSource> = (0..8)
+        .map(|i| SimSource::new(i, 30.0, true, 7).unwrap())
+        .collect();
+    let sets: Vec<(Set, TruthMessage)> =
+        (0..SETS).map(|s| sim_set(&mut cams, &fusion, s)).collect();
+    let mut a = Tracker::new(setup()).unwrap();
+    let mut out = TrackOutput::default();
+    let mut first = Vec::new();
+    let mut snap: Option<Snapshot> = None;
+    for (set, truth) in &sets {
+        let input = TrackInput {
+            set,
+            truth: std::slice::from_ref(truth),
+            replayed: None,
+        };
+        a.process(&input, &mut out);
+        a.postprocess(set, &mut out);
+        assert!(
+            out.log.iter().any(|i| i.topic == "/fit/poses"),
+            "set {}: no /fit/poses recorded",
+            set.sequence
+        );
+        out.log.clear();
+        first.push(out.pose);
+        if set.sequence == SETS / 2 {
+            let s = a.snapshot(set.sequence, 0);
+            let text = serde_json::to_string(&s).unwrap();
+            snap = Some(serde_json::from_str(&text).unwrap());
+        }
+    }
+    a.stop();
+    assert_eq!(
+        first.last().unwrap().hand_state,
+        dexrig_ipc_schema::HAND_TRACKING
+    );
+    let snap = snap.unwrap();
+    assert!(snap.hand.as_ref().is_some_and(|h| h.tracked), "{snap:?}");
+
+    // A fresh tracker from the snapshot, on the sets after it (no truth: it must not need it).
+    let mut b = Tracker::new(setup()).unwrap();
+    b.restore(&snap).unwrap();
+    for (set, _) in &sets[(SETS / 2 + 1) as usize..] {
+        let input = TrackInput {
+            set,
+            truth: &[],
+            replayed: None,
+        };
+        b.process(&input, &mut out);
+        b.postprocess(set, &mut out);
+        out.log.clear();
+        let want = &first[set.sequence as usize];
+        let got = &out.pose;
+        assert_eq!(
+            got.hand_state,
+            dexrig_ipc_schema::HAND_TRACKING,
+            "set {}",
+            set.sequence
+        );
+        let d = (4..7)
+            .map(|i| (got.object_poses[0][i] - want.object_poses[0][i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(
+            d < 0.003,
+            "set {}: can {:.1} mm from the uninterrupted run",
+            set.sequence,
+            d * 1e3
+        );
+        let kp = got
+            .keypoints
+            .iter()
+            .zip(&want.keypoints)
+            .map(|(x, y)| {
+                ((x[0] - y[0]).powi(2) + (x[1] - y[1]).powi(2) + (x[2] - y[2]).powi(2)).sqrt()
+            })
+            .sum::<f64>()
+            / 21.0;
+        assert!(
+            kp < 0.005,
+            "set {}: hand keypoints {:.1} mm from the uninterrupted run",
+            set.sequence,
+            kp * 1e3
+        );
+    }
+    // A snapshot of another configuration is refused, not half-applied.
+    let mut wrong = snap.clone();
+    wrong.objects.push(None);
+    assert!(b.restore(&wrong).is_err());
 }
