@@ -34,7 +34,7 @@
 //! [logging]
 //! dir = "/var/lib/dexrig"
 //! depth_every = 3             # 1 to fit the recording again offline (`dexrig fit`)
-//! snapshot_s = 10             # the tracker's state on /fit/state, for `dexrig fit --from-s`
+//! snapshot_s = 10.0           # the tracker's state on /fit/state, for `dexrig fit --from-s`
 //! ```
 
 use std::path::{Path, PathBuf};

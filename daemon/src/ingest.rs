@@ -14,7 +14,7 @@ use dexrig_ipc_schema::{check_frame, open_depth_event, open_depth_service, Servi
 
 use crate::assembler::{Arrival, Assembler, Offered};
 use crate::config::Resolved;
-use crate::logger::{Logger, LoggerOptions};
+use crate::logger::{LogSender, Logger, LoggerOptions};
 use crate::pipeline::{Frame, Mailbox, PipelineFlags};
 use crate::stats::{mean_max, quantiles, RunStats, Summary};
 
@@ -34,34 +34,27 @@ fn notify(states: &[sd_notify::NotifyState<'_>]) {
     let _ = sd_notify::notify(states);
 }
 
-/// Runs the daemon until `stop` (or the duration) and returns its summary.
-///
-/// # Errors
-/// Shared-memory setup, the logger's folder, or the tracker's setup.
-#[allow(clippy::too_many_lines)]
-pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow::Result<Summary> {
-    let names = ServiceNames::new(&cfg.rig);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("create node: {e:?}"))?;
-    let _ = node.try_cleanup_dead_nodes();
-    struct Cam {
-        serial: String,
-        sub: iceoryx2::port::subscriber::Subscriber<
-            ipc::Service,
-            [u16],
-            dexrig_ipc_schema::FrameHeader,
-        >,
-        listener: iceoryx2::port::listener::Listener<ipc::Service>,
-        width: u32,
-        height: u32,
-    }
+/// One camera's subscription: its depth subscriber and the listener of its event service.
+struct Cam {
+    serial: String,
+    sub:
+        iceoryx2::port::subscriber::Subscriber<ipc::Service, [u16], dexrig_ipc_schema::FrameHeader>,
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    width: u32,
+    height: u32,
+}
+
+/// Subscribes to every configured camera's depth and event services.
+fn subscribe(
+    cfg: &Resolved,
+    names: &ServiceNames,
+    node: &Node<ipc::Service>,
+) -> anyhow::Result<Vec<Cam>> {
     let mut cams = Vec::new();
     for c in &cfg.cameras {
         let name = names.depth(&c.serial);
-        let svc = open_depth_service(&node, &name)?;
-        let ev = open_depth_event(&node, &name)?;
+        let svc = open_depth_service(node, &name)?;
+        let ev = open_depth_event(node, &name)?;
         let sub = svc
             .subscriber_builder()
             .create()
@@ -78,6 +71,361 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
             height: c.intrinsics.height,
         });
     }
+    Ok(cams)
+}
+
+/// The MCAP logger, when recording.
+fn start_logger(
+    cfg: &Resolved,
+    opts: &RunOptions,
+) -> anyhow::Result<(Option<Logger>, Option<LogSender>)> {
+    if !cfg.logging.enabled || opts.no_log {
+        return Ok((None, None));
+    }
+    let (l, tx) = Logger::start(LoggerOptions {
+        dir: cfg.logging.dir.clone(),
+        file: cfg.logging.file.clone(),
+        queue: cfg.logging.queue,
+        rotate_bytes: cfg.logging.rotate_mb.saturating_mul(1 << 20),
+        rotate_after: Duration::from_secs(cfg.logging.rotate_s.max(1)),
+        compression: match cfg.logging.compression.as_str() {
+            "zstd" => Some(mcap::Compression::Zstd),
+            "lz4" => Some(mcap::Compression::Lz4),
+            _ => None,
+        },
+        lossless: false,
+    })
+    .map_err(|e| anyhow::anyhow!("{}: logging.dir: {e}", cfg.path))?;
+    Ok((Some(l), Some(tx)))
+}
+
+/// What the main loop shares with the tracker thread.
+struct Shared {
+    stats: Arc<Mutex<RunStats>>,
+    mailbox: Arc<Mailbox>,
+    fusion: Arc<crate::fusion::Fusion>,
+    tracker_stop: Arc<AtomicBool>,
+    /// Depth buffers the tracker gives back for reuse.
+    pool: crossbeam_channel::Receiver<Vec<u16>>,
+}
+
+/// Starts the tracker thread (`pipeline::run`, on the system clock); returns it and the
+/// channel it signals READY on.
+fn start_tracker(
+    cfg: &Resolved,
+    opts: &RunOptions,
+    log: Option<LogSender>,
+) -> anyhow::Result<(
+    Shared,
+    std::thread::JoinHandle<anyhow::Result<()>>,
+    crossbeam_channel::Receiver<()>,
+)> {
+    let stats = Arc::new(Mutex::new(RunStats::new(
+        cfg.cameras.len(),
+        cfg.objects.len(),
+    )));
+    let mailbox = Arc::new(Mailbox::default());
+    let (pool_tx, pool_rx) = crossbeam_channel::bounded::<Vec<u16>>(4 * cfg.cameras.len() + 8);
+    let tracker_stop = Arc::new(AtomicBool::new(false));
+    let fusion = Arc::new(crate::pipeline::fusion_for(cfg));
+    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
+    let cfg = cfg.clone();
+    let (fu, mb, st, ts) = (
+        Arc::clone(&fusion),
+        Arc::clone(&mailbox),
+        Arc::clone(&stats),
+        Arc::clone(&tracker_stop),
+    );
+    let flags = opts.flags;
+    let thread = std::thread::Builder::new()
+        .name("dexrig-track".into())
+        .spawn(move || {
+            crate::pipeline::run(
+                &cfg,
+                flags,
+                crate::pipeline::TrackerIo {
+                    mailbox: &mb,
+                    stats: &st,
+                    log,
+                    stop: &ts,
+                    pool: &pool_tx,
+                    fusion: &fu,
+                    ready: &ready_tx,
+                    clock: Arc::new(dexrig_ipc_schema::clock::SystemClock),
+                },
+            )
+        })?;
+    Ok((
+        Shared {
+            stats,
+            mailbox,
+            fusion,
+            tracker_stop,
+            pool: pool_rx,
+        },
+        thread,
+        ready_rx,
+    ))
+}
+
+/// Waits for the tracker's READY (its models built): sets that arrived before would be
+/// dropped for no reason the log shows. The tracker's error if it ended during set-up.
+fn wait_ready(
+    ready: &crossbeam_channel::Receiver<()>,
+    stop: &AtomicBool,
+    shared: &Shared,
+    tracker: std::thread::JoinHandle<anyhow::Result<()>>,
+) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
+    let t_models = Instant::now();
+    loop {
+        match ready.recv_timeout(Duration::from_millis(100)) {
+            Ok(()) | Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) if stop.load(Ordering::Relaxed) => {
+                break
+            }
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
+        }
+    }
+    if tracker.is_finished() {
+        shared.tracker_stop.store(true, Ordering::Relaxed);
+        return match tracker.join() {
+            Ok(Ok(())) => anyhow::bail!("the tracker thread ended during set-up"),
+            Ok(Err(e)) => Err(e.context("tracker set-up")),
+            Err(_) => anyhow::bail!("the tracker thread panicked during set-up"),
+        };
+    }
+    tracing::info!("models built in {:.1} s", t_models.elapsed().as_secs_f64());
+    Ok(tracker)
+}
+
+/// The main loop's state between wake-ups.
+struct Ingest {
+    assembler: Assembler<Frame>,
+    out: Vec<crate::assembler::FrameSet<Frame>>,
+    /// Per camera: last frame received (ns).
+    last_ns: Vec<u64>,
+    /// Per camera and kind of fault: when it was last logged.
+    last_error_log: Vec<[Option<Instant>; 3]>,
+    last_tick: Instant,
+    tick_sets: u64,
+    ticks: u64,
+}
+
+impl Ingest {
+    /// Takes every frame waiting on camera `i`: checks it, copies it into a pooled buffer,
+    /// back-projects it, and offers it to the assembler.
+    fn drain(&mut self, i: usize, c: &Cam, shared: &Shared) {
+        loop {
+            let sample = match c.sub.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!("camera {}: receive: {e:?}", c.serial);
+                    break;
+                }
+            };
+            let now = monotonic_ns();
+            let h = *sample.user_header();
+            let payload = sample.payload();
+            if let Some((kind, msg)) = frame_fault(c, &h, payload.len()) {
+                if let Ok(mut st) = shared.stats.lock() {
+                    st.frames_bad += 1;
+                }
+                // One line per camera and kind of fault every 5 s (they are counted).
+                let last = &mut self.last_error_log[i][kind];
+                if last.is_none_or(|t| t.elapsed() > Duration::from_secs(5)) {
+                    tracing::error!("dropped frame: {msg}");
+                    *last = Some(Instant::now());
+                }
+                continue;
+            }
+            let mut buf = shared.pool.try_recv().unwrap_or_default();
+            buf.clear();
+            buf.extend_from_slice(payload);
+            drop(sample);
+            let mut points = Vec::new();
+            shared.fusion.project(i, &buf, h.depth_unit_m, &mut points);
+            self.last_ns[i] = now;
+            if let Ok(mut st) = shared.stats.lock() {
+                st.frames += 1;
+                st.camera_frames[i] += 1;
+            }
+            let a = Arrival {
+                camera: i,
+                capture_ns: h.host_monotonic_ns,
+                receive_ns: now,
+                frame: Frame {
+                    header: h,
+                    depth: buf,
+                    points,
+                },
+            };
+            if self.assembler.offer(a, &mut self.out) == Offered::Stale {
+                if let Ok(mut st) = shared.stats.lock() {
+                    st.frames_stale += 1;
+                }
+            }
+        }
+    }
+
+    /// Hands the finished sets to the tracker's mailbox (a set it has not taken is dropped,
+    /// counted).
+    fn hand_out(&mut self, shared: &Shared) {
+        self.assembler.poll(monotonic_ns(), &mut self.out);
+        for set in self.out.drain(..) {
+            self.tick_sets += 1;
+            if let Ok(mut st) = shared.stats.lock() {
+                st.framesets += 1;
+                if !set.is_complete() {
+                    st.framesets_partial += 1;
+                    for m in set.missing() {
+                        st.camera_missing[m] += 1;
+                    }
+                }
+            }
+            if shared.mailbox.put(set).is_some() {
+                if let Ok(mut st) = shared.stats.lock() {
+                    st.framesets_dropped += 1;
+                }
+            }
+        }
+    }
+
+    /// Once a second: the systemd STATUS line, `/diag/stats`, and every 5 s the log line.
+    fn tick(&mut self, cfg: &Resolved, cams: &[Cam], shared: &Shared, diag: Option<&LogSender>) {
+        if self.last_tick.elapsed() < Duration::from_secs(1) {
+            return;
+        }
+        let dt = self.last_tick.elapsed().as_secs_f64();
+        self.last_tick = Instant::now();
+        let now = monotonic_ns();
+        let live = |i: usize| self.last_ns[i] > 0 && now - self.last_ns[i] < cfg.absent_after_ns;
+        let present: Vec<&str> = (0..cams.len())
+            .filter(|i| live(*i))
+            .map(|i| cams[i].serial.as_str())
+            .collect();
+        let absent: Vec<&str> = (0..cams.len())
+            .filter(|i| !live(*i))
+            .map(|i| cams[i].serial.as_str())
+            .collect();
+        let (lat, partial, dropped, work, fitted) = match shared.stats.lock() {
+            Ok(st) => (
+                st.stages.get("pose_published").and_then(|v| {
+                    let n = v.len().min(30);
+                    (n > 0).then(|| quantiles(&v[v.len() - n..]).p50)
+                }),
+                st.framesets_partial,
+                st.framesets_dropped,
+                st.budget_now,
+                st.framesets_fitted,
+            ),
+            Err(_) => (None, 0, 0, crate::budget::Work::default(), 0),
+        };
+        let sets_per_s = self.tick_sets as f64 / dt;
+        let status = format!(
+            "{sets_per_s:.1} sets/s, latency p50 {} ms, cameras {}/{}{}, fitted {fitted}, partial {partial}, dropped {dropped}, budget {} points × {} passes",
+            lat.map_or("-".into(), |l| format!("{l:.1}")),
+            present.len(),
+            cams.len(),
+            if absent.is_empty() {
+                String::new()
+            } else {
+                format!(" (absent: {})", absent.join(" "))
+            },
+            work.points,
+            work.passes,
+        );
+        if let (Some(tx), Ok(st)) = (diag, shared.stats.lock()) {
+            diag_stats(tx, &st, now, sets_per_s, &present, &absent, lat);
+        }
+        self.tick_sets = 0;
+        notify(&[sd_notify::NotifyState::Status(&status)]);
+        self.ticks += 1;
+        if self.ticks.is_multiple_of(5) {
+            tracing::info!("{status}");
+        }
+    }
+}
+
+/// Why a frame is dropped (kind: 0 schema or size, 1 frame size, 2 serial), if it is.
+fn frame_fault(c: &Cam, h: &dexrig_ipc_schema::FrameHeader, len: usize) -> Option<(usize, String)> {
+    match check_frame(h, len) {
+        Err(e) => Some((0, e.to_string())),
+        Ok(()) if h.width != c.width || h.height != c.height => Some((
+            1,
+            format!(
+                "camera {}: frame is {}×{}, the calibration says {}×{}",
+                c.serial, h.width, h.height, c.width, c.height
+            ),
+        )),
+        Ok(()) if h.serial_str() != c.serial => Some((
+            2,
+            format!(
+                "camera {}: frame carries serial '{}'",
+                c.serial,
+                h.serial_str()
+            ),
+        )),
+        Ok(()) => None,
+    }
+}
+
+/// One `/diag/stats` message.
+fn diag_stats(
+    tx: &LogSender,
+    st: &RunStats,
+    now: u64,
+    sets_per_s: f64,
+    present: &[&str],
+    absent: &[&str],
+    lat: Option<f64>,
+) {
+    let unix =
+        (now as i128 + i128::from(dexrig_ipc_schema::clock::realtime_offset_ns())).max(0) as u64;
+    let j = serde_json::json!({
+        "sets_per_s": sets_per_s,
+        "frames": st.frames,
+        "frames_bad": st.frames_bad,
+        "frames_stale": st.frames_stale,
+        "framesets": st.framesets,
+        "framesets_partial": st.framesets_partial,
+        "framesets_dropped": st.framesets_dropped,
+        "framesets_fitted": st.framesets_fitted,
+        "points_last": st.points.last().copied().unwrap_or(0.0),
+        "budget_points": st.budget_now.points,
+        "budget_passes": st.budget_now.passes,
+        "budget_adapted_sets": st.budget_adapted_sets,
+        "cameras_present": present,
+        "cameras_absent": absent,
+        "latency_p50_ms": lat,
+        "log_dropped_queue": tx.stats().dropped_queue.load(Ordering::Relaxed),
+        "log_errors": tx.stats().errors.load(Ordering::Relaxed),
+    });
+    tx.send(crate::logger::LogItem {
+        topic: dexrig_ipc_schema::recording::DIAG_STATS.into(),
+        log_ns: unix,
+        publish_ns: unix,
+        capture_mono_ns: None,
+        payload: crate::logger::Payload::Json {
+            schema_name: dexrig_ipc_schema::recording::STATS_SCHEMA_NAME,
+            schema: dexrig_ipc_schema::recording::STATS_SCHEMA,
+            text: j.to_string(),
+        },
+    });
+}
+
+/// Runs the daemon until `stop` (or the duration) and returns its summary.
+///
+/// # Errors
+/// Shared-memory setup, the logger's folder, or the tracker's setup.
+pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow::Result<Summary> {
+    let names = ServiceNames::new(&cfg.rig);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("create node: {e:?}"))?;
+    let _ = node.try_cleanup_dead_nodes();
+    let cams = subscribe(cfg, &names, &node)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
@@ -90,96 +438,11 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
                 .map_err(|e| anyhow::anyhow!("camera {}: attach to waitset: {e:?}", c.serial))?,
         );
     }
-
-    // Logger.
-    let (logger, log_tx) = if cfg.logging.enabled && !opts.no_log {
-        let (l, tx) = Logger::start(LoggerOptions {
-            dir: cfg.logging.dir.clone(),
-            file: cfg.logging.file.clone(),
-            queue: cfg.logging.queue,
-            rotate_bytes: cfg.logging.rotate_mb.saturating_mul(1 << 20),
-            rotate_after: Duration::from_secs(cfg.logging.rotate_s.max(1)),
-            compression: match cfg.logging.compression.as_str() {
-                "zstd" => Some(mcap::Compression::Zstd),
-                "lz4" => Some(mcap::Compression::Lz4),
-                _ => None,
-            },
-            lossless: false,
-        })
-        .map_err(|e| anyhow::anyhow!("{}: logging.dir: {e}", cfg.path))?;
-        (Some(l), Some(tx))
-    } else {
-        (None, None)
-    };
+    let (logger, log_tx) = start_logger(cfg, opts)?;
     let log_stats = log_tx.as_ref().map(|t| Arc::clone(t.stats()));
-
-    // Tracker thread.
-    let stats = Arc::new(Mutex::new(RunStats::new(
-        cfg.cameras.len(),
-        cfg.objects.len(),
-    )));
-    let mailbox = Arc::new(Mailbox::default());
-    let (pool_tx, pool_rx) = crossbeam_channel::bounded::<Vec<u16>>(4 * cfg.cameras.len() + 8);
-    let tracker_stop = Arc::new(AtomicBool::new(false));
-    let fusion = Arc::new(crate::pipeline::fusion_for(cfg));
-    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
-    let tracker = {
-        let cfg = cfg.clone();
-        let fu = Arc::clone(&fusion);
-        let (mb, st, ts) = (
-            Arc::clone(&mailbox),
-            Arc::clone(&stats),
-            Arc::clone(&tracker_stop),
-        );
-        let flags = opts.flags;
-        let log = log_tx.clone();
-        std::thread::Builder::new()
-            .name("dexrig-track".into())
-            .spawn(move || {
-                crate::pipeline::run(
-                    &cfg,
-                    flags,
-                    crate::pipeline::TrackerIo {
-                        mailbox: &mb,
-                        stats: &st,
-                        log,
-                        stop: &ts,
-                        pool: &pool_tx,
-                        fusion: &fu,
-                        ready: &ready_tx,
-                        clock: std::sync::Arc::new(dexrig_ipc_schema::clock::SystemClock),
-                    },
-                )
-            })?
-    };
+    let (shared, tracker, ready) = start_tracker(cfg, opts, log_tx.clone())?;
     let diag_tx = log_tx;
-    // READY only once the tracker has built its models (BVHs, distance grids): sets that
-    // arrived before would be dropped for no reason the log shows.
-    let t_models = Instant::now();
-    loop {
-        match ready_rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(()) => break,
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
-                if stop.load(Ordering::Relaxed) {
-                    break;
-                }
-            }
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
-                // The tracker ended during set-up: its error comes out of join below.
-                break;
-            }
-        }
-    }
-    if tracker.is_finished() {
-        tracker_stop.store(true, Ordering::Relaxed);
-        return match tracker.join() {
-            Ok(Ok(())) => anyhow::bail!("the tracker thread ended during set-up"),
-            Ok(Err(e)) => Err(e.context("tracker set-up")),
-            Err(_) => anyhow::bail!("the tracker thread panicked during set-up"),
-        };
-    }
-    tracing::info!("models built in {:.1} s", t_models.elapsed().as_secs_f64());
-
+    let tracker = wait_ready(&ready, stop, &shared, tracker)?;
     notify(&[
         sd_notify::NotifyState::Ready,
         sd_notify::NotifyState::Status(&format!(
@@ -199,21 +462,25 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         names.poses()
     );
     let watchdog = sd_notify::watchdog_enabled().map(|d| d / 2);
+    let mut last_watchdog: Option<Instant> = None;
     let started = Instant::now();
-    let mut last_tick = Instant::now();
-    let mut tick_sets = 0u64;
-    let mut ticks = 0u64;
-    let mut assembler: Assembler<Frame> =
-        Assembler::new(cfg.cameras.len(), cfg.fps, cfg.deadline_ns);
-    let mut out = Vec::new();
-    // Per camera: last frame received (ns), last error logged.
-    let mut last_ns = vec![0u64; cams.len()];
-    let mut last_error_log: Vec<[Option<Instant>; 3]> = vec![[None; 3]; cams.len()];
+    let mut ingest = Ingest {
+        assembler: Assembler::new(cfg.cameras.len(), cfg.fps, cfg.deadline_ns),
+        out: Vec::new(),
+        last_ns: vec![0u64; cams.len()],
+        last_error_log: vec![[None; 3]; cams.len()],
+        last_tick: Instant::now(),
+        tick_sets: 0,
+        ticks: 0,
+    };
     while !stop.load(Ordering::Relaxed) && opts.duration.is_none_or(|d| started.elapsed() < d) {
         // Sleep until a camera notifies, or the set deadline / a 10 ms tick.
-        let timeout = assembler.deadline().map_or(Duration::from_millis(10), |d| {
-            Duration::from_nanos(d.saturating_sub(monotonic_ns()).clamp(200_000, 10_000_000))
-        });
+        let timeout = ingest
+            .assembler
+            .deadline()
+            .map_or(Duration::from_millis(10), |d| {
+                Duration::from_nanos(d.saturating_sub(monotonic_ns()).clamp(200_000, 10_000_000))
+            });
         let r = waitset.wait_and_process_once_with_timeout(
             |id| {
                 for (g, c) in guards.iter().zip(&cams) {
@@ -231,197 +498,24 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         }
         // Drain every subscriber (a notification may cover several frames).
         for (i, c) in cams.iter().enumerate() {
-            loop {
-                let sample = match c.sub.receive() {
-                    Ok(Some(s)) => s,
-                    Ok(None) => break,
-                    Err(e) => {
-                        tracing::warn!("camera {}: receive: {e:?}", c.serial);
-                        break;
-                    }
-                };
-                let now = monotonic_ns();
-                let h = *sample.user_header();
-                let payload = sample.payload();
-                let bad = match check_frame(&h, payload.len()) {
-                    Err(e) => Some((0, e.to_string())),
-                    Ok(()) if h.width != c.width || h.height != c.height => Some((
-                        1,
-                        format!(
-                            "camera {}: frame is {}×{}, the calibration says {}×{}",
-                            c.serial, h.width, h.height, c.width, c.height
-                        ),
-                    )),
-                    Ok(()) if h.serial_str() != c.serial => Some((
-                        2,
-                        format!(
-                            "camera {}: frame carries serial '{}'",
-                            c.serial,
-                            h.serial_str()
-                        ),
-                    )),
-                    Ok(()) => None,
-                };
-                if let Some((kind, msg)) = bad {
-                    if let Ok(mut st) = stats.lock() {
-                        st.frames_bad += 1;
-                    }
-                    // One line per camera and kind of fault every 5 s (they are counted).
-                    let last = &mut last_error_log[i][kind];
-                    if last.is_none_or(|t| t.elapsed() > Duration::from_secs(5)) {
-                        tracing::error!("dropped frame: {msg}");
-                        *last = Some(Instant::now());
-                    }
-                    continue;
-                }
-                let mut buf = pool_rx.try_recv().unwrap_or_default();
-                buf.clear();
-                buf.extend_from_slice(payload);
-                drop(sample);
-                let mut points = Vec::new();
-                fusion.project(i, &buf, h.depth_unit_m, &mut points);
-                last_ns[i] = now;
-                if let Ok(mut st) = stats.lock() {
-                    st.frames += 1;
-                    st.camera_frames[i] += 1;
-                }
-                let a = Arrival {
-                    camera: i,
-                    capture_ns: h.host_monotonic_ns,
-                    receive_ns: now,
-                    frame: Frame {
-                        header: h,
-                        depth: buf,
-                        points,
-                    },
-                };
-                if assembler.offer(a, &mut out) == Offered::Stale {
-                    if let Ok(mut st) = stats.lock() {
-                        st.frames_stale += 1;
-                    }
-                }
-            }
+            ingest.drain(i, c, &shared);
         }
-        assembler.poll(monotonic_ns(), &mut out);
-        for set in out.drain(..) {
-            tick_sets += 1;
-            if let Ok(mut st) = stats.lock() {
-                st.framesets += 1;
-                if !set.is_complete() {
-                    st.framesets_partial += 1;
-                    for m in set.missing() {
-                        st.camera_missing[m] += 1;
-                    }
-                }
-            }
-            if let Some(old) = mailbox.put(set) {
-                if let Ok(mut st) = stats.lock() {
-                    st.framesets_dropped += 1;
-                }
-                for a in old.frames.into_iter().flatten() {
-                    drop(a.frame.depth);
-                }
-            }
-        }
+        ingest.hand_out(&shared);
         if tracker.is_finished() {
             tracing::error!("the tracker thread stopped; see the error above");
             break;
         }
-        if last_tick.elapsed() >= Duration::from_secs(1) {
-            let dt = last_tick.elapsed().as_secs_f64();
-            last_tick = Instant::now();
-            let now = monotonic_ns();
-            let live = |i: usize| last_ns[i] > 0 && now - last_ns[i] < cfg.absent_after_ns;
-            let present: Vec<&str> = (0..cams.len())
-                .filter(|i| live(*i))
-                .map(|i| cams[i].serial.as_str())
-                .collect();
-            let absent: Vec<&str> = (0..cams.len())
-                .filter(|i| !live(*i))
-                .map(|i| cams[i].serial.as_str())
-                .collect();
-            let (lat, partial, dropped, work, fitted) = match stats.lock() {
-                Ok(st) => (
-                    st.stages.get("pose_published").and_then(|v| {
-                        let n = v.len().min(30);
-                        (n > 0).then(|| quantiles(&v[v.len() - n..]).p50)
-                    }),
-                    st.framesets_partial,
-                    st.framesets_dropped,
-                    st.budget_now,
-                    st.framesets_fitted,
-                ),
-                Err(_) => (None, 0, 0, crate::budget::Work::default(), 0),
-            };
-            let status = format!(
-                "{:.1} sets/s, latency p50 {} ms, cameras {}/{}{}, fitted {fitted}, partial {partial}, dropped {dropped}, budget {} points × {} passes",
-                tick_sets as f64 / dt,
-                lat.map_or("-".into(), |l| format!("{l:.1}")),
-                present.len(),
-                cams.len(),
-                if absent.is_empty() {
-                    String::new()
-                } else {
-                    format!(" (absent: {})", absent.join(" "))
-                },
-                work.points,
-                work.passes,
-            );
-            if let (Some(tx), Ok(st)) = (&diag_tx, stats.lock()) {
-                let unix = (now as i128
-                    + i128::from(dexrig_ipc_schema::clock::realtime_offset_ns()))
-                .max(0) as u64;
-                let j = serde_json::json!({
-                    "sets_per_s": tick_sets as f64 / dt,
-                    "frames": st.frames,
-                    "frames_bad": st.frames_bad,
-                    "frames_stale": st.frames_stale,
-                    "framesets": st.framesets,
-                    "framesets_partial": st.framesets_partial,
-                    "framesets_dropped": st.framesets_dropped,
-                    "framesets_fitted": st.framesets_fitted,
-                    "points_last": st.points.last().copied().unwrap_or(0.0),
-                    "budget_points": st.budget_now.points,
-                    "budget_passes": st.budget_now.passes,
-                    "budget_adapted_sets": st.budget_adapted_sets,
-                    "cameras_present": present,
-                    "cameras_absent": absent,
-                    "latency_p50_ms": lat,
-                    "log_dropped_queue": tx.stats().dropped_queue.load(Ordering::Relaxed),
-                    "log_errors": tx.stats().errors.load(Ordering::Relaxed),
-                });
-                tx.send(crate::logger::LogItem {
-                    topic: dexrig_ipc_schema::recording::DIAG_STATS.into(),
-                    log_ns: unix,
-                    publish_ns: unix,
-                    capture_mono_ns: None,
-                    payload: crate::logger::Payload::Json {
-                        schema_name: dexrig_ipc_schema::recording::STATS_SCHEMA_NAME,
-                        schema: dexrig_ipc_schema::recording::STATS_SCHEMA,
-                        text: j.to_string(),
-                    },
-                });
-            }
-            tick_sets = 0;
-            notify(&[sd_notify::NotifyState::Status(&status)]);
-            ticks += 1;
-            if ticks.is_multiple_of(5) {
-                tracing::info!("{status}");
-            }
-        }
+        ingest.tick(cfg, &cams, &shared, diag_tx.as_ref());
         if let Some(w) = watchdog {
-            static LAST: Mutex<Option<Instant>> = Mutex::new(None);
-            if let Ok(mut l) = LAST.lock() {
-                if l.is_none_or(|t| t.elapsed() >= w) {
-                    notify(&[sd_notify::NotifyState::Watchdog]);
-                    *l = Some(Instant::now());
-                }
+            if last_watchdog.is_none_or(|t| t.elapsed() >= w) {
+                notify(&[sd_notify::NotifyState::Watchdog]);
+                last_watchdog = Some(Instant::now());
             }
         }
     }
     notify(&[sd_notify::NotifyState::Stopping]);
     let seconds = started.elapsed().as_secs_f64();
-    tracker_stop.store(true, Ordering::Relaxed);
+    shared.tracker_stop.store(true, Ordering::Relaxed);
     let tracker_result = tracker.join();
     drop(diag_tx);
     let log_final = logger.map(Logger::finish).or(log_stats);
@@ -430,9 +524,20 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         Ok(Err(e)) => return Err(e.context("tracker")),
         Err(_) => anyhow::bail!("the tracker thread panicked"),
     }
-    let st = stats
+    let st = shared
+        .stats
         .lock()
         .map_err(|_| anyhow::anyhow!("stats poisoned"))?;
+    Ok(summary(cfg, &st, seconds, log_final.as_deref()))
+}
+
+/// The exit summary of a run.
+fn summary(
+    cfg: &Resolved,
+    st: &RunStats,
+    seconds: f64,
+    log: Option<&crate::logger::LoggerStats>,
+) -> Summary {
     let mut s = Summary {
         seconds,
         cameras: cfg.cameras.len(),
@@ -482,7 +587,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     for (k, v) in &st.stages {
         s.stages.insert((*k).to_owned(), quantiles(v));
     }
-    if let Some(l) = &log_final {
+    if let Some(l) = log {
         if let Ok(v) = l.logged_ms.lock() {
             s.stages.insert("logged".into(), quantiles(&v));
         }
@@ -501,7 +606,7 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
         s.log_dropped_error = l.dropped_error.load(Ordering::Relaxed);
         s.log_errors = l.errors.load(Ordering::Relaxed);
     }
-    Ok(s)
+    s
 }
 
 /// This process's CPU time (user + system, s).

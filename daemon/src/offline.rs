@@ -37,7 +37,7 @@ use dexrig_ipc_schema::{
 use crate::assembler::{Arrival, FrameSet};
 use crate::budget::Work;
 use crate::config::{ConfigError, Resolved};
-use crate::logger::{Logger, LoggerOptions};
+use crate::logger::{LogSender, Logger, LoggerOptions};
 use crate::pipeline::{fusion_for, Frame, PipelineFlags, Set};
 use crate::record::Snapshot;
 use crate::stats::{mean_max, MeanMax, RunStats};
@@ -511,33 +511,123 @@ fn find_snapshot(path: &Path, from_s: f64) -> Result<Snapshot, OfflineError> {
     })
 }
 
-/// Fits `opts.recording` into `opts.out`; `progress` is called after each set.
-///
-/// # Errors
-/// See [`OfflineError`]. A recording that ends mid-file is not an error: it is fitted up to
-/// its last readable set, with a warning, and `truncated` is set.
-#[allow(clippy::too_many_lines)]
-pub fn fit_recording(
-    opts: &FitOptions,
-    progress: &mut dyn FnMut(Progress),
-) -> Result<FitSummary, OfflineError> {
-    let t_wall = std::time::Instant::now();
-    let path = opts.recording.display().to_string();
-    let snapshot = match opts.from_s {
-        Some(t) => Some(find_snapshot(&opts.recording, t)?),
-        None => None,
-    };
-    let mut stream = Stream::open(&opts.recording, false)?;
-    // The configuration's metadata comes first in a dexrig recording; with --config given it
-    // is still read for the depth units and flags.
-    let mut meta: Option<mcap::records::Metadata> = None;
-    let mut lookahead: Vec<Item> = Vec::new();
-    let mut truncated = false;
+/// One set as recorded: its `/fit/poses`, each camera's depth, and the truth recorded with it.
+struct RecordedSet {
+    poses: PosesRecord,
+    depth: Vec<Option<Depth>>,
+    truth: Vec<TruthMessage>,
+}
+
+/// Groups the recording's messages into sets: a set's depth comes before its `/fit/poses`,
+/// its truth after, and the next set's depth (or poses) ends it.
+struct SetReader {
+    stream: Stream,
+    /// Messages read while looking for the configuration, handed out first.
+    lookahead: std::collections::VecDeque<Item>,
+    serial_index: BTreeMap<String, usize>,
+    pending: Vec<Option<Depth>>,
+    ready: Option<RecordedSet>,
+    any_depth: bool,
+    truncated: bool,
+}
+
+impl SetReader {
+    fn item(&mut self) -> Option<Item> {
+        if let Some(i) = self.lookahead.pop_front() {
+            return Some(i);
+        }
+        match self.stream.next() {
+            Ok(i) => i,
+            Err(e) => {
+                tracing::warn!(
+                    "{}: {e}: fitted up to the last readable set",
+                    self.stream.path
+                );
+                self.truncated = true;
+                None
+            }
+        }
+    }
+
+    /// The next complete set, `None` at the end of the readable file.
+    fn next_set(&mut self) -> Result<Option<RecordedSet>, OfflineError> {
+        let path = self.stream.path.clone();
+        while let Some(item) = self.item() {
+            let Item::Message {
+                topic,
+                log_ns,
+                publish_ns,
+                data,
+            } = item
+            else {
+                continue;
+            };
+            match topic {
+                Topic::Depth(serial) => {
+                    let Some(&i) = self.serial_index.get(&serial) else {
+                        return Err(OfflineError::UnknownCamera { path, serial });
+                    };
+                    self.any_depth = true;
+                    self.pending[i] =
+                        Some(decode_depth(&path, &serial, &data, log_ns, publish_ns)?);
+                    if let Some(r) = self.ready.take() {
+                        return Ok(Some(r));
+                    }
+                }
+                Topic::FitPoses => {
+                    let poses: PosesRecord =
+                        serde_json::from_slice(&data).map_err(|e| OfflineError::BadMessage {
+                            path: path.clone(),
+                            topic: rec::FIT_POSES,
+                            message: e.to_string(),
+                        })?;
+                    if !self.any_depth && !poses.cameras_present.is_empty() {
+                        return Err(OfflineError::NoDepth(path));
+                    }
+                    let depth = std::mem::replace(
+                        &mut self.pending,
+                        (0..self.serial_index.len()).map(|_| None).collect(),
+                    );
+                    let done = self.ready.replace(RecordedSet {
+                        poses,
+                        depth,
+                        truth: Vec::new(),
+                    });
+                    if done.is_some() {
+                        return Ok(done);
+                    }
+                }
+                Topic::TruthPoses => {
+                    let t = serde_json::from_slice::<TruthRecord>(&data)
+                        .map_err(|e| e.to_string())
+                        .and_then(|t| truth_message(&t))
+                        .map_err(|message| OfflineError::BadMessage {
+                            path: path.clone(),
+                            topic: rec::TRUTH_POSES,
+                            message,
+                        })?;
+                    if let Some(r) = &mut self.ready {
+                        r.truth.push(t);
+                    }
+                }
+                _ => {}
+            }
+        }
+        Ok(self.ready.take())
+    }
+}
+
+/// Opens the recording and reads up to its configuration's metadata record (it comes first in
+/// a dexrig recording; with `--config` given it is still read, for the depth units and flags).
+fn open_recording(
+    path: &Path,
+) -> Result<(Stream, Option<mcap::records::Metadata>, Vec<Item>, bool), OfflineError> {
+    let mut stream = Stream::open(path, false)?;
+    let mut lookahead = Vec::new();
     loop {
         match stream.next() {
             Ok(Some(Item::Metadata(m))) if m.name == rec::CONFIG_METADATA => {
-                meta = Some(m);
-                break;
+                return Ok((stream, Some(m), lookahead, false));
             }
             Ok(Some(Item::Metadata(_))) => {}
             Ok(Some(item)) => {
@@ -550,23 +640,109 @@ pub fn fit_recording(
                 );
                 lookahead.push(item);
                 if first_poses {
-                    break;
+                    return Ok((stream, None, lookahead, false));
                 }
             }
-            Ok(None) => break,
+            Ok(None) => return Ok((stream, None, lookahead, false)),
+            Err(e) if lookahead.is_empty() => {
+                return Err(OfflineError::Read {
+                    path: stream.path,
+                    message: e,
+                })
+            }
             Err(e) => {
-                if lookahead.is_empty() && meta.is_none() {
-                    return Err(OfflineError::Read {
-                        path: path.clone(),
-                        message: e,
-                    });
-                }
-                tracing::warn!("{path}: {e}: the recording ends here");
-                truncated = true;
-                break;
+                tracing::warn!("{}: {e}: the recording ends here", stream.path);
+                return Ok((stream, None, lookahead, true));
             }
         }
     }
+}
+
+/// The output: the daemon's logger, lossless, one file.
+fn start_output(out: &Path, cfg: &Resolved) -> Result<(Logger, LogSender), OfflineError> {
+    let dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    Logger::start(LoggerOptions {
+        dir,
+        file: out.file_name().map(|f| f.to_string_lossy().into_owned()),
+        queue: cfg.logging.queue.max(64),
+        rotate_bytes: u64::MAX,
+        rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
+        compression: match cfg.logging.compression.as_str() {
+            "zstd" => Some(mcap::Compression::Zstd),
+            "lz4" => Some(mcap::Compression::Lz4),
+            _ => None,
+        },
+        lossless: true,
+    })
+    .map_err(|source| OfflineError::Output {
+        path: out.display().to_string(),
+        source,
+    })
+}
+
+/// Waits for the output to be written; its first write error, if any.
+fn finish_output(out: &Path, logger: Logger) -> Result<(), OfflineError> {
+    let st = logger.finish();
+    if st.errors.load(std::sync::atomic::Ordering::Relaxed) == 0 {
+        return Ok(());
+    }
+    let message = st
+        .last_error
+        .lock()
+        .ok()
+        .and_then(|e| e.clone())
+        .unwrap_or_default();
+    Err(OfflineError::Output {
+        path: out.display().to_string(),
+        source: std::io::Error::other(message),
+    })
+}
+
+/// The flags: given, or as recorded.
+fn flags_of(opts: &FitOptions, meta: Option<&mcap::records::Metadata>) -> PipelineFlags {
+    let recorded = meta
+        .and_then(|m| m.metadata.get(rec::CONFIG_KEY_FLAGS))
+        .is_some_and(|f| f.split_whitespace().any(|a| a == "--init-from-truth"));
+    PipelineFlags {
+        init_from_truth: opts.init_from_truth.unwrap_or(recorded),
+    }
+}
+
+/// What the live run decided for the set (see [`Replayed`]); from a snapshot the worker's
+/// recorded timing no longer applies.
+fn replayed(p: &PosesRecord, cfg: &Resolved, from_snapshot: bool) -> Replayed {
+    Replayed {
+        work: Work {
+            points: p.budget_points.unwrap_or(cfg.budget.max_points),
+            passes: p.max_passes.unwrap_or(cfg.budget.max_passes),
+        },
+        worker_taken: if from_snapshot {
+            None
+        } else {
+            p.worker_taken.as_ref().map(Option::is_some)
+        },
+    }
+}
+
+/// Fits `opts.recording` into `opts.out`; `progress` is called after each set.
+///
+/// # Errors
+/// See [`OfflineError`]. A recording that ends mid-file is not an error: it is fitted up to
+/// its last readable set, with a warning, and `truncated` is set.
+pub fn fit_recording(
+    opts: &FitOptions,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<FitSummary, OfflineError> {
+    let t_wall = std::time::Instant::now();
+    let path = opts.recording.display().to_string();
+    let snapshot = match opts.from_s {
+        Some(t) => Some(find_snapshot(&opts.recording, t)?),
+        None => None,
+    };
+    let (stream, meta, lookahead, cut_early) = open_recording(&opts.recording)?;
     let (mut cfg, config_from) = configuration(opts, meta.as_ref(), &path)?;
     if let Some(n) = opts.threads {
         cfg.solver.threads = n;
@@ -581,56 +757,29 @@ pub fn fit_recording(
             OfflineError::NoDepth(path)
         });
     }
-    let recorded_truth_flag = meta
-        .as_ref()
-        .and_then(|m| m.metadata.get(rec::CONFIG_KEY_FLAGS))
-        .is_some_and(|f| f.split_whitespace().any(|a| a == "--init-from-truth"));
-    let flags = PipelineFlags {
-        init_from_truth: opts.init_from_truth.unwrap_or(recorded_truth_flag),
-    };
     let units = depth_units(&cfg, meta.as_ref());
-    let serial_index: BTreeMap<String, usize> = cfg
-        .cameras
-        .iter()
-        .enumerate()
-        .map(|(i, c)| (c.serial.clone(), i))
-        .collect();
-
-    // The output: the daemon's logger, lossless.
-    let out_dir = opts
-        .out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-    let out_file = opts
-        .out
-        .file_name()
-        .map(|f| f.to_string_lossy().into_owned());
-    let (logger, log) = Logger::start(LoggerOptions {
-        dir: out_dir,
-        file: out_file,
-        queue: cfg.logging.queue.max(64),
-        rotate_bytes: u64::MAX,
-        rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
-        compression: match cfg.logging.compression.as_str() {
-            "zstd" => Some(mcap::Compression::Zstd),
-            "lz4" => Some(mcap::Compression::Lz4),
-            _ => None,
-        },
-        lossless: true,
-    })
-    .map_err(|source| OfflineError::Output {
-        path: opts.out.display().to_string(),
-        source,
-    })?;
-
+    let mut reader = SetReader {
+        stream,
+        lookahead: lookahead.into(),
+        serial_index: cfg
+            .cameras
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.serial.clone(), i))
+            .collect(),
+        pending: (0..cfg.cameras.len()).map(|_| None).collect(),
+        ready: None,
+        any_depth: false,
+        truncated: cut_early,
+    };
+    let (logger, log) = start_output(&opts.out, &cfg)?;
     let clock: Arc<dyn Clock> = Arc::new(OfflineClock);
     let stats = Mutex::new(RunStats::new(cfg.cameras.len(), cfg.objects.len()));
     let fusion = fusion_for(&cfg);
     let models = Models::build(&cfg, clock.as_ref())?;
     let mut tracker = Tracker::new(TrackerSetup {
         cfg: &cfg,
-        flags,
+        flags: flags_of(opts, meta.as_ref()),
         models: &models,
         fusion: &fusion,
         stats: &stats,
@@ -641,155 +790,49 @@ pub fn fit_recording(
     let skip_to = snapshot.as_ref().map(|s| s.sequence);
     if let Some(s) = &snapshot {
         tracker.restore(s)?;
-        tracing::info!(
-            "{path}: starting after set {} (snapshot at {} ns)",
-            s.sequence,
-            s.capture_unix_ns
-        );
+        tracing::info!("{path}: starting after set {}", s.sequence);
     }
-
     let mut out = TrackOutput::default();
-    let mut pending: Vec<Option<Depth>> = (0..cfg.cameras.len()).map(|_| None).collect();
-    let mut ready: Option<(PosesRecord, Vec<Option<Depth>>)> = None;
-    let mut truth_in: Vec<TruthMessage> = Vec::new();
     let mut sets = 0u64;
-    let mut any_depth = false;
-    let mut next_item = |stream: &mut Stream, truncated: &mut bool| -> Option<Item> {
-        if !lookahead.is_empty() {
-            return Some(lookahead.remove(0));
+    while let Some(r) = reader.next_set()? {
+        if skip_to.is_some_and(|s| r.poses.sequence <= s) {
+            continue;
         }
-        match stream.next() {
-            Ok(i) => i,
-            Err(e) => {
-                tracing::warn!("{}: {e}: fitted up to the last readable set", stream.path);
-                *truncated = true;
-                None
-            }
-        }
-    };
-    let mut fit_one = |ready: (PosesRecord, Vec<Option<Depth>>),
-                       truth_in: &mut Vec<TruthMessage>,
-                       stream: &Stream,
-                       sets: &mut u64|
-     -> Result<(), OfflineError> {
-        let (p, depth) = ready;
-        if skip_to.is_some_and(|s| p.sequence <= s) {
-            truth_in.clear();
-            return Ok(());
-        }
-        let set = rebuild_set(&path, &cfg, &fusion, &units, &serial_index, &p, depth)?;
-        let replayed = Replayed {
-            work: Work {
-                points: p.budget_points.unwrap_or(cfg.budget.max_points),
-                passes: p.max_passes.unwrap_or(cfg.budget.max_passes),
-            },
-            worker_taken: if skip_to.is_some() {
-                None
-            } else {
-                p.worker_taken.as_ref().map(Option::is_some)
-            },
+        let set = rebuild_set(
+            &path,
+            &cfg,
+            &fusion,
+            &units,
+            &reader.serial_index,
+            &r.poses,
+            r.depth,
+        )?;
+        let input = TrackInput {
+            set: &set,
+            truth: &r.truth,
+            replayed: Some(replayed(&r.poses, &cfg, skip_to.is_some())),
         };
-        tracker.process(
-            &TrackInput {
-                set: &set,
-                truth: truth_in,
-                replayed: Some(replayed),
-            },
-            &mut out,
-        );
+        tracker.process(&input, &mut out);
         tracker.postprocess(&set, &mut out);
         for item in out.log.drain(..) {
             log.send(item);
         }
-        truth_in.clear();
-        *sets += 1;
+        sets += 1;
         progress(Progress {
-            sets: *sets,
-            bytes_read: stream.bytes_read,
-            bytes_total: stream.bytes_total,
+            sets,
+            bytes_read: reader.stream.bytes_read,
+            bytes_total: reader.stream.bytes_total,
         });
-        Ok(())
-    };
-    while let Some(item) = next_item(&mut stream, &mut truncated) {
-        let Item::Message {
-            topic,
-            log_ns,
-            publish_ns,
-            data,
-        } = item
-        else {
-            continue;
-        };
-        match topic {
-            Topic::Depth(serial) => {
-                if let Some(r) = ready.take() {
-                    fit_one(r, &mut truth_in, &stream, &mut sets)?;
-                }
-                let Some(&i) = serial_index.get(&serial) else {
-                    return Err(OfflineError::UnknownCamera { path, serial });
-                };
-                any_depth = true;
-                pending[i] = Some(decode_depth(&path, &serial, &data, log_ns, publish_ns)?);
-            }
-            Topic::FitPoses => {
-                if let Some(r) = ready.take() {
-                    fit_one(r, &mut truth_in, &stream, &mut sets)?;
-                }
-                let p: PosesRecord =
-                    serde_json::from_slice(&data).map_err(|e| OfflineError::BadMessage {
-                        path: path.clone(),
-                        topic: rec::FIT_POSES,
-                        message: e.to_string(),
-                    })?;
-                if !any_depth && !p.cameras_present.is_empty() {
-                    return Err(OfflineError::NoDepth(path));
-                }
-                let depth =
-                    std::mem::replace(&mut pending, (0..cfg.cameras.len()).map(|_| None).collect());
-                ready = Some((p, depth));
-            }
-            Topic::TruthPoses => {
-                let t = serde_json::from_slice::<TruthRecord>(&data)
-                    .map_err(|e| e.to_string())
-                    .and_then(|t| truth_message(&t))
-                    .map_err(|message| OfflineError::BadMessage {
-                        path: path.clone(),
-                        topic: rec::TRUTH_POSES,
-                        message,
-                    })?;
-                truth_in.push(t);
-            }
-            _ => {}
-        }
-    }
-    if let Some(r) = ready.take() {
-        fit_one(r, &mut truth_in, &stream, &mut sets)?;
     }
     tracker.stop();
     drop(tracker);
     drop(log);
-    let log_stats = logger.finish();
-    if log_stats.errors.load(std::sync::atomic::Ordering::Relaxed) > 0 {
-        let message = log_stats
-            .last_error
-            .lock()
-            .ok()
-            .and_then(|e| e.clone())
-            .unwrap_or_default();
-        return Err(OfflineError::Output {
-            path: opts.out.display().to_string(),
-            source: std::io::Error::other(message),
-        });
-    }
-    if !any_depth && sets == 0 {
-        return Err(OfflineError::NoDepth(path));
-    }
-    let seconds = t_wall.elapsed().as_secs_f64();
+    finish_output(&opts.out, logger)?;
     let st = stats.lock().map_err(|_| OfflineError::Read {
         path: path.clone(),
         message: "stats poisoned".into(),
     })?;
-    let truth = !st.hand_mpjpe_mm.is_empty() || st.object_add_s_mm.iter().any(|v| !v.is_empty());
+    let seconds = t_wall.elapsed().as_secs_f64();
     Ok(FitSummary {
         sets,
         seconds,
@@ -801,16 +844,35 @@ pub fn fit_recording(
         recording: path,
         out: opts.out.display().to_string(),
         config: config_from,
-        truncated,
+        truncated: reader.truncated,
         from_sequence: skip_to,
-        object_add_s_mm: truth.then(|| mean_max(&st.object_add_s_mm.concat())),
-        hand_mpjpe_mm: truth.then(|| mean_max(&st.hand_mpjpe_mm)),
-        hand_lost: st.hand_lost,
-        object_lost: st.object_lost.iter().sum(),
-        reinits: st.reinits,
-        hand_acquisitions: st.hand_acquisitions,
-        hand_switches: st.hand_switches,
+        ..FitSummary::from_stats(&st)
     })
+}
+
+impl FitSummary {
+    /// The counters of a run (the accuracy keys only when truth was scored).
+    fn from_stats(st: &RunStats) -> Self {
+        let truth =
+            !st.hand_mpjpe_mm.is_empty() || st.object_add_s_mm.iter().any(|v| !v.is_empty());
+        Self {
+            sets: 0,
+            seconds: 0.0,
+            sets_per_s: 0.0,
+            recording: String::new(),
+            out: String::new(),
+            config: String::new(),
+            truncated: false,
+            from_sequence: None,
+            object_add_s_mm: truth.then(|| mean_max(&st.object_add_s_mm.concat())),
+            hand_mpjpe_mm: truth.then(|| mean_max(&st.hand_mpjpe_mm)),
+            hand_lost: st.hand_lost,
+            object_lost: st.object_lost.iter().sum(),
+            reinits: st.reinits,
+            hand_acquisitions: st.hand_acquisitions,
+            hand_switches: st.hand_switches,
+        }
+    }
 }
 
 /// A set as the daemon fitted it: its cameras' depth, back-projected and cropped by the
