@@ -610,12 +610,56 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
         path: name.to_owned(),
         message: e.to_string(),
     })?;
-    let value = |key: &str, message: String| ConfigError::Value {
+    let (rig, fps, cameras, table) = cameras_of(&file, name, base)?;
+    check_workspace(&file.workspace, name)?;
+    let objects = objects_of(&file.objects, name, base)?;
+    let hand = hand_of(&file.hand, name, base)?;
+    let s = file.solver;
+    let max_points = check_solver(&s, name)?;
+    let (period_ms, deadline_ms, absent_ms) = ingest_of(&file.ingest, fps, name)?;
+    check_logging(&file.logging, name)?;
+    Ok(Resolved {
+        path: name.to_owned(),
+        text: text.to_owned(),
+        base_dir: base.to_path_buf(),
+        rig,
+        fps,
+        cameras,
+        table,
+        workspace: file.workspace,
+        objects,
+        hand,
+        solver: s,
+        budget: crate::budget::BudgetOptions {
+            adaptive: s.adaptive,
+            min_points: s.min_points,
+            max_points,
+            min_passes: s.min_passes,
+            max_passes: s.max_passes,
+            period_ms,
+            target_fraction: s.target_load,
+        },
+        deadline_ns: (deadline_ms * 1e6) as u64,
+        absent_after_ns: (absent_ms * 1e6) as u64,
+        logging: file.logging,
+    })
+}
+
+fn value_error(name: &str, key: &str, message: String) -> ConfigError {
+    ConfigError::Value {
         path: name.to_owned(),
         key: key.to_owned(),
         message,
-    };
-    // Cameras.
+    }
+}
+
+/// `[cameras]` and `[services]`: the rig id, frame rate, cameras and `T_world_table`.
+fn cameras_of(
+    file: &ConfigFile,
+    name: &str,
+    base: &Path,
+) -> Result<(String, f64, Vec<Camera>, Pose), ConfigError> {
+    let value = |key: &str, message: String| value_error(name, key, message);
     let (mut rig_id, mut fps, cameras, table) = match (&file.cameras.rig_file, file.cameras.sim) {
         (Some(_), Some(_)) => {
             return Err(value(
@@ -676,8 +720,12 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     if let Some(r) = &file.services.rig {
         rig_id.clone_from(r);
     }
-    // Workspace.
-    let ws = file.workspace;
+    Ok((rig_id, fps, cameras, table))
+}
+
+/// `[workspace]`.
+fn check_workspace(ws: &WorkspaceSection, name: &str) -> Result<(), ConfigError> {
+    let value = |key: &str, message: String| value_error(name, key, message);
     for i in 0..3 {
         if !(ws.min[i].is_finite() && ws.max[i].is_finite() && ws.min[i] < ws.max[i]) {
             return Err(value(
@@ -707,20 +755,29 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     if ws.pixel_stride == 0 {
         return Err(value("workspace.pixel_stride", "must be ≥ 1".into()));
     }
-    // Objects.
+    Ok(())
+}
+
+/// `[[object]]`: each mesh loaded (or built in), names unique.
+fn objects_of(
+    sections: &[ObjectSection],
+    name: &str,
+    base: &Path,
+) -> Result<Vec<ObjectSpec>, ConfigError> {
+    let value = |key: &str, message: String| value_error(name, key, message);
     let mut objects = Vec::new();
     let mut names = std::collections::BTreeSet::new();
-    if file.objects.len() > dexrig_ipc_schema::MAX_POSE_OBJECTS {
+    if sections.len() > dexrig_ipc_schema::MAX_POSE_OBJECTS {
         return Err(value(
             "object",
             format!(
                 "{} objects; the pose message carries at most {}",
-                file.objects.len(),
+                sections.len(),
                 dexrig_ipc_schema::MAX_POSE_OBJECTS
             ),
         ));
     }
-    for (i, o) in file.objects.iter().enumerate() {
+    for (i, o) in sections.iter().enumerate() {
         let key = |k: &str| format!("object[{i}].{k}");
         if o.name.is_empty()
             || !o
@@ -778,8 +835,13 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             initial,
         });
     }
-    // Hand.
-    let side = match file.hand.side.as_str() {
+    Ok(objects)
+}
+
+/// `[hand]`: the model loaded and scaled, the start, the subject's shape.
+fn hand_of(h: &HandSection, name: &str, base: &Path) -> Result<HandSpec, ConfigError> {
+    let value = |key: &str, message: String| value_error(name, key, message);
+    let side = match h.side.as_str() {
         "right" => Side::Right,
         "left" => Side::Left,
         s => {
@@ -789,10 +851,10 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             ))
         }
     };
-    let model = match file.hand.model.as_str() {
+    let model = match h.model.as_str() {
         "builtin" => default_hand(side),
         "mano" => {
-            let p = file.hand.file.as_ref().ok_or_else(|| {
+            let p = h.file.as_ref().ok_or_else(|| {
                 value(
                     "hand.file",
                     "model = \"mano\" needs file = <MANO JSON>".into(),
@@ -804,7 +866,7 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             m
         }
         "gltf" => {
-            let p = file.hand.file.as_ref().ok_or_else(|| {
+            let p = h.file.as_ref().ok_or_else(|| {
                 value(
                     "hand.file",
                     "model = \"gltf\" needs file = <WebXR hand .glb>".into(),
@@ -822,7 +884,7 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             ))
         }
     };
-    let scale = file.hand.scale;
+    let scale = h.scale;
     if !(scale.is_finite() && (0.5..=2.0).contains(&scale)) {
         return Err(value(
             "hand.scale",
@@ -834,10 +896,10 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     } else {
         model.scaled(scale)
     };
-    if file.hand.betas.iter().any(|b| !b.is_finite()) {
+    if h.betas.iter().any(|b| !b.is_finite()) {
         return Err(value("hand.betas", "must be finite".into()));
     }
-    let initial_params = match &file.hand.initial_params {
+    let initial_params = match &h.initial_params {
         None => None,
         Some(v) => {
             let a: [f64; 51] = v.as_slice().try_into().map_err(|_| {
@@ -853,14 +915,14 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
         }
     };
     // The subject's shape: a saved one, or the model's own size.
-    let shape_file = file.hand.shape_file.as_ref().map(|p| base.join(p));
+    let shape_file = h.shape_file.as_ref().map(|p| base.join(p));
     let (shape, shape_loaded) = match &shape_file {
         Some(p) if p.exists() => {
             let rec =
                 crate::shape_file::load(p).map_err(|e| value("hand.shape_file", e.to_string()))?;
             let mut sh = rec.shape;
-            if file.hand.betas.iter().any(|b| *b != 0.0) && sh.betas.iter().all(|b| *b == 0.0) {
-                sh.betas = file.hand.betas;
+            if h.betas.iter().any(|b| *b != 0.0) && sh.betas.iter().all(|b| *b == 0.0) {
+                sh.betas = h.betas;
             }
             (sh, true)
         }
@@ -875,12 +937,25 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
                     ),
                 ));
             }
-            (HandShape::from_betas(&file.hand.betas), false)
+            (HandShape::from_betas(&h.betas), false)
         }
-        None => (HandShape::from_betas(&file.hand.betas), false),
+        None => (HandShape::from_betas(&h.betas), false),
     };
-    // Solver.
-    let s = file.solver;
+    Ok(HandSpec {
+        model,
+        betas: h.betas,
+        initial_params,
+        model_name: h.model.clone(),
+        shape,
+        shape_file,
+        shape_loaded,
+        estimate_shape: h.estimate_shape && !shape_loaded,
+    })
+}
+
+/// `[solver]`; returns the point budget (`max_points`, or its old name `points`).
+fn check_solver(s: &SolverSection, name: &str) -> Result<usize, ConfigError> {
+    let value = |key: &str, message: String| value_error(name, key, message);
     let max_points = match (s.points, s.max_points) {
         (Some(a), Some(b)) if a != b => {
             return Err(value(
@@ -967,24 +1042,33 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
     if !(s.prior.is_finite() && s.prior >= 0.0) {
         return Err(value("solver.prior", format!("{} is not ≥ 0", s.prior)));
     }
-    // Ingest.
+    Ok(max_points)
+}
+
+/// `[ingest]`: the frame period, set deadline and absence time (ms).
+fn ingest_of(i: &IngestSection, fps: f64, name: &str) -> Result<(f64, f64, f64), ConfigError> {
+    let value = |key: &str, message: String| value_error(name, key, message);
     let period_ms = 1e3 / fps;
-    let deadline_ms = file.ingest.deadline_ms.unwrap_or(0.6 * period_ms);
+    let deadline_ms = i.deadline_ms.unwrap_or(0.6 * period_ms);
     if !(deadline_ms.is_finite() && deadline_ms > 0.0) {
         return Err(value(
             "ingest.deadline_ms",
             format!("{deadline_ms} is not positive"),
         ));
     }
-    let absent_ms = file.ingest.absent_after_ms.unwrap_or(10.0 * period_ms);
+    let absent_ms = i.absent_after_ms.unwrap_or(10.0 * period_ms);
     if !(absent_ms.is_finite() && absent_ms > 0.0) {
         return Err(value(
             "ingest.absent_after_ms",
             format!("{absent_ms} is not positive"),
         ));
     }
-    // Logging.
-    let l = &file.logging;
+    Ok((period_ms, deadline_ms, absent_ms))
+}
+
+/// `[logging]`.
+fn check_logging(l: &LoggingSection, name: &str) -> Result<(), ConfigError> {
+    let value = |key: &str, message: String| value_error(name, key, message);
     if !matches!(l.compression.as_str(), "zstd" | "lz4" | "none") {
         return Err(value(
             "logging.compression",
@@ -1011,40 +1095,7 @@ pub fn parse(text: &str, name: &str, base: &Path) -> Result<Resolved, ConfigErro
             ));
         }
     }
-    Ok(Resolved {
-        path: name.to_owned(),
-        text: text.to_owned(),
-        base_dir: base.to_path_buf(),
-        rig: rig_id,
-        fps,
-        cameras,
-        table,
-        workspace: ws,
-        objects,
-        hand: HandSpec {
-            model,
-            betas: file.hand.betas,
-            initial_params,
-            model_name: file.hand.model.clone(),
-            shape,
-            shape_file,
-            shape_loaded,
-            estimate_shape: file.hand.estimate_shape && !shape_loaded,
-        },
-        solver: s,
-        budget: crate::budget::BudgetOptions {
-            adaptive: s.adaptive,
-            min_points: s.min_points,
-            max_points,
-            min_passes: s.min_passes,
-            max_passes: s.max_passes,
-            period_ms,
-            target_fraction: s.target_load,
-        },
-        deadline_ns: (deadline_ms * 1e6) as u64,
-        absent_after_ns: (absent_ms * 1e6) as u64,
-        logging: file.logging,
-    })
+    Ok(())
 }
 
 fn to_pose(p: &PoseSection) -> Result<Pose, String> {
