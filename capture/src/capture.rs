@@ -69,15 +69,26 @@ pub enum CaptureError {
     #[error(transparent)]
     Ipc(#[from] dexrig_ipc_schema::IpcError),
     /// Another iceoryx2 failure.
-    #[error("camera {serial}: {what}: {message}")]
+    #[error("camera {serial}: {source}")]
     Iceoryx {
         /// Camera.
         serial: String,
-        /// What.
-        what: String,
-        /// iceoryx2's message.
-        message: String,
+        /// What failed, with iceoryx2's typed error as its source.
+        source: dexrig_ipc_schema::IpcError,
     },
+}
+
+/// `map_err` adapter: iceoryx2's error `E` as [`CaptureError::Iceoryx`] of camera `serial`.
+fn iox_err<E: std::error::Error + Send + Sync + 'static>(
+    serial: &str,
+    what: &str,
+) -> impl FnOnce(E) -> CaptureError {
+    let serial = serial.to_owned();
+    let what = what.to_owned();
+    move |e| CaptureError::Iceoryx {
+        serial,
+        source: dexrig_ipc_schema::iox(what)(e),
+    }
 }
 
 /// Publishes frames from `source` until `stop` is set, `max_frames` are out, or a recording
@@ -93,19 +104,10 @@ pub fn run(
 ) -> Result<Counters, CaptureError> {
     let info = source.info();
     let serial = info.serial.clone();
-    let err = |what: &str| {
-        let serial = serial.clone();
-        let what = what.to_owned();
-        move |e: &dyn std::fmt::Debug| CaptureError::Iceoryx {
-            serial,
-            what,
-            message: format!("{e:?}"),
-        }
-    };
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| err("create node")(&e))?;
+        .map_err(iox_err(&serial, "create node"))?;
     // Stale shared-memory resources of crashed processes.
     let _ = node.try_cleanup_dead_nodes();
     let name = ServiceNames::new(&opts.rig).depth(&serial);
@@ -125,17 +127,17 @@ pub fn run(
         .initial_max_slice_len(n)
         .allocation_strategy(AllocationStrategy::Static)
         .create()
-        .map_err(|e| err("create publisher")(&e))?;
+        .map_err(iox_err(&serial, "create publisher"))?;
     let notifier = event
         .notifier_builder()
         .create()
-        .map_err(|e| err("create notifier")(&e))?;
+        .map_err(iox_err(&serial, "create notifier"))?;
     let truth_publisher = if opts.publish_truth {
         let t = open_truth_service(&node, &ServiceNames::new(&opts.rig).truth())?;
         Some(
             t.publisher_builder()
                 .create()
-                .map_err(|e| err("create truth publisher")(&e))?,
+                .map_err(iox_err(&serial, "create truth publisher"))?,
         )
     } else {
         None

@@ -79,7 +79,7 @@ pub fn truth_subscribers(rig: &str) -> anyhow::Result<usize> {
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("truth check: create node: {e:?}"))?;
+        .map_err(dexrig_ipc_schema::iox("truth check: create node"))?;
     let svc = dexrig_ipc_schema::open_truth_service(&node, &name)?;
     Ok(svc.dynamic_config().number_of_subscribers())
 }
@@ -178,12 +178,14 @@ impl PoseWatch {
         let node = NodeBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("pose watch: create node: {e:?}"))?;
+            .map_err(dexrig_ipc_schema::iox("pose watch: create node"))?;
         let svc = dexrig_ipc_schema::open_pose_service(&node, &name)?;
         let sub = svc
             .subscriber_builder()
             .create()
-            .map_err(|e| anyhow::anyhow!("pose watch: subscribe to {name}: {e:?}"))?;
+            .map_err(dexrig_ipc_schema::iox(format!(
+                "pose watch: subscribe to {name}"
+            )))?;
         Ok(Self {
             _node: node,
             sub,

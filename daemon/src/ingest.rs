@@ -58,11 +58,17 @@ fn subscribe(
         let sub = svc
             .subscriber_builder()
             .create()
-            .map_err(|e| anyhow::anyhow!("camera {}: subscribe to {name}: {e:?}", c.serial))?;
+            .map_err(dexrig_ipc_schema::iox(format!(
+                "camera {}: subscribe to {name}",
+                c.serial
+            )))?;
         let listener = ev
             .listener_builder()
             .create()
-            .map_err(|e| anyhow::anyhow!("camera {}: listen on {name}: {e:?}", c.serial))?;
+            .map_err(dexrig_ipc_schema::iox(format!(
+                "camera {}: listen on {name}",
+                c.serial
+            )))?;
         cams.push(Cam {
             serial: c.serial.clone(),
             sub,
@@ -423,19 +429,22 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("create node: {e:?}"))?;
+        .map_err(dexrig_ipc_schema::iox("create node"))?;
     let _ = node.try_cleanup_dead_nodes();
     let cams = subscribe(cfg, &names, &node)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("create waitset: {e:?}"))?;
+        .map_err(dexrig_ipc_schema::iox("create waitset"))?;
     let mut guards = Vec::new();
     for c in &cams {
         guards.push(
             waitset
                 .attach_notification(&c.listener)
-                .map_err(|e| anyhow::anyhow!("camera {}: attach to waitset: {e:?}", c.serial))?,
+                .map_err(dexrig_ipc_schema::iox(format!(
+                    "camera {}: attach to waitset",
+                    c.serial
+                )))?,
         );
     }
     let (logger, log_tx) = start_logger(cfg, opts)?;

@@ -171,19 +171,25 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::R
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("create tracker node: {e:?}"))?;
+        .map_err(dexrig_ipc_schema::iox("create tracker node"))?;
     let pose_service = open_pose_service(&node, &names.poses())?;
     let publisher = pose_service
         .publisher_builder()
         .create()
-        .map_err(|e| anyhow::anyhow!("create publisher on {}: {e:?}", names.poses()))?;
+        .map_err(dexrig_ipc_schema::iox(format!(
+            "create publisher on {}",
+            names.poses()
+        )))?;
     // Truth enters the daemon only with --init-from-truth: without it, nothing subscribes.
     let truth = if flags.init_from_truth {
         let t = open_truth_service(&node, &names.truth())?;
         Some(
             t.subscriber_builder()
                 .create()
-                .map_err(|e| anyhow::anyhow!("subscribe to {}: {e:?}", names.truth()))?,
+                .map_err(dexrig_ipc_schema::iox(format!(
+                    "subscribe to {}",
+                    names.truth()
+                )))?,
         )
     } else {
         None

@@ -251,13 +251,13 @@ pub type TruthService =
 pub fn open_truth_service(node: &Node<ipc::Service>, name: &str) -> Result<TruthService, IpcError> {
     let sn: ServiceName = name
         .try_into()
-        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+        .map_err(iox(format!("service name '{name}'")))?;
     with_limits(
         node.service_builder(&sn)
             .publish_subscribe::<TruthMessage>(),
     )
     .open_or_create()
-    .map_err(|e| iox(format!("open truth service '{name}'"))(&e))
+    .map_err(iox(format!("open truth service '{name}'")))
 }
 
 /// Most objects a [`PoseMessage`] carries.
@@ -378,10 +378,10 @@ pub type PoseService =
 pub fn open_pose_service(node: &Node<ipc::Service>, name: &str) -> Result<PoseService, IpcError> {
     let sn: ServiceName = name
         .try_into()
-        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+        .map_err(iox(format!("service name '{name}'")))?;
     with_limits(node.service_builder(&sn).publish_subscribe::<PoseMessage>())
         .open_or_create()
-        .map_err(|e| iox(format!("open pose service '{name}'"))(&e))
+        .map_err(iox(format!("open pose service '{name}'")))
 }
 
 /// Service limits shared by every dexrig process.
@@ -455,25 +455,39 @@ pub type DepthService = iceoryx2::service::port_factory::publish_subscribe::Port
 /// The wake-up event service type.
 pub type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 
-/// Errors opening services.
+/// Errors of iceoryx2 calls: what was being done (naming the service, port or camera), with
+/// iceoryx2's own error kept as the typed source.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    /// Any iceoryx2 failure, with what was being done.
-    #[error("{what}: {message}")]
+    /// An iceoryx2 failure.
+    #[error("{what}: {source}")]
     Iceoryx {
         /// What failed (names the service).
         what: String,
-        /// iceoryx2's message.
-        message: String,
+        /// iceoryx2's error (e.g. `PublisherCreateError`, `NodeCreationFailure`).
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
 }
 
-fn iox(what: impl Into<String>) -> impl FnOnce(&dyn std::fmt::Debug) -> IpcError {
-    let what = what.into();
-    move |e| IpcError::Iceoryx {
-        what,
-        message: format!("{e:?}"),
+impl IpcError {
+    /// Wraps iceoryx2's error `source` with what was being done.
+    pub fn iceoryx<E: std::error::Error + Send + Sync + 'static>(
+        what: impl Into<String>,
+        source: E,
+    ) -> Self {
+        Self::Iceoryx {
+            what: what.into(),
+            source: Box::new(source),
+        }
     }
+}
+
+/// `map_err` adapter: [`IpcError::iceoryx`] with `what`.
+pub fn iox<E: std::error::Error + Send + Sync + 'static>(
+    what: impl Into<String>,
+) -> impl FnOnce(E) -> IpcError {
+    let what = what.into();
+    move |e| IpcError::iceoryx(what, e)
 }
 
 /// Applies [`LIMITS`] to a publish-subscribe service builder (no history: late joiners get
@@ -500,14 +514,14 @@ where
 pub fn open_depth_service(node: &Node<ipc::Service>, name: &str) -> Result<DepthService, IpcError> {
     let sn: ServiceName = name
         .try_into()
-        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+        .map_err(iox(format!("service name '{name}'")))?;
     with_limits(
         node.service_builder(&sn)
             .publish_subscribe::<[u16]>()
             .user_header::<FrameHeader>(),
     )
     .open_or_create()
-    .map_err(|e| iox(format!("open depth service '{name}'"))(&e))
+    .map_err(iox(format!("open depth service '{name}'")))
 }
 
 /// Opens (or creates, with [`LIMITS`]) the event service of the same name.
@@ -517,14 +531,14 @@ pub fn open_depth_service(node: &Node<ipc::Service>, name: &str) -> Result<Depth
 pub fn open_depth_event(node: &Node<ipc::Service>, name: &str) -> Result<EventService, IpcError> {
     let sn: ServiceName = name
         .try_into()
-        .map_err(|e| iox(format!("service name '{name}'"))(&e))?;
+        .map_err(iox(format!("service name '{name}'")))?;
     node.service_builder(&sn)
         .event()
         .max_notifiers(LIMITS.max_publishers)
         .max_listeners(LIMITS.max_subscribers)
         .max_nodes(LIMITS.max_nodes)
         .open_or_create()
-        .map_err(|e| iox(format!("open event service '{name}'"))(&e))
+        .map_err(iox(format!("open event service '{name}'")))
 }
 
 #[cfg(test)]
