@@ -23,11 +23,16 @@ fi
 bash scripts/setup-deps.sh
 bash scripts/setup-pyreader.sh
 export DEXRIG_PYTHON="$PWD/target/py-mcap/bin/python"
-# The daemon links no device or capture code: no v4l, no dexrig-capture among its normal
-# dependencies.
+# The daemon links no device, capture or simulator code: no v4l, no dexrig-capture, no
+# dexrig-sim among its normal dependencies; the fitting core links no simulator.
 fitd_deps=$(cargo tree -p dexrig-fitd -e normal --locked --prefix none)
-if grep -E '^(v4l|dexrig-capture) ' <<<"$fitd_deps"; then
-    echo "test.sh: dexrig-fitd depends on the crates above; it must not (README, Crates)" >&2
+if grep -E '^(v4l|dexrig-capture|dexrig-sim) ' <<<"$fitd_deps"; then
+    echo "test.sh: dexrig-fitd depends on the crates above; it must not (README, Layout)" >&2
+    exit 1
+fi
+fit_deps=$(cargo tree -p dexrig-fit -e normal --locked --prefix none)
+if grep -E '^dexrig-sim ' <<<"$fit_deps"; then
+    echo "test.sh: dexrig-fit depends on dexrig-sim; the fitting core must not (README, Layout)" >&2
     exit 1
 fi
 # The end-to-end tests start dexrig-capture and dexrig-fitd from target/release.

@@ -4,17 +4,17 @@
 //! [`D415Noise::with_edge_artifacts`]), quantised to millimetres. Deterministic for a given seed.
 
 use dexrig_fit::camera::Camera;
-use dexrig_fit::grasp::{
-    forearm_mesh, grasp_script_at, hand_with_forearm, GraspScript, GRASP_FRAMES,
-};
 use dexrig_fit::hand::{default_hand, HandModel, ShapedHand, Side};
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::mesh::Mesh;
-use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::{table_mesh, table_pose};
+use dexrig_sim::grasp::{
+    forearm_mesh, grasp_script_at, hand_with_forearm, GraspScript, GRASP_FRAMES,
+};
+use dexrig_sim::noise::{D415Noise, Rng};
+use dexrig_sim::synth::{table_mesh, table_pose};
 
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
 

@@ -6,7 +6,7 @@ use dexrig_fit::camera::{Camera, Intrinsics};
 use dexrig_fit::math::{look_at, Pose, Vec3};
 use dexrig_fit::mesh::shapes::box_mesh;
 use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
-use dexrig_fit::synth::{table_mesh, table_pose};
+use dexrig_sim::synth::{table_mesh, table_pose};
 
 #[test]
 fn plane_and_box_match_analytic_depth() {

@@ -10,12 +10,12 @@ use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3};
 use dexrig_fit::mesh::Mesh;
 use dexrig_fit::metrics::add_s;
-use dexrig_fit::noise::Rng;
+use dexrig_fit::rng::Rng;
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::solver::{
     linearize, solve_gradient_descent, solve_lm_schedule, GdOptions, LmOptions,
 };
-use dexrig_fit::synth::SimRig;
+use dexrig_sim::synth::SimRig;
 
 pub use dexrig_ipc_schema::stats::{median, percentile, Quantiles};
 
@@ -321,13 +321,13 @@ pub fn bench_fit(
     object_grid: bool,
     opts: dexrig_fit::joint::JointOptions,
 ) -> anyhow::Result<FitBench> {
-    use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
     use dexrig_fit::hand::{default_hand, Side};
     use dexrig_fit::joint::{
         hand_energy_and_gradient, HandHistory, HandState, JointOptions, JointTracker, ObjectState,
     };
     use dexrig_fit::mesh::shapes::builtin;
     use dexrig_fit::render::RenderItem;
+    use dexrig_sim::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))

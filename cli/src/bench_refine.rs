@@ -17,8 +17,8 @@ use dexrig_fit::hand::{default_hand, HandPose, Side};
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::{box_mesh, builtin};
 use dexrig_fit::mesh::{load_mesh_repaired, Mesh, MeshUnits};
-use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::{render_depth, DepthImage as Rendered, RenderItem};
+use dexrig_sim::noise::{D415Noise, Rng};
 
 use crate::bop_io::{DepthImage, SceneCamera};
 use crate::refine::{refine_estimate, NotRefined, RefineModel, RefineOptions};

@@ -6,9 +6,9 @@ use std::time::Instant;
 use serde::Serialize;
 
 use dexrig_capture::sim::{quantise_mm, SimScene};
-use dexrig_fit::grasp::GRASP_FRAMES;
-use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::DepthImage;
+use dexrig_sim::grasp::GRASP_FRAMES;
+use dexrig_sim::noise::{D415Noise, Rng};
 
 use crate::bench::Quantiles;
 

@@ -38,12 +38,12 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use serde::Serialize;
 
-use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::DepthImage;
 use dexrig_ipc_schema::{
     check_frame, flags, open_depth_event, open_depth_service, FrameError, FrameHeader, IpcError,
     ServiceNames, LIMITS,
 };
+use dexrig_sim::noise::{D415Noise, Rng};
 
 use crate::bench::Quantiles;
 

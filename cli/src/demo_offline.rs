@@ -13,8 +13,8 @@ use dexrig_fit::math::{rotation_angle_between, translation_distance};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::metrics::add_s;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::{demo_trajectory, SimRig};
 use dexrig_fit::tracker::{RigidTracker, TrackerOptions};
+use dexrig_sim::synth::{demo_trajectory, SimRig};
 
 use crate::bench::{median, Quantiles};
 

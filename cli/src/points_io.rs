@@ -5,7 +5,7 @@ use std::path::Path;
 
 use dexrig_fit::math::Vec3;
 use dexrig_fit::mesh::Mesh;
-use dexrig_fit::noise::Rng;
+use dexrig_fit::rng::Rng;
 
 /// Errors reading a point file.
 #[derive(Debug, thiserror::Error)]

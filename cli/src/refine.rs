@@ -350,12 +350,12 @@ fn dominant_plane(pts: &[Vec3], tol: f64) -> Option<(Vec3, f64)> {
     if pts.len() < 50 {
         return None;
     }
-    let mut rng = dexrig_fit::noise::Rng::new(0x5eed);
+    let mut rng = dexrig_fit::rng::Rng::new(0x5eed);
     let step = pts.len().div_ceil(2000).max(1);
     let sample: Vec<&Vec3> = pts.iter().step_by(step).collect();
     let mut best: Option<(usize, Vec3, f64)> = None;
     for _ in 0..200 {
-        let pick = |r: &mut dexrig_fit::noise::Rng| pts[(r.next_u64() % pts.len() as u64) as usize];
+        let pick = |r: &mut dexrig_fit::rng::Rng| pts[(r.next_u64() % pts.len() as u64) as usize];
         let (a, b, c) = (pick(&mut rng), pick(&mut rng), pick(&mut rng));
         let Some(n) = (b - a).cross(&(c - a)).try_normalize(1e-9) else {
             continue;

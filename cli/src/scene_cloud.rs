@@ -9,9 +9,9 @@ use dexrig_capture::sim::{SceneSpec, SimScene};
 use dexrig_fit::acquire::{explained_by, AcquireOptions};
 use dexrig_fit::hand::{HandModel, HandPose, HandShape};
 use dexrig_fit::math::{Pose, Vec3};
-use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::DepthImage;
 use dexrig_fit::sdf::MeshSdf;
+use dexrig_sim::noise::{D415Noise, Rng};
 
 /// Why the scene's cloud could not be set up.
 #[derive(Debug, thiserror::Error)]

@@ -17,8 +17,8 @@ use dexrig_fit::math::{
 };
 use dexrig_fit::mesh::shapes::{box_mesh, builtin};
 use dexrig_fit::mesh::{write_obj, Mesh};
-use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::{render_depth, DepthImage as Rendered, RenderItem};
+use dexrig_sim::noise::{D415Noise, Rng};
 
 const DEPTH_SCALE_MM: f64 = 0.1;
 

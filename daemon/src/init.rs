@@ -134,7 +134,7 @@ pub fn fit_upright(sdf: &MeshSdf, table: &Pose, cluster: &[Vec3]) -> Option<(Pos
 mod tests {
     use super::*;
     use dexrig_fit::mesh::shapes::builtin;
-    use dexrig_fit::synth::SimRig;
+    use dexrig_sim::synth::SimRig;
 
     #[test]
     fn clusters_touching_the_workspace_boundary_are_dropped() {

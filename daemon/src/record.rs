@@ -180,7 +180,7 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
         })
         .collect();
     if let Some(j) = &t.joint {
-        let root = dexrig_fit::grasp::hand_root_pose(&j.hand.shaped, &j.hand.pose);
+        let root = dexrig_fit::hand::hand_root_pose(&j.hand.shaped, &j.hand.pose);
         tfs.push(fg::transform("world", "hand", &root, capture_unix));
         if cfg.logging.scene {
             log.push(item(

@@ -8,7 +8,7 @@ use dexrig_fit::energy::{e_depth_and_gradient, EnergyOptions};
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
-use dexrig_fit::noise::Rng;
+use dexrig_fit::rng::Rng;
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::solver::{linearize, solve_lm, LmOptions};
 use std::hint::black_box;

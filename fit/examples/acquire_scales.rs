@@ -15,13 +15,13 @@
 //! MPJPE each had. Needs the WebXR hand (`$DEXRIG_DATA/hand` or `../shared/data/hand`).
 
 use dexrig_fit::acquire::{acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions};
-use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fit::math::Pose;
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::SimRig;
+use dexrig_sim::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_sim::synth::SimRig;
 
 /// A search must score this much better than the tracked hand to replace it (the daemon's).
 const CHECK_MARGIN: f64 = 0.02;
@@ -69,7 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let shaped = m.shaped(&[0.0; 10]);
             let script = grasp_script(&m, &shaped, &can_sdf, GRASP_FRAMES);
             let mut rig = SimRig::dexycb_like(3);
-            rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
+            rig.noise = Some(dexrig_sim::noise::D415Noise::with_edge_artifacts());
             rig.edge_step_m = 0.01;
             rig.budget = cloud_points;
             let mut line = format!("{side:?} {scale:.1}:");

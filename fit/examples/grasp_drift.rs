@@ -12,13 +12,13 @@
 //! PIP/DIP, tips) at the end. Needs the WebXR hand (`$DEXRIG_DATA/hand` or
 //! `../shared/data/hand`).
 
-use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandShape, Side};
 use dexrig_fit::joint::{HandState, JointOptions, JointTracker, ObjectState};
 use dexrig_fit::math::Vec3;
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::SimRig;
+use dexrig_sim::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_sim::synth::SimRig;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -69,7 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     if args.iter().any(|a| a == "--edges") {
         // The capture sim's noise, and the daemon's flying-pixel filter.
-        rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
+        rig.noise = Some(dexrig_sim::noise::D415Noise::with_edge_artifacts());
         rig.edge_step_m = 0.01;
     }
     if let Some(i) = args.iter().position(|a| a == "--edge-step") {

@@ -15,11 +15,11 @@
 //! `../shared/data/hand`).
 
 use dexrig_fit::calibrate::{estimate_shape, ShapeOptions, ShapeSet};
-use dexrig_fit::grasp::{grasp_script, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandShape, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
+use dexrig_sim::grasp::{grasp_script, GRASP_FRAMES};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();

@@ -1,7 +1,7 @@
 //! Pinhole depth cameras (OpenCV convention: x right, y down, z forward; pixel (u, v) is column
 //! u, row v, sampled at integer coordinates) and the built-in 8-camera ring rig.
 
-use crate::math::{look_at, Pose, Vec3};
+use crate::math::{Pose, Vec3};
 
 /// Pinhole intrinsics in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,7 +119,7 @@ impl Camera {
 /// discontinuity: one of its 4-neighbours has a return whose depth differs from its own by more
 /// than `max_step` (in the image's units; pixels without a return, 0 or non-finite, are not
 /// compared). Stereo depth puts "flying pixels" on such steps, at depths between the
-/// foreground and the background (the D415 does, and so does [`crate::noise::EdgeArtifacts`]);
+/// foreground and the background (the D415 does, and so does `dexrig_sim::noise::EdgeArtifacts`);
 /// they lie off every surface, and a fit pulls the model's silhouette towards them. Dropping
 /// every pixel on a step of a centimetre removes them and costs a ring of one or two pixels
 /// around each silhouette. A slanted surface steps by (pixel footprint) × tan(slant) per pixel:
@@ -146,25 +146,6 @@ pub fn on_depth_edge<T: Copy + Into<f64>>(
         || (v + 1 < height && step(u, v + 1))
 }
 
-/// The built-in simulated rig, like DexYCB's: `n` cameras on a ring of `radius` (m) around the
-/// vertical axis through `target`, at heights alternating between `target.z + 0.45` and
-/// `target.z + 0.65` m, all looking at `target`. World z is up. Distances to the target are
-/// about 0.6–0.9 m.
-pub fn ring_rig(n: usize, radius: f64, target: &Vec3, intrinsics: Intrinsics) -> Vec<Camera> {
-    (0..n)
-        .map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / n.max(1) as f64;
-            let height = if i % 2 == 0 { 0.45 } else { 0.65 };
-            let eye = target + Vec3::new(radius * a.cos(), radius * a.sin(), height);
-            Camera {
-                serial: format!("sim{i:02}"),
-                intrinsics,
-                pose: look_at(&eye, target, &Vec3::z()),
-            }
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -175,15 +156,5 @@ mod tests {
         let p = Vec3::new(0.05, -0.02, 0.7);
         let (u, v) = k.project(&p).unwrap();
         assert!((k.back_project(u, v, p.z) - p).norm() < 1e-12);
-    }
-
-    #[test]
-    fn ring_rig_looks_at_target_from_plausible_range() {
-        let t = Vec3::new(0.0, 0.0, 0.0);
-        for cam in ring_rig(8, 0.55, &t, Intrinsics::d415_640x480()) {
-            let local = cam.pose.inverse_transform_point(&t.into());
-            assert!(local.x.abs() < 1e-9 && local.y.abs() < 1e-9);
-            assert!(local.z > 0.6 && local.z < 1.0, "{}", local.z);
-        }
     }
 }

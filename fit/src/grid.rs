@@ -201,7 +201,7 @@ mod tests {
         let m = ellipsoid_mesh(Vec3::new(0.05, 0.05, 0.05), 4);
         let sdf = MeshSdf::new(&m, "s").unwrap();
         let grid = SdfGrid::new(&sdf, "s", 0.002, 0.02).unwrap();
-        let mut rng = crate::noise::Rng::new(1);
+        let mut rng = crate::rng::Rng::new(1);
         for _ in 0..500 {
             let p = rng.unit_vector() * rng.range(0.04, 0.06);
             let (d, g) = grid.sample(&p).unwrap();

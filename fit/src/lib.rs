@@ -1,6 +1,6 @@
 //! dexrig-fit: the pure fitting core of dexrig.
 //!
-//! No IPC, no MCAP, no clock: geometry in, poses out. Every reduction that feeds a result runs
+//! No IPC, no MCAP, no clock, no simulator (that is `dexrig-sim`): geometry in, poses out. Every reduction that feeds a result runs
 //! in a fixed order ([`par`]), so the same input gives bit-identical poses for any thread count.
 //!
 //! Units: metres, radians; frames are named in each item's docs (object, camera, world).
@@ -20,12 +20,10 @@
 //! | [`tracker`] | warm-started frame-to-frame rigid tracking |
 //! | [`hand`] | MANO-compatible articulated hand, default hand, pose Jacobian |
 //! | [`joint`] | joint hand + objects LM solve with priors, limits, temporal and penetration terms |
-//! | [`camera`] | pinhole cameras, back-projection, the built-in ring rig |
+//! | [`camera`] | pinhole cameras, back-projection, depth-step tests |
 //! | [`render`] | z-buffer depth rasteriser |
-//! | [`noise`] | deterministic RNG, D415 noise model |
+//! | [`rng`] | a deterministic random source (SplitMix64) |
 //! | [`cloud`] | crop and voxel downsampling |
-//! | [`synth`] | synthetic multi-camera observations and trajectories |
-//! | [`grasp`] | the scripted grasp (hand, forearm, can) with ground truth |
 //! | [`metrics`] | ADD, ADD-S |
 //! | [`par`] | deterministic parallel reduction |
 
@@ -40,17 +38,15 @@ pub mod cloud;
 pub mod energy;
 pub mod freespace;
 pub mod geometry;
-pub mod grasp;
 pub mod grid;
 pub mod hand;
 pub mod joint;
 pub mod math;
 pub mod mesh;
 pub mod metrics;
-pub mod noise;
 pub mod par;
 pub mod render;
+pub mod rng;
 pub mod sdf;
 pub mod solver;
-pub mod synth;
 pub mod tracker;

@@ -204,7 +204,7 @@ mod tests {
     #[test]
     fn row_span_covers_every_inside_pixel() {
         // Against the brute-force test over the bounding box, for many wide triangles.
-        let mut rng = crate::noise::Rng::new(9);
+        let mut rng = crate::rng::Rng::new(9);
         for _ in 0..200 {
             let mut p = || (rng.range(-50.0, 250.0), rng.range(-50.0, 250.0), 1.0);
             let (a, b, c) = (p(), p(), p());

@@ -9,13 +9,13 @@ use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3}
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::mesh::{load_mesh_repaired, Mesh, MeshUnits};
 use dexrig_fit::metrics::add_s;
-use dexrig_fit::noise::Rng;
+use dexrig_fit::rng::Rng;
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::solver::{
     solve_gradient_descent, solve_lm_grid_then_exact, solve_lm_schedule, GdOptions, LmOptions,
 };
-use dexrig_fit::synth::{demo_trajectory, SimRig};
 use dexrig_fit::tracker::{RigidTracker, TrackerOptions};
+use dexrig_sim::synth::{demo_trajectory, SimRig};
 
 const GATES: [f64; 3] = [0.05, 0.02, 0.01];
 

@@ -9,13 +9,13 @@ mod support;
 use dexrig_fit::acquire::{
     acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions, NotAcquired,
 };
-use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, HandModel, HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::SimRig;
+use dexrig_sim::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_sim::synth::SimRig;
 
 fn rendered_hand(side: Side) -> HandModel {
     support::webxr_hand(side).unwrap_or_else(|| default_hand(side).scaled(1.1))
@@ -31,7 +31,7 @@ struct Grasp {
     shaped: dexrig_fit::hand::ShapedHand,
     can: dexrig_fit::mesh::Mesh,
     can_sdf: MeshSdf,
-    script: dexrig_fit::grasp::GraspScript,
+    script: dexrig_sim::grasp::GraspScript,
     arm: dexrig_fit::mesh::Mesh,
 }
 
@@ -136,7 +136,7 @@ fn a_hand_found_sets_ago_is_followed_before_it_is_refined() {
     for side in [Side::Right, Side::Left] {
         let grasp = Grasp::new(side, 1.1);
         let mut rig = SimRig::dexycb_like(3);
-        rig.noise = Some(dexrig_fit::noise::D415Noise::with_edge_artifacts());
+        rig.noise = Some(dexrig_sim::noise::D415Noise::with_edge_artifacts());
         rig.edge_step_m = 0.01;
         rig.budget = 3000;
         let o = AcquireOptions::default();

@@ -3,9 +3,6 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use dexrig_fit::grasp::{
-    forearm_mesh, grasp_script, hand_root_pose, hand_with_forearm, GRASP_FRAMES,
-};
 use dexrig_fit::hand::{default_hand, HandPose, Side, NUM_POSE_PARAMS};
 use dexrig_fit::joint::{
     hand_energy_and_gradient, solve_joint_coarse_to_fine, HandHistory, HandState, JointOptions,
@@ -14,10 +11,13 @@ use dexrig_fit::joint::{
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::metrics::add_s;
-use dexrig_fit::noise::Rng;
 use dexrig_fit::render::RenderItem;
+use dexrig_fit::rng::Rng;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::SimRig;
+use dexrig_sim::grasp::{
+    forearm_mesh, grasp_script, hand_root_pose, hand_with_forearm, GRASP_FRAMES,
+};
+use dexrig_sim::synth::SimRig;
 
 fn random_pose(rng: &mut Rng) -> HandPose {
     let mut p = HandPose {

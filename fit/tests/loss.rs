@@ -6,16 +6,16 @@
 //! so the check can fail.
 
 use dexrig_fit::camera::Camera;
-use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, Side};
 use dexrig_fit::joint::{HandState, JointOptions, JointTracker, ObjectState};
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::metrics::add_s;
-use dexrig_fit::noise::{D415Noise, Rng};
 use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::{table_mesh, table_pose, SimRig};
+use dexrig_sim::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_sim::noise::{D415Noise, Rng};
+use dexrig_sim::synth::{table_mesh, table_pose, SimRig};
 
 /// Renders every camera, degrading the pixels of item `target` (index into `items`), and
 /// returns the fused, downsampled world points above the table.

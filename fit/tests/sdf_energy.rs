@@ -10,7 +10,7 @@ use dexrig_fit::energy::{
 use dexrig_fit::math::{retract, Pose, Twist, Vec3};
 use dexrig_fit::mesh::shapes::{builtin, ellipsoid_mesh};
 use dexrig_fit::mesh::Mesh;
-use dexrig_fit::noise::Rng;
+use dexrig_fit::rng::Rng;
 use dexrig_fit::sdf::MeshSdf;
 use proptest::prelude::*;
 

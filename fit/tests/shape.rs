@@ -8,13 +8,13 @@
 mod support;
 
 use dexrig_fit::calibrate::{estimate_shape, ShapeOptions, ShapeSet};
-use dexrig_fit::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
 use dexrig_fit::hand::{default_hand, HandModel, HandPose, HandShape, Side};
 use dexrig_fit::joint::{solve_joint_coarse_to_fine, HandState, JointOptions};
 use dexrig_fit::math::Vec3;
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::synth::SimRig;
+use dexrig_sim::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+use dexrig_sim::synth::SimRig;
 
 /// The rendered subject, and whether it is the WebXR hand.
 fn rendered_hand(side: Side) -> (HandModel, HandShape, bool) {

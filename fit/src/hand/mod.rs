@@ -25,3 +25,12 @@ pub use model::{
     NUM_POSE_PARAMS, TIP_JOINTS,
 };
 pub use surface_nets::surface_nets;
+
+use crate::math::Pose;
+
+/// The rigid transform the hand pose applies to its root: `x ↦ R_g (x − j0) + j0 + t`.
+pub fn hand_root_pose(shaped: &ShapedHand, pose: &HandPose) -> Pose {
+    let r = nalgebra::UnitQuaternion::from_scaled_axis(pose.global);
+    let j0 = shaped.joints[0];
+    Pose::from_parts((j0 + pose.trans - r * j0).into(), r)
+}

@@ -1,11 +1,11 @@
 //! A scripted grasp for tests, the simulator and benchmarks: a right hand approaches a can
 //! standing on the table, closes around it, lifts it and hands it over. Ground truth is exact.
 
-use crate::hand::{HandModel, HandPose, ShapedHand};
-use crate::math::{Pose, Vec3};
-use crate::mesh::shapes::cylinder_mesh;
-use crate::mesh::Mesh;
-use crate::sdf::MeshSdf;
+use dexrig_fit::hand::{HandModel, HandPose, ShapedHand};
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::mesh::shapes::cylinder_mesh;
+use dexrig_fit::mesh::Mesh;
+use dexrig_fit::sdf::MeshSdf;
 
 /// Frames of the scripted grasp at 30 fps (10 s).
 pub const GRASP_FRAMES: usize = 300;
@@ -33,16 +33,16 @@ pub fn hand_with_forearm<'a>(
     model: &'a HandModel,
     shaped: &ShapedHand,
     pose: &HandPose,
-    posed: &'a crate::hand::Posed,
+    posed: &'a dexrig_fit::hand::Posed,
     arm: &'a Mesh,
-) -> [crate::render::RenderItem<'a>; 2] {
+) -> [dexrig_fit::render::RenderItem<'a>; 2] {
     [
-        crate::render::RenderItem {
+        dexrig_fit::render::RenderItem {
             vertices: &posed.vertices,
             faces: &model.faces,
             pose: Pose::identity(),
         },
-        crate::render::RenderItem {
+        dexrig_fit::render::RenderItem {
             vertices: arm.vertices(),
             faces: arm.faces(),
             pose: hand_root_pose(shaped, pose) * forearm_in_hand(),
@@ -50,12 +50,7 @@ pub fn hand_with_forearm<'a>(
     ]
 }
 
-/// The rigid transform the hand pose applies to its root: `x ↦ R_g (x − j0) + j0 + t`.
-pub fn hand_root_pose(shaped: &ShapedHand, pose: &HandPose) -> Pose {
-    let r = nalgebra::UnitQuaternion::from_scaled_axis(pose.global);
-    let j0 = shaped.joints[0];
-    Pose::from_parts((j0 + pose.trans - r * j0).into(), r)
-}
+pub use dexrig_fit::hand::hand_root_pose;
 
 /// The grasp script: poses per frame, and the flexion that closes the hand without
 /// interpenetrating the can.
@@ -67,9 +62,9 @@ pub struct GraspScript {
     pub object: Vec<Pose>,
 }
 
-fn flexed(base: &HandPose, s: f64, side: crate::hand::Side) -> HandPose {
+fn flexed(base: &HandPose, s: f64, side: dexrig_fit::hand::Side) -> HandPose {
     HandPose {
-        joints: crate::hand::closed_joints(side, s),
+        joints: dexrig_fit::hand::closed_joints(side, s),
         ..*base
     }
 }
@@ -103,7 +98,7 @@ pub fn grasp_script_at(
     frames: usize,
 ) -> GraspScript {
     let n = frames.max(4);
-    let m = if model.side == crate::hand::Side::Left {
+    let m = if model.side == dexrig_fit::hand::Side::Left {
         -1.0
     } else {
         1.0

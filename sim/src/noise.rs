@@ -1,4 +1,4 @@
-//! A deterministic random source and a RealSense D415-like depth noise model.
+//! A RealSense D415-like depth noise model (its random source: [`dexrig_fit::rng::Rng`]).
 //!
 //! Noise: `σ(z) = z²·s / (f·B)` with subpixel accuracy `s ≈ 0.08 px` and baseline
 //! `B ≈ 55 mm` (about 0.6 mm at 0.5 m and 2.4 mm at 1 m for f ≈ 613 px), then quantisation to
@@ -19,71 +19,8 @@
 //!
 //! Then σ(z) noise, quantisation and the minimum range apply to every remaining return.
 
-use crate::render::DepthImage;
-
-/// SplitMix64: a small, fast, seedable generator. Same seed → same sequence, on every machine.
-#[derive(Debug, Clone)]
-pub struct Rng {
-    state: u64,
-    spare: Option<f64>,
-}
-
-impl Rng {
-    /// A generator from a seed.
-    pub fn new(seed: u64) -> Self {
-        Self {
-            state: seed ^ 0x9E37_79B9_7F4A_7C15,
-            spare: None,
-        }
-    }
-
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in [lo, hi).
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-
-    /// Standard normal (Box–Muller; each pair of uniforms gives two normals).
-    pub fn gaussian(&mut self) -> f64 {
-        if let Some(z) = self.spare.take() {
-            return z;
-        }
-        let u1 = self.uniform().max(1e-300);
-        let u2 = self.uniform();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
-    }
-
-    /// A random unit vector.
-    pub fn unit_vector(&mut self) -> nalgebra::Vector3<f64> {
-        loop {
-            let v = nalgebra::Vector3::new(
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-            );
-            let n = v.norm();
-            if n > 1e-3 && n <= 1.0 {
-                return v / n;
-            }
-        }
-    }
-}
+use dexrig_fit::render::DepthImage;
+pub use dexrig_fit::rng::Rng;
 
 /// D415-like depth noise parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,16 +1,16 @@
 //! Synthetic observations: render posed meshes for a set of cameras, add D415-like noise, and
 //! fuse the returns into one world-frame point cloud. Used by tests, the demo and benchmarks.
 
-use crate::camera::Camera;
-use crate::math::{Pose, Vec3};
-use crate::mesh::Mesh;
 use crate::noise::{D415Noise, Rng};
-use crate::render::{render_depth, DepthImage, RenderItem};
+use dexrig_fit::camera::Camera;
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::mesh::Mesh;
+use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
 
 /// A table: a 2 m × 2 m slab, 2 mm thick, centred on its origin. [`SimRig`] renders it at
 /// [`table_pose`], so its top is the world z = 0 plane (world z is up).
 pub fn table_mesh() -> Mesh {
-    crate::mesh::shapes::box_mesh(Vec3::new(2.0, 2.0, 0.002), 1.0)
+    dexrig_fit::mesh::shapes::box_mesh(Vec3::new(2.0, 2.0, 0.002), 1.0)
 }
 
 /// Where [`SimRig`] puts [`table_mesh`]: top face at world z = 0.
@@ -20,7 +20,7 @@ pub fn table_pose() -> Pose {
 
 /// Renders `items` for every camera (reusing `buffers`), adds noise when given, and appends the
 /// world points (pixel stride `stride`) above `min_world_z` (m) to `out`, dropping pixels on
-/// depth steps over `edge_step_m` (m; 0 keeps them; [`crate::camera::on_depth_edge`]).
+/// depth steps over `edge_step_m` (m; 0 keeps them; [`dexrig_fit::camera::on_depth_edge`]).
 #[allow(clippy::too_many_arguments)]
 pub fn observe(
     cameras: &[Camera],
@@ -87,7 +87,7 @@ pub struct SimRig {
     /// Smallest voxel (m) tried when downsampling.
     pub voxel_m: f64,
     /// Drop pixels on depth steps larger than this (m; 0 keeps them): the flying-pixel filter
-    /// of the daemon's fusion ([`crate::camera::on_depth_edge`]). Off in
+    /// of the daemon's fusion ([`dexrig_fit::camera::on_depth_edge`]). Off in
     /// [`SimRig::dexycb_like`], whose noise has no edge artefacts.
     pub edge_step_m: f64,
     rng: Rng,
@@ -101,11 +101,11 @@ impl SimRig {
     /// fused cloud downsampled to 6,000 points.
     pub fn dexycb_like(seed: u64) -> Self {
         Self {
-            cameras: crate::camera::ring_rig(
+            cameras: dexrig_rig::cameras::ring_rig(
                 8,
                 0.55,
                 &Vec3::new(0.0, 0.0, 0.1),
-                crate::camera::Intrinsics::d415_640x480(),
+                dexrig_fit::camera::Intrinsics::d415_640x480(),
             ),
             noise: Some(D415Noise::default()),
             with_table: true,
@@ -157,7 +157,7 @@ impl SimRig {
             &mut pts,
         );
         if self.budget > 0 {
-            crate::cloud::downsample_to_budget(&pts, self.budget, self.voxel_m)
+            dexrig_fit::cloud::downsample_to_budget(&pts, self.budget, self.voxel_m)
         } else {
             pts
         }
