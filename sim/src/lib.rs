@@ -8,10 +8,12 @@
 //! | [`grasp`] | the scripted grasp (hand, forearm, can) with ground truth |
 //! | [`synth`] | synthetic multi-camera observations and trajectories ([`synth::SimRig`]) |
 //! | [`noise`] | the D415 depth noise model and stereo edge artefacts |
+//! | [`scene`] | the sim scene, defined once: hand, objects, grasp, cameras, truth, renders |
 //!
 //! Units: metres; poses `T_world_x`. Deterministic: the same seed gives the same depth on
 //! every machine.
 
 pub mod grasp;
 pub mod noise;
+pub mod scene;
 pub mod synth;
