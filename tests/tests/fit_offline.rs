@@ -73,17 +73,28 @@ fn fit(rec: &Path, out: &Path, threads: Option<usize>, from_s: Option<f64>) -> F
 }
 
 /// A live run of the sim rig recording every set's depth, stopped once the hand has been
-/// tracked for 25 sets.
-fn record_live(work: &Path) -> PathBuf {
-    let rec = work.join("live.mcap");
+/// tracked for 25 sets; with `truth`, hand and objects start from the sim's truth (recorded
+/// on `/truth/poses`), else the hand is found from depth alone.
+fn record_live(work: &Path, truth: bool) -> PathBuf {
+    let rec = work.join(if truth {
+        "live-truth.mcap"
+    } else {
+        "live.mcap"
+    });
     let spec = RigSpec {
         cameras: 4,
-        init_from_truth: false,
+        init_from_truth: truth,
         depth_every: 1,
         // Appended to [logging]: a snapshot every second, and a queue deep enough that a
         // loaded machine's logger falls behind without dropping (checked below).
         extra_config: "snapshot_s = 1.0\nqueue = 4096\ncompression = \"none\"\n".into(),
-        ..RigSpec::sim("fitoff", work.to_path_buf(), Some(rec.clone())).unwrap()
+        // Each test's rig has its own service names (the tests of a file share a pid).
+        ..RigSpec::sim(
+            if truth { "fitofft" } else { "fitoff" },
+            work.to_path_buf(),
+            Some(rec.clone()),
+        )
+        .unwrap()
     };
     let mut run = RigRun::start(spec, Duration::from_millis(500)).unwrap();
     let mut watch = run.watch_poses().unwrap();
@@ -106,7 +117,9 @@ fn record_live(work: &Path) -> PathBuf {
         "the live run's logger dropped messages ({:?}): the recording is not complete",
         s.log_dropped_by_topic
     );
-    assert!(s.hand_acquisitions >= 1, "no hand acquired live: {s:?}");
+    if !truth {
+        assert!(s.hand_acquisitions >= 1, "no hand acquired live: {s:?}");
+    }
     rec
 }
 
@@ -115,7 +128,7 @@ fn an_offline_fit_of_a_live_recording_reproduces_its_poses_exactly() {
     let work = std::env::temp_dir().join(format!("dexrig-fitoff-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     std::fs::create_dir_all(&work).unwrap();
-    let rec = record_live(&work);
+    let rec = record_live(&work, false);
     let live = poses(&rec);
     assert!(live.len() >= 25, "{} sets recorded", live.len());
     assert!(
@@ -197,5 +210,35 @@ fn an_offline_fit_of_a_live_recording_reproduces_its_poses_exactly() {
         Err(OfflineError::NoSnapshot { .. }) => {}
         other => panic!("--from-s -1: {other:?}"),
     }
+    let _ = std::fs::remove_dir_all(&work);
+}
+
+/// Started from truth, the recording carries `/truth/poses`: the offline fit equals live and
+/// its summary scores the poses against that truth, as the daemon's does.
+#[test]
+fn an_offline_fit_started_from_recorded_truth_equals_live_and_is_scored() {
+    let work = std::env::temp_dir().join(format!("dexrig-fitoff-truth-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(&work).unwrap();
+    let rec = record_live(&work, true);
+    let live = poses(&rec);
+    let out = work.join("fit.mcap");
+    let s = fit(&rec, &out, None, None);
+    if let Some(d) = first_difference(&live, &poses(&out)) {
+        panic!("offline from truth differs from live: {d}");
+    }
+    let mpjpe = s
+        .hand_mpjpe_mm
+        .expect("hand MPJPE scored against the recorded truth");
+    let add_s = s
+        .object_add_s_mm
+        .expect("object ADD-S scored against the recorded truth");
+    assert_eq!(mpjpe.n as u64, s.sets, "{s:?}");
+    assert!(
+        add_s.n > 0 && add_s.mean.is_finite() && mpjpe.mean.is_finite(),
+        "{s:?}"
+    );
+    // Truth was the start: the hand is the sim's own model, so it stays close.
+    assert!(mpjpe.mean < 20.0, "{s:?}");
     let _ = std::fs::remove_dir_all(&work);
 }
