@@ -45,7 +45,7 @@ use foxglove::Decode;
 use mcap::records::{MessageHeader, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 
-use dexrig_ipc_schema::{TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION};
+use dexrig_ipc_schema::TruthMessage;
 
 use crate::clock::monotonic_ns;
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
@@ -297,47 +297,13 @@ struct FitJson {
     frame_slot: u64,
 }
 
-#[derive(serde::Deserialize)]
-struct TruthJson {
-    frame_slot: u64,
-    hand_params: Vec<f64>,
-    keypoints: Vec<[f64; 3]>,
-    objects: Vec<Vec<f64>>,
-}
-
-/// A `/truth/poses` JSON text as a [`TruthMessage`].
+/// A `/truth/poses` JSON text as a [`TruthMessage`] ([`rec::parse_truth`]).
 ///
 /// # Errors
 /// Invalid JSON, a missing field, not 51 hand parameters, not 21 keypoints, or an object pose
 /// that is not 7 numbers.
-pub fn parse_truth(text: &[u8]) -> Result<TruthMessage, String> {
-    let t: TruthJson = serde_json::from_slice(text).map_err(|e| e.to_string())?;
-    let hand_params: [f64; 51] = t
-        .hand_params
-        .as_slice()
-        .try_into()
-        .map_err(|_| format!("{} hand_params; expected 51", t.hand_params.len()))?;
-    let keypoints: [[f64; 3]; 21] = t
-        .keypoints
-        .as_slice()
-        .try_into()
-        .map_err(|_| format!("{} keypoints; expected 21", t.keypoints.len()))?;
-    let mut object_poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; MAX_TRUTH_OBJECTS];
-    for (k, (p, o)) in object_poses.iter_mut().zip(&t.objects).enumerate() {
-        *p = o
-            .as_slice()
-            .try_into()
-            .map_err(|_| format!("object {k}: {} numbers; expected 7", o.len()))?;
-    }
-    Ok(TruthMessage {
-        magic: SCHEMA_MAGIC,
-        version: SCHEMA_VERSION,
-        object_count: t.objects.len().min(MAX_TRUTH_OBJECTS) as u16,
-        frame_slot: t.frame_slot,
-        hand_params,
-        keypoints,
-        object_poses,
-    })
+pub fn parse_truth(text: &[u8]) -> Result<TruthMessage, rec::TruthJsonError> {
+    rec::parse_truth(text)
 }
 
 /// Checks a decoded depth image against the expected size; `Err` says what was found.
@@ -474,7 +440,8 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
                 }
             }
             Topic::TruthPoses => {
-                let t = parse_truth(&m.data).map_err(|e| bad(rec::TRUTH_POSES.into(), e))?;
+                let t = parse_truth(&m.data)
+                    .map_err(|e| bad(rec::TRUTH_POSES.into(), e.to_string()))?;
                 out.truths.insert(m.header.publish_time, t);
             }
             Topic::DiagStats | Topic::FitState | Topic::Other => {}
@@ -915,11 +882,13 @@ mod tests {
         let short = serde_json::json!({"frame_slot": 9, "hand_params": vec![0.5; 50], "keypoints": kp, "objects": []});
         assert!(parse_truth(short.to_string().as_bytes())
             .unwrap_err()
-            .contains("50 hand_params"));
+            .to_string()
+            .contains("hand_params: 50 values"));
         let obj = serde_json::json!({"frame_slot": 9, "hand_params": vec![0.5; 51], "keypoints": kp, "objects": [[1.0]]});
         assert!(parse_truth(obj.to_string().as_bytes())
             .unwrap_err()
-            .contains("object 0"));
+            .to_string()
+            .contains("objects[0]"));
         assert!(parse_truth(b"{").is_err());
     }
 }

@@ -10,17 +10,17 @@
 use std::sync::{Arc, Mutex};
 
 use dexrig_capture::sim::SimSource;
-use dexrig_capture::Source;
-use dexrig_fitd::assembler::{Arrival, FrameSet};
-use dexrig_fitd::pipeline::{fusion_for, Frame, PipelineFlags, Set};
+use dexrig_fitd::pipeline::{fusion_for, PipelineFlags, Set};
 use dexrig_fitd::stats::RunStats;
 use dexrig_fitd::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
 use dexrig_ipc_schema::clock::MockClock;
-use dexrig_ipc_schema::{FrameHeader, TruthMessage};
+use dexrig_ipc_schema::TruthMessage;
+
+#[path = "../tests/support/mod.rs"]
+mod support;
 
 fn main() {
-    let text = "[cameras]\nsim = 8\nfps = 30\n\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n\n[hand]\nside = \"right\"\nestimate_shape = false\n\n[solver]\nthreads = 1\n\n[logging]\nenabled = false\n";
-    let cfg = dexrig_fitd::config::parse(text, "alloc", std::path::Path::new(".")).unwrap();
+    let cfg = support::sim_config(1);
     let fusion = fusion_for(&cfg);
     let clock: Arc<dyn dexrig_ipc_schema::clock::Clock> = Arc::new(MockClock::new(1, 0));
     let models = Models::build(&cfg, clock.as_ref()).unwrap();
@@ -41,44 +41,9 @@ fn main() {
     let mut cams: Vec<SimSource> = (0..8)
         .map(|i| SimSource::new(i, 30.0, true, 7).unwrap())
         .collect();
-    let mut sets: Vec<(Set, TruthMessage)> = Vec::new();
-    for slot in 0..20u64 {
-        let mut frames = Vec::new();
-        let mut truth = None;
-        for (i, cam) in cams.iter_mut().enumerate() {
-            let info = cam.info();
-            let mut depth = vec![0u16; (info.width * info.height) as usize];
-            let meta = cam.next_frame(slot, &mut depth).unwrap();
-            if i == 0 {
-                truth = Some(Source::truth(cam, slot).unwrap());
-            }
-            let mut header = FrameHeader::new(&info.serial, i as u32, info.width, info.height);
-            header.device_frame_counter = meta.device_frame_counter;
-            header.depth_unit_m = 0.001;
-            let mut points = Vec::new();
-            fusion.project(i, &depth, 0.001, &mut points);
-            frames.push(Some(Arrival {
-                camera: i,
-                capture_ns: slot,
-                receive_ns: slot,
-                frame: Frame {
-                    header,
-                    depth,
-                    points,
-                },
-            }));
-        }
-        sets.push((
-            FrameSet {
-                sequence: slot,
-                frames,
-                present: 0xff,
-                capture_ns: slot,
-                complete_ns: slot,
-            },
-            truth.unwrap(),
-        ));
-    }
+    let sets: Vec<(Set, TruthMessage)> = (0..20u64)
+        .map(|slot| support::sim_set(&mut cams, &fusion, slot))
+        .collect();
     let mut out = TrackOutput::default();
     for (k, (set, truth)) in sets.iter().enumerate() {
         let p = allocation_counter::measure(|| {

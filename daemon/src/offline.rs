@@ -30,9 +30,7 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 use dexrig_fit::math::Vec3;
 use dexrig_ipc_schema::clock::Clock;
 use dexrig_ipc_schema::recording::{self as rec, Topic};
-use dexrig_ipc_schema::{
-    FrameHeader, TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION,
-};
+use dexrig_ipc_schema::{FrameHeader, TruthMessage};
 
 use crate::assembler::{Arrival, FrameSet};
 use crate::budget::Work;
@@ -325,43 +323,6 @@ fn present_or_null<'de, D: serde::Deserializer<'de>>(
     Option::<String>::deserialize(d).map(Some)
 }
 
-#[derive(Debug, Clone, serde::Deserialize)]
-struct TruthRecord {
-    frame_slot: u64,
-    hand_params: Vec<f64>,
-    keypoints: Vec<[f64; 3]>,
-    objects: Vec<Vec<f64>>,
-}
-
-fn truth_message(t: &TruthRecord) -> Result<TruthMessage, String> {
-    let hand_params: [f64; 51] = t
-        .hand_params
-        .as_slice()
-        .try_into()
-        .map_err(|_| format!("hand_params has {} values, not 51", t.hand_params.len()))?;
-    let keypoints: [[f64; 3]; 21] = t
-        .keypoints
-        .as_slice()
-        .try_into()
-        .map_err(|_| format!("keypoints has {} points, not 21", t.keypoints.len()))?;
-    let mut object_poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; MAX_TRUTH_OBJECTS];
-    for (d, s) in object_poses.iter_mut().zip(&t.objects) {
-        *d = s
-            .as_slice()
-            .try_into()
-            .map_err(|_| format!("an object pose has {} values, not 7", s.len()))?;
-    }
-    Ok(TruthMessage {
-        magic: SCHEMA_MAGIC,
-        version: SCHEMA_VERSION,
-        object_count: t.objects.len().min(MAX_TRUTH_OBJECTS) as u16,
-        frame_slot: t.frame_slot,
-        hand_params,
-        keypoints,
-        object_poses,
-    })
-}
-
 /// One camera's recorded depth frame of the set being read.
 struct Depth {
     width: u32,
@@ -598,14 +559,11 @@ impl SetReader {
                     }
                 }
                 Topic::TruthPoses => {
-                    let t = serde_json::from_slice::<TruthRecord>(&data)
-                        .map_err(|e| e.to_string())
-                        .and_then(|t| truth_message(&t))
-                        .map_err(|message| OfflineError::BadMessage {
-                            path: path.clone(),
-                            topic: rec::TRUTH_POSES,
-                            message,
-                        })?;
+                    let t = rec::parse_truth(&data).map_err(|e| OfflineError::BadMessage {
+                        path: path.clone(),
+                        topic: rec::TRUTH_POSES,
+                        message: e.to_string(),
+                    })?;
                     if let Some(r) = &mut self.ready {
                         r.truth.push(t);
                     }

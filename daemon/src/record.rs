@@ -216,23 +216,13 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
         },
     });
     if let Some(truth) = t.truth() {
-        let objs: Vec<Vec<f64>> = truth.object_poses
-            [..usize::from(truth.object_count).min(truth.object_poses.len())]
-            .iter()
-            .map(|p| p.to_vec())
-            .collect();
-        let tj = serde_json::json!({
-            "frame_slot": truth.frame_slot,
-            "hand_params": truth.hand_params.to_vec(),
-            "keypoints": truth.keypoints.to_vec(),
-            "objects": objs,
-        });
+        let tj = serde_json::to_string(&rec::TruthJson::from_message(truth)).unwrap_or_default();
         out.log.push(item(
             rec::TRUTH_POSES.into(),
             Payload::Json {
                 schema_name: rec::TRUTH_SCHEMA_NAME,
                 schema: rec::TRUTH_SCHEMA,
-                text: tj.to_string(),
+                text: tj,
             },
         ));
     }

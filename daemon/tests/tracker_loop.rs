@@ -11,16 +11,18 @@ use std::sync::{Arc, Mutex};
 
 use dexrig_capture::sim::SimSource;
 use dexrig_capture::Source;
-use dexrig_fitd::assembler::{Arrival, FrameSet};
-use dexrig_fitd::fusion::Fusion;
 use dexrig_fitd::pipeline::{
-    fusion_for, run_with, Frame, Mailbox, PipelineFlags, Set, TrackerIo, TrackerLinks,
+    fusion_for, run_with, Mailbox, PipelineFlags, Set, TrackerIo, TrackerLinks,
 };
 use dexrig_fitd::record::Snapshot;
 use dexrig_fitd::stats::RunStats;
 use dexrig_fitd::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
 use dexrig_ipc_schema::clock::MockClock;
-use dexrig_ipc_schema::{FrameHeader, PoseMessage, TruthMessage};
+use dexrig_ipc_schema::{PoseMessage, TruthMessage};
+
+mod support;
+
+use support::{sim_config, sim_set};
 
 const SETS: u64 = 12;
 
@@ -46,52 +48,6 @@ fn wait_for(what: &str, tracker_done: impl Fn() -> bool, cond: impl Fn() -> bool
         assert!(!tracker_done(), "the tracker loop ended before {what}");
         std::thread::yield_now();
     }
-}
-
-/// Set `slot` of the 8 sim cameras, each frame back-projected as ingest does, and its truth.
-fn sim_set(cams: &mut [SimSource], fusion: &Fusion, slot: u64) -> (Set, TruthMessage) {
-    let mut frames = Vec::new();
-    let mut truth = None;
-    for (i, cam) in cams.iter_mut().enumerate() {
-        let info = cam.info();
-        let mut depth = vec![0u16; (info.width * info.height) as usize];
-        let meta = cam.next_frame(slot, &mut depth).unwrap();
-        if i == 0 {
-            truth = Some(Source::truth(cam, slot).unwrap());
-        }
-        let mut header = FrameHeader::new(&info.serial, i as u32, info.width, info.height);
-        header.device_frame_counter = meta.device_frame_counter;
-        header.depth_unit_m = 0.001;
-        let mut points = Vec::new();
-        fusion.project(i, &depth, 0.001, &mut points);
-        frames.push(Some(Arrival {
-            camera: i,
-            capture_ns: slot * 33_333_333,
-            receive_ns: slot * 33_333_333,
-            frame: Frame {
-                header,
-                depth,
-                points,
-            },
-        }));
-    }
-    let set = FrameSet {
-        sequence: slot,
-        frames,
-        present: 0xff,
-        capture_ns: slot * 33_333_333,
-        complete_ns: slot * 33_333_333,
-    };
-    (set, truth.unwrap())
-}
-
-fn sim_config(threads: usize) -> dexrig_fitd::config::Resolved {
-    let text = format!(
-        "[cameras]\nsim = 8\nfps = 30\n\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n\n\
-         [hand]\nside = \"right\"\nestimate_shape = false\n\n[solver]\nthreads = {threads}\n\n\
-         [logging]\nenabled = false\n"
-    );
-    dexrig_fitd::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap()
 }
 
 /// Runs the loop on `SETS` sets of the sim (objects and hand from truth) with `threads` solver

@@ -93,6 +93,98 @@ impl Topic {
     }
 }
 
+/// `/truth/poses` as JSON (the writer, the daemon, and the readers share it): the frame slot,
+/// the hand's 51 parameters, its 21 keypoints (m, world), and per object `[qx, qy, qz, qw, tx,
+/// ty, tz]` (m, world).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TruthJson {
+    /// The frame slot it belongs to.
+    pub frame_slot: u64,
+    /// Hand pose: 51 parameters.
+    pub hand_params: Vec<f64>,
+    /// The 21 keypoints (m, world).
+    pub keypoints: Vec<[f64; 3]>,
+    /// Object poses `T_world_object`.
+    pub objects: Vec<Vec<f64>>,
+}
+
+/// Why a `/truth/poses` message is not a truth message.
+#[derive(Debug, thiserror::Error)]
+pub enum TruthJsonError {
+    /// Not the JSON of [`TruthJson`].
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// A field of the wrong length.
+    #[error("{field}: {got} values; expected {want}")]
+    Length {
+        /// The field (`hand_params`, `keypoints`, `objects[k]`).
+        field: String,
+        /// Its length.
+        got: usize,
+        /// The length it must have.
+        want: usize,
+    },
+}
+
+impl TruthJson {
+    /// The JSON of a truth message.
+    pub fn from_message(t: &crate::TruthMessage) -> Self {
+        let n = usize::from(t.object_count).min(t.object_poses.len());
+        Self {
+            frame_slot: t.frame_slot,
+            hand_params: t.hand_params.to_vec(),
+            keypoints: t.keypoints.to_vec(),
+            objects: t.object_poses[..n].iter().map(|p| p.to_vec()).collect(),
+        }
+    }
+
+    /// The truth message (at most [`crate::MAX_TRUTH_OBJECTS`] objects).
+    ///
+    /// # Errors
+    /// Not 51 hand parameters, not 21 keypoints, or an object pose that is not 7 numbers.
+    pub fn to_message(&self) -> Result<crate::TruthMessage, TruthJsonError> {
+        let len = |field: &str, got: usize, want: usize| TruthJsonError::Length {
+            field: field.to_owned(),
+            got,
+            want,
+        };
+        let hand_params: [f64; 51] = self
+            .hand_params
+            .as_slice()
+            .try_into()
+            .map_err(|_| len("hand_params", self.hand_params.len(), 51))?;
+        let keypoints: [[f64; 3]; 21] = self
+            .keypoints
+            .as_slice()
+            .try_into()
+            .map_err(|_| len("keypoints", self.keypoints.len(), 21))?;
+        let mut object_poses = [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; crate::MAX_TRUTH_OBJECTS];
+        for (k, (p, o)) in object_poses.iter_mut().zip(&self.objects).enumerate() {
+            *p = o
+                .as_slice()
+                .try_into()
+                .map_err(|_| len(&format!("objects[{k}]"), o.len(), 7))?;
+        }
+        Ok(crate::TruthMessage {
+            magic: crate::SCHEMA_MAGIC,
+            version: crate::SCHEMA_VERSION,
+            object_count: self.objects.len().min(crate::MAX_TRUTH_OBJECTS) as u16,
+            frame_slot: self.frame_slot,
+            hand_params,
+            keypoints,
+            object_poses,
+        })
+    }
+}
+
+/// A `/truth/poses` JSON text as a truth message.
+///
+/// # Errors
+/// See [`TruthJsonError`].
+pub fn parse_truth(text: &[u8]) -> Result<crate::TruthMessage, TruthJsonError> {
+    serde_json::from_slice::<TruthJson>(text)?.to_message()
+}
+
 /// JSON schema of `/fit/poses`.
 pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}},"objects":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"pose_xyzw_t":{"type":"array","items":{"type":"number"}},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}}},"hand":{"type":"object","properties":{"params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}},"hand_state":{"type":"string"},"hand_shape":{"type":"object","properties":{"state":{"type":"string"},"shape":{"type":"object","properties":{"scale":{"type":"number"},"palm":{"type":"number"},"girth":{"type":"number"},"fingers":{"type":"array","items":{"type":"number"}},"betas":{"type":"array","items":{"type":"number"}}}},"sets":{"type":"integer"},"energy_before":{"type":"number"},"energy_after":{"type":"number"}}},"fit_ms":{"type":"number"},"points":{"type":"integer"},"budget_points":{"type":"integer"},"max_passes":{"type":"integer"},"passes":{"type":"integer"},"worker_taken":{"type":["string","null"]}}}"#;
 
@@ -123,6 +215,29 @@ mod tests {
         assert_eq!(Topic::parse(FIT_STATE), Topic::FitState);
         assert_eq!(Topic::parse("/cam/A1/color"), Topic::Other);
         assert_eq!(Topic::parse(FIT_POINTS), Topic::Other);
+    }
+
+    #[test]
+    fn truth_json_round_trips_and_names_a_wrong_length() {
+        let mut t = crate::TruthMessage {
+            magic: crate::SCHEMA_MAGIC,
+            version: crate::SCHEMA_VERSION,
+            object_count: 2,
+            frame_slot: 42,
+            hand_params: [0.25; 51],
+            keypoints: [[0.1, 0.2, 0.3]; 21],
+            // Slots past `object_count` are not carried (they read back as identity).
+            object_poses: [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]; crate::MAX_TRUTH_OBJECTS],
+        };
+        t.object_poses[0][4] = 0.5;
+        t.object_poses[1][4] = -0.5;
+        let text = serde_json::to_string(&TruthJson::from_message(&t)).unwrap();
+        assert_eq!(parse_truth(text.as_bytes()).unwrap(), t);
+        let mut j = TruthJson::from_message(&t);
+        j.hand_params.pop();
+        let e = j.to_message().unwrap_err().to_string();
+        assert!(e.contains("hand_params: 50 values; expected 51"), "{e}");
+        assert!(parse_truth(b"{").is_err());
     }
 
     #[test]

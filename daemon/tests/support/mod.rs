@@ -1,0 +1,58 @@
+//! Fixtures shared by the daemon's tests and examples: frame sets of the sim rig rendered
+//! in-process (as ingest would hand them to the tracker) and the sim rig's configuration.
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+
+use dexrig_capture::sim::SimSource;
+use dexrig_capture::Source;
+use dexrig_fitd::assembler::{Arrival, FrameSet};
+use dexrig_fitd::fusion::Fusion;
+use dexrig_fitd::pipeline::{Frame, Set};
+use dexrig_ipc_schema::{FrameHeader, TruthMessage};
+
+/// Set `slot` of the 8 sim cameras, each frame back-projected as ingest does, and its truth.
+pub fn sim_set(cams: &mut [SimSource], fusion: &Fusion, slot: u64) -> (Set, TruthMessage) {
+    let mut frames = Vec::new();
+    let mut truth = None;
+    for (i, cam) in cams.iter_mut().enumerate() {
+        let info = cam.info();
+        let mut depth = vec![0u16; (info.width * info.height) as usize];
+        let meta = cam.next_frame(slot, &mut depth).unwrap();
+        if i == 0 {
+            truth = Some(Source::truth(cam, slot).unwrap());
+        }
+        let mut header = FrameHeader::new(&info.serial, i as u32, info.width, info.height);
+        header.device_frame_counter = meta.device_frame_counter;
+        header.depth_unit_m = 0.001;
+        let mut points = Vec::new();
+        fusion.project(i, &depth, 0.001, &mut points);
+        frames.push(Some(Arrival {
+            camera: i,
+            capture_ns: slot * 33_333_333,
+            receive_ns: slot * 33_333_333,
+            frame: Frame {
+                header,
+                depth,
+                points,
+            },
+        }));
+    }
+    let set = FrameSet {
+        sequence: slot,
+        frames,
+        present: 0xff,
+        capture_ns: slot * 33_333_333,
+        complete_ns: slot * 33_333_333,
+    };
+    (set, truth.unwrap())
+}
+
+/// The 8-camera sim rig, the can, the right default hand (shape fixed), `threads` solver
+/// threads, no recording.
+pub fn sim_config(threads: usize) -> dexrig_fitd::config::Resolved {
+    let text = format!(
+        "[cameras]\nsim = 8\nfps = 30\n\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n\n\
+         [hand]\nside = \"right\"\nestimate_shape = false\n\n[solver]\nthreads = {threads}\n\n\
+         [logging]\nenabled = false\n"
+    );
+    dexrig_fitd::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap()
+}
