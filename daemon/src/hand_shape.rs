@@ -95,7 +95,7 @@ pub enum Done {
     /// A check of the tracked hand on set `seq`.
     Check(u64, f64, Result<Checked, NotAcquired>),
     /// A shape estimate.
-    Shape(f64, Result<ShapeEstimate, String>),
+    Shape(f64, Result<ShapeEstimate, dexrig_fit::calibrate::ShapeError>),
 }
 
 /// An estimate is taken when it lowers the joint energy over its sets by at least 2 %.
@@ -253,7 +253,7 @@ impl ShapeProgress {
         &mut self,
         seq: u64,
         ms: f64,
-        r: Result<ShapeEstimate, String>,
+        r: Result<ShapeEstimate, dexrig_fit::calibrate::ShapeError>,
         hand: Option<&mut HandState>,
         spec: &HandSpec,
         stats: &Mutex<RunStats>,
@@ -311,7 +311,7 @@ impl ShapeProgress {
                         "energy {:.3e} → {:.3e}, not 2 % lower",
                         e.energy_before, e.energy_after
                     ),
-                    Err(err) => err.clone(),
+                    Err(err) => err.to_string(),
                 };
                 if self.attempts >= MAX_ATTEMPTS {
                     tracing::info!(

@@ -187,6 +187,45 @@ impl Logger {
     }
 }
 
+/// A recording failure: the file is named.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// Creating the file.
+    #[error("{path}: {source}")]
+    Create {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Writing an MCAP record (a full disk, say).
+    #[error("{path}: {source}")]
+    Mcap {
+        /// The file.
+        path: String,
+        /// Why.
+        source: mcap::McapError,
+    },
+    /// Writing a metadata record.
+    #[error("{path}: metadata {name}: {source}")]
+    Metadata {
+        /// The file.
+        path: String,
+        /// The record's name.
+        name: String,
+        /// Why.
+        source: mcap::McapError,
+    },
+    /// Encoding a message.
+    #[error("encoding {what}: {message}")]
+    Encode {
+        /// What was being encoded.
+        what: &'static str,
+        /// The encoder's message.
+        message: String,
+    },
+}
+
 struct Open {
     writer: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
@@ -211,9 +250,12 @@ fn file_name(opts: &LoggerOptions, index: u32) -> PathBuf {
     opts.dir.join(format!("{stem}-{index:03}.mcap"))
 }
 
-fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, String> {
+fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, LogError> {
     let path = file_name(opts, index);
-    let file = File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let file = File::create(&path).map_err(|source| LogError::Create {
+        path: path.display().to_string(),
+        source,
+    })?;
     let writer = mcap::WriteOptions::new()
         .compression(opts.compression)
         .compression_level(1)
@@ -222,7 +264,10 @@ fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, S
         .profile("")
         .library("dexrig-fitd")
         .create(BufWriter::with_capacity(1 << 20, file))
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|source| LogError::Mcap {
+            path: path.display().to_string(),
+            source,
+        })?;
     if let Ok(mut f) = stats.files.lock() {
         f.push(path.clone());
     }
@@ -255,16 +300,19 @@ fn schema_of<T: Encode>() -> (String, String, Vec<u8>, String) {
     }
 }
 
-fn encode<T: Encode>(m: &T) -> Result<Vec<u8>, String> {
+fn encode<T: Encode>(m: &T) -> Result<Vec<u8>, LogError> {
     let mut buf = Vec::with_capacity(m.encoded_len().unwrap_or(1024));
-    m.encode(&mut buf).map_err(|e| e.to_string())?;
+    m.encode(&mut buf).map_err(|e| LogError::Encode {
+        what: std::any::type_name::<T>(),
+        message: e.to_string(),
+    })?;
     Ok(buf)
 }
 
 /// (schema key, name, encoding, data, message encoding, bytes)
 type Encoded = (&'static str, String, String, Vec<u8>, String, Vec<u8>);
 
-fn encode_payload(p: &Payload) -> Result<Encoded, String> {
+fn encode_payload(p: &Payload) -> Result<Encoded, LogError> {
     macro_rules! fg {
         ($t:ty, $key:literal, $m:expr) => {{
             let (n, e, d, me) = schema_of::<$t>();
@@ -277,7 +325,10 @@ fn encode_payload(p: &Payload) -> Result<Encoded, String> {
         Payload::PointCloud(m) => fg!(PointCloud, "foxglove.PointCloud", m),
         Payload::Transforms(m) => fg!(FrameTransforms, "foxglove.FrameTransforms", m),
         Payload::Scene(m) => fg!(SceneUpdate, "foxglove.SceneUpdate", m),
-        Payload::Metadata(_) => Err("a metadata record has no channel".into()),
+        Payload::Metadata(_) => Err(LogError::Encode {
+            what: "metadata",
+            message: "a metadata record has no channel".into(),
+        }),
         Payload::Json {
             schema_name,
             schema,
@@ -293,15 +344,22 @@ fn encode_payload(p: &Payload) -> Result<Encoded, String> {
     }
 }
 
-fn write(o: &mut Open, item: &LogItem) -> Result<u64, String> {
+fn write(o: &mut Open, item: &LogItem) -> Result<u64, LogError> {
     if let Payload::Metadata(m) = &item.payload {
         o.writer
             .write_metadata(m)
-            .map_err(|e| format!("{}: metadata {}: {e}", o.path.display(), m.name))?;
+            .map_err(|source| LogError::Metadata {
+                path: o.path.display().to_string(),
+                name: m.name.clone(),
+                source,
+            })?;
         return Ok(0);
     }
     let (key, name, enc, data, menc, bytes) = encode_payload(&item.payload)?;
-    let ctx = |e: mcap::McapError| format!("{}: {e}", o.path.display());
+    let ctx = |source: mcap::McapError| LogError::Mcap {
+        path: o.path.display().to_string(),
+        source,
+    };
     let schema = match o.schemas.get(key) {
         Some(id) => *id,
         None => {
@@ -310,7 +368,10 @@ fn write(o: &mut Open, item: &LogItem) -> Result<u64, String> {
             id
         }
     };
-    let ctx = |e: mcap::McapError| format!("{}: {e}", o.path.display());
+    let ctx = |source: mcap::McapError| LogError::Mcap {
+        path: o.path.display().to_string(),
+        source,
+    };
     let channel = match o.channels.get(&item.topic) {
         Some(id) => *id,
         None => {
@@ -322,7 +383,10 @@ fn write(o: &mut Open, item: &LogItem) -> Result<u64, String> {
             id
         }
     };
-    let ctx = |e: mcap::McapError| format!("{}: {e}", o.path.display());
+    let ctx = |source: mcap::McapError| LogError::Mcap {
+        path: o.path.display().to_string(),
+        source,
+    };
     o.sequence = o.sequence.wrapping_add(1);
     o.writer
         .write_to_known_channel(
@@ -377,13 +441,13 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
                     index += 1;
                     for s in sticky.values() {
                         if let Err(e) = write(&mut o, s) {
-                            fail(stats, &e);
+                            fail(stats, &e.to_string());
                         }
                     }
                     current = Some(o);
                 }
                 Err(e) => {
-                    fail(stats, &e);
+                    fail(stats, &e.to_string());
                     retry_at = Instant::now() + Duration::from_secs(10);
                 }
             }

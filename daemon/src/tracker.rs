@@ -330,7 +330,7 @@ impl JobRunner {
                         self.hs.set_shape(&e.shape);
                     }
                 }
-                Done::Shape(self.clock.ms_since(t0), r.map_err(|e| e.to_string()))
+                Done::Shape(self.clock.ms_since(t0), r)
             }
         }
     }
