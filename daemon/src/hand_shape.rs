@@ -95,7 +95,10 @@ pub enum Done {
     /// A check of the tracked hand on set `seq`.
     Check(u64, f64, Result<Checked, NotAcquired>),
     /// A shape estimate.
-    Shape(f64, Result<ShapeEstimate, dexrig_fit::calibrate::ShapeError>),
+    Shape(
+        f64,
+        Result<ShapeEstimate, dexrig_fit::calibrate::ShapeError>,
+    ),
 }
 
 /// An estimate is taken when it lowers the joint energy over its sets by at least 2 %.

@@ -18,6 +18,37 @@ use crate::logger::{LogSender, Logger, LoggerOptions};
 use crate::pipeline::{Frame, Mailbox, PipelineFlags};
 use crate::stats::{mean_max, quantiles, RunStats, Summary};
 
+/// Why the daemon could not run (or stopped): each names the camera, service, file or thread.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// Shared memory: a node, service, port or waitset (iceoryx2's error is the source).
+    #[error(transparent)]
+    Ipc(#[from] dexrig_ipc_schema::IpcError),
+    /// The recording's folder.
+    #[error("{config}: logging.dir: {source}")]
+    Logging {
+        /// The configuration file.
+        config: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The tracker thread could not start.
+    #[error("tracker thread: {0}")]
+    Spawn(std::io::Error),
+    /// The tracker failed (its set-up, or its services).
+    #[error("tracker: {0}")]
+    Tracker(#[from] crate::pipeline::PipelineError),
+    /// The tracker thread ended during set-up without an error.
+    #[error("the tracker thread ended during set-up")]
+    TrackerEnded,
+    /// The tracker thread panicked.
+    #[error("the tracker thread panicked")]
+    TrackerPanicked,
+    /// The counters' lock was poisoned (a thread panicked holding it).
+    #[error("the run's counters are poisoned")]
+    StatsPoisoned,
+}
+
 /// Daemon run options (command line).
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
@@ -49,7 +80,7 @@ fn subscribe(
     cfg: &Resolved,
     names: &ServiceNames,
     node: &Node<ipc::Service>,
-) -> anyhow::Result<Vec<Cam>> {
+) -> Result<Vec<Cam>, DaemonError> {
     let mut cams = Vec::new();
     for c in &cfg.cameras {
         let name = names.depth(&c.serial);
@@ -84,7 +115,7 @@ fn subscribe(
 fn start_logger(
     cfg: &Resolved,
     opts: &RunOptions,
-) -> anyhow::Result<(Option<Logger>, Option<LogSender>)> {
+) -> Result<(Option<Logger>, Option<LogSender>), DaemonError> {
     if !cfg.logging.enabled || opts.no_log {
         return Ok((None, None));
     }
@@ -101,9 +132,15 @@ fn start_logger(
         },
         lossless: false,
     })
-    .map_err(|e| anyhow::anyhow!("{}: logging.dir: {e}", cfg.path))?;
+    .map_err(|source| DaemonError::Logging {
+        config: cfg.path.clone(),
+        source,
+    })?;
     Ok((Some(l), Some(tx)))
 }
+
+/// The tracker thread's handle.
+type TrackerThread = std::thread::JoinHandle<Result<(), crate::pipeline::PipelineError>>;
 
 /// What the main loop shares with the tracker thread.
 struct Shared {
@@ -121,11 +158,7 @@ fn start_tracker(
     cfg: &Resolved,
     opts: &RunOptions,
     log: Option<LogSender>,
-) -> anyhow::Result<(
-    Shared,
-    std::thread::JoinHandle<anyhow::Result<()>>,
-    crossbeam_channel::Receiver<()>,
-)> {
+) -> Result<(Shared, TrackerThread, crossbeam_channel::Receiver<()>), DaemonError> {
     let stats = Arc::new(Mutex::new(RunStats::new(
         cfg.cameras.len(),
         cfg.objects.len(),
@@ -160,7 +193,8 @@ fn start_tracker(
                     clock: Arc::new(dexrig_ipc_schema::clock::SystemClock),
                 },
             )
-        })?;
+        })
+        .map_err(DaemonError::Spawn)?;
     Ok((
         Shared {
             stats,
@@ -180,8 +214,8 @@ fn wait_ready(
     ready: &crossbeam_channel::Receiver<()>,
     stop: &AtomicBool,
     shared: &Shared,
-    tracker: std::thread::JoinHandle<anyhow::Result<()>>,
-) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
+    tracker: TrackerThread,
+) -> Result<TrackerThread, DaemonError> {
     let t_models = Instant::now();
     loop {
         match ready.recv_timeout(Duration::from_millis(100)) {
@@ -195,9 +229,9 @@ fn wait_ready(
     if tracker.is_finished() {
         shared.tracker_stop.store(true, Ordering::Relaxed);
         return match tracker.join() {
-            Ok(Ok(())) => anyhow::bail!("the tracker thread ended during set-up"),
-            Ok(Err(e)) => Err(e.context("tracker set-up")),
-            Err(_) => anyhow::bail!("the tracker thread panicked during set-up"),
+            Ok(Ok(())) => Err(DaemonError::TrackerEnded),
+            Ok(Err(e)) => Err(e.into()),
+            Err(_) => Err(DaemonError::TrackerPanicked),
         };
     }
     tracing::info!("models built in {:.1} s", t_models.elapsed().as_secs_f64());
@@ -424,7 +458,11 @@ fn diag_stats(
 ///
 /// # Errors
 /// Shared-memory setup, the logger's folder, or the tracker's setup.
-pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow::Result<Summary> {
+pub fn run(
+    cfg: &Resolved,
+    opts: &RunOptions,
+    stop: &Arc<AtomicBool>,
+) -> Result<Summary, DaemonError> {
     let names = ServiceNames::new(&cfg.rig);
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -530,13 +568,13 @@ pub fn run(cfg: &Resolved, opts: &RunOptions, stop: &Arc<AtomicBool>) -> anyhow:
     let log_final = logger.map(Logger::finish).or(log_stats);
     match tracker_result {
         Ok(Ok(())) => {}
-        Ok(Err(e)) => return Err(e.context("tracker")),
-        Err(_) => anyhow::bail!("the tracker thread panicked"),
+        Ok(Err(e)) => return Err(e.into()),
+        Err(_) => return Err(DaemonError::TrackerPanicked),
     }
     let st = shared
         .stats
         .lock()
-        .map_err(|_| anyhow::anyhow!("stats poisoned"))?;
+        .map_err(|_| DaemonError::StatsPoisoned)?;
     Ok(summary(cfg, &st, seconds, log_final.as_deref()))
 }
 

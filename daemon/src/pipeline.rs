@@ -102,6 +102,17 @@ pub struct PipelineFlags {
     pub init_from_truth: bool,
 }
 
+/// Why the tracker thread stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// Its pose publisher or truth subscriber (iceoryx2's error is the source).
+    #[error(transparent)]
+    Ipc(#[from] dexrig_ipc_schema::IpcError),
+    /// Building the tracker (models, threads).
+    #[error(transparent)]
+    Tracker(#[from] TrackerError),
+}
+
 /// What the tracker thread is given: where sets come from, where results go, and its clock.
 pub struct TrackerIo<'a> {
     /// Assembled frame sets.
@@ -166,7 +177,7 @@ impl TrackerLinks for ShmLinks {
 ///
 /// # Errors
 /// Creating the services, or [`run_with`]'s.
-pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> anyhow::Result<()> {
+pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> Result<(), PipelineError> {
     let names = ServiceNames::new(&cfg.rig);
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
