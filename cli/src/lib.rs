@@ -7,6 +7,7 @@
 //! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
 //! | [`demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
 //! | [`fit_cmd`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
+//! | [`inspect`] | `dexrig inspect`: what a recording holds, read linearly |
 //! | [`demo_offline`] | `dexrig demo --offline`: single-process rigid tracking demo |
 //! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
@@ -28,6 +29,7 @@ pub mod bop_io;
 pub mod demo;
 pub mod demo_offline;
 pub mod fit_cmd;
+pub mod inspect;
 pub mod points_io;
 pub mod refine;
 pub mod rig;

@@ -34,6 +34,17 @@ enum Command {
     /// made with `logging.depth_every = 1` (e.g. `dexrig demo --depth-every 1`) is fitted to
     /// the live poses exactly.
     Fit(FitArgs),
+    /// What a recording holds: topics (schema, messages, bytes, rate), duration, each camera's
+    /// depth frames and gaps, the sets the daemon dropped or fitted partial, metadata, and
+    /// whether the file is complete with its summary. Any MCAP file, read linearly, up to where
+    /// a broken one breaks.
+    Inspect {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Refine 6D pose estimates (BOP results CSV) against depth images of a BOP scene.
     Refine(RefineArgs),
     /// Benchmarks (closest-point throughput, solver convergence) and their input files.
@@ -442,6 +453,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 print_json(&s)?;
             } else {
                 dexrig::demo::print(&s);
+            }
+        }
+        Command::Inspect { file, json } => {
+            let r = dexrig::inspect::inspect(&file)?;
+            if json {
+                print_json(&r)?;
+            } else {
+                dexrig::inspect::print(&r);
             }
         }
         Command::Fit(a) => {
