@@ -20,7 +20,21 @@ pub fn monotonic_ns() -> u64 {
 
 /// CLOCK_REALTIME − CLOCK_MONOTONIC (ns): add to a monotonic time to get wall time.
 pub fn realtime_offset_ns() -> i64 {
-    i64::try_from(ns(ClockId::Realtime) - ns(ClockId::Monotonic)).unwrap_or(0)
+    // The two clocks cannot be read at once: a read of CLOCK_REALTIME bracketed by two of
+    // CLOCK_MONOTONIC, three times, and the narrowest bracket taken. A process preempted
+    // between two reads (a loaded machine) would otherwise be off by the preemption, for
+    // every time it converts with that offset.
+    let mut best: Option<(i128, i128)> = None;
+    for _ in 0..3 {
+        let m0 = ns(ClockId::Monotonic);
+        let r = ns(ClockId::Realtime);
+        let m1 = ns(ClockId::Monotonic);
+        let width = m1 - m0;
+        if best.is_none_or(|(w, _)| width < w) {
+            best = Some((width, r - (m0 + m1) / 2));
+        }
+    }
+    best.and_then(|(_, o)| i64::try_from(o).ok()).unwrap_or(0)
 }
 
 /// A source of time for code that must not read the host's clock itself.
