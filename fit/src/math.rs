@@ -65,11 +65,24 @@ pub fn translation_distance(a: &Pose, b: &Pose) -> f64 {
 /// re-orthonormalised (nearest rotation), so slightly noisy input is accepted.
 pub fn pose_from_rt(r_row_major: &[f64; 9], t: &Vec3) -> Pose {
     let m = Matrix3::from_row_slice(r_row_major);
-    let rot = nalgebra::Rotation3::from_matrix(&m);
-    Isometry3::from_parts(
-        Translation3::from(*t),
-        UnitQuaternion::from_rotation_matrix(&rot),
-    )
+    Isometry3::from_parts(Translation3::from(*t), nearest_rotation(&m))
+}
+
+/// The rotation nearest to `m` (Frobenius norm; from its SVD, `U·diag(1, 1, ±1)·Vᵀ`), for any
+/// angle. (`Rotation3::from_matrix` iterates from the identity and does not reach rotations
+/// near 180° from it, such as a camera looking down at a table: it returns a rotation π off.)
+/// A degenerate `m` gives the identity.
+pub fn nearest_rotation(m: &Matrix3<f64>) -> UnitQuaternion<f64> {
+    let svd = m.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return UnitQuaternion::identity();
+    };
+    let mut d = Matrix3::identity();
+    if (u * v_t).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = u * d * v_t;
+    UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r))
 }
 
 /// Row-major 3×3 rotation of a pose.

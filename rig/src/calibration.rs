@@ -152,7 +152,7 @@ fn pose_3x4(v: &[f64], path: &str, key: &str) -> Result<Pose, CalibrationError> 
     {
         return Err(bad("the 3x3 part is not a rotation".into()));
     }
-    let rot = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&r));
+    let rot = dexrig_fit::math::nearest_rotation(&r);
     Ok(Pose::from_parts(Vec3::new(v[3], v[7], v[11]).into(), rot))
 }
 
@@ -280,6 +280,16 @@ pub fn load_rig(path: &Path) -> Result<Rig, CalibrationError> {
         message: e.to_string(),
     })?;
     let base = path.parent().unwrap_or_else(|| Path::new("."));
+    resolve_rig(&rig, base, &name)
+}
+
+/// Resolves a rig file's content (read from `name`, or inline in another file): every
+/// camera's calibration, with relative paths taken against `base`.
+///
+/// # Errors
+/// As [`load_rig`].
+pub fn resolve_rig(rig: &RigFile, base: &Path, name: &str) -> Result<Rig, CalibrationError> {
+    let name = name.to_owned();
     if !(rig.rig.fps.is_finite() && rig.rig.fps > 0.0) {
         return Err(CalibrationError::Value {
             path: name,
@@ -331,7 +341,7 @@ pub fn load_rig(path: &Path) -> Result<Rig, CalibrationError> {
         });
     }
     Ok(Rig {
-        id: rig.rig.id,
+        id: rig.rig.id.clone(),
         fps: rig.rig.fps,
         cameras,
         table: ext.table,
@@ -344,6 +354,55 @@ mod tests {
 
     const EXT: &str = "extrinsics:\n  '836212060125': !!python/tuple [1.0, 0.0, 0.0, 0.1, 0.0, 1.0, 0.0, 0.2, 0.0, 0.0, 1.0, 0.3]\n  '840412060917': !!python/tuple [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]\n  apriltag: !!python/tuple\n  - 0.0\n  - -1.0\n  - 0.0\n  - 0.5\n  - 1.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 1.0\n  - 0.9\nmaster: '840412060917'\n";
     const INTR: &str = "color:\n  fx: 616.3\n  fy: 616.2\n  ppx: 313.0\n  ppy: 238.0\ndepth:\n  fx: 386.0\n  fy: 386.0\n  ppx: 320.0\n  ppy: 240.0\n";
+
+    /// Cameras look down at the table: their rotations are far from the identity (a flip
+    /// about x is 180° from it). Each must come back as written, to 1e-12.
+    #[test]
+    fn extrinsics_of_cameras_looking_down_come_back_exact() {
+        let cases = [
+            nalgebra::UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
+            nalgebra::UnitQuaternion::from_euler_angles(3.0, 0.2, -2.5),
+            nalgebra::UnitQuaternion::from_euler_angles(-2.9, 0.1, 1.9),
+            nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(Vec3::new(0.3, -0.9, 0.2)),
+                3.1,
+            ),
+            // Exactly 180° about an axis off the coordinate axes: the camera facing the
+            // master camera across the table (from_matrix returned the identity here).
+            nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(Vec3::new(0.0, 0.903_669_682_532_634, -0.428_230_200_793_181_7)),
+                std::f64::consts::PI,
+            ),
+        ];
+        for (i, q) in cases.iter().enumerate() {
+            let m = q.to_rotation_matrix();
+            let m = m.matrix();
+            let v: Vec<String> = (0..3)
+                .flat_map(|r| {
+                    (0..3)
+                        .map(move |c| format!("{:?}", m[(r, c)]))
+                        .chain(std::iter::once(format!("{:?}", 0.1 * r as f64)))
+                })
+                .collect();
+            let text = format!(
+                "extrinsics:\n  'a': !!python/tuple [{}]\nmaster: 'a'\n",
+                v.join(", ")
+            );
+            let e = parse_extrinsics(&text, "extrinsics.yml").unwrap();
+            let got = e.cameras["a"].rotation;
+            assert!(got.angle_to(q) < 1e-12, "case {i}: {} rad off", got.angle_to(q));
+        }
+        // A sim ring camera's line as written (`{:?}` of its 3×4): 180° from the identity,
+        // which `Rotation3::from_matrix` (iterating from the identity) returned unchanged.
+        let text = "extrinsics:\n  'a': !!python/tuple [-1.0, 3.8774631646885e-17, -4.739121645730388e-17, 3.367778697655222e-17, 6.123233995736767e-17, 0.6332377902572628, -0.773957299203321, 0.55, -3.0814879110195774e-33, -0.773957299203321, -0.6332377902572628, 0.55]\nmaster: 'a'\n";
+        let e = parse_extrinsics(text, "extrinsics.yml").unwrap();
+        let r = e.cameras["a"].rotation.to_rotation_matrix();
+        let want = nalgebra::Matrix3::new(
+            -1.0, 0.0, 0.0, 0.0, 0.633_237_790_257_262_8, -0.773_957_299_203_321, 0.0,
+            -0.773_957_299_203_321, -0.633_237_790_257_262_8,
+        );
+        assert!((r.matrix() - want).norm() < 1e-12, "{r}");
+    }
 
     #[test]
     fn dexycb_yaml_with_python_tuples() {
