@@ -319,7 +319,7 @@ fn quat_from_3x4(m: &[f64]) -> [f64; 7] {
         return NO_POSE;
     }
     let r = nalgebra::Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
-    let q = nalgebra::UnitQuaternion::from_matrix(&r);
+    let q = dexrig_fit::math::nearest_rotation(&r);
     let c = q.coords; // x, y, z, w
     [c.x, c.y, c.z, c.w, m[3], m[7], m[11]]
 }
@@ -336,6 +336,8 @@ pub struct SequencePoses {
     pub objects_in_file: usize,
     /// The first hand's `pose_m` row (51 values, DexYCB convention; all zero = no pose).
     pub hand: Vec<[f64; 51]>,
+    /// Every object's pose per frame (`objects_in_file` each; same layout as `objects`).
+    pub all_objects: Vec<Vec<[f64; 7]>>,
 }
 
 /// Loads `pose.npz`: `pose_y` as `[F, O, 7]` (quaternion x y z w + translation, as the
@@ -387,18 +389,26 @@ pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, Dex
     }
     let count = (o as usize).min(MAX_TRUTH_OBJECTS);
     let mut objects = Vec::with_capacity(f as usize);
-    for frame in y.chunks_exact(o as usize * per_obj).take(f as usize) {
+    let mut all_objects = Vec::with_capacity(f as usize);
+    for frame in y.chunks_exact((o as usize * per_obj).max(1)).take(f as usize) {
+        let all: Vec<[f64; 7]> = frame
+            .chunks_exact(per_obj)
+            .map(|v| {
+                if per_obj == 7 {
+                    let mut a = [0.0; 7];
+                    a.copy_from_slice(v);
+                    a
+                } else {
+                    quat_from_3x4(v)
+                }
+            })
+            .collect();
         let mut poses = [NO_POSE; MAX_TRUTH_OBJECTS];
-        for (p, v) in poses.iter_mut().zip(frame.chunks_exact(per_obj)) {
-            *p = if per_obj == 7 {
-                let mut a = [0.0; 7];
-                a.copy_from_slice(v);
-                a
-            } else {
-                quat_from_3x4(v)
-            };
+        for (p, v) in poses.iter_mut().zip(&all) {
+            *p = *v;
         }
         objects.push(poses);
+        all_objects.push(all);
     }
     let mut hand = Vec::with_capacity(f as usize);
     for frame in m.chunks_exact(h as usize * 51).take(f as usize) {
@@ -414,6 +424,7 @@ pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, Dex
         object_count: count,
         objects_in_file: o as usize,
         hand,
+        all_objects,
     })
 }
 
@@ -554,39 +565,9 @@ impl DexYcbSource {
         let mut out = Vec::with_capacity(self.meta.num_frames as usize);
         let mut found = 0usize;
         for f in 0..self.meta.num_frames {
-            let path = self.labels_path(f);
-            let mut kp = [[0.0; 3]; 21];
-            if path.is_file() {
-                let name = path.display().to_string();
-                let file = File::open(&path).map_err(|source| DexYcbError::Io {
-                    path: name.clone(),
-                    what: "labels npz".into(),
-                    source,
-                })?;
-                let mut npz = npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| {
-                    DexYcbError::Npz {
-                        path: name.clone(),
-                        array: "*".into(),
-                        message: format!("not an npz archive: {e}"),
-                    }
-                })?;
-                let (shape, v) = npz_array(&mut npz, &name, "joint_3d")?;
-                if !matches!(shape.as_slice(), [h, 21, 3] if *h >= 1) {
-                    return Err(DexYcbError::Npz {
-                        path: name,
-                        array: "joint_3d".into(),
-                        message: format!("shape {shape:?}; expected [1, 21, 3]"),
-                    });
-                }
-                if v.iter().take(63).any(|x| *x != -1.0) {
-                    found += 1;
-                    for (k, p) in kp.iter_mut().zip(v.chunks_exact(3)) {
-                        let w = self.camera.pose * nalgebra::Point3::new(p[0], p[1], p[2]);
-                        *k = [w.x, w.y, w.z];
-                    }
-                }
-            }
-            out.push(kp);
+            let kp = frame_keypoints(&self.labels_path(f), &self.camera.pose)?;
+            found += usize::from(kp.is_some());
+            out.push(kp.unwrap_or([[0.0; 3]; 21]));
         }
         tracing::info!(camera = %self.cfg.serial, frames_with_keypoints = found, frames = self.meta.num_frames, "hand keypoints from labels_*.npz");
         Ok(out)
@@ -623,6 +604,50 @@ impl DexYcbSource {
             None
         }
     }
+}
+
+/// One frame's hand keypoints from a `labels_%06d.npz` (`joint_3d`, `[1, 21, 3]`, m, the
+/// camera's frame; −1 where unannotated), moved to the world frame by `T_world_camera`;
+/// `None` when the file is absent or the hand unannotated.
+///
+/// # Errors
+/// A labels file that is not an npz, lacks `joint_3d`, or has another shape.
+pub fn frame_keypoints(
+    path: &Path,
+    t_world_camera: &dexrig_fit::math::Pose,
+) -> Result<Option<[[f64; 3]; 21]>, DexYcbError> {
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let name = path.display().to_string();
+    let file = File::open(path).map_err(|source| DexYcbError::Io {
+        path: name.clone(),
+        what: "labels npz".into(),
+        source,
+    })?;
+    let mut npz =
+        npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| DexYcbError::Npz {
+            path: name.clone(),
+            array: "*".into(),
+            message: format!("not an npz archive: {e}"),
+        })?;
+    let (shape, v) = npz_array(&mut npz, &name, "joint_3d")?;
+    if !matches!(shape.as_slice(), [h, 21, 3] if *h >= 1) {
+        return Err(DexYcbError::Npz {
+            path: name,
+            array: "joint_3d".into(),
+            message: format!("shape {shape:?}; expected [1, 21, 3]"),
+        });
+    }
+    if v.iter().take(63).all(|x| *x == -1.0) {
+        return Ok(None);
+    }
+    let mut kp = [[0.0; 3]; 21];
+    for (k, p) in kp.iter_mut().zip(v.chunks_exact(3)) {
+        let w = t_world_camera * nalgebra::Point3::new(p[0], p[1], p[2]);
+        *k = [w.x, w.y, w.z];
+    }
+    Ok(Some(kp))
 }
 
 impl Source for DexYcbSource {

@@ -7,7 +7,7 @@
 //! |---|---|
 //! | `/cam/<serial>/depth` | `foxglove.RawImage`, `16UC1` (little-endian u16, `step = width·2`); `publish_time` = capture time (Unix ns), `timestamp` = the frame set's capture time |
 //! | `/cam/<serial>/calibration` | `foxglove.CameraCalibration`: the frame size every depth frame must have |
-//! | `/fit/poses` | JSON; `frame_slot` of the frame set, matched by `publish_time` = the depth `timestamp` |
+//! | `/fit/poses` (or `/raw/sets` in a raw recording) | JSON; `frame_slot` of the frame set, matched by `publish_time` = the depth `timestamp` |
 //! | `/truth/poses` | JSON `{frame_slot, hand_params[51], keypoints[21][3], objects[[x,y,z,w,tx,ty,tz]…]}`, matched the same way |
 //!
 //! **Reading.** The file is streamed twice with the sans-io [`LinearReader`] over a [`File`],
@@ -433,8 +433,8 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
                     cam.calibration = Some((c.width, c.height));
                 }
             }
-            Topic::FitPoses => {
-                // A fit message without a slot only costs the slot counter (see below).
+            Topic::FitPoses | Topic::RawSets => {
+                // A fit (or raw set) message without a slot only costs the slot counter (see below).
                 if let Ok(f) = serde_json::from_slice::<FitJson>(&m.data) {
                     out.slots.insert(m.header.publish_time, f.frame_slot);
                 }

@@ -121,12 +121,16 @@ pub struct ServicesSection {
     pub rig: Option<String>,
 }
 
-/// `[cameras]`: exactly one of `rig_file` and `sim`.
+/// `[cameras]`: exactly one of `rig_file`, `inline` and `sim`.
 #[derive(Debug, Clone, PartialEq, Default, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CamerasSection {
     /// A dexrig rig file (serials + DexYCB intrinsics/extrinsics), relative to this file.
     pub rig_file: Option<PathBuf>,
+    /// A rig file's content inline (`[cameras.inline.rig]`, `[[cameras.inline.camera]]`;
+    /// its paths relative to this file), as `dexrig import-dexycb` writes it into a
+    /// recording's configuration.
+    pub inline: Option<dexrig_rig::calibration::RigFile>,
     /// The first `sim` cameras of the built-in simulated ring rig (1–8).
     pub sim: Option<usize>,
     /// Frame rate (Hz); default: the rig file's, or 30 for sim.
@@ -520,6 +524,8 @@ pub struct ObjectSpec {
     pub mesh: Mesh,
     /// The mesh file it was read from (`None`: built in).
     pub mesh_path: Option<PathBuf>,
+    /// The units of the mesh file.
+    pub units: MeshUnits,
     /// YCB id.
     pub ycb_id: Option<u32>,
     /// Initial `T_world_object`.
@@ -660,25 +666,32 @@ fn cameras_of(
     base: &Path,
 ) -> Result<(String, f64, Vec<Camera>, Pose), ConfigError> {
     let value = |key: &str, message: String| value_error(name, key, message);
-    let (mut rig_id, mut fps, cameras, table) = match (&file.cameras.rig_file, file.cameras.sim) {
-        (Some(_), Some(_)) => {
-            return Err(value(
-                "cameras",
-                "give either rig_file or sim, not both".into(),
-            ))
-        }
-        (None, None) => {
-            return Err(value(
-                "cameras",
-                "give rig_file (a dexrig rig file) or sim (number of built-in sim cameras)".into(),
-            ))
-        }
-        (Some(rf), None) => {
-            let rig = dexrig_rig::calibration::load_rig(&base.join(rf)).map_err(|source| {
-                ConfigError::Rig {
-                    path: name.to_owned(),
-                    source,
-                }
+    let c = &file.cameras;
+    let given = usize::from(c.rig_file.is_some())
+        + usize::from(c.inline.is_some())
+        + usize::from(c.sim.is_some());
+    if given != 1 {
+        return Err(value(
+            "cameras",
+            format!(
+                "give one of rig_file (a dexrig rig file), inline (a rig file's content) or sim (number of built-in sim cameras); {given} given"
+            ),
+        ));
+    }
+    let rig = match (&c.rig_file, &c.inline) {
+        (Some(rf), _) => Some(dexrig_rig::calibration::load_rig(&base.join(rf))),
+        (None, Some(r)) => Some(dexrig_rig::calibration::resolve_rig(
+            r,
+            base,
+            &format!("{name} [cameras.inline]"),
+        )),
+        (None, None) => None,
+    };
+    let (mut rig_id, mut fps, cameras, table) = match (rig, c.sim) {
+        (Some(rig), _) => {
+            let rig = rig.map_err(|source| ConfigError::Rig {
+                path: name.to_owned(),
+                source,
             })?;
             (
                 rig.id,
@@ -687,7 +700,8 @@ fn cameras_of(
                 rig.table.unwrap_or_else(Pose::identity),
             )
         }
-        (None, Some(n)) => {
+        (None, n) => {
+            let n = n.unwrap_or(0);
             let all = dexrig_rig::cameras::sim_cameras();
             if n == 0 || n > all.len() {
                 return Err(value(
@@ -831,6 +845,7 @@ fn objects_of(
             name: o.name.clone(),
             mesh,
             mesh_path,
+            units,
             ycb_id: o.ycb_id,
             initial,
         });

@@ -2,6 +2,9 @@
 //! recording's depth is read set by set, in file order, and fitted by the same
 //! [`Tracker`] the daemon runs, as fast as the CPU allows; the output has the daemon's topics.
 //!
+//! **Raw recordings** (`dexrig import-dexycb`) have no `/fit/poses`: their `/raw/sets`
+//! message after each set's depth names the set's sequence, slot and cameras instead.
+//!
 //! **Equal to live.** A set is rebuilt from what the daemon recorded for it: each camera's
 //! depth (`/cam/<serial>/depth`, back-projected by the same fusion), its `/fit/poses` (sequence,
 //! frame slot, cameras, the work the control loop gave it, the set on which the hand worker's
@@ -276,7 +279,10 @@ impl Stream {
                             };
                             let wanted = match topic {
                                 Topic::Depth(_) => !self.skip_depth,
-                                Topic::FitPoses | Topic::TruthPoses | Topic::FitState => true,
+                                Topic::FitPoses
+                                | Topic::RawSets
+                                | Topic::TruthPoses
+                                | Topic::FitState => true,
                                 _ => false,
                             };
                             if wanted || matches!(topic, Topic::Depth(_)) {
@@ -535,11 +541,15 @@ impl SetReader {
                         return Ok(Some(r));
                     }
                 }
-                Topic::FitPoses => {
+                Topic::FitPoses | Topic::RawSets => {
                     let poses: PosesRecord =
                         serde_json::from_slice(&data).map_err(|e| OfflineError::BadMessage {
                             path: path.clone(),
-                            topic: rec::FIT_POSES,
+                            topic: if topic == Topic::RawSets {
+                                rec::RAW_SETS
+                            } else {
+                                rec::FIT_POSES
+                            },
                             message: e.to_string(),
                         })?;
                     if !self.any_depth && !poses.cameras_present.is_empty() {
@@ -592,7 +602,7 @@ fn open_recording(
                 let first_poses = matches!(
                     &item,
                     Item::Message {
-                        topic: Topic::FitPoses,
+                        topic: Topic::FitPoses | Topic::RawSets,
                         ..
                     }
                 );

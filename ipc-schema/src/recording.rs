@@ -17,6 +17,11 @@ pub const DIAG_STATS: &str = "/diag/stats";
 /// fitting (`dexrig fit --from-s`) can start.
 pub const FIT_STATE: &str = "/fit/state";
 
+/// The frame sets of a raw recording, one message after each set's depth (JSON,
+/// [`RAW_SETS_SCHEMA`]): what `dexrig import-dexycb` writes where a fitted recording has
+/// `/fit/poses`, so `dexrig fit` knows which depth frames make a set.
+pub const RAW_SETS: &str = "/raw/sets";
+
 /// Name of the metadata record holding the daemon's configuration
 /// ([`CONFIG_KEY_TOML`], [`CONFIG_KEY_BASE`], [`CONFIG_KEY_FLAGS`], and per mesh
 /// `mesh/<object>`: `<path> sha256:<hex>`; per camera `depth_unit_m/<serial>`).
@@ -40,6 +45,8 @@ pub const POSES_SCHEMA_NAME: &str = "dexrig.FitPoses";
 pub const TRUTH_SCHEMA_NAME: &str = "dexrig.TruthPoses";
 /// Schema name of [`DIAG_STATS`].
 pub const STATS_SCHEMA_NAME: &str = "dexrig.DiagStats";
+/// Schema name of [`RAW_SETS`].
+pub const RAW_SETS_SCHEMA_NAME: &str = "dexrig.RawSet";
 /// Schema name of [`FIT_STATE`].
 pub const STATE_SCHEMA_NAME: &str = "dexrig.FitState";
 
@@ -68,6 +75,8 @@ pub enum Topic {
     DiagStats,
     /// [`FIT_STATE`].
     FitState,
+    /// [`RAW_SETS`].
+    RawSets,
     /// Anything else.
     Other,
 }
@@ -88,6 +97,7 @@ impl Topic {
             TRUTH_POSES => Topic::TruthPoses,
             DIAG_STATS => Topic::DiagStats,
             FIT_STATE => Topic::FitState,
+            RAW_SETS => Topic::RawSets,
             _ => Topic::Other,
         }
     }
@@ -187,6 +197,25 @@ pub fn parse_truth(text: &[u8]) -> Result<crate::TruthMessage, TruthJsonError> {
 
 /// JSON schema of `/fit/poses`.
 pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}},"objects":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"pose_xyzw_t":{"type":"array","items":{"type":"number"}},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}}},"hand":{"type":"object","properties":{"params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}},"hand_state":{"type":"string"},"hand_shape":{"type":"object","properties":{"state":{"type":"string"},"shape":{"type":"object","properties":{"scale":{"type":"number"},"palm":{"type":"number"},"girth":{"type":"number"},"fingers":{"type":"array","items":{"type":"number"}},"betas":{"type":"array","items":{"type":"number"}}}},"sets":{"type":"integer"},"energy_before":{"type":"number"},"energy_after":{"type":"number"}}},"fit_ms":{"type":"number"},"points":{"type":"integer"},"budget_points":{"type":"integer"},"max_passes":{"type":"integer"},"passes":{"type":"integer"},"worker_taken":{"type":["string","null"]}}}"#;
+
+/// JSON schema of `/raw/sets`: the set's sequence number, frame slot, capture time (Unix ns)
+/// and the cameras whose depth it has (and those it lacks).
+pub const RAW_SETS_SCHEMA: &str = r#"{"title":"dexrig.RawSet","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}}}}"#;
+
+/// One `/raw/sets` message.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RawSetJson {
+    /// The set's number, from 0.
+    pub sequence: u64,
+    /// The frame slot (the source's frame index).
+    pub frame_slot: u64,
+    /// Capture time (ns since the Unix epoch): the depth messages' `publish_time`.
+    pub capture_unix_ns: u64,
+    /// Serials whose depth precedes this message.
+    pub cameras_present: Vec<String>,
+    /// Serials without depth in this set.
+    pub cameras_missing: Vec<String>,
+}
 
 /// JSON schema of `/truth/poses`.
 pub const TRUTH_SCHEMA: &str = r#"{"title":"dexrig.TruthPoses","type":"object","properties":{"frame_slot":{"type":"integer"},"hand_params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"objects":{"type":"array","items":{"type":"array","items":{"type":"number"}}}}}"#;

@@ -122,6 +122,27 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
     load_mesh_from_bytes(&bytes, format, units, &source_name)
 }
 
+/// A mesh file's vertices and triangles as written (scaled to metres), not validated or
+/// repaired: the model points of an evaluation (BOP's and the YCB-Video toolbox's metrics
+/// average over a model's vertices as its file lists them).
+///
+/// # Errors
+/// An unreadable or unparsable file.
+pub fn load_mesh_points(
+    path: &Path,
+    units: MeshUnits,
+) -> Result<(Vec<Vector3<f64>>, Vec<[u32; 3]>), MeshError> {
+    let source_name = path.display().to_string();
+    let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
+        source_name: source_name.clone(),
+    })?;
+    let bytes = std::fs::read(path).map_err(|error| MeshError::Io {
+        source_name: source_name.clone(),
+        error,
+    })?;
+    parse_scaled(&bytes, format, units, &source_name)
+}
+
 /// Like [`load_mesh`], but repairs duplicated vertices and the zero-area faces between them
 /// ([`Mesh::new_repaired`]) instead of rejecting them; the report says what changed.
 ///

@@ -7,7 +7,8 @@ mod io;
 pub mod shapes;
 
 pub use io::{
-    load_mesh, load_mesh_from_bytes, load_mesh_repaired, write_obj, MeshFormat, MeshUnits,
+    load_mesh, load_mesh_from_bytes, load_mesh_points, load_mesh_repaired, write_obj, MeshFormat,
+    MeshUnits,
 };
 
 use nalgebra::Vector3;
