@@ -8,6 +8,12 @@
 //! | [`demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
 //! | [`fit_cmd`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
 //! | [`inspect`] | `dexrig inspect`: what a recording holds, read linearly |
+//! | [`fitted`] | a fitted recording read for `eval` and `export`: poses, truth, configuration |
+//! | [`eval_cmd`] | `dexrig eval`: a fitted recording scored with ADD(-S), BOP AR, MPJPE, PCK AUC |
+//! | [`eval_plot`] | `dexrig eval --plot`: error over time and the PCK curve, as PNG |
+//! | [`export`] | `dexrig export`: poses as DexYCB `pose.npz`, BOP CSV, dex-ycb-toolkit HPE |
+//! | [`recover`] | `dexrig recover`: a broken recording's readable records, rewritten whole |
+//! | [`import_dexycb`] | `dexrig import-dexycb`: a DexYCB sequence as a raw recording |
 //! | [`demo_offline`] | `dexrig demo --offline`: single-process rigid tracking demo |
 //! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
@@ -28,9 +34,15 @@ pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;
 pub mod demo_offline;
+pub mod eval_cmd;
+pub mod eval_plot;
+pub mod export;
 pub mod fit_cmd;
+pub mod fitted;
+pub mod import_dexycb;
 pub mod inspect;
 pub mod points_io;
+pub mod recover;
 pub mod refine;
 pub mod rig;
 pub mod scene_cloud;

@@ -6,7 +6,10 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
-use dexrig::{bench, bench_transport, demo_offline, fit_cmd, points_io, refine};
+use dexrig::{
+    bench, bench_transport, demo_offline, eval_cmd, export, fit_cmd, import_dexycb, points_io,
+    refine,
+};
 use dexrig_fit::mesh::shapes::{builtin, BUILTIN_OBJECTS};
 use dexrig_fit::mesh::{load_mesh_repaired, write_obj, Mesh, MeshUnits};
 
@@ -45,6 +48,22 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// A DexYCB sequence folder as a raw recording (every serial's depth at 30 fps, the
+    /// calibration, the truth of pose.npz and labels_*.npz, and a daemon configuration), for
+    /// `dexrig fit` and `dexrig-capture --source replay`. Missing frames are reported, not
+    /// invented.
+    ImportDexycb(import_dexycb::ImportArgs),
+    /// Score a fitted recording against its truth: ADD, ADD-S, their AUC (0-10 cm), recall at
+    /// 10 % of the diameter, BOP's MSSD/MSPD/VSD recalls and AR per object; MPJPE, PA-MPJPE
+    /// and the PCK AUC (0-50 mm) of the hand, per keypoint too; over time with --plot.
+    Eval(eval_cmd::EvalArgs),
+    /// Rescue a broken recording (cut short, corrupt bytes, no summary): every readable
+    /// record, read linearly past damaged chunks, rewritten as a complete MCAP with summary and
+    /// index; reports the messages and bytes lost. Any MCAP file.
+    Recover(dexrig::recover::RecoverArgs),
+    /// A fitted recording's poses as a DexYCB pose.npz (`dexycb`), a BOP results CSV per
+    /// camera (`bop`) or a dex-ycb-toolkit HPE result file (`hpe`).
+    Export(export::ExportArgs),
     /// Refine 6D pose estimates (BOP results CSV) against depth images of a BOP scene.
     Refine(RefineArgs),
     /// Benchmarks (closest-point throughput, solver convergence) and their input files.
@@ -462,6 +481,30 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 dexrig::inspect::print(&r);
             }
+        }
+        Command::ImportDexycb(a) => {
+            let s = import_dexycb::run(&a)?;
+            if a.json {
+                print_json(&s)?;
+            } else {
+                import_dexycb::print(&s);
+            }
+        }
+        Command::Eval(a) => {
+            let r = eval_cmd::run(&a)?;
+            if a.json {
+                print_json(&r)?;
+            } else {
+                eval_cmd::print(&r);
+            }
+        }
+        Command::Recover(a) => dexrig::recover::run(&a)?,
+        Command::Export(a) => {
+            let s = export::run(&a)?;
+            println!(
+                "dexrig export: {} sets into {} ({} rows)",
+                s.sets, s.out, s.rows
+            );
         }
         Command::Fit(a) => {
             let s = fit_cmd::run(&fit_cmd::FitCmd {

@@ -150,3 +150,68 @@ fn inspect_lists_foreign_rosbag2_files() {
         );
     }
 }
+
+/// `dexrig recover` as a process, twice: the recording cut short with its metadata record's
+/// bytes flipped (the data chunk survives: every message is kept, the metadata is lost), and
+/// with its one data chunk's bytes flipped (the chunk is lost, and said so). Each output is
+/// complete, with its summary, and `dexrig inspect` reads it to the end with the messages the
+/// report says it kept. The input is refused as its own output.
+#[test]
+fn recover_rewrites_a_broken_recording_that_inspect_then_reads_whole() {
+    let dir = std::env::temp_dir().join(format!("dexrig-recover-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = write(&dir);
+    let whole = inspect(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let recover = |name: &str, damage: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = bytes.clone();
+        damage(&mut b);
+        let broken = dir.join(format!("{name}.mcap"));
+        std::fs::write(&broken, &b).unwrap();
+        let fixed = dir.join(format!("{name}-fixed.mcap"));
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig"))
+            .args(["recover", "--json", "--out"])
+            .arg(&fixed)
+            .arg(&broken)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let r = inspect(&fixed).unwrap();
+        assert!(r.complete && r.summary_present && r.error.is_none(), "{r:?}");
+        assert_eq!(Some(r.messages), report["messages_recovered"].as_u64(), "{report}");
+        assert!(report["bytes_lost"].as_u64().unwrap() > 0, "{report}");
+        (report, r, broken)
+    };
+    // The metadata record comes first, right after the header.
+    let (report, r, broken) = recover("meta", &|b| {
+        b.truncate(b.len() * 3 / 4);
+        for x in &mut b[40..48] {
+            *x ^= 0x5a;
+        }
+    });
+    assert_eq!(r.messages, whole.messages, "{report}");
+    assert!(r.metadata.is_empty(), "{r:?}");
+    assert_eq!(report["metadata_recovered"], 0, "{report}");
+    assert_eq!(report["had_summary"], false, "{report}");
+    // The middle of the file is inside the data chunk.
+    let (report, r, _) = recover("chunk", &|b| {
+        let m = b.len() / 3;
+        for x in &mut b[m..m + 16] {
+            *x ^= 0xa5;
+        }
+    });
+    assert_eq!(report["chunks_lost"], 1, "{report}");
+    assert_eq!(report["messages_lost"], whole.messages, "{report}");
+    assert!(r.messages < whole.messages, "{report}");
+    let again = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig"))
+        .args(["recover", "--out"])
+        .arg(&broken)
+        .arg(&broken)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("is the input"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

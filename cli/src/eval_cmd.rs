@@ -1,0 +1,450 @@
+//! `dexrig eval FIT.mcap [--truth RAW.mcap] [--json] [--plot out.png]`: a fitted recording
+//! scored against its truth with the community's metrics ([`dexrig_eval`]: ADD, ADD-S and
+//! their YCB-Video AUC, recall at 10 % of the diameter, BOP's MSSD, MSPD and VSD recalls and
+//! AR; MPJPE, PA-MPJPE and the PCK AUC of dex-ycb-toolkit's HPE evaluation), per model, for
+//! the recording (one sequence), and over time.
+//!
+//! **What is scored** (the independent reference, `tests/py/eval_recording.py`, reads the
+//! files itself with the same rules):
+//! - the sets: the `/fit/poses` of FIT in file order; the truth: the `/truth/poses` of RAW
+//!   (default: FIT), by frame slot, the last one of a slot;
+//! - object `k` of a set against truth `objects[k]`, when the truth is not the "no pose"
+//!   `[0, 0, 0, 1, 0, 0, 0]` and the set has an estimate (sets with truth but no estimate are
+//!   counted as `missed`, not scored);
+//! - the model: the mesh file of the recorded configuration (`dexrig.config`), its vertices
+//!   and faces as the file lists them (not the tracker's repaired copy); its symmetries from
+//!   `--models-info` (BOP's `models_info.json`, by `ycb_id`; none without it); diameter = the
+//!   largest vertex distance;
+//! - the cameras: the configuration's; the observed depth for VSD: FIT's
+//!   `/cam/<serial>/depth` of the set (none: `vsd_recall` and `bop_ar` are `null`);
+//! - the hand: the set's 21 keypoints against truth keypoints that are not all zero.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use foxglove::Decode;
+
+use dexrig_eval::vsd::OwnedDepth;
+use dexrig_eval::{
+    evaluate_hand, evaluate_object, symmetries_none, CameraSpec, DepthStore, HandFrame, HandReport,
+    ObjectFrame, ObjectFrameErrors, ObjectModel, ObjectReport,
+};
+use dexrig_ipc_schema::recording::Topic;
+
+use crate::fitted::{self, Item};
+
+/// "No pose" in a DexYCB `pose_y` (and dexrig's truth): an unannotated object.
+const NO_POSE: [f64; 7] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+
+/// The command's arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// The fitted recording (`dexrig fit` or `dexrig-fitd` output).
+    pub recording: PathBuf,
+    /// The recording holding the truth (default: the fitted recording's own /truth/poses).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write a PNG: error over time per model, and the hand's PCK curve.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Skip VSD (it needs every scored set's depth in memory: 0.6 MB per camera and set).
+    #[arg(long)]
+    pub no_vsd: bool,
+    /// The objects' symmetries: a BOP `models_info.json` (keys: the objects' `ycb_id`;
+    /// `symmetries_discrete`: 4×4 row-major with t in mm; `symmetries_continuous`: `axis`,
+    /// `offset` in mm), in the frame of the recording's meshes. Without it no object is
+    /// symmetric.
+    #[arg(long)]
+    pub models_info: Option<PathBuf>,
+}
+
+/// One object of a BOP `models_info.json`: the fields read.
+#[derive(Debug, Clone, Default, serde::Deserialize)]
+struct ModelInfo {
+    #[serde(default)]
+    symmetries_discrete: Vec<Vec<f64>>,
+    #[serde(default)]
+    symmetries_continuous: Vec<ContinuousMm>,
+}
+
+#[derive(Debug, Clone, serde::Deserialize)]
+struct ContinuousMm {
+    axis: [f64; 3],
+    offset: [f64; 3],
+}
+
+/// The symmetry transformations of object `ycb_id` in `info` (m; the identity included),
+/// as bop_toolkit `misc.get_symmetry_transformations` makes them.
+fn symmetries_of(
+    path: &Path,
+    info: &BTreeMap<String, ModelInfo>,
+    ycb_id: Option<u32>,
+) -> anyhow::Result<Vec<dexrig_eval::Symmetry>> {
+    let Some(m) = ycb_id.and_then(|id| info.get(&id.to_string())) else {
+        return Ok(symmetries_none());
+    };
+    let mut discrete = Vec::new();
+    for (i, v) in m.symmetries_discrete.iter().enumerate() {
+        if v.len() != 16 || v.iter().any(|x| !x.is_finite()) {
+            bail!(
+                "{}: object {}: symmetries_discrete[{i}]: {} values; expected 16 (4×4 row-major)",
+                path.display(),
+                ycb_id.unwrap_or(0),
+                v.len()
+            );
+        }
+        discrete.push(dexrig_eval::Symmetry {
+            r: [[v[0], v[1], v[2]], [v[4], v[5], v[6]], [v[8], v[9], v[10]]],
+            t: [v[3] / 1000.0, v[7] / 1000.0, v[11] / 1000.0],
+        });
+    }
+    let continuous: Vec<dexrig_eval::ContinuousSymmetry> = m
+        .symmetries_continuous
+        .iter()
+        .map(|c| dexrig_eval::ContinuousSymmetry {
+            axis: c.axis,
+            offset: c.offset.map(|x| x / 1000.0),
+        })
+        .collect();
+    Ok(dexrig_eval::symmetry_transformations(
+        &discrete,
+        &continuous,
+        dexrig_eval::object::BOP_MAX_SYM_DISC_STEP,
+    ))
+}
+
+/// One object's figures.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ObjectResult {
+    /// The metrics.
+    #[serde(flatten)]
+    pub report: ObjectReport,
+    /// Sets with truth but no estimate (not scored).
+    pub missed: usize,
+}
+
+/// The hand's figures.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct HandResult {
+    /// The metrics.
+    #[serde(flatten)]
+    pub report: HandReport,
+    /// Sets with true keypoints but no tracked hand (not scored).
+    pub missed: usize,
+}
+
+/// Errors over time.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct Series {
+    /// Per object: (frame slot, ADD-S mm) of each scored set.
+    pub objects: BTreeMap<String, Vec<(u64, f64)>>,
+    /// The hand: (frame slot, MPJPE mm).
+    pub hand: Vec<(u64, f64)>,
+    /// The hand's PCK curve (threshold mm, fraction), absolute.
+    pub pck: Vec<(f64, f64)>,
+}
+
+/// What `dexrig eval --json` prints.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EvalReport {
+    /// The fitted recording.
+    pub recording: String,
+    /// Where the truth came from.
+    pub truth: String,
+    /// `/fit/poses` sets read.
+    pub sets: usize,
+    /// Per object (the configuration's names).
+    pub objects: BTreeMap<String, ObjectResult>,
+    /// The hand, when any set was scored.
+    pub hand: Option<HandResult>,
+    /// Errors over time.
+    pub series: Series,
+}
+
+fn cameras_of(cfg: &dexrig_fitd::config::Resolved) -> Vec<CameraSpec> {
+    cfg.cameras
+        .iter()
+        .map(|c| {
+            let q = c.pose.rotation.coords;
+            let t = c.pose.translation.vector;
+            CameraSpec {
+                serial: c.serial.clone(),
+                fx: c.intrinsics.fx,
+                fy: c.intrinsics.fy,
+                cx: c.intrinsics.cx,
+                cy: c.intrinsics.cy,
+                width: c.intrinsics.width,
+                height: c.intrinsics.height,
+                t_world_camera: [q.x, q.y, q.z, q.w, t.x, t.y, t.z],
+            }
+        })
+        .collect()
+}
+
+/// Each scored set's depth (FIT's `/cam/<serial>/depth`, matched to the set by the image's
+/// `timestamp` = the set's capture time).
+fn depth_of(path: &Path, slots: &BTreeMap<u64, u64>) -> anyhow::Result<DepthStore> {
+    let mut store = DepthStore::new();
+    let name = path.display().to_string();
+    let cut = fitted::stream(path, &|t| matches!(t, Topic::Depth(_)), &mut |item| {
+        let Item::Message {
+            topic: Topic::Depth(serial),
+            data,
+            ..
+        } = item
+        else {
+            return Ok(());
+        };
+        let Ok(img) = foxglove::schemas::RawImage::decode(data) else {
+            return Ok(());
+        };
+        let Some(slot) = img
+            .timestamp
+            .and_then(|t| slots.get(&t.total_nanos()))
+            .copied()
+        else {
+            return Ok(());
+        };
+        if img.encoding != "16UC1"
+            || img.step != img.width * 2
+            || img.data.len() != img.width as usize * img.height as usize * 2
+        {
+            return Ok(());
+        }
+        let data = img
+            .data
+            .chunks_exact(2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]]))
+            .collect();
+        store.insert(
+            slot,
+            serial,
+            OwnedDepth::Millimetres {
+                width: img.width,
+                height: img.height,
+                data,
+            },
+        );
+        Ok(())
+    })?;
+    if let Some(c) = cut {
+        eprintln!("{name}: {c}: depth read up to there");
+    }
+    Ok(store)
+}
+
+/// Scores the recording.
+///
+/// # Errors
+/// The recording is not a fitted dexrig recording, its configuration does not load, or it
+/// has no truth.
+pub fn run(a: &EvalArgs) -> anyhow::Result<EvalReport> {
+    let f = fitted::read(&a.recording, a.truth.as_deref())?;
+    if f.truth.is_empty() {
+        bail!(
+            "{}: no /truth/poses: nothing to score against (give --truth RAW.mcap)",
+            f.truth_path
+        );
+    }
+    let cameras = cameras_of(&f.config);
+    // Per object: the scored frames and the misses.
+    let mut objects: Vec<(Vec<ObjectFrame>, usize)> =
+        f.config.objects.iter().map(|_| (Vec::new(), 0)).collect();
+    let mut hand_frames = Vec::new();
+    let mut hand_missed = 0usize;
+    let mut scored_slots = BTreeMap::new();
+    for s in &f.sets {
+        let Some(t) = f.truth.get(&s.frame_slot) else {
+            continue;
+        };
+        for (k, (frames, missed)) in objects.iter_mut().enumerate() {
+            let Some(gt) = t
+                .objects
+                .get(k)
+                .and_then(|g| <[f64; 7]>::try_from(g.as_slice()).ok())
+            else {
+                continue;
+            };
+            if gt == NO_POSE {
+                continue;
+            }
+            match s
+                .objects
+                .get(k)
+                .and_then(|o| o.pose_xyzw_t.as_deref())
+                .and_then(|v| <[f64; 7]>::try_from(v).ok())
+            {
+                Some(est) => {
+                    frames.push(ObjectFrame {
+                        frame_slot: s.frame_slot,
+                        est,
+                        gt,
+                    });
+                    scored_slots.insert(s.capture_unix_ns, s.frame_slot);
+                }
+                None => *missed += 1,
+            }
+        }
+        let gt_kp = &t.keypoints;
+        if gt_kp.len() == 21 && gt_kp.iter().any(|k| k.iter().any(|v| *v != 0.0)) {
+            match s.hand.as_ref().filter(|h| h.keypoints.len() == 21) {
+                Some(h) => hand_frames.push(HandFrame {
+                    frame_slot: s.frame_slot,
+                    est: h.keypoints.clone(),
+                    gt: gt_kp.clone(),
+                }),
+                None => hand_missed += 1,
+            }
+        }
+    }
+    let depth = if a.no_vsd {
+        DepthStore::new()
+    } else {
+        depth_of(&a.recording, &scored_slots)?
+    };
+    let info: BTreeMap<String, ModelInfo> = match &a.models_info {
+        Some(p) => serde_json::from_str(
+            &std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?,
+        )
+        .with_context(|| format!("{}: not a BOP models_info.json", p.display()))?,
+        None => BTreeMap::new(),
+    };
+    let info_path = a.models_info.clone().unwrap_or_default();
+    let mut out = BTreeMap::new();
+    let mut series = Series::default();
+    for (spec, (frames, missed)) in f.config.objects.iter().zip(&objects) {
+        let (vertices, faces) = match &spec.mesh_path {
+            Some(p) => dexrig_fit::mesh::load_mesh_points(p, spec.units)
+                .with_context(|| format!("object {}", spec.name))?,
+            None => (spec.mesh.vertices().to_vec(), spec.mesh.faces().to_vec()),
+        };
+        let points: Vec<[f64; 3]> = vertices.iter().map(|v| [v.x, v.y, v.z]).collect();
+        let model = ObjectModel {
+            diameter_m: dexrig_eval::diameter_m(&points),
+            points,
+            faces,
+            symmetries: symmetries_of(&info_path, &info, spec.ycb_id)?,
+        };
+        let ev = evaluate_object(&model, &cameras, frames, &depth)
+            .with_context(|| format!("object {}", spec.name))?;
+        series.objects.insert(
+            spec.name.clone(),
+            ev.frames
+                .iter()
+                .map(|e: &ObjectFrameErrors| (e.frame_slot, e.add_s_mm))
+                .collect(),
+        );
+        out.insert(
+            spec.name.clone(),
+            ObjectResult {
+                report: ev.report,
+                missed: *missed,
+            },
+        );
+    }
+    let hand = if hand_frames.is_empty() {
+        None
+    } else {
+        let ev = evaluate_hand(&hand_frames).context("hand")?;
+        series.hand = ev
+            .frames
+            .iter()
+            .map(|e| (e.frame_slot, e.mpjpe_mm))
+            .collect();
+        series.pck = ev
+            .absolute
+            .pck
+            .x
+            .iter()
+            .copied()
+            .zip(ev.absolute.pck.y.iter().copied())
+            .collect();
+        Some(HandResult {
+            report: ev.report,
+            missed: hand_missed,
+        })
+    };
+    let report = EvalReport {
+        recording: f.path.clone(),
+        truth: f.truth_path.clone(),
+        sets: f.sets.len(),
+        objects: out,
+        hand,
+        series,
+    };
+    if let Some(p) = &a.plot {
+        crate::eval_plot::plot(&report, p)?;
+    }
+    Ok(report)
+}
+
+fn num(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.3}")
+    } else {
+        "-".into()
+    }
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".into(), num)
+}
+
+/// The report for a person: one table row per object, then the hand.
+pub fn print(r: &EvalReport) {
+    println!(
+        "dexrig eval: {} ({} sets) against the truth of {}",
+        r.recording, r.sets, r.truth
+    );
+    println!(
+        "{:<24} {:>6} {:>6} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+        "object",
+        "frames",
+        "missed",
+        "ADD mm",
+        "ADD-S mm",
+        "AUC",
+        "AUC-S",
+        "<10%d",
+        "MSSD",
+        "MSPD",
+        "VSD",
+        "AR",
+        "S<10%d"
+    );
+    for (name, o) in &r.objects {
+        let x = &o.report;
+        println!(
+            "{:<24} {:>6} {:>6} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+            name,
+            x.frames,
+            o.missed,
+            num(x.add_mm),
+            num(x.add_s_mm),
+            num(x.auc_add),
+            num(x.auc_add_s),
+            num(x.recall_add_10pct),
+            num(x.mssd_recall),
+            num(x.mspd_recall),
+            opt(x.vsd_recall),
+            opt(x.bop_ar),
+            num(x.recall_add_s_10pct),
+        );
+    }
+    match &r.hand {
+        Some(h) => println!(
+            "hand: {} frames ({} missed): MPJPE {} mm, PA-MPJPE {} mm, AUC(0-50 mm) {}, PA AUC {}",
+            h.report.frames,
+            h.missed,
+            num(h.report.mpjpe_mm),
+            num(h.report.pa_mpjpe_mm),
+            num(h.report.auc_50mm),
+            num(h.report.pa_auc_50mm)
+        ),
+        None => println!("hand: no set with both a tracked hand and true keypoints"),
+    }
+}

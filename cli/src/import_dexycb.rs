@@ -1,0 +1,537 @@
+//! `dexrig import-dexycb SEQDIR --out raw.mcap [--calibration DIR] [--models DIR]`: a DexYCB
+//! sequence folder as a dexrig raw recording, the file `dexrig fit` and `dexrig-capture
+//! --source replay` read.
+//!
+//! **Read** (the layout of dex-ycb-toolkit; `capture/src/dexycb.rs` parses each file):
+//! `meta.yml` (`serials`, `num_frames`, `ycb_ids`, `mano_sides`, `extrinsics`; other keys
+//! such as `pcnn_init` are ignored), `calibration/intrinsics/<serial>_640x480.yml` (the
+//! `color` block; the `depth` block and the top-level `extrinsics: !!python/tuple` are
+//! ignored), `calibration/extrinsics_<meta.extrinsics>/extrinsics.yml`, each serial's
+//! `aligned_depth_to_color_%06d.png` (16-bit, mm), `pose.npz` (`pose_y` `[F,O,7]` or
+//! `[F,O,3,4]`, `pose_m` `[F,1,51]`) and `labels_%06d.npz` (`joint_3d` in the camera's
+//! frame; `seg`, `pose_y`, `pose_m` and `joint_2d` beside it are not needed). The object
+//! meshes are `<models>/<ycb name>/textured_simple.obj` (DexYCB's `models` folder, metres)
+//! or `<models>/<ycb name>.obj`.
+//!
+//! **Written** (topics: `dexrig_ipc_schema::recording`): the `dexrig.config` metadata record
+//! (a daemon configuration naming the sequence's calibration inline, its objects and hand,
+//! `logging.depth_every = 1`), `/cam/<serial>/calibration` and `/tf` (cameras and table, world
+//! = the master camera), then per frame each serial's `/cam/<serial>/depth` (capture time =
+//! frame × 1/30 s after 1 s past the Unix epoch), the set's `/raw/sets` and, with `pose.npz`,
+//! its `/truth/poses` (every object of `pose_y`, `pose_m` verbatim, the keypoints of the first
+//! serial with a `labels` file for the frame, in the world frame).
+//!
+//! **Missing frames** are reported (per serial: read, missing, the first missing indices) and
+//! never invented: the set lists the camera under `cameras_missing`.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+
+use dexrig_capture::calibration::{parse_extrinsics, parse_intrinsics};
+use dexrig_capture::dexycb::{frame_keypoints, load_poses, parse_meta, read_depth_png};
+use dexrig_fit::camera::Camera;
+use dexrig_fitd::foxglove_msgs as fg;
+use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, Payload};
+use dexrig_ipc_schema::recording::{self as rec, RawSetJson, TruthJson};
+
+/// DexYCB's object classes, by YCB id (1–21): dex-ycb-toolkit `_YCB_CLASSES`.
+pub const YCB_CLASSES: [&str; 21] = [
+    "002_master_chef_can",
+    "003_cracker_box",
+    "004_sugar_box",
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "007_tuna_fish_can",
+    "008_pudding_box",
+    "009_gelatin_box",
+    "010_potted_meat_can",
+    "011_banana",
+    "019_pitcher_base",
+    "021_bleach_cleanser",
+    "024_bowl",
+    "025_mug",
+    "035_power_drill",
+    "036_wood_block",
+    "037_scissors",
+    "040_large_marker",
+    "051_large_clamp",
+    "052_extra_large_clamp",
+    "061_foam_brick",
+];
+
+/// Capture time of frame 0 (ns since the Unix epoch): DexYCB has no timestamps.
+pub const FIRST_FRAME_UNIX_NS: u64 = 1_000_000_000;
+
+/// The command's arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ImportArgs {
+    /// The sequence folder (holds meta.yml), e.g. DEXYCB/20200709-subject-01/20200709_141754.
+    pub sequence: PathBuf,
+    /// The raw recording to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The calibration folder (default: SEQDIR/../../calibration).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// The object models folder (default: SEQDIR/../../models).
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+    /// Frame rate of the sequence (Hz).
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// Image size (px) of the depth PNGs and of the intrinsics file chosen.
+    #[arg(long, default_value_t = 640)]
+    pub width: u32,
+    /// Image height (px).
+    #[arg(long, default_value_t = 480)]
+    pub height: u32,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Frames of one serial.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SerialCount {
+    /// The camera.
+    pub serial: String,
+    /// Depth frames read.
+    pub read: u32,
+    /// Depth frames missing (no PNG).
+    pub missing: u32,
+    /// The first missing frame indices (at most 10).
+    pub first_missing: Vec<u32>,
+}
+
+/// What was imported.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct ImportSummary {
+    /// The sequence folder.
+    pub sequence: String,
+    /// The recording written.
+    pub out: String,
+    /// `meta.yml` `num_frames`.
+    pub frames: u32,
+    /// Sets written (one per frame with at least one camera's depth).
+    pub sets: u32,
+    /// Per serial, in `meta.yml` order.
+    pub serials: Vec<SerialCount>,
+    /// The objects (YCB names, `ycb_ids` order).
+    pub objects: Vec<String>,
+    /// `/truth/poses` messages written (0 without `pose.npz`).
+    pub truth_frames: u32,
+    /// Frames whose truth has hand keypoints (from `labels_*.npz`).
+    pub keypoint_frames: u32,
+}
+
+/// A TOML string literal.
+fn toml_str(s: &str) -> String {
+    toml::Value::String(s.to_owned()).to_string()
+}
+
+fn mesh_of(models: &Path, name: &str) -> anyhow::Result<PathBuf> {
+    let candidates = [
+        models.join(name).join("textured_simple.obj"),
+        models.join(format!("{name}.obj")),
+    ];
+    candidates
+        .iter()
+        .find(|p| p.is_file())
+        .cloned()
+        .with_context(|| {
+            format!(
+                "object {name}: no mesh at {} or {} (give --models DIR)",
+                candidates[0].display(),
+                candidates[1].display()
+            )
+        })
+}
+
+/// The daemon configuration of the sequence (paths absolute).
+#[allow(clippy::too_many_arguments)]
+fn config_text(
+    seq: &Path,
+    intrinsics_dir: &Path,
+    extrinsics: &Path,
+    serials: &[String],
+    args: &ImportArgs,
+    objects: &[(String, PathBuf, u32)],
+    side: &str,
+) -> String {
+    let mut t = format!(
+        "# written by dexrig import-dexycb from {}\n[cameras]\nfps = {:?}\n\n[cameras.inline.rig]\nintrinsics_dir = {}\nextrinsics = {}\nwidth = {}\nheight = {}\nfps = {:?}\n",
+        seq.display(),
+        args.fps,
+        toml_str(&intrinsics_dir.display().to_string()),
+        toml_str(&extrinsics.display().to_string()),
+        args.width,
+        args.height,
+        args.fps,
+    );
+    for s in serials {
+        t.push_str(&format!(
+            "\n[[cameras.inline.camera]]\nserial = {}\n",
+            toml_str(s)
+        ));
+    }
+    for (name, mesh, id) in objects {
+        t.push_str(&format!(
+            "\n[[object]]\nname = {}\nmesh = {}\nunits = \"m\"\nycb_id = {id}\n",
+            toml_str(name),
+            toml_str(&mesh.display().to_string())
+        ));
+    }
+    t.push_str(&format!(
+        "\n[hand]\nside = {}\nmodel = \"builtin\"\n\n[logging]\ndir = \".\"\ndepth = true\ndepth_every = 1\n",
+        toml_str(side)
+    ));
+    t
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+/// Imports the sequence.
+///
+/// # Errors
+/// A sequence, calibration or mesh file that is missing or malformed (each error names the
+/// file and the field or serial), a depth PNG of another size, or an output that cannot be
+/// written.
+#[allow(clippy::too_many_lines)]
+pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
+    if !(args.fps.is_finite() && args.fps > 0.0 && args.fps <= 1000.0) {
+        bail!("--fps {}: give a rate in (0, 1000] Hz", args.fps);
+    }
+    let seq = absolute(&args.sequence);
+    let meta_path = seq.join("meta.yml");
+    let meta_text = std::fs::read_to_string(&meta_path).with_context(|| {
+        format!(
+            "{}: cannot read the sequence's meta.yml",
+            meta_path.display()
+        )
+    })?;
+    let meta = parse_meta(&meta_text, &meta_path.display().to_string())?;
+    if meta.serials.is_empty() {
+        bail!("{}: serials: none listed", meta_path.display());
+    }
+    let calib = absolute(
+        &args
+            .calibration
+            .clone()
+            .unwrap_or_else(|| seq.join("..").join("..").join("calibration")),
+    );
+    let models = absolute(
+        &args
+            .models
+            .clone()
+            .unwrap_or_else(|| seq.join("..").join("..").join("models")),
+    );
+    let intrinsics_dir = calib.join("intrinsics");
+    let ext_path = calib
+        .join(format!("extrinsics_{}", meta.extrinsics))
+        .join("extrinsics.yml");
+    let ext_text = std::fs::read_to_string(&ext_path).with_context(|| {
+        format!(
+            "{}: cannot read the extrinsics (meta.yml field 'extrinsics')",
+            ext_path.display()
+        )
+    })?;
+    let ext = parse_extrinsics(&ext_text, &ext_path.display().to_string())?;
+    let mut cameras = Vec::new();
+    for s in &meta.serials {
+        let ip = intrinsics_dir.join(format!("{s}_{}x{}.yml", args.width, args.height));
+        let text = std::fs::read_to_string(&ip)
+            .with_context(|| format!("camera {s}: cannot read its intrinsics {}", ip.display()))?;
+        let intrinsics =
+            parse_intrinsics(&text, &ip.display().to_string(), args.width, args.height)?;
+        let pose = *ext
+            .cameras
+            .get(s)
+            .with_context(|| format!("camera {s}: no extrinsics in {}", ext_path.display()))?;
+        cameras.push(Camera {
+            serial: s.clone(),
+            intrinsics,
+            pose,
+        });
+    }
+    let mut objects = Vec::new();
+    for (k, &id) in meta.ycb_ids.iter().enumerate() {
+        let name = usize::try_from(id)
+            .ok()
+            .and_then(|i| i.checked_sub(1))
+            .and_then(|i| YCB_CLASSES.get(i))
+            .with_context(|| {
+                format!(
+                    "{}: ycb_ids[{k}] = {id}: DexYCB's ids are 1–21",
+                    meta_path.display()
+                )
+            })?;
+        objects.push(((*name).to_owned(), mesh_of(&models, name)?, id));
+    }
+    let side = meta
+        .mano_sides
+        .first()
+        .cloned()
+        .unwrap_or_else(|| "right".to_owned());
+    let text = config_text(
+        &seq,
+        &intrinsics_dir,
+        &ext_path,
+        &meta.serials,
+        args,
+        &objects,
+        &side,
+    );
+    let cfg_name = format!("{} (dexrig import-dexycb configuration)", seq.display());
+    let cfg = dexrig_fitd::config::parse(&text, &cfg_name, &seq)
+        .context("the configuration import-dexycb made does not load")?;
+    let pose_path = seq.join("pose.npz");
+    let poses = if pose_path.is_file() {
+        Some(load_poses(&pose_path, &meta)?)
+    } else {
+        eprintln!(
+            "dexrig import-dexycb: {}: absent; the recording has no truth",
+            pose_path.display()
+        );
+        None
+    };
+
+    let out_dir = args
+        .out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let (logger, log) = Logger::start(LoggerOptions {
+        dir: out_dir,
+        file: args
+            .out
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned()),
+        queue: 256,
+        rotate_bytes: u64::MAX,
+        rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
+        compression: Some(mcap::Compression::Lz4),
+        lossless: true,
+    })
+    .with_context(|| format!("{}: cannot write the recording", args.out.display()))?;
+
+    let t0 = FIRST_FRAME_UNIX_NS;
+    let period_ns = 1e9 / args.fps;
+    let item = |topic: String, ns: u64, payload: Payload| LogItem {
+        topic,
+        log_ns: ns,
+        publish_ns: ns,
+        capture_mono_ns: None,
+        payload,
+    };
+    let mut md = std::collections::BTreeMap::new();
+    md.insert(rec::CONFIG_KEY_TOML.to_owned(), text.clone());
+    md.insert(rec::CONFIG_KEY_BASE.to_owned(), seq.display().to_string());
+    md.insert(rec::CONFIG_KEY_PATH.to_owned(), cfg_name.clone());
+    md.insert(rec::CONFIG_KEY_FLAGS.to_owned(), String::new());
+    for o in &cfg.objects {
+        md.insert(
+            format!("{}{}", rec::CONFIG_KEY_MESH, o.name),
+            dexrig_fitd::record::mesh_hash(o),
+        );
+    }
+    for c in &cameras {
+        md.insert(
+            format!("{}{}", rec::CONFIG_KEY_DEPTH_UNIT, c.serial),
+            "0.001".to_owned(),
+        );
+    }
+    log.send(item(
+        format!("metadata:{}", rec::CONFIG_METADATA),
+        t0,
+        Payload::Metadata(mcap::records::Metadata {
+            name: rec::CONFIG_METADATA.to_owned(),
+            metadata: md,
+        }),
+    ));
+    let mut tfs = Vec::new();
+    for c in &cameras {
+        log.send(item(
+            rec::calibration_topic(&c.serial),
+            t0,
+            Payload::Calibration(fg::calibration(c, t0)),
+        ));
+        tfs.push(fg::transform(
+            "world",
+            &format!("cam/{}", c.serial),
+            &c.pose,
+            t0,
+        ));
+    }
+    tfs.push(fg::transform("world", "table", &cfg.table, t0));
+    log.send(item(
+        "/tf".into(),
+        t0,
+        Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
+    ));
+
+    let mut summary = ImportSummary {
+        sequence: seq.display().to_string(),
+        out: args.out.display().to_string(),
+        frames: meta.num_frames,
+        serials: meta
+            .serials
+            .iter()
+            .map(|s| SerialCount {
+                serial: s.clone(),
+                ..SerialCount::default()
+            })
+            .collect(),
+        objects: objects.iter().map(|o| o.0.clone()).collect(),
+        ..ImportSummary::default()
+    };
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new(u64::from(meta.num_frames));
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} frames {msg} (ETA {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let npx = args.width as usize * args.height as usize;
+    let mut depth = vec![0u16; npx];
+    let mut scratch = Vec::new();
+    let mut sequence = 0u64;
+    for f in 0..meta.num_frames {
+        let ns = t0 + (f64::from(f) * period_ns).round() as u64;
+        let mut present = Vec::new();
+        let mut missing = Vec::new();
+        for (c, count) in cameras.iter().zip(&mut summary.serials) {
+            let png = seq
+                .join(&c.serial)
+                .join(format!("aligned_depth_to_color_{f:06}.png"));
+            if !png.is_file() {
+                count.missing += 1;
+                if count.first_missing.len() < 10 {
+                    count.first_missing.push(f);
+                }
+                missing.push(c.serial.clone());
+                continue;
+            }
+            read_depth_png(&png, args.width, args.height, &mut depth, &mut scratch)?;
+            count.read += 1;
+            present.push(c.serial.clone());
+            log.send(item(
+                rec::depth_topic(&c.serial),
+                ns,
+                Payload::RawImage(fg::depth_image(
+                    &c.serial,
+                    args.width,
+                    args.height,
+                    &depth,
+                    ns,
+                )),
+            ));
+        }
+        if present.is_empty() {
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+            continue;
+        }
+        let set = RawSetJson {
+            sequence,
+            frame_slot: u64::from(f),
+            capture_unix_ns: ns,
+            cameras_present: present,
+            cameras_missing: missing,
+        };
+        sequence += 1;
+        summary.sets += 1;
+        log.send(item(
+            rec::RAW_SETS.into(),
+            ns,
+            Payload::Json {
+                schema_name: rec::RAW_SETS_SCHEMA_NAME,
+                schema: rec::RAW_SETS_SCHEMA,
+                text: serde_json::to_string(&set)?,
+            },
+        ));
+        if let Some(p) = &poses {
+            let mut keypoints = None;
+            for c in &cameras {
+                let labels = seq.join(&c.serial).join(format!("labels_{f:06}.npz"));
+                if let Some(k) = frame_keypoints(&labels, &c.pose)? {
+                    keypoints = Some(k);
+                    break;
+                }
+            }
+            summary.keypoint_frames += u32::from(keypoints.is_some());
+            let fi = f as usize;
+            let truth = TruthJson {
+                frame_slot: u64::from(f),
+                hand_params: p.hand.get(fi).map_or_else(|| vec![0.0; 51], |h| h.to_vec()),
+                keypoints: keypoints.unwrap_or([[0.0; 3]; 21]).to_vec(),
+                objects: p
+                    .all_objects
+                    .get(fi)
+                    .map(|a| a.iter().map(|q| q.to_vec()).collect())
+                    .unwrap_or_default(),
+            };
+            summary.truth_frames += 1;
+            log.send(item(
+                rec::TRUTH_POSES.into(),
+                ns,
+                Payload::Json {
+                    schema_name: rec::TRUTH_SCHEMA_NAME,
+                    schema: rec::TRUTH_SCHEMA,
+                    text: serde_json::to_string(&truth)?,
+                },
+            ));
+        }
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    drop(log);
+    let st = logger.finish();
+    let errors = st.errors.load(std::sync::atomic::Ordering::Relaxed);
+    if errors > 0 {
+        let message = st
+            .last_error
+            .lock()
+            .ok()
+            .and_then(|e| e.clone())
+            .unwrap_or_default();
+        bail!("{}: {errors} write errors: {message}", args.out.display());
+    }
+    Ok(summary)
+}
+
+/// The summary for a person.
+pub fn print(s: &ImportSummary) {
+    println!(
+        "dexrig import-dexycb: {} frames of {} serials from {} into {}: {} sets, {} with truth ({} with hand keypoints); objects {}",
+        s.frames,
+        s.serials.len(),
+        s.sequence,
+        s.out,
+        s.sets,
+        s.truth_frames,
+        s.keypoint_frames,
+        s.objects.join(", ")
+    );
+    for c in &s.serials {
+        if c.missing == 0 {
+            println!("  {}: {} frames read", c.serial, c.read);
+        } else {
+            println!(
+                "  {}: {} frames read, {} MISSING (first: {:?})",
+                c.serial, c.read, c.missing, c.first_missing
+            );
+        }
+    }
+}
