@@ -8,6 +8,7 @@
 //! | [`demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
 //! | [`fit_cmd`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
 //! | [`inspect`] | `dexrig inspect`: what a recording holds, read linearly |
+//! | [`replay_cmd`] | `dexrig replay`: a recording through the rig as processes (capture replay + daemon) |
 //! | [`fitted`] | a fitted recording read for `eval` and `export`: poses, truth, configuration |
 //! | [`eval_cmd`] | `dexrig eval`: a fitted recording scored with ADD(-S), BOP AR, MPJPE, PCK AUC |
 //! | [`eval_plot`] | `dexrig eval --plot`: error over time and the PCK curve, as PNG |
@@ -44,5 +45,6 @@ pub mod inspect;
 pub mod points_io;
 pub mod recover;
 pub mod refine;
+pub mod replay_cmd;
 pub mod rig;
 pub mod scene_cloud;

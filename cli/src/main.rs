@@ -37,6 +37,11 @@ enum Command {
     /// made with `logging.depth_every = 1` (e.g. `dexrig demo --depth-every 1`) is fitted to
     /// the live poses exactly.
     Fit(FitArgs),
+    /// Replay a recording through the rig as processes: one `dexrig-capture --source replay`
+    /// per recorded camera on one epoch (at the recorded times / --speed) and `dexrig-fitd` with
+    /// the recorded configuration, recording --out; prints the daemon's summary and, when the
+    /// recording has truth, `dexrig eval` of the output.
+    Replay(dexrig::replay_cmd::ReplayArgs),
     /// What a recording holds: topics (schema, messages, bytes, rate), duration, each camera's
     /// depth frames and gaps, the sets the daemon dropped or fitted partial, metadata, and
     /// whether the file is complete with its summary. Any MCAP file, read linearly, up to where
@@ -519,6 +524,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 print_json(&s)?;
             } else {
                 fit_cmd::print(&s);
+            }
+        }
+        Command::Replay(a) => {
+            let s = dexrig::replay_cmd::run(&a)?;
+            if a.json {
+                print_json(&s)?;
+            } else {
+                dexrig::replay_cmd::print(&s);
+            }
+            if s.interrupted {
+                return Ok(ExitCode::from(130));
             }
         }
         Command::Demo(a) => {
