@@ -390,7 +390,10 @@ pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, Dex
     let count = (o as usize).min(MAX_TRUTH_OBJECTS);
     let mut objects = Vec::with_capacity(f as usize);
     let mut all_objects = Vec::with_capacity(f as usize);
-    for frame in y.chunks_exact((o as usize * per_obj).max(1)).take(f as usize) {
+    for frame in y
+        .chunks_exact((o as usize * per_obj).max(1))
+        .take(f as usize)
+    {
         let all: Vec<[f64; 7]> = frame
             .chunks_exact(per_obj)
             .map(|v| {

@@ -176,11 +176,22 @@ fn recover_rewrites_a_broken_recording_that_inspect_then_reads_whole() {
             .arg(&broken)
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         let r = inspect(&fixed).unwrap();
-        assert!(r.complete && r.summary_present && r.error.is_none(), "{r:?}");
-        assert_eq!(Some(r.messages), report["messages_recovered"].as_u64(), "{report}");
+        assert!(
+            r.complete && r.summary_present && r.error.is_none(),
+            "{r:?}"
+        );
+        assert_eq!(
+            Some(r.messages),
+            report["messages_recovered"].as_u64(),
+            "{report}"
+        );
         assert!(report["bytes_lost"].as_u64().unwrap() > 0, "{report}");
         (report, r, broken)
     };

@@ -370,7 +370,11 @@ mod tests {
             // Exactly 180° about an axis off the coordinate axes: the camera facing the
             // master camera across the table (from_matrix returned the identity here).
             nalgebra::UnitQuaternion::from_axis_angle(
-                &nalgebra::Unit::new_normalize(Vec3::new(0.0, 0.903_669_682_532_634, -0.428_230_200_793_181_7)),
+                &nalgebra::Unit::new_normalize(Vec3::new(
+                    0.0,
+                    0.903_669_682_532_634,
+                    -0.428_230_200_793_181_7,
+                )),
                 std::f64::consts::PI,
             ),
         ];
@@ -390,7 +394,11 @@ mod tests {
             );
             let e = parse_extrinsics(&text, "extrinsics.yml").unwrap();
             let got = e.cameras["a"].rotation;
-            assert!(got.angle_to(q) < 1e-12, "case {i}: {} rad off", got.angle_to(q));
+            assert!(
+                got.angle_to(q) < 1e-12,
+                "case {i}: {} rad off",
+                got.angle_to(q)
+            );
         }
         // A sim ring camera's line as written (`{:?}` of its 3×4): 180° from the identity,
         // which `Rotation3::from_matrix` (iterating from the identity) returned unchanged.
@@ -398,8 +406,15 @@ mod tests {
         let e = parse_extrinsics(text, "extrinsics.yml").unwrap();
         let r = e.cameras["a"].rotation.to_rotation_matrix();
         let want = nalgebra::Matrix3::new(
-            -1.0, 0.0, 0.0, 0.0, 0.633_237_790_257_262_8, -0.773_957_299_203_321, 0.0,
-            -0.773_957_299_203_321, -0.633_237_790_257_262_8,
+            -1.0,
+            0.0,
+            0.0,
+            0.0,
+            0.633_237_790_257_262_8,
+            -0.773_957_299_203_321,
+            0.0,
+            -0.773_957_299_203_321,
+            -0.633_237_790_257_262_8,
         );
         assert!((r.matrix() - want).norm() < 1e-12, "{r}");
     }

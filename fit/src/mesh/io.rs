@@ -131,7 +131,7 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
 pub fn load_mesh_points(
     path: &Path,
     units: MeshUnits,
-) -> Result<(Vec<Vector3<f64>>, Vec<[u32; 3]>), MeshError> {
+) -> Result<RawMesh, MeshError> {
     let source_name = path.display().to_string();
     let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
         source_name: source_name.clone(),
@@ -245,8 +245,9 @@ pub fn write_obj<W: Write>(mesh: &Mesh, out: W) -> std::io::Result<()> {
     w.flush()
 }
 
-/// Vertices (file units) and triangles, before scaling and validation.
-type RawMesh = (Vec<Vector3<f64>>, Vec<[u32; 3]>);
+/// A mesh file's vertices and triangles as read (before validation; [`load_mesh_points`]
+/// gives them scaled to metres).
+pub type RawMesh = (Vec<Vector3<f64>>, Vec<[u32; 3]>);
 
 fn parse_error(source_name: &str, message: impl Into<String>) -> MeshError {
     MeshError::Parse {
