@@ -211,11 +211,12 @@ pub fn run(
                 header.device_frame_counter = meta.device_frame_counter;
                 header.device_timestamp_ns = meta.device_timestamp_ns;
                 // A simulated camera exposes at its slot instant (so every camera of a slot
-                // shares one capture time); a real one is stamped when the frame arrives.
-                header.host_monotonic_ns = if info.simulated && !device_paced {
-                    due
-                } else {
-                    monotonic_ns()
+                // shares one capture time), a replayed frame at its due time; a real one is
+                // stamped when the frame arrives.
+                header.host_monotonic_ns = match meta.host_capture_ns {
+                    Some(t) => t,
+                    None if info.simulated && !device_paced => due,
+                    None => monotonic_ns(),
                 };
                 header.realtime_offset_ns = realtime_offset_ns();
                 header.flags = if info.simulated { flags::SIMULATED } else { 0 }

@@ -691,6 +691,7 @@ impl Source for DexYcbSource {
         Ok(FrameMeta {
             device_frame_counter: slot,
             device_timestamp_ns: (slot as f64 * period_ns) as u64,
+            host_capture_ns: None,
         })
     }
 

@@ -797,6 +797,7 @@ impl Source for ReplaySource {
             *d = u16::from_le_bytes([s[0], s[1]]);
         }
         // Read and decoded first, so the frame goes out on time.
+        let mut host_capture_ns = None;
         if let Pacing::Speed(_) = self.cfg.pacing {
             let start =
                 *self
@@ -810,6 +811,7 @@ impl Source for ReplaySource {
                 if due > now {
                     std::thread::sleep(std::time::Duration::from_nanos(due - now));
                 }
+                host_capture_ns = Some(due);
             }
         }
         self.next += 1;
@@ -823,6 +825,7 @@ impl Source for ReplaySource {
         Ok(FrameMeta {
             device_frame_counter: counter,
             device_timestamp_ns: m.header.publish_time,
+            host_capture_ns,
         })
     }
 

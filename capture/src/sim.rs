@@ -159,6 +159,7 @@ impl Source for SimSource {
         Ok(FrameMeta {
             device_frame_counter: slot,
             device_timestamp_ns: slot * period_ns,
+            host_capture_ns: None,
         })
     }
 }

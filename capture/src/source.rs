@@ -26,6 +26,11 @@ pub struct FrameMeta {
     pub device_frame_counter: u64,
     /// Device timestamp (ns, device clock).
     pub device_timestamp_ns: u64,
+    /// When the frame was captured on this host's CLOCK_MONOTONIC (ns), where the source knows
+    /// it better than the publish instant: a replayed frame's due time (its recorded capture
+    /// time on the shared epoch), so a loaded machine publishing it late does not move it out
+    /// of its set. `None`: stamped when published (a simulated camera: at its slot).
+    pub host_capture_ns: Option<u64>,
 }
 
 /// Source errors; each names the camera.

@@ -380,6 +380,7 @@ impl FrameClock {
         FrameMeta {
             device_frame_counter,
             device_timestamp_ns,
+            host_capture_ns: None,
         }
     }
 }

@@ -556,17 +556,23 @@ fn replay_process_at_speed_publishes_the_frames() {
 }
 
 /// Given an epoch 300 ms ahead, `--speed 2` publishes no frame before its due time, the epoch
-/// plus its recorded offset halved. (A lower bound only: sleeping never ends early.)
+/// plus its recorded offset halved (a lower bound only: sleeping never ends early), and stamps
+/// each frame with that due time, not with when it went out: a frame published late on a
+/// loaded machine keeps its place in its set.
 #[test]
 fn replay_process_waits_for_the_epoch_and_each_due_time() {
     let epoch = dexrig_capture::clock::monotonic_ns() + 300_000_000;
     let e = epoch.to_string();
-    let got = replay_process(&["--speed", "2", "--epoch-ns", &e], "epoch", false);
-    for (k, h) in got.iter().enumerate() {
+    let got = replay_process_timed(&["--speed", "2", "--epoch-ns", &e], "epoch", false);
+    for (k, (h, received)) in got.iter().enumerate() {
         let due = epoch + k as u64 * P / 2;
         assert!(
-            h.host_monotonic_ns >= due,
-            "frame {k} at {} before its due time {due}",
+            *received >= due,
+            "frame {k} received at {received}, before its due time {due}"
+        );
+        assert!(
+            h.host_monotonic_ns.abs_diff(due) <= 1_000,
+            "frame {k} stamped {}, not its due time {due}",
             h.host_monotonic_ns
         );
     }
@@ -579,6 +585,18 @@ fn replay_process(
     tag: &str,
     with_truth: bool,
 ) -> Vec<dexrig_ipc_schema::FrameHeader> {
+    replay_process_timed(flags, tag, with_truth)
+        .into_iter()
+        .map(|(h, _)| h)
+        .collect()
+}
+
+/// [`replay_process`], with the CLOCK_MONOTONIC instant each frame was received (ns).
+fn replay_process_timed(
+    flags: &[&str],
+    tag: &str,
+    with_truth: bool,
+) -> Vec<(dexrig_ipc_schema::FrameHeader, u64)> {
     use iceoryx2::prelude::*;
     let d = Dir::new();
     // 4 frames: as many as a subscriber buffers, since --fast does not wait for readers.
@@ -623,9 +641,10 @@ fn replay_process(
     let status = loop {
         let done = child.try_wait().unwrap();
         while let Some(s) = sub.receive().unwrap() {
+            let received = dexrig_capture::clock::monotonic_ns();
             let h = *s.user_header();
             dexrig_ipc_schema::check_frame(&h, s.payload().len()).unwrap();
-            got.push((h, s.payload().to_vec()));
+            got.push((h, s.payload().to_vec(), received));
         }
         while let Some(t) = truth.receive().unwrap() {
             truths.push(*t.payload());
@@ -644,7 +663,7 @@ fn replay_process(
     assert!(status.success(), "exit {status}: {stderr}");
     assert!(stderr.contains("end of the recording"), "{stderr}");
     assert_eq!(got.len(), frames as usize, "{stderr}");
-    for (k, (h, px)) in got.iter().enumerate() {
+    for (k, (h, px, _)) in got.iter().enumerate() {
         assert_eq!(h.serial_str(), A);
         assert_eq!(h.camera_index, 0, "A is the first sorted serial");
         assert_eq!((h.width, h.height), (W, H));
@@ -670,7 +689,7 @@ fn replay_process(
     } else {
         assert!(truths.is_empty(), "truth only with --publish-truth");
     }
-    got.into_iter().map(|(h, _)| h).collect()
+    got.into_iter().map(|(h, _, t)| (h, t)).collect()
 }
 
 /// Bad command lines exit 2 with a message naming what is wrong.

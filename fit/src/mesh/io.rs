@@ -128,10 +128,7 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
 ///
 /// # Errors
 /// An unreadable or unparsable file.
-pub fn load_mesh_points(
-    path: &Path,
-    units: MeshUnits,
-) -> Result<RawMesh, MeshError> {
+pub fn load_mesh_points(path: &Path, units: MeshUnits) -> Result<RawMesh, MeshError> {
     let source_name = path.display().to_string();
     let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
         source_name: source_name.clone(),
