@@ -314,6 +314,24 @@ fn npz_array(
     Ok((shape, data))
 }
 
+/// Opens an npz archive (`what` names it in errors).
+fn open_npz(
+    path: &Path,
+    name: &str,
+    what: &str,
+) -> Result<npyz::npz::NpzArchive<BufReader<File>>, DexYcbError> {
+    let file = File::open(path).map_err(|source| DexYcbError::Io {
+        path: name.to_owned(),
+        what: what.to_owned(),
+        source,
+    })?;
+    npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| DexYcbError::Npz {
+        path: name.to_owned(),
+        array: "*".into(),
+        message: format!("not an npz archive: {e}"),
+    })
+}
+
 fn quat_from_3x4(m: &[f64]) -> [f64; 7] {
     if m.iter().all(|v| *v == 0.0) {
         return NO_POSE;
@@ -348,17 +366,7 @@ pub struct SequencePoses {
 /// A missing file or array, another dtype than float32/float64, or another shape.
 pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, DexYcbError> {
     let name = path.display().to_string();
-    let file = File::open(path).map_err(|source| DexYcbError::Io {
-        path: name.clone(),
-        what: "pose.npz".into(),
-        source,
-    })?;
-    let mut npz =
-        npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| DexYcbError::Npz {
-            path: name.clone(),
-            array: "*".into(),
-            message: format!("not an npz archive: {e}"),
-        })?;
+    let mut npz = open_npz(path, &name, "pose.npz")?;
     let f = u64::from(meta.num_frames);
     let o = meta.ycb_ids.len() as u64;
     let h = meta.mano_sides.len() as u64;
@@ -623,17 +631,7 @@ pub fn frame_keypoints(
         return Ok(None);
     }
     let name = path.display().to_string();
-    let file = File::open(path).map_err(|source| DexYcbError::Io {
-        path: name.clone(),
-        what: "labels npz".into(),
-        source,
-    })?;
-    let mut npz =
-        npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| DexYcbError::Npz {
-            path: name.clone(),
-            array: "*".into(),
-            message: format!("not an npz archive: {e}"),
-        })?;
+    let mut npz = open_npz(path, &name, "labels npz")?;
     let (shape, v) = npz_array(&mut npz, &name, "joint_3d")?;
     if !matches!(shape.as_slice(), [h, 21, 3] if *h >= 1) {
         return Err(DexYcbError::Npz {

@@ -133,13 +133,15 @@ pub fn find_bin_dir() -> anyhow::Result<PathBuf> {
     )
 }
 
-fn signal(child: &Child, sig: rustix::process::Signal) {
+/// Sends `sig` to the child (nothing if it is gone).
+pub fn signal(child: &Child, sig: rustix::process::Signal) {
     if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
         let _ = rustix::process::kill_process(pid, sig);
     }
 }
 
-fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<std::process::ExitStatus> {
+/// The child's exit status once it exits, or `None` after `timeout`.
+pub fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<std::process::ExitStatus> {
     let t = Instant::now();
     loop {
         if let Ok(Some(s)) = child.try_wait() {

@@ -111,6 +111,13 @@ impl MeshFormat {
 /// the file is opened), [`MeshError::Io`] if the file cannot be read, and everything
 /// [`load_mesh_from_bytes`] returns.
 pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
+    let (bytes, format, source_name) = read_mesh_file(path)?;
+    load_mesh_from_bytes(&bytes, format, units, &source_name)
+}
+
+/// A mesh file's bytes, its format (from the extension, checked before the file is opened)
+/// and its name for errors.
+fn read_mesh_file(path: &Path) -> Result<(Vec<u8>, MeshFormat, String), MeshError> {
     let source_name = path.display().to_string();
     let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
         source_name: source_name.clone(),
@@ -119,7 +126,7 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
         source_name: source_name.clone(),
         error,
     })?;
-    load_mesh_from_bytes(&bytes, format, units, &source_name)
+    Ok((bytes, format, source_name))
 }
 
 /// A mesh file's vertices and triangles as written (scaled to metres), not validated or
@@ -129,14 +136,7 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
 /// # Errors
 /// An unreadable or unparsable file.
 pub fn load_mesh_points(path: &Path, units: MeshUnits) -> Result<RawMesh, MeshError> {
-    let source_name = path.display().to_string();
-    let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
-        source_name: source_name.clone(),
-    })?;
-    let bytes = std::fs::read(path).map_err(|error| MeshError::Io {
-        source_name: source_name.clone(),
-        error,
-    })?;
+    let (bytes, format, source_name) = read_mesh_file(path)?;
     parse_scaled(&bytes, format, units, &source_name)
 }
 
@@ -149,14 +149,7 @@ pub fn load_mesh_repaired(
     path: &Path,
     units: MeshUnits,
 ) -> Result<(Mesh, super::RepairReport), MeshError> {
-    let source_name = path.display().to_string();
-    let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
-        source_name: source_name.clone(),
-    })?;
-    let bytes = std::fs::read(path).map_err(|error| MeshError::Io {
-        source_name: source_name.clone(),
-        error,
-    })?;
+    let (bytes, format, source_name) = read_mesh_file(path)?;
     let (vertices, faces) = parse_scaled(&bytes, format, units, &source_name)?;
     Mesh::new_repaired(vertices, faces, &source_name)
 }
