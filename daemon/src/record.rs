@@ -69,10 +69,30 @@ pub fn mesh_hash(o: &crate::config::ObjectSpec) -> String {
     sha256(&bytes)
 }
 
-/// The configuration's metadata record: its text, base folder, path and flags, each mesh by
-/// path and hash, and each camera's depth unit (from the set's headers).
+/// The configuration's metadata record (`dexrig.config`) of a recording made from `set`'s
+/// cameras: see [`config_record`], with each camera's depth unit from the set's headers.
 fn config_metadata(t: &Tracker<'_>, set: &Set) -> mcap::records::Metadata {
-    let cfg = t.cfg;
+    let units: Vec<(String, f32)> = set
+        .frames
+        .iter()
+        .flatten()
+        .filter_map(|a| {
+            t.serials
+                .get(a.camera)
+                .map(|s| (s.clone(), a.frame.header.depth_unit_m))
+        })
+        .collect();
+    config_record(t.cfg, t.flags().init_from_truth, &units)
+}
+
+/// The `dexrig.config` metadata record: the configuration's text, base folder, path and
+/// flags, each mesh by path and hash, and each camera's depth unit (m per count). The daemon
+/// writes it at the head of every file; `dexrig import-dexycb` writes it into a raw recording.
+pub fn config_record(
+    cfg: &crate::config::Resolved,
+    init_from_truth: bool,
+    depth_units: &[(String, f32)],
+) -> mcap::records::Metadata {
     let mut m = BTreeMap::new();
     m.insert(rec::CONFIG_KEY_TOML.to_owned(), cfg.text.clone());
     m.insert(
@@ -82,7 +102,7 @@ fn config_metadata(t: &Tracker<'_>, set: &Set) -> mcap::records::Metadata {
     m.insert(rec::CONFIG_KEY_PATH.to_owned(), cfg.path.clone());
     m.insert(
         rec::CONFIG_KEY_FLAGS.to_owned(),
-        if t.flags().init_from_truth {
+        if init_from_truth {
             "--init-from-truth".to_owned()
         } else {
             String::new()
@@ -98,13 +118,11 @@ fn config_metadata(t: &Tracker<'_>, set: &Set) -> mcap::records::Metadata {
             format!("{path} {}", mesh_hash(o)),
         );
     }
-    for a in set.frames.iter().flatten() {
-        if let Some(serial) = t.serials.get(a.camera) {
-            m.insert(
-                format!("{}{serial}", rec::CONFIG_KEY_DEPTH_UNIT),
-                a.frame.header.depth_unit_m.to_string(),
-            );
-        }
+    for (serial, unit) in depth_units {
+        m.insert(
+            format!("{}{serial}", rec::CONFIG_KEY_DEPTH_UNIT),
+            unit.to_string(),
+        );
     }
     mcap::records::Metadata {
         name: rec::CONFIG_METADATA.to_owned(),
@@ -245,6 +263,34 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
     }
 }
 
+/// Each camera's calibration, and `/tf` with every camera and the table in the world (at
+/// `unix_ns`).
+pub fn calibration_messages(
+    cfg: &crate::config::Resolved,
+    unix_ns: u64,
+    item: &dyn Fn(String, Payload) -> LogItem,
+    log: &mut Vec<LogItem>,
+) {
+    let mut tfs = Vec::new();
+    for c in &cfg.cameras {
+        log.push(item(
+            rec::calibration_topic(&c.serial),
+            Payload::Calibration(fg::calibration(c, unix_ns)),
+        ));
+        tfs.push(fg::transform(
+            "world",
+            &format!("cam/{}", c.serial),
+            &c.pose,
+            unix_ns,
+        ));
+    }
+    tfs.push(fg::transform("world", "table", &cfg.table, unix_ns));
+    log.push(item(
+        "/tf".into(),
+        Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
+    ));
+}
+
 /// Calibration, camera and table transforms, and the object meshes.
 fn static_messages(
     t: &Tracker<'_>,
@@ -253,24 +299,7 @@ fn static_messages(
     log: &mut Vec<LogItem>,
 ) {
     let cfg = t.cfg;
-    let mut tfs = Vec::new();
-    for c in &cfg.cameras {
-        log.push(item(
-            rec::calibration_topic(&c.serial),
-            Payload::Calibration(fg::calibration(c, capture_unix)),
-        ));
-        tfs.push(fg::transform(
-            "world",
-            &format!("cam/{}", c.serial),
-            &c.pose,
-            capture_unix,
-        ));
-    }
-    tfs.push(fg::transform("world", "table", &cfg.table, capture_unix));
-    log.push(item(
-        "/tf".into(),
-        Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
-    ));
+    calibration_messages(cfg, capture_unix, item, log);
     if cfg.logging.scene {
         let entities = cfg
             .objects
