@@ -29,9 +29,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use dexrig_capture::calibration::{parse_extrinsics, parse_intrinsics};
 use dexrig_capture::dexycb::{frame_keypoints, load_poses, parse_meta, read_depth_png};
-use dexrig_fit::camera::Camera;
 use dexrig_fitd::foxglove_msgs as fg;
 use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, Payload};
 use dexrig_ipc_schema::recording::{self as rec, RawSetJson, TruthJson};
@@ -233,30 +231,6 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     let ext_path = calib
         .join(format!("extrinsics_{}", meta.extrinsics))
         .join("extrinsics.yml");
-    let ext_text = std::fs::read_to_string(&ext_path).with_context(|| {
-        format!(
-            "{}: cannot read the extrinsics (meta.yml field 'extrinsics')",
-            ext_path.display()
-        )
-    })?;
-    let ext = parse_extrinsics(&ext_text, &ext_path.display().to_string())?;
-    let mut cameras = Vec::new();
-    for s in &meta.serials {
-        let ip = intrinsics_dir.join(format!("{s}_{}x{}.yml", args.width, args.height));
-        let text = std::fs::read_to_string(&ip)
-            .with_context(|| format!("camera {s}: cannot read its intrinsics {}", ip.display()))?;
-        let intrinsics =
-            parse_intrinsics(&text, &ip.display().to_string(), args.width, args.height)?;
-        let pose = *ext
-            .cameras
-            .get(s)
-            .with_context(|| format!("camera {s}: no extrinsics in {}", ext_path.display()))?;
-        cameras.push(Camera {
-            serial: s.clone(),
-            intrinsics,
-            pose,
-        });
-    }
     let mut objects = Vec::new();
     for (k, &id) in meta.ycb_ids.iter().enumerate() {
         let name = usize::try_from(id)
@@ -286,8 +260,11 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
         &side,
     );
     let cfg_name = format!("{} (dexrig import-dexycb configuration)", seq.display());
+    // The cameras as the daemon will see them: the inline rig resolved by the rig crate (each
+    // intrinsics and extrinsics error names its file and serial).
     let cfg = dexrig_fitd::config::parse(&text, &cfg_name, &seq)
         .context("the configuration import-dexycb made does not load")?;
+    let cameras = &cfg.cameras;
     let pose_path = seq.join("pose.npz");
     let poses = if pose_path.is_file() {
         Some(load_poses(&pose_path, &meta)?)
@@ -327,51 +304,22 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
         capture_mono_ns: None,
         payload,
     };
-    let mut md = std::collections::BTreeMap::new();
-    md.insert(rec::CONFIG_KEY_TOML.to_owned(), text.clone());
-    md.insert(rec::CONFIG_KEY_BASE.to_owned(), seq.display().to_string());
-    md.insert(rec::CONFIG_KEY_PATH.to_owned(), cfg_name.clone());
-    md.insert(rec::CONFIG_KEY_FLAGS.to_owned(), String::new());
-    for o in &cfg.objects {
-        md.insert(
-            format!("{}{}", rec::CONFIG_KEY_MESH, o.name),
-            dexrig_fitd::record::mesh_hash(o),
-        );
-    }
-    for c in &cameras {
-        md.insert(
-            format!("{}{}", rec::CONFIG_KEY_DEPTH_UNIT, c.serial),
-            "0.001".to_owned(),
-        );
-    }
+    let units: Vec<(String, f32)> = cameras.iter().map(|c| (c.serial.clone(), 0.001)).collect();
     log.send(item(
         format!("metadata:{}", rec::CONFIG_METADATA),
         t0,
-        Payload::Metadata(mcap::records::Metadata {
-            name: rec::CONFIG_METADATA.to_owned(),
-            metadata: md,
-        }),
+        Payload::Metadata(dexrig_fitd::record::config_record(&cfg, false, &units)),
     ));
-    let mut tfs = Vec::new();
-    for c in &cameras {
-        log.send(item(
-            rec::calibration_topic(&c.serial),
-            t0,
-            Payload::Calibration(fg::calibration(c, t0)),
-        ));
-        tfs.push(fg::transform(
-            "world",
-            &format!("cam/{}", c.serial),
-            &c.pose,
-            t0,
-        ));
-    }
-    tfs.push(fg::transform("world", "table", &cfg.table, t0));
-    log.send(item(
-        "/tf".into(),
+    let mut first = Vec::new();
+    dexrig_fitd::record::calibration_messages(
+        &cfg,
         t0,
-        Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
-    ));
+        &|topic, payload| item(topic, t0, payload),
+        &mut first,
+    );
+    for m in first {
+        log.send(m);
+    }
 
     let mut summary = ImportSummary {
         sequence: seq.display().to_string(),
@@ -459,7 +407,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
         ));
         if let Some(p) = &poses {
             let mut keypoints = None;
-            for c in &cameras {
+            for c in cameras {
                 let labels = seq.join(&c.serial).join(format!("labels_{f:06}.npz"));
                 if let Some(k) = frame_keypoints(&labels, &c.pose)? {
                     keypoints = Some(k);
@@ -498,6 +446,15 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     }
     drop(log);
     let st = logger.finish();
+    if summary.sets == 0 {
+        let _ = std::fs::remove_file(&args.out);
+        bail!(
+            "{}: no depth PNG (<serial>/aligned_depth_to_color_%06d.png) of any of its {} serials for any of its {} frames: nothing to import",
+            seq.display(),
+            summary.serials.len(),
+            meta.num_frames
+        );
+    }
     let errors = st.errors.load(std::sync::atomic::Ordering::Relaxed);
     if errors > 0 {
         let message = st

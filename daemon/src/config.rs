@@ -75,7 +75,7 @@ pub enum ConfigError {
         message: String,
     },
     /// The cameras' rig file or calibration.
-    #[error("{path}: [cameras] rig_file: {source}")]
+    #[error("{path}: [cameras]: {source}")]
     Rig {
         /// Config file.
         path: String,
