@@ -1,7 +1,12 @@
 //! `dexrig bench transport`: publish → receive latency of depth frames from N camera
 //! processes, over iceoryx2 shared memory (zero-copy loans, the rig's transport) and, in the same
-//! run, over a copying Unix-domain-socket transport (the baseline). (`dexrig bench sim-render`
-//! is [`crate::bench_sim_render`].)
+//! run, over a copying Unix-domain-socket transport (the baseline), with the floor of shared
+//! memory measured first: the same shared-memory run with an empty payload. (`dexrig bench
+//! sim-render` is [`crate::bench_sim_render`].)
+//!
+//! **Order.** One invocation runs the floor, then shared memory, then the socket, each for
+//! `seconds` s with fresh publisher processes, so the three are measured side by side on the
+//! same (noisy) machine and their ratios are read within one run.
 //!
 //! **Processes.** The bench spawns one publisher per camera, the hidden subcommand
 //! `dexrig bench transport-publisher` of the same binary. Over its stdin each child gets its
@@ -23,6 +28,23 @@
 //! **Receivers.** Shared memory: one thread, a WaitSet on the cameras' event services; on any
 //! wake-up it drains every subscriber. Socket: one blocking reader thread per camera (the best
 //! case for sockets on 2 cores).
+//!
+//! **The floor** ([`Transport::ShmFloor`]) is the shared-memory run with only the payload
+//! length changed: the same publisher processes (spawned the same way, given the same frame on
+//! stdin, paced on the same slots, `--stagger` the same), services opened the same way
+//! ([`open_depth_service`] / [`open_depth_event`], [`LIMITS`], a publisher with the same
+//! `initial_max_slice_len` and static allocation, under the run's rig prefix + `-floor`), the
+//! same `loan_slice_uninit` → header → `send()` → `notify()`, and the same receiver (one
+//! WaitSet over the event services, every subscriber drained on each wake-up, [`check_frame`]
+//! and the sequence checks). The difference: the loan is a `[u16]` of length 0 and the header
+//! says `height` 0 (a valid empty frame: `stride × height` = 0 pixels), so the publisher copies
+//! nothing into the loan and the receiver has no rows to checksum. Its latency is therefore the
+//! cost of the loan's header write, `send()`, the event notification, the receiver's wake-up
+//! from the WaitSet and `receive()` of the sample: notify → wake-up → receive, the part no
+//! payload size can remove. What shared memory adds above it: the receiver touching 4 rows of
+//! the frame (cache misses on memory another core wrote) and, with all cameras in one slot,
+//! the other publishers copying their 600 KB frames into their loans on the same 2 cores while
+//! the receiver waits for one. `shm_over_floor_p50` = `shm_ms.p50 / floor_ms.p50`.
 //!
 //! **Lost** = frames the children sent − frames received, per camera (sequence numbers are
 //! checked to increase). A shared-memory subscriber drops its oldest sample when more than
@@ -151,9 +173,13 @@ pub fn render_bench_frames(
     Ok((k.width, k.height, frames))
 }
 
-/// Sum of rows 0, h/4, h/2 and 3h/4 (the payload "touch"), from any pixel accessor.
+/// Sum of rows 0, h/4, h/2 and 3h/4 (the payload "touch"), from any pixel accessor; 0 for an
+/// empty frame (`h` or `w` 0: no rows to touch).
 fn checksum_rows(w: usize, h: usize, px: impl Fn(usize) -> u16) -> u64 {
     let mut s = 0u64;
+    if w == 0 || h == 0 {
+        return s;
+    }
     for r in [0, h / 4, h / 2, 3 * h / 4] {
         for x in 0..w {
             s = s.wrapping_mul(31).wrapping_add(u64::from(px(r * w + x)));
@@ -222,6 +248,9 @@ pub fn decode_header(b: &[u8; HEADER_BYTES]) -> FrameHeader {
 pub enum Transport {
     /// iceoryx2 shared memory, zero-copy loans.
     Shm,
+    /// The floor of [`Transport::Shm`]: the same services, publisher, event and WaitSet, with
+    /// an empty payload (a `[u16]` loan of length 0, header `height` 0).
+    ShmFloor,
     /// A Unix-domain stream socket, header + payload copied through the kernel.
     Uds,
 }
@@ -345,7 +374,14 @@ pub fn run_publisher(o: &PublisherOptions) -> Result<(u64, u64), TransportError>
         h.host_monotonic_ns = monotonic_ns();
     };
     match o.transport {
-        Transport::Shm => {
+        Transport::Shm | Transport::ShmFloor => {
+            // The floor loans and sends an empty slice; everything else is the same.
+            let len = if o.transport == Transport::ShmFloor {
+                header.height = 0;
+                0
+            } else {
+                n
+            };
             let name = ServiceNames::new(&o.rig).depth(&serial);
             let node = NodeBuilder::new()
                 .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -366,10 +402,10 @@ pub fn run_publisher(o: &PublisherOptions) -> Result<(u64, u64), TransportError>
             let start = ready_then_start(&mut stdin)? + o.phase_ns;
             let mut sent_so_far = 0u64;
             paced(start, period_ns, slots, |slot, gap| {
-                let Ok(sample) = publisher.loan_slice_uninit(n) else {
+                let Ok(sample) = publisher.loan_slice_uninit(len) else {
                     return Ok(false);
                 };
-                let mut sample = sample.write_from_slice(&frame);
+                let mut sample = sample.write_from_slice(&frame[..len]);
                 stamp(&mut header, slot, sent_so_far, gap);
                 *sample.user_header_mut() = header;
                 if sample.send().is_err() {
@@ -453,23 +489,30 @@ pub struct TransportBench {
     pub shm_ms: Quantiles,
     /// Unix-socket publish → receive latency (ms).
     pub uds_ms: Quantiles,
+    /// The floor: shared-memory latency of an empty payload (ms), same code path as `shm_ms`
+    /// (see the module docs).
+    pub floor_ms: Quantiles,
     /// `uds_ms.p50 / shm_ms.p50`.
     pub ratio_p50: f64,
     /// `uds_ms.p99 / shm_ms.p99`.
     pub ratio_p99: f64,
-    /// Frames received, both transports.
+    /// `shm_ms.p50 / floor_ms.p50`: how far shared memory is above notify → wake-up → receive.
+    pub shm_over_floor_p50: f64,
+    /// Frames received, both transports (shm + uds; the floor run is counted in `floor`).
     pub frames: u64,
-    /// Frames lost (sent − received), both transports.
+    /// Frames lost (sent − received), both transports (shm + uds).
     pub lost: u64,
     /// Shared-memory counts.
     pub shm: Counts,
     /// Socket counts.
     pub uds: Counts,
+    /// Floor-run counts (empty payload over shared memory).
+    pub floor: Counts,
     /// Camera processes.
     pub cameras: usize,
     /// Frame rate per camera (Hz).
     pub fps: f64,
-    /// Publishing time per transport (s).
+    /// Publishing time per run (floor, shm, uds) (s).
     pub seconds: f64,
     /// Cameras' slots spread over the frame period (false: all in the same slot).
     pub stagger: bool,
@@ -483,6 +526,49 @@ pub struct TransportBench {
     pub source: String,
     /// How each transport is received.
     pub receivers: String,
+}
+
+/// The human-readable report: settings, one line per run (floor, shared memory, socket) with
+/// its quantiles and counts, then `shm_over_floor_p50` and the socket ratios.
+impl std::fmt::Display for TransportBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "{} cameras × {} fps × {}x{} u16 ({} bytes/frame), {} s per run (floor, shm, socket), {}",
+            self.cameras,
+            self.fps,
+            self.width,
+            self.height,
+            self.frame_bytes,
+            self.seconds,
+            if self.stagger {
+                "slots staggered"
+            } else {
+                "all cameras in the same slot"
+            }
+        )?;
+        for (label, l, c) in [
+            ("floor (empty)", &self.floor_ms, &self.floor),
+            ("shared memory", &self.shm_ms, &self.shm),
+            ("unix socket", &self.uds_ms, &self.uds),
+        ] {
+            writeln!(
+                f,
+                "  {label:13}  p50 {:7.3} ms  p99 {:7.3} ms  max {:7.3} ms  | sent {} received {} lost {} late {} corrupt {}",
+                l.p50, l.p99, l.max, c.sent, c.received, c.lost, c.late, c.corrupt
+            )?;
+        }
+        writeln!(
+            f,
+            "  shared memory / floor: p50 {:.2}×",
+            self.shm_over_floor_p50
+        )?;
+        writeln!(
+            f,
+            "  socket / shared memory: p50 {:.1}×, p99 {:.1}×",
+            self.ratio_p50, self.ratio_p99
+        )
+    }
 }
 
 /// One publisher child and its pipes; killed on drop unless reaped.
@@ -594,6 +680,7 @@ fn spawn_publishers(
         cmd.args(["bench", "transport-publisher", "--transport"])
             .arg(match transport {
                 Transport::Shm => "shm",
+                Transport::ShmFloor => "shm-floor",
                 Transport::Uds => "uds",
             })
             .args(["--camera", &i.to_string(), "--rig", rig])
@@ -745,13 +832,23 @@ fn summarise(
     Ok((c, all))
 }
 
+/// The shared-memory run; with `floor`, its empty-payload twin ([`Transport::ShmFloor`]):
+/// the publishers send header-only frames and the tallies expect no rows.
 fn run_shm(
     o: &TransportOptions,
     rig: &str,
     size: (u32, u32),
     frames: &[Vec<u16>],
+    floor: bool,
 ) -> Result<(Counts, Vec<f64>), TransportError> {
     let (w, h) = (size.0 as usize, size.1 as usize);
+    // What the receiver will find in a frame (its checksum of an empty frame is 0).
+    let expect_h = if floor { 0 } else { h };
+    let transport = if floor {
+        Transport::ShmFloor
+    } else {
+        Transport::Shm
+    };
     let names = ServiceNames::new(rig);
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -778,9 +875,9 @@ fn run_shm(
                 .create()
                 .map_err(|e| iox(format!("camera {serial}: create listener on '{name}'"))(&e))?,
         );
-        tallies.push(Tally::new(serial, f, w, h, capacity));
+        tallies.push(Tally::new(serial, f, w, expect_h, capacity));
     }
-    let mut pubs = spawn_publishers(Transport::Shm, o, rig, None, size, frames)?;
+    let mut pubs = spawn_publishers(transport, o, rig, None, size, frames)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
@@ -977,7 +1074,8 @@ fn run_uds(
     summarise(&mut pubs, tallies)
 }
 
-/// Runs shared memory, then the socket, each for `seconds`, with the same frames.
+/// Runs the floor (shared memory, empty payload), shared memory, then the socket, each for
+/// `seconds`, with the same frames and publisher processes spawned the same way.
 ///
 /// # Errors
 /// Bad options, or any setup, process or frame failure (naming the camera).
@@ -999,19 +1097,24 @@ pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, Transport
     let (w, h, frames) = render_bench_frames(o.cameras, o.seed)?;
     let nanos = monotonic_ns() % 1_000_000_000;
     let rig = format!("dexrig-bench-transport-{}-{nanos}", std::process::id());
-    let (shm, shm_ms) = run_shm(o, &rig, (w, h), &frames)?;
+    let (floor, floor_ms) = run_shm(o, &format!("{rig}-floor"), (w, h), &frames, true)?;
+    let (shm, shm_ms) = run_shm(o, &rig, (w, h), &frames, false)?;
     let (uds, uds_ms) = run_uds(o, &rig, (w, h), &frames)?;
+    let floor_ms = Quantiles::of(&floor_ms);
     let shm_ms = Quantiles::of(&shm_ms);
     let uds_ms = Quantiles::of(&uds_ms);
     Ok(TransportBench {
         ratio_p50: uds_ms.p50 / shm_ms.p50,
         ratio_p99: uds_ms.p99 / shm_ms.p99,
+        shm_over_floor_p50: shm_ms.p50 / floor_ms.p50,
         shm_ms,
         uds_ms,
+        floor_ms,
         frames: shm.received + uds.received,
         lost: shm.lost + uds.lost,
         shm,
         uds,
+        floor,
         cameras: o.cameras,
         fps: o.fps,
         seconds: o.seconds,
@@ -1020,7 +1123,7 @@ pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, Transport
         height: h,
         frame_bytes: HEADER_BYTES + 2 * w as usize * h as usize,
         source: SOURCE.into(),
-        receivers: "shm: one thread, WaitSet on the cameras' event services, drains every subscriber on each wake-up; uds: one blocking reader thread per camera".into(),
+        receivers: "shm and floor: one thread, WaitSet on the cameras' event services, drains every subscriber on each wake-up; uds: one blocking reader thread per camera".into(),
     })
 }
 
@@ -1050,5 +1153,16 @@ mod tests {
         let mut b = a.clone();
         b[h / 2 * w + 3] = 2;
         assert_ne!(checksum_rows(w, h, |i| a[i]), checksum_rows(w, h, |i| b[i]));
+    }
+
+    #[test]
+    fn floor_frame_is_a_valid_empty_frame() {
+        // The floor's header (height 0) passes the receiver's checks with a 0-length payload,
+        // and its checksum touches nothing.
+        let mut h = FrameHeader::new("sim00", 0, 640, 480);
+        h.height = 0;
+        assert!(check_frame(&h, 0).is_ok());
+        let empty: [u16; 0] = [];
+        assert_eq!(checksum_rows(640, 0, |i| empty[i]), 0);
     }
 }

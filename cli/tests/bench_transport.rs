@@ -1,5 +1,5 @@
-//! `dexrig bench transport` end to end: 2 real publisher processes per transport, JSON out.
-//! Checks the shape and sanity of the numbers only, never their speed.
+//! `dexrig bench transport` end to end: 2 real publisher processes per run (floor, shm,
+//! socket), JSON out. Checks the shape and sanity of the numbers only, never their speed.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -54,6 +54,16 @@ fn transport_bench_reports_both_transports() {
         (ratio - expected).abs() < 1e-9 * expected,
         "{ratio} vs {expected}"
     );
+    // The floor (empty payload, same shared-memory path), beside shm_ms.
+    let fp50 = positive(&v, "floor_ms.p50");
+    let fp99 = positive(&v, "floor_ms.p99");
+    assert!(fp50 <= fp99, "floor_ms: {fp50} {fp99}");
+    let over = positive(&v, "shm_over_floor_p50");
+    let expected = v["shm_ms"]["p50"].as_f64().unwrap() / fp50;
+    assert!(
+        (over - expected).abs() < 1e-9 * expected,
+        "{over} vs {expected}"
+    );
     let frames = v["frames"].as_u64().unwrap();
     let lost = v["lost"].as_u64().unwrap();
     assert!(frames > 0);
@@ -69,6 +79,16 @@ fn transport_bench_reports_both_transports() {
             "{t}: payload checksums differ"
         );
     }
+    // The floor run delivered header-only frames, and its counts add up.
+    let c = &v["floor"];
+    let (f_sent, f_received, f_lost) = (
+        c["sent"].as_u64().unwrap(),
+        c["received"].as_u64().unwrap(),
+        c["lost"].as_u64().unwrap(),
+    );
+    assert!(f_received > 0, "floor: {c}");
+    assert_eq!(f_received + f_lost, f_sent, "floor: {c}");
+    assert_eq!(c["corrupt"].as_u64().unwrap(), 0, "floor: {c}");
     assert_eq!(
         frames,
         v["shm"]["received"].as_u64().unwrap() + v["uds"]["received"].as_u64().unwrap()
