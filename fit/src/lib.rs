@@ -13,6 +13,7 @@
 //! | [`freespace`] | free-space evidence: depth measured behind a fitted model's surface |
 //! | [`geometry`] | exact point–triangle closest point |
 //! | [`mesh`] | validated meshes, OBJ/PLY loading, generated demo objects |
+//! | [`wbvh`] | the 4-wide SAH BVH under [`sdf`]: SoA boxes, packed triangles, refit |
 //! | [`sdf`] | BVH closest-point / signed-distance queries |
 //! | [`grid`] | precomputed signed-distance grids (DART) and the [`grid::DistanceField`] trait |
 //! | [`energy`] | E_depth (DexYCB §A.1), Eq. 7 gradients, robust variant |
@@ -50,3 +51,4 @@ pub mod rng;
 pub mod sdf;
 pub mod solver;
 pub mod tracker;
+pub mod wbvh;

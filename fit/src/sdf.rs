@@ -1,8 +1,10 @@
 //! Closest-point and signed-distance queries against a triangle mesh through a BVH.
 //!
-//! The BVH is parry3d's [`TriMesh`] (f32, built once). parry finds the closest triangle; the
-//! closest point and its barycentric coordinates are then recomputed on that triangle in f64,
-//! so distances and gradients are exact to f64 on the chosen triangle.
+//! The BVH is dexrig's own 4-wide SAH tree ([`crate::wbvh::WideBvh`], f32, SoA nodes and
+//! packed triangles). It finds the closest triangle; the closest point and its barycentric
+//! coordinates are then recomputed on that triangle in f64, so distances and gradients are
+//! exact to f64 on the chosen triangle. parry3d's [`TriMesh`] is kept only to decide, once at
+//! build, whether the mesh is closed and consistently oriented (and as the tests' reference).
 //!
 //! Queries are *local*: points must be in the mesh's (object) frame. Rigid objects never
 //! rebuild the tree — callers move the points into the object frame with the inverse pose
@@ -10,6 +12,8 @@
 
 use parry3d::math::Vector as PVec;
 use parry3d::shape::{TriMesh, TriMeshFlags};
+
+use crate::wbvh::WideBvh;
 
 use crate::geometry::{closest_point_on_triangle, triangle_normal};
 use crate::math::{Pose, Vec3};
@@ -57,12 +61,13 @@ impl ClosestPoint {
 
 /// A mesh prepared for closest-point queries (object frame, metres).
 pub struct MeshSdf {
-    bvh: TriMesh,
+    tree: WideBvh,
     vertices: Vec<Vec3>,
     faces: Vec<[u32; 3]>,
+    /// Each triangle's corners (a, b, c) in f64, contiguous: the refine after the f32 search
+    /// reads one record instead of a face and three scattered vertices.
+    tri64: Vec<[Vec3; 3]>,
     normals: Vec<Vec3>,
-    /// f32 copies of each triangle as (a, b − a, c − a) for the BVH's leaf test.
-    tris32: Vec<[[f32; 3]; 3]>,
     /// Angle-weighted vertex pseudo-normals (oriented meshes only).
     vertex_normals: Vec<Vec3>,
     /// Per triangle, pseudo-normals of edges (ab, bc, ca): sum of the two adjacent face normals.
@@ -84,68 +89,6 @@ fn to_parry(v: &Vec3) -> PVec {
     PVec::new(v.x as f32, v.y as f32, v.z as f32)
 }
 
-/// Squared distance from `p` to an axis-aligned box (f32).
-#[inline(always)]
-fn aabb_dist2(p: [f32; 3], mins: PVec, maxs: PVec) -> f32 {
-    let dx = (mins.x - p[0]).max(0.0).max(p[0] - maxs.x);
-    let dy = (mins.y - p[1]).max(0.0).max(p[1] - maxs.y);
-    let dz = (mins.z - p[2]).max(0.0).max(p[2] - maxs.z);
-    dx * dx + dy * dy + dz * dz
-}
-
-#[inline(always)]
-fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// Squared distance from `p` to triangle (a, a + ab, a + ac) in f32 (Ericson §5.1.5).
-#[inline(always)]
-fn tri_dist2(p: [f32; 3], t: &[[f32; 3]; 3]) -> f32 {
-    let [a, ab, ac] = *t;
-    let ap = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
-    let d1 = dot3(ab, ap);
-    let d2 = dot3(ac, ap);
-    let at = |s: f32, u: f32| {
-        let q = [
-            a[0] + s * ab[0] + u * ac[0],
-            a[1] + s * ab[1] + u * ac[1],
-            a[2] + s * ab[2] + u * ac[2],
-        ];
-        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-        dot3(d, d)
-    };
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return dot3(ap, ap);
-    }
-    let bp = [ap[0] - ab[0], ap[1] - ab[1], ap[2] - ab[2]];
-    let d3 = dot3(ab, bp);
-    let d4 = dot3(ac, bp);
-    if d3 >= 0.0 && d4 <= d3 {
-        return dot3(bp, bp);
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return at(d1 / (d1 - d3), 0.0);
-    }
-    let cp = [ap[0] - ac[0], ap[1] - ac[1], ap[2] - ac[2]];
-    let d5 = dot3(ab, cp);
-    let d6 = dot3(ac, cp);
-    if d6 >= 0.0 && d5 <= d6 {
-        return dot3(cp, cp);
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return at(0.0, d2 / (d2 - d6));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return at(1.0 - w, w);
-    }
-    let denom = 1.0 / (va + vb + vc);
-    at(vb * denom, vc * denom)
-}
-
 /// Barycentric coordinates below this count as zero when classifying the closest feature.
 const FEATURE_EPS: f64 = 1e-9;
 
@@ -158,7 +101,7 @@ impl MeshSdf {
     pub fn new(mesh: &Mesh, name: &str) -> Result<Self, SdfError> {
         let pverts: Vec<PVec> = mesh.vertices().iter().map(to_parry).collect();
         let faces = mesh.faces().to_vec();
-        let bvh =
+        let parry =
             TriMesh::with_flags(pverts, faces.clone(), TriMeshFlags::ORIENTED).map_err(|e| {
                 SdfError::Build {
                     name: name.to_owned(),
@@ -166,13 +109,14 @@ impl MeshSdf {
                 }
             })?;
         // parry skips orientation silently on bad topology; that is how we learn it.
-        let oriented = bvh.pseudo_normals_if_oriented().is_some();
+        let oriented = parry.pseudo_normals_if_oriented().is_some();
+        drop(parry);
         let mut s = Self {
-            bvh,
+            tree: WideBvh::build(mesh.vertices(), &faces),
             vertices: mesh.vertices().to_vec(),
             faces,
+            tri64: Vec::new(),
             normals: Vec::new(),
-            tris32: Vec::new(),
             vertex_normals: Vec::new(),
             edge_normals: Vec::new(),
             oriented,
@@ -190,21 +134,24 @@ impl MeshSdf {
     /// # Errors
     /// When parry cannot build the tree.
     pub fn new_deformable(mesh: &Mesh, name: &str) -> Result<Self, SdfError> {
-        let pverts: Vec<PVec> = mesh.vertices().iter().map(to_parry).collect();
         let faces = mesh.faces().to_vec();
-        let bvh =
-            TriMesh::with_flags(pverts, faces.clone(), TriMeshFlags::DEFORMABLE).map_err(|e| {
-                SdfError::Build {
-                    name: name.to_owned(),
-                    message: e.to_string(),
-                }
-            })?;
+        let nv = mesh.vertices().len();
+        if let Some((t, f)) = faces
+            .iter()
+            .enumerate()
+            .find(|(_, f)| f.iter().any(|&i| i as usize >= nv))
+        {
+            return Err(SdfError::Build {
+                name: name.to_owned(),
+                message: format!("triangle {t} has vertex {f:?} of {nv}"),
+            });
+        }
         let mut s = Self {
-            bvh,
+            tree: WideBvh::build(mesh.vertices(), &faces),
             vertices: mesh.vertices().to_vec(),
             faces,
+            tri64: Vec::new(),
             normals: Vec::new(),
-            tris32: Vec::new(),
             vertex_normals: Vec::new(),
             edge_normals: Vec::new(),
             oriented: false,
@@ -230,8 +177,7 @@ impl MeshSdf {
             });
         }
         self.vertices.copy_from_slice(vertices);
-        let pv: Vec<PVec> = vertices.iter().map(to_parry).collect();
-        self.bvh.set_vertices(&pv);
+        self.tree.refit(&self.vertices, &self.faces);
         self.oriented = false;
         self.refresh_triangles();
         Ok(())
@@ -240,12 +186,11 @@ impl MeshSdf {
     fn refresh_triangles(&mut self) {
         let v = &self.vertices;
         self.normals.clear();
-        self.tris32.clear();
+        self.tri64.clear();
         for f in &self.faces {
             let (a, b, c) = (v[f[0] as usize], v[f[1] as usize], v[f[2] as usize]);
             self.normals.push(triangle_normal(&a, &b, &c));
-            let g = |x: Vec3| [x.x as f32, x.y as f32, x.z as f32];
-            self.tris32.push([g(a), g(b - a), g(c - a)]);
+            self.tri64.push([a, b, c]);
         }
     }
 
@@ -318,11 +263,7 @@ impl MeshSdf {
             b * b
         };
         let p32 = [p.x as f32, p.y as f32, p.z as f32];
-        let found = self.bvh.bvh().find_best(
-            max_cost,
-            |node: &parry3d::partitioning::BvhNode, _| aabb_dist2(p32, node.mins(), node.maxs()),
-            |leaf, _| self.tris32.get(leaf as usize).map(|t| tri_dist2(p32, t)),
-        );
+        let found = self.tree.nearest(p32, max_cost);
         if let Some((tri, _)) = found {
             if best.is_none_or(|b| b.0 != tri) {
                 if let Some((q, bary, d)) = self.on_triangle(p, tri) {
@@ -348,13 +289,8 @@ impl MeshSdf {
 
     /// Exact (f64) closest point, barycentrics and distance of `p` on triangle `t`.
     fn on_triangle(&self, p: &Vec3, t: u32) -> Option<(Vec3, [f64; 3], f64)> {
-        let f = self.faces.get(t as usize)?;
-        let (q, bary) = closest_point_on_triangle(
-            p,
-            &self.vertices[f[0] as usize],
-            &self.vertices[f[1] as usize],
-            &self.vertices[f[2] as usize],
-        );
+        let [a, b, c] = self.tri64.get(t as usize)?;
+        let (q, bary) = closest_point_on_triangle(p, a, b, c);
         Some((q, bary, (p - q).norm()))
     }
 
@@ -368,24 +304,26 @@ impl MeshSdf {
             bary[1] <= FEATURE_EPS,
             bary[2] <= FEATURE_EPS,
         ];
-        let (Some(f), Some(n), Some(e)) = (
-            self.faces.get(t),
-            self.normals.get(t),
-            self.edge_normals.get(t),
-        ) else {
-            return Vec3::zeros();
+        // Only the feature the point lies on is read (most lie inside a face).
+        let vertex = |k: usize| {
+            self.faces
+                .get(t)
+                .and_then(|f| self.vertex_normals.get(f[k] as usize))
+                .copied()
         };
-        match zero {
+        let edge = |k: usize| self.edge_normals.get(t).map(|e| e[k]);
+        let n = match zero {
             // Two coordinates zero: a corner.
-            [false, true, true] => self.vertex_normals[f[0] as usize],
-            [true, false, true] => self.vertex_normals[f[1] as usize],
-            [true, true, false] => self.vertex_normals[f[2] as usize],
+            [false, true, true] => vertex(0),
+            [true, false, true] => vertex(1),
+            [true, true, false] => vertex(2),
             // One zero: the opposite edge. w = 0 → ab, u = 0 → bc, v = 0 → ca.
-            [false, false, true] => e[0],
-            [true, false, false] => e[1],
-            [false, true, false] => e[2],
-            _ => *n,
-        }
+            [false, false, true] => edge(0),
+            [true, false, false] => edge(1),
+            [false, true, false] => edge(2),
+            _ => self.normals.get(t).copied(),
+        };
+        n.unwrap_or_else(Vec3::zeros)
     }
 
     /// Signed distance (m, negative inside) of `p` (object frame), or `None` when the mesh is
