@@ -10,7 +10,7 @@ Every number in the table comes from this script; raw JSON goes to bench-out/sdf
 """
 import argparse, json, os, subprocess, sys, time
 
-from benchcommon import machine, replace_block
+from benchcommon import commit, machine, replace_block
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -101,7 +101,7 @@ def main():
     head = ["mesh", "tris", "points", "threads", "exact", "gated 2 cm", "gated+warm", "grid 2 mm", "grid err rms/max (mm)",
             "build BVH/grid (ms)", "fcpw", "Open3D", "libigl", "pysdf", "exact ÷ best peer", "warm ÷ best", "grid ÷ best"]
     table = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
-    stamp = f"Run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {machine()} by `python3 scripts/bench_sdf.py`."
+    stamp = f"Run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {machine()}, commit {commit()}, by `python3 scripts/bench_sdf.py`."
     solve_head = ["object", "points", "solver", "passes p50", "ms p50", "t err mm p50", "R err deg p50", "ADD-S mm max"]
     solve_table = ["| " + " | ".join(solve_head) + " |", "|" + "---|" * len(solve_head)] + ["| " + " | ".join(r) + " |" for r in solve_rows]
     track_head = ["fit", "points p50", "LM passes p50", "fit ms p50", "fit ms p99", "ADD-S mm mean", "ADD-S mm max", "lost"]

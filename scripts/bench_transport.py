@@ -10,7 +10,7 @@ Raw JSON goes to bench-out/transport.json.
 Usage: python3 scripts/bench_transport.py [--cameras 8] [--fps 30] [--seconds 20] [--frames 30]"""
 import argparse, json, subprocess, sys, time
 
-from benchcommon import machine, replace_block
+from benchcommon import commit, machine, replace_block
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -19,14 +19,6 @@ OUT = ROOT / "bench-out"
 BEGIN, END = "<!-- transport-table:begin -->", "<!-- transport-table:end -->"
 FLOOR_GOAL = 1.5  # goal: shared memory's median at most 1.5x the floor's (empty payload, same path)
 OLD_GOAL = 10.0  # the old goal: median latency at least 10x lower over shared memory than the socket
-
-
-def commit():
-    """Short hash of HEAD, and whether tracked files differ from it (the binary built from them)."""
-    git = lambda *a: subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    head = git("rev-parse", "--short=12", "HEAD") or "unknown"
-    dirty = git("status", "--porcelain", "--untracked-files=no")
-    return f"`{head}`" + (" (with uncommitted changes to tracked files)" if dirty else "")
 
 
 def run_json(args):

@@ -1,6 +1,8 @@
 """Helpers shared by the benchmark scripts: the machine description and the table writer."""
-import os, platform
+import os, platform, subprocess
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def machine():
@@ -25,3 +27,11 @@ def replace_block(path, begin, end, block):
     else:
         text += "\n" + block + "\n"
     path.write_text(text)
+
+
+def commit():
+    """Short hash of HEAD, and whether tracked files differ from it (the binary built from them)."""
+    git = lambda *a: subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    head = git("rev-parse", "--short=12", "HEAD") or "unknown"
+    dirty = git("status", "--porcelain", "--untracked-files=no")
+    return f"`{head}`" + (" (with uncommitted changes to tracked files)" if dirty else "")
