@@ -28,7 +28,7 @@
 //! estimate_shape = true         # estimate the subject's shape from the first tracked sets
 //!
 //! [solver]
-//! max_points = 6000           # the control loop lowers it (to min_points) on a slow machine
+//! max_points = 20000          # the control loop lowers it (to min_points) on a slow machine
 //! min_points = 1500
 //!
 //! [logging]
@@ -299,7 +299,7 @@ pub struct SolverSection {
     /// The old name of `max_points` (kept; giving both with different values is an error).
     #[serde(default)]
     pub points: Option<usize>,
-    /// Most points of the fused cloud (the budget on a machine that keeps up). Default 6000.
+    /// Most points of the fused cloud (the budget on a machine that keeps up). Default 20,000.
     #[serde(default)]
     pub max_points: Option<usize>,
     /// Fewest points the control loop may lower the budget to. Default 1500.
@@ -348,7 +348,7 @@ pub struct SolverSection {
 }
 
 /// Default `[solver] max_points`.
-pub const DEFAULT_MAX_POINTS: usize = 6000;
+pub const DEFAULT_MAX_POINTS: usize = 20_000;
 
 fn default_min_points() -> usize {
     1500
@@ -1170,7 +1170,7 @@ mod tests {
         for (text, key) in [
             ("points = 4000\nmax_points = 5000", "solver.points"),
             ("max_points = 50", "solver.max_points"),
-            ("min_points = 7000", "solver.min_points"),
+            ("min_points = 25000", "solver.min_points"),
             ("max_passes = 0", "solver.max_passes"),
             ("min_passes = 5", "solver.min_passes"),
             ("target_load = 1.5", "solver.target_load"),
