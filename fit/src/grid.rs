@@ -41,6 +41,9 @@ pub struct SdfGrid {
     voxel: f64,
     dims: [usize; 3],
     values: Vec<f32>,
+    /// The mesh's bounds (m, object frame).
+    lo: Vec3,
+    hi: Vec3,
 }
 
 impl SdfGrid {
@@ -94,7 +97,19 @@ impl SdfGrid {
             voxel: voxel_m,
             dims,
             values,
+            lo,
+            hi,
         })
+    }
+
+    /// A lower bound (m) on `|d|` for the grid's interpolated distance `d` at an object-frame
+    /// point: its distance to the mesh's bounds less the cell diagonal `√3 h` (every node of
+    /// its cell is then outside the mesh, at least that far from it; trilinear weights are a
+    /// convex combination). Lets a caller skip a lookup that cannot be within its gate.
+    #[inline]
+    pub fn distance_lower_bound(&self, p: &Vec3) -> f64 {
+        let d = (self.lo - p).sup(&(p - self.hi)).sup(&Vec3::zeros());
+        (d.norm() - 3f64.sqrt() * self.voxel).max(0.0)
     }
 
     /// Node spacing (m).
@@ -117,13 +132,14 @@ impl SdfGrid {
     #[inline]
     pub fn sample(&self, p: &Vec3) -> Option<(f64, Vec3)> {
         let g = (p - self.origin) / self.voxel;
-        let (fx, fy, fz) = (g.x.floor(), g.y.floor(), g.z.floor());
-        if !(fx >= 0.0 && fy >= 0.0 && fz >= 0.0) {
+        // Non-negative (and not NaN) first, so truncation is the floor (and avoids a libm call).
+        if !(g.x >= 0.0 && g.y >= 0.0 && g.z >= 0.0) {
             return None;
         }
-        let (i, j, k) = (fx as usize, fy as usize, fz as usize);
+        let (i, j, k) = (g.x as usize, g.y as usize, g.z as usize);
+        let (fx, fy, fz) = (i as f64, j as f64, k as f64);
         let [nx, ny, nz] = self.dims;
-        if i + 1 >= nx || j + 1 >= ny || k + 1 >= nz {
+        if i >= nx.saturating_sub(1) || j >= ny.saturating_sub(1) || k >= nz.saturating_sub(1) {
             return None;
         }
         let (tx, ty, tz) = (g.x - fx, g.y - fy, g.z - fz);

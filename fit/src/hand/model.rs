@@ -592,6 +592,82 @@ impl HandModel {
         );
     }
 
+    /// `∂q/∂P` for a world point `q` (m) rigidly attached to bone (MANO joint) `bone`, projected
+    /// on `n` and accumulated into `out` scaled by `scale`: `out[p] += scale · n · ∂q/∂P_p`.
+    /// A unit change of parameter (k, a) of every joint k on the chain from `bone` to the root
+    /// turns `q` about `posed.joints[k]` by the world axis `posed.axes[k][a]`, so
+    /// `∂q/∂P_(k,a) = ω_(k,a) × (q − p_k)`; the translation moves it one for one. This is the
+    /// Jacobian of a point on a bone's rigid surface (the bone grids, [`crate::bone_grid`]),
+    /// not of a skinned point.
+    pub fn accumulate_rigid_point_jacobian(
+        &self,
+        posed: &Posed,
+        bone: usize,
+        q: &Vec3,
+        n: &Vec3,
+        scale: f64,
+        out: &mut [f64; NUM_POSE_PARAMS],
+    ) {
+        let mut k = bone;
+        while k < NUM_JOINTS {
+            let (Some(pk), Some(axes)) = (posed.joints.get(k), posed.axes.get(k)) else {
+                break;
+            };
+            // n · (ω × s) = ω · (s × n)
+            let sxn = (q - pk).cross(n);
+            for a in 0..3 {
+                out[3 * k + a] += scale * axes[a].dot(&sxn);
+            }
+            match joint_parent(k) {
+                Some(p) => k = p,
+                None => break,
+            }
+        }
+        for a in 0..3 {
+            out[48 + a] += scale * n[a];
+        }
+    }
+
+    /// The same Jacobian as [`HandModel::accumulate_rigid_point_jacobian`] in twist form, for
+    /// summing many points of one bone at once: `n · ∂q/∂P_p = r_p · [n; q × n]` (q, n world)
+    /// for each returned `(p, r_p)`, every other parameter's entry being 0. With `ω = ω_(k,a)`
+    /// for joint k on the chain from `bone` to the root, `r_(k,a) = [−ω × p_k; ω]`; the
+    /// translation's `r = [e_a; 0]`. Writes at most 15 rows (a chain has at most 4 joints) and
+    /// returns how many.
+    pub fn rigid_twist_rows(
+        &self,
+        posed: &Posed,
+        bone: usize,
+        out: &mut [(usize, [f64; 6]); 15],
+    ) -> usize {
+        let mut m = 0;
+        let mut k = bone;
+        while k < NUM_JOINTS && m + 6 <= out.len() {
+            let (Some(pk), Some(axes)) = (posed.joints.get(k), posed.axes.get(k)) else {
+                break;
+            };
+            for a in 0..3 {
+                let w = axes[a];
+                let c = -w.cross(pk);
+                out[m] = (3 * k + a, [c.x, c.y, c.z, w.x, w.y, w.z]);
+                m += 1;
+            }
+            match joint_parent(k) {
+                Some(p) => k = p,
+                None => break,
+            }
+        }
+        for a in 0..3 {
+            let mut r = [0.0; 6];
+            r[a] = 1.0;
+            out[m] = (48 + a, r);
+            m += 1;
+        }
+        // Ascending parameter order (the chain was walked leaf to root).
+        out[..m].sort_unstable_by_key(|r| r.0);
+        m
+    }
+
     /// Like [`HandModel::accumulate_point_jacobian`] for `x = Σ w_c v_c` over any vertices
     /// (weights summing to 1), e.g. a single vertex with weight 1.
     pub fn accumulate_jacobian(
