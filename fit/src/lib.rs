@@ -33,6 +33,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod acquire;
+/// Per-bone closest-point grids of the hand (DART), rest frame, for the joint solver's early passes.
+pub mod bone_grid;
 pub mod calibrate;
 pub mod camera;
 pub mod cloud;
