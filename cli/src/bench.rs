@@ -311,6 +311,51 @@ pub struct FitBench {
     pub object_grid: bool,
     /// Hand triangles.
     pub hand_triangles: usize,
+    /// The hand's per-bone grids (built and measured whether or not the solve used them).
+    pub hand_grid: HandGridBench,
+}
+
+/// The hand's per-bone distance grids in `dexrig bench fit`.
+#[derive(Debug, Serialize)]
+pub struct HandGridBench {
+    /// Whether the solve's early passes used them (`JointOptions::hand_grid`).
+    pub used: bool,
+    /// Exact-mesh linearisations after the grid passes.
+    pub exact_iterations: usize,
+    /// Node spacing (m).
+    pub voxel_m: f64,
+    /// Padding around each bone's triangles (m).
+    pub padding_m: f64,
+    /// Build time of all bone grids (ms, once, `threads` threads).
+    pub build_ms: f64,
+    /// Nodes over all grids.
+    pub nodes: usize,
+    /// Memory of the nodes (MB).
+    pub memory_mb: f64,
+    /// Per bone: error of the grid distance against the exact distance to the bone's
+    /// triangles, on points within ±3 mm of its surface (rest frame).
+    pub bones: Vec<BoneGridBench>,
+    /// Worst per-bone RMS error (mm).
+    pub err_rms_mm_max: f64,
+    /// Worst per-bone max error (mm).
+    pub err_max_mm: f64,
+}
+
+/// One bone grid's accuracy.
+#[derive(Debug, Serialize)]
+pub struct BoneGridBench {
+    /// MANO joint index.
+    pub bone: usize,
+    /// Hand triangles in its subset.
+    pub triangles: usize,
+    /// Nodes per axis.
+    pub dims: [usize; 3],
+    /// Test points near its surface.
+    pub points: usize,
+    /// RMS |grid − exact| (mm).
+    pub err_rms_mm: f64,
+    /// Max |grid − exact| (mm).
+    pub err_max_mm: f64,
 }
 
 /// Times the joint tracker on the scripted grasp (frames from the closing phase on).
@@ -383,6 +428,48 @@ pub fn bench_fit(
         pose: script.object[0],
     }];
     let mut tracker = JointTracker::new(hs, objects, opts);
+    // Built before the timed frames (a tracker builds them on its first solve).
+    let (grid_build_ms, bones) = pool.install(|| -> anyhow::Result<_> {
+        let t = Instant::now();
+        tracker.hand.build_bone_grids()?;
+        let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        let grids = tracker
+            .hand
+            .bone_grids()
+            .ok_or_else(|| anyhow::anyhow!("no bone grids"))?;
+        let bones: Vec<BoneGridBench> = grids
+            .grids()
+            .iter()
+            .map(|g| {
+                let pts = g.near_surface_points(&model, &tracker.hand.shaped, 4, 0.003, 7);
+                let (rms, max, n) = g.error_against_exact(&pts);
+                BoneGridBench {
+                    bone: g.bone(),
+                    triangles: g.triangles().len(),
+                    dims: g.dims(),
+                    points: n,
+                    err_rms_mm: rms * 1e3,
+                    err_max_mm: max * 1e3,
+                }
+            })
+            .collect();
+        Ok((build_ms, bones))
+    })?;
+    let hand_grid = {
+        let g = tracker.hand.bone_grids();
+        HandGridBench {
+            used: opts.hand_grid,
+            exact_iterations: opts.hand_grid_exact_iterations,
+            voxel_m: tracker.hand.bone_grid_options().voxel_m,
+            padding_m: tracker.hand.bone_grid_options().padding_m,
+            build_ms: grid_build_ms,
+            nodes: g.map_or(0, |g| g.node_count()),
+            memory_mb: g.map_or(0, |g| g.memory_bytes()) as f64 / 1e6,
+            err_rms_mm_max: bones.iter().map(|b| b.err_rms_mm).fold(0.0, f64::max),
+            err_max_mm: bones.iter().map(|b| b.err_max_mm).fold(0.0, f64::max),
+            bones,
+        }
+    };
     let (mut ms, mut its, mut mpjpe, mut adds) = (vec![], vec![], vec![], vec![]);
     pool.install(|| {
         for (k, cloud) in clouds.iter().enumerate() {
@@ -444,5 +531,6 @@ pub fn bench_fit(
         linearize_ms: lin,
         object_grid,
         hand_triangles: model.faces.len(),
+        hand_grid,
     })
 }

@@ -287,6 +287,12 @@ enum BenchCommand {
         /// Exact BVH for the object instead of its 2 mm distance grid.
         #[arg(long)]
         exact_object: bool,
+        /// Exact hand mesh in every pass instead of its bone grids then exact passes.
+        #[arg(long)]
+        exact_hand: bool,
+        /// Exact-mesh linearisations after the hand's grid passes.
+        #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().hand_grid_exact_iterations)]
+        hand_exact_iterations: usize,
         /// Most LM linearisations per frame.
         #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().max_iterations)]
         max_iterations: usize,
@@ -665,11 +671,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             threads,
             frames,
             exact_object,
+            exact_hand,
+            hand_exact_iterations,
             max_iterations,
             json,
         }) => {
             let opts = dexrig_fit::joint::JointOptions {
                 max_iterations,
+                hand_grid: !exact_hand,
+                hand_grid_exact_iterations: hand_exact_iterations,
                 ..Default::default()
             };
             let r = bench::bench_fit(points, threads, frames, !exact_object, opts)?;
