@@ -287,9 +287,9 @@ enum BenchCommand {
         /// Exact BVH for the object instead of its 2 mm distance grid.
         #[arg(long)]
         exact_object: bool,
-        /// Exact hand mesh in every pass instead of its bone grids then exact passes.
+        /// Early LM passes on the hand's per-bone grids, then exact ones (default: exact only).
         #[arg(long)]
-        exact_hand: bool,
+        hand_grid: bool,
         /// Exact-mesh linearisations after the hand's grid passes.
         #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().hand_grid_exact_iterations)]
         hand_exact_iterations: usize,
@@ -671,14 +671,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             threads,
             frames,
             exact_object,
-            exact_hand,
+            hand_grid,
             hand_exact_iterations,
             max_iterations,
             json,
         }) => {
             let opts = dexrig_fit::joint::JointOptions {
                 max_iterations,
-                hand_grid: !exact_hand,
+                hand_grid,
                 hand_grid_exact_iterations: hand_exact_iterations,
                 ..Default::default()
             };
