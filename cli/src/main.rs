@@ -710,33 +710,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if json {
                 print_json(&r)?;
             } else {
-                println!(
-                    "{} cameras × {} fps × {}x{} u16 ({} bytes/frame), {} s per transport, {}",
-                    r.cameras,
-                    r.fps,
-                    r.width,
-                    r.height,
-                    r.frame_bytes,
-                    r.seconds,
-                    if r.stagger {
-                        "slots staggered"
-                    } else {
-                        "all cameras in the same slot"
-                    }
-                );
-                for (label, l, c) in [
-                    ("shared memory", &r.shm_ms, &r.shm),
-                    ("unix socket", &r.uds_ms, &r.uds),
-                ] {
-                    println!(
-                        "  {label:13}  p50 {:7.3} ms  p99 {:7.3} ms  max {:7.3} ms  | sent {} received {} lost {} late {} corrupt {}",
-                        l.p50, l.p99, l.max, c.sent, c.received, c.lost, c.late, c.corrupt
-                    );
-                }
-                println!(
-                    "  socket / shared memory: p50 {:.1}×, p99 {:.1}×",
-                    r.ratio_p50, r.ratio_p99
-                );
+                print!("{r}");
             }
         }
         Command::Bench(BenchCommand::Accuracy {
