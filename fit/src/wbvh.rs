@@ -83,51 +83,46 @@ struct Pack {
     tri: [u32; W],
 }
 
-/// Sets lane `i` of a SIMD vector.
-fn set(v: &mut F4, i: usize, x: f32) {
-    let mut a = v.to_array();
-    a[i] = x;
-    *v = F4::from(a);
-}
-
 impl Pack {
-    const fn zero() -> Self {
-        Self {
-            a: [ZERO4; 3],
-            ab: [ZERO4; 3],
-            ac: [ZERO4; 3],
-            inv_denom: ZERO4,
-            inv_ab: ZERO4,
-            inv_ac: ZERO4,
-            inv_bc: ZERO4,
-            tri: [0; W],
+    /// The pack of triangles `tri` (lane by lane) of (`faces`, `vertices`); every lane is
+    /// computed at once. A face or vertex index out of range gives a NaN lane (never nearest).
+    fn of(tri: [u32; W], faces: &[[u32; 3]], vertices: &[Vec3]) -> Self {
+        let mut c = [[[0f32; W]; 3]; 3]; // corner, axis, lane
+        for (lane, &t) in tri.iter().enumerate() {
+            for k in 0..3 {
+                let v = faces
+                    .get(t as usize)
+                    .and_then(|f| vertices.get(f[k] as usize))
+                    .map_or([f32::NAN; 3], f32v);
+                for ax in 0..3 {
+                    c[k][ax][lane] = v[ax];
+                }
+            }
         }
-    }
-
-    fn set_lane(&mut self, lane: usize, tri: u32, a: [f32; 3], b: [f32; 3], c: [f32; 3]) {
+        let a = c[0].map(F4::from);
+        let b = c[1].map(F4::from);
+        let cc = c[2].map(F4::from);
         let ab = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-        let ac = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let ac = [cc[0] - a[0], cc[1] - a[1], cc[2] - a[2]];
         let bc = [ac[0] - ab[0], ac[1] - ab[1], ac[2] - ab[2]];
-        let dot = |u: [f32; 3], v: [f32; 3]| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
-        let (d00, d01, d11, dbc) = (dot(ab, ab), dot(ab, ac), dot(ac, ac), dot(bc, bc));
+        let dot = |u: &[F4; 3], v: &[F4; 3]| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+        let (d00, d01, d11, dbc) = (dot(&ab, &ab), dot(&ab, &ac), dot(&ac, &ac), dot(&bc, &bc));
         let denom = d00 * d11 - d01 * d01;
-        let inv = |x: f32| if x > 0.0 { 1.0 / x } else { 0.0 };
-        for k in 0..3 {
-            set(&mut self.a[k], lane, a[k]);
-            set(&mut self.ab[k], lane, ab[k]);
-            set(&mut self.ac[k], lane, ac[k]);
+        let one = f32x4::ONE;
+        // 1/x where x > 0, else 0 (a zero-length edge: its vertex is tested).
+        let inv = |x: F4| x.simd_gt(ZERO4).bitselect(one / x, ZERO4);
+        // A triangle this thin is tested on its edges only (NaN: never "inside").
+        let proper = denom.simd_gt(F4::splat(1e-12) * d00 * d11) & denom.simd_gt(ZERO4);
+        Self {
+            a,
+            ab,
+            ac,
+            inv_denom: proper.bitselect(one / denom, F4::splat(f32::NAN)),
+            inv_ab: inv(d00),
+            inv_ac: inv(d11),
+            inv_bc: inv(dbc),
+            tri,
         }
-        // A triangle this thin is tested on its edges only.
-        let inv_denom = if denom > 1e-12 * d00 * d11 && denom > 0.0 {
-            1.0 / denom
-        } else {
-            f32::NAN
-        };
-        set(&mut self.inv_denom, lane, inv_denom);
-        set(&mut self.inv_ab, lane, inv(d00));
-        set(&mut self.inv_ac, lane, inv(d11));
-        set(&mut self.inv_bc, lane, inv(dbc));
-        self.tri[lane] = tri;
     }
 
     /// Squared distances from `p` to the pack's 4 triangles.
@@ -175,16 +170,16 @@ impl Pack {
         inside.bitselect(dp.fast_min(edge), edge)
     }
 
-    /// Bounds of lane `i`'s triangle as the leaf test sees it (a, a + ab, a + ac).
-    fn lane_bounds(&self, i: usize) -> ([f32; 3], [f32; 3]) {
+    /// Bounds of the pack's triangles as the leaf test sees them (a, a + ab, a + ac).
+    fn bounds(&self) -> ([f32; 3], [f32; 3]) {
         let mut lo = [0.0; 3];
         let mut hi = [0.0; 3];
         for k in 0..3 {
-            let a = self.a[k].to_array()[i];
-            let b = a + self.ab[k].to_array()[i];
-            let c = a + self.ac[k].to_array()[i];
-            lo[k] = a.min(b).min(c);
-            hi[k] = a.max(b).max(c);
+            let (a, b, c) = (self.a[k], self.a[k] + self.ab[k], self.a[k] + self.ac[k]);
+            let l = a.fast_min(b).fast_min(c).to_array();
+            let h = a.fast_max(b).fast_max(c).to_array();
+            lo[k] = l[0].min(l[1]).min(l[2].min(l[3]));
+            hi[k] = h[0].max(h[1]).max(h[2].max(h[3]));
         }
         (lo, hi)
     }
@@ -315,13 +310,9 @@ impl WideBvh {
     ) -> u32 {
         match b[bi].kind {
             BKind::Leaf { start, count } => {
-                let mut pack = Pack::zero();
                 let tris = &ordered[start..start + count];
-                for lane in 0..W {
-                    let t = tris[lane.min(count - 1)];
-                    write_lane(&mut pack, lane, t, faces, vertices);
-                }
-                self.packs.push(pack);
+                let lanes = [0, 1, 2, 3].map(|lane| tris[lane.min(count - 1)]);
+                self.packs.push(Pack::of(lanes, faces, vertices));
                 LEAF | (self.packs.len() as u32 - 1)
             }
             BKind::Inner { .. } => {
@@ -343,24 +334,23 @@ impl WideBvh {
         let pad = self.pad;
         for ni in (0..self.nodes.len()).rev() {
             let mut node = self.nodes[ni];
+            let mut nlo = [[f32::INFINITY; W]; 3];
+            let mut nhi = [[f32::NEG_INFINITY; W]; 3];
             for lane in 0..W {
                 let c = node.child[lane];
                 let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
                 if c == EMPTY {
                 } else if c & LEAF != 0 {
                     if let Some(p) = self.packs.get((c & !LEAF) as usize) {
-                        for i in 0..W {
-                            let (l, h) = p.lane_bounds(i);
-                            grow(&mut lo, &mut hi, &l, &h);
-                        }
+                        (lo, hi) = p.bounds();
                     }
                 } else if let Some(ch) = self.nodes.get(c as usize) {
-                    for i in 0..W {
-                        if ch.child[i] != EMPTY {
-                            let l = ch.lo.map(|x| x.to_array()[i]);
-                            let h = ch.hi.map(|x| x.to_array()[i]);
-                            grow(&mut lo, &mut hi, &l, &h);
-                        }
+                    // Empty lanes hold (+∞, −∞) and do not widen the union.
+                    for k in 0..3 {
+                        let l = ch.lo[k].to_array();
+                        let h = ch.hi[k].to_array();
+                        lo[k] = l[0].min(l[1]).min(l[2].min(l[3]));
+                        hi[k] = h[0].max(h[1]).max(h[2].max(h[3]));
                     }
                 }
                 for k in 0..3 {
@@ -370,10 +360,12 @@ impl WideBvh {
                     } else {
                         0.0
                     };
-                    set(&mut node.lo[k], lane, lo[k] - p);
-                    set(&mut node.hi[k], lane, hi[k] + p);
+                    nlo[k][lane] = lo[k] - p;
+                    nhi[k][lane] = hi[k] + p;
                 }
             }
+            node.lo = nlo.map(F4::from);
+            node.hi = nhi.map(F4::from);
             self.nodes[ni] = node;
         }
     }
@@ -390,10 +382,7 @@ impl WideBvh {
         }
         self.pad = 8.0 * f32::EPSILON * scale + 1e-9;
         for p in &mut self.packs {
-            let tris = p.tri;
-            for (lane, t) in tris.iter().enumerate() {
-                write_lane(p, lane, *t, faces, vertices);
-            }
+            *p = Pack::of(p.tri, faces, vertices);
         }
         self.refit_bounds();
     }
@@ -515,16 +504,6 @@ impl WideBvh {
     pub fn leaf_count(&self) -> usize {
         self.packs.len()
     }
-}
-
-fn write_lane(pack: &mut Pack, lane: usize, t: u32, faces: &[[u32; 3]], vertices: &[Vec3]) {
-    let c = |k: usize| {
-        faces
-            .get(t as usize)
-            .and_then(|f| vertices.get(f[k] as usize))
-            .map_or([f32::NAN; 3], f32v)
-    };
-    pack.set_lane(lane, t, c(0), c(1), c(2));
 }
 
 /// Up to 4 binary descendants of inner node `bi`: its two children, then repeatedly the inner
