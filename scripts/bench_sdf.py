@@ -94,7 +94,7 @@ def main():
     # Frame-to-frame tracking in the offline demo: exact BVH against grid-then-exact.
     track_rows = []
     for flag in ([], ["--exact"]):
-        r = json.loads(run([DEXRIG, "demo", "--frames", "150", "--json", *flag]))
+        r = json.loads(run([DEXRIG, "demo", "--offline", "--frames", "150", "--json", *flag]))
         track_rows.append(["exact BVH" if flag else "grid 2 mm + 2 exact", f"{r['points_p50']:.0f}", f"{r['iterations']['p50']:.0f}",
                            f"{r['fit_ms']['p50']:.2f}", f"{r['fit_ms']['p99']:.2f}", f"{r['object_add_s_mm']['mean']:.3f}",
                            f"{r['object_add_s_mm']['max']:.3f}", str(r["frames_lost"])])
@@ -109,7 +109,7 @@ def main():
     block = "\n".join([BEGIN, stamp, "", "### Closest point + gradient", "",
                        "Queries per second, in millions (median pass); peers best of 6, same files, same run.", ""] + table +
                       ["", "### Solver convergence (`dexrig bench solve`: 10 starts 20 mm / 10° off, 8-camera D415-like depth)", ""] + solve_table +
-                      ["", "### Frame-to-frame tracking (`dexrig demo --frames 150 --json [--exact]`, box, 8 cameras)", ""] + track_table + [END])
+                      ["", "### Frame-to-frame tracking (`dexrig demo --offline --frames 150 --json [--exact]`, box, 8 cameras)", ""] + track_table + [END])
     path = Path(a.out)
     replace_block(path, BEGIN, END, block)
     print(f"wrote {path}", file=sys.stderr)
