@@ -128,18 +128,9 @@ impl BoneGrid {
     /// a rest-frame point, or `None` outside the grid.
     #[inline]
     pub fn sample(&self, p: &Vec3) -> Option<(Vec3, f64)> {
-        let g = (p - self.origin) / self.voxel;
-        // Non-negative (and not NaN) first, so truncation is the floor (and avoids a libm call).
-        if !(g.x >= 0.0 && g.y >= 0.0 && g.z >= 0.0) {
-            return None;
-        }
-        let (i, j, k) = (g.x as usize, g.y as usize, g.z as usize);
-        let (fx, fy, fz) = (i as f64, j as f64, k as f64);
-        let [nx, ny, nz] = self.dims;
-        if i >= nx.saturating_sub(1) || j >= ny.saturating_sub(1) || k >= nz.saturating_sub(1) {
-            return None;
-        }
-        let (tx, ty, tz) = (g.x - fx, g.y - fy, g.z - fz);
+        let ([i, j, k], [tx, ty, tz]) =
+            crate::grid::grid_cell(p, &self.origin, self.voxel, self.dims)?;
+        let [nx, ny, _] = self.dims;
         let base = (k * ny + j) * nx + i;
         let row = nx;
         let slab = nx * ny;

@@ -34,6 +34,29 @@ impl DistanceField for MeshSdf {
     }
 }
 
+/// The cell of a regular grid (`origin` m, `voxel` m, `dims` nodes per axis) holding `p`: its
+/// lowest node's indices and `p`'s fractions (0–1) inside it, or `None` outside the grid (or
+/// for a NaN point). Shared by the object grids and the hand's bone grids.
+#[inline]
+pub(crate) fn grid_cell(
+    p: &Vec3,
+    origin: &Vec3,
+    voxel: f64,
+    dims: [usize; 3],
+) -> Option<([usize; 3], [f64; 3])> {
+    let g = (p - origin) / voxel;
+    // Non-negative (and not NaN) first, so truncation is the floor (and avoids a libm call).
+    if !(g.x >= 0.0 && g.y >= 0.0 && g.z >= 0.0) {
+        return None;
+    }
+    let (i, j, k) = (g.x as usize, g.y as usize, g.z as usize);
+    let [nx, ny, nz] = dims;
+    if i >= nx.saturating_sub(1) || j >= ny.saturating_sub(1) || k >= nz.saturating_sub(1) {
+        return None;
+    }
+    Some(([i, j, k], [g.x - i as f64, g.y - j as f64, g.z - k as f64]))
+}
+
 /// A signed-distance grid over a model's bounding box plus padding.
 #[derive(Debug, Clone)]
 pub struct SdfGrid {
@@ -131,18 +154,8 @@ impl SdfGrid {
     /// outside the grid.
     #[inline]
     pub fn sample(&self, p: &Vec3) -> Option<(f64, Vec3)> {
-        let g = (p - self.origin) / self.voxel;
-        // Non-negative (and not NaN) first, so truncation is the floor (and avoids a libm call).
-        if !(g.x >= 0.0 && g.y >= 0.0 && g.z >= 0.0) {
-            return None;
-        }
-        let (i, j, k) = (g.x as usize, g.y as usize, g.z as usize);
-        let (fx, fy, fz) = (i as f64, j as f64, k as f64);
-        let [nx, ny, nz] = self.dims;
-        if i >= nx.saturating_sub(1) || j >= ny.saturating_sub(1) || k >= nz.saturating_sub(1) {
-            return None;
-        }
-        let (tx, ty, tz) = (g.x - fx, g.y - fy, g.z - fz);
+        let ([i, j, k], [tx, ty, tz]) = grid_cell(p, &self.origin, self.voxel, self.dims)?;
+        let [nx, ny, _] = self.dims;
         let idx = |a: usize, b: usize, c: usize| (c * ny + b) * nx + a;
         let v = |a, b, c| f64::from(self.values[idx(a, b, c)]);
         let (c000, c100, c010, c110) = (
