@@ -583,22 +583,10 @@ fn build_one(
         }
     };
     let mut nodes = vec![[0f32; 4]; total];
-    // One x-row per task; each node warm-starts from its neighbour's closest triangle.
-    nodes
-        .par_chunks_mut(dims[0])
-        .enumerate()
-        .for_each(|(row, out)| {
-            let (j, k) = (row % dims[1], row / dims[1]);
-            let mut hint = None;
-            for (i, o) in out.iter_mut().enumerate() {
-                let x = origin + Vec3::new(i as f64, j as f64, k as f64) * voxel;
-                if let Some(c) = exact.closest_with_hint(&x, f64::MAX, hint) {
-                    hint = Some(c.triangle);
-                    let v = x - c.point;
-                    *o = [v.x as f32, v.y as f32, v.z as f32, blocked_of(c.triangle)];
-                }
-            }
-        });
+    crate::grid::sample_nodes(&exact, &origin, voxel, dims, &mut nodes, |x, c| {
+        let v = x - c.point;
+        [v.x as f32, v.y as f32, v.z as f32, blocked_of(c.triangle)]
+    });
     Ok(BoneGrid {
         bone,
         origin,

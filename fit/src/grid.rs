@@ -57,6 +57,33 @@ pub(crate) fn grid_cell(
     Some(([i, j, k], [g.x - i as f64, g.y - j as f64, g.z - k as f64]))
 }
 
+/// Fills `out` (one value per node of the grid at `origin`, `voxel` m, `dims`, x fastest) with
+/// `value(node, closest point)` from exact queries on `sdf`. One x-row per task; each node
+/// warm-starts from its neighbour's closest triangle (parallel, deterministic). Nodes without
+/// an answer keep their value. Shared by the object grids and the hand's bone grids.
+pub(crate) fn sample_nodes<T: Send>(
+    sdf: &MeshSdf,
+    origin: &Vec3,
+    voxel: f64,
+    dims: [usize; 3],
+    out: &mut [T],
+    value: impl Fn(&Vec3, &crate::sdf::ClosestPoint) -> T + Sync,
+) {
+    out.par_chunks_mut(dims[0].max(1))
+        .enumerate()
+        .for_each(|(row, out)| {
+            let (j, k) = (row % dims[1].max(1), row / dims[1].max(1));
+            let mut hint = None;
+            for (i, o) in out.iter_mut().enumerate() {
+                let x = origin + Vec3::new(i as f64, j as f64, k as f64) * voxel;
+                if let Some(c) = sdf.closest_with_hint(&x, f64::MAX, hint) {
+                    hint = Some(c.triangle);
+                    *o = value(&x, &c);
+                }
+            }
+        });
+}
+
 /// A signed-distance grid over a model's bounding box plus padding.
 #[derive(Debug, Clone)]
 pub struct SdfGrid {
@@ -100,21 +127,9 @@ impl SdfGrid {
             });
         }
         let mut values = vec![0f32; total];
-        // One x-row per task; each node warm-starts from its neighbour's closest triangle.
-        values
-            .par_chunks_mut(dims[0])
-            .enumerate()
-            .for_each(|(row, out)| {
-                let (j, k) = (row % dims[1], row / dims[1]);
-                let mut hint = None;
-                for (i, o) in out.iter_mut().enumerate() {
-                    let p = origin + Vec3::new(i as f64, j as f64, k as f64) * voxel_m;
-                    if let Some(c) = sdf.closest_with_hint(&p, f64::MAX, hint) {
-                        hint = Some(c.triangle);
-                        *o = c.signed_distance() as f32;
-                    }
-                }
-            });
+        sample_nodes(sdf, &origin, voxel_m, dims, &mut values, |_, c| {
+            c.signed_distance() as f32
+        });
         Ok(Self {
             origin,
             voxel: voxel_m,
