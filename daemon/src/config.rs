@@ -48,13 +48,14 @@ use dexrig_fit::mesh::{load_mesh_repaired, Mesh, MeshUnits};
 /// Configuration errors; each names the file and the key or value.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
+    /// The file could not be read. The cause is part of the message (and not also a
+    /// `source()`, so `{:#}` chains do not print it twice).
+    #[error("{path}: {cause}")]
     Io {
         /// File.
         path: String,
         /// Cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// TOML syntax, an unknown key, or a value of the wrong type.
     #[error("{path}: {message}")]
@@ -75,12 +76,13 @@ pub enum ConfigError {
         message: String,
     },
     /// The cameras' rig file or calibration.
-    #[error("{path}: [cameras]: {source}")]
+    #[error("{path}: [cameras]: {cause}")]
     Rig {
         /// Config file.
         path: String,
-        /// The calibration error (names its own file and camera).
-        source: dexrig_rig::calibration::CalibrationError,
+        /// The calibration error (names its own file and camera; in the message, not also a
+        /// `source()`).
+        cause: dexrig_rig::calibration::CalibrationError,
     },
 }
 
@@ -593,15 +595,39 @@ pub struct Resolved {
 /// Most cameras (bits of the set masks).
 pub const MAX_CAMERAS: usize = 64;
 
+/// Most `[solver] threads` (0 = one per CPU). More threads than this only cost memory and
+/// start-up time (100,000 threads took the daemon 15 min to start and stop).
+pub const MAX_SOLVER_THREADS: usize = 256;
+
+/// Fewest MB per recording file (`[logging] rotate_mb`): below this the logger would start a
+/// new file every few frame sets (0 once started one per message).
+pub const MIN_ROTATE_MB: u64 = 16;
+
+/// Fewest seconds per recording file (`[logging] rotate_s`).
+pub const MIN_ROTATE_S: u64 = 10;
+
+/// Most MB per file and seconds per file (`rotate_mb`, `rotate_s`): 2^40, i.e. never.
+pub const MAX_ROTATE: u64 = 1 << 40;
+
+/// Most messages the logger queue may hold (`[logging] queue`); each may be a depth frame.
+pub const MAX_LOG_QUEUE: usize = 4096;
+
+/// `[cameras] fps` range (Hz): a replay at 100x of a 90 Hz camera is 9000 Hz.
+pub const FPS_RANGE: (f64, f64) = (0.1, 10_000.0);
+
+/// The largest coordinate (m) of the workspace box, an object's initial translation and the
+/// depth range.
+pub const MAX_EXTENT_M: f64 = 100.0;
+
 /// Reads and validates `path`.
 ///
 /// # Errors
 /// See [`ConfigError`].
 pub fn load(path: &Path) -> Result<Resolved, ConfigError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+    let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Io {
         path: name.clone(),
-        source,
+        cause,
     })?;
     let base = path.parent().unwrap_or_else(|| Path::new("."));
     parse(&text, &name, base)
@@ -659,6 +685,37 @@ fn value_error(name: &str, key: &str, message: String) -> ConfigError {
     }
 }
 
+/// `v` within `lo..=hi` (and finite), else an error naming `key`, the range and `unit`.
+fn f64_in(name: &str, key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(value_error(
+            name,
+            key,
+            format!("{v}: use {lo} to {hi}{unit}"),
+        ))
+    }
+}
+
+/// `v` within `lo..=hi`, else an error naming `key`, the range and `unit`.
+fn u64_in(name: &str, key: &str, v: u64, lo: u64, hi: u64, unit: &str) -> Result<(), ConfigError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(value_error(
+            name,
+            key,
+            format!("{v}: use {lo} to {hi}{unit}"),
+        ))
+    }
+}
+
+/// `usize` as `u64` (saturating; usize is at most 64 bits on every supported target).
+fn u64_of(v: usize) -> u64 {
+    u64::try_from(v).unwrap_or(u64::MAX)
+}
+
 /// `[cameras]` and `[services]`: the rig id, frame rate, cameras and `T_world_table`.
 fn cameras_of(
     file: &ConfigFile,
@@ -689,9 +746,9 @@ fn cameras_of(
     };
     let (mut rig_id, mut fps, cameras, table) = match (rig, c.sim) {
         (Some(rig), _) => {
-            let rig = rig.map_err(|source| ConfigError::Rig {
+            let rig = rig.map_err(|cause| ConfigError::Rig {
                 path: name.to_owned(),
-                source,
+                cause,
             })?;
             (
                 rig.id,
@@ -725,12 +782,7 @@ fn cameras_of(
     if let Some(f) = file.cameras.fps {
         fps = f;
     }
-    if !(fps.is_finite() && fps > 0.0) {
-        return Err(value(
-            "cameras.fps",
-            format!("{fps} is not a positive rate"),
-        ));
-    }
+    f64_in(name, "cameras.fps", fps, FPS_RANGE.0, FPS_RANGE.1, " Hz")?;
     if let Some(r) = &file.services.rig {
         rig_id.clone_from(r);
     }
@@ -740,6 +792,11 @@ fn cameras_of(
 /// `[workspace]`.
 fn check_workspace(ws: &WorkspaceSection, name: &str) -> Result<(), ConfigError> {
     let value = |key: &str, message: String| value_error(name, key, message);
+    for (key, c) in [("workspace.min", ws.min), ("workspace.max", ws.max)] {
+        for v in c {
+            f64_in(name, key, v, -MAX_EXTENT_M, MAX_EXTENT_M, " m")?;
+        }
+    }
     for i in 0..3 {
         if !(ws.min[i].is_finite() && ws.max[i].is_finite() && ws.min[i] < ws.max[i]) {
             return Err(value(
@@ -751,6 +808,22 @@ fn check_workspace(ws: &WorkspaceSection, name: &str) -> Result<(), ConfigError>
             ));
         }
     }
+    f64_in(
+        name,
+        "workspace.min_depth_m",
+        ws.min_depth_m,
+        0.0,
+        MAX_EXTENT_M,
+        " m",
+    )?;
+    f64_in(
+        name,
+        "workspace.max_depth_m",
+        ws.max_depth_m,
+        0.0,
+        MAX_EXTENT_M,
+        " m",
+    )?;
     if !(ws.min_depth_m >= 0.0 && ws.max_depth_m > ws.min_depth_m) {
         return Err(value(
             "workspace.max_depth_m",
@@ -760,15 +833,22 @@ fn check_workspace(ws: &WorkspaceSection, name: &str) -> Result<(), ConfigError>
             ),
         ));
     }
-    if !(ws.edge_step_m.is_finite() && ws.edge_step_m >= 0.0) {
-        return Err(value(
-            "workspace.edge_step_m",
-            format!("{} is not a step ≥ 0 (m)", ws.edge_step_m),
-        ));
-    }
-    if ws.pixel_stride == 0 {
-        return Err(value("workspace.pixel_stride", "must be ≥ 1".into()));
-    }
+    f64_in(
+        name,
+        "workspace.edge_step_m",
+        ws.edge_step_m,
+        0.0,
+        1.0,
+        " m (0 keeps flying pixels)",
+    )?;
+    u64_in(
+        name,
+        "workspace.pixel_stride",
+        u64_of(ws.pixel_stride),
+        1,
+        64,
+        " pixels",
+    )?;
     Ok(())
 }
 
@@ -837,8 +917,23 @@ fn objects_of(
                 )
             })?,
         };
+        if let Some(id) = o.ycb_id {
+            u64_in(name, &key("ycb_id"), u64::from(id), 1, 65_535, "")?;
+        }
         let initial = match &o.initial {
-            Some(p) => Some(to_pose(p).map_err(|m| value(&key("initial"), m))?),
+            Some(p) => {
+                for t in p.translation {
+                    f64_in(
+                        name,
+                        &key("initial.translation"),
+                        t,
+                        -MAX_EXTENT_M,
+                        MAX_EXTENT_M,
+                        " m",
+                    )?;
+                }
+                Some(to_pose(p).map_err(|m| value(&key("initial"), m))?)
+            }
             None => None,
         };
         objects.push(ObjectSpec {
@@ -911,8 +1006,8 @@ fn hand_of(h: &HandSection, name: &str, base: &Path) -> Result<HandSpec, ConfigE
     } else {
         model.scaled(scale)
     };
-    if h.betas.iter().any(|b| !b.is_finite()) {
-        return Err(value("hand.betas", "must be finite".into()));
+    for b in h.betas {
+        f64_in(name, "hand.betas", b, -10.0, 10.0, " (shape coefficients)")?;
     }
     let initial_params = match &h.initial_params {
         None => None,
@@ -923,8 +1018,15 @@ fn hand_of(h: &HandSection, name: &str, base: &Path) -> Result<HandSpec, ConfigE
                     format!("{} values; the hand has 51 pose parameters", v.len()),
                 )
             })?;
-            if a.iter().any(|x| !x.is_finite()) {
-                return Err(value("hand.initial_params", "must be finite".into()));
+            for x in a {
+                f64_in(
+                    name,
+                    "hand.initial_params",
+                    x,
+                    -MAX_EXTENT_M,
+                    MAX_EXTENT_M,
+                    " (m or rad)",
+                )?;
             }
             Some(a)
         }
@@ -1027,36 +1129,55 @@ fn check_solver(s: &SolverSection, name: &str) -> Result<usize, ConfigError> {
             ),
         ));
     }
-    if !(s.voxel_m.is_finite() && s.voxel_m > 0.0) {
-        return Err(value(
-            "solver.voxel_m",
-            format!("{} is not positive", s.voxel_m),
-        ));
-    }
-    if !(s.max_rms_mm.is_finite() && s.max_rms_mm > 0.0) {
-        return Err(value(
-            "solver.max_rms_mm",
-            format!("{} is not positive", s.max_rms_mm),
-        ));
-    }
-    if !(s.loss_rise.is_finite() && s.loss_rise >= 1.0) {
-        return Err(value(
-            "solver.loss_rise",
-            format!("{} is not ≥ 1", s.loss_rise),
-        ));
-    }
+    f64_in(name, "solver.voxel_m", s.voxel_m, 1e-4, 0.1, " m")?;
+    u64_in(
+        name,
+        "solver.threads",
+        u64_of(s.threads),
+        0,
+        u64_of(MAX_SOLVER_THREADS),
+        " (0 = one per CPU)",
+    )?;
+    u64_in(
+        name,
+        "solver.min_inliers",
+        u64_of(s.min_inliers),
+        0,
+        u64_of(max_points),
+        &format!(" points ({points_key})"),
+    )?;
+    f64_in(name, "solver.max_rms_mm", s.max_rms_mm, 0.01, 1000.0, " mm")?;
+    f64_in(
+        name,
+        "solver.loss_rise",
+        s.loss_rise,
+        1.0,
+        1000.0,
+        " (a factor)",
+    )?;
     if !(s.loss_collapse.is_finite() && (0.0..1.0).contains(&s.loss_collapse)) {
         return Err(value(
             "solver.loss_collapse",
             format!("{}: use 0 to below 1", s.loss_collapse),
         ));
     }
-    if s.loss_sustain == 0 {
-        return Err(value("solver.loss_sustain", "must be ≥ 1".into()));
-    }
-    if !(s.prior.is_finite() && s.prior >= 0.0) {
-        return Err(value("solver.prior", format!("{} is not ≥ 0", s.prior)));
-    }
+    u64_in(
+        name,
+        "solver.loss_sustain",
+        u64::from(s.loss_sustain),
+        1,
+        100_000,
+        " sets",
+    )?;
+    u64_in(
+        name,
+        "solver.reinit_after",
+        u64::from(s.reinit_after),
+        1,
+        100_000,
+        " sets",
+    )?;
+    f64_in(name, "solver.prior", s.prior, 0.0, 1e6, "")?;
     Ok(max_points)
 }
 
@@ -1071,6 +1192,14 @@ fn ingest_of(i: &IngestSection, fps: f64, name: &str) -> Result<(f64, f64, f64),
             format!("{deadline_ms} is not positive"),
         ));
     }
+    f64_in(
+        name,
+        "ingest.deadline_ms",
+        deadline_ms,
+        0.0,
+        10_000.0,
+        " ms",
+    )?;
     let absent_ms = i.absent_after_ms.unwrap_or(10.0 * period_ms);
     if !(absent_ms.is_finite() && absent_ms > 0.0) {
         return Err(value(
@@ -1078,6 +1207,14 @@ fn ingest_of(i: &IngestSection, fps: f64, name: &str) -> Result<(f64, f64, f64),
             format!("{absent_ms} is not positive"),
         ));
     }
+    f64_in(
+        name,
+        "ingest.absent_after_ms",
+        absent_ms,
+        0.0,
+        3_600_000.0,
+        " ms",
+    )?;
     Ok((period_ms, deadline_ms, absent_ms))
 }
 
@@ -1090,18 +1227,46 @@ fn check_logging(l: &LoggingSection, name: &str) -> Result<(), ConfigError> {
             format!("'{}': use \"zstd\", \"lz4\" or \"none\"", l.compression),
         ));
     }
-    if l.depth_every == 0 {
-        return Err(value("logging.depth_every", "must be ≥ 1".into()));
-    }
-    if !(l.snapshot_s.is_finite() && l.snapshot_s > 0.0) {
-        return Err(value(
-            "logging.snapshot_s",
-            format!("{}: must be a positive number of seconds", l.snapshot_s),
-        ));
-    }
-    if l.queue == 0 {
-        return Err(value("logging.queue", "must be ≥ 1".into()));
-    }
+    u64_in(
+        name,
+        "logging.depth_every",
+        u64::from(l.depth_every),
+        1,
+        1_000_000,
+        " sets",
+    )?;
+    f64_in(
+        name,
+        "logging.snapshot_s",
+        l.snapshot_s,
+        1e-3,
+        86_400.0,
+        " s",
+    )?;
+    u64_in(
+        name,
+        "logging.queue",
+        u64_of(l.queue),
+        1,
+        u64_of(MAX_LOG_QUEUE),
+        " messages",
+    )?;
+    u64_in(
+        name,
+        "logging.rotate_mb",
+        l.rotate_mb,
+        MIN_ROTATE_MB,
+        MAX_ROTATE,
+        " MB",
+    )?;
+    u64_in(
+        name,
+        "logging.rotate_s",
+        l.rotate_s,
+        MIN_ROTATE_S,
+        MAX_ROTATE,
+        " s",
+    )?;
     if let Some(f) = &l.file {
         if f.is_empty() || f.contains('/') {
             return Err(value(
