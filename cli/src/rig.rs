@@ -40,6 +40,11 @@ pub struct RigSpec {
     pub scene: dexrig_capture::sim::SceneSpec,
     /// The `[hand]` lines of the daemon's config: the model the tracker fits.
     pub tracker_hand: String,
+    /// Extra command-line arguments of `dexrig-fitd`.
+    pub daemon_args: Vec<String>,
+    /// A command the daemon is started through (its path and arguments follow), e.g.
+    /// `["bash", "-c", "ulimit -f 4096; exec \"$0\" \"$@\""]`; empty: started directly.
+    pub daemon_wrapper: Vec<String>,
 }
 
 impl RigSpec {
@@ -63,6 +68,8 @@ impl RigSpec {
             hold_at_s: None,
             scene: dexrig_capture::sim::SceneSpec::default(),
             tracker_hand: "side = \"right\"\nmodel = \"builtin\"\n".into(),
+            daemon_args: Vec::new(),
+            daemon_wrapper: Vec::new(),
         })
     }
 }
@@ -325,72 +332,133 @@ impl RigRun {
     /// # Errors
     /// A missing binary, a daemon that exits at start (its log is quoted), or a spawn failure.
     pub fn start(spec: RigSpec, lead: Duration) -> anyhow::Result<Self> {
+        let mut run = Self::prepare(spec)?;
+        run.spawn_daemon()?;
+        run.start_cameras()?;
+        run.wait_cameras_ready()?;
+        run.write_epoch(lead)?;
+        Ok(run)
+    }
+
+    /// As [`RigRun::start`], in the other order: the cameras first (ready and given their
+    /// epoch, so they publish to no one), then the daemon.
+    ///
+    /// # Errors
+    /// As [`RigRun::start`].
+    pub fn start_cameras_first(spec: RigSpec, lead: Duration) -> anyhow::Result<Self> {
+        let mut run = Self::prepare(spec)?;
+        run.start_cameras()?;
+        run.wait_cameras_ready()?;
+        run.write_epoch(lead)?;
+        run.spawn_daemon()?;
+        Ok(run)
+    }
+
+    /// The working folder, the configuration, no process yet.
+    fn prepare(spec: RigSpec) -> anyhow::Result<Self> {
         std::fs::create_dir_all(&spec.work_dir)?;
-        let cfg_path = spec.work_dir.join("fitd.toml");
-        std::fs::write(&cfg_path, sim_config(&spec))?;
+        std::fs::write(spec.work_dir.join("fitd.toml"), sim_config(&spec))?;
         let summary_path = spec.work_dir.join("summary.json");
         let _ = std::fs::remove_file(&summary_path);
         let _ = std::fs::remove_file(spec.work_dir.join("epoch"));
+        let _ = std::fs::remove_file(spec.work_dir.join("fitd.log"));
         for i in 0..spec.cameras {
             let _ = std::fs::remove_file(spec.work_dir.join(format!("capture{i}.log")));
         }
-        let log = std::fs::File::create(spec.work_dir.join("fitd.log"))?;
-        let mut cmd = Command::new(spec.bin_dir.join("dexrig-fitd"));
-        cmd.arg("--config")
-            .arg(&cfg_path)
-            .arg("--summary-json")
-            .arg(&summary_path)
-            .stdout(Stdio::null())
-            .stderr(log);
-        if spec.init_from_truth {
-            cmd.arg("--init-from-truth");
-        }
-        let daemon = cmd
-            .spawn()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", spec.bin_dir.join("dexrig-fitd").display()))?;
-        let mut run = Self {
+        Ok(Self {
             epoch_ns: 0,
             cameras: (0..spec.cameras).map(|_| None).collect(),
-            daemon: Some(daemon),
+            daemon: None,
             summary_path,
             spec,
-        };
-        // Ready: the daemon logs READY once its services are open.
-        let t = Instant::now();
-        loop {
-            let text =
-                std::fs::read_to_string(run.spec.work_dir.join("fitd.log")).unwrap_or_default();
-            if text.contains("READY") {
-                break;
+        })
+    }
+
+    /// Starts `dexrig-fitd` (its log appended to `fitd.log`) and waits until it logs READY
+    /// (once its services are open and its models built); returns the time from the spawn
+    /// to that line.
+    ///
+    /// # Errors
+    /// A daemon is already running, the spawn failed, it exited at start (its log is quoted)
+    /// or was not ready within 30 s.
+    pub fn spawn_daemon(&mut self) -> anyhow::Result<Duration> {
+        if self.daemon.is_some() {
+            anyhow::bail!("dexrig-fitd is already running");
+        }
+        let log_path = self.spec.work_dir.join("fitd.log");
+        let offset = std::fs::metadata(&log_path).map_or(0, |m| m.len() as usize);
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log_path)?;
+        let bin = self.spec.bin_dir.join("dexrig-fitd");
+        let mut cmd = match self.spec.daemon_wrapper.split_first() {
+            Some((w, rest)) => {
+                let mut c = Command::new(w);
+                c.args(rest).arg(&bin);
+                c
             }
-            if let Some(d) = &mut run.daemon {
+            None => Command::new(&bin),
+        };
+        cmd.arg("--config")
+            .arg(self.spec.work_dir.join("fitd.toml"))
+            .arg("--summary-json")
+            .arg(&self.summary_path)
+            .args(&self.spec.daemon_args)
+            .stdout(Stdio::null())
+            .stderr(log);
+        if self.spec.init_from_truth {
+            cmd.arg("--init-from-truth");
+        }
+        let t = Instant::now();
+        let daemon = cmd
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", bin.display()))?;
+        self.daemon = Some(daemon);
+        // Ready: the daemon logs READY once its services are open.
+        loop {
+            let all = std::fs::read_to_string(&log_path).unwrap_or_default();
+            let text = all.get(offset..).unwrap_or_default();
+            if text.contains("READY") {
+                return Ok(t.elapsed());
+            }
+            if let Some(d) = &mut self.daemon {
                 if let Ok(Some(s)) = d.try_wait() {
+                    self.daemon = None;
                     anyhow::bail!("dexrig-fitd exited at start ({s}):\n{text}");
                 }
             }
             if t.elapsed() > Duration::from_secs(30) {
                 anyhow::bail!("dexrig-fitd not ready after 30 s:\n{text}");
             }
-            std::thread::sleep(Duration::from_millis(50));
+            std::thread::sleep(Duration::from_millis(5));
         }
-        for i in 0..run.spec.cameras {
-            run.start_camera(i)?;
+    }
+
+    fn start_cameras(&mut self) -> anyhow::Result<()> {
+        for i in 0..self.spec.cameras {
+            self.start_camera(i)?;
         }
+        Ok(())
+    }
+
+    /// Waits until every camera is ready (pre-rendered, waiting for the epoch).
+    fn wait_cameras_ready(&mut self) -> anyhow::Result<()> {
         let t = Instant::now();
         loop {
-            let ready = (0..run.spec.cameras)
+            let ready = (0..self.spec.cameras)
                 .filter(|i| {
-                    std::fs::read_to_string(run.spec.work_dir.join(format!("capture{i}.log")))
+                    std::fs::read_to_string(self.spec.work_dir.join(format!("capture{i}.log")))
                         .is_ok_and(|t| t.contains("waiting for the epoch"))
                 })
                 .count();
-            if ready == run.spec.cameras {
-                break;
+            if ready == self.spec.cameras {
+                return Ok(());
             }
-            for (i, c) in run.cameras.iter_mut().enumerate() {
+            for (i, c) in self.cameras.iter_mut().enumerate() {
                 if let Some(c) = c {
                     if let Ok(Some(s)) = c.try_wait() {
-                        let log = run.spec.work_dir.join(format!("capture{i}.log"));
+                        let log = self.spec.work_dir.join(format!("capture{i}.log"));
                         anyhow::bail!(
                             "dexrig-capture camera {i} exited at start ({s}):\n{}",
                             std::fs::read_to_string(log).unwrap_or_default()
@@ -401,16 +469,20 @@ impl RigRun {
             if t.elapsed() > Duration::from_secs(300) {
                 anyhow::bail!(
                     "only {ready} of {} cameras ready after 300 s",
-                    run.spec.cameras
+                    self.spec.cameras
                 );
             }
             std::thread::sleep(Duration::from_millis(50));
         }
-        run.epoch_ns = dexrig_capture::clock::monotonic_ns() + lead.as_nanos() as u64;
-        let tmp = run.spec.work_dir.join("epoch.tmp");
-        std::fs::write(&tmp, format!("{}\n", run.epoch_ns))?;
-        std::fs::rename(&tmp, run.epoch_file())?;
-        Ok(run)
+    }
+
+    /// Gives the cameras their slot clock epoch, `lead` from now.
+    fn write_epoch(&mut self, lead: Duration) -> anyhow::Result<()> {
+        self.epoch_ns = dexrig_capture::clock::monotonic_ns() + lead.as_nanos() as u64;
+        let tmp = self.spec.work_dir.join("epoch.tmp");
+        std::fs::write(&tmp, format!("{}\n", self.epoch_ns))?;
+        std::fs::rename(&tmp, self.epoch_file())?;
+        Ok(())
     }
 
     fn epoch_file(&self) -> PathBuf {
@@ -476,6 +548,34 @@ impl RigRun {
             let _ = c.kill();
             let _ = c.wait();
         }
+    }
+
+    /// Sends `sig` to the daemon (nothing if it is not running).
+    pub fn signal_daemon(&self, sig: rustix::process::Signal) {
+        if let Some(d) = &self.daemon {
+            signal(d, sig);
+        }
+    }
+
+    /// The frame period (ns) of the cameras' slot clock.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.spec.fps.max(0.1)).round() as u64
+    }
+
+    /// The slot due now on the cameras' slot clock (0 before the epoch).
+    pub fn slot_now(&self) -> u64 {
+        dexrig_capture::clock::monotonic_ns().saturating_sub(self.epoch_ns) / self.period_ns()
+    }
+
+    /// The daemon's log so far (`fitd.log`: every daemon started in this run).
+    pub fn daemon_log(&self) -> String {
+        std::fs::read_to_string(self.spec.work_dir.join("fitd.log")).unwrap_or_default()
+    }
+
+    /// Camera `i`'s log so far (`capture<i>.log`).
+    pub fn camera_log(&self, i: usize) -> String {
+        std::fs::read_to_string(self.spec.work_dir.join(format!("capture{i}.log")))
+            .unwrap_or_default()
     }
 
     /// Kills the daemon with SIGKILL (a crash: no chance to finalise its recording).

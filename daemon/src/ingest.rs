@@ -2,6 +2,21 @@
 //! services through one WaitSet, validates and copies each frame, assembles frame sets, and
 //! hands the newest set to the tracker thread. It also sends systemd READY, WATCHDOG and
 //! STATUS, and owns the logger and tracker threads.
+//!
+//! The WATCHDOG=1 ping is sent from this loop (so a wedged main loop sends none) and only
+//! while the tracker keeps up: a ping is skipped when a set has waited in the mailbox since
+//! the last ping with no set fitted meanwhile (a wedged tracker thread).
+//!
+//! Lost frames are counted from the cameras' header sequence numbers: a jump is frames the
+//! camera published that this daemon never took (its subscriber buffer overflowed while the
+//! daemon was stopped or slow); `frames_missed` in `/diag/stats` and the summary. A gap
+//! between two sets going out longer than [`stall_after_ns`] counts as a stall (`stalls`,
+//! `set_gap_max_ms`).
+//!
+//! Test hook: `RunOptions::test_stall_after_sets` (the hidden `--test-stall-after-sets N` of
+//! `dexrig-fitd`) wedges this loop after N sets have gone out, as a hung main loop would be:
+//! it then only waits for SIGTERM. Nothing sets it in production; it exists for the watchdog
+//! test.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -58,6 +73,14 @@ pub struct RunOptions {
     pub duration: Option<Duration>,
     /// Disable recording regardless of the config.
     pub no_log: bool,
+    /// Test only: wedge the main loop after this many sets went out (see the module doc).
+    pub test_stall_after_sets: Option<u64>,
+}
+
+/// A gap between two consecutive sets going out longer than this counts as a stall (ns): ten
+/// frame periods, at least 1 s.
+pub fn stall_after_ns(fps: f64) -> u64 {
+    ((10.0e9 / fps.max(1e-3)) as u64).max(1_000_000_000)
 }
 
 fn notify(states: &[sd_notify::NotifyState<'_>]) {
@@ -119,19 +142,26 @@ fn start_logger(
     if !cfg.logging.enabled || opts.no_log {
         return Ok((None, None));
     }
-    let (l, tx) = Logger::start(LoggerOptions {
-        dir: cfg.logging.dir.clone(),
-        file: cfg.logging.file.clone(),
-        queue: cfg.logging.queue,
-        rotate_bytes: cfg.logging.rotate_mb.saturating_mul(1 << 20),
-        rotate_after: Duration::from_secs(cfg.logging.rotate_s.max(1)),
-        compression: match cfg.logging.compression.as_str() {
-            "zstd" => Some(mcap::Compression::Zstd),
-            "lz4" => Some(mcap::Compression::Lz4),
-            _ => None,
+    let (l, tx) = Logger::start_with(
+        LoggerOptions {
+            dir: cfg.logging.dir.clone(),
+            file: cfg.logging.file.clone(),
+            queue: cfg.logging.queue,
+            rotate_bytes: cfg.logging.rotate_mb.saturating_mul(1 << 20),
+            rotate_after: Duration::from_secs(cfg.logging.rotate_s.max(1)),
+            compression: match cfg.logging.compression.as_str() {
+                "zstd" => Some(mcap::Compression::Zstd),
+                "lz4" => Some(mcap::Compression::Lz4),
+                _ => None,
+            },
+            lossless: false,
         },
-        lossless: false,
-    })
+        crate::logger::StartOptions {
+            // A daemon restarted after a crash must not truncate the crashed recording.
+            keep_existing: true,
+            ..crate::logger::StartOptions::default()
+        },
+    )
     .map_err(|source| DaemonError::Logging {
         config: cfg.path.clone(),
         source,
@@ -249,6 +279,12 @@ struct Ingest {
     last_tick: Instant,
     tick_sets: u64,
     ticks: u64,
+    /// Per camera: the header sequence of the last frame taken.
+    last_seq: Vec<Option<u64>>,
+    /// When the last set went out (ns), for the stall counter.
+    last_set_ns: Option<u64>,
+    /// See [`stall_after_ns`].
+    stall_after_ns: u64,
 }
 
 impl Ingest {
@@ -278,6 +314,19 @@ impl Ingest {
                     *last = Some(Instant::now());
                 }
                 continue;
+            }
+            // Frames published in between that this daemon never took (a restarted camera
+            // counts from 0 again: not a loss).
+            let missed = match self.last_seq[i] {
+                Some(p) if h.sequence > p => h.sequence - p - 1,
+                _ => 0,
+            };
+            self.last_seq[i] = Some(h.sequence);
+            if missed > 0 {
+                if let Ok(mut st) = shared.stats.lock() {
+                    st.frames_missed += missed;
+                    st.camera_frames_missed[i] += missed;
+                }
             }
             let mut buf = shared.pool.try_recv().unwrap_or_default();
             buf.clear();
@@ -311,10 +360,26 @@ impl Ingest {
     /// Hands the finished sets to the tracker's mailbox (a set it has not taken is dropped,
     /// counted).
     fn hand_out(&mut self, shared: &Shared) {
-        self.assembler.poll(monotonic_ns(), &mut self.out);
+        let now = monotonic_ns();
+        self.assembler.poll(now, &mut self.out);
         for set in self.out.drain(..) {
             self.tick_sets += 1;
+            let gap = self.last_set_ns.map(|t| now.saturating_sub(t));
+            self.last_set_ns = Some(now);
             if let Ok(mut st) = shared.stats.lock() {
+                if let Some(g) = gap {
+                    let ms = g as f64 * 1e-6;
+                    if ms > st.set_gap_max_ms {
+                        st.set_gap_max_ms = ms;
+                    }
+                    if g > self.stall_after_ns {
+                        st.stalls += 1;
+                        tracing::warn!(
+                            "no set went out for {:.2} s (the daemon was stopped or starved); resuming with the newest frames",
+                            g as f64 * 1e-9
+                        );
+                    }
+                }
                 st.framesets += 1;
                 if !set.is_complete() {
                     st.framesets_partial += 1;
@@ -431,6 +496,9 @@ fn diag_stats(
         "framesets_partial": st.framesets_partial,
         "framesets_dropped": st.framesets_dropped,
         "framesets_fitted": st.framesets_fitted,
+        "frames_missed": st.frames_missed,
+        "stalls": st.stalls,
+        "set_gap_max_ms": st.set_gap_max_ms,
         "points_last": st.points.last().copied().unwrap_or(0.0),
         "budget_points": st.budget_now.points,
         "budget_passes": st.budget_now.passes,
@@ -468,7 +536,13 @@ pub fn run(
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(dexrig_ipc_schema::iox("create node"))?;
-    let _ = node.try_cleanup_dead_nodes();
+    // The resources of processes that died (a crashed daemon's own nodes among them).
+    let cleanup = node.try_cleanup_dead_nodes();
+    tracing::info!(
+        "cleaned up {} dead iceoryx2 nodes ({} could not be cleaned)",
+        cleanup.cleanups,
+        cleanup.failed_cleanups
+    );
     let cams = subscribe(cfg, &names, &node)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -519,7 +593,12 @@ pub fn run(
         last_tick: Instant::now(),
         tick_sets: 0,
         ticks: 0,
+        last_seq: vec![None; cams.len()],
+        last_set_ns: None,
+        stall_after_ns: stall_after_ns(cfg.fps),
     };
+    // The tracker's progress at the last ping (sets fitted).
+    let mut fitted_at_ping = 0u64;
     while !stop.load(Ordering::Relaxed) && opts.duration.is_none_or(|d| started.elapsed() < d) {
         // Sleep until a camera notifies, or the set deadline / a 10 ms tick.
         let timeout = ingest
@@ -555,8 +634,30 @@ pub fn run(
         ingest.tick(cfg, &cams, &shared, diag_tx.as_ref());
         if let Some(w) = watchdog {
             if last_watchdog.is_none_or(|t| t.elapsed() >= w) {
-                notify(&[sd_notify::NotifyState::Watchdog]);
+                // This loop is alive; the tracker too unless a set waits and none was fitted
+                // since the last ping.
+                let fitted = shared.stats.lock().map_or(0, |s| s.framesets_fitted);
+                if fitted != fitted_at_ping || shared.mailbox.is_empty() {
+                    notify(&[sd_notify::NotifyState::Watchdog]);
+                } else {
+                    tracing::warn!(
+                        "the tracker fitted no set in {:.1} s with one waiting: no watchdog ping",
+                        w.as_secs_f64()
+                    );
+                }
+                fitted_at_ping = fitted;
                 last_watchdog = Some(Instant::now());
+            }
+        }
+        if opts
+            .test_stall_after_sets
+            .is_some_and(|n| shared.stats.lock().is_ok_and(|s| s.framesets >= n))
+        {
+            tracing::warn!(
+                "test stall: the main loop is wedged from here on (--test-stall-after-sets)"
+            );
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(50));
             }
         }
     }
@@ -593,6 +694,15 @@ fn summary(
         frames_received: st.frames,
         frames_bad: st.frames_bad,
         frames_stale: st.frames_stale,
+        frames_missed: st.frames_missed,
+        camera_frames_missed: cfg
+            .cameras
+            .iter()
+            .zip(&st.camera_frames_missed)
+            .map(|(c, n)| (c.serial.clone(), *n))
+            .collect(),
+        stalls: st.stalls,
+        set_gap_max_ms: st.set_gap_max_ms,
         framesets: st.framesets,
         framesets_partial: st.framesets_partial,
         framesets_dropped: st.framesets_dropped,

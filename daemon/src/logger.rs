@@ -4,13 +4,27 @@
 //! (`/fit/poses`, `/truth/poses`, `/diag/stats`), so a file opens in Foxglove as it is.
 //!
 //! The file is flushed (chunk closed, bytes on disk) at least once a second, so a crash loses
-//! at most about a second. A write error (disk full, say) is logged and counted; the file is
-//! abandoned, later messages are counted as dropped, and a new file is tried every 10 s —
-//! tracking and publishing never stop for it. Files rotate by size and age.
+//! at most about a second. A write error (disk full, a file-size limit) is logged with the
+//! file and the OS error (ENOSPC, EFBIG) and counted; the file is abandoned, later messages
+//! are counted as dropped, and a new file is tried every 10 s ([`RETRY_AFTER`]) — tracking and
+//! publishing never stop for it. A retry that fails before anything reached the disk removes
+//! its empty file and tries the same name again, so a full disk leaves no litter of 0-byte
+//! files; a file that failed after data was flushed is kept (it is readable up to its last
+//! flush) and the next file takes the next name. Files rotate by size and age.
+//!
+//! Files are created with mode 0640 (owner read-write, group read; the process umask can only
+//! narrow it): recordings are not world-readable. [`Logger::start_with`] with
+//! [`StartOptions::keep_existing`] (the daemon) never truncates an existing file: a daemon
+//! restarted after a crash writes its recording beside the crashed one, under the next free
+//! name, instead of over it.
+//!
+//! The first logger installs a no-op SIGXFSZ handler, so a write past `RLIMIT_FSIZE` fails
+//! with EFBIG (handled as above) instead of killing the process.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -60,6 +74,31 @@ pub enum Payload {
     /// An MCAP metadata record (no channel; `topic` is ignored): written at the head of
     /// every file, like the calibration.
     Metadata(mcap::records::Metadata),
+}
+
+/// How long the logger waits after a failed file before it tries a new one.
+pub const RETRY_AFTER: Duration = Duration::from_secs(10);
+
+/// The mode recordings are created with (before the umask): owner rw, group r, others none.
+pub const FILE_MODE: u32 = 0o640;
+
+/// Logger behaviour beyond [`LoggerOptions`] ([`Logger::start_with`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StartOptions {
+    /// Wait after a failed file before trying a new one.
+    pub retry_after: Duration,
+    /// Never truncate an existing file: take the next free name instead (the daemon). Off:
+    /// an existing file of the configured name is replaced (an offline output, say).
+    pub keep_existing: bool,
+}
+
+impl Default for StartOptions {
+    fn default() -> Self {
+        Self {
+            retry_after: RETRY_AFTER,
+            keep_existing: false,
+        }
+    }
 }
 
 /// Logger settings.
@@ -150,11 +189,23 @@ pub struct Logger {
 }
 
 impl Logger {
-    /// Starts the thread; returns it and the producer side.
+    /// Starts the thread with the default [`StartOptions`]; returns it and the producer side.
     ///
     /// # Errors
     /// The folder cannot be created, or the thread cannot start.
     pub fn start(opts: LoggerOptions) -> std::io::Result<(Self, LogSender)> {
+        Self::start_with(opts, StartOptions::default())
+    }
+
+    /// Starts the thread; returns it and the producer side.
+    ///
+    /// # Errors
+    /// The folder cannot be created, or the thread cannot start.
+    pub fn start_with(
+        opts: LoggerOptions,
+        start: StartOptions,
+    ) -> std::io::Result<(Self, LogSender)> {
+        ignore_sigxfsz();
         std::fs::create_dir_all(&opts.dir)
             .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", opts.dir.display())))?;
         let (tx, rx) = crossbeam_channel::bounded(opts.queue.max(1));
@@ -163,7 +214,7 @@ impl Logger {
         let lossless = opts.lossless;
         let thread = std::thread::Builder::new()
             .name("dexrig-mcap".into())
-            .spawn(move || run(&opts, &rx, &s2))?;
+            .spawn(move || run(&opts, start, &rx, &s2))?;
         Ok((
             Self {
                 thread: Some(thread),
@@ -198,8 +249,8 @@ pub enum LogError {
         /// Why.
         source: std::io::Error,
     },
-    /// Writing an MCAP record (a full disk, say).
-    #[error("{path}: {source}")]
+    /// Writing an MCAP record (a full disk, say): the OS error's text is in the message.
+    #[error("{path}: {}", mcap_text(source))]
     Mcap {
         /// The file.
         path: String,
@@ -207,7 +258,7 @@ pub enum LogError {
         source: mcap::McapError,
     },
     /// Writing a metadata record.
-    #[error("{path}: metadata {name}: {source}")]
+    #[error("{path}: metadata {name}: {}", mcap_text(source))]
     Metadata {
         /// The file.
         path: String,
@@ -234,6 +285,31 @@ struct Open {
     sequence: u32,
     bytes: u64,
     opened: Instant,
+    /// Its index in the file names ([`file_name`]).
+    index: u32,
+    /// Messages have reached the disk (a flush succeeded after one was written): a file that
+    /// fails before is empty of data and is removed.
+    flushed: bool,
+}
+
+/// Installs a no-op SIGXFSZ handler once per process: a write past `RLIMIT_FSIZE` then fails
+/// with EFBIG (reported, the file abandoned) instead of killing the process.
+fn ignore_sigxfsz() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let flag = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        if let Err(e) = signal_hook::flag::register(signal_hook::consts::SIGXFSZ, flag) {
+            tracing::warn!("cannot handle SIGXFSZ (a file-size limit would kill the process): {e}");
+        }
+    });
+}
+
+/// An MCAP error's text with the OS error in it (mcap's own text for I/O errors hides it).
+fn mcap_text(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => io.to_string(),
+        e => e.to_string(),
+    }
 }
 
 fn file_name(opts: &LoggerOptions, index: u32) -> PathBuf {
@@ -250,12 +326,42 @@ fn file_name(opts: &LoggerOptions, index: u32) -> PathBuf {
     opts.dir.join(format!("{stem}-{index:03}.mcap"))
 }
 
-fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, LogError> {
-    let path = file_name(opts, index);
-    let file = File::create(&path).map_err(|source| LogError::Create {
-        path: path.display().to_string(),
-        source,
-    })?;
+/// Opens file `*index` (with `keep_existing`, the first free name from it on, `*index`
+/// advanced to it).
+fn open(
+    opts: &LoggerOptions,
+    index: &mut u32,
+    keep_existing: bool,
+    stats: &LoggerStats,
+) -> Result<Open, LogError> {
+    let (path, file) = loop {
+        let path = file_name(opts, *index);
+        let mut oo = std::fs::OpenOptions::new();
+        oo.write(true).mode(FILE_MODE);
+        if keep_existing {
+            oo.create_new(true);
+        } else {
+            oo.create(true).truncate(true);
+        }
+        match oo.open(&path) {
+            Ok(f) => break (path, f),
+            Err(e) if keep_existing && e.kind() == std::io::ErrorKind::AlreadyExists => {
+                *index = index.saturating_add(1);
+                if *index == u32::MAX {
+                    return Err(LogError::Create {
+                        path: path.display().to_string(),
+                        source: e,
+                    });
+                }
+            }
+            Err(source) => {
+                return Err(LogError::Create {
+                    path: path.display().to_string(),
+                    source,
+                })
+            }
+        }
+    };
     let writer = mcap::WriteOptions::new()
         .compression(opts.compression)
         .compression_level(1)
@@ -267,7 +373,15 @@ fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, L
         .map_err(|source| LogError::Mcap {
             path: path.display().to_string(),
             source,
-        })?;
+        });
+    let writer = match writer {
+        Ok(w) => w,
+        Err(e) => {
+            // Nothing of it reached the disk: leave no empty file behind.
+            let _ = std::fs::remove_file(&path);
+            return Err(e);
+        }
+    };
     if let Ok(mut f) = stats.files.lock() {
         f.push(path.clone());
     }
@@ -280,6 +394,8 @@ fn open(opts: &LoggerOptions, index: u32, stats: &LoggerStats) -> Result<Open, L
         sequence: 0,
         bytes: 0,
         opened: Instant::now(),
+        index: *index,
+        flushed: false,
     })
 }
 
@@ -418,15 +534,48 @@ fn finish(o: Open, stats: &LoggerStats) {
             stats.files_finished.fetch_add(1, Ordering::Relaxed);
             tracing::info!("recording finished: {}", path.display());
         }
-        Err(e) => fail(stats, &format!("{}: finishing: {e}", path.display())),
+        Err(e) => fail(
+            stats,
+            &format!("{}: finishing: {}", path.display(), mcap_text(&e)),
+        ),
     }
 }
 
-fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &LoggerStats) {
+/// Gives up on a failed file. One with data on disk is kept (readable to its last flush) and
+/// the next file takes the next name; one without is removed, taken off the list of files, and
+/// its name is tried again, so a full disk leaves no empty files behind.
+fn abandon(o: Open, index: &mut u32, stats: &LoggerStats) {
+    let (path, flushed, own) = (o.path.clone(), o.flushed, o.index);
+    // Not finished: that would write again. Dropping the buffer may try once more; its error
+    // is the one already reported.
+    drop(o.writer.into_inner());
+    if !flushed {
+        match std::fs::remove_file(&path) {
+            Ok(()) => {
+                if let Ok(mut f) = stats.files.lock() {
+                    f.retain(|p| p != &path);
+                }
+                *index = own;
+            }
+            Err(e) => tracing::warn!(
+                "recording: {}: cannot remove the empty file: {e}",
+                path.display()
+            ),
+        }
+    }
+}
+
+fn run(
+    opts: &LoggerOptions,
+    start: StartOptions,
+    rx: &crossbeam_channel::Receiver<LogItem>,
+    stats: &LoggerStats,
+) {
     let mut index = 0u32;
     let mut current: Option<Open> = None;
     let mut retry_at = Instant::now();
     let mut last_flush = Instant::now();
+    let retry_s = start.retry_after.as_secs_f64();
     // Messages that every file must start with (calibration): re-sent after rotation.
     let mut sticky: BTreeMap<String, LogItem> = BTreeMap::new();
     loop {
@@ -436,19 +585,31 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
             Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
         };
         if current.is_none() && Instant::now() >= retry_at {
-            match open(opts, index, stats) {
+            match open(opts, &mut index, start.keep_existing, stats) {
                 Ok(mut o) => {
-                    index += 1;
+                    index = o.index.saturating_add(1);
+                    let mut failed = None;
                     for s in sticky.values() {
                         if let Err(e) = write(&mut o, s) {
-                            fail(stats, &e.to_string());
+                            failed = Some(e);
+                            break;
                         }
                     }
-                    current = Some(o);
+                    match failed {
+                        None => current = Some(o),
+                        Some(e) => {
+                            fail(
+                                stats,
+                                &format!("{e}; abandoning this file, retrying in {retry_s} s"),
+                            );
+                            abandon(o, &mut index, stats);
+                            retry_at = Instant::now() + start.retry_after;
+                        }
+                    }
                 }
                 Err(e) => {
-                    fail(stats, &e.to_string());
-                    retry_at = Instant::now() + Duration::from_secs(10);
+                    fail(stats, &format!("{e}; retrying in {retry_s} s"));
+                    retry_at = Instant::now() + start.retry_after;
                 }
             }
         }
@@ -480,14 +641,13 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
                     Err(e) => {
                         fail(
                             stats,
-                            &format!("{e}; abandoning this file, retrying in 10 s"),
+                            &format!("{e}; abandoning this file, retrying in {retry_s} s"),
                         );
                         stats.dropped_error.fetch_add(1, Ordering::Relaxed);
-                        // Do not finish a failed file (that would write again); drop it.
                         if let Some(o) = current.take() {
-                            drop(o.writer.into_inner());
+                            abandon(o, &mut index, stats);
                         }
-                        retry_at = Instant::now() + Duration::from_secs(10);
+                        retry_at = Instant::now() + start.retry_after;
                     }
                 },
                 None => {
@@ -498,15 +658,22 @@ fn run(opts: &LoggerOptions, rx: &crossbeam_channel::Receiver<LogItem>, stats: &
         if last_flush.elapsed() >= Duration::from_secs(1) {
             last_flush = Instant::now();
             if let Some(o) = &mut current {
-                if let Err(e) = o.writer.flush() {
-                    fail(
-                        stats,
-                        &format!("{}: flush: {e}; abandoning this file", o.path.display()),
-                    );
-                    if let Some(o) = current.take() {
-                        drop(o.writer.into_inner());
+                match o.writer.flush() {
+                    Ok(()) => o.flushed |= o.bytes > 0,
+                    Err(e) => {
+                        fail(
+                            stats,
+                            &format!(
+                                "{}: flush: {}; abandoning this file, retrying in {retry_s} s",
+                                o.path.display(),
+                                mcap_text(&e)
+                            ),
+                        );
+                        if let Some(o) = current.take() {
+                            abandon(o, &mut index, stats);
+                        }
+                        retry_at = Instant::now() + start.retry_after;
                     }
-                    retry_at = Instant::now() + Duration::from_secs(10);
                 }
             }
         }
@@ -652,6 +819,112 @@ mod tests {
         assert!(stats.errors.load(Ordering::Relaxed) >= 1);
         let e = stats.last_error.lock().unwrap().clone().unwrap();
         assert!(e.contains("full.mcap"), "{e}");
+        // The OS error is named, not hidden behind mcap's generic I/O text.
+        assert!(e.contains("No space left on device"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn opts(dir: &std::path::Path, file: &str) -> LoggerOptions {
+        LoggerOptions {
+            dir: dir.to_path_buf(),
+            file: Some(file.into()),
+            queue: 100,
+            rotate_bytes: 1 << 30,
+            rotate_after: Duration::from_secs(3600),
+            compression: None,
+            lossless: false,
+        }
+    }
+
+    #[test]
+    fn a_failed_empty_file_is_removed_and_its_name_retried() {
+        // full.mcap is a link to /dev/full: the first file fails before any data reaches the
+        // disk. The logger removes what it created (here: the link), so the retry opens the
+        // same name as a real file and recording resumes; no other file is left behind.
+        let dir = std::env::temp_dir().join(format!("dexrig-logger-retry-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::os::unix::fs::symlink("/dev/full", dir.join("full.mcap")).unwrap();
+        let (logger, tx) = Logger::start_with(
+            opts(&dir, "full.mcap"),
+            StartOptions {
+                retry_after: Duration::from_millis(50),
+                keep_existing: false,
+            },
+        )
+        .unwrap();
+        let t = Instant::now();
+        let mut k = 0;
+        while tx.stats().errors.load(Ordering::Relaxed) == 0 {
+            assert!(t.elapsed() < Duration::from_secs(60), "no write error");
+            tx.send(item("/z", k));
+            k += 1;
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let e = tx.stats().last_error.lock().unwrap().clone().unwrap();
+        assert!(
+            e.contains("full.mcap") && e.contains("No space left on device"),
+            "{e}"
+        );
+        // Recording resumes: messages are written again.
+        let written = tx.stats().written.load(Ordering::Relaxed);
+        let t = Instant::now();
+        let mut after = 0;
+        while tx.stats().written.load(Ordering::Relaxed) < written + 5 {
+            assert!(
+                t.elapsed() < Duration::from_secs(60),
+                "recording did not resume"
+            );
+            tx.send(item("/after", 1000 + after));
+            after += 1;
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        drop(tx);
+        let stats = logger.finish();
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, vec!["full.mcap".to_owned()], "litter left behind");
+        assert_eq!(*stats.files.lock().unwrap(), vec![dir.join("full.mcap")]);
+        let msgs = read_back(&dir.join("full.mcap"));
+        assert!(
+            msgs.iter().filter(|m| m.0 == "/after").count() >= 5,
+            "{msgs:?}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn keep_existing_never_truncates_and_files_are_0640() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("dexrig-logger-keep-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("run.mcap"), b"the crashed recording").unwrap();
+        let (logger, tx) = Logger::start_with(
+            opts(&dir, "run.mcap"),
+            StartOptions {
+                keep_existing: true,
+                ..StartOptions::default()
+            },
+        )
+        .unwrap();
+        tx.send(item("/k", 1));
+        drop(tx);
+        let stats = logger.finish();
+        assert_eq!(
+            std::fs::read(dir.join("run.mcap")).unwrap(),
+            b"the crashed recording"
+        );
+        let files = stats.files.lock().unwrap().clone();
+        assert_eq!(files, vec![dir.join("run-001.mcap")]);
+        assert_eq!(read_back(&files[0]).len(), 1);
+        // 0640 unless the umask takes more away; never readable by others.
+        let mode = std::fs::metadata(&files[0]).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode & !FILE_MODE, 0, "{mode:o}");
+        assert_eq!(mode & 0o007, 0, "{mode:o}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

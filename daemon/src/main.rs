@@ -52,6 +52,9 @@ struct Args {
     /// Do not record.
     #[arg(long)]
     no_log: bool,
+    /// Test only (hidden): wedge the main loop after this many sets, for the watchdog test.
+    #[arg(long, hide = true)]
+    test_stall_after_sets: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -101,6 +104,7 @@ fn real_main(args: &Args) -> anyhow::Result<()> {
             },
             duration,
             no_log: args.no_log,
+            test_stall_after_sets: args.test_stall_after_sets,
         },
         &stop,
     )?;

@@ -76,6 +76,16 @@ pub struct RunStats {
     pub frames_bad: u64,
     /// Frames that arrived after their set had gone out.
     pub frames_stale: u64,
+    /// Frames the cameras published that the daemon never took (jumps of the header
+    /// sequence: its subscriber buffer overflowed while it was stopped or slow).
+    pub frames_missed: u64,
+    /// Per camera (config order): frames missed.
+    pub camera_frames_missed: Vec<u64>,
+    /// Gaps between consecutive sets going out longer than the stall threshold
+    /// (`ingest::stall_after_ns`).
+    pub stalls: u64,
+    /// The longest gap between consecutive sets going out (ms).
+    pub set_gap_max_ms: f64,
     /// Frame sets that went out.
     pub framesets: u64,
     /// Of those, without every camera.
@@ -171,6 +181,7 @@ impl RunStats {
         Self {
             camera_frames: vec![0; cameras],
             camera_missing: vec![0; cameras],
+            camera_frames_missed: vec![0; cameras],
             object_add_s_mm: vec![Vec::new(); objects],
             object_lost: vec![0; objects],
             stages,
@@ -201,6 +212,19 @@ pub struct Summary {
     pub frames_bad: u64,
     /// Frames that arrived after their set went out.
     pub frames_stale: u64,
+    /// Frames the cameras published that the daemon never took (header sequence jumps).
+    #[serde(default)]
+    pub frames_missed: u64,
+    /// Per camera serial: frames missed.
+    #[serde(default)]
+    pub camera_frames_missed: BTreeMap<String, u64>,
+    /// Gaps between consecutive sets longer than the stall threshold (10 frame periods, at
+    /// least 1 s).
+    #[serde(default)]
+    pub stalls: u64,
+    /// The longest gap between consecutive sets going out (ms).
+    #[serde(default)]
+    pub set_gap_max_ms: f64,
     /// Frame sets that went out.
     pub framesets: u64,
     /// Frame sets without every camera.
