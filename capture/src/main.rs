@@ -16,7 +16,7 @@ use dexrig_capture::discover::DiscoveryRoots;
 use dexrig_capture::replay::{Pacing, ReplayConfig, ReplaySource};
 use dexrig_capture::sim::{sim_serial, SimSource};
 use dexrig_capture::v4l_source::{V4lConfig, V4lSource};
-use dexrig_capture::{run, CaptureOptions, Source};
+use dexrig_capture::{run, CaptureOptions, Source, SourceError};
 
 /// Where frames come from. Add a source here and in [`build_source`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -41,6 +41,9 @@ Examples:
     dexrig-capture --source v4l --serial 836212060125
   The serial is the USB serial: list them with
     cat /sys/class/video4linux/video*/device/../serial     (or ls /dev/v4l/by-id)
+  With dexrig's udev rule (systemd/99-dexrig-realsense.rules) the camera's depth node is
+  /dev/dexrig/<serial>-depth: used when present, or named outright with --device:
+    dexrig-capture --source v4l --serial 836212060125 --device /dev/dexrig/836212060125-depth
 
   Camera 2 of a rig file (serial, rig id, fps and size come from the file):
     dexrig-capture --source v4l --rig-file /etc/dexrig/rig.toml --camera 2
@@ -96,15 +99,16 @@ struct Args {
     /// (default: the rig file's id, else none).
     #[arg(long)]
     rig: Option<String>,
-    /// Frames per second (default: the rig file's, else 30; v4l: an integer mode of the
-    /// camera, e.g. 6, 15, 30, 60, 90).
-    #[arg(long)]
+    /// Frames per second, 1–1000 (default: the rig file's, else 30; v4l: an integer mode of
+    /// the camera, e.g. 6, 15, 30, 60, 90).
+    #[arg(long, value_parser = parse_fps)]
     fps: Option<f64>,
-    /// Image width, px (v4l, dexycb; default: the rig file's, else 640).
-    #[arg(long)]
+    /// Image width, px, 1–4096 (v4l, dexycb; default: the rig file's, else 640); width ×
+    /// height at most 1280 × 720 pixels.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
     width: Option<u32>,
-    /// Image height, px (v4l, dexycb; default: the rig file's, else 480).
-    #[arg(long)]
+    /// Image height, px, 1–4096 (v4l, dexycb; default: the rig file's, else 480).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
     height: Option<u32>,
     /// Stop after this many frames (default: run until SIGINT/SIGTERM or the recording's end).
     #[arg(long)]
@@ -119,9 +123,9 @@ struct Args {
     /// `/cam/<serial>/calibration`, and `/fit/poses`, `/truth/poses` where recorded.
     #[arg(long, value_name = "FILE.mcap")]
     recording: Option<PathBuf>,
-    /// Replay speed factor against the recorded capture times (replay; 1 = realtime, 0.5 =
-    /// half speed, 2 = twice as fast).
-    #[arg(long, conflicts_with = "fast")]
+    /// Replay speed factor against the recorded capture times, 0.01–100 (replay; 1 =
+    /// realtime, 0.5 = half speed, 2 = twice as fast).
+    #[arg(long, conflicts_with = "fast", value_parser = parse_speed)]
     speed: Option<f64>,
     /// Replay as fast as the frames can be published, no sleeping (replay).
     #[arg(long)]
@@ -143,7 +147,8 @@ struct Args {
     publish_truth: bool,
     /// Slot clock epoch (CLOCK_MONOTONIC ns). Slot k is due at epoch + k/fps; processes given
     /// the same epoch share slots (the demo passes one epoch to all 8 cameras so the scripted
-    /// grasp starts at slot 0). Default 0: slots on the clock's own origin.
+    /// grasp starts at slot 0). Default 0: slots on the clock's own origin. At most an hour
+    /// ahead of CLOCK_MONOTONIC (a CLOCK_REALTIME stamp is refused).
     #[arg(long, default_value_t = 0)]
     epoch_ns: u64,
     /// Render the sim's 10 s grasp loop once at start (a few seconds), then publish it from
@@ -188,9 +193,85 @@ struct Args {
     /// /dev root for device nodes and v4l/by-id (v4l; for tests and containers).
     #[arg(long, default_value = "/dev", value_name = "DIR")]
     dev_root: PathBuf,
-    /// Seconds between counter log lines.
-    #[arg(long, default_value_t = 5.0)]
+    /// The depth node to open (v4l), e.g. the udev rule's stable `/dev/dexrig/<serial>-depth`
+    /// (symlinks are followed; sysfs must give it --serial's serial, or none). Default: found
+    /// by --serial: that link when present, else sysfs, else /dev/v4l/by-id.
+    #[arg(long, value_name = "PATH")]
+    device: Option<PathBuf>,
+    /// Seconds between counter log lines (0.1–3600).
+    #[arg(long, default_value_t = 5.0, value_parser = parse_log_every)]
     log_every: f64,
+}
+
+/// The frame rates a capture process runs at (Hz, inclusive): a slot lasts at most 1 s, so
+/// every wait between frames ends within a second of a SIGTERM.
+const FPS_RANGE: std::ops::RangeInclusive<f64> =
+    dexrig_rig::limits::MIN_FPS..=dexrig_rig::limits::MAX_FPS;
+
+/// How far ahead of CLOCK_MONOTONIC `--epoch-ns` (or the epoch file) may be (1 h, in ns).
+const MAX_EPOCH_AHEAD_NS: u64 = 3600 * 1_000_000_000;
+
+fn parse_number(s: &str, range: &std::ops::RangeInclusive<f64>, what: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|e| format!("not a number: {e}"))?;
+    if range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{} is outside {}–{} {what}",
+            s.trim(),
+            range.start(),
+            range.end()
+        ))
+    }
+}
+
+fn parse_fps(s: &str) -> Result<f64, String> {
+    parse_number(s, &FPS_RANGE, "frames per second")
+}
+
+fn parse_speed(s: &str) -> Result<f64, String> {
+    use dexrig_capture::replay::{MAX_SPEED, MIN_SPEED};
+    parse_number(
+        s,
+        &(MIN_SPEED..=MAX_SPEED),
+        "(the factor on the recorded pace)",
+    )
+}
+
+fn parse_log_every(s: &str) -> Result<f64, String> {
+    parse_number(s, &(0.1..=3600.0), "seconds")
+}
+
+/// Checks a slot clock epoch (CLOCK_MONOTONIC ns) from `what` (`--epoch-ns`, or the epoch
+/// file) against now: at most [`MAX_EPOCH_AHEAD_NS`] ahead.
+fn check_epoch(epoch_ns: u64, what: &str) -> anyhow::Result<()> {
+    let now = dexrig_capture::clock::monotonic_ns();
+    if epoch_ns > now.saturating_add(MAX_EPOCH_AHEAD_NS) {
+        bail!(
+            "{what} {epoch_ns}: {:.0} s after now on CLOCK_MONOTONIC ({now} ns); an epoch may be at most {} s ahead (a CLOCK_REALTIME stamp given by mistake?)",
+            (epoch_ns - now) as f64 * 1e-9,
+            MAX_EPOCH_AHEAD_NS / 1_000_000_000
+        );
+    }
+    Ok(())
+}
+
+/// Waits, stop-aware, until about a second before `epoch_ns` (CLOCK_MONOTONIC ns), so the
+/// capture loop's own wait for slot 0 is short. Returns `false` when stopped.
+fn wait_for_epoch(epoch_ns: u64, stop: &AtomicBool) -> bool {
+    let lead = 1_000_000_000;
+    let now = dexrig_capture::clock::monotonic_ns();
+    if epoch_ns > now + lead {
+        tracing::info!(
+            "waiting {:.1} s for the slot clock epoch",
+            (epoch_ns - now) as f64 * 1e-9
+        );
+        return dexrig_capture::clock::sleep_unless_stopped(
+            Duration::from_nanos(epoch_ns - now - lead),
+            stop,
+        );
+    }
+    !stop.load(Ordering::Relaxed)
 }
 
 /// What the rig file (or the flags) say about this camera.
@@ -266,9 +347,23 @@ fn settings(args: &Args) -> anyhow::Result<Settings> {
 type Built = (Box<dyn Source>, u32, Option<Arc<AtomicU64>>);
 
 /// Builds the source and the camera index it publishes as.
-fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
-    if !(s.fps.is_finite() && s.fps > 0.0) {
-        bail!("--fps {} is not a positive rate", s.fps);
+fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Result<Built> {
+    if !FPS_RANGE.contains(&s.fps) {
+        bail!(
+            "--fps {}: give a rate from {} to {} frames per second",
+            s.fps,
+            FPS_RANGE.start(),
+            FPS_RANGE.end()
+        );
+    }
+    if u64::from(s.width) * u64::from(s.height) > dexrig_ipc_schema::MAX_PIXELS as u64 {
+        bail!(
+            "--width {} --height {}: {} pixels, more than the {} a frame may have (1280 × 720)",
+            s.width,
+            s.height,
+            u64::from(s.width) * u64::from(s.height),
+            dexrig_ipc_schema::MAX_PIXELS
+        );
     }
     if args.source != SourceKind::Replay
         && (args.recording.is_some() || args.speed.is_some() || args.fast)
@@ -285,6 +380,9 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
     {
         bail!("--hold-at, --hand-model, --hand-scale, --side, --objects and --hand-leaves are for --source sim");
     }
+    if args.device.is_some() && !matches!(args.source, SourceKind::V4l) {
+        bail!("--device is for --source v4l (a V4L2 depth node such as /dev/dexrig/<serial>-depth)");
+    }
     Ok(match args.source {
         SourceKind::Replay => {
             let Some(rec) = &args.recording else {
@@ -300,7 +398,8 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
             };
             cfg.looping = args.looping;
             cfg.truth = args.publish_truth;
-            let src = ReplaySource::open(cfg)?;
+            let mut src = ReplaySource::open(cfg)?;
+            src.set_stop(Arc::clone(stop));
             let index = if s.serial.is_some() {
                 s.camera_index
             } else {
@@ -347,7 +446,8 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
                 } else {
                     src.scene().frames()
                 };
-                let p = dexrig_capture::prerender::Prerendered::new(src, frames)?;
+                let p =
+                    dexrig_capture::prerender::Prerendered::new_unless_stopped(src, frames, stop)?;
                 (Box::new(p), index, None)
             } else {
                 (Box::new(src), index, None)
@@ -369,6 +469,7 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
             cfg.height = s.height;
             cfg.fps = fps as u32;
             cfg.metadata = !args.no_metadata;
+            cfg.device = args.device.clone();
             cfg.roots = DiscoveryRoots {
                 sysfs: args.sysfs_root.clone(),
                 dev: args.dev_root.clone(),
@@ -418,6 +519,32 @@ fn build_source(args: &Args, s: &Settings) -> anyhow::Result<Built> {
     })
 }
 
+/// How long after SIGINT/SIGTERM the process may take to stop cleanly before it exits anyway
+/// (1.5 s): every wait looks at the stop flag at least every 100 ms or once a frame slot (at
+/// most 1 s); this is the backstop for a wait that cannot (a device read that blocks).
+const STOP_GRACE: Duration = Duration::from_millis(1500);
+
+/// A thread that, once `stop` is set, waits [`STOP_GRACE`] and then exits the process with
+/// status 0, so a SIGTERM is honoured within 2 s in every state.
+fn spawn_stop_backstop(stop: Arc<AtomicBool>) {
+    let spawned = std::thread::Builder::new()
+        .name("stop-backstop".into())
+        .spawn(move || {
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(dexrig_capture::clock::STOP_POLL);
+            }
+            std::thread::sleep(STOP_GRACE);
+            tracing::warn!(
+                "still running {:.1} s after SIGINT/SIGTERM: exiting without a clean shutdown",
+                STOP_GRACE.as_secs_f64()
+            );
+            std::process::exit(0);
+        });
+    if let Err(e) = spawned {
+        tracing::warn!("no stop backstop thread: {e}");
+    }
+}
+
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -437,9 +564,16 @@ fn main() -> ExitCode {
         tracing::error!("cannot install the SIGINT/SIGTERM handler: {e}");
         return ExitCode::from(2);
     }
-    let built = settings(&args).and_then(|s| Ok((build_source(&args, &s)?, s)));
+    spawn_stop_backstop(Arc::clone(&stop));
+    let built = check_epoch(args.epoch_ns, "--epoch-ns")
+        .and_then(|()| settings(&args))
+        .and_then(|s| Ok((build_source(&args, &s, &stop)?, s)));
     let ((mut source, camera_index, epoch_cell), s) = match built {
         Ok(b) => b,
+        Err(e) if matches!(e.downcast_ref(), Some(SourceError::Stopped { .. })) => {
+            tracing::info!("{e}");
+            return ExitCode::SUCCESS;
+        }
         Err(e) => {
             tracing::error!("{e:#}");
             return ExitCode::from(2);
@@ -460,6 +594,10 @@ fn main() -> ExitCode {
             if let Ok(text) = std::fs::read_to_string(f) {
                 match text.trim().parse::<u64>() {
                     Ok(e) => {
+                        if let Err(err) = check_epoch(e, &f.display().to_string()) {
+                            tracing::error!("{err:#}");
+                            return ExitCode::from(2);
+                        }
                         epoch_ns = e;
                         break;
                     }
@@ -480,11 +618,14 @@ fn main() -> ExitCode {
     if let Some(cell) = &epoch_cell {
         cell.store(epoch_ns, Ordering::Relaxed);
     }
+    if !wait_for_epoch(epoch_ns, &stop) {
+        return ExitCode::SUCCESS;
+    }
     let opts = CaptureOptions {
         rig: s.rig,
         camera_index,
         max_frames: args.frames,
-        log_every: Duration::from_secs_f64(args.log_every.clamp(0.1, 3600.0)),
+        log_every: Duration::from_secs_f64(args.log_every),
         publish_truth: args.publish_truth,
         epoch_ns,
     };

@@ -4,6 +4,8 @@
 //! latency benchmarks measure the pipeline and not the renderer. Frames and truth are the ones
 //! the inner source gives for the same slot (slot mod the loop length).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
 
 /// Frames of `inner` for slots `0..frames`, served for every slot modulo `frames`.
@@ -18,7 +20,21 @@ impl<S: Source> Prerendered<S> {
     ///
     /// # Errors
     /// The inner source's errors.
-    pub fn new(mut inner: S, frames: usize) -> Result<Self, SourceError> {
+    pub fn new(inner: S, frames: usize) -> Result<Self, SourceError> {
+        Self::new_unless_stopped(inner, frames, &AtomicBool::new(false))
+    }
+
+    /// [`Prerendered::new`], looking at `stop` (the SIGINT/SIGTERM flag) before every frame:
+    /// once it is set, rendering ends with [`SourceError::Stopped`] (within one frame's
+    /// render time).
+    ///
+    /// # Errors
+    /// The inner source's errors, or [`SourceError::Stopped`].
+    pub fn new_unless_stopped(
+        mut inner: S,
+        frames: usize,
+        stop: &AtomicBool,
+    ) -> Result<Self, SourceError> {
         let info = inner.info();
         let n = info.width as usize * info.height as usize;
         let frames = frames.max(1);
@@ -27,6 +43,12 @@ impl<S: Source> Prerendered<S> {
         let mut out = Vec::with_capacity(frames);
         let mut metas = Vec::with_capacity(frames);
         for slot in 0..frames {
+            if stop.load(Ordering::Relaxed) {
+                inner.stop();
+                return Err(SourceError::Stopped {
+                    serial: info.serial,
+                });
+            }
             let mut buf = vec![0u16; n];
             metas.push(inner.next_frame(slot as u64, &mut buf)?);
             out.push(buf);
@@ -110,5 +132,14 @@ mod tests {
         }
         let mut wrong = [0u16; 3];
         assert!(p.next_frame(0, &mut wrong).is_err());
+    }
+
+    #[test]
+    fn rendering_ends_when_stopped() {
+        let stop = AtomicBool::new(true);
+        assert!(matches!(
+            Prerendered::new_unless_stopped(Counter, 1_000_000, &stop),
+            Err(SourceError::Stopped { .. })
+        ));
     }
 }

@@ -35,20 +35,24 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
+use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 use foxglove::schemas::{CameraCalibration, RawImage};
 use foxglove::Decode;
-use mcap::records::{MessageHeader, Record};
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use mcap::records::MessageHeader;
 
 use dexrig_ipc_schema::TruthMessage;
 
-use crate::clock::monotonic_ns;
+use crate::clock::{monotonic_ns, sleep_unless_stopped};
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
+
+/// The slowest replay speed factor (`--speed`): a hundredth of the recorded pace.
+pub const MIN_SPEED: f64 = 0.01;
+/// The fastest replay speed factor (`--speed`; faster: `--fast`).
+pub const MAX_SPEED: f64 = 100.0;
 
 /// How fast to replay.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,8 +147,8 @@ pub enum ReplayError {
         /// What is wrong.
         message: String,
     },
-    /// A bad speed factor.
-    #[error("--speed {0}: not a positive factor")]
+    /// A speed factor outside [`MIN_SPEED`]–[`MAX_SPEED`].
+    #[error("--speed {0}: give a factor from {MIN_SPEED} to {MAX_SPEED} (1 = the recorded pace)")]
     Speed(f64),
 }
 
@@ -181,82 +185,119 @@ struct Msg {
     full: bool,
 }
 
-/// Messages of an MCAP file in file order, streamed from a [`File`].
+/// Messages of an MCAP file in file order, streamed from a [`File`] by the salvaging scanner
+/// ([`Salvager`]): damaged chunks and records are skipped (the scanner resyncs at the next
+/// record that parses cleanly), and no header field can make it allocate more than the file
+/// holds ([`dexrig_salvage::MAX_RECORD_LEN`], [`dexrig_salvage::MAX_CHUNK_UNCOMPRESSED`]).
 struct Stream {
-    file: File,
-    reader: LinearReader,
+    salvager: Salvager<File>,
     topics: HashMap<u16, Topic>,
 }
 
-/// A stream failure: reading the file, or the MCAP structure.
-enum StreamError {
-    Io(std::io::Error),
-    Mcap(mcap::McapError),
-}
-
-impl std::fmt::Display for StreamError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            StreamError::Io(e) => write!(f, "{e}"),
-            StreamError::Mcap(e) => write!(f, "{e}"),
+fn salvage_error(path: &Path, e: SalvageError) -> ReplayError {
+    let name = path.display().to_string();
+    match e {
+        SalvageError::Open { source, .. } | SalvageError::Read { source, .. } => {
+            ReplayError::Io { path: name, source }
         }
+        SalvageError::NotMcap { .. } => ReplayError::NotMcap {
+            path: name,
+            message: "it does not start with the MCAP magic".into(),
+        },
+        other => ReplayError::NotMcap {
+            path: name,
+            message: other.to_string(),
+        },
     }
 }
 
 impl Stream {
     fn open(path: &Path) -> Result<Self, ReplayError> {
-        let file = File::open(path).map_err(|source| ReplayError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let salvager = Salvager::open(path).map_err(|e| salvage_error(path, e))?;
         Ok(Self {
-            file,
-            reader: LinearReader::new(),
+            salvager,
             topics: HashMap::new(),
         })
     }
 
-    /// The next message on a channel `want` does not skip (the data copied only for
-    /// [`Want::Data`]).
-    fn next(&mut self, want: &dyn Fn(&Topic) -> Want) -> Result<Option<Msg>, StreamError> {
-        while let Some(event) = self.reader.next_event() {
-            match event.map_err(StreamError::Mcap)? {
-                LinearReadEvent::ReadRequest(need) => {
-                    let n = self
-                        .file
-                        .read(self.reader.insert(need))
-                        .map_err(StreamError::Io)?;
-                    self.reader.notify_read(n);
+    /// The next message on a channel `want` does not skip (the data kept only for
+    /// [`Want::Data`]). `Err`: reading the file failed (damage in it is skipped, see
+    /// [`Stream::damage`]).
+    fn next(&mut self, want: &dyn Fn(&Topic) -> Want) -> Result<Option<Msg>, SalvageError> {
+        for item in self.salvager.by_ref() {
+            match item?.record {
+                Salvaged::Channel(c) => {
+                    self.topics.insert(c.id, topic_kind(&c.topic));
                 }
-                LinearReadEvent::Record { opcode, data } => {
-                    match mcap::parse_record(opcode, data).map_err(StreamError::Mcap)? {
-                        Record::Channel(c) => {
-                            self.topics.insert(c.id, topic_kind(&c.topic));
-                        }
-                        Record::Message { header, data } => {
-                            let w = self.topics.get(&header.channel_id).map_or(Want::Skip, want);
-                            if w != Want::Skip {
-                                let full = w == Want::Data;
-                                return Ok(Some(Msg {
-                                    channel: header.channel_id,
-                                    header,
-                                    data: if full { data.into_owned() } else { Vec::new() },
-                                    full,
-                                }));
-                            }
-                        }
-                        _ => {}
+                Salvaged::Message(m) => {
+                    let id = m.channel.id;
+                    let topic = self
+                        .topics
+                        .entry(id)
+                        .or_insert_with(|| topic_kind(&m.channel.topic));
+                    let w = want(topic);
+                    if w != Want::Skip {
+                        let full = w == Want::Data;
+                        return Ok(Some(Msg {
+                            channel: id,
+                            header: MessageHeader {
+                                channel_id: id,
+                                sequence: m.sequence,
+                                log_time: m.log_time,
+                                publish_time: m.publish_time,
+                            },
+                            data: if full {
+                                m.data.into_owned()
+                            } else {
+                                Vec::new()
+                            },
+                            full,
+                        }));
                     }
                 }
+                _ => {}
             }
         }
         Ok(None)
+    }
+
+    /// What was skipped so far as unreadable, if anything: chunks, messages and bytes lost,
+    /// and the first problems with their offsets.
+    fn damage(&self) -> Option<String> {
+        let r = self.salvager.report();
+        if r.errors_total == 0 && r.bytes_lost == 0 && r.chunks_lost == 0 {
+            return None;
+        }
+        let mut s = format!(
+            "skipped {} unreadable chunk(s), {}{} message(s), {} of {} bytes",
+            r.chunks_lost,
+            r.messages_lost,
+            if r.messages_lost_is_lower_bound {
+                " or more"
+            } else {
+                ""
+            },
+            r.bytes_lost,
+            r.bytes_total
+        );
+        for e in r.errors.iter().take(3) {
+            s.push_str("; ");
+            s.push_str(e);
+        }
+        let more = r.errors_total.saturating_sub(3);
+        if more > 0 {
+            s.push_str(&format!("; {more} more problem(s)"));
+        }
+        Some(s)
     }
 }
 
 /// One depth frame of the index.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct FrameIndex {
+    /// Index of the message among the camera's depth messages read from the file (0-based;
+    /// playback matches frames by it, so frames dropped from the index are skipped there).
+    ordinal: usize,
     /// Capture time (MCAP `publish_time`, Unix ns).
     capture_ns: u64,
     /// The frame set's capture time (`RawImage.timestamp`, Unix ns): key of slot and truth.
@@ -284,7 +325,7 @@ struct Scan {
     slots: HashMap<u64, u64>,
     /// Frame set capture time (Unix ns) → truth, from `/truth/poses` (when asked for).
     truths: HashMap<u64, TruthMessage>,
-    /// Why the scan stopped before the end, if it did.
+    /// What the scan skipped as unreadable (damaged or cut off), if anything.
     truncated: Option<String>,
     /// Earliest depth capture time over every camera (Unix ns).
     first_capture_ns: Option<u64>,
@@ -320,15 +361,15 @@ fn check_image(img: &RawImage, width: u32, height: u32) -> Result<(), String> {
             img.width, img.height
         ));
     }
-    if img.step != width * 2 {
+    if u64::from(img.step) != u64::from(width) * 2 {
         return Err(format!(
             "step {} bytes; expected width×2 = {}",
             img.step,
-            width * 2
+            u64::from(width) * 2
         ));
     }
-    let want = width as usize * height as usize * 2;
-    if img.data.len() != want {
+    let want = u64::from(width) * u64::from(height) * 2;
+    if img.data.len() as u64 != want {
         return Err(format!(
             "{} bytes of data; width×height×2 = {want}",
             img.data.len()
@@ -355,17 +396,7 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
         let m = match stream.next(&want) {
             Ok(Some(m)) => m,
             Ok(None) => break,
-            Err(StreamError::Io(source)) => return Err(ReplayError::Io { path: name, source }),
-            Err(StreamError::Mcap(e)) if records == 0 && stream.topics.is_empty() => {
-                return Err(ReplayError::NotMcap {
-                    path: name,
-                    message: e.to_string(),
-                })
-            }
-            Err(StreamError::Mcap(e)) => {
-                out.truncated = Some(e.to_string());
-                break;
-            }
+            Err(e) => return Err(salvage_error(path, e)),
         };
         records += 1;
         let index = {
@@ -386,6 +417,7 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
             Topic::Depth(serial) if !m.full => {
                 let cam = out.cameras.entry(serial).or_default();
                 cam.frames.push(FrameIndex {
+                    ordinal: cam.frames.len(),
                     capture_ns: m.header.publish_time,
                     set_ns: m.header.publish_time,
                 });
@@ -411,6 +443,7 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
                     .timestamp
                     .map_or(m.header.publish_time, |t| t.total_nanos());
                 cam.frames.push(FrameIndex {
+                    ordinal: cam.frames.len(),
                     capture_ns: m.header.publish_time,
                     set_ns,
                 });
@@ -447,13 +480,20 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
             Topic::DiagStats | Topic::FitState | Topic::Other => {}
         }
     }
-    if records == 0 && stream.topics.is_empty() && out.truncated.is_none() {
-        // An empty file, or one with nothing but the header.
+    out.truncated = stream.damage();
+    if records == 0 && stream.topics.is_empty() {
+        // An empty file, one with nothing but the header, or nothing readable at all.
         let len = std::fs::metadata(path).map_or(0, |m| m.len());
         if len < 8 {
             return Err(ReplayError::NotMcap {
                 path: name,
                 message: format!("{len} bytes"),
+            });
+        }
+        if let Some(why) = out.truncated.take() {
+            return Err(ReplayError::NotMcap {
+                path: name,
+                message: format!("nothing in it could be read ({why})"),
             });
         }
     }
@@ -496,13 +536,20 @@ pub struct ReplaySource {
     epoch: Arc<AtomicU64>,
     start_ns: Option<u64>,
     stream: Option<Stream>,
+    /// The camera's depth messages read from `stream` so far.
+    read: usize,
     next: usize,
     pass: u64,
     /// (slot asked for, truth) of the last frame delivered.
     last_truth: Option<(u64, TruthMessage)>,
     warned_truncated: Option<String>,
+    /// What the scan skipped as unreadable ([`ReplaySource::damage`]).
+    damage: Option<String>,
     /// The end was reported (the linger is over).
     ended: bool,
+    /// Set by the process's SIGINT/SIGTERM handler ([`ReplaySource::set_stop`]): every wait
+    /// (a due time, the linger) ends early once it is set.
+    stop: Arc<AtomicBool>,
 }
 
 impl ReplaySource {
@@ -515,7 +562,7 @@ impl ReplaySource {
     /// or not width×height×2 bytes, undecodable messages, a bad speed.
     pub fn open(cfg: ReplayConfig) -> Result<Self, ReplayError> {
         if let Pacing::Speed(s) = cfg.pacing {
-            if !(s.is_finite() && s > 0.0) {
+            if !(MIN_SPEED..=MAX_SPEED).contains(&s) {
                 return Err(ReplayError::Speed(s));
             }
         }
@@ -584,19 +631,26 @@ impl ReplaySource {
                 message: format!("size {width}x{height}"),
             });
         }
-        if let Some(why) = &sc.truncated {
-            tracing::warn!(file = %name, camera = %serial, frames = cam.frames.len(), "the recording is cut short or corrupt ({why}); replaying the {} frames before that", cam.frames.len());
+        if u64::from(width) * u64::from(height) > dexrig_ipc_schema::MAX_PIXELS as u64 {
+            return Err(ReplayError::Message {
+                path: name,
+                topic,
+                index: 0,
+                message: format!(
+                    "size {width}x{height}: more than the {} pixels a frame may have",
+                    dexrig_ipc_schema::MAX_PIXELS
+                ),
+            });
         }
         let mut frames = cam.frames;
         if sc.truncated.is_some() && frames.iter().any(|f| sc.slots.contains_key(&f.set_ns)) {
-            // The frame sets cut off with the file: their /fit/poses (the slot) was not
-            // written yet. Drop them rather than give them made-up counters.
-            while frames
-                .last()
-                .is_some_and(|f| !sc.slots.contains_key(&f.set_ns))
-            {
-                frames.pop();
-            }
+            // Frame sets whose /fit/poses (the slot) was lost with a damaged chunk or cut off
+            // with the file (not written yet): drop them rather than give them made-up
+            // counters.
+            frames.retain(|f| sc.slots.contains_key(&f.set_ns));
+        }
+        if let Some(why) = &sc.truncated {
+            tracing::warn!(file = %name, camera = %serial, frames = frames.len(), "the recording is damaged or cut short ({why}); replaying the {} readable frames", frames.len());
         }
         let slots: Option<Vec<u64>> = frames
             .iter()
@@ -610,7 +664,7 @@ impl ReplaySource {
             counters.first().copied().unwrap_or(0),
             counters.last().copied().unwrap_or(0),
         );
-        let span = c1 - c0 + 1;
+        let span = c1.saturating_sub(c0).saturating_add(1);
         let (t0, t1) = (
             frames.first().map_or(0, |f| f.capture_ns),
             frames.last().map_or(0, |f| f.capture_ns),
@@ -621,8 +675,11 @@ impl ReplaySource {
             30.0
         };
         let first_ns = sc.first_capture_ns.unwrap_or(t0);
-        let loop_ns =
-            sc.last_capture_ns.max(t1).saturating_sub(first_ns) + (1e9 / fps).round() as u64;
+        let loop_ns = sc
+            .last_capture_ns
+            .max(t1)
+            .saturating_sub(first_ns)
+            .saturating_add((1e9 / fps).round() as u64);
         let truths = if cfg.truth {
             let t = std::mem::take(&mut sc.truths);
             if t.is_empty() {
@@ -648,13 +705,30 @@ impl ReplaySource {
             epoch: Arc::new(AtomicU64::new(0)),
             start_ns: None,
             stream: None,
+            read: 0,
             next: 0,
             pass: 0,
             last_truth: None,
+            damage: sc.truncated.clone(),
             warned_truncated: sc.truncated,
             ended: false,
+            stop: Arc::new(AtomicBool::new(false)),
             cfg,
         })
+    }
+
+    /// The stop flag the waits look at (every [`crate::clock::STOP_POLL`]): once it is set, a
+    /// frame waiting for its due time goes out at once and the linger at the end is cut
+    /// short, so the capture loop sees the flag and the process exits.
+    pub fn set_stop(&mut self, stop: Arc<AtomicBool>) {
+        self.stop = stop;
+    }
+
+    /// What the scan skipped as unreadable, if anything (damaged or cut-off chunks and
+    /// records: counts of chunks, messages and bytes, and the first problems with their
+    /// file offsets). The replay warns with it when it opens and again at the end.
+    pub fn damage(&self) -> Option<&str> {
+        self.damage.as_deref()
     }
 
     /// The camera's index in the recording's sorted serials.
@@ -713,25 +787,35 @@ impl ReplaySource {
         let name = self.name();
         let index = self.next;
         let topic = rec::depth_topic(&self.serial);
+        let ordinal = self.frames.get(index).map_or(usize::MAX, |f| f.ordinal);
         let stream = self.stream.as_mut().ok_or_else(|| ReplayError::NotMcap {
             path: name.clone(),
             message: "no stream".into(),
         })?;
-        match stream.next(&want) {
-            Ok(Some(m)) => Ok(m),
-            Ok(None) => Err(ReplayError::Message {
-                path: name,
-                topic,
-                index,
-                message: "missing on the second read (the file changed?)".into(),
-            }),
-            Err(StreamError::Io(source)) => Err(ReplayError::Io { path: name, source }),
-            Err(StreamError::Mcap(e)) => Err(ReplayError::Message {
-                path: name,
-                topic,
-                index,
-                message: e.to_string(),
-            }),
+        let missing = |message: &str| ReplayError::Message {
+            path: name.clone(),
+            topic: topic.clone(),
+            index,
+            message: message.into(),
+        };
+        loop {
+            match stream.next(&want) {
+                Ok(Some(m)) => {
+                    // The camera's depth messages in file order; those the scan dropped from
+                    // the index (their frame set's slot was lost) are skipped.
+                    let k = self.read;
+                    self.read += 1;
+                    match k.cmp(&ordinal) {
+                        std::cmp::Ordering::Less => continue,
+                        std::cmp::Ordering::Equal => return Ok(m),
+                        std::cmp::Ordering::Greater => {
+                            return Err(missing("missing on the second read (the file changed?)"))
+                        }
+                    }
+                }
+                Ok(None) => return Err(missing("missing on the second read (the file changed?)")),
+                Err(e) => return Err(salvage_error(&self.cfg.recording, e)),
+            }
         }
     }
 }
@@ -765,12 +849,12 @@ impl Source for ReplaySource {
         }
         if self.next >= self.frames.len() {
             if let Some(why) = self.warned_truncated.take() {
-                tracing::warn!(file = %self.name(), camera = %self.serial, "recording cut short ({why}): replayed what was readable");
+                tracing::warn!(file = %self.name(), camera = %self.serial, frames = self.frames.len(), "{}: the recording is damaged or cut short ({why}): replayed the {} readable frames", self.name(), self.frames.len());
             }
             if !self.cfg.looping || self.frames.is_empty() {
                 if !self.ended {
                     self.ended = true;
-                    std::thread::sleep(self.cfg.linger);
+                    sleep_unless_stopped(self.cfg.linger, &self.stop);
                 }
                 return Err(SourceError::End {
                     serial: self.serial.clone(),
@@ -779,6 +863,7 @@ impl Source for ReplaySource {
             self.next = 0;
             self.pass += 1;
             self.stream = None;
+            self.read = 0;
         }
         let k = self.next;
         let m = self.read_next()?;
@@ -809,7 +894,7 @@ impl Source for ReplaySource {
             if let Some(due) = self.due(start, k, self.pass) {
                 let now = monotonic_ns();
                 if due > now {
-                    std::thread::sleep(std::time::Duration::from_nanos(due - now));
+                    sleep_unless_stopped(std::time::Duration::from_nanos(due - now), &self.stop);
                 }
                 host_capture_ns = Some(due);
             }
@@ -831,6 +916,7 @@ impl Source for ReplaySource {
 
     fn stop(&mut self) {
         self.stream = None;
+        self.read = 0;
     }
 
     /// The recorded `/truth/poses` of the frame set of the frame last delivered for `slot`,

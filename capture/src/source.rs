@@ -52,6 +52,13 @@ pub enum SourceError {
         /// Camera.
         serial: String,
     },
+    /// SIGINT/SIGTERM came while the source was getting ready (pre-rendering): not an error
+    /// for the process, which exits 0.
+    #[error("camera {serial}: stopped before it was ready")]
+    Stopped {
+        /// Camera.
+        serial: String,
+    },
     /// A source's own error type (it names the camera itself); downcast for details.
     #[error(transparent)]
     Source(Box<dyn std::error::Error + Send + Sync + 'static>),

@@ -16,13 +16,12 @@ use dexrig_fit::math::{Pose, Vec3};
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
     /// The file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot read it: {cause}")]
     Io {
         /// File.
         path: String,
-        /// Cause.
-        #[source]
-        source: std::io::Error,
+        /// Cause (in the message, not also a `source()`, so `{:#}` does not repeat it).
+        cause: std::io::Error,
     },
     /// The file is not valid YAML/TOML for its schema.
     #[error("{path}: {message}")]
@@ -74,9 +73,9 @@ struct YamlExtrinsics {
 }
 
 fn read(path: &Path) -> Result<String, CalibrationError> {
-    std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
+    std::fs::read_to_string(path).map_err(|cause| CalibrationError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     })
 }
 
@@ -290,12 +289,16 @@ pub fn load_rig(path: &Path) -> Result<Rig, CalibrationError> {
 /// As [`load_rig`].
 pub fn resolve_rig(rig: &RigFile, base: &Path, name: &str) -> Result<Rig, CalibrationError> {
     let name = name.to_owned();
-    if !(rig.rig.fps.is_finite() && rig.rig.fps > 0.0) {
-        return Err(CalibrationError::Value {
-            path: name,
-            key: "rig.fps".into(),
-            message: format!("{} is not a positive rate", rig.rig.fps),
-        });
+    crate::limits::check_fps(rig.rig.fps, &name, "rig.fps")?;
+    crate::limits::check_size(
+        rig.rig.width,
+        rig.rig.height,
+        &name,
+        "rig.width",
+        "rig.height",
+    )?;
+    for c in &rig.camera {
+        crate::limits::check_serial(&c.serial, &name)?;
     }
     let ext_path = base.join(&rig.rig.extrinsics);
     let ext = parse_extrinsics(&read(&ext_path)?, &ext_path.display().to_string())?;
@@ -333,6 +336,12 @@ pub fn resolve_rig(rig: &RigFile, base: &Path, name: &str) -> Result<Rig, Calibr
             &ip.display().to_string(),
             rig.rig.width,
             rig.rig.height,
+        )?;
+        crate::limits::check_intrinsics(
+            &intrinsics,
+            &name,
+            &c.serial,
+            &ip.display().to_string(),
         )?;
         cameras.push(dexrig_fit::camera::Camera {
             serial: c.serial.clone(),

@@ -5,6 +5,8 @@
 //! |---|---|
 //! | [`calibration`] | DexYCB intrinsics / extrinsics YAML, the rig TOML (`[[camera]]` serial, intrinsics, `T_world_camera`) |
 //! | [`cameras`] | the built-in camera sets: the sim rig's 8 cameras and their serials |
+//! | [`limits`] | the ranges a rig file's values must lie in (fps, image size, serial, intrinsics) |
 
 pub mod calibration;
 pub mod cameras;
+pub mod limits;
