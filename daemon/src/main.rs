@@ -52,6 +52,11 @@ struct Args {
     /// Do not record.
     #[arg(long)]
     no_log: bool,
+    /// Stop (as on SIGTERM: the recording is finalised) once process PID is no longer this
+    /// daemon's parent, i.e. the launcher exited or was killed, even by SIGKILL. Checked every
+    /// 0.2 s. For launchers such as `dexrig demo`; systemd needs none.
+    #[arg(long, value_name = "PID")]
+    parent_pid: Option<u32>,
     /// Test only (hidden): wedge the main loop after this many sets, for the watchdog test.
     #[arg(long, hide = true)]
     test_stall_after_sets: Option<u64>,
@@ -69,11 +74,55 @@ fn main() -> ExitCode {
     match real_main(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e:#}");
+            // Once (not also through tracing: both went to stderr, so errors printed twice).
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
     }
+}
+
+/// Most `--seconds` (a year): a longer run is "until SIGTERM" (leave the flag out).
+const MAX_SECONDS: f64 = 365.0 * 86_400.0;
+
+/// `--seconds`: positive and at most [`MAX_SECONDS`].
+fn seconds_flag(s: f64) -> anyhow::Result<Duration> {
+    if !(s.is_finite() && s > 0.0 && s <= MAX_SECONDS) {
+        anyhow::bail!(
+            "--seconds {s}: use a positive duration of at most {MAX_SECONDS} s (leave it out to run until SIGTERM)"
+        );
+    }
+    Duration::try_from_secs_f64(s).map_err(|e| anyhow::anyhow!("--seconds {s}: {e}"))
+}
+
+/// The parent's pid, if any.
+fn parent_pid() -> Option<u32> {
+    rustix::process::getppid().and_then(|p| u32::try_from(p.as_raw_nonzero().get()).ok())
+}
+
+/// `--parent-pid`: a thread that sets `stop` once `pid` is no longer the parent (an orphan is
+/// re-parented to init or a subreaper, so the parent pid changes when the launcher dies).
+fn watch_parent(pid: u32, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    if parent_pid() != Some(pid) {
+        anyhow::bail!(
+            "--parent-pid {pid}: this daemon's parent is {}",
+            parent_pid().map_or("none".to_owned(), |p| p.to_string())
+        );
+    }
+    std::thread::Builder::new()
+        .name("parent-watch".into())
+        .spawn(move || loop {
+            if parent_pid() != Some(pid) {
+                tracing::warn!("--parent-pid {pid}: the parent exited; stopping");
+                stop.store(true, Ordering::Relaxed);
+                return;
+            }
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        })
+        .map_err(|e| anyhow::anyhow!("--parent-pid: cannot start its thread: {e}"))?;
+    Ok(())
 }
 
 fn real_main(args: &Args) -> anyhow::Result<()> {
@@ -91,11 +140,10 @@ fn real_main(args: &Args) -> anyhow::Result<()> {
     let flag = Arc::clone(&stop);
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
         .map_err(|e| anyhow::anyhow!("cannot install the SIGINT/SIGTERM handler: {e}"))?;
-    let duration = match args.seconds {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => anyhow::bail!("--seconds {s}: not a positive duration"),
-        None => None,
-    };
+    let duration = args.seconds.map(seconds_flag).transpose()?;
+    if let Some(pid) = args.parent_pid {
+        watch_parent(pid, Arc::clone(&stop))?;
+    }
     let summary = run(
         &cfg,
         &RunOptions {

@@ -117,7 +117,10 @@ fn every_out_of_range_numeric_key_is_refused_naming_it() {
         ("logging", "queue = 1e3", "queue"),
     ] {
         let e = error_of(&with(section, line));
-        assert!(e.contains(key) && e.contains(FILE), "[{section}] {line}: {e}");
+        assert!(
+            e.contains(key) && e.contains(FILE),
+            "[{section}] {line}: {e}"
+        );
     }
 }
 
@@ -178,9 +181,7 @@ fn section_text<'a>(example: &'a str, header: &str) -> &'a str {
         .find(&format!("\n{header}"))
         .unwrap_or_else(|| panic!("the example has no {header}"));
     let rest = &example[start + 1..];
-    let end = rest[1..]
-        .find("\n[")
-        .map_or(rest.len(), |i| i + 1);
+    let end = rest[1..].find("\n[").map_or(rest.len(), |i| i + 1);
     &rest[..end]
 }
 
@@ -232,7 +233,10 @@ fn the_example_config_lists_and_comments_every_key() {
     // `initial`'s own keys.
     let objects = section_text(example, "[[object]]");
     for k in known_keys("object.initial") {
-        assert!(key_line(objects, &k).is_some(), "object.initial.{k} missing");
+        assert!(
+            key_line(objects, &k).is_some(),
+            "object.initial.{k} missing"
+        );
         checked += 1;
     }
     assert!(checked >= 50, "only {checked} keys checked");
@@ -258,4 +262,47 @@ fn the_example_configs_values_pass_the_checks() {
     let r = parse(&text, FILE, Path::new(".")).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(r.logging.rotate_mb, 4096);
     assert_eq!(r.solver.threads, 0);
+}
+
+/// `dexrig-fitd` with `args`: (exit code, stderr).
+fn fitd(args: &[&str]) -> (Option<i32>, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig-fitd"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_huge_or_bad_seconds_flag_is_an_error_naming_it_not_a_panic() {
+    let dir = std::env::temp_dir().join(format!("dexrig-seconds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("fitd.toml");
+    std::fs::write(&cfg, OK).unwrap();
+    let cfg = cfg.display().to_string();
+    for s in ["1e30", "1e300", "inf", "nan", "-1", "0"] {
+        let (code, err) = fitd(&["--config", &cfg, "--no-log", &format!("--seconds={s}")]);
+        assert_eq!(code, Some(2), "--seconds {s}: {err}");
+        assert!(
+            err.contains("--seconds") && !err.contains("panicked"),
+            "--seconds {s}: {err}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_missing_config_is_reported_once_without_repeated_text() {
+    let path = "/nonexistent/dexrig/fitd.toml";
+    let (code, err) = fitd(&["--config", path]);
+    assert_eq!(code, Some(2), "{err}");
+    let os = std::io::Error::from(std::io::ErrorKind::NotFound).to_string();
+    let os = std::fs::read("/nonexistent/dexrig/fitd.toml")
+        .err()
+        .map_or(os, |e| e.to_string());
+    assert_eq!(err.matches(path).count(), 1, "{err}");
+    assert_eq!(err.matches(&os).count(), 1, "{os}: {err}");
 }
