@@ -104,10 +104,11 @@ pub fn run(
 ) -> Result<Counters, CaptureError> {
     let info = source.info();
     let serial = info.serial.clone();
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(iox_err(&serial, "create node"))?;
+    let node = dexrig_ipc_schema::create_node("create node", SignalHandlingMode::Disabled)
+        .map_err(|source| CaptureError::Iceoryx {
+            serial: serial.clone(),
+            source,
+        })?;
     // Stale shared-memory resources of crashed processes.
     let _ = node.try_cleanup_dead_nodes();
     let name = ServiceNames::new(&opts.rig).depth(&serial);

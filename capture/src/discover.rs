@@ -18,6 +18,12 @@
 //! # `/dev/v4l/by-id` (fallback)
 //! `usb-<vendor>_<model>_<serial>-video-index<N>` → `../../videoM`, with `N` the same
 //! `index`; video and metadata nodes pair as (2k, 2k + 1).
+//!
+//! # `/dev/dexrig/<serial>-depth` (first, when present)
+//! dexrig's udev rule (`systemd/99-dexrig-realsense.rules`) links each RealSense camera's
+//! index-0 node (its depth node) by serial. When the link exists it is used ([`camera_at`]):
+//! resolved, checked against sysfs' serial, paired with its metadata node. The same function
+//! takes a path given outright (`dexrig-capture --device`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -76,6 +82,10 @@ pub struct CameraNodes {
     pub pairs: Vec<NodePair>,
     /// Found through `/dev/v4l/by-id` rather than sysfs.
     pub from_by_id: bool,
+    /// The path the depth node was named by, when it was not searched for: the udev rule's
+    /// `/dev/dexrig/<serial>-depth` or a `--device` path (then `pairs` holds that one node,
+    /// resolved).
+    pub via: Option<PathBuf>,
 }
 
 /// Discovery errors; each names the serial looked for.
@@ -100,6 +110,29 @@ pub enum DiscoverError {
         seen: Vec<String>,
         /// How many video nodes were seen.
         devices: usize,
+    },
+    /// A device path given (or the udev link found) does not lead to a device node.
+    #[error("camera {serial}: device {path}: {source} (the udev rule 99-dexrig-realsense.rules links a plugged-in camera's depth node as /dev/dexrig/<serial>-depth)")]
+    Device {
+        /// Camera looked for.
+        serial: String,
+        /// The path as given.
+        path: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A device path given belongs to another camera (by its sysfs serial).
+    #[error("camera {serial}: device {path} ({node}) is camera {found}'s")]
+    OtherCamera {
+        /// Camera looked for.
+        serial: String,
+        /// The path as given.
+        path: String,
+        /// The node it resolves to.
+        node: String,
+        /// The serial sysfs gives for it.
+        found: String,
     },
     /// A sysfs or by-id entry could not be read.
     #[error("camera {serial}: {path}: {source}")]
@@ -255,11 +288,81 @@ pub fn pair_nodes(nodes: &[VideoNode]) -> Vec<NodePair> {
     pairs.into_iter().map(|(_, p)| p).collect()
 }
 
-/// Finds the camera with `serial`: sysfs first, then `/dev/v4l/by-id`.
+/// The udev rule's stable name for a camera's depth node: `<dev>/dexrig/<serial>-depth`
+/// (`systemd/99-dexrig-realsense.rules`).
+pub fn udev_depth_link(roots: &DiscoveryRoots, serial: &str) -> PathBuf {
+    roots.dev.join("dexrig").join(format!("{serial}-depth"))
+}
+
+/// The camera whose depth node is `path`, given outright (`--device`, or the udev link): the
+/// path is resolved (symlinks followed, relative to the working folder). Its metadata node is
+/// the one sysfs shows on the same USB interface with the next `index`; a node sysfs does not
+/// know has none. A node sysfs gives another serial is refused.
 ///
 /// # Errors
-/// No video devices at all, or none with this serial (the error lists the serials seen).
+/// The path leads nowhere ([`DiscoverError::Device`], naming the path), or to another
+/// camera's node ([`DiscoverError::OtherCamera`]).
+pub fn camera_at(
+    roots: &DiscoveryRoots,
+    path: &Path,
+    serial: &str,
+) -> Result<CameraNodes, DiscoverError> {
+    let device_err = |source| DiscoverError::Device {
+        serial: serial.to_owned(),
+        path: path.display().to_string(),
+        source,
+    };
+    let node = std::fs::canonicalize(path).map_err(device_err)?;
+    if node.is_dir() {
+        return Err(device_err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{} is a folder, not a video node", node.display()),
+        )));
+    }
+    let name = node.file_name().map(|n| n.to_owned());
+    let sys = scan_sysfs(roots, serial)?;
+    let me = sys
+        .iter()
+        .find(|n| n.path.file_name().map(|f| f.to_owned()) == name);
+    let mut pair = NodePair {
+        video: node.clone(),
+        metadata: None,
+        name: String::new(),
+    };
+    if let Some(me) = me {
+        if let Some(found) = me.serial.as_deref().filter(|s| *s != serial) {
+            return Err(DiscoverError::OtherCamera {
+                serial: serial.to_owned(),
+                path: path.display().to_string(),
+                node: node.display().to_string(),
+                found: found.to_owned(),
+            });
+        }
+        pair.name = me.name.clone();
+        pair.metadata = sys
+            .iter()
+            .find(|n| n.interface == me.interface && n.index == me.index + 1)
+            .and_then(|m| Some(node.parent()?.join(m.path.file_name()?)));
+    }
+    Ok(CameraNodes {
+        serial: serial.to_owned(),
+        pairs: vec![pair],
+        from_by_id: false,
+        via: Some(path.to_owned()),
+    })
+}
+
+/// Finds the camera with `serial`: the udev link `<dev>/dexrig/<serial>-depth` when there is
+/// one ([`camera_at`]), else sysfs, then `/dev/v4l/by-id`.
+///
+/// # Errors
+/// A udev link that leads nowhere, no video devices at all, or none with this serial (the
+/// error lists the serials seen).
 pub fn find_camera(roots: &DiscoveryRoots, serial: &str) -> Result<CameraNodes, DiscoverError> {
+    let link = udev_depth_link(roots, serial);
+    if std::fs::symlink_metadata(&link).is_ok() {
+        return camera_at(roots, &link, serial);
+    }
     let sys = scan_sysfs(roots, serial)?;
     let mine: Vec<VideoNode> = sys
         .iter()
@@ -271,6 +374,7 @@ pub fn find_camera(roots: &DiscoveryRoots, serial: &str) -> Result<CameraNodes, 
             serial: serial.to_owned(),
             pairs: pair_nodes(&mine),
             from_by_id: false,
+            via: None,
         });
     }
     let by_id = scan_by_id(roots, serial)?;
@@ -284,6 +388,7 @@ pub fn find_camera(roots: &DiscoveryRoots, serial: &str) -> Result<CameraNodes, 
             serial: serial.to_owned(),
             pairs: pair_nodes(&mine),
             from_by_id: true,
+            via: None,
         });
     }
     if sys.is_empty() && by_id.is_empty() {
@@ -478,6 +583,92 @@ mod tests {
             e.contains("836212060125") && e.contains("840412060917"),
             "{e}"
         );
+    }
+
+    /// Device node files `<dev>/video<n>` (canonicalize needs them to exist), and the udev
+    /// rule's link `<dev>/dexrig/<serial>-depth` → `../video<target>`.
+    fn udev_link(t: &Tree, serial: &str, target: u32, nodes: std::ops::Range<u32>) -> PathBuf {
+        for n in nodes {
+            std::fs::write(t.0.join(format!("dev/video{n}")), "").unwrap();
+        }
+        std::fs::create_dir_all(t.0.join("dev/dexrig")).unwrap();
+        let link = udev_depth_link(&t.roots(), serial);
+        symlink(format!("../video{target}"), &link).unwrap();
+        link
+    }
+
+    #[test]
+    fn the_udev_link_is_used_and_paired_with_its_metadata_node() {
+        let t = Tree::new("udev");
+        d415(&t, "2-2", "840412060917", 0);
+        d415(&t, "2-1", "836212060125", 4);
+        let link = udev_link(&t, "836212060125", 4, 0..8);
+        assert!(link.ends_with("dev/dexrig/836212060125-depth"), "{link:?}");
+        let r = t.roots();
+        let dev = std::fs::canonicalize(&r.dev).unwrap();
+        let c = find_camera(&r, "836212060125").unwrap();
+        assert_eq!(c.via.as_deref(), Some(link.as_path()));
+        assert_eq!(c.pairs.len(), 1, "{c:?}");
+        assert_eq!(c.pairs[0].video, dev.join("video4"), "resolved");
+        assert_eq!(c.pairs[0].metadata, Some(dev.join("video5")));
+        assert!(c.pairs[0].name.contains("RealSense"));
+        // The other camera has no link: found by its sysfs serial as before.
+        let b = find_camera(&r, "840412060917").unwrap();
+        assert_eq!(b.via, None);
+        assert_eq!(b.pairs[0].video, r.dev.join("video0"));
+        // The same path given outright, and a relative spelling of it.
+        let d = camera_at(&r, &link, "836212060125").unwrap();
+        assert_eq!(d.pairs, c.pairs);
+        let rel = link.parent().unwrap().join("../dexrig/836212060125-depth");
+        assert_eq!(camera_at(&r, &rel, "836212060125").unwrap().pairs, c.pairs);
+    }
+
+    #[test]
+    fn device_paths_that_lead_nowhere_or_to_another_camera_are_refused() {
+        let t = Tree::new("udevbad");
+        d415(&t, "2-1", "836212060125", 0);
+        d415(&t, "2-2", "840412060917", 4);
+        let r = t.roots();
+        // A link to camera 840412060917's node under 836212060125's name.
+        udev_link(&t, "836212060125", 4, 0..8);
+        let e = find_camera(&r, "836212060125").unwrap_err();
+        let s = e.to_string();
+        assert!(matches!(e, DiscoverError::OtherCamera { .. }), "{s}");
+        assert!(
+            s.contains("camera 836212060125")
+                && s.contains("dexrig/836212060125-depth")
+                && s.contains("video4")
+                && s.contains("840412060917"),
+            "{s}"
+        );
+        // A dangling link (camera unplugged): the error names the link.
+        let dangling = udev_depth_link(&r, "111");
+        symlink("../video99", &dangling).unwrap();
+        let e = find_camera(&r, "111").unwrap_err();
+        let s = e.to_string();
+        assert!(matches!(e, DiscoverError::Device { .. }), "{s}");
+        assert!(
+            s.contains("camera 111") && s.contains(&dangling.display().to_string()),
+            "{s}"
+        );
+        // A path that is not there at all, and a folder.
+        let e = camera_at(&r, Path::new("/nonexistent/dexrig/x-depth"), "111")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent/dexrig/x-depth"), "{e}");
+        let e = camera_at(&r, &r.dev, "111").unwrap_err().to_string();
+        assert!(e.contains("is a folder"), "{e}");
+    }
+
+    #[test]
+    fn a_device_sysfs_does_not_know_has_no_metadata_node() {
+        let t = Tree::new("udevnosys");
+        let link = udev_link(&t, "836212060125", 3, 3..4);
+        let c = find_camera(&t.roots(), "836212060125").unwrap();
+        assert_eq!(c.via.as_deref(), Some(link.as_path()));
+        assert_eq!(c.pairs.len(), 1);
+        assert!(c.pairs[0].video.ends_with("dev/video3"));
+        assert_eq!(c.pairs[0].metadata, None);
     }
 
     #[test]

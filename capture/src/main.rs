@@ -381,7 +381,9 @@ fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Re
         bail!("--hold-at, --hand-model, --hand-scale, --side, --objects and --hand-leaves are for --source sim");
     }
     if args.device.is_some() && !matches!(args.source, SourceKind::V4l) {
-        bail!("--device is for --source v4l (a V4L2 depth node such as /dev/dexrig/<serial>-depth)");
+        bail!(
+            "--device is for --source v4l (a V4L2 depth node such as /dev/dexrig/<serial>-depth)"
+        );
     }
     Ok(match args.source {
         SourceKind::Replay => {

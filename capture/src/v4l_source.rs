@@ -22,7 +22,7 @@ use v4l::video::Capture;
 use v4l::{Device, Format, FourCC};
 
 use crate::d4xx::{parse_metadata, FrameMetadata, Unwrap32};
-use crate::discover::{find_camera, DiscoverError, DiscoveryRoots};
+use crate::discover::{camera_at, find_camera, DiscoverError, DiscoveryRoots};
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
 
 /// The V4L2 depth pixel format, `V4L2_PIX_FMT_Z16`.
@@ -41,6 +41,10 @@ pub struct V4lConfig {
     pub fps: u32,
     /// sysfs and /dev roots for discovery.
     pub roots: DiscoveryRoots,
+    /// The depth node to open, given outright (e.g. the udev rule's
+    /// `/dev/dexrig/<serial>-depth`; symlinks are followed). `None`: found by serial
+    /// ([`find_camera`]: the udev link if present, else sysfs, else `/dev/v4l/by-id`).
+    pub device: Option<PathBuf>,
     /// Read the metadata node for frame counter and sensor timestamp (when there is one).
     pub metadata: bool,
     /// Longest wait for a frame before the source fails.
@@ -50,7 +54,8 @@ pub struct V4lConfig {
 }
 
 impl V4lConfig {
-    /// Defaults: 640×480 @ 30 fps, real roots, metadata on, 2 s frame timeout, 4 buffers.
+    /// Defaults: 640×480 @ 30 fps, real roots, found by serial, metadata on, 2 s frame
+    /// timeout, 4 buffers.
     pub fn new(serial: &str) -> Self {
         Self {
             serial: serial.to_owned(),
@@ -58,6 +63,7 @@ impl V4lConfig {
             height: 480,
             fps: 30,
             roots: DiscoveryRoots::default(),
+            device: None,
             metadata: true,
             frame_timeout: Duration::from_secs(2),
             buffers: 4,
@@ -492,7 +498,10 @@ impl V4lSource {
 
     fn open(&self) -> Result<Open, V4lError> {
         let serial = self.cfg.serial.as_str();
-        let cam = find_camera(&self.cfg.roots, serial)?;
+        let cam = match &self.cfg.device {
+            Some(path) => camera_at(&self.cfg.roots, path, serial)?,
+            None => find_camera(&self.cfg.roots, serial)?,
+        };
         let mut offered = Vec::new();
         let mut devices = Vec::new();
         for p in &cam.pairs {
@@ -558,7 +567,7 @@ impl V4lSource {
             }
             _ => None,
         };
-        tracing::info!(camera = %serial, node = %path.display(), metadata = ?meta.as_ref().map(|m| m.path.display().to_string()), width = layout.width, height = layout.height, stride = layout.stride, by_id = cam.from_by_id, "opened");
+        tracing::info!(camera = %serial, node = %path.display(), metadata = ?meta.as_ref().map(|m| m.path.display().to_string()), width = layout.width, height = layout.height, stride = layout.stride, by_id = cam.from_by_id, via = ?cam.via.as_ref().map(|p| p.display().to_string()), "opened");
         Ok(Open {
             path: path.clone(),
             stream,
@@ -831,6 +840,32 @@ mod tests {
         assert_eq!(pair(11, 10), Pairing::Newer);
         assert_eq!(pair(u32::MAX, 0), Pairing::Older, "wrap");
         assert_eq!(pair(0, u32::MAX), Pairing::Newer, "wrap");
+    }
+
+    #[test]
+    fn a_device_path_that_is_not_there_fails_start_naming_it() {
+        let d = std::env::temp_dir().join(format!("dexrig-v4l-dev-{}", std::process::id()));
+        std::fs::create_dir_all(d.join("dev/dexrig")).unwrap();
+        let link = d.join("dev/dexrig/836212060125-depth");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink("../video0", &link).unwrap();
+        let mut cfg = V4lConfig::new("836212060125");
+        cfg.roots = DiscoveryRoots {
+            sysfs: d.join("sys"),
+            dev: d.join("dev"),
+        };
+        cfg.device = Some(link.clone());
+        let mut s = V4lSource::new(cfg.clone());
+        let e = s.start().unwrap_err().to_string();
+        assert!(
+            e.contains("836212060125") && e.contains(&link.display().to_string()),
+            "{e}"
+        );
+        // Found by serial, the udev link is tried first and named the same way.
+        cfg.device = None;
+        let e = V4lSource::new(cfg).start().unwrap_err().to_string();
+        assert!(e.contains(&link.display().to_string()), "{e}");
+        std::fs::remove_dir_all(&d).ok();
     }
 
     #[test]

@@ -383,10 +383,10 @@ pub fn run_publisher(o: &PublisherOptions) -> Result<(u64, u64), TransportError>
                 n
             };
             let name = ServiceNames::new(&o.rig).depth(&serial);
-            let node = NodeBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .map_err(|e| iox(format!("camera {serial}: create node"))(&e))?;
+            let node = dexrig_ipc_schema::create_node(
+                &format!("camera {serial}: create node"),
+                SignalHandlingMode::Disabled,
+            )?;
             let service = open_depth_service(&node, &name)?;
             let event = open_depth_event(&node, &name)?;
             let publisher = service
@@ -850,10 +850,7 @@ fn run_shm(
         Transport::Shm
     };
     let names = ServiceNames::new(rig);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| iox("bench: create node".into())(&e))?;
+    let node = dexrig_ipc_schema::create_node("bench: create node", SignalHandlingMode::Disabled)?;
     let _ = node.try_cleanup_dead_nodes();
     let capacity = (o.seconds * o.fps) as usize + 8;
     let mut subs = Vec::new();

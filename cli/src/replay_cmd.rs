@@ -740,10 +740,10 @@ impl Watch {
         // iceoryx2's own notes (no config file loaded: defaults) are not the user's business
         // here; IOX2_LOG_LEVEL still overrides.
         set_log_level_from_env_or(LogLevel::Error);
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-            .create::<ipc::Service>()
-            .map_err(dexrig_ipc_schema::iox("replay: create node"))?;
+        let node = dexrig_ipc_schema::create_node(
+            "replay: create node",
+            SignalHandlingMode::HandleTerminationRequests,
+        )?;
         let mut w = Self {
             node,
             sub: None,

@@ -532,10 +532,7 @@ pub fn run(
     stop: &Arc<AtomicBool>,
 ) -> Result<Summary, DaemonError> {
     let names = ServiceNames::new(&cfg.rig);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(dexrig_ipc_schema::iox("create node"))?;
+    let node = dexrig_ipc_schema::create_node("create node", SignalHandlingMode::Disabled)?;
     // The resources of processes that died (a crashed daemon's own nodes among them).
     let cleanup = node.try_cleanup_dead_nodes();
     tracing::info!(

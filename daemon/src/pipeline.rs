@@ -179,10 +179,7 @@ impl TrackerLinks for ShmLinks {
 /// Creating the services, or [`run_with`]'s.
 pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> Result<(), PipelineError> {
     let names = ServiceNames::new(&cfg.rig);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(dexrig_ipc_schema::iox("create tracker node"))?;
+    let node = dexrig_ipc_schema::create_node("create tracker node", SignalHandlingMode::Disabled)?;
     let pose_service = open_pose_service(&node, &names.poses())?;
     let publisher = pose_service
         .publisher_builder()
