@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 
 use dexrig_fitd::Summary;
 
+/// The signals tests send to the rig's processes ([`signal`], [`RigRun::signal_daemon`]).
+pub use rustix::process::Signal;
+
 /// What to launch.
 #[derive(Debug, Clone)]
 pub struct RigSpec {
@@ -83,10 +86,37 @@ pub fn truth_subscribers(rig: &str) -> anyhow::Result<usize> {
     use iceoryx2::prelude::*;
     use iceoryx2::service::port_factory::PortFactory;
     let name = dexrig_ipc_schema::ServiceNames::new(rig).truth();
-    let node =
-        dexrig_ipc_schema::create_node("truth check: create node", SignalHandlingMode::Disabled)?;
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(dexrig_ipc_schema::iox("truth check: create node"))?;
     let svc = dexrig_ipc_schema::open_truth_service(&node, &name)?;
     Ok(svc.dynamic_config().number_of_subscribers())
+}
+
+/// The iceoryx2 nodes on this host created by process `pid`: (alive, dead). A process
+/// killed with SIGKILL leaves its nodes dead until some process cleans them up.
+///
+/// # Errors
+/// The node list cannot be read.
+pub fn nodes_of_pid(pid: u32) -> anyhow::Result<(usize, usize)> {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let (mut alive, mut dead) = (0, 0);
+    let of = |id: &iceoryx2::identifiers::UniqueNodeId| {
+        id.pid::<ipc::Service>()
+            .is_ok_and(|p| i64::from(p.value()) == i64::from(pid))
+    };
+    Node::<ipc::Service>::list(Config::global_config(), |state| {
+        match &state {
+            NodeState::Alive(v) if of(v.id()) => alive += 1,
+            NodeState::Dead(v) if of(v.id()) => dead += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("listing the iceoryx2 nodes: {e:?}"))?;
+    Ok((alive, dead))
 }
 
 /// A running rig.
@@ -182,10 +212,10 @@ impl PoseWatch {
     pub fn new(rig: &str) -> anyhow::Result<Self> {
         use iceoryx2::prelude::*;
         let name = dexrig_ipc_schema::ServiceNames::new(rig).poses();
-        let node = dexrig_ipc_schema::create_node(
-            "pose watch: create node",
-            SignalHandlingMode::Disabled,
-        )?;
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(dexrig_ipc_schema::iox("pose watch: create node"))?;
         let svc = dexrig_ipc_schema::open_pose_service(&node, &name)?;
         let sub = svc
             .subscriber_builder()

@@ -87,3 +87,60 @@ pub fn fit_poses(path: &Path) -> Vec<FitPose> {
     }
     out
 }
+
+/// `text` without ANSI escape sequences (the processes' logs may be coloured).
+pub fn strip_ansi(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            if chars.peek() == Some(&'[') {
+                chars.next();
+                for d in chars.by_ref() {
+                    if d.is_ascii_alphabetic() {
+                        break;
+                    }
+                }
+            }
+            continue;
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// The value of `key=<integer>` on the last line of `log` that contains `marker`.
+pub fn log_field(log: &str, marker: &str, key: &str) -> Option<u64> {
+    let clean = strip_ansi(log);
+    let line = clean.lines().rev().find(|l| l.contains(marker))?;
+    let pat = format!("{key}=");
+    let at = line.find(&pat)? + pat.len();
+    let digits: String = line[at..]
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect();
+    digits.parse().ok()
+}
+
+/// The JSON messages on `topic` of `path` in file order, read linearly with the Rust `mcap`
+/// crate as far as the file is readable (a crashed recording gives those before the cut).
+///
+/// # Panics
+/// When the file cannot be read or a message is not JSON.
+pub fn json_messages(path: &Path, topic: &str) -> Vec<serde_json::Value> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut out = Vec::new();
+    let Ok(stream) = mcap::MessageStream::new(&bytes) else {
+        return out;
+    };
+    for m in stream {
+        let Ok(m) = m else { break };
+        if m.channel.topic == topic {
+            out.push(
+                serde_json::from_slice(&m.data)
+                    .unwrap_or_else(|e| panic!("{}: {topic} is not JSON: {e}", path.display())),
+            );
+        }
+    }
+    out
+}
