@@ -148,3 +148,149 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
     assert!(text.contains("320×240"), "{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Schema skew: three cameras, one of them (sim01) a capture process of another frame-schema
+/// version. Its every frame is refused, counted and named in the log (serial and both
+/// versions); the two good cameras' frames are all taken and fitted in sets of their own.
+#[test]
+fn a_camera_of_another_schema_version_is_refused_and_disturbs_no_other() {
+    let dir = std::env::temp_dir().join(format!("dexrig-skew-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rig = format!("skew{}", std::process::id());
+    let cfg = dir.join("fitd.toml");
+    std::fs::write(
+        &cfg,
+        format!("[services]\nrig = \"{rig}\"\n[cameras]\nsim = 3\n[logging]\nenabled = false\n"),
+    )
+    .unwrap();
+    let summary = dir.join("summary.json");
+    let log_path = dir.join("fitd.log");
+    let log = std::fs::File::create(&log_path).unwrap();
+    let notify_path = dir.join("notify.sock");
+    let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
+    notify
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let daemon = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig-fitd"))
+        .env("NOTIFY_SOCKET", &notify_path)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--summary-json")
+        .arg(&summary)
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    struct Kill(std::process::Child);
+    impl Drop for Kill {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let mut daemon = Kill(daemon);
+    let text = || std::fs::read_to_string(&log_path).unwrap_or_default();
+    let t = Instant::now();
+    while !text().contains("READY") {
+        assert!(t.elapsed() < Duration::from_secs(120), "daemon not ready");
+        assert!(daemon.0.try_wait().unwrap().is_none(), "daemon exited");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let other = dexrig_ipc_schema::SCHEMA_VERSION - 1;
+    let cams: Vec<_> = ["sim00", "sim01", "sim02"]
+        .iter()
+        .map(|serial| {
+            let name = ServiceNames::new(&rig).depth(serial);
+            let svc = open_depth_service(&node, &name).unwrap();
+            let ev = open_depth_event(&node, &name).unwrap();
+            let p = svc
+                .publisher_builder()
+                .initial_max_slice_len(640 * 480)
+                .create()
+                .unwrap();
+            (*serial, p, ev.notifier_builder().create().unwrap())
+        })
+        .collect();
+    const SETS: u64 = 30;
+    for k in 0..SETS {
+        let now = dexrig_capture::clock::monotonic_ns();
+        for (i, (serial, p, notifier)) in cams.iter().enumerate() {
+            let mut header = FrameHeader::new(serial, i as u32, 640, 480);
+            if *serial == "sim01" {
+                header.version = other;
+            }
+            header.sequence = k;
+            header.depth_unit_m = 0.001;
+            header.host_monotonic_ns = now;
+            let mut s = p.loan_slice(640 * 480).unwrap();
+            s.payload_mut().fill(800);
+            *s.user_header_mut() = header;
+            s.send().unwrap();
+            notifier.notify().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(33));
+    }
+    // Until the daemon reports (STATUS, once a second) every set fitted or dropped.
+    let mut buf = [0u8; 4096];
+    let t0 = Instant::now();
+    let mut last = String::new();
+    loop {
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "the daemon never accounted for {SETS} sets: {last}"
+        );
+        assert!(daemon.0.try_wait().unwrap().is_none(), "daemon exited");
+        let Ok(n) = notify.recv(&mut buf) else {
+            continue;
+        };
+        let note = String::from_utf8_lossy(&buf[..n]).into_owned();
+        let num = |key: &str| -> u64 {
+            note.split(key)
+                .nth(1)
+                .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0)
+        };
+        if note.contains("STATUS=") {
+            if num("fitted ") + num("dropped ") >= SETS {
+                break;
+            }
+            last = note;
+        }
+    }
+    rustix::process::kill_process(
+        rustix::process::Pid::from_child(&daemon.0),
+        rustix::process::Signal::TERM,
+    )
+    .unwrap();
+    let status = daemon.0.wait().unwrap();
+    assert!(status.success(), "{status}:\n{}", text());
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    eprintln!("{s}");
+    let log = text();
+    // Refused, counted, named.
+    assert_eq!(s["frames_bad"].as_u64(), Some(SETS), "{s}");
+    assert!(
+        log.contains("camera sim01")
+            && log.contains(&format!("version {other}"))
+            && log.contains(&format!("version {}", dexrig_ipc_schema::SCHEMA_VERSION)),
+        "{log}"
+    );
+    // The others undisturbed: every good frame taken, none stale, never missing from a set,
+    // every set that went out fitted or counted as dropped.
+    assert_eq!(s["frames_received"].as_u64(), Some(2 * SETS), "{s}");
+    assert_eq!(s["frames_stale"].as_u64(), Some(0), "{s}");
+    assert_eq!(s["frames_missed"].as_u64(), Some(0), "{s}");
+    assert_eq!(s["cameras_seen"].as_u64(), Some(2), "{s}");
+    assert_eq!(s["camera_missing"]["sim00"].as_u64(), Some(0), "{s}");
+    assert_eq!(s["camera_missing"]["sim02"].as_u64(), Some(0), "{s}");
+    assert_eq!(s["framesets"].as_u64(), Some(SETS), "{s}");
+    assert_eq!(
+        s["framesets"].as_u64(),
+        Some(s["frames"].as_u64().unwrap() + s["framesets_dropped"].as_u64().unwrap()),
+        "{s}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
