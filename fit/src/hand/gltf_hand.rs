@@ -167,11 +167,107 @@ pub fn load_gltf_hand_file(
     side: Side,
 ) -> Result<(HandModel, GltfHandReport), GltfHandError> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|error| GltfHandError::Io {
+    let bytes = read_file_capped(path).map_err(|error| GltfHandError::Io {
         file: name.clone(),
         error,
     })?;
     load_gltf_hand(&bytes, side, &name)
+}
+
+/// Largest glTF hand file [`load_gltf_hand_file`] reads: 64 MiB (the WebXR hands are about
+/// 95 KB). A larger file is refused by its size before it is read.
+pub const MAX_GLTF_FILE_BYTES: u64 = 64 << 20;
+
+/// Most elements the loader reads from one accessor (vertices, indices, joints): 2²⁰. The
+/// count of a sparse accessor without a buffer view is not backed by any bytes of the file,
+/// so it is checked against this before anything is read; a WebXR hand has about 2 000
+/// vertices.
+pub const MAX_GLTF_ACCESSOR_COUNT: usize = 1 << 20;
+
+/// Reads at most [`MAX_GLTF_FILE_BYTES`] of `path` (by its size first, then by what it yields,
+/// so a device or FIFO cannot make it read without end).
+fn read_file_capped(path: &Path) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let too_big = || {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than the {MAX_GLTF_FILE_BYTES}-byte cap (MAX_GLTF_FILE_BYTES)"),
+        )
+    };
+    let file = std::fs::File::open(path)?;
+    if file.metadata()?.len() > MAX_GLTF_FILE_BYTES {
+        return Err(too_big());
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_GLTF_FILE_BYTES + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > MAX_GLTF_FILE_BYTES {
+        return Err(too_big());
+    }
+    Ok(bytes)
+}
+
+/// Refuses an accessor with more than [`MAX_GLTF_ACCESSOR_COUNT`] elements, naming it.
+fn check_count(
+    accessor: Option<gltf::Accessor<'_>>,
+    what: &str,
+    file: &str,
+) -> Result<(), GltfHandError> {
+    match accessor {
+        Some(a) if a.count() > MAX_GLTF_ACCESSOR_COUNT => Err(GltfHandError::Content {
+            file: file.to_owned(),
+            message: format!(
+                "accessor {} ({what}): {} elements, more than the cap of \
+                 {MAX_GLTF_ACCESSOR_COUNT} (MAX_GLTF_ACCESSOR_COUNT)",
+                a.index(),
+                a.count()
+            ),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Every node's global transform (parents first), `None` for a node whose chain of parents
+/// is a cycle. Iterative: a file's deep node chain cannot overflow the stack.
+fn global_transforms(
+    nodes: &[gltf::Node<'_>],
+    parent: &[Option<usize>],
+) -> Vec<Option<Matrix4<f64>>> {
+    // done[i]: Some(result) once node i is resolved (None inside = unresolvable).
+    let mut done: Vec<Option<Option<Matrix4<f64>>>> = vec![None; nodes.len()];
+    let mut chain = Vec::new();
+    for start in 0..nodes.len() {
+        chain.clear();
+        let mut i = start;
+        // Walk up until a resolved node or a root; more steps than nodes means a cycle.
+        let mut above: Option<Matrix4<f64>> = Some(Matrix4::identity());
+        loop {
+            if let Some(r) = done.get(i).copied().flatten() {
+                above = r;
+                break;
+            }
+            if chain.len() > nodes.len() {
+                above = None;
+                break;
+            }
+            chain.push(i);
+            match parent.get(i).copied().flatten() {
+                Some(p) => i = p,
+                None => break,
+            }
+        }
+        // Resolve the chain from the top down.
+        for &n in chain.iter().rev() {
+            let r =
+                above.and_then(|g| nodes.get(n).map(|node| g * mat4(node.transform().matrix())));
+            if let Some(slot) = done.get_mut(n) {
+                if slot.is_none() {
+                    *slot = Some(r);
+                }
+            }
+            above = r;
+        }
+    }
+    done.into_iter().map(Option::flatten).collect()
 }
 
 fn mat4(m: [[f32; 4]; 4]) -> Matrix4<f64> {
@@ -192,10 +288,42 @@ pub fn load_gltf_hand(
         file: file.to_owned(),
         message,
     };
-    let doc = gltf::Gltf::from_slice(bytes).map_err(|e| GltfHandError::Format {
+    let format = |message: String| GltfHandError::Format {
         file: file.to_owned(),
-        message: e.to_string(),
-    })?;
+        message,
+    };
+    // gltf-json 1.4.1's validator indexes `accessors` with a primitive's POSITION accessor
+    // before checking that index: an out-of-range index panics (found by fuzz_mesh). Parse
+    // without validation, check every primitive's attribute accessors exist, then validate;
+    // and contain any other panic of the validator, so a bad file is an error, never a panic.
+    let unvalidated =
+        gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| format(e.to_string()))?;
+    let json = unvalidated.document.as_json();
+    for (m, mesh) in json.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            if let Some(a) = prim
+                .attributes
+                .values()
+                .find(|a| a.value() >= json.accessors.len())
+            {
+                return Err(format(format!(
+                    "meshes[{m}].primitives[{p}].attributes: accessor {} does not exist \
+                     (the file has {})",
+                    a.value(),
+                    json.accessors.len()
+                )));
+            }
+        }
+    }
+    let blob_bytes = unvalidated.blob;
+    let json = unvalidated.document.into_json();
+    let document = std::panic::catch_unwind(move || gltf::Document::from_json(json))
+        .map_err(|_| format("the glTF validator (gltf-json) failed on malformed input".into()))?
+        .map_err(|e| format(e.to_string()))?;
+    let doc = gltf::Gltf {
+        document,
+        blob: blob_bytes,
+    };
     let blob = doc.blob.as_deref();
     let buffers = |b: gltf::Buffer<'_>| match b.source() {
         gltf::buffer::Source::Bin => blob,
@@ -212,33 +340,7 @@ pub fn load_gltf_hand(
             }
         }
     }
-    let mut global: Vec<Option<Matrix4<f64>>> = vec![None; nodes.len()];
-    fn resolve(
-        i: usize,
-        nodes: &[gltf::Node<'_>],
-        parent: &[Option<usize>],
-        global: &mut [Option<Matrix4<f64>>],
-        depth: usize,
-    ) -> Option<Matrix4<f64>> {
-        if let Some(g) = global.get(i).copied().flatten() {
-            return Some(g);
-        }
-        if depth > nodes.len() {
-            return None; // a cycle; validation should have refused it
-        }
-        let local = mat4(nodes.get(i)?.transform().matrix());
-        let g = match parent.get(i).copied().flatten() {
-            Some(p) => resolve(p, nodes, parent, global, depth + 1)? * local,
-            None => local,
-        };
-        if let Some(slot) = global.get_mut(i) {
-            *slot = Some(g);
-        }
-        Some(g)
-    }
-    for i in 0..nodes.len() {
-        resolve(i, &nodes, &parent, &mut global, 0);
-    }
+    let global = global_transforms(&nodes, &parent);
     let global_of = |i: usize| -> Result<Matrix4<f64>, GltfHandError> {
         global
             .get(i)
@@ -256,6 +358,7 @@ pub fn load_gltf_hand(
         return Err(content("no node with a skinned mesh".into()));
     };
     let joints: Vec<gltf::Node<'_>> = skin.joints().collect();
+    check_count(skin.inverse_bind_matrices(), "inverse bind matrices", file)?;
     let ibm: Vec<Matrix4<f64>> = match skin.reader(buffers).read_inverse_bind_matrices() {
         Some(it) => it.map(mat4).collect(),
         None => vec![Matrix4::identity(); joints.len()],
@@ -322,6 +425,14 @@ pub fn load_gltf_hand(
         .primitives()
         .find(|p| p.mode() == gltf::mesh::Mode::Triangles)
         .ok_or_else(|| content(format!("mesh {}: no triangle primitive", mesh.index())))?;
+    for (semantic, what) in [
+        (gltf::Semantic::Positions, "POSITION"),
+        (gltf::Semantic::Joints(0), "JOINTS_0"),
+        (gltf::Semantic::Weights(0), "WEIGHTS_0"),
+    ] {
+        check_count(prim.get(&semantic), what, file)?;
+    }
+    check_count(prim.indices(), "indices", file)?;
     let reader = prim.reader(buffers);
     let positions: Vec<[f32; 3]> = reader
         .read_positions()

@@ -115,6 +115,36 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
     load_mesh_from_bytes(&bytes, format, units, &source_name)
 }
 
+/// Largest mesh file the path loaders ([`load_mesh`], [`load_mesh_points`],
+/// [`load_mesh_repaired`]) read: 256 MiB. The meshes dexrig uses are far smaller (a YCB
+/// google_16k scan is about 1.5 MB, a BOP model a few MB); parsing takes a few times the
+/// file's size in memory, so the cap also bounds what a file can make the loaders allocate.
+/// A larger file is refused by its size before it is read.
+pub const MAX_MESH_FILE_BYTES: u64 = 256 << 20;
+
+/// Reads at most `cap` bytes of `path`: a file (or a device or FIFO) with more is refused
+/// with [`std::io::ErrorKind::InvalidData`], by its size first and by what it yields.
+pub(crate) fn read_file_capped(path: &Path, cap: u64, cap_name: &str) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let too_big = || {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than the {cap}-byte cap ({cap_name})"),
+        )
+    };
+    let file = std::fs::File::open(path)?;
+    let len = file.metadata()?.len();
+    if len > cap {
+        return Err(too_big());
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    file.take(cap.saturating_add(1)).read_to_end(&mut bytes)?;
+    if u64::try_from(bytes.len()).unwrap_or(u64::MAX) > cap {
+        return Err(too_big());
+    }
+    Ok(bytes)
+}
+
 /// A mesh file's bytes, its format (from the extension, checked before the file is opened)
 /// and its name for errors.
 fn read_mesh_file(path: &Path) -> Result<(Vec<u8>, MeshFormat, String), MeshError> {
@@ -122,10 +152,13 @@ fn read_mesh_file(path: &Path) -> Result<(Vec<u8>, MeshFormat, String), MeshErro
     let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
         source_name: source_name.clone(),
     })?;
-    let bytes = std::fs::read(path).map_err(|error| MeshError::Io {
-        source_name: source_name.clone(),
-        error,
-    })?;
+    let bytes =
+        read_file_capped(path, MAX_MESH_FILE_BYTES, "MAX_MESH_FILE_BYTES").map_err(|error| {
+            MeshError::Io {
+                source_name: source_name.clone(),
+                error,
+            }
+        })?;
     Ok((bytes, format, source_name))
 }
 
@@ -253,14 +286,6 @@ fn too_many_vertices(source_name: &str) -> MeshError {
     )
 }
 
-/// A zero-based vertex index as read (it may be negative), in the `u64` that
-/// [`MeshError::FaceIndexOutOfRange`] carries: negative values keep their two's-complement bits
-/// (-1 becomes `u64::MAX`).
-#[allow(clippy::cast_sign_loss)]
-fn index_as_u64(index: i64) -> u64 {
-    index as u64
-}
-
 // ------------------------------------------------------------------------------------------
 // OBJ
 // ------------------------------------------------------------------------------------------
@@ -342,7 +367,10 @@ fn read_obj(bytes: &[u8], source_name: &str) -> Result<RawMesh, MeshError> {
 
 /// `tobj` reports an out-of-range face index without saying which face; find the first `f`
 /// statement with an index outside the file's vertices (resolving relative indices as `tobj`
-/// does) to report it. Falls back to a [`MeshError::Parse`] if none is found.
+/// does) to report it. An index past the last vertex is [`MeshError::FaceIndexOutOfRange`]
+/// (zero-based, as everywhere); index 0 (OBJ indices start at 1) and a relative index before
+/// the first vertex are [`MeshError::Parse`] errors that name the face, the line and the index
+/// as written. Falls back to a [`MeshError::Parse`] if none is found.
 fn obj_out_of_range_error(bytes: &[u8], source_name: &str) -> MeshError {
     let text = String::from_utf8_lossy(bytes);
     let is_statement = |line: &str, keyword: &str| line.split_whitespace().next() == Some(keyword);
@@ -350,7 +378,8 @@ fn obj_out_of_range_error(bytes: &[u8], source_name: &str) -> MeshError {
     let count_i64 = i64::try_from(vertex_count).unwrap_or(i64::MAX);
     let mut vertices_so_far: i64 = 0;
     let mut face = 0_usize;
-    for line in text.lines() {
+    for (line_index, line) in text.lines().enumerate() {
+        let line_no = line_index + 1;
         let mut words = line.split_whitespace();
         match words.next() {
             Some("v") => vertices_so_far = vertices_so_far.saturating_add(1),
@@ -359,18 +388,37 @@ fn obj_out_of_range_error(bytes: &[u8], source_name: &str) -> MeshError {
                     let Some(Ok(written)) = word.split('/').next().map(str::parse::<i64>) else {
                         continue;
                     };
+                    if written == 0 {
+                        return parse_error(
+                            source_name,
+                            format!(
+                                "OBJ line {line_no}: face {face}: vertex index 0 is invalid \
+                                 (OBJ indices start at 1)"
+                            ),
+                        );
+                    }
                     // OBJ indices are 1-based; negative ones count back from the last vertex
                     // defined so far.
                     let index = if written < 0 {
                         vertices_so_far.saturating_add(written)
                     } else {
-                        written - 1
+                        written.saturating_sub(1)
                     };
-                    if index < 0 || index >= count_i64 {
+                    if index < 0 {
+                        return parse_error(
+                            source_name,
+                            format!(
+                                "OBJ line {line_no}: face {face}: relative vertex index \
+                                 {written} is before the first vertex ({vertices_so_far} \
+                                 defined so far)"
+                            ),
+                        );
+                    }
+                    if index >= count_i64 {
                         return MeshError::FaceIndexOutOfRange {
                             source_name: source_name.to_owned(),
                             face,
-                            vertex: index_as_u64(index),
+                            vertex: u64::try_from(index).unwrap_or(u64::MAX),
                             vertex_count,
                         };
                     }
@@ -542,13 +590,16 @@ fn check_ply_header(header: &Header) -> Result<Option<&'static str>, String> {
 
 /// Refuses, before reading, a payload the header says is larger than the bytes that follow it:
 /// a truncated file, or a header whose counts would make the reader loop or allocate without
-/// bound. Binary elements need at least their fixed-size fields; ascii ones at least one byte
-/// (a line) each; no element is allowed less than one byte.
+/// bound. Binary elements need at least their fixed-size fields; ascii ones at least two
+/// bytes per property (a digit and a space or newline), less the last newline; no element is
+/// allowed less than one byte. So the records a header can make the reader allocate are
+/// bounded by the file's size.
 fn check_ply_payload_size(header: &Header, available: usize) -> Result<(), String> {
     let mut needed: u64 = 0;
     for element in header.elements.values() {
+        let properties = u64::try_from(element.properties.len()).unwrap_or(u64::MAX);
         let per_element = match header.encoding {
-            Encoding::Ascii => 1,
+            Encoding::Ascii => properties.saturating_mul(2).max(1),
             Encoding::BinaryLittleEndian | Encoding::BinaryBigEndian => element
                 .properties
                 .values()
@@ -561,6 +612,9 @@ fn check_ply_payload_size(header: &Header, available: usize) -> Result<(), Strin
         };
         let count = u64::try_from(element.count).unwrap_or(u64::MAX);
         needed = needed.saturating_add(count.saturating_mul(per_element));
+    }
+    if header.encoding == Encoding::Ascii {
+        needed = needed.saturating_sub(1); // the last line may lack its newline
     }
     let available = u64::try_from(available).unwrap_or(u64::MAX);
     if needed > available {
@@ -633,11 +687,16 @@ fn read_ply(bytes: &[u8], source_name: &str) -> Result<RawMesh, MeshError> {
                 None
             };
             let Some(index32) = checked else {
-                return Err(MeshError::FaceIndexOutOfRange {
-                    source_name: source_name.to_owned(),
-                    face,
-                    vertex: index_as_u64(index),
-                    vertex_count,
+                return Err(match u64::try_from(index) {
+                    Ok(vertex) => MeshError::FaceIndexOutOfRange {
+                        source_name: source_name.to_owned(),
+                        face,
+                        vertex,
+                        vertex_count,
+                    },
+                    Err(_) => ply_error(format!(
+                        "face {face}: vertex index {index} is negative (PLY indices start at 0)"
+                    )),
                 });
             };
             polygon.push(index32);
@@ -1078,18 +1137,22 @@ mod tests {
             ),
             "{err}"
         );
-        for bad in ["f 1 -5 2", "f 0 1 2"] {
+        // Index 0 and a relative index before the first vertex are named as written, with
+        // the face and the line (never as vertex 18446744073709551615).
+        for (bad, want) in [
+            (
+                "f 1 -5 2",
+                "line 8: face 2: relative vertex index -5 is before the first vertex",
+            ),
+            (
+                "f 0 1 2",
+                "line 8: face 2: vertex index 0 is invalid (OBJ indices start at 1)",
+            ),
+        ] {
             let text = tetra_obj().replace("f 1 3 4", bad);
             let err = named(obj(&text), "test.obj");
             assert!(
-                matches!(
-                    err,
-                    MeshError::FaceIndexOutOfRange {
-                        face: 2,
-                        vertex: u64::MAX,
-                        ..
-                    }
-                ),
+                matches!(err, MeshError::Parse { .. }) && err.to_string().contains(want),
                 "{bad}: {err}"
             );
         }
@@ -1111,14 +1174,10 @@ mod tests {
         let text = tetra_ascii_ply().replace("3 1 3 2\n", "3 1 -1 2\n");
         let err = named(ply(text.as_bytes()), "test.ply");
         assert!(
-            matches!(
-                err,
-                MeshError::FaceIndexOutOfRange {
-                    face: 3,
-                    vertex: u64::MAX,
-                    ..
-                }
-            ),
+            matches!(err, MeshError::Parse { .. })
+                && err
+                    .to_string()
+                    .contains("face 3: vertex index -1 is negative"),
             "{err}"
         );
     }

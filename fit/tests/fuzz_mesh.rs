@@ -1,0 +1,473 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! Fuzz tests of fit's file readers: the OBJ and PLY mesh loaders
+//! ([`load_mesh_from_bytes`], [`load_mesh`]) and the glTF hand loader ([`load_gltf_hand`]).
+//!
+//! Inputs are byte-level mutations of the seed corpora in `tests/corpus/{obj,ply,gltf}/`
+//! (written by [`write_seed_corpus`] with the project's own writers and by hand) and raw
+//! bytes; see `tests/fuzz_support/mod.rs`. Every case must return (no panic, within the
+//! per-case time cap), and every error must name the file it was given. The seeds themselves
+//! must load, so the mutations start from inputs that reach the readers' deep paths.
+//! Also here: the caps (file size) and the OBJ index 0 error.
+//!
+//! Longer runs: `PROPTEST_CASES=100000 cargo test --release -p dexrig-fit --test fuzz_mesh`.
+
+mod fuzz_support;
+
+use std::path::Path;
+use std::sync::Arc;
+
+use dexrig_fit::hand::{load_gltf_hand, load_gltf_hand_file, Side, WEBXR_JOINTS};
+use dexrig_fit::mesh::{
+    load_mesh, load_mesh_from_bytes, shapes, write_obj, MeshError, MeshFormat, MeshUnits,
+};
+use fuzz_support::{config, corpus, input, run_case, Tally};
+use nalgebra::Vector3;
+use proptest::prelude::*;
+
+const CASES: u32 = 2048;
+const DIR: &str = env!("CARGO_MANIFEST_DIR");
+const REGRESSIONS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fuzz_mesh.proptest-regressions"
+);
+
+fn check_mesh(bytes: Vec<u8>, format: MeshFormat, tally: &Tally) {
+    let name = match format {
+        MeshFormat::Obj => "fuzz-input.obj",
+        MeshFormat::Ply => "fuzz-input.ply",
+    };
+    let r = load_mesh_from_bytes(&bytes, format, MeshUnits::Millimetres, name);
+    tally.record(&r);
+    if let Err(e) = r {
+        assert!(
+            e.to_string().contains(name),
+            "error does not name the file: {e}"
+        );
+    }
+}
+
+fn check_gltf(bytes: Vec<u8>, tally: &Tally) {
+    let r = load_gltf_hand(&bytes, Side::Right, "fuzz-input.glb");
+    tally.record(&r);
+    if let Err(e) = r {
+        assert!(
+            e.to_string().contains("fuzz-input.glb"),
+            "error does not name the file: {e}"
+        );
+    }
+}
+
+/// Runs the mesh readers' fuzz cases for one format; returns the tally.
+fn fuzz_format(reader: &str, format: MeshFormat) -> Arc<Tally> {
+    let seeds = corpus(DIR, reader);
+    let tally = Arc::new(Tally::default());
+    let t = tally.clone();
+    let mut runner = proptest::test_runner::TestRunner::new(config(CASES, REGRESSIONS));
+    runner
+        .run(&input(seeds), move |bytes| {
+            let t = t.clone();
+            run_case(&bytes, move |b| check_mesh(b, format, &t))
+        })
+        .unwrap();
+    tally
+}
+
+fn report(reader: &str, tally: &Tally) {
+    let ok = tally.ok.load(std::sync::atomic::Ordering::Relaxed);
+    let err = tally.err.load(std::sync::atomic::Ordering::Relaxed);
+    eprintln!("{reader}: {ok} inputs loaded, {err} refused with an error, 0 panics, 0 hangs");
+    assert!(
+        err > 0,
+        "{reader}: no mutated input was refused; is the fuzzing real?"
+    );
+}
+
+#[test]
+fn seeds_load() {
+    for (reader, format) in [("obj", MeshFormat::Obj), ("ply", MeshFormat::Ply)] {
+        for (i, seed) in corpus(DIR, reader).iter().enumerate() {
+            load_mesh_from_bytes(seed, format, MeshUnits::Metres, "seed")
+                .unwrap_or_else(|e| panic!("{reader} seed {i}: {e}"));
+        }
+    }
+    for seed in corpus(DIR, "gltf") {
+        let (model, report) = load_gltf_hand(&seed, Side::Right, "seed.glb").unwrap();
+        assert!(!model.faces.is_empty() && report.file_vertices > 0);
+    }
+}
+
+#[test]
+fn fuzz_obj() {
+    report("obj", &fuzz_format("obj", MeshFormat::Obj));
+}
+
+#[test]
+fn fuzz_ply() {
+    report("ply", &fuzz_format("ply", MeshFormat::Ply));
+}
+
+#[test]
+fn fuzz_gltf() {
+    let seeds = corpus(DIR, "gltf");
+    let tally = Arc::new(Tally::default());
+    let t = tally.clone();
+    let mut runner = proptest::test_runner::TestRunner::new(config(CASES, REGRESSIONS));
+    runner
+        .run(&input(seeds), move |bytes| {
+            let t = t.clone();
+            run_case(&bytes, move |b| check_gltf(b, &t))
+        })
+        .unwrap();
+    report("gltf", &tally);
+}
+
+proptest! {
+    #![proptest_config(config(32, REGRESSIONS))]
+    /// The path readers (`load_mesh`, `load_gltf_hand_file`) on a few mutated files: they
+    /// return, and name the path.
+    #[test]
+    fn fuzz_mesh_files(bytes in input(corpus(DIR, "ply")), obj in any::<bool>()) {
+        let dir = fuzz_support::temp_dir("mesh-file");
+        let path = dir.join(if obj { "m.obj" } else { "m.ply" });
+        std::fs::write(&path, &bytes).unwrap();
+        run_case(&bytes, move |_| {
+            if let Err(e) = load_mesh(&path, MeshUnits::Metres) {
+                assert!(e.to_string().contains("m."), "{e}");
+            }
+            let _ = load_gltf_hand_file(&path, Side::Left);
+        })?;
+    }
+}
+
+/// Found by `fuzz_gltf`: a primitive whose POSITION accessor index is out of range made the
+/// glTF validator (gltf-json 1.4.1) index out of bounds; it is an error naming the file.
+#[test]
+fn gltf_position_accessor_out_of_range_is_an_error() {
+    let mut bad = corpus(DIR, "gltf").remove(0);
+    let key = b"\"POSITION\":0";
+    let at = bad
+        .windows(key.len())
+        .position(|w| w == key)
+        .expect("the seed names its POSITION accessor");
+    bad[at + key.len() - 1] = b'9'; // same length: the GLB chunk sizes still hold
+    let e = load_gltf_hand(&bad, Side::Right, "oob.glb").unwrap_err();
+    assert!(e.to_string().contains("oob.glb"), "{e}");
+}
+
+/// OBJ indices start at 1: `f 0 1 2` is refused with a message that says so, naming the
+/// file, the face and the line (it used to say "vertex 18446744073709551615").
+#[test]
+fn obj_index_zero_is_named_as_invalid() {
+    let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n# comment\nf 0 1 2\n";
+    let e = load_mesh_from_bytes(text.as_bytes(), MeshFormat::Obj, MeshUnits::Metres, "z.obj")
+        .unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("z.obj")
+            && msg.contains("line 7")
+            && msg.contains("face 1")
+            && msg.contains("vertex index 0 is invalid (OBJ indices start at 1)"),
+        "{msg}"
+    );
+    assert!(!msg.contains("18446744073709551615"), "{msg}");
+    // A relative index before the first vertex is named as written, too.
+    let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -4\n";
+    let msg = load_mesh_from_bytes(text.as_bytes(), MeshFormat::Obj, MeshUnits::Metres, "n.obj")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("n.obj") && msg.contains("line 4") && msg.contains("-4"),
+        "{msg}"
+    );
+    assert!(!msg.contains("18446744073709551615"), "{msg}");
+    // Past the last vertex stays a FaceIndexOutOfRange with the zero-based index.
+    let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n";
+    let e = load_mesh_from_bytes(text.as_bytes(), MeshFormat::Obj, MeshUnits::Metres, "p.obj")
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            MeshError::FaceIndexOutOfRange {
+                face: 0,
+                vertex: 8,
+                vertex_count: 3,
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+/// `MAX_MESH_FILE_BYTES` (fit/src/mesh/io.rs; its module is private): 256 MiB. The glTF cap,
+/// `MAX_GLTF_FILE_BYTES`, is 64 MiB, so a file over this is over both.
+const MESH_CAP: u64 = 256 << 20;
+
+/// A mesh or glTF file larger than the cap is refused by its size, before it is read
+/// (a sparse file: no disk is used).
+#[test]
+fn oversized_files_are_refused_before_reading() {
+    let dir = fuzz_support::temp_dir("mesh-cap");
+    for name in ["big.obj", "big.ply", "big.glb"] {
+        let path = dir.join(name);
+        let f = std::fs::File::create(&path).unwrap();
+        f.set_len(MESH_CAP + 1).unwrap();
+        drop(f);
+        let msg = if name.ends_with(".glb") {
+            load_gltf_hand_file(&path, Side::Right)
+                .unwrap_err()
+                .to_string()
+        } else {
+            load_mesh(&path, MeshUnits::Metres).unwrap_err().to_string()
+        };
+        assert!(msg.contains(name) && msg.contains("cap"), "{msg}");
+        std::fs::remove_file(&path).unwrap();
+    }
+}
+
+/// PLY: an ascii header whose counts promise more values than the bytes that follow is
+/// refused before any element is read.
+#[test]
+fn ply_counts_beyond_the_file_are_refused() {
+    let text = "ply\nformat ascii 1.0\nelement vertex 1000\nproperty float x\nproperty float y\n\
+                property float z\nelement face 1\nproperty list uchar int vertex_indices\n\
+                end_header\n0 0 0\n";
+    let msg = load_mesh_from_bytes(text.as_bytes(), MeshFormat::Ply, MeshUnits::Metres, "c.ply")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("c.ply") && msg.contains("truncated"), "{msg}");
+}
+
+// ------------------------------------------------------------------------------------------
+// Seed corpus
+// ------------------------------------------------------------------------------------------
+
+/// The seed OBJ/PLY meshes: a coarse box (written with `write_obj`) and a tetrahedron.
+fn tetra() -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
+    (
+        vec![
+            [0.0, 0.0, 0.0],
+            [0.0, 0.1, 0.0],
+            [0.1, 0.0, 0.0],
+            [0.0, 0.0, 0.1],
+        ],
+        vec![[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]],
+    )
+}
+
+fn ply_header(encoding: &str, nv: usize, nf: usize) -> String {
+    format!(
+        "ply\nformat {encoding} 1.0\ncomment dexrig fuzz seed\nelement vertex {nv}\n\
+         property float x\nproperty float y\nproperty float z\nproperty uchar red\n\
+         element face {nf}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+}
+
+fn ply_binary(big_endian: bool) -> Vec<u8> {
+    let (v, f) = tetra();
+    let mut out = ply_header(
+        if big_endian {
+            "binary_big_endian"
+        } else {
+            "binary_little_endian"
+        },
+        v.len(),
+        f.len(),
+    )
+    .into_bytes();
+    for p in &v {
+        for c in p {
+            let x = *c as f32;
+            out.extend(if big_endian {
+                x.to_be_bytes()
+            } else {
+                x.to_le_bytes()
+            });
+        }
+        out.push(200);
+    }
+    for t in &f {
+        out.push(3);
+        for i in t {
+            let i = *i as i32;
+            out.extend(if big_endian {
+                i.to_be_bytes()
+            } else {
+                i.to_le_bytes()
+            });
+        }
+    }
+    out
+}
+
+/// A GLB file of a WebXR-skeleton hand: 25 joints in chains from the wrist (local
+/// translations), inverse bind matrices, and one small triangle skinned to each joint.
+pub fn seed_glb() -> Vec<u8> {
+    // Global rest positions (m): x along the fingers, y towards the thumb, z up from the back.
+    let mut global: Vec<[f32; 3]> = vec![[0.0; 3]; 25];
+    let mut parent: Vec<Option<usize>> = vec![None; 25];
+    let thumb = [
+        [0.02, 0.02, -0.01],
+        [0.04, 0.04, -0.01],
+        [0.05, 0.05, -0.01],
+        [0.06, 0.06, -0.01],
+    ];
+    for (k, p) in thumb.iter().enumerate() {
+        global[1 + k] = *p;
+        parent[1 + k] = Some(k); // wrist (0) → metacarpal (1) → … → tip (4)
+    }
+    for (finger, y) in [0.02_f32, 0.0, -0.01, -0.02].iter().enumerate() {
+        let base = 5 + 5 * finger;
+        for (k, x) in [0.02_f32, 0.09, 0.13, 0.16, 0.18].iter().enumerate() {
+            global[base + k] = [*x, *y, 0.0];
+            parent[base + k] = Some(if k == 0 { 0 } else { base + k - 1 });
+        }
+    }
+    let mut nodes = Vec::new();
+    for j in 0..25 {
+        let p = global[j];
+        let q = parent[j].map_or([0.0; 3], |pa| global[pa]);
+        let children: Vec<usize> = (0..25).filter(|c| parent[*c] == Some(j)).collect();
+        let mut n = serde_json::json!({
+            "name": WEBXR_JOINTS[j],
+            "translation": [p[0] - q[0], p[1] - q[1], p[2] - q[2]],
+        });
+        if !children.is_empty() {
+            n["children"] = serde_json::json!(children);
+        }
+        nodes.push(n);
+    }
+    nodes.push(serde_json::json!({"name": "hand", "mesh": 0, "skin": 0}));
+
+    let mut bin: Vec<u8> = Vec::new();
+    let mut views = Vec::new();
+    let mut push_view = |bin: &mut Vec<u8>, bytes: Vec<u8>| -> usize {
+        while !bin.len().is_multiple_of(4) {
+            bin.push(0);
+        }
+        views.push(serde_json::json!({
+            "buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len()
+        }));
+        bin.extend(bytes);
+        views.len() - 1
+    };
+    let mut pos = Vec::new();
+    let mut joints = Vec::new();
+    let mut weights = Vec::new();
+    let mut indices = Vec::new();
+    for (j, p) in global.iter().enumerate() {
+        for d in [[0.0_f32, 0.0, 0.0], [0.004, 0.0, 0.0], [0.0, 0.004, 0.001]] {
+            indices.push(u16::try_from(pos.len()).unwrap());
+            pos.push([p[0] + d[0], p[1] + d[1], p[2] + d[2]]);
+            joints.push([u16::try_from(j).unwrap(), 0, 0, 0]);
+            weights.push([1.0_f32, 0.0, 0.0, 0.0]);
+        }
+    }
+    let mut lo = [f32::MAX; 3];
+    let mut hi = [f32::MIN; 3];
+    for p in &pos {
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+        }
+    }
+    let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let v_pos = push_view(&mut bin, f32s(&pos.concat()));
+    let v_joints = push_view(
+        &mut bin,
+        joints
+            .concat()
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect(),
+    );
+    let v_weights = push_view(&mut bin, f32s(&weights.concat()));
+    let v_idx = push_view(
+        &mut bin,
+        indices.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    );
+    // Inverse bind matrices: the inverse of each joint's global (pure translation) transform,
+    // column-major.
+    let mut ibm = Vec::new();
+    for p in &global {
+        ibm.extend([1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        ibm.extend([-p[0], -p[1], -p[2], 1.0]);
+    }
+    let v_ibm = push_view(&mut bin, f32s(&ibm));
+    while !bin.len().is_multiple_of(4) {
+        bin.push(0);
+    }
+    let n = pos.len();
+    let json = serde_json::json!({
+        "asset": {"version": "2.0", "generator": "dexrig fuzz seed"},
+        "scene": 0,
+        "scenes": [{"nodes": [0, 25]}],
+        "nodes": nodes,
+        "skins": [{"name": "hand", "joints": (0..25).collect::<Vec<_>>(), "inverseBindMatrices": 4}],
+        "meshes": [{"primitives": [{
+            "attributes": {"POSITION": 0, "JOINTS_0": 1, "WEIGHTS_0": 2},
+            "indices": 3, "mode": 4
+        }]}],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": views,
+        "accessors": [
+            {"bufferView": v_pos, "componentType": 5126, "count": n, "type": "VEC3",
+             "min": lo, "max": hi},
+            {"bufferView": v_joints, "componentType": 5123, "count": n, "type": "VEC4"},
+            {"bufferView": v_weights, "componentType": 5126, "count": n, "type": "VEC4"},
+            {"bufferView": v_idx, "componentType": 5123, "count": n, "type": "SCALAR"},
+            {"bufferView": v_ibm, "componentType": 5126, "count": 25, "type": "MAT4"},
+        ],
+    });
+    let mut js = serde_json::to_vec(&json).unwrap();
+    while !js.len().is_multiple_of(4) {
+        js.push(b' ');
+    }
+    let total = 12 + 8 + js.len() + 8 + bin.len();
+    let mut out = Vec::new();
+    out.extend(b"glTF");
+    out.extend(2_u32.to_le_bytes());
+    out.extend(u32::try_from(total).unwrap().to_le_bytes());
+    out.extend(u32::try_from(js.len()).unwrap().to_le_bytes());
+    out.extend(b"JSON");
+    out.extend(js);
+    out.extend(u32::try_from(bin.len()).unwrap().to_le_bytes());
+    out.extend(b"BIN\0");
+    out.extend(bin);
+    out
+}
+
+/// Writes the seed corpus (run by hand after a format change:
+/// `cargo test --release -p dexrig-fit --test fuzz_mesh -- --ignored write_seed_corpus`).
+#[test]
+#[ignore = "writes the committed seed corpus"]
+fn write_seed_corpus() {
+    let root = Path::new(DIR).join("tests/corpus");
+    for d in ["obj", "ply", "gltf"] {
+        std::fs::create_dir_all(root.join(d)).unwrap();
+    }
+    let mut out = Vec::new();
+    let cube = shapes::box_mesh(Vector3::new(0.1, 0.06, 0.04), 0.05);
+    write_obj(&cube, &mut out).unwrap();
+    std::fs::write(root.join("obj/box_write_obj.obj"), &out).unwrap();
+    // By hand: groups, materials, texture and normal indices, relative indices, a quad.
+    std::fs::write(
+        root.join("obj/features.obj"),
+        "# dexrig fuzz seed\nmtllib none.mtl\no first\nv 0 0 0\nv 0.1 0 0\nv 0.1 0.1 0\n\
+         v 0 0.1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\ng quad\nusemtl a\ns 1\n\
+         f 1/1/1 2/2/1 3/3/1 4/1/1\no second\nv 0 0 0.1\nv 0.1 0 0.1\nv 0 0.1 0.1\n\
+         f -3//1 -2//1 -1//1\nl 1 2\np 3\n",
+    )
+    .unwrap();
+    let (v, f) = tetra();
+    let mut ascii = ply_header("ascii", v.len(), f.len());
+    for p in &v {
+        ascii += &format!("{} {} {} 10\n", p[0], p[1], p[2]);
+    }
+    for t in &f {
+        ascii += &format!("3 {} {} {}\n", t[0], t[1], t[2]);
+    }
+    std::fs::write(root.join("ply/tetra_ascii.ply"), ascii).unwrap();
+    std::fs::write(root.join("ply/tetra_le.ply"), ply_binary(false)).unwrap();
+    std::fs::write(root.join("ply/tetra_be.ply"), ply_binary(true)).unwrap();
+    std::fs::write(root.join("gltf/webxr_skeleton.glb"), seed_glb()).unwrap();
+}
