@@ -3,9 +3,17 @@
 //! `demo.mcap`, and the daemon's summary is printed: frames, partial and dropped sets, latency
 //! (capture → pose published), and object ADD-S and hand MPJPE of the poses it published,
 //! scored against the sim scene here, outside the daemon.
+//!
+//! **Stopping.** SIGINT, SIGTERM or SIGHUP to the demo, in any phase (pre-rendering, waiting
+//! for the cameras, running): the daemon gets SIGTERM first (it finalises `demo.mcap`), then
+//! every other child process; a child still running [`STOP_GRACE`] after its SIGTERM gets
+//! SIGKILL. The demo exits (status 130) once none of its children runs. When the demo itself is
+//! SIGKILLed (no handler can run), the daemon notices through `--parent-pid` (its parent pid
+//! changes) and stops as on SIGTERM.
 
-use std::path::PathBuf;
-use std::time::Duration;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use dexrig_fitd::Summary;
 
@@ -56,11 +64,107 @@ fn lead() -> Duration {
     Duration::from_millis(500)
 }
 
-/// Runs the demo.
+/// How long a child may take to stop after SIGTERM before SIGKILL (the daemon finalises the
+/// recording in this time).
+pub const STOP_GRACE: Duration = Duration::from_secs(15);
+
+/// Set once a stop signal arrived: the handler thread stops the children and exits.
+static STOPPING: AtomicBool = AtomicBool::new(false);
+
+/// The live (not yet exited: zombies excluded) child processes of `parent`, with their
+/// command names, from `/proc`.
+fn live_children(parent: u32) -> Vec<(u32, String)> {
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter_map(|pid| {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+            // pid (comm) state ppid …; comm may hold spaces and parentheses.
+            let open = stat.find('(')?;
+            let close = stat.rfind(')')?;
+            let comm = stat.get(open + 1..close)?.to_owned();
+            let mut rest = stat.get(close + 1..)?.split_whitespace();
+            let state = rest.next()?;
+            let ppid: u32 = rest.next()?.parse().ok()?;
+            (ppid == parent && state != "Z" && state != "X").then_some((pid, comm))
+        })
+        .collect()
+}
+
+fn send(pid: u32, sig: rustix::process::Signal) {
+    if let Some(p) = i32::try_from(pid)
+        .ok()
+        .and_then(rustix::process::Pid::from_raw)
+    {
+        let _ = rustix::process::kill_process(p, sig);
+    }
+}
+
+/// Stops the children matching `pick`: SIGTERM to each (new ones too, as they appear),
+/// SIGKILL to any still running after [`STOP_GRACE`]; returns once none runs (or a hard cap
+/// of twice the grace passed).
+fn stop_children(me: u32, pick: impl Fn(&str) -> bool) {
+    let start = Instant::now();
+    let mut termed = std::collections::BTreeSet::new();
+    loop {
+        let live: Vec<u32> = live_children(me)
+            .into_iter()
+            .filter(|(_, comm)| pick(comm))
+            .map(|(pid, _)| pid)
+            .collect();
+        if live.is_empty() || start.elapsed() > 2 * STOP_GRACE {
+            return;
+        }
+        let kill = start.elapsed() > STOP_GRACE;
+        for pid in live {
+            if kill {
+                send(pid, rustix::process::Signal::KILL);
+            } else if termed.insert(pid) {
+                send(pid, rustix::process::Signal::TERM);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The stop handler: the daemon first (it finalises the recording), then every other child;
+/// then the work folder is removed and the demo exits with status 130.
+fn on_stop(work_dir: &Path) {
+    if STOPPING.swap(true, Ordering::SeqCst) {
+        return;
+    }
+    let me = std::process::id();
+    eprintln!(
+        "dexrig demo: stopping: SIGTERM to the daemon, then the cameras (SIGKILL after {} s)",
+        STOP_GRACE.as_secs()
+    );
+    stop_children(me, |comm| comm == "dexrig-fitd");
+    stop_children(me, |_| true);
+    let _ = std::fs::remove_dir_all(work_dir);
+    eprintln!("dexrig demo: stopped; its processes are gone");
+    std::process::exit(130);
+}
+
+/// Runs the demo. SIGINT, SIGTERM or SIGHUP stop it and its processes (see the module
+/// documentation); the process then exits with status 130.
 ///
 /// # Errors
 /// Missing binaries, or a process that fails (its log is quoted).
 pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
+    let r = run_rig(opts);
+    if STOPPING.load(Ordering::SeqCst) {
+        // The handler thread is stopping the children and exits the process; what failed
+        // here failed because of it.
+        loop {
+            std::thread::park();
+        }
+    }
+    r
+}
+
+fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     if !(opts.seconds.is_finite() && opts.seconds > 0.0) {
         anyhow::bail!("--seconds {}: not a positive duration", opts.seconds);
     }
@@ -74,6 +178,9 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     };
     let _ = std::fs::remove_file(&mcap);
     let work_dir = std::env::temp_dir().join(format!("dexrig-demo-{}", std::process::id()));
+    let handler_dir = work_dir.clone();
+    ctrlc::set_handler(move || on_stop(&handler_dir))
+        .map_err(|e| anyhow::anyhow!("cannot install the SIGINT/SIGTERM/SIGHUP handler: {e}"))?;
     let mut notes = Vec::new();
     let hand = match opts.hand {
         dexrig_capture::sim::SimHand::Webxr
@@ -107,6 +214,8 @@ pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         depth_every: opts.depth_every,
         scene: scene_spec,
         tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
+        // The daemon stops by itself if the demo is SIGKILLed.
+        daemon_args: vec!["--parent-pid".into(), std::process::id().to_string()],
         ..RigSpec::sim("demo", work_dir.clone(), Some(mcap))?
     };
     let lead = lead();

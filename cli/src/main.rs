@@ -94,7 +94,7 @@ struct SceneArgs {
     #[arg(long, default_value = "webxr", value_parser = ["default", "webxr"])]
     hand_model: String,
     /// The rendered hand's size (0.8–1.2).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = flag::hand_scale)]
     hand_scale: f64,
     /// `right` or `left`.
     #[arg(long, default_value = "right", value_parser = ["right", "left"])]
@@ -122,11 +122,11 @@ impl SceneArgs {
 
 #[derive(Args, Debug)]
 struct DemoArgs {
-    /// Seconds of the scripted grasp (30 fps).
-    #[arg(long, default_value_t = 10.0)]
+    /// Seconds of the scripted grasp (30 fps), above 0, at most 86400.
+    #[arg(long, default_value_t = 10.0, value_parser = flag::seconds)]
     seconds: f64,
     /// Simulated cameras (1–8).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = flag::sim_cameras)]
     cameras: usize,
     /// The recording.
     #[arg(long, default_value = "demo.mcap")]
@@ -139,7 +139,7 @@ struct DemoArgs {
     scene: SceneArgs,
     /// Record the depth of every N-th frame set (the daemon's `logging.depth_every`); 1 makes
     /// a recording `dexrig fit` can fit again.
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     depth_every: u32,
     /// The single-process offline rigid demo (the options below apply to it only).
     #[arg(long)]
@@ -147,8 +147,8 @@ struct DemoArgs {
     /// Offline: built-in object to track: box, cylinder or sphere.
     #[arg(long, default_value = "box")]
     object: String,
-    /// Offline: frames to simulate (30 fps; 300 = 10 s).
-    #[arg(long, default_value_t = 300)]
+    /// Offline: frames to simulate (30 fps; 300 = 10 s), 1–100000.
+    #[arg(long, default_value_t = 300, value_parser = flag::frames)]
     frames: usize,
     /// Seed of the simulated depth noise.
     #[arg(long, default_value_t = 1)]
@@ -176,10 +176,10 @@ struct FitArgs {
     out: PathBuf,
     /// Start from the tracker's snapshot (`/fit/state`) at or before this many seconds after
     /// the first set.
-    #[arg(long)]
+    #[arg(long, value_parser = flag::from_s)]
     from_s: Option<f64>,
-    /// Solver threads (default: the configuration's).
-    #[arg(long)]
+    /// Solver threads, 1–256 (default: the configuration's).
+    #[arg(long, value_parser = flag::threads)]
     threads: Option<usize>,
     /// Start hand and objects from the recorded truth (default: as the recording was made).
     #[arg(long)]
@@ -206,8 +206,8 @@ struct RefineArgs {
     /// Units of the model files: mm (BOP) or m.
     #[arg(long, default_value = "mm")]
     model_units: MeshUnits,
-    /// Worker threads (results do not depend on it).
-    #[arg(long, default_value_t = 2)]
+    /// Worker threads, 1–256 (results do not depend on it).
+    #[arg(long, default_value_t = 2, value_parser = flag::threads)]
     threads: usize,
 }
 
@@ -221,18 +221,19 @@ enum BenchCommand {
         /// Points: raw little-endian f32 x,y,z triples (metres).
         #[arg(long)]
         points: PathBuf,
-        /// Rayon threads.
-        #[arg(long, default_value_t = 1)]
+        /// Rayon threads, 1–256.
+        #[arg(long, default_value_t = 1, value_parser = flag::threads)]
         threads: usize,
-        /// Association gate (m): only points within it are associated (and cheap to reject).
-        #[arg(long)]
+        /// Association gate (m, above 0, at most 10): only points within it are associated (and
+        /// cheap to reject).
+        #[arg(long, value_parser = flag::gate_m)]
         max_dist: Option<f64>,
-        /// Timed passes over all points (the median is reported).
-        #[arg(long, default_value_t = 15)]
+        /// Timed passes over all points (the median is reported), 1–1000.
+        #[arg(long, default_value_t = 15, value_parser = flag::passes)]
         passes: usize,
-        /// Also build and time a precomputed distance grid of this node spacing (m), and report
-        /// its error against the exact distance.
-        #[arg(long)]
+        /// Also build and time a precomputed distance grid of this node spacing (m, 0.0005–0.1),
+        /// and report its error against the exact distance.
+        #[arg(long, value_parser = flag::grid_m)]
         grid: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -241,8 +242,8 @@ enum BenchCommand {
     /// `dexrig refine`'s refinement on generated scenes with real YCB scans: small objects,
     /// glossy depth holes, a hand in front; starts 2 cm / 10° off the truth.
     Refine {
-        /// Trials per object and condition.
-        #[arg(long, default_value_t = 8)]
+        /// Trials per object and condition, 1–10000.
+        #[arg(long, default_value_t = 8, value_parser = flag::trials)]
         trials: usize,
         /// Seed of the scenes and starts.
         #[arg(long, default_value_t = 1)]
@@ -260,14 +261,14 @@ enum BenchCommand {
         /// Mesh (.obj/.ply, metres) or builtin:NAME.
         #[arg(long, default_value = "builtin:box")]
         mesh: String,
-        /// Perturbed starts.
-        #[arg(long, default_value_t = 10)]
+        /// Perturbed starts, 1–10000.
+        #[arg(long, default_value_t = 10, value_parser = flag::trials)]
         trials: usize,
-        /// Initial translation error (mm).
-        #[arg(long, default_value_t = 20.0)]
+        /// Initial translation error (mm, 0–1000).
+        #[arg(long, default_value_t = 20.0, value_parser = flag::init_mm)]
         init_mm: f64,
-        /// Initial rotation error (deg).
-        #[arg(long, default_value_t = 10.0)]
+        /// Initial rotation error (deg, 0–180).
+        #[arg(long, default_value_t = 10.0, value_parser = flag::init_deg)]
         init_deg: f64,
         /// Print JSON.
         #[arg(long)]
@@ -275,14 +276,14 @@ enum BenchCommand {
     },
     /// Per-frame time of the warm-started joint hand + object solve on the scripted grasp.
     Fit {
-        /// Point budget per frame (fused cloud voxel-downsampled to at most this).
-        #[arg(long, default_value_t = 20000)]
+        /// Point budget per frame (fused cloud voxel-downsampled to at most this), 100–2000000.
+        #[arg(long, default_value_t = 20000, value_parser = flag::budget_points)]
         points: usize,
-        /// Rayon threads.
-        #[arg(long, default_value_t = 2)]
+        /// Rayon threads, 1–256.
+        #[arg(long, default_value_t = 2, value_parser = flag::threads)]
         threads: usize,
-        /// Frames timed (from the start of the grasp's closing phase).
-        #[arg(long, default_value_t = 60)]
+        /// Frames timed (from the start of the grasp's closing phase), 1–10000.
+        #[arg(long, default_value_t = 60, value_parser = flag::bench_frames)]
         frames: usize,
         /// Exact BVH for the object instead of its 2 mm distance grid.
         #[arg(long)]
@@ -290,11 +291,11 @@ enum BenchCommand {
         /// Early LM passes on the hand's per-bone grids, then exact ones (default: exact only).
         #[arg(long)]
         hand_grid: bool,
-        /// Exact-mesh linearisations after the hand's grid passes.
-        #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().hand_grid_exact_iterations)]
+        /// Exact-mesh linearisations after the hand's grid passes, 0–50.
+        #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().hand_grid_exact_iterations, value_parser = flag::iterations0)]
         hand_exact_iterations: usize,
-        /// Most LM linearisations per frame.
-        #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().max_iterations)]
+        /// Most LM linearisations per frame, 1–50.
+        #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().max_iterations, value_parser = flag::iterations)]
         max_iterations: usize,
         /// Print JSON.
         #[arg(long)]
@@ -303,14 +304,14 @@ enum BenchCommand {
     /// Publish → receive latency of 640×480 depth frames from N camera processes: iceoryx2
     /// shared memory (zero-copy), then a copying Unix socket, each for SECONDS, same frames.
     Transport {
-        /// Camera (publisher) processes.
-        #[arg(long, default_value_t = 8)]
+        /// Camera (publisher) processes, 1–64.
+        #[arg(long, default_value_t = 8, value_parser = flag::publishers)]
         cameras: usize,
-        /// Frames per second per camera (Hz).
-        #[arg(long, default_value_t = 30.0)]
+        /// Frames per second per camera (Hz, 0.1–1000).
+        #[arg(long, default_value_t = 30.0, value_parser = flag::fps)]
         fps: f64,
-        /// Publishing time per transport (s).
-        #[arg(long, default_value_t = 20.0)]
+        /// Publishing time per transport (s, above 0, at most 3600).
+        #[arg(long, default_value_t = 20.0, value_parser = flag::bench_seconds)]
         seconds: f64,
         /// Noise seed of the pre-rendered sim frames.
         #[arg(long, default_value_t = 1)]
@@ -326,14 +327,14 @@ enum BenchCommand {
     /// Per-frame per-camera time of the simulated D415 (render, noise before/after edge
     /// artefacts, quantisation), one thread.
     SimRender {
-        /// Cameras of the sim rig.
-        #[arg(long, default_value_t = 8)]
+        /// Cameras of the sim rig (1–8).
+        #[arg(long, default_value_t = 8, value_parser = flag::sim_cameras)]
         cameras: usize,
-        /// Grasp slots per camera, spread over the script.
-        #[arg(long, default_value_t = 30)]
+        /// Grasp slots per camera, spread over the script, 1–10000.
+        #[arg(long, default_value_t = 30, value_parser = flag::bench_frames)]
         frames: usize,
-        /// Frame rate for the cores-needed figure (Hz).
-        #[arg(long, default_value_t = 30.0)]
+        /// Frame rate for the cores-needed figure (Hz, 0.1–1000).
+        #[arg(long, default_value_t = 30.0, value_parser = flag::fps)]
         fps: f64,
         /// Noise seed.
         #[arg(long, default_value_t = 1)]
@@ -346,20 +347,20 @@ enum BenchCommand {
     /// per-stage latency from capture, dropped/partial frame sets, CPU per process.
     Latency {
         /// Camera processes (1–8).
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = 8, value_parser = flag::sim_cameras)]
         cameras: usize,
-        /// Frames per second (Hz).
-        #[arg(long, default_value_t = 30.0)]
+        /// Frames per second (Hz, 0.1–1000).
+        #[arg(long, default_value_t = 30.0, value_parser = flag::fps)]
         fps: f64,
-        /// Measured seconds (after every camera is ready).
-        #[arg(long, default_value_t = 60.0)]
+        /// Measured seconds (after every camera is ready), above 0, at most 86400.
+        #[arg(long, default_value_t = 60.0, value_parser = flag::seconds)]
         seconds: f64,
         /// Render live instead of publishing pre-rendered frames.
         #[arg(long)]
         live: bool,
         /// Run N busy threads beside the rig for its whole length (the other work of a rig
-        /// computer: a viewer, a copy job). The JSON records it as `load`.
-        #[arg(long, default_value_t = 0)]
+        /// computer: a viewer, a copy job), 0–64. The JSON records it as `load`.
+        #[arg(long, default_value_t = 0, value_parser = flag::load)]
         load: usize,
         /// Print JSON.
         #[arg(long)]
@@ -371,11 +372,11 @@ enum BenchCommand {
     Accuracy {
         #[command(flatten)]
         scene: SceneArgs,
-        /// Seconds of pose sets scored.
-        #[arg(long, default_value_t = 20.0)]
+        /// Seconds of pose sets scored, above 0, at most 86400.
+        #[arg(long, default_value_t = 20.0, value_parser = flag::seconds)]
         seconds: f64,
-        /// Busy threads beside the rig for its whole length (a slower machine).
-        #[arg(long, default_value_t = 0)]
+        /// Busy threads beside the rig for its whole length (a slower machine), 0–64.
+        #[arg(long, default_value_t = 0, value_parser = flag::load)]
         load: usize,
         /// `estimate`: the daemon estimates the subject's hand shape from its first tracked
         /// sets, then freezes it; `fixed`: it keeps its model's own shape.
@@ -391,8 +392,8 @@ enum BenchCommand {
         /// Transport.
         #[arg(long)]
         transport: bench_transport::Transport,
-        /// Camera index.
-        #[arg(long)]
+        /// Camera index (0–63).
+        #[arg(long, value_parser = flag::camera_index)]
         camera: usize,
         /// Rig prefix of the service names.
         #[arg(long)]
@@ -400,17 +401,17 @@ enum BenchCommand {
         /// Socket path (uds).
         #[arg(long)]
         socket: Option<PathBuf>,
-        /// Frames per second (Hz).
-        #[arg(long)]
+        /// Frames per second (Hz, 0.1–1000).
+        #[arg(long, value_parser = flag::fps)]
         fps: f64,
-        /// Publishing time (s).
-        #[arg(long)]
+        /// Publishing time (s, above 0, at most 3600).
+        #[arg(long, value_parser = flag::bench_seconds)]
         seconds: f64,
-        /// Frame width (px).
-        #[arg(long)]
+        /// Frame width (px, 1–4096).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
         width: u32,
-        /// Frame height (px).
-        #[arg(long)]
+        /// Frame height (px, 1–4096).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
         height: u32,
         /// Offset of this camera's slots from the common start (ns).
         #[arg(long, default_value_t = 0)]
@@ -421,11 +422,11 @@ enum BenchCommand {
         /// Mesh (.obj/.ply, metres) or builtin:NAME.
         #[arg(long)]
         mesh: String,
-        /// Number of points.
-        #[arg(long)]
+        /// Number of points, 1–20000000 (what `bench sdf --points` reads).
+        #[arg(long, value_parser = flag::point_count)]
         count: usize,
-        /// RMS distance from the surface (m).
-        #[arg(long, default_value_t = 0.005)]
+        /// RMS distance from the surface (m, 0–1).
+        #[arg(long, default_value_t = 0.005, value_parser = flag::shell_m)]
         shell: f64,
         /// Seed.
         #[arg(long, default_value_t = 12345)]
@@ -855,5 +856,131 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+/// Range-checked flag values: clap reports a value outside its range as an error naming the
+/// flag (`invalid value '10000' for '--threads <THREADS>': 10000: use 1 to 256`).
+mod flag {
+    /// An integer in `lo..=hi`.
+    fn int(s: &str, lo: usize, hi: usize) -> Result<usize, String> {
+        let v: usize = s
+            .trim()
+            .parse()
+            .map_err(|e| format!("{s:?}: not a whole number ({e})"))?;
+        if (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(format!("{v}: use {lo} to {hi}"))
+        }
+    }
+
+    /// A finite number in `lo..=hi` (above `lo` when `open`).
+    fn real(s: &str, lo: f64, hi: f64, open: bool, unit: &str) -> Result<f64, String> {
+        let v: f64 = s
+            .trim()
+            .parse()
+            .map_err(|e| format!("{s:?}: not a number ({e})"))?;
+        let low_ok = if open { v > lo } else { v >= lo };
+        if v.is_finite() && low_ok && v <= hi {
+            Ok(v)
+        } else if open {
+            Err(format!("{v}: use above {lo}, at most {hi}{unit}"))
+        } else {
+            Err(format!("{v}: use {lo} to {hi}{unit}"))
+        }
+    }
+
+    /// Worker or solver threads: 1–256 (more only cost memory and start-up time).
+    pub fn threads(s: &str) -> Result<usize, String> {
+        int(s, 1, 256)
+    }
+    /// Cameras of the built-in sim rig: 1–8.
+    pub fn sim_cameras(s: &str) -> Result<usize, String> {
+        int(s, 1, 8)
+    }
+    /// Publisher processes of `bench transport`: 1–64.
+    pub fn publishers(s: &str) -> Result<usize, String> {
+        int(s, 1, 64)
+    }
+    /// A camera index: 0–63.
+    pub fn camera_index(s: &str) -> Result<usize, String> {
+        int(s, 0, 63)
+    }
+    /// Busy threads beside a benchmark: 0–64.
+    pub fn load(s: &str) -> Result<usize, String> {
+        int(s, 0, 64)
+    }
+    /// Frames of the offline demo: 1–100000 (about 55 min at 30 fps).
+    pub fn frames(s: &str) -> Result<usize, String> {
+        int(s, 1, 100_000)
+    }
+    /// Frames or slots of a benchmark: 1–10000.
+    pub fn bench_frames(s: &str) -> Result<usize, String> {
+        int(s, 1, 10_000)
+    }
+    /// Trials of a benchmark: 1–10000.
+    pub fn trials(s: &str) -> Result<usize, String> {
+        int(s, 1, 10_000)
+    }
+    /// Timed passes: 1–1000.
+    pub fn passes(s: &str) -> Result<usize, String> {
+        int(s, 1, 1000)
+    }
+    /// LM linearisations: 1–50 (as `[solver] max_passes`).
+    pub fn iterations(s: &str) -> Result<usize, String> {
+        int(s, 1, 50)
+    }
+    /// LM linearisations that may be none: 0–50.
+    pub fn iterations0(s: &str) -> Result<usize, String> {
+        int(s, 0, 50)
+    }
+    /// A point budget: 100–2000000 (as `[solver] max_points`).
+    pub fn budget_points(s: &str) -> Result<usize, String> {
+        int(s, 100, 2_000_000)
+    }
+    /// Points written by `bench points`: 1 to what `bench sdf` reads.
+    pub fn point_count(s: &str) -> Result<usize, String> {
+        int(s, 1, dexrig::points_io::MAX_POINTS)
+    }
+    /// A run length: above 0, at most 86400 s.
+    pub fn seconds(s: &str) -> Result<f64, String> {
+        real(s, 0.0, 86_400.0, true, " s")
+    }
+    /// A benchmark's publishing time: above 0, at most 3600 s.
+    pub fn bench_seconds(s: &str) -> Result<f64, String> {
+        real(s, 0.0, 3600.0, true, " s")
+    }
+    /// A time into a recording: 0 to 10^9 s.
+    pub fn from_s(s: &str) -> Result<f64, String> {
+        real(s, 0.0, 1e9, false, " s")
+    }
+    /// A frame rate: 0.1–1000 Hz.
+    pub fn fps(s: &str) -> Result<f64, String> {
+        real(s, 0.1, 1000.0, false, " Hz")
+    }
+    /// The rendered hand's size: 0.8–1.2.
+    pub fn hand_scale(s: &str) -> Result<f64, String> {
+        real(s, 0.8, 1.2, false, "")
+    }
+    /// An association gate: above 0, at most 10 m.
+    pub fn gate_m(s: &str) -> Result<f64, String> {
+        real(s, 0.0, 10.0, true, " m")
+    }
+    /// A distance-grid spacing: 0.0005–0.1 m.
+    pub fn grid_m(s: &str) -> Result<f64, String> {
+        real(s, 0.0005, 0.1, false, " m")
+    }
+    /// A surface shell: 0–1 m.
+    pub fn shell_m(s: &str) -> Result<f64, String> {
+        real(s, 0.0, 1.0, false, " m")
+    }
+    /// A start's translation error: 0–1000 mm.
+    pub fn init_mm(s: &str) -> Result<f64, String> {
+        real(s, 0.0, 1000.0, false, " mm")
+    }
+    /// A start's rotation error: 0–180 deg.
+    pub fn init_deg(s: &str) -> Result<f64, String> {
+        real(s, 0.0, 180.0, false, " deg")
     }
 }

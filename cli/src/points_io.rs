@@ -10,14 +10,24 @@ use dexrig_fit::rng::Rng;
 /// Errors reading a point file.
 #[derive(Debug, thiserror::Error)]
 pub enum PointsError {
-    /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    /// The file could not be read or written (the cause is in the message only, so `{:#}`
+    /// chains do not repeat it).
+    #[error("{path}: {cause}")]
     Io {
         /// File path.
         path: String,
         /// Cause.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
+    },
+    /// More than [`MAX_POINTS`] points (a device such as `/dev/zero`, or the wrong file).
+    #[error("{path}: more than {max} points ({max_mb} MB): not a point file for a benchmark")]
+    TooLarge {
+        /// File path.
+        path: String,
+        /// [`MAX_POINTS`].
+        max: usize,
+        /// The byte cap in MB.
+        max_mb: usize,
     },
     /// The size is not a multiple of 12 bytes.
     #[error("{path}: {len} bytes is not a whole number of f32 xyz triples (12 bytes each)")]
@@ -43,16 +53,40 @@ pub enum PointsError {
     },
 }
 
-/// Reads a raw f32 xyz file.
+/// Most points [`read_points`] reads (240 MB of f32 xyz); the benchmarks use 200,000.
+pub const MAX_POINTS: usize = 20_000_000;
+
+/// Reads a raw f32 xyz file of at most [`MAX_POINTS`] points. The cap is applied while
+/// reading, so a device or pipe without a size (`/dev/zero`) is refused too.
 ///
 /// # Errors
-/// IO errors, a size that is not a multiple of 12, non-finite coordinates, an empty file.
+/// IO errors, a file over the cap, a size that is not a multiple of 12, non-finite
+/// coordinates, an empty file.
 pub fn read_points(path: &Path) -> Result<Vec<Vec3>, PointsError> {
+    use std::io::Read;
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| PointsError::Io {
+    let io = |cause| PointsError::Io {
         path: name.clone(),
-        source,
-    })?;
+        cause,
+    };
+    let cap = MAX_POINTS * 12;
+    let too_large = || PointsError::TooLarge {
+        path: name.clone(),
+        max: MAX_POINTS,
+        max_mb: cap >> 20,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    if usize::try_from(len).map_or(true, |l| l > cap) {
+        return Err(too_large());
+    }
+    let mut bytes = Vec::new();
+    file.take(cap as u64 + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() > cap {
+        return Err(too_large());
+    }
     if bytes.len() % 12 != 0 {
         return Err(PointsError::Size {
             path: name,
@@ -85,9 +119,9 @@ pub fn write_points(path: &Path, points: &[Vec3]) -> Result<(), PointsError> {
             bytes.extend_from_slice(&(c as f32).to_le_bytes());
         }
     }
-    std::fs::write(path, bytes).map_err(|source| PointsError::Io {
+    std::fs::write(path, bytes).map_err(|cause| PointsError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     })
 }
 

@@ -128,13 +128,12 @@ pub enum RefineError {
     #[error(transparent)]
     Bop(#[from] crate::bop_io::BopError),
     /// The output could not be written.
-    #[error("{path}: cannot write output: {source}")]
+    #[error("{path}: cannot write output: {cause}")]
     Output {
         /// Output path.
         path: PathBuf,
-        /// Cause.
-        #[source]
-        source: std::io::Error,
+        /// Cause (in the message only, so `{:#}` chains do not repeat it).
+        cause: std::io::Error,
     },
 }
 
@@ -212,15 +211,13 @@ pub fn run(
             extra
         };
     }
-    let file = std::fs::File::create(out).map_err(|source| RefineError::Output {
+    let file = std::fs::File::create(out).map_err(|cause| RefineError::Output {
         path: out.to_owned(),
-        source,
+        cause,
     })?;
-    write_estimates(std::io::BufWriter::new(file), &rows).map_err(|source| {
-        RefineError::Output {
-            path: out.to_owned(),
-            source,
-        }
+    write_estimates(std::io::BufWriter::new(file), &rows).map_err(|cause| RefineError::Output {
+        path: out.to_owned(),
+        cause,
     })?;
     summary.written = rows.len();
     Ok(summary)
