@@ -154,6 +154,34 @@ fn gltf_position_accessor_out_of_range_is_an_error() {
     assert!(e.to_string().contains("oob.glb"), "{e}");
 }
 
+/// A node chain 200 000 deep (each node the only child of the one before) is resolved
+/// without recursion: the loader returns an error (no skinned mesh), it does not overflow
+/// the test thread's stack. Likewise a parent cycle.
+#[test]
+fn deep_and_cyclic_node_chains_return() {
+    let n = 200_000;
+    let mut nodes = String::new();
+    for i in 0..n {
+        if i > 0 {
+            nodes.push(',');
+        }
+        if i + 1 < n {
+            nodes += &format!("{{\"children\":[{}],\"translation\":[0.001,0,0]}}", i + 1);
+        } else {
+            nodes += "{}";
+        }
+    }
+    let json = format!(
+        "{{\"asset\":{{\"version\":\"2.0\"}},\"scene\":0,\"scenes\":[{{\"nodes\":[0]}}],\"nodes\":[{nodes}]}}"
+    );
+    let e = load_gltf_hand(json.as_bytes(), Side::Right, "deep.gltf").unwrap_err();
+    assert!(e.to_string().contains("deep.gltf"), "{e}");
+    let cyclic =
+        "{\"asset\":{\"version\":\"2.0\"},\"nodes\":[{\"children\":[1]},{\"children\":[0]}]}";
+    let e = load_gltf_hand(cyclic.as_bytes(), Side::Right, "cycle.gltf").unwrap_err();
+    assert!(e.to_string().contains("cycle.gltf"), "{e}");
+}
+
 /// OBJ indices start at 1: `f 0 1 2` is refused with a message that says so, naming the
 /// file, the face and the line (it used to say "vertex 18446744073709551615").
 #[test]
