@@ -983,7 +983,7 @@ mod tests {
             let e = create_node_with(&cfg, &origin, "test node", SignalHandlingMode::Disabled)
                 .err()
                 .map(|e| e.to_string());
-            Ok((hint, e))
+            Ok::<_, rustix::io::Errno>((hint, e))
         })
         .join()
         .unwrap();
