@@ -264,31 +264,7 @@ impl Stream {
     /// What was skipped so far as unreadable, if anything: chunks, messages and bytes lost,
     /// and the first problems with their offsets.
     fn damage(&self) -> Option<String> {
-        let r = self.salvager.report();
-        if r.errors_total == 0 && r.bytes_lost == 0 && r.chunks_lost == 0 {
-            return None;
-        }
-        let mut s = format!(
-            "skipped {} unreadable chunk(s), {}{} message(s), {} of {} bytes",
-            r.chunks_lost,
-            r.messages_lost,
-            if r.messages_lost_is_lower_bound {
-                " or more"
-            } else {
-                ""
-            },
-            r.bytes_lost,
-            r.bytes_total
-        );
-        for e in r.errors.iter().take(3) {
-            s.push_str("; ");
-            s.push_str(e);
-        }
-        let more = r.errors_total.saturating_sub(3);
-        if more > 0 {
-            s.push_str(&format!("; {more} more problem(s)"));
-        }
-        Some(s)
+        self.salvager.report().damage_summary()
     }
 }
 

@@ -1,5 +1,7 @@
-//! `dexrig inspect FILE.mcap`: what a recording holds, read linearly (never loaded whole, and
-//! a cut or corrupt file is read up to where it breaks): per topic its schema, message count,
+//! `dexrig inspect FILE.mcap`: what a recording holds, read linearly by the salvaging scanner
+//! of `dexrig-salvage` (never loaded whole; in a cut or corrupt file every readable chunk is
+//! read, damaged ones are skipped and named in `error`, and no header field can make it
+//! allocate more than the file holds): per topic its schema, message count,
 //! bytes and rate; the span of log times; each camera's depth frames and the gaps between them;
 //! the sets the daemon dropped or fitted partial (its last `/diag/stats`); the metadata records;
 //! and whether the file ends with its summary. Any MCAP file is listed, a dexrig one or not
@@ -7,11 +9,10 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::Read;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
-use mcap::records::Record;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 
 use dexrig_ipc_schema::recording::{self as rec, Topic};
 
@@ -86,9 +87,10 @@ pub struct Inspection {
     pub diag: Option<DiagCounts>,
     /// The file ends with its summary section (written when the recording was finished).
     pub summary_present: bool,
-    /// The whole file was read (no error, footer reached).
+    /// The whole file was read (nothing damaged, a valid footer reached).
     pub complete: bool,
-    /// Where reading stopped, when it did not reach the end.
+    /// What could not be read (chunks, messages and bytes skipped, the first problems with
+    /// their offsets), or that the file ends before its footer.
     pub error: Option<String>,
 }
 
@@ -158,70 +160,132 @@ pub fn inspect(path: &Path) -> Result<Inspection, InspectError> {
         complete: false,
         error: None,
     };
+    let (library, profile) = read_header(&mut file);
+    out.library = library;
+    out.profile = profile;
+    let footer_summary = read_footer(&mut file, bytes);
+    let mut salvager = match Salvager::new(file, path) {
+        Ok(s) => s,
+        Err(SalvageError::NotMcap { .. }) => {
+            return Err(InspectError::NotMcap {
+                path: name,
+                message: "it does not start with the MCAP magic".into(),
+            })
+        }
+        Err(e) => {
+            return Err(InspectError::NotMcap {
+                path: name,
+                message: e.to_string(),
+            })
+        }
+    };
     let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
     let mut channels: BTreeMap<u16, Channel> = BTreeMap::new();
     let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
-    let mut reader = LinearReader::new();
-    let mut any = false;
-    let result: Result<(), String> = (|| {
-        while let Some(event) = reader.next_event() {
-            match event.map_err(|e| e.to_string())? {
-                LinearReadEvent::ReadRequest(need) => {
-                    let n = file.read(reader.insert(need)).map_err(|e| e.to_string())?;
-                    reader.notify_read(n);
-                }
-                LinearReadEvent::Record { opcode, data } => {
-                    any = true;
-                    match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
-                        Record::Header(h) => {
-                            out.library = h.library;
-                            out.profile = h.profile;
-                        }
-                        Record::Schema { header, .. } => {
-                            schemas.insert(header.id, header.name);
-                        }
-                        Record::Channel(c) => {
-                            channels.insert(
-                                c.id,
-                                Channel {
-                                    topic: c.topic,
-                                    schema_id: c.schema_id,
-                                    encoding: c.message_encoding,
-                                },
-                            );
-                        }
-                        Record::Message { header, data } => {
-                            let Some(c) = channels.get(&header.channel_id) else {
-                                continue;
-                            };
-                            count(&mut out, &mut acc, c, &schemas, &header, &data);
-                        }
-                        Record::Metadata(m) => out.metadata.push(m.name),
-                        Record::Footer(f) => {
-                            out.summary_present = f.summary_start != 0;
-                            out.complete = true;
-                        }
-                        _ => {}
-                    }
-                }
+    let mut any = !out.library.is_empty() || !out.profile.is_empty();
+    let mut read_error = None;
+    for item in &mut salvager {
+        let item = match item {
+            Ok(i) => i,
+            Err(e) => {
+                read_error = Some(e.to_string());
+                break;
             }
+        };
+        any = true;
+        match item.record {
+            Salvaged::Schema(sc) => {
+                schemas.insert(sc.id, sc.name.clone());
+            }
+            Salvaged::Channel(c) => {
+                channels.insert(
+                    c.id,
+                    Channel {
+                        topic: c.topic.clone(),
+                        schema_id: c.schema.as_ref().map_or(0, |s| s.id),
+                        encoding: c.message_encoding.clone(),
+                    },
+                );
+            }
+            Salvaged::Message(m) => {
+                let c = channels.entry(m.channel.id).or_insert_with(|| Channel {
+                    topic: m.channel.topic.clone(),
+                    schema_id: m.channel.schema.as_ref().map_or(0, |s| s.id),
+                    encoding: m.channel.message_encoding.clone(),
+                });
+                let header = mcap::records::MessageHeader {
+                    channel_id: m.channel.id,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                };
+                count(&mut out, &mut acc, c, &schemas, &header, &m.data);
+            }
+            Salvaged::Metadata(m) => out.metadata.push(m.name),
+            Salvaged::Attachment(_) => {}
         }
-        Ok(())
-    })();
-    if let Err(e) = result {
-        if !any {
-            return Err(InspectError::NotMcap {
-                path: name,
-                message: e,
-            });
-        }
-        out.complete = false;
-        out.error = Some(e);
-    } else if !out.complete {
-        out.error = Some("the file ends before its footer (cut short)".into());
     }
+    let report = salvager.report();
+    let damage = report.damage_summary();
+    if !any {
+        return Err(InspectError::NotMcap {
+            path: name,
+            message: damage.unwrap_or_else(|| "nothing in it could be read".into()),
+        });
+    }
+    out.summary_present = report.had_summary && footer_summary == Some(true);
+    out.complete = report.had_summary && damage.is_none() && read_error.is_none();
+    out.error = match (read_error, damage) {
+        (Some(e), _) => Some(format!("reading failed: {e}")),
+        (None, Some(d)) => Some(d),
+        (None, None) if !report.had_summary => {
+            Some("the file ends before its footer (cut short)".into())
+        }
+        (None, None) => None,
+    };
     finish(&mut out, acc);
     Ok(out)
+}
+
+/// The Header record's library and profile, read from the first 4 KiB (bounded; empty
+/// strings where it is damaged).
+fn read_header(file: &mut File) -> (String, String) {
+    let mut head = Vec::new();
+    if file.by_ref().take(4096).read_to_end(&mut head).is_err() {
+        return (String::new(), String::new());
+    }
+    let _ = file.seek(SeekFrom::Start(0));
+    let string = |b: &[u8], at: usize| -> Option<(String, usize)> {
+        let n = u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize;
+        let s = std::str::from_utf8(b.get(at + 4..at.checked_add(4)?.checked_add(n)?)?).ok()?;
+        Some((s.to_owned(), at + 4 + n))
+    };
+    let parse = || -> Option<(String, String)> {
+        if head.get(..8)? != mcap::MAGIC || *head.get(8)? != 0x01 {
+            return None;
+        }
+        let (profile, at) = string(&head, 17)?;
+        let (library, _) = string(&head, at)?;
+        Some((library, profile))
+    };
+    parse().unwrap_or_default()
+}
+
+/// Whether the footer (the last 37 bytes, when they are one) points to a summary section;
+/// `None` without a footer.
+fn read_footer(file: &mut File, len: u64) -> Option<bool> {
+    if len < 8 + 37 {
+        return None;
+    }
+    let mut tail = [0u8; 37];
+    file.seek(SeekFrom::Start(len - 37)).ok()?;
+    file.read_exact(&mut tail).ok()?;
+    let _ = file.seek(SeekFrom::Start(0));
+    if tail[0] != 0x02 || tail[29..] != mcap::MAGIC[..] {
+        return None;
+    }
+    let summary_start = u64::from_le_bytes(tail.get(9..17)?.try_into().ok()?);
+    Some(summary_start != 0)
 }
 
 fn count(
@@ -360,5 +424,101 @@ pub fn print(r: &Inspection) {
     }
     if !r.metadata.is_empty() {
         println!("  metadata: {}", r.metadata.join(", "));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    /// A recording of `n` 1 KB messages on `/cam/A/depth`, in small zstd chunks.
+    fn recording(n: u32) -> Vec<u8> {
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(2048))
+            .library("test")
+            .create(std::io::Cursor::new(Vec::new()))
+            .unwrap();
+        let ch = w
+            .add_channel(0, "/cam/A/depth", "raw", &BTreeMap::new())
+            .unwrap();
+        for k in 0..n {
+            let t = 1_000_000_000 + u64::from(k) * 33_000_000;
+            let data: Vec<u8> = (0..1024u32).map(|i| (i * 31 + k * 7) as u8).collect();
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: k,
+                    log_time: t,
+                    publish_time: t,
+                },
+                &data,
+            )
+            .unwrap();
+        }
+        w.finish().unwrap();
+        w.into_inner().into_inner()
+    }
+
+    fn file(name: &str, bytes: &[u8]) -> std::path::PathBuf {
+        let p = std::env::temp_dir().join(format!("dexrig-inspect-{}-{name}", std::process::id()));
+        std::fs::write(&p, bytes).unwrap();
+        p
+    }
+
+    /// A record claiming 2^60 bytes (an abort in the mcap crate's reader before) and every
+    /// opcode with huge lengths: an error naming the file or a report, never an abort.
+    #[test]
+    fn huge_lengths_are_not_allocated() {
+        for op in 0u8..=0x10 {
+            for len in [1u64 << 60, u64::MAX, 1 << 33] {
+                let mut b = mcap::MAGIC.to_vec();
+                b.push(op);
+                b.extend_from_slice(&len.to_le_bytes());
+                let p = file("huge.mcap", &b);
+                match inspect(&p) {
+                    Ok(r) => assert!(!r.complete && r.messages == 0, "{r:?}"),
+                    Err(e) => assert!(e.to_string().contains("huge.mcap"), "{e}"),
+                }
+                let _ = std::fs::remove_file(&p);
+            }
+        }
+    }
+
+    /// One corrupt chunk in mid-file: the messages of every other chunk are counted, and the
+    /// damage is named.
+    #[test]
+    fn a_corrupt_chunk_costs_only_its_messages() {
+        let bytes = recording(40);
+        let whole = file("whole.mcap", &bytes);
+        let r = inspect(&whole).unwrap();
+        assert!(
+            r.complete && r.summary_present && r.error.is_none(),
+            "{r:?}"
+        );
+        assert_eq!((r.messages, r.library.as_str()), (40, "test"));
+        let s = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let mut chunks: Vec<_> = s
+            .chunk_indexes
+            .iter()
+            .map(|c| (c.chunk_start_offset, c.chunk_length))
+            .collect();
+        chunks.sort_unstable();
+        assert!(chunks.len() >= 6, "{} chunks", chunks.len());
+        let (off, len) = chunks[chunks.len() / 2];
+        let mut bad = bytes.clone();
+        for k in 0..8 {
+            bad[(off + len / 2) as usize + k] ^= 0x5a;
+        }
+        let p = file("mid.mcap", &bad);
+        let c = inspect(&p).unwrap();
+        let e = c.error.clone().unwrap_or_default();
+        assert!(!c.complete && e.contains("chunk"), "{c:?}");
+        assert!(c.messages < 40 && c.messages >= 40 - 4, "{c:?}");
+        // The last message (after the corrupt chunk) was read.
+        assert_eq!(c.end_ns, r.end_ns, "{c:?}");
+        let _ = std::fs::remove_file(&whole);
+        let _ = std::fs::remove_file(&p);
     }
 }

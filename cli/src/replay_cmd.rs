@@ -11,9 +11,10 @@
 //! behind, its control loop adapts, its latencies are measured — a live session, reproducible
 //! from a file.
 //!
-//! **The recording** is read once, cheaply: from its summary section (channel message counts,
-//! the `dexrig.config` metadata record by its index) when it has one, else linearly up to where
-//! it ends (a recording cut short replays up to its last readable frame). Its cameras are the
+//! **The recording** is read once, linearly, by the salvaging scanner of `dexrig-salvage`
+//! (message counts per topic, the depth's time span, the `dexrig.config` metadata record):
+//! every readable chunk, damaged ones skipped, no allocation larger than the file (a recording
+//! cut short or corrupt replays what was readable, with a warning). Its cameras are the
 //! serials of its `/cam/<serial>/depth` topics.
 //!
 //! **The daemon's configuration** is the recorded one (`dexrig.config`: the TOML text and the
@@ -67,17 +68,15 @@
 use crate::rig::{signal, wait_timeout};
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{IsTerminal, Read, Seek, SeekFrom};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
-use mcap::records::Record;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
-use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 
 use dexrig_fitd::config::Resolved;
 use dexrig_fitd::stats::Quantiles;
@@ -150,8 +149,7 @@ pub struct ReplaySummary {
     pub rig: String,
     /// Sets in the recording (`/fit/poses`, or `/raw/sets` of a raw recording).
     pub recorded_sets: u64,
-    /// Recorded seconds replayed: first to last depth frame (from a recording's summary: of
-    /// the chunks holding depth).
+    /// Recorded seconds replayed: first to last depth frame.
     pub recorded_seconds: f64,
     /// The recording ended mid-file: replayed up to its last readable frame.
     pub recording_truncated: bool,
@@ -197,7 +195,7 @@ struct Probe {
     fit_poses: u64,
     raw_sets: u64,
     truth: u64,
-    /// First and last depth message time (ns; from a summary: of the chunks holding depth).
+    /// First and last depth message time (log time, ns).
     first_ns: Option<u64>,
     last_ns: u64,
     /// Why a linear read stopped before the end.
@@ -247,145 +245,59 @@ impl Probe {
     }
 }
 
-/// The recording's summary section, if it has one with statistics (a finalised file).
-fn probe_summary(path: &Path) -> anyhow::Result<Option<Probe>> {
-    let name = path.display();
-    let mut f = File::open(path).with_context(|| format!("{name}: cannot open the recording"))?;
-    let mut r = SummaryReader::new();
-    while let Some(ev) = r.next_event() {
-        match ev {
-            // A file too short for a footer asks for a seek before its start: no summary.
-            Ok(SummaryReadEvent::ReadRequest(n)) => match f.read(r.insert(n)) {
-                Ok(got) => r.notify_read(got),
-                Err(_) => return Ok(None),
-            },
-            Ok(SummaryReadEvent::SeekRequest(to)) => match f.seek(to) {
-                Ok(pos) => r.notify_seeked(pos),
-                Err(_) => return Ok(None),
-            },
-            Err(_) => return Ok(None),
-        }
-    }
-    let Some(s) = r.finish() else {
-        return Ok(None);
-    };
-    let Some(stats) = &s.stats else {
-        return Ok(None);
-    };
-    let mut p = Probe::default();
-    let mut depth_channels = Vec::new();
-    for (id, n) in &stats.channel_message_counts {
-        if let Some(c) = s.channels.get(id) {
-            let t = Topic::parse(&c.topic);
-            if matches!(t, Topic::Depth(_)) {
-                depth_channels.push(*id);
-            }
-            p.count(&t, *n);
-        }
-    }
-    // The depth's span, to the chunk: from the first chunk holding depth to the last.
-    for c in &s.chunk_indexes {
-        if depth_channels
-            .iter()
-            .any(|id| c.message_index_offsets.contains_key(id))
-        {
-            p.time(c.message_start_time);
-            p.time(c.message_end_time);
-        }
-    }
-    if p.first_ns.is_none() && stats.message_count > 0 {
-        p.time(stats.message_start_time);
-        p.time(stats.message_end_time);
-    }
-    let Some(mi) = s
-        .metadata_indexes
-        .iter()
-        .find(|m| m.name == rec::CONFIG_METADATA)
-    else {
-        return Ok(Some(p));
-    };
-    // The index's length covers the record: opcode (1 byte), length (8), body.
-    let len = usize::try_from(mi.length).unwrap_or(usize::MAX);
-    if !(9..=64 << 20).contains(&len) {
-        return Ok(None);
-    }
-    let mut buf = vec![0u8; len];
-    f.seek(SeekFrom::Start(mi.offset))
-        .and_then(|_| f.read_exact(&mut buf))
-        .with_context(|| format!("{name}: cannot read the {} record", rec::CONFIG_METADATA))?;
-    match mcap::parse_record(buf[0], &buf[9..]) {
-        Ok(Record::Metadata(m)) => {
-            p.config = Some(m.metadata);
-            Ok(Some(p))
-        }
-        // A bad index: read the file linearly instead.
-        _ => Ok(None),
-    }
-}
-
-/// The recording read linearly, message headers only, up to where it ends or breaks.
+/// The recording read linearly by the salvaging scanner of `dexrig-salvage`: every readable
+/// chunk (damaged ones skipped and named in `truncated`), no allocation larger than the file.
 fn probe_linear(path: &Path) -> anyhow::Result<Probe> {
     let name = path.display();
-    let mut f = File::open(path).with_context(|| format!("{name}: cannot open the recording"))?;
-    let mut reader = LinearReader::new();
+    let bytes = std::fs::metadata(path).map_or(0, |m| m.len());
+    let mut s = match Salvager::open(path) {
+        Ok(s) => s,
+        Err(SalvageError::NotMcap { .. }) => bail!(
+            "{name}: not a readable MCAP recording ({bytes} bytes): it does not start with the MCAP magic"
+        ),
+        Err(e) => return Err(anyhow::Error::new(e)),
+    };
     let mut topics: BTreeMap<u16, Topic> = BTreeMap::new();
     let mut p = Probe::default();
     let mut records = 0u64;
-    while let Some(ev) = reader.next_event() {
-        let ev = match ev {
-            Ok(e) => e,
-            Err(e) if records == 0 => bail!(
-                "{name}: not a readable MCAP recording ({} bytes): {e}",
-                std::fs::metadata(path).map_or(0, |m| m.len())
-            ),
-            Err(e) => {
-                p.truncated = Some(e.to_string());
-                break;
+    for item in &mut s {
+        let item = item?;
+        records += 1;
+        match item.record {
+            Salvaged::Channel(c) => {
+                topics.insert(c.id, Topic::parse(&c.topic));
             }
-        };
-        match ev {
-            LinearReadEvent::ReadRequest(n) => {
-                let got = f
-                    .read(reader.insert(n))
-                    .with_context(|| format!("{name}: cannot read"))?;
-                reader.notify_read(got);
+            Salvaged::Metadata(m) if m.name == rec::CONFIG_METADATA && p.config.is_none() => {
+                p.config = Some(m.metadata);
             }
-            LinearReadEvent::Record { opcode, data } => {
-                records += 1;
-                match mcap::parse_record(opcode, data) {
-                    Ok(Record::Channel(c)) => {
-                        topics.insert(c.id, Topic::parse(&c.topic));
-                    }
-                    Ok(Record::Metadata(m)) if m.name == rec::CONFIG_METADATA => {
-                        if p.config.is_none() {
-                            p.config = Some(m.metadata);
-                        }
-                    }
-                    Ok(Record::Message { header, .. }) => {
-                        if let Some(t) = topics.get(&header.channel_id) {
-                            p.count(t, 1);
-                            if matches!(t, Topic::Depth(_)) {
-                                p.time(header.log_time);
-                            }
-                        }
-                    }
-                    Ok(_) => {}
-                    Err(e) => {
-                        p.truncated = Some(e.to_string());
-                        break;
-                    }
+            Salvaged::Message(m) => {
+                let t = topics
+                    .entry(m.channel.id)
+                    .or_insert_with(|| Topic::parse(&m.channel.topic));
+                p.count(t, 1);
+                if matches!(t, Topic::Depth(_)) {
+                    p.time(m.log_time);
                 }
             }
+            _ => {}
         }
     }
+    let damage = s.report().damage_summary();
+    if records == 0 {
+        bail!(
+            "{name}: not a readable MCAP recording ({bytes} bytes): {}",
+            damage.as_deref().unwrap_or("nothing in it")
+        );
+    }
+    p.truncated = damage;
     Ok(p)
 }
 
+/// What the recording holds. Always a linear read: the mcap crate's summary reader can
+/// abort on a corrupt summary section (an allocation a length field asks for), so the summary
+/// is not trusted as a shortcut.
 fn probe(path: &Path) -> anyhow::Result<Probe> {
-    match probe_summary(path)? {
-        Some(p) => Ok(p),
-        None => probe_linear(path),
-    }
+    probe_linear(path)
 }
 
 fn as_f64(v: &toml::Value) -> Option<f64> {
@@ -859,7 +771,7 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         bail!("{rec_name}: no /cam/<serial>/depth messages: nothing to replay (recorded with [logging] depth = false?)");
     }
     if let Some(why) = &probe.truncated {
-        eprintln!("warning: {rec_name}: the recording ends mid-file ({why}): replaying up to its last readable frame");
+        eprintln!("warning: {rec_name}: the recording is damaged or cut short ({why}): replaying what was readable");
     }
     let out = match &a.out {
         Some(o) => std::path::absolute(o)?,

@@ -291,6 +291,36 @@ impl RecoverReport {
         self.bytes_lost == 0 && self.messages_lost == 0 && self.chunks_lost == 0
     }
 
+    /// One line saying what was skipped as unreadable, for a reader's warning: chunks,
+    /// messages and bytes lost, then the first three problems with their file offsets;
+    /// `None` when nothing was (no problem noted, no byte lost).
+    pub fn damage_summary(&self) -> Option<String> {
+        if self.errors_total == 0 && self.bytes_lost == 0 && self.chunks_lost == 0 {
+            return None;
+        }
+        let mut s = format!(
+            "skipped {} unreadable chunk(s), {}{} message(s), {} of {} bytes",
+            self.chunks_lost,
+            self.messages_lost,
+            if self.messages_lost_is_lower_bound {
+                " or more"
+            } else {
+                ""
+            },
+            self.bytes_lost,
+            self.bytes_total
+        );
+        for e in self.errors.iter().take(3) {
+            s.push_str("; ");
+            s.push_str(e);
+        }
+        let more = self.errors_total.saturating_sub(3);
+        if more > 0 {
+            s.push_str(&format!("; {more} more problem(s)"));
+        }
+        Some(s)
+    }
+
     /// Writes a short human-readable summary (what `dexrig recover` prints).
     ///
     /// # Errors
