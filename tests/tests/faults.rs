@@ -101,21 +101,32 @@ fn the_daemon_killed_restarted_and_stopped_loses_nothing_it_should_keep() {
     .ok();
     let cont_slot = run.slot_now();
     run.signal_daemon(Signal::CONT);
+    // The sets in flight at the stop (the tracker's, the mailbox's) may come out first; then
+    // the newest frames, not a backlog: within the subscriber buffer (4 frames) plus margin of
+    // the slot due at SIGCONT (the stop lasted about 60 slots).
+    let recent = cont_slot.saturating_sub(15);
+    let mut old = Vec::new();
     let mut first_after = None;
-    run.wait_for_poses(&mut watch, "a set after SIGCONT", TIMEOUT, |p| {
-        first_after = Some(p.frame_slot);
-        true
+    run.wait_for_poses(&mut watch, "a recent set after SIGCONT", TIMEOUT, |p| {
+        if p.frame_slot >= recent {
+            first_after = Some(p.frame_slot);
+            return true;
+        }
+        old.push(p.frame_slot);
+        false
     })
     .unwrap();
     let first_after = first_after.unwrap();
     eprintln!(
-        "stop: last slot fitted before SIGSTOP {last_before}, slot due at SIGCONT {cont_slot}, first slot fitted after {first_after}"
+        "stop: last slot fitted before SIGSTOP {last_before}, slot due at SIGCONT {cont_slot}, in flight at the stop {old:?}, first recent slot fitted after {first_after}"
     );
-    // The newest frames, not a backlog: within the subscriber buffer (4 frames) plus margin
-    // of the slot due at SIGCONT, and well past the slots of the stop (60 of them).
     assert!(
-        first_after + 15 >= cont_slot && first_after > last_before + 30,
-        "after SIGCONT the daemon fitted slot {first_after} first (due: {cont_slot}, last before the stop: {last_before})"
+        old.len() <= 2 && old.iter().all(|s| *s < last_before + 15),
+        "after SIGCONT the daemon fitted old slots {old:?} (last before the stop: {last_before}, due at SIGCONT: {cont_slot})"
+    );
+    assert!(
+        first_after > last_before + 30,
+        "{first_after} {last_before}"
     );
     let mut n = 0;
     run.wait_for_poses(&mut watch, "90 sets after SIGCONT", TIMEOUT, |p| {
