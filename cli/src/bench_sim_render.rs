@@ -17,7 +17,15 @@ use crate::bench::Quantiles;
 pub enum SimRenderError {
     /// The sim scene did not build.
     #[error("sim scene: {0}")]
-    Scene(#[from] dexrig_capture::sim::SceneError),
+    Scene(dexrig_capture::sim::SceneError),
+}
+
+/// By hand instead of `#[from]`: the cause is in the message only, not also a `source()`, so
+/// `{:#}` chains print it once.
+impl From<dexrig_capture::sim::SceneError> for SimRenderError {
+    fn from(e: dexrig_capture::sim::SceneError) -> Self {
+        Self::Scene(e)
+    }
 }
 
 /// Result of `dexrig bench sim-render`: per frame per camera, one thread.

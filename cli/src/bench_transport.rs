@@ -120,7 +120,15 @@ pub enum TransportError {
     },
     /// Rendering the frames.
     #[error("sim frames: {0}")]
-    Render(#[from] dexrig_capture::sim::SceneError),
+    Render(dexrig_capture::sim::SceneError),
+}
+
+/// By hand instead of `#[from]`: the cause is in the message only, not also a `source()`, so
+/// `{:#}` chains print it once.
+impl From<dexrig_capture::sim::SceneError> for TransportError {
+    fn from(e: dexrig_capture::sim::SceneError) -> Self {
+        Self::Render(e)
+    }
 }
 
 fn iox(what: String) -> impl FnOnce(&dyn std::fmt::Debug) -> TransportError {

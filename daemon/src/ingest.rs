@@ -40,19 +40,19 @@ pub enum DaemonError {
     #[error(transparent)]
     Ipc(#[from] dexrig_ipc_schema::IpcError),
     /// The recording's folder.
-    #[error("{config}: logging.dir: {source}")]
+    #[error("{config}: logging.dir: {cause}")]
     Logging {
         /// The configuration file.
         config: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message only, not also a `source()`, so `{:#}` chains print it once).
+        cause: std::io::Error,
     },
     /// The tracker thread could not start.
     #[error("tracker thread: {0}")]
     Spawn(std::io::Error),
     /// The tracker failed (its set-up, or its services).
     #[error("tracker: {0}")]
-    Tracker(#[from] crate::pipeline::PipelineError),
+    Tracker(crate::pipeline::PipelineError),
     /// The tracker thread ended during set-up without an error.
     #[error("the tracker thread ended during set-up")]
     TrackerEnded,
@@ -62,6 +62,13 @@ pub enum DaemonError {
     /// The counters' lock was poisoned (a thread panicked holding it).
     #[error("the run's counters are poisoned")]
     StatsPoisoned,
+}
+
+/// By hand instead of `#[from]`: the cause is in the message only, not also a `source()`.
+impl From<crate::pipeline::PipelineError> for DaemonError {
+    fn from(e: crate::pipeline::PipelineError) -> Self {
+        Self::Tracker(e)
+    }
 }
 
 /// Daemon run options (command line).
@@ -162,9 +169,9 @@ fn start_logger(
             ..crate::logger::StartOptions::default()
         },
     )
-    .map_err(|source| DaemonError::Logging {
+    .map_err(|cause| DaemonError::Logging {
         config: cfg.path.clone(),
-        source,
+        cause,
     })?;
     Ok((Some(l), Some(tx)))
 }

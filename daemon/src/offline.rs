@@ -127,7 +127,7 @@ pub enum OfflineError {
     NoConfig(String),
     /// The configuration (given or recorded) is invalid.
     #[error("configuration: {0}")]
-    Config(#[from] ConfigError),
+    Config(ConfigError),
     /// The recording holds no depth.
     #[error("{0}: no depth recorded: record with [logging] depth = true and depth_every = 1 (dexrig demo --depth-every 1)")]
     NoDepth(String),
@@ -189,15 +189,27 @@ pub enum OfflineError {
     },
     /// The tracker.
     #[error("tracker: {0}")]
-    Tracker(#[from] TrackerError),
+    Tracker(TrackerError),
     /// The output.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Output {
         /// The output file.
         path: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message only, not also a `source()`, so `{:#}` chains print it once).
+        cause: std::io::Error,
     },
+}
+
+// By hand instead of `#[from]`: the causes are in the messages only, not also `source()`.
+impl From<ConfigError> for OfflineError {
+    fn from(e: ConfigError) -> Self {
+        Self::Config(e)
+    }
+}
+impl From<TrackerError> for OfflineError {
+    fn from(e: TrackerError) -> Self {
+        Self::Tracker(e)
+    }
 }
 
 /// Timings on the monotonic clock; times of the recording are Unix ns already, so the
@@ -645,9 +657,9 @@ fn start_output(out: &Path, cfg: &Resolved) -> Result<(Logger, LogSender), Offli
         },
         lossless: true,
     })
-    .map_err(|source| OfflineError::Output {
+    .map_err(|cause| OfflineError::Output {
         path: out.display().to_string(),
-        source,
+        cause,
     })
 }
 
@@ -665,7 +677,7 @@ fn finish_output(out: &Path, logger: Logger) -> Result<(), OfflineError> {
         .unwrap_or_default();
     Err(OfflineError::Output {
         path: out.display().to_string(),
-        source: std::io::Error::other(message),
+        cause: std::io::Error::other(message),
     })
 }
 

@@ -15,12 +15,12 @@ use dexrig_fit::hand::HandShape;
 #[derive(Debug, thiserror::Error)]
 pub enum ShapeFileError {
     /// Not readable or writable.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// File.
         path: String,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message only, not also a `source()`, so `{:#}` chains print it once).
+        cause: std::io::Error,
     },
     /// Not JSON, or no usable `shape`.
     #[error("{path}: {message}")]
@@ -106,9 +106,9 @@ pub fn validate(shape: &HandShape, path: &str) -> Result<(), ShapeFileError> {
 /// The file is unreadable, not JSON, has no `shape`, or a field is out of range.
 pub fn load(path: &Path) -> Result<ShapeRecord, ShapeFileError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ShapeFileError::Io {
+    let text = std::fs::read_to_string(path).map_err(|cause| ShapeFileError::Io {
         path: name.clone(),
-        source,
+        cause,
     })?;
     let rec: ShapeRecord = serde_json::from_str(&text).map_err(|e| ShapeFileError::Parse {
         path: name.clone(),
@@ -125,9 +125,9 @@ pub fn load(path: &Path) -> Result<ShapeRecord, ShapeFileError> {
 /// The folder is not writable.
 pub fn save(path: &Path, rec: &ShapeRecord) -> Result<(), ShapeFileError> {
     let name = path.display().to_string();
-    let io = |source| ShapeFileError::Io {
+    let io = |cause| ShapeFileError::Io {
         path: name.clone(),
-        source,
+        cause,
     };
     let text = serde_json::to_string_pretty(rec).map_err(|e| ShapeFileError::Parse {
         path: name.clone(),

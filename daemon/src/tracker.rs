@@ -68,16 +68,34 @@ const CHECK_GAP_M: f64 = 0.02;
 pub enum TrackerError {
     /// An object's or the hand's model could not be built.
     #[error("model: {0}")]
-    Model(#[from] dexrig_fit::sdf::SdfError),
+    Model(dexrig_fit::sdf::SdfError),
     /// The solver's thread pool.
     #[error("solver threads: {0}")]
-    Threads(#[from] rayon::ThreadPoolBuildError),
+    Threads(rayon::ThreadPoolBuildError),
     /// The hand worker thread.
     #[error("hand worker thread: {0}")]
-    Worker(#[from] std::io::Error),
+    Worker(std::io::Error),
     /// A snapshot that does not fit this configuration.
     #[error("snapshot: {0}")]
     Snapshot(String),
+}
+
+// The causes are in the messages only (in the message only, not also a `source()`, so `{:#}` chains print it once), hence
+// these by hand instead of `#[from]`.
+impl From<dexrig_fit::sdf::SdfError> for TrackerError {
+    fn from(e: dexrig_fit::sdf::SdfError) -> Self {
+        Self::Model(e)
+    }
+}
+impl From<rayon::ThreadPoolBuildError> for TrackerError {
+    fn from(e: rayon::ThreadPoolBuildError) -> Self {
+        Self::Threads(e)
+    }
+}
+impl From<std::io::Error> for TrackerError {
+    fn from(e: std::io::Error) -> Self {
+        Self::Worker(e)
+    }
 }
 
 /// The objects' models, built once before the first set: BVHs, distance grids and the
