@@ -103,13 +103,12 @@ impl ReplayConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     /// The file cannot be opened or read.
-    #[error("{path}: cannot read the recording")]
+    #[error("{path}: cannot read the recording: {cause}")]
     Io {
         /// File.
         path: String,
-        /// Cause.
-        #[source]
-        source: std::io::Error,
+        /// Cause (in the message, not also a `source()`, so `{:#}` does not repeat it).
+        cause: std::io::Error,
     },
     /// Not an MCAP file, or nothing in it could be read.
     #[error("{path}: not a readable MCAP recording: {message}")]
@@ -197,8 +196,8 @@ struct Stream {
 fn salvage_error(path: &Path, e: SalvageError) -> ReplayError {
     let name = path.display().to_string();
     match e {
-        SalvageError::Open { source, .. } | SalvageError::Read { source, .. } => {
-            ReplayError::Io { path: name, source }
+        SalvageError::Open { cause, .. } | SalvageError::Read { cause, .. } => {
+            ReplayError::Io { path: name, cause }
         }
         SalvageError::NotMcap { .. } => ReplayError::NotMcap {
             path: name,

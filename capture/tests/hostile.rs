@@ -274,6 +274,17 @@ fn replay_process_on_corrupt_files_warns_or_refuses_never_crashes() {
     ]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("huge.mcap"), "{err}");
+    // A missing file: named, and its cause said once (not "…(os error 2): …(os error 2)").
+    let missing = d.0.join("missing.mcap");
+    let (code, err) = run_to_end(&[
+        os("--source"),
+        os("replay"),
+        os("--recording"),
+        missing.as_os_str(),
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("missing.mcap"), "{err}");
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
 }
 
 /// Each bad flag is refused before anything starts, naming the flag; exit status 2.

@@ -104,12 +104,12 @@ pub struct RecoverReport {
 #[derive(Debug, thiserror::Error)]
 pub enum SalvageError {
     /// The input could not be opened.
-    #[error("cannot open {}: {source}", path.display())]
+    #[error("cannot open {}: {cause}", path.display())]
     Open {
         /// The input.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, not also a `source()`, so `{:#}` does not repeat it).
+        cause: std::io::Error,
     },
     /// The input does not start with the MCAP magic.
     #[error("{} is not an MCAP file (it does not start with the MCAP magic)", path.display())]
@@ -118,28 +118,28 @@ pub enum SalvageError {
         path: PathBuf,
     },
     /// Reading the input failed (an I/O error, not damage in the file).
-    #[error("reading {} failed: {source}", path.display())]
+    #[error("reading {} failed: {cause}", path.display())]
     Read {
         /// The input.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, not also a `source()`, so `{:#}` does not repeat it).
+        cause: std::io::Error,
     },
     /// The output could not be created or finished.
-    #[error("cannot write {}: {source}", path.display())]
+    #[error("cannot write {}: {cause}", path.display())]
     Create {
         /// The output.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, not also a `source()`, so `{:#}` does not repeat it).
+        cause: std::io::Error,
     },
     /// Writing the output MCAP failed.
-    #[error("writing {} failed: {source}", path.display())]
+    #[error("writing {} failed: {cause}", path.display())]
     Write {
         /// The output.
         path: PathBuf,
-        /// Why.
-        source: mcap::McapError,
+        /// Why (in the message, not also a `source()`, so `{:#}` does not repeat it).
+        cause: mcap::McapError,
     },
     /// The output is the input.
     #[error("refusing to overwrite the input {} with the output", path.display())]
@@ -204,9 +204,9 @@ pub fn recover_with(
     let result = write_salvaged(salvager, &partial, output, options);
     match result {
         Ok(report) => {
-            std::fs::rename(&partial, output).map_err(|source| SalvageError::Create {
+            std::fs::rename(&partial, output).map_err(|cause| SalvageError::Create {
                 path: output.to_path_buf(),
-                source,
+                cause,
             })?;
             Ok(report)
         }
@@ -223,13 +223,13 @@ fn write_salvaged(
     output: &Path,
     options: &RecoverOptions,
 ) -> Result<RecoverReport, SalvageError> {
-    let create = |source| SalvageError::Create {
+    let create = |cause| SalvageError::Create {
         path: output.to_path_buf(),
-        source,
+        cause,
     };
-    let write = |source| SalvageError::Write {
+    let write = |cause| SalvageError::Write {
         path: output.to_path_buf(),
-        source,
+        cause,
     };
     let file = File::create(partial).map_err(create)?;
     let mut writer = mcap::WriteOptions::new()

@@ -168,9 +168,9 @@ impl Salvager<File> {
     /// [`SalvageError::Open`] if it cannot be opened, [`SalvageError::NotMcap`] if it does
     /// not start with the MCAP magic, [`SalvageError::Read`] on a read error.
     pub fn open(path: &Path) -> Result<Self, SalvageError> {
-        let file = File::open(path).map_err(|source| SalvageError::Open {
+        let file = File::open(path).map_err(|cause| SalvageError::Open {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
         Salvager::new(file, path)
     }
@@ -185,9 +185,9 @@ impl<R: Read + Seek> Salvager<R> {
     /// [`SalvageError::Read`] on a read error.
     pub fn new(reader: R, path: impl Into<PathBuf>) -> Result<Self, SalvageError> {
         let path = path.into();
-        let read_err = |source| SalvageError::Read {
+        let read_err = |cause| SalvageError::Read {
             path: path.clone(),
-            source,
+            cause,
         };
         let mut src = Source::new(reader).map_err(read_err)?;
         let len = src.len();
@@ -251,7 +251,7 @@ impl<R: Read + Seek> Salvager<R> {
         if let Err(source) = s.read_summary().and_then(|()| s.read_profile()) {
             return Err(SalvageError::Read {
                 path: s.path,
-                source,
+                cause: source,
             });
         }
         Ok(s)
@@ -1152,7 +1152,7 @@ impl<R: Read + Seek> Iterator for Salvager<R> {
                 self.done = true;
                 return Some(Err(SalvageError::Read {
                     path: self.path.clone(),
-                    source,
+                    cause: source,
                 }));
             }
         }
