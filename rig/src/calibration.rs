@@ -72,24 +72,62 @@ struct YamlExtrinsics {
     master: String,
 }
 
+/// Largest calibration file read or parsed: 1 MiB. DexYCB's intrinsics files are about 300
+/// bytes and an `extrinsics.yml` about 1 KB; the cap bounds what a file can make the YAML
+/// parser allocate (serde-saphyr's default budget also bounds alias expansion and nesting).
+pub const MAX_CALIBRATION_BYTES: usize = 1 << 20;
+
 fn read(path: &Path) -> Result<String, CalibrationError> {
-    std::fs::read_to_string(path).map_err(|cause| CalibrationError::Io {
+    use std::io::Read;
+    let io = |cause| CalibrationError::Io {
         path: path.display().to_string(),
         cause,
-    })
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let cap = MAX_CALIBRATION_BYTES as u64;
+    let len = file.metadata().map_err(io)?.len();
+    if len > cap {
+        return Err(too_large(&path.display().to_string(), len));
+    }
+    let mut text = String::new();
+    file.take(cap + 1).read_to_string(&mut text).map_err(io)?;
+    if text.len() > MAX_CALIBRATION_BYTES {
+        return Err(too_large(&path.display().to_string(), text.len() as u64));
+    }
+    Ok(text)
+}
+
+fn too_large(path: &str, len: u64) -> CalibrationError {
+    CalibrationError::Parse {
+        path: path.to_owned(),
+        message: format!(
+            "{len} bytes, larger than the {MAX_CALIBRATION_BYTES}-byte cap \
+             (MAX_CALIBRATION_BYTES)"
+        ),
+    }
+}
+
+/// Refuses YAML text over [`MAX_CALIBRATION_BYTES`] before parsing it.
+fn check_size(text: &str, path: &str) -> Result<(), CalibrationError> {
+    if text.len() > MAX_CALIBRATION_BYTES {
+        return Err(too_large(path, text.len() as u64));
+    }
+    Ok(())
 }
 
 /// Parses a DexYCB intrinsics file (`<serial>_640x480.yml`): the `color` block's fx, fy, ppx,
 /// ppy, for a `width × height` image.
 ///
 /// # Errors
-/// Malformed YAML, a missing key, or non-positive / non-finite values.
+/// Malformed YAML, a missing key, or non-positive / non-finite values; text over
+/// [`MAX_CALIBRATION_BYTES`].
 pub fn parse_intrinsics(
     text: &str,
     path: &str,
     width: u32,
     height: u32,
 ) -> Result<Intrinsics, CalibrationError> {
+    check_size(text, path)?;
     let y: YamlIntrinsics = serde_saphyr::from_str(text).map_err(|e| CalibrationError::Parse {
         path: path.to_owned(),
         message: e.to_string(),
@@ -158,8 +196,10 @@ fn pose_3x4(v: &[f64], path: &str, key: &str) -> Result<Pose, CalibrationError> 
 /// Parses a DexYCB `extrinsics.yml`.
 ///
 /// # Errors
-/// Malformed YAML, a matrix that is not 12 finite values with a rotation part, a missing master.
+/// Malformed YAML, a matrix that is not 12 finite values with a rotation part, a missing
+/// master; text over [`MAX_CALIBRATION_BYTES`].
 pub fn parse_extrinsics(text: &str, path: &str) -> Result<Extrinsics, CalibrationError> {
+    check_size(text, path)?;
     let y: YamlExtrinsics = serde_saphyr::from_str(text).map_err(|e| CalibrationError::Parse {
         path: path.to_owned(),
         message: e.to_string(),
