@@ -649,8 +649,8 @@ struct Watch {
 impl Watch {
     /// Installs the handler (the first `wait` does).
     fn new() -> anyhow::Result<Self> {
-        // iceoryx2's own notes (no config file loaded: defaults) are not the user's business
-        // here; IOX2_LOG_LEVEL still overrides.
+        // iceoryx2's own notes are not the user's business here; IOX2_LOG_LEVEL still
+        // overrides.
         set_log_level_from_env_or(LogLevel::Error);
         let node = dexrig_ipc_schema::create_node(
             "replay: create node",

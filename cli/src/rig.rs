@@ -86,10 +86,8 @@ pub fn truth_subscribers(rig: &str) -> anyhow::Result<usize> {
     use iceoryx2::prelude::*;
     use iceoryx2::service::port_factory::PortFactory;
     let name = dexrig_ipc_schema::ServiceNames::new(rig).truth();
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(dexrig_ipc_schema::iox("truth check: create node"))?;
+    let node =
+        dexrig_ipc_schema::create_node("truth check: create node", SignalHandlingMode::Disabled)?;
     let svc = dexrig_ipc_schema::open_truth_service(&node, &name)?;
     Ok(svc.dynamic_config().number_of_subscribers())
 }
@@ -107,7 +105,9 @@ pub fn nodes_of_pid(pid: u32) -> anyhow::Result<(usize, usize)> {
         id.pid::<ipc::Service>()
             .is_ok_and(|p| i64::from(p.value()) == i64::from(pid))
     };
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
+    // The rig's own iceoryx2 config (`create_node`'s), not iceoryx2's global default.
+    let (config, _) = dexrig_ipc_schema::iceoryx2_config()?;
+    Node::<ipc::Service>::list(&config, |state| {
         match &state {
             NodeState::Alive(v) if of(v.id()) => alive += 1,
             NodeState::Dead(v) if of(v.id()) => dead += 1,
@@ -212,10 +212,10 @@ impl PoseWatch {
     pub fn new(rig: &str) -> anyhow::Result<Self> {
         use iceoryx2::prelude::*;
         let name = dexrig_ipc_schema::ServiceNames::new(rig).poses();
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(dexrig_ipc_schema::iox("pose watch: create node"))?;
+        let node = dexrig_ipc_schema::create_node(
+            "pose watch: create node",
+            SignalHandlingMode::Disabled,
+        )?;
         let svc = dexrig_ipc_schema::open_pose_service(&node, &name)?;
         let sub = svc
             .subscriber_builder()
