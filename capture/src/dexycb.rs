@@ -25,7 +25,9 @@ use std::path::{Path, PathBuf};
 use dexrig_fit::camera::Camera;
 use dexrig_ipc_schema::{TruthMessage, MAX_TRUTH_OBJECTS, SCHEMA_MAGIC, SCHEMA_VERSION};
 
-use crate::calibration::{parse_extrinsics, parse_intrinsics, CalibrationError};
+use crate::calibration::{
+    parse_extrinsics, parse_intrinsics, CalibrationError, MAX_CALIBRATION_BYTES,
+};
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
 
 /// `pose_y` row meaning "no pose": identity quaternion (x, y, z, w), zero translation.
@@ -159,21 +161,78 @@ pub struct SequenceMeta {
     pub extrinsics: String,
 }
 
+/// Largest YAML file read (`meta.yml`, intrinsics, extrinsics): 1 MiB,
+/// [`MAX_CALIBRATION_BYTES`] (DexYCB's are about 1 KB). A larger file is refused by its
+/// size before it is read.
+pub const MAX_YAML_BYTES: usize = MAX_CALIBRATION_BYTES;
+
+/// Largest depth PNG file read: 64 MiB. A DexYCB depth frame (640×480, 16-bit) is under
+/// 1 MB; even an uncompressed 4096×4096 16-bit PNG is 32 MiB. The decoder's own allocations
+/// are bounded by the expected size (checked against the header before decoding) and by the
+/// `png` crate's 64 MiB limit.
+pub const MAX_DEPTH_PNG_BYTES: u64 = 64 << 20;
+
+/// Most values one npz array may hold for these readers: 2²⁴ (128 MiB as f64). The shape
+/// in an array's header is checked against it (and against the shape the caller expects)
+/// before any data is read, so a compressed member cannot make the reader inflate without
+/// bound. DexYCB's largest (`pose_m`, frames × hands × 51) holds about 10⁴.
+pub const MAX_NPZ_VALUES: u64 = 1 << 24;
+
+/// Largest `.npy` header accepted (numpy's own `max_header_size` default is 10 000).
+const MAX_NPY_HEADER_BYTES: u64 = 10_000;
+
+/// Deepest bracket nesting accepted in a `.npy` header (a shape is 2 levels).
+const MAX_NPY_HEADER_NESTING: usize = 16;
+
 fn read_text(path: &Path, what: &str) -> Result<String, DexYcbError> {
-    std::fs::read_to_string(path).map_err(|source| DexYcbError::Io {
-        path: path.display().to_string(),
+    use std::io::Read;
+    let name = path.display().to_string();
+    let io = |source| DexYcbError::Io {
+        path: name.clone(),
         what: what.to_owned(),
         source,
-    })
+    };
+    let too_big = |len: u64| DexYcbError::Field {
+        path: name.clone(),
+        field: "*".into(),
+        message: format!(
+            "the file has {len} bytes, more than the {MAX_YAML_BYTES}-byte cap for {what} \
+             (MAX_YAML_BYTES)"
+        ),
+    };
+    let file = File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    if len > MAX_YAML_BYTES as u64 {
+        return Err(too_big(len));
+    }
+    let mut text = String::new();
+    file.take(MAX_YAML_BYTES as u64 + 1)
+        .read_to_string(&mut text)
+        .map_err(io)?;
+    if text.len() > MAX_YAML_BYTES {
+        return Err(too_big(text.len() as u64));
+    }
+    Ok(text)
 }
 
 /// Parses and checks a `meta.yml`.
 ///
 /// # Errors
-/// Malformed YAML or a missing key ([`DexYcbError::Yaml`]); no serials, zero frames, a
+/// Malformed YAML or a missing key ([`DexYcbError::Yaml`]); text over [`MAX_YAML_BYTES`],
+/// no serials, zero frames, a
 /// `ycb_grasp_ind` outside `ycb_ids`, or hand lists of different lengths or sides other
 /// than `right`/`left` ([`DexYcbError::Field`]).
 pub fn parse_meta(text: &str, path: &str) -> Result<SequenceMeta, DexYcbError> {
+    if text.len() > MAX_YAML_BYTES {
+        return Err(DexYcbError::Field {
+            path: path.to_owned(),
+            field: "*".into(),
+            message: format!(
+                "{} bytes, more than the {MAX_YAML_BYTES}-byte cap (MAX_YAML_BYTES)",
+                text.len()
+            ),
+        });
+    }
     let m: SequenceMeta = serde_saphyr::from_str(text).map_err(|e| DexYcbError::Yaml {
         path: path.to_owned(),
         message: e.to_string(),
@@ -220,8 +279,9 @@ pub fn parse_meta(text: &str, path: &str) -> Result<SequenceMeta, DexYcbError> {
 /// (row-major), using `scratch` for the decoded bytes.
 ///
 /// # Errors
-/// A missing or undecodable file, another size, bit depth or colour type (the error says
-/// what was found and what is needed), or `out` of the wrong length.
+/// A missing or undecodable file, one over [`MAX_DEPTH_PNG_BYTES`], another size, bit depth
+/// or colour type (the error says what was found and what is needed; all checked from the
+/// header before the image is decoded), or `out` of the wrong length.
 pub fn read_depth_png(
     path: &Path,
     width: u32,
@@ -234,11 +294,18 @@ pub fn read_depth_png(
         path: name.clone(),
         message,
     };
-    let file = File::open(path).map_err(|source| DexYcbError::Io {
+    let io = |source| DexYcbError::Io {
         path: name.clone(),
         what: "depth PNG".into(),
         source,
-    })?;
+    };
+    let file = File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    if len > MAX_DEPTH_PNG_BYTES {
+        return Err(bad(format!(
+            "{len} bytes, more than the {MAX_DEPTH_PNG_BYTES}-byte cap (MAX_DEPTH_PNG_BYTES)"
+        )));
+    }
     let mut reader = png::Decoder::new(BufReader::new(file))
         .read_info()
         .map_err(|e| bad(format!("not a readable PNG: {e}")))?;
@@ -280,11 +347,77 @@ pub fn read_depth_png(
     Ok(())
 }
 
-/// One `pose.npz` array, as f64 (stored as float32 or float64), with its shape.
+/// Checks the `.npy` member `array` of `npz` before `npyz` parses it: its header length
+/// (at most [`MAX_NPY_HEADER_BYTES`]; `npyz` would allocate whatever a version 2/3 header
+/// claims, up to 4 GiB) and bracket nesting (at most [`MAX_NPY_HEADER_NESTING`]; the header
+/// parser recurses). `Ok(false)` when the archive has no such member.
+fn check_npy_header(
+    npz: &mut npyz::npz::NpzArchive<BufReader<File>>,
+    array: &str,
+) -> Result<bool, String> {
+    use std::io::Read;
+    let entry = format!("{array}.npy");
+    if !npz.array_names().any(|n| n == array) {
+        return Ok(false);
+    }
+    let mut member = npz
+        .zip_archive()
+        .by_name(&entry)
+        .map_err(|e| format!("unreadable: {e}"))?;
+    let mut pre = [0_u8; 12];
+    member
+        .read_exact(&mut pre[..10])
+        .map_err(|e| format!("unreadable header: {e}"))?;
+    if &pre[..6] != b"\x93NUMPY" {
+        return Err("not a .npy member (no \\x93NUMPY magic)".into());
+    }
+    let header_len = match pre[6] {
+        1 => u64::from(u16::from_le_bytes([pre[8], pre[9]])),
+        2 | 3 => {
+            member
+                .read_exact(&mut pre[10..12])
+                .map_err(|e| format!("unreadable header: {e}"))?;
+            u64::from(u32::from_le_bytes([pre[8], pre[9], pre[10], pre[11]]))
+        }
+        v => return Err(format!(".npy format version {v}; expected 1, 2 or 3")),
+    };
+    if header_len > MAX_NPY_HEADER_BYTES {
+        return Err(format!(
+            "a {header_len}-byte .npy header, more than {MAX_NPY_HEADER_BYTES}"
+        ));
+    }
+    let mut header = Vec::new();
+    member
+        .take(header_len)
+        .read_to_end(&mut header)
+        .map_err(|e| format!("unreadable header: {e}"))?;
+    let mut depth = 0_usize;
+    for b in header {
+        match b {
+            b'(' | b'[' | b'{' => {
+                depth += 1;
+                if depth > MAX_NPY_HEADER_NESTING {
+                    return Err(format!(
+                        ".npy header nested deeper than {MAX_NPY_HEADER_NESTING} brackets"
+                    ));
+                }
+            }
+            b')' | b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    Ok(true)
+}
+
+/// One npz array, as f64 (stored as float32 or float64), with its shape. The header is
+/// checked first ([`check_npy_header`]), then the shape: at most [`MAX_NPZ_VALUES`] values,
+/// and `check_shape` (the caller's expected shape; its error message says what it wants).
+/// Only then is the data read.
 fn npz_array(
     npz: &mut npyz::npz::NpzArchive<BufReader<File>>,
     path: &str,
     array: &str,
+    check_shape: impl FnOnce(&[u64]) -> Result<(), DexYcbError>,
 ) -> Result<(Vec<u64>, Vec<f64>), DexYcbError> {
     let bad = |message: String| DexYcbError::Npz {
         path: path.to_owned(),
@@ -292,14 +425,28 @@ fn npz_array(
         message,
     };
     let names: Vec<String> = npz.array_names().map(str::to_owned).collect();
+    let missing = || bad(format!("missing (arrays: [{}])", names.join(", ")));
+    if !check_npy_header(npz, array).map_err(bad)? {
+        return Err(missing());
+    }
     let arr = npz
         .by_name(array)
         .map_err(|e| bad(format!("unreadable: {e}")))?
-        .ok_or_else(|| bad(format!("missing (arrays: [{}])", names.join(", "))))?;
+        .ok_or_else(missing)?;
     if arr.order() != npyz::Order::C {
         return Err(bad("Fortran order; expected C order".into()));
     }
     let shape = arr.shape().to_vec();
+    let values = shape
+        .iter()
+        .try_fold(1_u64, |acc, &d| acc.checked_mul(d))
+        .filter(|&n| n <= MAX_NPZ_VALUES);
+    if values.is_none() {
+        return Err(bad(format!(
+            "shape {shape:?} holds more than {MAX_NPZ_VALUES} values (MAX_NPZ_VALUES)"
+        )));
+    }
+    check_shape(&shape)?;
     let dtype = arr.dtype().descr();
     let data = match arr.try_data::<f64>() {
         Ok(r) => r.collect::<std::io::Result<Vec<f64>>>(),
@@ -363,7 +510,8 @@ pub struct SequencePoses {
 /// `pose_m` as `[F, H, 51]`, with `F = num_frames`, `O = len(ycb_ids)`, `H = len(mano_sides)`.
 ///
 /// # Errors
-/// A missing file or array, another dtype than float32/float64, or another shape.
+/// A missing file or array, another dtype than float32/float64, or another shape (checked
+/// from the array's header before its data is read; see [`MAX_NPZ_VALUES`]).
 pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, DexYcbError> {
     let name = path.display().to_string();
     let mut npz = open_npz(path, &name, "pose.npz")?;
@@ -375,26 +523,25 @@ pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, Dex
         array: array.to_owned(),
         message: format!("shape {shape:?}; expected {want} (num_frames {f}, from meta.yml)"),
     };
-    let (ys, y) = npz_array(&mut npz, &name, "pose_y")?;
-    let per_obj = match ys.as_slice() {
-        [a, b, 7] if *a == f && *b == o => 7,
-        [a, b, 3, 4] if *a == f && *b == o => 12,
-        _ => {
+    let (ys, y) = npz_array(&mut npz, &name, "pose_y", |ys| match ys {
+        [a, b, 7] | [a, b, 3, 4] if *a == f && *b == o => Ok(()),
+        _ => Err(shape_err(
+            "pose_y",
+            ys,
+            &format!("[{f}, {o}, 7] or [{f}, {o}, 3, 4] ({o} ycb_ids)"),
+        )),
+    })?;
+    let per_obj = if ys.len() == 3 { 7 } else { 12 };
+    let (_, m) = npz_array(&mut npz, &name, "pose_m", |ms| {
+        if ms != [f, h, 51] || h == 0 {
             return Err(shape_err(
-                "pose_y",
-                &ys,
-                &format!("[{f}, {o}, 7] or [{f}, {o}, 3, 4] ({o} ycb_ids)"),
-            ))
+                "pose_m",
+                ms,
+                &format!("[{f}, {h}, 51] ({h} mano_sides, at least 1)"),
+            ));
         }
-    };
-    let (ms, m) = npz_array(&mut npz, &name, "pose_m")?;
-    if ms.as_slice() != [f, h, 51] || h == 0 {
-        return Err(shape_err(
-            "pose_m",
-            &ms,
-            &format!("[{f}, {h}, 51] ({h} mano_sides, at least 1)"),
-        ));
-    }
+        Ok(())
+    })?;
     let count = (o as usize).min(MAX_TRUTH_OBJECTS);
     let mut objects = Vec::with_capacity(f as usize);
     let mut all_objects = Vec::with_capacity(f as usize);
@@ -632,14 +779,17 @@ pub fn frame_keypoints(
     }
     let name = path.display().to_string();
     let mut npz = open_npz(path, &name, "labels npz")?;
-    let (shape, v) = npz_array(&mut npz, &name, "joint_3d")?;
-    if !matches!(shape.as_slice(), [h, 21, 3] if *h >= 1) {
-        return Err(DexYcbError::Npz {
-            path: name,
-            array: "joint_3d".into(),
-            message: format!("shape {shape:?}; expected [1, 21, 3]"),
-        });
-    }
+    let (_, v) = npz_array(&mut npz, &name, "joint_3d", |shape| {
+        if matches!(shape, [h, 21, 3] if *h >= 1) {
+            Ok(())
+        } else {
+            Err(DexYcbError::Npz {
+                path: name.clone(),
+                array: "joint_3d".into(),
+                message: format!("shape {shape:?}; expected [1, 21, 3]"),
+            })
+        }
+    })?;
     if v.iter().take(63).all(|x| *x == -1.0) {
         return Ok(None);
     }
