@@ -752,8 +752,15 @@ fn progress_bar() -> Option<indicatif::ProgressBar> {
 /// stop or writes no summary.
 pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     let t0 = Instant::now();
-    if !(a.speed.is_finite() && a.speed > 0.0 && a.speed <= 100.0) {
-        bail!("--speed {}: use a factor above 0, at most 100", a.speed);
+    {
+        // The capture processes' range (dexrig-capture --speed).
+        use dexrig_capture::replay::{MAX_SPEED, MIN_SPEED};
+        if !(MIN_SPEED..=MAX_SPEED).contains(&a.speed) {
+            bail!(
+                "--speed {}: use a factor from {MIN_SPEED} to {MAX_SPEED}",
+                a.speed
+            );
+        }
     }
     let recording = std::path::absolute(&a.recording)?;
     let rec_name = recording.display().to_string();
