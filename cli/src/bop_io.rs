@@ -23,6 +23,24 @@ use std::path::{Path, PathBuf};
 /// (width * height). 16 777 216 = 4096 x 4096, i.e. at most 32 MiB of samples.
 pub const MAX_DEPTH_PIXELS: u64 = 16_777_216;
 
+/// Largest results CSV file [`read_estimates`] reads: 64 MiB. A BOP results file for a whole
+/// core dataset is a few MB (about 150 bytes a row); parsed rows take about 4 times a
+/// minimal row's bytes, so the cap bounds memory at a few hundred MB.
+pub const MAX_RESULTS_CSV_BYTES: u64 = 64 << 20;
+
+/// Largest `scene_camera.json` [`read_scene_camera`] reads: 16 MiB (BOP's are under 1 MB for
+/// a thousand images; a parsed JSON value takes up to about 12 times its text).
+pub const MAX_SCENE_CAMERA_BYTES: u64 = 16 << 20;
+
+/// Largest depth PNG file [`read_depth_png`] reads: 64 MiB (an uncompressed PNG of
+/// [`MAX_DEPTH_PIXELS`] 16-bit pixels is 32 MiB and a bit).
+pub const MAX_DEPTH_PNG_BYTES: u64 = 64 << 20;
+
+/// Malformed rows of a results CSV listed one by one in [`ParsedEstimates::errors`]; past
+/// this, one last error counts the rest (so a file of garbage lines cannot make a list of
+/// errors many times its size).
+pub const MAX_LISTED_ROW_ERRORS: usize = 1000;
+
 /// Tolerance of the rotation check on `R` in results files: every entry of
 /// `R Rᵀ - I` and `det(R) - 1` must be within this (dimensionless) bound.
 pub const ROTATION_TOLERANCE: f64 = 1e-3;
@@ -159,6 +177,18 @@ pub struct ParsedEstimates {
 pub fn parse_estimates(text: &str, file_name: &str) -> ParsedEstimates {
     let mut out = ParsedEstimates::default();
     let mut seen_content = false;
+    // Malformed rows past MAX_LISTED_ROW_ERRORS: (count, first line).
+    let mut unlisted: (usize, usize) = (0, 0);
+    let mut push_error = |errors: &mut Vec<BopError>, e: BopError, line_no: usize| {
+        if errors.len() < MAX_LISTED_ROW_ERRORS {
+            errors.push(e);
+        } else {
+            if unlisted.0 == 0 {
+                unlisted.1 = line_no;
+            }
+            unlisted.0 += 1;
+        }
+    };
     for (idx, raw) in text.lines().enumerate() {
         let line_no = idx + 1;
         let line = raw.trim();
@@ -184,21 +214,72 @@ pub fn parse_estimates(text: &str, file_name: &str) -> ParsedEstimates {
         }
         match parse_row(line, file_name, line_no) {
             Ok(e) => out.estimates.push(e),
-            Err(e) => out.errors.push(e),
+            Err(e) => push_error(&mut out.errors, e, line_no),
         }
+    }
+    if unlisted.0 > 0 {
+        out.errors.push(BopError::Row {
+            file: file_name.to_string(),
+            line: unlisted.1,
+            message: format!(
+                "{} more malformed rows from this line on are not listed (only the first \
+                 {MAX_LISTED_ROW_ERRORS} are)",
+                unlisted.0
+            ),
+        });
     }
     out
 }
 
-/// Reads and parses a BOP results CSV file (see [`parse_estimates`]).
-///
-/// Returns [`BopError::Io`] if the file cannot be read (or is not UTF-8);
-/// per-row problems are reported in [`ParsedEstimates::errors`].
-pub fn read_estimates(path: &Path) -> Result<ParsedEstimates, BopError> {
-    let text = std::fs::read_to_string(path).map_err(|source| BopError::Io {
+/// Reads at most `cap` bytes of `path` as UTF-8 text: a larger file (by its size, or by what
+/// it yields: a device or FIFO) is [`BopError::Io`] with [`std::io::ErrorKind::InvalidData`]
+/// naming the cap.
+fn read_text_capped(path: &Path, cap: u64, cap_name: &str) -> Result<String, BopError> {
+    let bytes = read_capped(path, cap, cap_name)?;
+    String::from_utf8(bytes).map_err(|_| BopError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "stream did not contain valid UTF-8",
+        ),
+    })
+}
+
+/// Reads at most `cap` bytes of `path` (see [`read_text_capped`]).
+fn read_capped(path: &Path, cap: u64, cap_name: &str) -> Result<Vec<u8>, BopError> {
+    use std::io::Read;
+    let io = |source| BopError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
+    };
+    let too_big = |len: u64| {
+        io(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{len} bytes, more than the {cap}-byte cap ({cap_name})"),
+        ))
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    if len > cap {
+        return Err(too_big(len));
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    file.take(cap.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    let got = u64::try_from(bytes.len()).unwrap_or(u64::MAX);
+    if got > cap {
+        return Err(too_big(got));
+    }
+    Ok(bytes)
+}
+
+/// Reads and parses a BOP results CSV file (see [`parse_estimates`]).
+///
+/// Returns [`BopError::Io`] if the file cannot be read (or is not UTF-8, or is
+/// over [`MAX_RESULTS_CSV_BYTES`]); per-row problems are reported in [`ParsedEstimates::errors`].
+pub fn read_estimates(path: &Path) -> Result<ParsedEstimates, BopError> {
+    let text = read_text_capped(path, MAX_RESULTS_CSV_BYTES, "MAX_RESULTS_CSV_BYTES")?;
     Ok(parse_estimates(&text, &path.display().to_string()))
 }
 
@@ -370,12 +451,9 @@ pub fn scene_camera_path(scene_dir: &Path) -> PathBuf {
 
 /// Reads and parses a `scene_camera.json` file (see [`parse_scene_camera`]).
 ///
-/// Returns [`BopError::Io`] if the file cannot be read.
+/// Returns [`BopError::Io`] if the file cannot be read (or is over [`MAX_SCENE_CAMERA_BYTES`]).
 pub fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, SceneCamera>, BopError> {
-    let text = std::fs::read_to_string(path).map_err(|source| BopError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let text = read_text_capped(path, MAX_SCENE_CAMERA_BYTES, "MAX_SCENE_CAMERA_BYTES")?;
     parse_scene_camera(&text, &path.display().to_string())
 }
 
@@ -584,12 +662,9 @@ pub fn depth_png_path(scene_dir: &Path, im_id: u32) -> PathBuf {
 
 /// Reads and decodes a depth PNG (see [`decode_depth_png`]).
 ///
-/// Returns [`BopError::Io`] if the file cannot be read.
+/// Returns [`BopError::Io`] if the file cannot be read (or is over [`MAX_DEPTH_PNG_BYTES`]).
 pub fn read_depth_png(path: &Path) -> Result<DepthImage, BopError> {
-    let bytes = std::fs::read(path).map_err(|source| BopError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = read_capped(path, MAX_DEPTH_PNG_BYTES, "MAX_DEPTH_PNG_BYTES")?;
     decode_depth_png(&bytes, &path.display().to_string())
 }
 
