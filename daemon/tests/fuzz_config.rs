@@ -189,6 +189,8 @@ proptest! {
         cases: CASES,
         failure_persistence: None,
         max_shrink_iters: 64,
+        // The same cases every run (CI); change the seed to explore others.
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x0dec_f17d),
         ..ProptestConfig::default()
     })]
 
