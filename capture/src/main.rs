@@ -547,6 +547,20 @@ fn spawn_stop_backstop(stop: Arc<AtomicBool>) {
     }
 }
 
+/// The epoch file's text: at most its first 64 bytes (an epoch is at most 20 digits and a
+/// newline), so a wrong path such as `/dev/zero` cannot make the wait read without end;
+/// `None` while it cannot be read.
+fn read_epoch_file(path: &std::path::Path) -> Option<String> {
+    use std::io::Read;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .ok()?
+        .take(64)
+        .read_to_end(&mut bytes)
+        .ok()?;
+    Some(String::from_utf8_lossy(&bytes).into_owned())
+}
+
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -593,7 +607,7 @@ fn main() -> ExitCode {
             if stop.load(Ordering::Relaxed) {
                 return ExitCode::SUCCESS;
             }
-            if let Ok(text) = std::fs::read_to_string(f) {
+            if let Some(text) = read_epoch_file(f) {
                 match text.trim().parse::<u64>() {
                     Ok(e) => {
                         if let Err(err) = check_epoch(e, &f.display().to_string()) {
@@ -603,11 +617,11 @@ fn main() -> ExitCode {
                         epoch_ns = e;
                         break;
                     }
-                    Err(e) if text.ends_with('\n') => {
+                    Err(e) if text.ends_with('\n') || text.len() >= 64 => {
                         tracing::error!(
                             "{}: '{}' is not an epoch in ns: {e}",
                             f.display(),
-                            text.trim()
+                            text.trim().escape_debug()
                         );
                         return ExitCode::from(2);
                     }

@@ -84,7 +84,7 @@ impl SimSource {
         if !(seconds.is_finite() && (0.0..loop_s).contains(&seconds)) {
             return Err(SourceError::Device {
                 serial: self.camera.serial.clone(),
-                message: format!("--hold-at {seconds}: use 0 to {loop_s} s (the grasp loop)"),
+                message: format!("--hold-at {seconds:?}: use 0 to {loop_s} s (the grasp loop)"),
             });
         }
         self.hold = Some((seconds * 30.0).round() as u64);

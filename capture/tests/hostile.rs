@@ -350,6 +350,23 @@ fn bad_flags_are_refused_naming_the_flag() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(flag), "{args:?}: '{flag}' not in: {err}");
     }
+    // An epoch file that never ends (read whole before: memory without bound, no exit), and
+    // one holding a CLOCK_REALTIME stamp.
+    let os = std::ffi::OsStr::new;
+    let (code, err) = run_to_end(&[os("--epoch-file"), os("/dev/zero")]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("/dev/zero") && err.contains("not an epoch"),
+        "{err}"
+    );
+    let f = d.0.join("epoch");
+    std::fs::write(&f, format!("{realtime}\n")).unwrap();
+    let (code, err) = run_to_end(&[os("--epoch-file"), f.as_os_str()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("epoch") && err.contains("CLOCK_REALTIME"),
+        "{err}"
+    );
 }
 
 /// A rig file whose image is 100000 × 100000 px (4 GB RSS before, never READY) is refused at
@@ -450,7 +467,8 @@ fn signal_in_state(args: &[&str], ready: &str, signal: rustix::process::Signal, 
 }
 
 /// SIGTERM and SIGINT while waiting for an epoch 50 minutes ahead, for the next slot at
-/// 1 fps, for a frame at --speed 0.01, and while pre-rendering: each exits 0 (times printed, not asserted).
+/// 1 fps, for a frame at --speed 0.01, for an epoch file never written, and while
+/// pre-rendering: each exits 0 (times printed, not asserted).
 #[test]
 fn sigterm_and_sigint_are_honoured_in_every_waiting_state() {
     use rustix::process::Signal;
@@ -465,6 +483,7 @@ fn sigterm_and_sigint_are_honoured_in_every_waiting_state() {
     );
     let rec = rec.to_str().unwrap().to_string();
     let far = (dexrig_capture::clock::monotonic_ns() + 3000 * 1_000_000_000).to_string();
+    let never = d.0.join("never-written").to_str().unwrap().to_string();
     let mut times = Vec::new();
     for (sig, s) in [(Signal::TERM, "term"), (Signal::INT, "int")] {
         times.push(signal_in_state(
@@ -493,6 +512,12 @@ fn sigterm_and_sigint_are_honoured_in_every_waiting_state() {
             "publishing",
             sig,
             &format!("speed-{s}"),
+        ));
+        times.push(signal_in_state(
+            &["--source", "sim", "--epoch-file", &never],
+            "waiting for the epoch",
+            sig,
+            &format!("epoch-file-{s}"),
         ));
         times.push(signal_in_state(
             &["--source", "sim", "--prerender"],
