@@ -98,12 +98,12 @@ pub struct Inspection {
 #[derive(Debug, thiserror::Error)]
 pub enum InspectError {
     /// It could not be opened.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Open {
         /// The file.
         path: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, not also a `source()`, so `{:#}` does not repeat it).
+        cause: std::io::Error,
     },
     /// Nothing in it reads as MCAP.
     #[error("{path}: not an MCAP file ({message})")]
@@ -138,9 +138,9 @@ struct Acc {
 /// not an error: what was read is reported, with `complete: false` and the `error`.
 pub fn inspect(path: &Path) -> Result<Inspection, InspectError> {
     let name = path.display().to_string();
-    let mut file = File::open(path).map_err(|source| InspectError::Open {
+    let mut file = File::open(path).map_err(|cause| InspectError::Open {
         path: name.clone(),
-        source,
+        cause,
     })?;
     let bytes = file.metadata().map_or(0, |m| m.len());
     let mut out = Inspection {
@@ -484,6 +484,20 @@ mod tests {
                 let _ = std::fs::remove_file(&p);
             }
         }
+    }
+
+    /// A missing file: named, its cause said once under anyhow's `{:#}`.
+    #[test]
+    fn a_missing_file_says_its_cause_once() {
+        let p = std::env::temp_dir().join("dexrig-inspect-missing-file.mcap");
+        let e = anyhow::Error::new(inspect(&p).unwrap_err());
+        let text = format!("{e:#}");
+        assert!(text.contains("missing-file.mcap"), "{text}");
+        assert_eq!(
+            text.matches("No such file or directory").count(),
+            1,
+            "{text}"
+        );
     }
 
     /// One corrupt chunk in mid-file: the messages of every other chunk are counted, and the
