@@ -183,8 +183,10 @@ pub fn run(
                 gap = true;
                 continue;
             }
-            if now < due {
-                std::thread::sleep(Duration::from_nanos(due - now));
+            if now < due
+                && !crate::clock::sleep_unless_stopped(Duration::from_nanos(due - now), stop)
+            {
+                continue;
             }
         }
         match publisher.loan_slice(n) {

@@ -201,6 +201,11 @@ struct Args {
     /// Seconds between counter log lines (0.1–3600).
     #[arg(long, default_value_t = 5.0, value_parser = parse_log_every)]
     log_every: f64,
+    /// Stop (as on SIGTERM) once process PID is no longer this process's parent, i.e. the
+    /// launcher exited or was killed, even by SIGKILL. Checked every 0.2 s. For launchers such
+    /// as `dexrig demo`; systemd needs none.
+    #[arg(long, value_name = "PID")]
+    parent_pid: Option<u32>,
 }
 
 /// The frame rates a capture process runs at (Hz, inclusive): a slot lasts at most 1 s, so
@@ -581,6 +586,12 @@ fn main() -> ExitCode {
         return ExitCode::from(2);
     }
     spawn_stop_backstop(Arc::clone(&stop));
+    if let Some(pid) = args.parent_pid {
+        if let Err(e) = dexrig_ipc_schema::lifecycle::watch_parent(pid, Arc::clone(&stop)) {
+            tracing::error!("{e}");
+            return ExitCode::from(2);
+        }
+    }
     let built = check_epoch(args.epoch_ns, "--epoch-ns")
         .and_then(|()| settings(&args))
         .and_then(|s| Ok((build_source(&args, &s, &stop)?, s)));

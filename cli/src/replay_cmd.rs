@@ -907,7 +907,9 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             .args(["--serial", serial, "--rig", &rig])
             .args(["--speed", &a.speed.to_string()])
             .arg("--epoch-file")
-            .arg(&epoch_file);
+            .arg(&epoch_file)
+            // The cameras and the daemon stop on their own if this process dies (SIGKILL).
+            .args(["--parent-pid", &std::process::id().to_string()]);
         if i == 0 && init_truth {
             cmd.arg("--publish-truth");
         }
@@ -958,6 +960,7 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     cmd.arg("--config")
         .arg(&cfg.path)
         .args(["--rig", &rig])
+        .args(["--parent-pid", &std::process::id().to_string()])
         .arg("--log-dir")
         .arg(out_dir)
         .arg("--log-file")

@@ -543,6 +543,8 @@ impl RigRun {
         .args(["--fps", &self.spec.fps.to_string()])
         .arg("--epoch-file")
         .arg(self.epoch_file())
+        // A camera whose launcher dies (even by SIGKILL) stops instead of running on.
+        .args(["--parent-pid", &std::process::id().to_string()])
         .stdout(Stdio::null())
         .stderr(log);
         if i == 0 {

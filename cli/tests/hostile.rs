@@ -349,3 +349,11 @@ fn a_stopped_demo_leaves_no_processes_behind() {
         assert!(err.contains("its processes are gone"), "{sig:?}: {err}");
     }
 }
+
+#[test]
+fn a_killed_demo_leaves_no_processes_behind() {
+    // No handler runs on SIGKILL: the daemon and the camera notice through --parent-pid that
+    // their launcher is gone and stop on their own (stop_demo waits until both are gone).
+    let (code, err) = stop_demo(rustix::process::Signal::KILL, Duration::from_secs(3));
+    assert_eq!(code, None, "the demo was SIGKILLed: {err}");
+}

@@ -94,37 +94,6 @@ fn seconds_flag(s: f64) -> anyhow::Result<Duration> {
     Duration::try_from_secs_f64(s).map_err(|e| anyhow::anyhow!("--seconds {s}: {e}"))
 }
 
-/// The parent's pid, if any.
-fn parent_pid() -> Option<u32> {
-    rustix::process::getppid().and_then(|p| u32::try_from(p.as_raw_nonzero().get()).ok())
-}
-
-/// `--parent-pid`: a thread that sets `stop` once `pid` is no longer the parent (an orphan is
-/// re-parented to init or a subreaper, so the parent pid changes when the launcher dies).
-fn watch_parent(pid: u32, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    if parent_pid() != Some(pid) {
-        anyhow::bail!(
-            "--parent-pid {pid}: this daemon's parent is {}",
-            parent_pid().map_or("none".to_owned(), |p| p.to_string())
-        );
-    }
-    std::thread::Builder::new()
-        .name("parent-watch".into())
-        .spawn(move || loop {
-            if parent_pid() != Some(pid) {
-                tracing::warn!("--parent-pid {pid}: the parent exited; stopping");
-                stop.store(true, Ordering::Relaxed);
-                return;
-            }
-            if stop.load(Ordering::Relaxed) {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(200));
-        })
-        .map_err(|e| anyhow::anyhow!("--parent-pid: cannot start its thread: {e}"))?;
-    Ok(())
-}
-
 fn real_main(args: &Args) -> anyhow::Result<()> {
     let mut cfg = config::load(&args.config)?;
     if let Some(r) = &args.rig {
@@ -142,7 +111,7 @@ fn real_main(args: &Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot install the SIGINT/SIGTERM handler: {e}"))?;
     let duration = args.seconds.map(seconds_flag).transpose()?;
     if let Some(pid) = args.parent_pid {
-        watch_parent(pid, Arc::clone(&stop))?;
+        dexrig_ipc_schema::lifecycle::watch_parent(pid, Arc::clone(&stop))?;
     }
     let summary = run(
         &cfg,

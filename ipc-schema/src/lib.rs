@@ -8,6 +8,7 @@
 //! | [`LIMITS`] | the one set of service limits every process creates services with |
 //! | [`TruthMessage`] | simulated ground truth per frame slot |
 //! | [`PoseMessage`] | the daemon's fitted hand and object poses per frame set (`dexrig/fit/poses`) |
+//! | [`lifecycle`] | `--parent-pid`: a rig process stops once its launcher is gone |
 //! | [`clock`] | the frame headers' timebase (CLOCK_MONOTONIC, ns) and the injectable [`clock::Clock`] (system or mock) |
 //! | [`recording`] | the MCAP recording's topics, schema names and JSON schemas (writer and readers) |
 //! | [`stats`] | the one percentile definition (nearest rank) and [`stats::Quantiles`], for every report |
@@ -21,6 +22,7 @@ use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::prelude::*;
 
 pub mod clock;
+pub mod lifecycle;
 pub mod recording;
 pub mod stats;
 
