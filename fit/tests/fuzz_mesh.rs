@@ -226,9 +226,14 @@ fn obj_index_zero_is_named_as_invalid() {
     );
 }
 
-/// `MAX_MESH_FILE_BYTES` (fit/src/mesh/io.rs; its module is private): 256 MiB. The glTF cap,
-/// `MAX_GLTF_FILE_BYTES`, is 64 MiB, so a file over this is over both.
-const MESH_CAP: u64 = 256 << 20;
+/// The larger of the two caps (mesh files 256 MiB, glTF 64 MiB), so a file over it is over
+/// both.
+const MESH_CAP: u64 =
+    if dexrig_fit::mesh::MAX_MESH_FILE_BYTES > dexrig_fit::hand::MAX_GLTF_FILE_BYTES {
+        dexrig_fit::mesh::MAX_MESH_FILE_BYTES
+    } else {
+        dexrig_fit::hand::MAX_GLTF_FILE_BYTES
+    };
 
 /// A mesh or glTF file larger than the cap is refused by its size, before it is read
 /// (a sparse file: no disk is used).

@@ -377,12 +377,7 @@ pub fn resolve_rig(rig: &RigFile, base: &Path, name: &str) -> Result<Rig, Calibr
             rig.rig.width,
             rig.rig.height,
         )?;
-        crate::limits::check_intrinsics(
-            &intrinsics,
-            &name,
-            &c.serial,
-            &ip.display().to_string(),
-        )?;
+        crate::limits::check_intrinsics(&intrinsics, &name, &c.serial, &ip.display().to_string())?;
         cameras.push(dexrig_fit::camera::Camera {
             serial: c.serial.clone(),
             intrinsics,

@@ -16,7 +16,7 @@ mod surface_nets;
 pub use default_hand::{default_hand, DEFAULT_HAND_CELL_M};
 pub use gltf_hand::{
     load_gltf_hand, load_gltf_hand_file, GltfHandError, GltfHandReport, MANO_FROM_WEBXR,
-    WEBXR_JOINTS, WEBXR_TIPS,
+    MAX_GLTF_ACCESSOR_COUNT, MAX_GLTF_FILE_BYTES, WEBXR_JOINTS, WEBXR_TIPS,
 };
 pub use mano::{load_mano_json, load_mano_json_file, ManoError, ManoLoadReport};
 pub use model::{

@@ -8,7 +8,7 @@ pub mod shapes;
 
 pub use io::{
     load_mesh, load_mesh_from_bytes, load_mesh_points, load_mesh_repaired, write_obj, MeshFormat,
-    MeshUnits,
+    MeshUnits, MAX_MESH_FILE_BYTES,
 };
 
 use nalgebra::Vector3;
