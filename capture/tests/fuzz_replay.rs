@@ -136,6 +136,7 @@ fn write_corpus() {
         cameras,
         compression,
         chunk,
+        ..Rec::default()
     };
     let zstd = rec_support::recording(&small(4, 2, Some(mcap::Compression::Zstd), Some(1024)));
     std::fs::write(dir.join("two-cameras-zstd.mcap"), &zstd).unwrap();

@@ -6,189 +6,31 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use dexrig_capture::replay::{Pacing, ReplayConfig, ReplayError, ReplaySource};
 use dexrig_capture::{Source, SourceError};
-use foxglove::schemas::{CameraCalibration, RawImage, Timestamp};
-use foxglove::Encode;
 
-const A: &str = "836212060125";
-const B: &str = "840412060917";
+mod rec_support;
+use rec_support::{depth, Rec, A, B, B_OFFSET, P, SLOT0, T0};
+
 const W: u32 = 64;
 const H: u32 = 48;
-/// First capture time (Unix ns).
-const T0: u64 = 1_765_000_000_000_000_000;
-/// Frame period (ns).
-const P: u64 = 33_000_000;
-/// Camera B captures 1 ms after A.
-const B_OFFSET: u64 = 1_000_000;
-/// The recorded slot of frame set 0.
-const SLOT0: u64 = 100;
 
-/// Depth (mm) of camera `cam` at frame `f`, pixel (x, y).
-fn depth(cam: usize, f: u32, x: u32, y: u32) -> u16 {
-    (300 + 1000 * cam as u32 + 100 * f + (x * 7 + y * 13) % 97) as u16
-}
-
-/// How to write a recording.
-#[derive(Clone)]
-struct Rec {
-    frames: u32,
-    /// Frame sets whose camera-A depth is not recorded.
-    skip_a: Vec<u32>,
-    fit: bool,
-    truth: bool,
-    calibration: bool,
-    encoding: &'static str,
-    /// Bytes of camera A's data in frame set 2 (None: width × height × 2).
-    bad_len_a2: Option<usize>,
-    compression: Option<mcap::Compression>,
-    chunk: Option<u64>,
-}
-
-impl Default for Rec {
-    fn default() -> Self {
-        Self {
-            frames: 5,
-            skip_a: Vec::new(),
-            fit: true,
-            truth: true,
-            calibration: true,
-            encoding: "16UC1",
-            bad_len_a2: None,
-            compression: Some(mcap::Compression::Zstd),
-            chunk: None,
-        }
+/// This file's recordings: 5 frame sets of two 64×48 cameras in one zstd chunk.
+fn base() -> Rec {
+    Rec {
+        frames: 5,
+        width: W,
+        height: H,
+        chunk: Some(u64::MAX),
+        ..Rec::default()
     }
-}
-
-fn ts(ns: u64) -> Timestamp {
-    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
-}
-
-fn truth_json(f: u32) -> String {
-    let kp: Vec<[f64; 3]> = (0..21).map(|k| [f64::from(f), k as f64, 0.5]).collect();
-    serde_json::json!({
-        "frame_slot": SLOT0 + u64::from(f),
-        "hand_params": (0..51).map(|k| 0.01 * f64::from(f) + 0.001 * k as f64).collect::<Vec<_>>(),
-        "keypoints": kp,
-        "objects": [[0.0, 0.0, 0.0, 1.0, 0.1 * f64::from(f), 0.2, 0.3]],
-    })
-    .to_string()
 }
 
 fn write_recording(path: &Path, r: &Rec) {
-    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new()
-        .compression(r.compression)
-        .chunk_size(r.chunk)
-        .create(file)
-        .unwrap();
-    let schema = |w: &mut mcap::Writer<_>, s: Option<foxglove::Schema>| {
-        let s = s.unwrap();
-        w.add_schema(&s.name, &s.encoding, &s.data).unwrap()
-    };
-    let img_schema = schema(&mut w, <RawImage as Encode>::get_schema());
-    let cal_schema = schema(&mut w, <CameraCalibration as Encode>::get_schema());
-    let json_schema = w.add_schema("dexrig.Json", "jsonschema", b"{}").unwrap();
-    let meta = BTreeMap::new();
-    let mut depth_ch = Vec::new();
-    let mut cal_ch = Vec::new();
-    for s in [A, B] {
-        depth_ch.push(
-            w.add_channel(img_schema, &format!("/cam/{s}/depth"), "protobuf", &meta)
-                .unwrap(),
-        );
-        cal_ch.push(
-            w.add_channel(
-                cal_schema,
-                &format!("/cam/{s}/calibration"),
-                "protobuf",
-                &meta,
-            )
-            .unwrap(),
-        );
-    }
-    let fit_ch = w
-        .add_channel(json_schema, "/fit/poses", "json", &meta)
-        .unwrap();
-    let truth_ch = w
-        .add_channel(json_schema, "/truth/poses", "json", &meta)
-        .unwrap();
-    let mut seq = 0u32;
-    let mut put = |w: &mut mcap::Writer<_>, ch: u16, t: u64, data: &[u8]| {
-        seq += 1;
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: ch,
-                sequence: seq,
-                log_time: t + 5_000_000,
-                publish_time: t,
-            },
-            data,
-        )
-        .unwrap();
-    };
-    for f in 0..r.frames {
-        let set = T0 + u64::from(f) * P;
-        if f == 0 && r.calibration {
-            for (c, s) in [A, B].iter().enumerate() {
-                let cal = CameraCalibration {
-                    timestamp: Some(ts(set)),
-                    frame_id: format!("cam/{s}"),
-                    width: W,
-                    height: H,
-                    distortion_model: "plumb_bob".into(),
-                    d: vec![0.0; 5],
-                    k: vec![60.0, 0.0, 32.0, 0.0, 60.0, 24.0, 0.0, 0.0, 1.0],
-                    r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                    p: vec![0.0; 12],
-                };
-                let mut buf = Vec::new();
-                cal.encode(&mut buf).unwrap();
-                put(&mut w, cal_ch[c], set, &buf);
-            }
-        }
-        for (c, s) in [A, B].iter().enumerate() {
-            if c == 0 && r.skip_a.contains(&f) {
-                continue;
-            }
-            let mut data = Vec::new();
-            for y in 0..H {
-                for x in 0..W {
-                    data.extend_from_slice(&depth(c, f, x, y).to_le_bytes());
-                }
-            }
-            if c == 0 && f == 2 {
-                if let Some(n) = r.bad_len_a2 {
-                    data.resize(n, 0);
-                }
-            }
-            let img = RawImage {
-                timestamp: Some(ts(set)),
-                frame_id: format!("cam/{s}"),
-                width: W,
-                height: H,
-                encoding: r.encoding.into(),
-                step: W * 2,
-                data: data.into(),
-            };
-            let mut buf = Vec::new();
-            img.encode(&mut buf).unwrap();
-            put(&mut w, depth_ch[c], set + c as u64 * B_OFFSET, &buf);
-        }
-        if r.fit {
-            let j = serde_json::json!({"sequence": f, "frame_slot": SLOT0 + u64::from(f), "capture_unix_ns": set});
-            put(&mut w, fit_ch, set, j.to_string().as_bytes());
-        }
-        if r.truth {
-            put(&mut w, truth_ch, set, truth_json(f).as_bytes());
-        }
-    }
-    w.finish().unwrap();
+    rec_support::write(path, r);
 }
 
 static N: AtomicUsize = AtomicUsize::new(0);
@@ -256,7 +98,7 @@ fn check(err: &str, needles: &[&str]) {
 #[test]
 fn frames_counters_and_truth_as_recorded_then_end() {
     let d = Dir::new();
-    let p = d.rec("r.mcap", &Rec::default());
+    let p = d.rec("r.mcap", &base());
     for (cam, serial) in [A, B].iter().enumerate() {
         let mut c = cfg(&p, serial);
         c.truth = true;
@@ -300,7 +142,7 @@ fn frames_counters_and_truth_as_recorded_then_end() {
 #[test]
 fn camera_index_picks_sorted_serials_and_truth_is_opt_in() {
     let d = Dir::new();
-    let p = d.rec("r.mcap", &Rec::default());
+    let p = d.rec("r.mcap", &base());
     let mut c = ReplayConfig::new(&p);
     c.linger = std::time::Duration::ZERO;
     c.camera = Some(1);
@@ -321,7 +163,7 @@ fn camera_index_picks_sorted_serials_and_truth_is_opt_in() {
 #[test]
 fn loop_starts_again_with_rising_counters() {
     let d = Dir::new();
-    let p = d.rec("r.mcap", &Rec::default());
+    let p = d.rec("r.mcap", &base());
     let mut c = cfg(&p, A);
     c.looping = true;
     let mut s = ReplaySource::open(c).unwrap();
@@ -338,7 +180,7 @@ fn loop_starts_again_with_rising_counters() {
 #[test]
 fn due_times_follow_the_recording_and_the_speed() {
     let d = Dir::new();
-    let p = d.rec("r.mcap", &Rec::default());
+    let p = d.rec("r.mcap", &base());
     let start = 1_000_000_000;
     for speed in [1.0, 2.0, 0.5] {
         for (cam, serial) in [A, B].iter().enumerate() {
@@ -379,7 +221,7 @@ fn missing_frames_are_not_invented() {
         "gap.mcap",
         &Rec {
             skip_a: vec![2],
-            ..Rec::default()
+            ..base()
         },
     );
     let mut s = ReplaySource::open(cfg(&p, A)).unwrap();
@@ -405,7 +247,7 @@ fn missing_frames_are_not_invented() {
         &Rec {
             fit: false,
             truth: false,
-            ..Rec::default()
+            ..base()
         },
     );
     let mut c = cfg(&p, B);
@@ -426,7 +268,7 @@ fn no_calibration_and_uncompressed() {
         &Rec {
             calibration: false,
             compression: None,
-            ..Rec::default()
+            ..base()
         },
     );
     let mut s = ReplaySource::open(cfg(&p, B)).unwrap();
@@ -463,7 +305,7 @@ fn bad_inputs_name_file_topic_and_serial() {
         &["empty.mcap", "not a readable MCAP"],
     );
 
-    let p = d.rec("r.mcap", &Rec::default());
+    let p = d.rec("r.mcap", &base());
     check(
         &error(cfg(&p, "123")),
         &["r.mcap", "serial 123", &format!("{A}, {B}")],
@@ -473,7 +315,7 @@ fn bad_inputs_name_file_topic_and_serial() {
         "enc.mcap",
         &Rec {
             encoding: "8UC1",
-            ..Rec::default()
+            ..base()
         },
     );
     check(
@@ -485,7 +327,7 @@ fn bad_inputs_name_file_topic_and_serial() {
         "len.mcap",
         &Rec {
             bad_len_a2: Some(100),
-            ..Rec::default()
+            ..base()
         },
     );
     check(
@@ -504,7 +346,7 @@ fn bad_inputs_name_file_topic_and_serial() {
         "nodepth.mcap",
         &Rec {
             frames: 0,
-            ..Rec::default()
+            ..base()
         },
     );
     check(
@@ -520,7 +362,7 @@ fn truncated_recording_replays_what_was_readable() {
     let r = Rec {
         frames: 10,
         chunk: Some(8 << 10),
-        ..Rec::default()
+        ..base()
     };
     let p = d.rec("full.mcap", &r);
     let bytes = std::fs::read(&p).unwrap();
@@ -601,13 +443,7 @@ fn replay_process_timed(
     let d = Dir::new();
     // 4 frames: as many as a subscriber buffers, since --fast does not wait for readers.
     let frames = 4u32;
-    let p = d.rec(
-        "r.mcap",
-        &Rec {
-            frames,
-            ..Rec::default()
-        },
-    );
+    let p = d.rec("r.mcap", &Rec { frames, ..base() });
     let rig = format!("test-replay-{tag}-{}", std::process::id());
     let names = dexrig_ipc_schema::ServiceNames::new(&rig);
     let node = NodeBuilder::new()
@@ -696,7 +532,7 @@ fn replay_process_timed(
 #[test]
 fn replay_cli_errors() {
     let d = Dir::new();
-    let p = d.rec("r.mcap", &Rec::default());
+    let p = d.rec("r.mcap", &base());
     let run = |args: &[&std::ffi::OsStr]| {
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_dexrig-capture"))
             .args(args)

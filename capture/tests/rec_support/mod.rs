@@ -1,4 +1,5 @@
-//! A small dexrig recording writer for the capture tests (`hostile.rs`, `fuzz_replay.rs`),
+//! A small dexrig recording writer for the capture tests (`replay.rs`, `hostile.rs`,
+//! `fuzz_replay.rs`),
 //! laid out as `dexrig-fitd`'s logger writes one (`daemon/src/pipeline.rs`): per frame set, a
 //! `/cam/<serial>/depth` `foxglove.RawImage` (16UC1) per camera, a `/fit/poses` JSON with the
 //! frame slot and a `/truth/poses` JSON; the calibration once, before the first set.
@@ -21,6 +22,8 @@ pub const T0: u64 = 1_765_000_000_000_000_000;
 pub const P: u64 = 33_000_000;
 /// The recorded slot of frame set 0.
 pub const SLOT0: u64 = 100;
+/// Camera B captures 1 ms after A (ns).
+pub const B_OFFSET: u64 = 1_000_000;
 
 /// Depth (mm) of camera `cam` at frame `f`, pixel (x, y): every frame differs.
 pub fn depth(cam: usize, f: u32, x: u32, y: u32) -> u16 {
@@ -40,8 +43,20 @@ pub struct Rec {
     pub cameras: usize,
     /// Chunk compression.
     pub compression: Option<mcap::Compression>,
-    /// Target chunk size (bytes; `None`: unchunked).
+    /// Target chunk size (bytes; `None`: unchunked; `Some(u64::MAX)`: one chunk).
     pub chunk: Option<u64>,
+    /// Frame sets whose camera-A depth is not recorded.
+    pub skip_a: Vec<u32>,
+    /// Write `/fit/poses`.
+    pub fit: bool,
+    /// Write `/truth/poses`.
+    pub truth: bool,
+    /// Write the calibration.
+    pub calibration: bool,
+    /// The depth images' encoding.
+    pub encoding: &'static str,
+    /// Bytes of camera A's data in frame set 2 (`None`: width × height × 2).
+    pub bad_len_a2: Option<usize>,
 }
 
 impl Default for Rec {
@@ -53,8 +68,26 @@ impl Default for Rec {
             cameras: 2,
             compression: Some(mcap::Compression::Zstd),
             chunk: Some(4 << 10),
+            skip_a: Vec::new(),
+            fit: true,
+            truth: true,
+            calibration: true,
+            encoding: "16UC1",
+            bad_len_a2: None,
         }
     }
+}
+
+/// The `/truth/poses` JSON of frame set `f`.
+pub fn truth_json(f: u32) -> String {
+    let kp: Vec<[f64; 3]> = (0..21).map(|k| [f64::from(f), k as f64, 0.5]).collect();
+    serde_json::json!({
+        "frame_slot": SLOT0 + u64::from(f),
+        "hand_params": (0..51).map(|k| 0.01 * f64::from(f) + 0.001 * k as f64).collect::<Vec<_>>(),
+        "keypoints": kp,
+        "objects": [[0.0, 0.0, 0.0, 1.0, 0.1 * f64::from(f), 0.2, 0.3]],
+    })
+    .to_string()
 }
 
 fn ts(ns: u64) -> Timestamp {
@@ -121,7 +154,7 @@ pub fn recording(r: &Rec) -> Vec<u8> {
     let (wd, ht) = (r.width, r.height);
     for f in 0..r.frames {
         let set = T0 + u64::from(f) * P;
-        if f == 0 {
+        if f == 0 && r.calibration {
             for (c, s) in serials.iter().enumerate() {
                 let cal = CameraCalibration {
                     timestamp: Some(ts(set)),
@@ -140,10 +173,18 @@ pub fn recording(r: &Rec) -> Vec<u8> {
             }
         }
         for (c, s) in serials.iter().enumerate() {
+            if c == 0 && r.skip_a.contains(&f) {
+                continue;
+            }
             let mut data = Vec::new();
             for y in 0..ht {
                 for x in 0..wd {
                     data.extend_from_slice(&depth(c, f, x, y).to_le_bytes());
+                }
+            }
+            if c == 0 && f == 2 {
+                if let Some(n) = r.bad_len_a2 {
+                    data.resize(n, 0);
                 }
             }
             let img = RawImage {
@@ -151,24 +192,21 @@ pub fn recording(r: &Rec) -> Vec<u8> {
                 frame_id: format!("cam/{s}"),
                 width: wd,
                 height: ht,
-                encoding: "16UC1".into(),
+                encoding: r.encoding.into(),
                 step: wd * 2,
                 data: data.into(),
             };
             let mut buf = Vec::new();
             img.encode(&mut buf).unwrap();
-            put(&mut w, depth_ch[c], set + c as u64 * 1_000_000, &buf);
+            put(&mut w, depth_ch[c], set + c as u64 * B_OFFSET, &buf);
         }
-        let j = serde_json::json!({"sequence": f, "frame_slot": SLOT0 + u64::from(f), "capture_unix_ns": set});
-        put(&mut w, fit_ch, set, j.to_string().as_bytes());
-        let kp: Vec<[f64; 3]> = (0..21).map(|k| [f64::from(f), k as f64, 0.5]).collect();
-        let t = serde_json::json!({
-            "frame_slot": SLOT0 + u64::from(f),
-            "hand_params": vec![0.01 * f64::from(f); 51],
-            "keypoints": kp,
-            "objects": [[0.0, 0.0, 0.0, 1.0, 0.1 * f64::from(f), 0.2, 0.3]],
-        });
-        put(&mut w, truth_ch, set, t.to_string().as_bytes());
+        if r.fit {
+            let j = serde_json::json!({"sequence": f, "frame_slot": SLOT0 + u64::from(f), "capture_unix_ns": set});
+            put(&mut w, fit_ch, set, j.to_string().as_bytes());
+        }
+        if r.truth {
+            put(&mut w, truth_ch, set, truth_json(f).as_bytes());
+        }
     }
     w.finish().unwrap();
     w.into_inner().into_inner()
