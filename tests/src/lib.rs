@@ -51,41 +51,32 @@ pub struct FitPose {
 /// # Panics
 /// When the file cannot be read or a pose message is not the JSON the daemon writes.
 pub fn fit_poses(path: &Path) -> Vec<FitPose> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut out = Vec::new();
-    let Ok(stream) = mcap::MessageStream::new(&bytes) else {
-        return out;
-    };
-    for m in stream {
-        let Ok(m) = m else { break };
-        if m.channel.topic != "/fit/poses" {
-            continue;
-        }
-        let j: serde_json::Value = serde_json::from_slice(&m.data)
-            .unwrap_or_else(|e| panic!("{}: /fit/poses is not JSON: {e}", path.display()));
-        let names = |k: &str| -> Vec<String> {
-            j[k].as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|v| v.as_str().map(str::to_owned))
-                        .collect()
-                })
-                .unwrap_or_default()
-        };
-        let num = |k: &str| {
-            j[k].as_u64()
-                .unwrap_or_else(|| panic!("{}: /fit/poses without {k}: {j}", path.display()))
-        };
-        out.push(FitPose {
-            sequence: num("sequence"),
-            frame_slot: num("frame_slot"),
-            cameras_present: names("cameras_present"),
-            cameras_missing: names("cameras_missing"),
-            points: num("points") as usize,
-            budget_points: num("budget_points") as usize,
-        });
-    }
-    out
+    json_messages(path, "/fit/poses")
+        .into_iter()
+        .map(|j| {
+            let names = |k: &str| -> Vec<String> {
+                j[k].as_array()
+                    .map(|a| {
+                        a.iter()
+                            .filter_map(|v| v.as_str().map(str::to_owned))
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            };
+            let num = |k: &str| {
+                j[k].as_u64()
+                    .unwrap_or_else(|| panic!("{}: /fit/poses without {k}: {j}", path.display()))
+            };
+            FitPose {
+                sequence: num("sequence"),
+                frame_slot: num("frame_slot"),
+                cameras_present: names("cameras_present"),
+                cameras_missing: names("cameras_missing"),
+                points: num("points") as usize,
+                budget_points: num("budget_points") as usize,
+            }
+        })
+        .collect()
 }
 
 /// `text` without ANSI escape sequences (the processes' logs may be coloured).
