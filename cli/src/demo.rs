@@ -8,8 +8,8 @@
 //! for the cameras, running): the daemon gets SIGTERM first (it finalises `demo.mcap`), then
 //! every other child process; a child still running [`STOP_GRACE`] after its SIGTERM gets
 //! SIGKILL. The demo exits (status 130) once none of its children runs. When the demo itself is
-//! SIGKILLed (no handler can run), the daemon notices through `--parent-pid` (its parent pid
-//! changes) and stops as on SIGTERM.
+//! SIGKILLed (no handler can run), the daemon and the cameras notice through `--parent-pid`
+//! (given by [`RigRun`](crate::rig::RigRun): their parent pid changes) and stop as on SIGTERM.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -214,8 +214,6 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         depth_every: opts.depth_every,
         scene: scene_spec,
         tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
-        // The daemon stops by itself if the demo is SIGKILLed.
-        daemon_args: vec!["--parent-pid".into(), std::process::id().to_string()],
         ..RigSpec::sim("demo", work_dir.clone(), Some(mcap))?
     };
     let lead = lead();

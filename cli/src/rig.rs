@@ -435,6 +435,11 @@ impl RigRun {
             .args(&self.spec.daemon_args)
             .stdout(Stdio::null())
             .stderr(log);
+        // A daemon whose launcher dies (even by SIGKILL) finishes its recording and stops
+        // instead of running on (the wrapper, if any, execs the daemon: same pid, same parent).
+        if !self.spec.daemon_args.iter().any(|a| a == "--parent-pid") {
+            cmd.args(["--parent-pid", &std::process::id().to_string()]);
+        }
         if self.spec.init_from_truth {
             cmd.arg("--init-from-truth");
         }
