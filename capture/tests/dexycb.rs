@@ -555,10 +555,7 @@ fn dexycb_process_publishes_the_sequence_and_stops_at_its_end() {
     let fx = Fixture::new();
     let rig = format!("test-dexycb-{}", std::process::id());
     let names = dexrig_ipc_schema::ServiceNames::new(&rig);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .unwrap();
+    let node = dexrig_ipc_schema::create_node("test node", SignalHandlingMode::Disabled).unwrap();
     let sub = dexrig_ipc_schema::open_depth_service(&node, &names.depth(B))
         .unwrap()
         .subscriber_builder()

@@ -27,10 +27,7 @@ impl Drop for Children {
 fn eight_sim_cameras_deliver_ordered_frames_and_stop_on_sigint() {
     let rig = format!("test-mp-{}", std::process::id());
     let names = ServiceNames::new(&rig);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .unwrap();
+    let node = dexrig_ipc_schema::create_node("test node", SignalHandlingMode::Disabled).unwrap();
     let serials: Vec<String> = (0..8).map(|i| format!("sim{i:02}")).collect();
     // The subscriber side opens (or creates) every service first, with the shared limits.
     let subscribers: Vec<_> = serials

@@ -446,10 +446,7 @@ fn replay_process_timed(
     let p = d.rec("r.mcap", &Rec { frames, ..base() });
     let rig = format!("test-replay-{tag}-{}", std::process::id());
     let names = dexrig_ipc_schema::ServiceNames::new(&rig);
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .unwrap();
+    let node = dexrig_ipc_schema::create_node("test node", SignalHandlingMode::Disabled).unwrap();
     let sub = dexrig_ipc_schema::open_depth_service(&node, &names.depth(A))
         .unwrap()
         .subscriber_builder()

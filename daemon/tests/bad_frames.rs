@@ -54,7 +54,7 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
         assert!(daemon.try_wait().unwrap().is_none(), "daemon exited");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let node = dexrig_ipc_schema::create_node("test node", SignalHandlingMode::Disabled).unwrap();
     let name = ServiceNames::new(&rig).depth("sim00");
     let svc = open_depth_service(&node, &name).unwrap();
     let ev = open_depth_event(&node, &name).unwrap();
@@ -196,7 +196,7 @@ fn a_camera_of_another_schema_version_is_refused_and_disturbs_no_other() {
         assert!(daemon.0.try_wait().unwrap().is_none(), "daemon exited");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let node = dexrig_ipc_schema::create_node("test node", SignalHandlingMode::Disabled).unwrap();
     let other = dexrig_ipc_schema::SCHEMA_VERSION - 1;
     let cams: Vec<_> = ["sim00", "sim01", "sim02"]
         .iter()

@@ -95,10 +95,8 @@ fn a_wedged_main_loop_sends_no_watchdog_ping() {
         let stop = Arc::clone(&stop);
         let rig = rig.clone();
         std::thread::spawn(move || {
-            let node = NodeBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .unwrap();
+            let node =
+                dexrig_ipc_schema::create_node("test node", SignalHandlingMode::Disabled).unwrap();
             let name = ServiceNames::new(&rig).depth("sim00");
             let svc = open_depth_service(&node, &name).unwrap();
             let ev = open_depth_event(&node, &name).unwrap();
