@@ -116,7 +116,9 @@ fn transport_bench_rejects_zero_cameras() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--cameras 0"));
+    // clap's range check names the flag and the value.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--cameras") && err.contains("'0'"), "{err}");
 }
 
 #[test]
