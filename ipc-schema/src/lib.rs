@@ -674,12 +674,32 @@ pub fn create_node(
     let (cfg, origin) = iceoryx2_config()?;
     // Also iceoryx2's global config (what it falls back on when it cleans up after a dead
     // node whose own config is unreadable), so that it never loads defaults behind our back.
-    if let ConfigOrigin::Env(p) | ConfigOrigin::Installed(p) = &origin {
-        if let Ok(fp) = FilePath::new(p.as_os_str().as_encoded_bytes()) {
-            let _ = Config::setup_global_config_from_file(&fp);
+    match &origin {
+        ConfigOrigin::Env(p) | ConfigOrigin::Installed(p) => set_global_config_from(p),
+        // iceoryx2 0.10 takes a global config only from a file: write the built-in one to a
+        // file of this process's own, load it, and remove it again.
+        ConfigOrigin::BuiltIn => {
+            if let Ok(text) = toml::to_string(&cfg) {
+                let p = std::env::temp_dir().join(format!(
+                    "dexrig-iceoryx2-builtin-{}.toml",
+                    std::process::id()
+                ));
+                if std::fs::write(&p, text).is_ok() {
+                    set_global_config_from(&p);
+                }
+                let _ = std::fs::remove_file(&p);
+            }
         }
     }
     create_node_with(&cfg, &origin, what, signal_handling)
+}
+
+/// Sets iceoryx2's global config from `path` once per process (later calls, and a file that
+/// cannot be read, leave it as it is: the node itself is always created with the config given).
+fn set_global_config_from(path: &std::path::Path) {
+    if let Ok(fp) = FilePath::new(path.as_os_str().as_encoded_bytes()) {
+        let _ = Config::setup_global_config_from_file(&fp);
+    }
 }
 
 /// [`create_node`] with the config given.
