@@ -23,6 +23,10 @@ pub enum CalibrationError {
         /// Cause (in the message, not also a `source()`, so `{:#}` does not repeat it).
         cause: std::io::Error,
     },
+    /// The file is not a regular file, or cannot be opened or read ([`dexrig_files`]'s rule;
+    /// the message names the file and the rule, and has no `source()`).
+    #[error(transparent)]
+    File(dexrig_files::FileError),
     /// The file is not valid YAML/TOML for its schema.
     #[error("{path}: {message}")]
     Parse {
@@ -77,24 +81,39 @@ struct YamlExtrinsics {
 /// parser allocate (serde-saphyr's default budget also bounds alias expansion and nesting).
 pub const MAX_CALIBRATION_BYTES: usize = 1 << 20;
 
-fn read(path: &Path) -> Result<String, CalibrationError> {
-    use std::io::Read;
-    let io = |cause| CalibrationError::Io {
-        path: path.display().to_string(),
-        cause,
-    };
-    let file = std::fs::File::open(path).map_err(io)?;
+/// Reads a rig or calibration file (`what` says which, for errors) through the one
+/// file-reading rule ([`dexrig_files`]): a regular file only (a FIFO, device or directory is
+/// refused without blocking), at most [`MAX_CALIBRATION_BYTES`], refused by its size before
+/// reading and capped while reading (a file that grows cannot get past the cap).
+fn read(path: &Path, what: &str) -> Result<String, CalibrationError> {
+    let name = path.display().to_string();
+    let file = dexrig_files::open_regular(path, what).map_err(CalibrationError::File)?;
     let cap = MAX_CALIBRATION_BYTES as u64;
-    let len = file.metadata().map_err(io)?.len();
+    let len = file.metadata().map_or(0, |m| m.len());
     if len > cap {
-        return Err(too_large(&path.display().to_string(), len));
+        return Err(too_large(&name, len));
     }
-    let mut text = String::new();
-    file.take(cap + 1).read_to_string(&mut text).map_err(io)?;
-    if text.len() > MAX_CALIBRATION_BYTES {
-        return Err(too_large(&path.display().to_string(), text.len() as u64));
-    }
-    Ok(text)
+    let bytes = match dexrig_files::read::read_open_capped(file, path, cap, what) {
+        Ok(b) => b,
+        Err(dexrig_files::FileError::TooLarge { .. }) => {
+            // It grew past the cap while it was read.
+            return Err(CalibrationError::Parse {
+                path: name,
+                message: format!(
+                    "more than the {MAX_CALIBRATION_BYTES}-byte cap (MAX_CALIBRATION_BYTES) \
+                     while it was read"
+                ),
+            });
+        }
+        Err(e) => return Err(CalibrationError::File(e)),
+    };
+    String::from_utf8(bytes).map_err(|e| CalibrationError::Parse {
+        path: name,
+        message: format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.utf8_error().valid_up_to()
+        ),
+    })
 }
 
 fn too_large(path: &str, len: u64) -> CalibrationError {
@@ -180,15 +199,12 @@ fn pose_3x4(v: &[f64], path: &str, key: &str) -> Result<Pose, CalibrationError> 
             v.len()
         )));
     }
-    if v.iter().any(|x| !x.is_finite()) {
-        return Err(bad("non-finite value".into()));
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(bad(format!("value {i} is {}: not a finite number", v[i])));
     }
+    crate::limits::check_translation([v[3], v[7], v[11]]).map_err(bad)?;
     let r = nalgebra::Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
-    if (r * r.transpose() - nalgebra::Matrix3::identity()).norm() > 1e-3
-        || (r.determinant() - 1.0).abs() > 1e-3
-    {
-        return Err(bad("the 3x3 part is not a rotation".into()));
-    }
+    crate::limits::check_rotation(&r).map_err(bad)?;
     let rot = dexrig_fit::math::nearest_rotation(&r);
     Ok(Pose::from_parts(Vec3::new(v[3], v[7], v[11]).into(), rot))
 }
@@ -313,7 +329,7 @@ pub struct Rig {
 /// calibration file error, each naming its file and key or camera.
 pub fn load_rig(path: &Path) -> Result<Rig, CalibrationError> {
     let name = path.display().to_string();
-    let text = read(path)?;
+    let text = read(path, "the rig file")?;
     let rig: RigFile = toml::from_str(&text).map_err(|e| CalibrationError::Parse {
         path: name.clone(),
         message: e.to_string(),
@@ -341,7 +357,10 @@ pub fn resolve_rig(rig: &RigFile, base: &Path, name: &str) -> Result<Rig, Calibr
         crate::limits::check_serial(&c.serial, &name)?;
     }
     let ext_path = base.join(&rig.rig.extrinsics);
-    let ext = parse_extrinsics(&read(&ext_path)?, &ext_path.display().to_string())?;
+    let ext = parse_extrinsics(
+        &read(&ext_path, "the extrinsics file")?,
+        &ext_path.display().to_string(),
+    )?;
     let mut cameras = Vec::new();
     let mut seen = std::collections::BTreeSet::new();
     for c in &rig.camera {
@@ -372,7 +391,7 @@ pub fn resolve_rig(rig: &RigFile, base: &Path, name: &str) -> Result<Rig, Calibr
             });
         }
         let intrinsics = parse_intrinsics(
-            &read(&ip)?,
+            &read(&ip, "the intrinsics file")?,
             &ip.display().to_string(),
             rig.rig.width,
             rig.rig.height,
@@ -537,5 +556,95 @@ mod tests {
         std::fs::remove_file(dir.join("intr/840412060917_640x480.yml")).unwrap();
         check(good, "no intrinsics file");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    fn temp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("dexrig-rig-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A rig file (and a calibration file) that is a FIFO, a device, a directory or over the
+    /// cap is refused at once, naming the file; nothing blocks or reads without end.
+    #[test]
+    fn non_regular_and_oversized_files_are_refused_without_reading() {
+        let dir = temp_dir("files");
+        let fifo = dir.join("rig.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let started = std::time::Instant::now();
+        for (p, needle) in [
+            (fifo.as_path(), "a FIFO"),
+            (Path::new("/dev/zero"), "a character device"),
+            (dir.as_path(), "a directory"),
+        ] {
+            let e = load_rig(p).unwrap_err().to_string();
+            assert!(
+                e.contains(&p.display().to_string()) && e.contains(needle),
+                "{e}"
+            );
+            assert!(e.contains("the rig file"), "{e}");
+        }
+        // An extrinsics file that is a FIFO.
+        let rig = "[rig]\nintrinsics_dir = \".\"\nextrinsics = \"rig.fifo\"\n";
+        std::fs::write(dir.join("r.toml"), rig).unwrap();
+        let e = load_rig(&dir.join("r.toml")).unwrap_err().to_string();
+        assert!(e.contains("rig.fifo") && e.contains("a FIFO"), "{e}");
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        // Over the cap (a sparse file: refused by its size, never read).
+        let big = dir.join("big.toml");
+        let f = std::fs::File::create(&big).unwrap();
+        f.set_len(MAX_CALIBRATION_BYTES as u64 + 1).unwrap();
+        let e = load_rig(&big).unwrap_err().to_string();
+        assert!(
+            e.contains("big.toml") && e.contains("MAX_CALIBRATION_BYTES"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Extrinsics with a translation of 1e300 m, beyond the rig limit, or not finite, and
+    /// 3x3 parts that are not rotations (2·I, a reflection, a shear), are refused naming the
+    /// file and the camera's key.
+    #[test]
+    fn extrinsics_beyond_the_rig_limits_are_refused() {
+        let line = |v: [f64; 12]| {
+            let v: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
+            format!(
+                "extrinsics:\n  'cam1': !!python/tuple [{}]\nmaster: 'cam1'\n",
+                v.join(", ")
+            )
+        };
+        let id = |t: f64| [1.0, 0.0, 0.0, t, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        assert!(parse_extrinsics(&line(id(99.0)), "ext.yml").is_ok());
+        for (text, needle) in [
+            (line(id(1e300)), "MAX_TRANSLATION_M"),
+            (line(id(-101.0)), "MAX_TRANSLATION_M"),
+            (
+                line([2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0]),
+                "not a rotation",
+            ),
+            (
+                line([-1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]),
+                "determinant",
+            ),
+            (
+                line([1.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]),
+                "not a rotation",
+            ),
+            (
+                "extrinsics:\n  'cam1': !!python/tuple [1.0, 0.0, 0.0, .inf, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]\nmaster: 'cam1'\n".to_string(),
+                "not a finite number",
+            ),
+        ] {
+            let e = parse_extrinsics(&text, "ext.yml").unwrap_err().to_string();
+            assert!(
+                e.contains("ext.yml") && e.contains("extrinsics.cam1") && e.contains(needle),
+                "{text}: {e}"
+            );
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! The ranges a rig file's values must lie in, checked when it is parsed
 //! ([`crate::calibration::resolve_rig`]), so a typo cannot make a process allocate gigabytes
 //! or wait for hours. Each error names the file, the key and, for a camera, its serial.
+//! The calibration's poses are held to [`MAX_TRANSLATION_M`] and [`ROTATION_TOLERANCE`].
 
 use dexrig_fit::camera::Intrinsics;
 
@@ -19,6 +20,59 @@ pub const MAX_PIXELS: u64 = dexrig_ipc_schema::MAX_PIXELS as u64;
 /// The longest camera serial (bytes): what a frame header holds,
 /// [`dexrig_ipc_schema::SERIAL_LEN`].
 pub const MAX_SERIAL_LEN: usize = dexrig_ipc_schema::SERIAL_LEN;
+
+/// The farthest a camera (or the table frame) may be from the world origin, per coordinate
+/// (m): the daemon's workspace and depth limit (`dexrig_fitd::config::MAX_EXTENT_M`, 100 m). A
+/// rig is a few metres across; `1e300` is a corrupt or mistyped file.
+pub const MAX_TRANSLATION_M: f64 = 100.0;
+
+/// How far a calibration rotation may be from one: the largest entry of `R Rᵀ − I` and
+/// `|det R − 1|` (DexYCB's extrinsics are written with 7 or more digits, so about 1e-7 off).
+pub const ROTATION_TOLERANCE: f64 = 1e-3;
+
+/// Checks a translation (m): each coordinate finite and within ±[`MAX_TRANSLATION_M`]. The
+/// error says which coordinate and the limit (the caller adds the file and key).
+///
+/// # Errors
+/// A message naming the coordinate.
+pub fn check_translation(t: [f64; 3]) -> Result<(), String> {
+    for (axis, v) in ["x", "y", "z"].iter().zip(t) {
+        if !(v.is_finite() && v.abs() <= MAX_TRANSLATION_M) {
+            return Err(format!(
+                "translation {axis} = {v:e} m is outside ±{MAX_TRANSLATION_M} m \
+                 (MAX_TRANSLATION_M)"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that `r` is a rotation: finite, orthonormal and of determinant +1, each within
+/// [`ROTATION_TOLERANCE`] (a reflection, a scaled rotation such as 2·I, or garbage is
+/// refused). The error says how far off it is (the caller adds the file and key).
+///
+/// # Errors
+/// A message with the measured error.
+pub fn check_rotation(r: &nalgebra::Matrix3<f64>) -> Result<(), String> {
+    if r.iter().any(|v| !v.is_finite()) {
+        return Err("the 3x3 part is not a rotation: it holds a non-finite value".into());
+    }
+    let ortho = (r * r.transpose() - nalgebra::Matrix3::identity()).amax();
+    if !(ortho <= ROTATION_TOLERANCE) {
+        return Err(format!(
+            "the 3x3 part is not a rotation: R Rᵀ differs from the identity by {ortho:.3e} \
+             (tolerance {ROTATION_TOLERANCE:e})"
+        ));
+    }
+    let det = r.determinant();
+    if !((det - 1.0).abs() <= ROTATION_TOLERANCE) {
+        return Err(format!(
+            "the 3x3 part is not a rotation: its determinant is {det:.6} (a reflection or \
+             scaled; tolerance {ROTATION_TOLERANCE:e})"
+        ));
+    }
+    Ok(())
+}
 
 /// Checks a frame rate (Hz) from `key` of `path`: finite, [`MIN_FPS`]–[`MAX_FPS`].
 ///
