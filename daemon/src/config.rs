@@ -57,6 +57,10 @@ pub enum ConfigError {
         /// Cause.
         cause: std::io::Error,
     },
+    /// The file is not a regular file, is over [`MAX_CONFIG_BYTES`], or cannot be opened or
+    /// read ([`dexrig_files`]'s rule; the message names the file, and there is no `source()`).
+    #[error(transparent)]
+    File(dexrig_files::FileError),
     /// TOML syntax, an unknown key, or a value of the wrong type.
     #[error("{path}: {message}")]
     Parse {
@@ -619,16 +623,22 @@ pub const FPS_RANGE: (f64, f64) = (0.1, 10_000.0);
 /// depth range.
 pub const MAX_EXTENT_M: f64 = 100.0;
 
-/// Reads and validates `path`.
+/// Largest configuration file read (bytes): 1 MiB, as the rig TOML
+/// (`dexrig_rig::calibration::MAX_CALIBRATION_BYTES`). A configuration is a few KB, even with
+/// the calibration of 8 cameras inline (`dexrig import-dexycb`'s is about 4 KB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Reads and validates `path` (`dexrig-fitd --config`, `dexrig fit --config`, `dexrig replay
+/// --config`). It is read through the one file-reading rule ([`dexrig_files`]): a regular
+/// file only (a FIFO, device or directory is refused without blocking), at most
+/// [`MAX_CONFIG_BYTES`], capped while reading.
 ///
 /// # Errors
 /// See [`ConfigError`].
 pub fn load(path: &Path) -> Result<Resolved, ConfigError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Io {
-        path: name.clone(),
-        cause,
-    })?;
+    let text = dexrig_files::read_to_string_capped(path, MAX_CONFIG_BYTES, "the configuration")
+        .map_err(ConfigError::File)?;
     let base = path.parent().unwrap_or_else(|| Path::new("."));
     parse(&text, &name, base)
 }
@@ -1432,5 +1442,50 @@ mod tests {
         let r: dexrig_rig::calibration::RigFile =
             toml::from_str(include_str!("../../systemd/rig.example.toml")).unwrap();
         assert_eq!(r.camera.len(), 2);
+    }
+
+    /// `--config` (dexrig-fitd, dexrig fit, dexrig replay) and `[hand] shape_file` naming a
+    /// FIFO, `/dev/zero`, a directory or an oversized file: refused at once, naming the file
+    /// (`/dev/zero` grew to gigabytes before and a FIFO blocked for ever).
+    #[test]
+    fn non_regular_and_oversized_configs_are_refused() {
+        let dir = std::env::temp_dir().join(format!("dexrig-fitd-cfg-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("cfg.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let started = std::time::Instant::now();
+        for (p, needle) in [
+            (fifo.clone(), "a FIFO"),
+            (PathBuf::from("/dev/zero"), "a character device"),
+            (dir.clone(), "a directory"),
+        ] {
+            let e = load(&p).err().unwrap();
+            let text = e.to_string();
+            assert!(
+                text.contains(&p.display().to_string()) && text.contains(needle),
+                "{text}"
+            );
+            assert!(std::error::Error::source(&e).is_none(), "{text}");
+        }
+        let big = dir.join("big.toml");
+        let mut text = OK.to_owned();
+        text.push_str(&"#".repeat(MAX_CONFIG_BYTES as usize));
+        std::fs::write(&big, text).unwrap();
+        let e = load(&big).err().unwrap().to_string();
+        assert!(e.contains("big.toml") && e.contains("cap"), "{e}");
+        // [hand] shape_file = a FIFO or /dev/zero: it exists, so it is loaded, and refused.
+        for shape in [fifo.display().to_string(), "/dev/zero".to_string()] {
+            let e = err(&format!("{OK}[hand]\nshape_file = \"{shape}\"\n"));
+            assert!(
+                e.contains("hand.shape_file") && e.contains(&shape) && e.contains("regular"),
+                "{e}"
+            );
+        }
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

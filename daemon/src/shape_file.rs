@@ -22,6 +22,10 @@ pub enum ShapeFileError {
         /// Cause (in the message only, not also a `source()`, so `{:#}` chains print it once).
         cause: std::io::Error,
     },
+    /// Not a regular file, over [`MAX_SHAPE_FILE_BYTES`], or unreadable ([`dexrig_files`]'s
+    /// rule; the message names the file, and there is no `source()`).
+    #[error(transparent)]
+    File(dexrig_files::FileError),
     /// Not JSON, or no usable `shape`.
     #[error("{path}: {message}")]
     Parse {
@@ -100,16 +104,24 @@ pub fn validate(shape: &HandShape, path: &str) -> Result<(), ShapeFileError> {
     Ok(())
 }
 
-/// Loads a shape file.
+/// Largest shape file read (bytes): 64 KiB. A saved shape is about 1 KB of JSON.
+pub const MAX_SHAPE_FILE_BYTES: u64 = 64 << 10;
+
+/// Loads a shape file, through the one file-reading rule ([`dexrig_files`]): a regular file
+/// only (a FIFO, device or directory is refused without blocking), at most
+/// [`MAX_SHAPE_FILE_BYTES`], capped while reading.
 ///
 /// # Errors
-/// The file is unreadable, not JSON, has no `shape`, or a field is out of range.
+/// The file is not a regular file, too large, unreadable, not JSON, has no `shape`, or a
+/// field is out of range.
 pub fn load(path: &Path) -> Result<ShapeRecord, ShapeFileError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|cause| ShapeFileError::Io {
-        path: name.clone(),
-        cause,
-    })?;
+    let text = dexrig_files::read_to_string_capped(
+        path,
+        MAX_SHAPE_FILE_BYTES,
+        "the hand shape file ([hand] shape_file)",
+    )
+    .map_err(ShapeFileError::File)?;
     let rec: ShapeRecord = serde_json::from_str(&text).map_err(|e| ShapeFileError::Parse {
         path: name.clone(),
         message: e.to_string(),
@@ -185,6 +197,39 @@ mod tests {
         std::fs::write(&p, "{not json").unwrap();
         let e = load(&p).unwrap_err().to_string();
         assert!(e.contains("subject.json"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A shape file that is a FIFO, a device, a directory or over the cap is refused at
+    /// once, naming the file (it is loaded whenever it exists, so `/dev/zero` was read
+    /// without end before).
+    #[test]
+    fn non_regular_and_oversized_shape_files_are_refused() {
+        let dir = std::env::temp_dir().join(format!("dexrig-shape-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("shape.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        for (p, needle) in [
+            (fifo.clone(), "a FIFO"),
+            (std::path::PathBuf::from("/dev/zero"), "a character device"),
+            (dir.clone(), "a directory"),
+        ] {
+            let e = load(&p).unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.contains(&p.display().to_string()) && text.contains(needle),
+                "{text}"
+            );
+            assert!(std::error::Error::source(&e).is_none(), "{text}");
+        }
+        let big = dir.join("big.json");
+        std::fs::write(&big, vec![b' '; MAX_SHAPE_FILE_BYTES as usize + 1]).unwrap();
+        let e = load(&big).unwrap_err().to_string();
+        assert!(e.contains("big.json") && e.contains("cap"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
