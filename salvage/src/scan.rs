@@ -162,17 +162,34 @@ pub struct Salvager<R> {
 }
 
 impl Salvager<File> {
-    /// Opens `path` for salvaging.
+    /// Opens `path` for salvaging. It must be a regular file ([`dexrig_files::open_regular`]:
+    /// a FIFO, a device such as `/dev/urandom`, or a directory is refused at once, without
+    /// blocking; their length cannot be known, and the scanner reads by offset).
     ///
     /// # Errors
-    /// [`SalvageError::Open`] if it cannot be opened, [`SalvageError::NotMcap`] if it does
-    /// not start with the MCAP magic, [`SalvageError::Read`] on a read error.
+    /// [`SalvageError::Open`] if it cannot be opened or is not a regular file (the cause
+    /// says which), [`SalvageError::NotMcap`] if it does not start with the MCAP magic,
+    /// [`SalvageError::Read`] on a read error.
     pub fn open(path: &Path) -> Result<Self, SalvageError> {
-        let file = File::open(path).map_err(|cause| SalvageError::Open {
-            path: path.to_path_buf(),
-            cause,
-        })?;
+        let file =
+            dexrig_files::open_regular(path, "the recording").map_err(|e| SalvageError::Open {
+                path: path.to_path_buf(),
+                cause: open_cause(e),
+            })?;
         Salvager::new(file, path)
+    }
+}
+
+/// The cause of a [`dexrig_files::FileError`] from opening the input, without the path
+/// (which [`SalvageError::Open`] names itself).
+fn open_cause(e: dexrig_files::FileError) -> io::Error {
+    match e {
+        dexrig_files::FileError::Io { cause, .. } => cause,
+        dexrig_files::FileError::NotRegular { what, kind, .. } => io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("{what} must be a regular file, but this is {kind}"),
+        ),
+        other => io::Error::other(other.to_string()),
     }
 }
 
@@ -182,7 +199,8 @@ impl<R: Read + Seek> Salvager<R> {
     ///
     /// # Errors
     /// [`SalvageError::NotMcap`] if it does not start with the MCAP magic,
-    /// [`SalvageError::Read`] on a read error.
+    /// [`SalvageError::Read`] on a read error, or for an input whose size reads as 0 but
+    /// that yields bytes (a device opened by the caller: not "empty").
     pub fn new(reader: R, path: impl Into<PathBuf>) -> Result<Self, SalvageError> {
         let path = path.into();
         let read_err = |cause| SalvageError::Read {
@@ -190,6 +208,13 @@ impl<R: Read + Seek> Salvager<R> {
             cause,
         };
         let mut src = Source::new(reader).map_err(read_err)?;
+        if src.yields_past_its_length().map_err(read_err)? {
+            return Err(read_err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "its size reads as 0 bytes but it yields data: not a regular file \
+                 (a device or a pipe), so it cannot be read by offset",
+            )));
+        }
         let len = src.len();
         let head = src.peek(0, 8).map_err(read_err)?.to_vec();
         let n = head.len();

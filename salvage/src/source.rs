@@ -25,6 +25,24 @@ impl<R: Read + Seek> Source<R> {
         })
     }
 
+    /// Whether an input whose length reads as 0 still yields a byte at its start: a device
+    /// (`/dev/urandom`) or a `/proc` file, not an empty file. Reads one byte at most.
+    pub(crate) fn yields_past_its_length(&mut self) -> io::Result<bool> {
+        if self.len > 0 {
+            return Ok(false);
+        }
+        self.inner.seek(SeekFrom::Start(0))?;
+        let mut one = [0u8; 1];
+        loop {
+            match self.inner.read(&mut one) {
+                Ok(n) => return Ok(n > 0),
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(true),
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
     /// The input's length in bytes.
     pub(crate) fn len(&self) -> u64 {
         self.len

@@ -396,3 +396,99 @@ fn iterator_yields_schemas_then_channels_then_messages_in_file_order() {
     assert_eq!(n, 3 * PER_TOPIC);
     assert!(s.report().is_clean());
 }
+
+/// A damaged Header record (its length corrupted to 2^32, 2^34, 2^60 or cut to 3): no
+/// panic, no allocation of what the length claims, and the report names the offset of the
+/// damage (the mcap crate's reader said "Record parse failed" with no offset, panicked on
+/// one length and allocated 4 GiB on another).
+#[test]
+fn a_damaged_header_is_named_by_its_offset() {
+    let file = recording(Comp::Zstd);
+    let all = messages(&file);
+    for len in [1u64 << 32, 1 << 34, 1 << 60, u64::MAX, 3] {
+        let mut bad = file.clone();
+        bad[9..17].copy_from_slice(&len.to_le_bytes());
+        let (got, _, report) = salvage_in_memory(&bad);
+        let first = report.errors.first().cloned().unwrap_or_default();
+        eprintln!("{len}: {first}");
+        assert!(first.starts_with("offset 8:"), "{len}: {:?}", report.errors);
+        let summary = report.damage_summary().unwrap();
+        assert!(summary.contains("offset 8"), "{summary}");
+        // Every chunk after the header is still read.
+        assert_eq!(set(&got), set(&all), "{len}: {report:#?}");
+    }
+}
+
+/// A FIFO, a character device (`/dev/urandom`, whose size reads as 0) and a directory are
+/// refused at once by `Salvager::open`, naming the file and what it is (the scanner said
+/// `/dev/urandom` "is empty" before, and a FIFO blocked).
+#[test]
+fn non_regular_inputs_are_refused_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("rec.fifo");
+    let st = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let started = std::time::Instant::now();
+    for (p, needle) in [
+        (fifo.as_path(), "a FIFO"),
+        (std::path::Path::new("/dev/urandom"), "a character device"),
+        (dir.path(), "a directory"),
+    ] {
+        match Salvager::open(p) {
+            Err(e @ SalvageError::Open { .. }) => {
+                let text = e.to_string();
+                assert!(
+                    text.contains(&p.display().to_string()) && text.contains(needle),
+                    "{text}"
+                );
+                assert!(std::error::Error::source(&e).is_none(), "{text}");
+            }
+            Err(e) => panic!("{}: {e}", p.display()),
+            Ok(_) => panic!("{}: opened", p.display()),
+        }
+    }
+    assert!(started.elapsed() < std::time::Duration::from_secs(5));
+    // Random bytes in a regular file: not MCAP (no magic), not "empty".
+    let junk = dir.path().join("random.bin");
+    let mut x = 0x9e37_79b9_7f4a_7c15_u64;
+    let bytes: Vec<u8> = (0..4096)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 24) as u8
+        })
+        .collect();
+    std::fs::write(&junk, &bytes).unwrap();
+    match Salvager::open(&junk) {
+        Err(e @ SalvageError::NotMcap { .. }) => {
+            assert!(e.to_string().contains("MCAP magic"), "{e}")
+        }
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("random bytes opened as MCAP"),
+    }
+}
+
+/// `Salvager::new` on an already opened device whose size reads as 0 (`/dev/urandom`): an
+/// error saying it is not a regular file, not "the file is empty".
+#[test]
+fn a_device_given_to_new_is_not_called_empty() {
+    let f = std::fs::File::open("/dev/urandom").unwrap();
+    match Salvager::new(f, "/dev/urandom") {
+        Err(e @ SalvageError::Read { .. }) => {
+            let text = e.to_string();
+            assert!(
+                text.contains("/dev/urandom") && text.contains("not a regular file"),
+                "{text}"
+            );
+        }
+        Err(e) => panic!("{e}"),
+        Ok(s) => panic!("opened: {:?}", s.report().errors),
+    }
+    // A truly empty input is still an MCAP file that holds nothing.
+    let s = Salvager::new(std::io::Cursor::new(Vec::<u8>::new()), "empty.mcap").unwrap();
+    assert_eq!(s.report().bytes_total, 0);
+}
