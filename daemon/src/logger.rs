@@ -90,6 +90,13 @@ pub struct StartOptions {
     /// Never truncate an existing file: take the next free name instead (the daemon). Off:
     /// an existing file of the configured name is replaced (an offline output, say).
     pub keep_existing: bool,
+    /// A one-shot command's output (`dexrig fit`, `dexrig import-dexycb`): the file must
+    /// exist already (the command's temporary output file, `dexrig_files::OutputFile`) and is
+    /// never created, so a file removed by a signal handler is not made again; the first
+    /// write error ends the recording for good (no retry, no other file: the error is
+    /// reported once, without "retrying", and later messages are counted as dropped), and
+    /// nothing is removed (the command discards its temporary file itself).
+    pub one_shot: bool,
 }
 
 impl Default for StartOptions {
@@ -97,6 +104,17 @@ impl Default for StartOptions {
         Self {
             retry_after: RETRY_AFTER,
             keep_existing: false,
+            one_shot: false,
+        }
+    }
+}
+
+impl StartOptions {
+    /// The options of a one-shot command's output ([`StartOptions::one_shot`]).
+    pub fn one_shot() -> Self {
+        Self {
+            one_shot: true,
+            ..Self::default()
         }
     }
 }
@@ -331,14 +349,18 @@ fn file_name(opts: &LoggerOptions, index: u32) -> PathBuf {
 fn open(
     opts: &LoggerOptions,
     index: &mut u32,
-    keep_existing: bool,
+    start: StartOptions,
     stats: &LoggerStats,
 ) -> Result<Open, LogError> {
+    let keep_existing = start.keep_existing;
     let (path, file) = loop {
         let path = file_name(opts, *index);
         let mut oo = std::fs::OpenOptions::new();
         oo.write(true).mode(FILE_MODE);
-        if keep_existing {
+        if start.one_shot {
+            // The command's own temporary file: opened, never created.
+            oo.truncate(true);
+        } else if keep_existing {
             oo.create_new(true);
         } else {
             oo.create(true).truncate(true);
@@ -377,8 +399,11 @@ fn open(
     let writer = match writer {
         Ok(w) => w,
         Err(e) => {
-            // Nothing of it reached the disk: leave no empty file behind.
-            let _ = std::fs::remove_file(&path);
+            // Nothing of it reached the disk: leave no empty file behind (a one-shot
+            // command's temporary file is its own to remove).
+            if !start.one_shot {
+                let _ = std::fs::remove_file(&path);
+            }
             return Err(e);
         }
     };
@@ -544,12 +569,12 @@ fn finish(o: Open, stats: &LoggerStats) {
 /// Gives up on a failed file. One with data on disk is kept (readable to its last flush) and
 /// the next file takes the next name; one without is removed, taken off the list of files, and
 /// its name is tried again, so a full disk leaves no empty files behind.
-fn abandon(o: Open, index: &mut u32, stats: &LoggerStats) {
+fn abandon(o: Open, index: &mut u32, start: StartOptions, stats: &LoggerStats) {
     let (path, flushed, own) = (o.path.clone(), o.flushed, o.index);
     // Not finished: that would write again. Dropping the buffer may try once more; its error
     // is the one already reported.
     drop(o.writer.into_inner());
-    if !flushed {
+    if !flushed && !start.one_shot {
         match std::fs::remove_file(&path) {
             Ok(()) => {
                 if let Ok(mut f) = stats.files.lock() {
@@ -576,6 +601,18 @@ fn run(
     let mut retry_at = Instant::now();
     let mut last_flush = Instant::now();
     let retry_s = start.retry_after.as_secs_f64();
+    // How a failure message ends: what happens next (a one-shot output is not retried).
+    let next = |abandoned: bool| {
+        if start.one_shot {
+            String::new()
+        } else if abandoned {
+            format!("; abandoning this file, retrying in {retry_s} s")
+        } else {
+            format!("; retrying in {retry_s} s")
+        }
+    };
+    // A one-shot output failed: no other file is tried.
+    let mut given_up = false;
     // Messages that every file must start with (calibration): re-sent after rotation.
     let mut sticky: BTreeMap<String, LogItem> = BTreeMap::new();
     loop {
@@ -584,8 +621,8 @@ fn run(
             Err(crossbeam_channel::RecvTimeoutError::Timeout) => None,
             Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
         };
-        if current.is_none() && Instant::now() >= retry_at {
-            match open(opts, &mut index, start.keep_existing, stats) {
+        if current.is_none() && !given_up && Instant::now() >= retry_at {
+            match open(opts, &mut index, start, stats) {
                 Ok(mut o) => {
                     index = o.index.saturating_add(1);
                     let mut failed = None;
@@ -598,18 +635,17 @@ fn run(
                     match failed {
                         None => current = Some(o),
                         Some(e) => {
-                            fail(
-                                stats,
-                                &format!("{e}; abandoning this file, retrying in {retry_s} s"),
-                            );
-                            abandon(o, &mut index, stats);
+                            fail(stats, &format!("{e}{}", next(true)));
+                            abandon(o, &mut index, start, stats);
                             retry_at = Instant::now() + start.retry_after;
+                            given_up |= start.one_shot;
                         }
                     }
                 }
                 Err(e) => {
-                    fail(stats, &format!("{e}; retrying in {retry_s} s"));
+                    fail(stats, &format!("{e}{}", next(false)));
                     retry_at = Instant::now() + start.retry_after;
+                    given_up |= start.one_shot;
                 }
             }
         }
@@ -639,15 +675,13 @@ fn run(
                         stats.bytes.fetch_add(n, Ordering::Relaxed);
                     }
                     Err(e) => {
-                        fail(
-                            stats,
-                            &format!("{e}; abandoning this file, retrying in {retry_s} s"),
-                        );
+                        fail(stats, &format!("{e}{}", next(true)));
                         stats.dropped_error.fetch_add(1, Ordering::Relaxed);
                         if let Some(o) = current.take() {
-                            abandon(o, &mut index, stats);
+                            abandon(o, &mut index, start, stats);
                         }
                         retry_at = Instant::now() + start.retry_after;
+                        given_up |= start.one_shot;
                     }
                 },
                 None => {
@@ -664,15 +698,17 @@ fn run(
                         fail(
                             stats,
                             &format!(
-                                "{}: flush: {}; abandoning this file, retrying in {retry_s} s",
+                                "{}: flush: {}{}",
                                 o.path.display(),
-                                mcap_text(&e)
+                                mcap_text(&e),
+                                next(true)
                             ),
                         );
                         if let Some(o) = current.take() {
-                            abandon(o, &mut index, stats);
+                            abandon(o, &mut index, start, stats);
                         }
                         retry_at = Instant::now() + start.retry_after;
+                        given_up |= start.one_shot;
                     }
                 }
             }
@@ -850,6 +886,7 @@ mod tests {
             StartOptions {
                 retry_after: Duration::from_millis(50),
                 keep_existing: false,
+                one_shot: false,
             },
         )
         .unwrap();
@@ -893,6 +930,48 @@ mod tests {
             msgs.iter().filter(|m| m.0 == "/after").count() >= 5,
             "{msgs:?}"
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_one_shot_output_fails_once_and_is_never_created() {
+        // A one-shot output whose file is gone (a signal handler removed it) is not made again.
+        let dir = std::env::temp_dir().join(format!("dexrig-logger-once-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (logger, tx) =
+            Logger::start_with(opts(&dir, "gone.mcap"), StartOptions::one_shot()).unwrap();
+        tx.send(item("/g", 1));
+        drop(tx);
+        let stats = logger.finish();
+        assert!(!dir.join("gone.mcap").exists());
+        assert_eq!(stats.errors.load(Ordering::Relaxed), 1);
+        // A full disk: one error, said once, no retry and no other file.
+        std::os::unix::fs::symlink("/dev/full", dir.join("full.mcap")).unwrap();
+        let (logger, tx) =
+            Logger::start_with(opts(&dir, "full.mcap"), StartOptions::one_shot()).unwrap();
+        let t = Instant::now();
+        let mut k = 0;
+        while tx.stats().errors.load(Ordering::Relaxed) == 0 {
+            assert!(t.elapsed() < Duration::from_secs(60), "no write error");
+            tx.send(item("/z", k));
+            k += 1;
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        for j in 0..5 {
+            tx.send(item("/z", 1000 + j));
+        }
+        drop(tx);
+        let stats = logger.finish();
+        assert_eq!(stats.errors.load(Ordering::Relaxed), 1);
+        let e = stats.last_error.lock().unwrap().clone().unwrap();
+        assert!(e.contains("full.mcap") && !e.contains("retrying"), "{e}");
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, vec!["full.mcap".to_owned()]);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -22,13 +22,10 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use foxglove::Decode;
-use mcap::records::Record;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 
 use dexrig_fit::math::Vec3;
 use dexrig_ipc_schema::clock::Clock;
@@ -38,7 +35,7 @@ use dexrig_ipc_schema::{FrameHeader, TruthMessage};
 use crate::assembler::{Arrival, FrameSet};
 use crate::budget::Work;
 use crate::config::{ConfigError, Resolved};
-use crate::logger::{LogSender, Logger, LoggerOptions};
+use crate::logger::{LogSender, Logger, LoggerOptions, LoggerStats, StartOptions};
 use crate::pipeline::{fusion_for, Frame, PipelineFlags, Set};
 use crate::record::Snapshot;
 use crate::stats::{mean_max, MeanMax, RunStats};
@@ -61,6 +58,9 @@ pub struct FitOptions {
     pub threads: Option<usize>,
     /// Start hand and objects from the recorded truth; `None`: as the recording was made.
     pub init_from_truth: Option<bool>,
+    /// Replace an existing `out` (`--force`). Never an input (the recording, the
+    /// configuration, a mesh): that is refused always, as is a device, FIFO or folder.
+    pub force: bool,
 }
 
 /// Progress, after each fitted set.
@@ -190,6 +190,20 @@ pub enum OfflineError {
     /// The tracker.
     #[error("tracker: {0}")]
     Tracker(TrackerError),
+    /// The output may not be written there (it exists and `force` is off, it is an input, a
+    /// device, FIFO or folder, its folder is missing), or could not be renamed into place.
+    #[error("{0}")]
+    File(dexrig_files::FileError),
+    /// Nothing was fitted: the output is not written.
+    #[error("{path}: no set fitted ({why}); nothing written to {out}")]
+    NoSets {
+        /// The recording.
+        path: String,
+        /// Why there was none.
+        why: String,
+        /// The output not written.
+        out: String,
+    },
     /// The output.
     #[error("{path}: {cause}")]
     Output {
@@ -236,87 +250,127 @@ enum Item {
     },
 }
 
-/// The recording, streamed in file order (never loaded whole).
+/// The recording, streamed in file order (never loaded whole) by the salvaging scanner of
+/// `dexrig-salvage`: no record is read past the end of the file or over its cap, so a
+/// corrupt length allocates nothing and panics nothing; a damaged chunk is skipped (and named
+/// by [`Stream::damage`]) and the read goes on at the next record that parses.
 struct Stream {
     path: String,
-    file: File,
-    reader: LinearReader,
+    salvager: dexrig_salvage::Salvager<File>,
     topics: BTreeMap<u16, Topic>,
     bytes_read: u64,
     bytes_total: u64,
     /// Skip depth payloads (the first pass of `--from-s`).
     skip_depth: bool,
+    /// The read ended on an I/O error (named).
+    failed: Option<String>,
 }
 
 impl Stream {
     fn open(path: &Path, skip_depth: bool) -> Result<Self, OfflineError> {
+        use dexrig_salvage::SalvageError;
         let name = path.display().to_string();
-        let file = File::open(path).map_err(|e| OfflineError::Read {
+        let read = |message: String| OfflineError::Read {
             path: name.clone(),
-            message: e.to_string(),
-        })?;
+            message,
+        };
+        let file = dexrig_files::open_regular(path, "the recording")
+            .map_err(|e| read(file_error_text(&e)))?;
         let bytes_total = file.metadata().map_or(0, |m| m.len());
+        let salvager = dexrig_salvage::Salvager::new(file, path).map_err(|e| match e {
+            SalvageError::NotMcap { .. } => {
+                read("not an MCAP file (it does not start with the MCAP magic)".into())
+            }
+            SalvageError::Open { cause, .. } | SalvageError::Read { cause, .. } => {
+                read(format!("cannot read: {cause}"))
+            }
+            other => read(other.to_string()),
+        })?;
         Ok(Self {
             path: name,
-            file,
-            reader: LinearReader::new(),
+            salvager,
             topics: BTreeMap::new(),
             bytes_read: 0,
             bytes_total,
             skip_depth,
+            failed: None,
         })
     }
 
-    /// The next item; `Err` when the file cannot be read further (cut or corrupt).
-    fn next(&mut self) -> Result<Option<Item>, String> {
-        while let Some(event) = self.reader.next_event() {
-            match event.map_err(|e| e.to_string())? {
-                LinearReadEvent::ReadRequest(need) => {
-                    let n = self
-                        .file
-                        .read(self.reader.insert(need))
-                        .map_err(|e| e.to_string())?;
-                    self.bytes_read += n as u64;
-                    self.reader.notify_read(n);
+    /// What the read skipped as unreadable so far (chunks, messages and bytes lost, the first
+    /// problems with their file offsets), or why it stopped; `None` while nothing was.
+    fn damage(&self) -> Option<String> {
+        match (&self.failed, self.salvager.report().damage_summary()) {
+            (Some(f), Some(d)) => Some(format!("{d}; then {f}")),
+            (Some(f), None) => Some(f.clone()),
+            (None, d) => d,
+        }
+    }
+
+    /// Problems noted so far (a count that grows with each damaged stretch).
+    fn problems(&self) -> u64 {
+        self.salvager.report().errors_total
+    }
+
+    /// The next item; `None` at the end of what is readable (see [`Stream::damage`]).
+    fn next(&mut self) -> Option<Item> {
+        use dexrig_salvage::Salvaged;
+        if self.failed.is_some() {
+            return None;
+        }
+        for item in &mut self.salvager {
+            let item = match item {
+                Ok(i) => i,
+                Err(e) => {
+                    self.failed = Some(e.to_string());
+                    return None;
                 }
-                LinearReadEvent::Record { opcode, data } => {
-                    match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
-                        Record::Channel(c) => {
-                            self.topics.insert(c.id, Topic::parse(&c.topic));
+            };
+            self.bytes_read = self.bytes_read.max(item.offset);
+            match item.record {
+                Salvaged::Channel(c) => {
+                    self.topics.insert(c.id, Topic::parse(&c.topic));
+                }
+                Salvaged::Metadata(m) => return Some(Item::Metadata(m)),
+                Salvaged::Message(m) => {
+                    let topic = self
+                        .topics
+                        .entry(m.channel.id)
+                        .or_insert_with(|| Topic::parse(&m.channel.topic));
+                    let wanted = match topic {
+                        Topic::Depth(_) => !self.skip_depth,
+                        Topic::FitPoses | Topic::RawSets | Topic::TruthPoses | Topic::FitState => {
+                            true
                         }
-                        Record::Metadata(m) => return Ok(Some(Item::Metadata(m))),
-                        Record::Message { header, data } => {
-                            let Some(topic) = self.topics.get(&header.channel_id) else {
-                                continue;
-                            };
-                            let wanted = match topic {
-                                Topic::Depth(_) => !self.skip_depth,
-                                Topic::FitPoses
-                                | Topic::RawSets
-                                | Topic::TruthPoses
-                                | Topic::FitState => true,
-                                _ => false,
-                            };
-                            if wanted || matches!(topic, Topic::Depth(_)) {
-                                return Ok(Some(Item::Message {
-                                    topic: topic.clone(),
-                                    log_ns: header.log_time,
-                                    publish_ns: header.publish_time,
-                                    data: if wanted {
-                                        data.into_owned()
-                                    } else {
-                                        Vec::new()
-                                    },
-                                }));
-                            }
-                        }
-                        _ => {}
+                        _ => false,
+                    };
+                    if wanted || matches!(topic, Topic::Depth(_)) {
+                        return Some(Item::Message {
+                            topic: topic.clone(),
+                            log_ns: m.log_time,
+                            publish_ns: m.publish_time,
+                            data: if wanted {
+                                m.data.into_owned()
+                            } else {
+                                Vec::new()
+                            },
+                        });
                     }
                 }
+                _ => {}
             }
         }
-        Ok(None)
+        self.bytes_read = self.bytes_total;
+        None
     }
+}
+
+/// A `dexrig_files` error without the path (the caller's error names it).
+fn file_error_text(e: &dexrig_files::FileError) -> String {
+    let text = e.to_string();
+    let prefix = format!("{}: ", e.path().display());
+    text.strip_prefix(&prefix)
+        .map_or(text.clone(), str::to_owned)
 }
 
 /// The fields of `/fit/poses` a set is rebuilt from.
@@ -452,7 +506,7 @@ fn find_snapshot(path: &Path, from_s: f64) -> Result<Snapshot, OfflineError> {
     let mut first: Option<u64> = None;
     let mut best: Option<Snapshot> = None;
     let mut seen = 0usize;
-    while let Ok(Some(item)) = s.next() {
+    while let Some(item) = s.next() {
         let Item::Message { topic, data, .. } = item else {
             continue;
         };
@@ -515,17 +569,17 @@ impl SetReader {
         if let Some(i) = self.lookahead.pop_front() {
             return Some(i);
         }
-        match self.stream.next() {
-            Ok(i) => i,
-            Err(e) => {
+        let item = self.stream.next();
+        if item.is_none() && !self.truncated {
+            if let Some(d) = self.stream.damage() {
                 tracing::warn!(
-                    "{}: {e}: fitted up to the last readable set",
+                    "{}: damaged or cut short: {d}; fitted every readable set",
                     self.stream.path
                 );
                 self.truncated = true;
-                None
             }
         }
+        item
     }
 
     /// The next complete set, `None` at the end of the readable file.
@@ -601,16 +655,16 @@ impl SetReader {
 /// a dexrig recording; with `--config` given it is still read, for the depth units and flags).
 fn open_recording(
     path: &Path,
-) -> Result<(Stream, Option<mcap::records::Metadata>, Vec<Item>, bool), OfflineError> {
+) -> Result<(Stream, Option<mcap::records::Metadata>, Vec<Item>), OfflineError> {
     let mut stream = Stream::open(path, false)?;
     let mut lookahead = Vec::new();
     loop {
         match stream.next() {
-            Ok(Some(Item::Metadata(m))) if m.name == rec::CONFIG_METADATA => {
-                return Ok((stream, Some(m), lookahead, false));
+            Some(Item::Metadata(m)) if m.name == rec::CONFIG_METADATA => {
+                return Ok((stream, Some(m), lookahead));
             }
-            Ok(Some(Item::Metadata(_))) => {}
-            Ok(Some(item)) => {
+            Some(Item::Metadata(_)) => {}
+            Some(item) => {
                 let first_poses = matches!(
                     &item,
                     Item::Message {
@@ -620,54 +674,63 @@ fn open_recording(
                 );
                 lookahead.push(item);
                 if first_poses {
-                    return Ok((stream, None, lookahead, false));
+                    return Ok((stream, None, lookahead));
                 }
             }
-            Ok(None) => return Ok((stream, None, lookahead, false)),
-            Err(e) if lookahead.is_empty() => {
-                return Err(OfflineError::Read {
-                    path: stream.path,
-                    message: e,
-                })
-            }
-            Err(e) => {
-                tracing::warn!("{}: {e}: the recording ends here", stream.path);
-                return Ok((stream, None, lookahead, true));
+            None => {
+                // Nothing readable at all: say what broke it.
+                if lookahead.is_empty() {
+                    if let Some(d) = stream.damage() {
+                        return Err(OfflineError::Read {
+                            path: stream.path,
+                            message: format!("nothing readable: {d}"),
+                        });
+                    }
+                }
+                return Ok((stream, None, lookahead));
             }
         }
     }
 }
 
-/// The output: the daemon's logger, lossless, one file.
-fn start_output(out: &Path, cfg: &Resolved) -> Result<(Logger, LogSender), OfflineError> {
-    let dir = out
+/// The output: the daemon's logger, lossless, one file, writing `out`'s temporary file (a
+/// one-shot output: never created by the logger, no retry after an error).
+fn start_output(
+    out: &dexrig_files::OutputFile,
+    cfg: &Resolved,
+) -> Result<(Logger, LogSender), OfflineError> {
+    let tmp = out.temp_path();
+    let dir = tmp
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-    Logger::start(LoggerOptions {
-        dir,
-        file: out.file_name().map(|f| f.to_string_lossy().into_owned()),
-        queue: cfg.logging.queue.max(64),
-        rotate_bytes: u64::MAX,
-        rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
-        compression: match cfg.logging.compression.as_str() {
-            "zstd" => Some(mcap::Compression::Zstd),
-            "lz4" => Some(mcap::Compression::Lz4),
-            _ => None,
+    Logger::start_with(
+        LoggerOptions {
+            dir,
+            file: tmp.file_name().map(|f| f.to_string_lossy().into_owned()),
+            queue: cfg.logging.queue.max(64),
+            rotate_bytes: u64::MAX,
+            rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
+            compression: match cfg.logging.compression.as_str() {
+                "zstd" => Some(mcap::Compression::Zstd),
+                "lz4" => Some(mcap::Compression::Lz4),
+                _ => None,
+            },
+            lossless: true,
         },
-        lossless: true,
-    })
+        StartOptions::one_shot(),
+    )
     .map_err(|cause| OfflineError::Output {
-        path: out.display().to_string(),
+        path: out.path().display().to_string(),
         cause,
     })
 }
 
-/// Waits for the output to be written; its first write error, if any.
-fn finish_output(out: &Path, logger: Logger) -> Result<(), OfflineError> {
-    let st = logger.finish();
+/// The output's first write error, if there was one (named by the final path: the logger's
+/// text names the temporary file, which is removed).
+fn output_error(out: &dexrig_files::OutputFile, st: &LoggerStats) -> Option<OfflineError> {
     if st.errors.load(std::sync::atomic::Ordering::Relaxed) == 0 {
-        return Ok(());
+        return None;
     }
     let message = st
         .last_error
@@ -675,10 +738,23 @@ fn finish_output(out: &Path, logger: Logger) -> Result<(), OfflineError> {
         .ok()
         .and_then(|e| e.clone())
         .unwrap_or_default();
-    Err(OfflineError::Output {
-        path: out.display().to_string(),
+    let tmp = format!("{}: ", out.temp_path().display());
+    let message = message.strip_prefix(&tmp).unwrap_or(&message).to_owned();
+    Some(OfflineError::Output {
+        path: out.path().display().to_string(),
         cause: std::io::Error::other(message),
     })
+}
+
+/// Waits for the output to be written and renames it into place; its first write error, if
+/// any (the temporary file is then removed and an old output stays as it was).
+fn finish_output(out: dexrig_files::OutputFile, logger: Logger) -> Result<(), OfflineError> {
+    let st = logger.finish();
+    if let Some(e) = output_error(&out, &st) {
+        return Err(e);
+    }
+    out.commit().map_err(OfflineError::File)?;
+    Ok(())
 }
 
 /// The flags: given, or as recorded.
@@ -718,12 +794,43 @@ pub fn fit_recording(
 ) -> Result<FitSummary, OfflineError> {
     let t_wall = std::time::Instant::now();
     let path = opts.recording.display().to_string();
+    // The output rule first, before any work: never over an input, never over an existing
+    // file without `force`; written to a temporary file renamed into place at the end.
+    let mut inputs: Vec<&Path> = vec![&opts.recording];
+    if let Some(c) = &opts.config {
+        inputs.push(c);
+    }
+    let output = dexrig_files::OutputFile::create(
+        &opts.out,
+        &dexrig_files::OutputRule {
+            force: opts.force,
+            inputs: &inputs,
+            what: "--out",
+        },
+    )
+    .map_err(OfflineError::File)?;
     let snapshot = match opts.from_s {
         Some(t) => Some(find_snapshot(&opts.recording, t)?),
         None => None,
     };
-    let (stream, meta, lookahead, cut_early) = open_recording(&opts.recording)?;
+    let (stream, meta, lookahead) = open_recording(&opts.recording)?;
     let (mut cfg, config_from) = configuration(opts, meta.as_ref(), &path)?;
+    // The files the configuration reads are inputs too.
+    let read: Vec<&Path> = cfg
+        .objects
+        .iter()
+        .filter_map(|o| o.mesh_path.as_deref())
+        .chain(cfg.hand.shape_file.as_deref())
+        .collect();
+    dexrig_files::check_output(
+        &opts.out,
+        &dexrig_files::OutputRule {
+            force: true,
+            inputs: &read,
+            what: "--out",
+        },
+    )
+    .map_err(OfflineError::File)?;
     if let Some(n) = opts.threads {
         cfg.solver.threads = n;
     }
@@ -750,9 +857,9 @@ pub fn fit_recording(
         pending: (0..cfg.cameras.len()).map(|_| None).collect(),
         ready: None,
         any_depth: false,
-        truncated: cut_early,
+        truncated: false,
     };
-    let (logger, log) = start_output(&opts.out, &cfg)?;
+    let (logger, log) = start_output(&output, &cfg)?;
     let clock: Arc<dyn Clock> = Arc::new(OfflineClock);
     let stats = Mutex::new(RunStats::new(cfg.cameras.len(), cfg.objects.len()));
     let fusion = fusion_for(&cfg);
@@ -774,11 +881,12 @@ pub fn fit_recording(
     }
     let mut out = TrackOutput::default();
     let mut sets = 0u64;
+    let mut skipped = 0u64;
     while let Some(r) = reader.next_set()? {
         if skip_to.is_some_and(|s| r.poses.sequence <= s) {
             continue;
         }
-        let set = rebuild_set(
+        let set = match rebuild_set(
             &path,
             &cfg,
             &fusion,
@@ -786,7 +894,23 @@ pub fn fit_recording(
             &reader.serial_index,
             &r.poses,
             r.depth,
-        )?;
+        ) {
+            Ok(s) => s,
+            // A set whose depth was in a damaged chunk: skipped, not an error, once the read
+            // has met damage (an intact recording without the depth is one that cannot be
+            // fitted).
+            Err(OfflineError::MissingDepth {
+                sequence, camera, ..
+            }) if reader.stream.problems() > 0 => {
+                tracing::warn!(
+                    "{path}: set {sequence}: the depth of camera {camera} was in a damaged part of the file: set skipped"
+                );
+                skipped += 1;
+                reader.truncated = true;
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         let input = TrackInput {
             set: &set,
             truth: &r.truth,
@@ -803,11 +927,34 @@ pub fn fit_recording(
             bytes_read: reader.stream.bytes_read,
             bytes_total: reader.stream.bytes_total,
         });
+        // Stop fast: an output that cannot be written ends the fit.
+        if let Some(e) = output_error(&output, log.stats()) {
+            return Err(e);
+        }
     }
     tracker.stop();
     drop(tracker);
     drop(log);
-    finish_output(&opts.out, logger)?;
+    if sets == 0 {
+        let why = match (skip_to, skipped) {
+            (_, n) if n > 0 => {
+                format!("every set with depth was in a damaged part of the file ({n} skipped)")
+            }
+            (Some(s), _) => format!("no set after the snapshot of set {s}"),
+            (None, _) => format!(
+                "no {} or {} message with depth in it",
+                rec::FIT_POSES,
+                rec::RAW_SETS
+            ),
+        };
+        logger.finish();
+        return Err(OfflineError::NoSets {
+            path,
+            why,
+            out: opts.out.display().to_string(),
+        });
+    }
+    finish_output(output, logger)?;
     let st = stats.lock().map_err(|_| OfflineError::Read {
         path: path.clone(),
         message: "stats poisoned".into(),
