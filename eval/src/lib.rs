@@ -11,6 +11,7 @@
 //! | [`curve`] | YCB-Video AUC (VOCap), numpy grids, trapezoid areas, curves for plots |
 //! | [`hand`] | MPJPE, PA-MPJPE (`align_w_scale`), PCK curves and AUC, per keypoint |
 //! | [`report`] | per-object aggregation, [`ObjectReport`], [`EvalInput`] / [`EvalOutput`] |
+//! | [`models_info`] | BOP's `models_info.json` symmetries, checked at load (rigid, counts capped) |
 //! | [`npy`] | `.npy` bytes of depth images for an [`EvalInput`]'s depth files |
 //!
 //! # Conventions
@@ -59,6 +60,7 @@ pub mod curve;
 pub mod geom;
 pub mod hand;
 pub mod kdtree;
+pub mod models_info;
 pub mod npy;
 pub mod object;
 pub mod report;
@@ -70,10 +72,12 @@ pub use hand::{
     align_w_scale, evaluate_hand, hand_report, HandEvaluation, HandFrame, HandFrameErrors,
     HandReport, PckMeasures,
 };
+pub use models_info::{parse_models_info, ModelsInfo, MAX_MODELS_INFO_BYTES};
 pub use object::{
-    add_m, add_s_m, diameter_m, mspd_px, mssd_m, symmetries_continuous, symmetries_discrete,
-    symmetries_none, symmetry_transformations, ContinuousSymmetry, ObjectModel, PreparedModel,
-    Symmetry,
+    add_m, add_s_m, checked_symmetry_transformations, diameter_m, mspd_px, mssd_m, not_rigid,
+    symmetries_continuous, symmetries_discrete, symmetries_none, symmetry_transformations,
+    ContinuousSymmetry, ObjectModel, PreparedModel, Symmetry, MAX_CONTINUOUS_SYMMETRIES,
+    MAX_DISCRETE_SYMMETRIES, MAX_SYMMETRY_TRANSFORMATIONS,
 };
 pub use report::{
     evaluate_input, evaluate_object, object_report, DepthInput, DepthLookup, DepthRef, DepthStore,
@@ -125,4 +129,14 @@ pub enum EvalError {
     /// Non-finite input.
     #[error("non-finite {0}")]
     NonFinite(String),
+    /// A `models_info.json` that is not usable ([`models_info::parse_models_info`]).
+    #[error("{path}: object '{object}': {message}")]
+    ModelsInfo {
+        /// The file.
+        path: String,
+        /// The object's key (`*`: the file as a whole).
+        object: String,
+        /// What is wrong, naming the field (`symmetries_discrete[2]`).
+        message: String,
+    },
 }

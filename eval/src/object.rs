@@ -14,6 +14,76 @@ use crate::EvalError;
 /// diameter between consecutive discretised rotations, giving `ceil(π / 0.01) = 315` steps.
 pub const BOP_MAX_SYM_DISC_STEP: f64 = 0.01;
 
+/// Most discrete symmetries one object may list ([`checked_symmetry_transformations`],
+/// BOP's `symmetries_discrete`): 64. BOP's datasets list at most a few per object (a box: 3, a
+/// T-LESS part: up to 11).
+pub const MAX_DISCRETE_SYMMETRIES: usize = 64;
+
+/// Most continuous symmetries one object may list (BOP's `symmetries_continuous`): 3, one
+/// per axis of space (BOP's datasets list at most 1). Each is discretised into 315
+/// rotations, so this bounds the work of every later error.
+pub const MAX_CONTINUOUS_SYMMETRIES: usize = 3;
+
+/// Most symmetry transformations an object may have, the identity included: 2048 (a
+/// cylinder with its flip is 630, 3 continuous axes 945). Every MSSD and MSPD takes a
+/// minimum over all of them for every model point, so this bounds the evaluation's work per
+/// frame; [`checked_symmetry_transformations`] refuses more before making any, and
+/// [`PreparedModel::new`] refuses a model with more.
+pub const MAX_SYMMETRY_TRANSFORMATIONS: usize = 2048;
+
+/// How far a symmetry's rotation part may be from a rotation: the largest entry of
+/// `R Rᵀ − I` and `|det R − 1|` (BOP's models_info lists them to 6 digits or more).
+pub const SYMMETRY_ROTATION_TOLERANCE: f64 = 1e-3;
+
+/// Why `s` is not a rigid motion (`None` when it is): the rotation part finite, orthonormal
+/// with determinant +1 within [`SYMMETRY_ROTATION_TOLERANCE`], the translation finite. A
+/// scaling (2·I), a reflection or a shear is not a symmetry of anything.
+pub fn not_rigid(s: &Symmetry) -> Option<String> {
+    if let Some(v) = s.r.iter().flatten().find(|v| !v.is_finite()) {
+        return Some(format!("its rotation part holds {v}"));
+    }
+    if let Some(v) = s.t.iter().find(|v| !v.is_finite()) {
+        return Some(format!("its translation holds {v}"));
+    }
+    let rrt = mat_mul(&s.r, &transpose(&s.r));
+    let mut ortho = 0.0_f64;
+    for (i, row) in rrt.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            ortho = ortho.max((v - IDENTITY[i][j]).abs());
+        }
+    }
+    if ortho > SYMMETRY_ROTATION_TOLERANCE {
+        return Some(format!(
+            "its rotation part is not orthonormal (R Rᵀ differs from I by {ortho:.3e}; \
+             tolerance {SYMMETRY_ROTATION_TOLERANCE:e}): not a rigid motion"
+        ));
+    }
+    let det = det3(&s.r);
+    if (det - 1.0).abs() > SYMMETRY_ROTATION_TOLERANCE {
+        return Some(format!(
+            "its rotation part has determinant {det:.6}, not +1 (a reflection): not a rigid \
+             motion"
+        ));
+    }
+    None
+}
+
+fn transpose(m: &M3) -> M3 {
+    let mut t = [[0.0; 3]; 3];
+    for (i, row) in m.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            t[j][i] = *v;
+        }
+    }
+    t
+}
+
+fn det3(m: &M3) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
 /// One symmetry transformation of an object, in its own frame: `x ↦ R x + t` (t in metres)
 /// maps the model onto itself. JSON: `{"R": [[3]×3], "t": [3]}`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -109,7 +179,8 @@ pub fn symmetries_continuous(axis: V3, point: V3) -> Vec<Symmetry> {
 /// `i · 2π / count` (`R = transform.rotation_matrix(angle, axis)`, `t = −R·offset + offset`);
 /// then every discrete one (identity included) composed with every discretised continuous
 /// one, `R = R_cont R_disc`, `t = R_cont t_disc + t_cont` (or the discrete ones alone when
-/// there is no continuous symmetry).
+/// there is no continuous symmetry). Unchecked: input from a file goes through
+/// [`checked_symmetry_transformations`] (its counts and step are capped, each symmetry rigid).
 pub fn symmetry_transformations(
     discrete: &[Symmetry],
     continuous: &[ContinuousSymmetry],
@@ -150,6 +221,82 @@ pub fn symmetry_transformations(
     out
 }
 
+/// [`symmetry_transformations`] after checking its input, so no input can make it hang or
+/// allocate without bound: at most [`MAX_DISCRETE_SYMMETRIES`] discrete symmetries, each a
+/// rigid motion ([`not_rigid`]); at most [`MAX_CONTINUOUS_SYMMETRIES`] continuous ones, each
+/// with a finite non-zero axis and a finite offset; `max_sym_disc_step` in `(0, π]` giving at
+/// most [`MAX_SYMMETRY_TRANSFORMATIONS`] rotations; and at most
+/// [`MAX_SYMMETRY_TRANSFORMATIONS`] transformations in all (counted before any is made).
+///
+/// # Errors
+/// [`EvalError::InvalidModel`] naming the entry (`symmetries_discrete[3]`) and what is wrong.
+pub fn checked_symmetry_transformations(
+    discrete: &[Symmetry],
+    continuous: &[ContinuousSymmetry],
+    max_sym_disc_step: f64,
+) -> Result<Vec<Symmetry>, EvalError> {
+    let bad = |m: String| Err(EvalError::InvalidModel(m));
+    if discrete.len() > MAX_DISCRETE_SYMMETRIES {
+        return bad(format!(
+            "{} symmetries_discrete; at most {MAX_DISCRETE_SYMMETRIES} \
+             (MAX_DISCRETE_SYMMETRIES)",
+            discrete.len()
+        ));
+    }
+    if continuous.len() > MAX_CONTINUOUS_SYMMETRIES {
+        return bad(format!(
+            "{} symmetries_continuous; at most {MAX_CONTINUOUS_SYMMETRIES} \
+             (MAX_CONTINUOUS_SYMMETRIES)",
+            continuous.len()
+        ));
+    }
+    for (i, d) in discrete.iter().enumerate() {
+        if let Some(why) = not_rigid(d) {
+            return bad(format!("symmetries_discrete[{i}]: {why}"));
+        }
+    }
+    for (i, c) in continuous.iter().enumerate() {
+        let n2: f64 = c.axis.iter().map(|v| v * v).sum();
+        if !(n2.is_finite() && n2 > 0.0) {
+            return bad(format!(
+                "symmetries_continuous[{i}]: axis {:?} is not a finite non-zero direction",
+                c.axis
+            ));
+        }
+        if c.offset.iter().any(|v| !v.is_finite()) {
+            return bad(format!(
+                "symmetries_continuous[{i}]: offset {:?} is not finite",
+                c.offset
+            ));
+        }
+    }
+    let steps = if continuous.is_empty() {
+        1.0
+    } else {
+        let count = (std::f64::consts::PI / max_sym_disc_step).ceil();
+        if !(max_sym_disc_step > 0.0 && count.is_finite() && count >= 1.0) {
+            return bad(format!(
+                "max_sym_disc_step {max_sym_disc_step}: give a step in (0, π]"
+            ));
+        }
+        count * continuous.len() as f64
+    };
+    let total = (discrete.len() + 1) as f64 * steps;
+    if total > MAX_SYMMETRY_TRANSFORMATIONS as f64 {
+        return bad(format!(
+            "{} discrete and {} continuous symmetries make {total} transformations; at most \
+             {MAX_SYMMETRY_TRANSFORMATIONS} (MAX_SYMMETRY_TRANSFORMATIONS)",
+            discrete.len(),
+            continuous.len()
+        ));
+    }
+    Ok(symmetry_transformations(
+        discrete,
+        continuous,
+        max_sym_disc_step,
+    ))
+}
+
 /// bop_toolkit `transform.rotation_matrix(angle, direction)[:3, :3]` (Rodrigues:
 /// `cos·I + (1 − cos)·d dᵀ + sin·[d]×`, d normalised).
 pub fn rotation_about(angle: f64, direction: &V3) -> M3 {
@@ -187,7 +334,8 @@ pub struct PreparedModel<'a> {
 
 impl<'a> PreparedModel<'a> {
     /// Validates the model (finite points, at least one, faces in range, a positive finite
-    /// diameter, at least one symmetry) and builds the kd-tree of its points.
+    /// diameter, 1 to [`MAX_SYMMETRY_TRANSFORMATIONS`] symmetries, each a rigid motion
+    /// ([`not_rigid`])) and builds the kd-tree of its points.
     pub fn new(model: &'a ObjectModel) -> Result<Self, EvalError> {
         if model.points.is_empty() {
             return Err(EvalError::InvalidModel("no points".into()));
@@ -216,6 +364,18 @@ impl<'a> PreparedModel<'a> {
             .any(|s| s.r.iter().flatten().chain(&s.t).any(|v| !v.is_finite()))
         {
             return Err(EvalError::InvalidModel("non-finite symmetry".into()));
+        }
+        if model.symmetries.len() > MAX_SYMMETRY_TRANSFORMATIONS {
+            return Err(EvalError::InvalidModel(format!(
+                "{} symmetry transformations; at most {MAX_SYMMETRY_TRANSFORMATIONS} \
+                 (MAX_SYMMETRY_TRANSFORMATIONS)",
+                model.symmetries.len()
+            )));
+        }
+        for (i, s) in model.symmetries.iter().enumerate() {
+            if let Some(why) = not_rigid(s) {
+                return Err(EvalError::InvalidModel(format!("symmetry {i}: {why}")));
+            }
         }
         Ok(Self {
             model,
@@ -596,5 +756,56 @@ mod tests {
         m.faces.pop();
         m.symmetries.clear();
         assert!(PreparedModel::new(&m).is_err());
+    }
+
+    /// The checked discretisation refuses a step that would make billions of rotations and
+    /// non-rigid input at once; a prepared model refuses a non-rigid or over-long set.
+    #[test]
+    fn unusable_symmetries_are_refused_before_any_work() {
+        let started = std::time::Instant::now();
+        let c = [ContinuousSymmetry {
+            axis: [0.0, 0.0, 1.0],
+            offset: [0.0; 3],
+        }];
+        for step in [1e-300, 0.0, -1.0, f64::NAN] {
+            let e = checked_symmetry_transformations(&[], &c, step).unwrap_err();
+            assert!(
+                e.to_string().contains("transformations") || e.to_string().contains("step"),
+                "{e}"
+            );
+        }
+        assert_eq!(
+            checked_symmetry_transformations(&[], &c, BOP_MAX_SYM_DISC_STEP)
+                .unwrap()
+                .len(),
+            315
+        );
+        let two = Symmetry {
+            r: [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 2.0]],
+            t: [0.0; 3],
+        };
+        let e = checked_symmetry_transformations(&[two], &[], BOP_MAX_SYM_DISC_STEP)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("symmetries_discrete[0]") && e.contains("rigid"),
+            "{e}"
+        );
+        assert!(started.elapsed() < std::time::Duration::from_secs(2));
+        let model = |symmetries: Vec<Symmetry>| ObjectModel {
+            points: vec![[0.0; 3], [0.1, 0.0, 0.0]],
+            faces: vec![],
+            diameter_m: 0.1,
+            symmetries,
+        };
+        let m = model(vec![Symmetry::IDENTITY, two]);
+        let e = PreparedModel::new(&m).unwrap_err().to_string();
+        assert!(e.contains("symmetry 1") && e.contains("rigid"), "{e}");
+        let m = model(vec![Symmetry::IDENTITY; MAX_SYMMETRY_TRANSFORMATIONS + 1]);
+        let e = PreparedModel::new(&m).unwrap_err().to_string();
+        assert!(e.contains("MAX_SYMMETRY_TRANSFORMATIONS"), "{e}");
+        assert!(
+            PreparedModel::new(&model(symmetries_continuous([0.0, 0.0, 1.0], [0.0; 3]))).is_ok()
+        );
     }
 }
