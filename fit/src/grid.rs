@@ -84,6 +84,24 @@ pub(crate) fn sample_nodes<T: Send>(
         });
 }
 
+/// Most nodes a distance grid may have: 64 M (256 MiB of f32 values).
+pub const MAX_GRID_NODES: usize = 64 << 20;
+
+/// Node counts per axis as integers, when each is finite and ≥ 1 and their product is at
+/// most [`MAX_GRID_NODES`] (checked arithmetic); `None` otherwise.
+pub(crate) fn grid_dims(per_axis: [f64; 3]) -> Option<[usize; 3]> {
+    let mut dims = [0usize; 3];
+    let mut total: usize = 1;
+    for (d, n) in dims.iter_mut().zip(per_axis) {
+        if !(n.is_finite() && n >= 1.0 && n <= MAX_GRID_NODES as f64) {
+            return None;
+        }
+        *d = n as usize;
+        total = total.checked_mul(*d)?;
+    }
+    (total <= MAX_GRID_NODES).then_some(dims)
+}
+
 /// A signed-distance grid over a model's bounding box plus padding.
 #[derive(Debug, Clone)]
 pub struct SdfGrid {
@@ -102,7 +120,9 @@ impl SdfGrid {
     /// (parallel, deterministic).
     ///
     /// # Errors
-    /// When the mesh is not closed and oriented (no sign), or the grid would exceed 64 M nodes.
+    /// When the mesh is not closed and oriented (no sign), the voxel is not finite and
+    /// positive or the padding not finite and non-negative, or the grid would exceed
+    /// [`MAX_GRID_NODES`] (64 M) nodes.
     pub fn new(sdf: &MeshSdf, name: &str, voxel_m: f64, padding_m: f64) -> Result<Self, SdfError> {
         if !sdf.is_oriented() {
             return Err(SdfError::Build {
@@ -116,16 +136,29 @@ impl SdfGrid {
             lo = lo.inf(v);
             hi = hi.sup(v);
         }
+        let too_large = |what: String| SdfError::Build {
+            name: name.to_owned(),
+            message: what,
+        };
+        if !(voxel_m.is_finite() && voxel_m > 0.0) || !(padding_m.is_finite() && padding_m >= 0.0) {
+            return Err(too_large(format!(
+                "a distance grid needs a finite voxel > 0 and padding >= 0 (got {voxel_m} m, \
+                 {padding_m} m)"
+            )));
+        }
         let origin = lo - Vec3::repeat(padding_m);
         let span = hi - lo + Vec3::repeat(2.0 * padding_m);
-        let dims = [0, 1, 2].map(|k| (span[k] / voxel_m).ceil() as usize + 1);
-        let total = dims[0] * dims[1] * dims[2];
-        if voxel_m <= 0.0 || total > 64 << 20 {
-            return Err(SdfError::Build {
-                name: name.to_owned(),
-                message: format!("grid of {dims:?} nodes at {voxel_m} m is too large"),
-            });
-        }
+        // Nodes per axis, counted in f64 and checked against the cap before any integer
+        // arithmetic: a hostile mesh or voxel cannot overflow the product or allocate more
+        // than MAX_GRID_NODES values.
+        let per_axis = [0, 1, 2].map(|k| (span[k] / voxel_m).ceil() + 1.0);
+        let dims = grid_dims(per_axis).ok_or_else(|| {
+            too_large(format!(
+                "grid of {per_axis:?} nodes at {voxel_m} m is too large (the cap is \
+                 {MAX_GRID_NODES} nodes, MAX_GRID_NODES)"
+            ))
+        })?;
+        let total = dims[0] * dims[1] * dims[2]; // checked by grid_dims
         let mut values = vec![0f32; total];
         sample_nodes(sdf, &origin, voxel_m, dims, &mut values, |_, c| {
             c.signed_distance() as f32
@@ -266,5 +299,44 @@ mod tests {
             }
         }
         assert!(grid.sample(&Vec3::new(1.0, 0.0, 0.0)).is_none());
+    }
+
+    /// Hostile sizes are errors, never an overflow or an unbounded allocation: a tiny, NaN,
+    /// infinite or negative voxel, a NaN or infinite padding, a mesh far larger than its
+    /// voxel, and per-axis counts whose product overflows usize.
+    #[test]
+    fn hostile_grid_sizes_are_errors() {
+        let m = ellipsoid_mesh(Vec3::new(0.05, 0.05, 0.05), 2);
+        let sdf = MeshSdf::new(&m, "s").unwrap();
+        for (voxel, padding) in [
+            (1e-300, 0.0),
+            (f64::MIN_POSITIVE, 0.01),
+            (f64::NAN, 0.01),
+            (f64::INFINITY, 0.01),
+            (0.0, 0.01),
+            (-0.002, 0.01),
+            (0.002, f64::NAN),
+            (0.002, f64::INFINITY),
+            (0.002, -1.0),
+            (0.002, 1e300),
+            (1e-6, 0.0),
+        ] {
+            let e = SdfGrid::new(&sdf, "hostile", voxel, padding).unwrap_err();
+            assert!(e.to_string().contains("hostile"), "{voxel} {padding}: {e}");
+        }
+        let huge = ellipsoid_mesh(Vec3::new(1e300, 1e300, 1e300), 2);
+        if let Ok(sdf) = MeshSdf::new(&huge, "h") {
+            assert!(SdfGrid::new(&sdf, "h", 0.002, 0.0).is_err());
+        }
+        // The product: each axis within the cap, all three together not.
+        assert_eq!(grid_dims([1e6, 1e6, 1e6]), None);
+        assert_eq!(grid_dims([4e9, 4e9, 4e9]), None);
+        assert_eq!(grid_dims([f64::NAN, 1.0, 1.0]), None);
+        assert_eq!(grid_dims([0.0, 1.0, 1.0]), None);
+        assert_eq!(grid_dims([2.0, 3.0, 4.0]), Some([2, 3, 4]));
+        assert_eq!(
+            grid_dims([MAX_GRID_NODES as f64, 1.0, 1.0]),
+            Some([MAX_GRID_NODES, 1, 1])
+        );
     }
 }

@@ -154,6 +154,427 @@ fn gltf_position_accessor_out_of_range_is_an_error() {
     assert!(e.to_string().contains("oob.glb"), "{e}");
 }
 
+// ------------------------------------------------------------------------------------------
+// glTF documents the loader must refuse (each an error naming the file, never a panic)
+// ------------------------------------------------------------------------------------------
+
+/// A GLB file's JSON document and binary chunk.
+fn glb_split(glb: &[u8]) -> (serde_json::Value, Vec<u8>) {
+    let word = |at: usize| u32::from_le_bytes(glb[at..at + 4].try_into().unwrap()) as usize;
+    let jlen = word(12);
+    let json = serde_json::from_slice(&glb[20..20 + jlen]).unwrap();
+    let blen = word(20 + jlen);
+    let bin = glb[28 + jlen..28 + jlen + blen].to_vec();
+    (json, bin)
+}
+
+/// A GLB file of `json` and `bin` (padded as GLB requires).
+fn glb_join(json: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
+    let mut js = serde_json::to_vec(json).unwrap();
+    while !js.len().is_multiple_of(4) {
+        js.push(b' ');
+    }
+    let mut bin = bin.to_vec();
+    while !bin.len().is_multiple_of(4) {
+        bin.push(0);
+    }
+    let total = 12 + 8 + js.len() + 8 + bin.len();
+    let mut out = Vec::new();
+    out.extend(b"glTF");
+    out.extend(2_u32.to_le_bytes());
+    out.extend(u32::try_from(total).unwrap().to_le_bytes());
+    out.extend(u32::try_from(js.len()).unwrap().to_le_bytes());
+    out.extend(b"JSON");
+    out.extend(js);
+    out.extend(u32::try_from(bin.len()).unwrap().to_le_bytes());
+    out.extend(b"BIN\0");
+    out.extend(bin);
+    out
+}
+
+/// The seed hand with its JSON edited by `edit` (and its binary chunk by `edit_bin`).
+fn edited_seed(
+    edit: impl FnOnce(&mut serde_json::Value),
+    edit_bin: impl FnOnce(&mut Vec<u8>),
+) -> Vec<u8> {
+    let (mut json, mut bin) = glb_split(&seed_glb());
+    edit(&mut json);
+    edit_bin(&mut bin);
+    json["buffers"][0]["byteLength"] = serde_json::json!(bin.len());
+    glb_join(&json, &bin)
+}
+
+/// Loads `glb` as `name`: it must be refused, naming the file and containing `needle`.
+fn refused(glb: &[u8], name: &str, needle: &str) -> String {
+    let r = std::panic::catch_unwind(|| load_gltf_hand(glb, Side::Right, name));
+    let msg = match r {
+        Err(_) => panic!("{name}: the loader panicked"),
+        Ok(Ok(_)) => panic!("{name}: loaded; expected an error containing {needle:?}"),
+        Ok(Err(e)) => e.to_string(),
+    };
+    assert!(msg.contains(name) && msg.contains(needle), "{name}: {msg}");
+    msg
+}
+
+#[test]
+fn seed_helpers_round_trip() {
+    let (json, bin) = glb_split(&seed_glb());
+    assert_eq!(glb_join(&json, &bin), seed_glb());
+    load_gltf_hand(&edited_seed(|_| {}, |_| {}), Side::Right, "same.glb").unwrap();
+}
+
+/// Found by fuzzing (cargo-fuzz and `PROPTEST_SEED=random` runs of `fuzz_gltf`): a JOINTS_0
+/// accessor of componentType FLOAT (or any but unsigned byte/short) reached `unreachable!()`
+/// in gltf 1.4.1's `Reader::read_joints` (src/mesh/mod.rs:413); WEIGHTS_0 likewise in
+/// `read_weights`, and indices in `read_indices`. Every accessor's component type,
+/// element type and normalized flag are checked before anything is read.
+#[test]
+fn accessors_of_the_wrong_component_type_are_errors() {
+    // accessors: 0 POSITION, 1 JOINTS_0, 2 WEIGHTS_0, 3 indices, 4 inverse bind matrices.
+    for (acc, field, value, name, needle) in [
+        (
+            1,
+            "componentType",
+            serde_json::json!(5126),
+            "joints-float.glb",
+            "JOINTS_0",
+        ),
+        (
+            1,
+            "componentType",
+            serde_json::json!(5122),
+            "joints-short.glb",
+            "JOINTS_0",
+        ),
+        (
+            1,
+            "componentType",
+            serde_json::json!(5125),
+            "joints-uint.glb",
+            "JOINTS_0",
+        ),
+        (
+            1,
+            "normalized",
+            serde_json::json!(true),
+            "joints-norm.glb",
+            "JOINTS_0",
+        ),
+        (
+            1,
+            "type",
+            serde_json::json!("VEC3"),
+            "joints-vec3.glb",
+            "JOINTS_0",
+        ),
+        (
+            2,
+            "componentType",
+            serde_json::json!(5120),
+            "weights-byte.glb",
+            "WEIGHTS_0",
+        ),
+        (
+            2,
+            "componentType",
+            serde_json::json!(5125),
+            "weights-uint.glb",
+            "WEIGHTS_0",
+        ),
+        (
+            2,
+            "componentType",
+            serde_json::json!(5123),
+            "weights-u16.glb",
+            "normalized",
+        ),
+        (
+            2,
+            "type",
+            serde_json::json!("MAT4"),
+            "weights-mat4.glb",
+            "WEIGHTS_0",
+        ),
+        (
+            0,
+            "componentType",
+            serde_json::json!(5123),
+            "pos-u16.glb",
+            "POSITION",
+        ),
+        (
+            0,
+            "type",
+            serde_json::json!("VEC2"),
+            "pos-vec2.glb",
+            "POSITION",
+        ),
+        (
+            3,
+            "componentType",
+            serde_json::json!(5126),
+            "idx-float.glb",
+            "indices",
+        ),
+        (
+            3,
+            "componentType",
+            serde_json::json!(5122),
+            "idx-short.glb",
+            "indices",
+        ),
+        (
+            3,
+            "type",
+            serde_json::json!("VEC2"),
+            "idx-vec2.glb",
+            "indices",
+        ),
+        (
+            4,
+            "componentType",
+            serde_json::json!(5123),
+            "ibm-u16.glb",
+            "inverse bind",
+        ),
+        (
+            4,
+            "type",
+            serde_json::json!("MAT3"),
+            "ibm-mat3.glb",
+            "inverse bind",
+        ),
+    ] {
+        let glb = edited_seed(|j| j["accessors"][acc][field] = value, |_| {});
+        refused(&glb, name, needle);
+    }
+    // The kept regression input (fuzz/regressions/gltf/) is the seed with JOINTS_0 FLOAT.
+    let raw = std::fs::read(
+        Path::new(DIR).join("../fuzz/regressions/gltf/joints-componenttype-float.glb"),
+    )
+    .unwrap();
+    refused(&raw, "joints-float-kept.glb", "JOINTS_0");
+}
+
+/// Normalized unsigned byte and short weights are valid glTF and load.
+#[test]
+fn normalized_integer_weights_load() {
+    let glb = edited_seed(
+        |j| {
+            let n = j["accessors"][2]["count"].as_u64().unwrap();
+            j["bufferViews"]
+                .as_array_mut()
+                .unwrap()
+                .push(serde_json::json!({
+                    "buffer": 0, "byteOffset": 8192, "byteLength": 4 * n
+                }));
+            let v = j["bufferViews"].as_array().unwrap().len() - 1;
+            j["accessors"][2] = serde_json::json!({
+                "bufferView": v, "componentType": 5121, "normalized": true,
+                "count": n, "type": "VEC4"
+            });
+        },
+        |bin| {
+            bin.resize(8192, 0);
+            for _ in 0..75 {
+                bin.extend([255_u8, 0, 0, 0]);
+            }
+        },
+    );
+    load_gltf_hand(&glb, Side::Right, "u8-weights.glb").unwrap();
+}
+
+/// Byte ranges: a stride below the element size, an accessor past its view, a view past
+/// its buffer, a count of inverse bind matrices other than the joints', a huge count.
+#[test]
+fn accessor_byte_ranges_are_checked() {
+    let glb = edited_seed(
+        |j| j["bufferViews"][0]["byteStride"] = serde_json::json!(4),
+        |_| {},
+    );
+    refused(&glb, "stride.glb", "byteStride 4");
+    let glb = edited_seed(
+        |j| j["accessors"][0]["byteOffset"] = serde_json::json!(64),
+        |_| {},
+    );
+    refused(&glb, "past-view.glb", "do not fit");
+    let glb = edited_seed(
+        |j| j["bufferViews"][1]["byteOffset"] = serde_json::json!(1 << 30),
+        |_| {},
+    );
+    refused(&glb, "past-buffer.glb", "beyond buffer");
+    let glb = edited_seed(
+        |j| j["accessors"][4]["count"] = serde_json::json!(24),
+        |_| {},
+    );
+    refused(&glb, "ibm-count.glb", "inverse bind matrices for 25 joints");
+    let glb = edited_seed(
+        |j| j["accessors"][1]["count"] = serde_json::json!(4_000_000_000_u64),
+        |_| {},
+    );
+    refused(&glb, "huge-count.glb", "MAX_GLTF_ACCESSOR_COUNT");
+    // A POSITION accessor with no buffer view reads as zeros: every vertex at one point.
+    let glb = edited_seed(
+        |j| {
+            j["accessors"][0]
+                .as_object_mut()
+                .unwrap()
+                .remove("bufferView");
+        },
+        |_| {},
+    );
+    let _ = std::panic::catch_unwind(|| load_gltf_hand(&glb, Side::Right, "zeros.glb"))
+        .expect("no panic");
+}
+
+/// Sparse accessors: a valid one (one position moved) loads; counts, indices and views out
+/// of range are errors.
+#[test]
+fn sparse_accessors_are_checked() {
+    let sparse = |count: u64, indices: &[u16], values_at: u64| {
+        let idx: Vec<u8> = indices.iter().flat_map(|i| i.to_le_bytes()).collect();
+        let idx_len = idx.len() as u64;
+        edited_seed(
+            move |j| {
+                let views = j["bufferViews"].as_array_mut().unwrap();
+                views.push(
+                    serde_json::json!({"buffer": 0, "byteOffset": 8192, "byteLength": idx_len}),
+                );
+                views.push(serde_json::json!({"buffer": 0, "byteOffset": values_at, "byteLength": 12 * count}));
+                let n = views.len();
+                j["accessors"][0]["sparse"] = serde_json::json!({
+                    "count": count,
+                    "indices": {"bufferView": n - 2, "componentType": 5123},
+                    "values": {"bufferView": n - 1},
+                });
+            },
+            move |bin| {
+                bin.resize(8192, 0);
+                bin.extend(&idx);
+                bin.resize(8192 + 64, 0);
+                for _ in 0..count {
+                    for c in [0.0_f32, 0.001, 0.0] {
+                        bin.extend(c.to_le_bytes());
+                    }
+                }
+            },
+        )
+    };
+    load_gltf_hand(&sparse(2, &[3, 7], 8192 + 64), Side::Right, "sparse.glb").unwrap();
+    refused(
+        &sparse(2, &[7, 3], 8192 + 64),
+        "unsorted.glb",
+        "increase strictly",
+    );
+    refused(
+        &sparse(2, &[3, 3], 8192 + 64),
+        "repeated.glb",
+        "increase strictly",
+    );
+    refused(
+        &sparse(1, &[75], 8192 + 64),
+        "index-past.glb",
+        "below the count",
+    );
+    refused(
+        &sparse(76, &[0; 76], 8192 + 64),
+        "count-past.glb",
+        "sparse count 76",
+    );
+    refused(
+        &sparse(2, &[3, 7], 1 << 20),
+        "values-past.glb",
+        "beyond buffer",
+    );
+}
+
+/// glTF nodes form strict trees: a node that is its own child, a node with two parents, a
+/// node listed twice by its parent and a cycle through two nodes are errors naming the file.
+#[test]
+fn node_graphs_that_are_not_trees_are_errors() {
+    let glb = edited_seed(
+        |j| j["nodes"][3]["children"] = serde_json::json!([3]),
+        |_| {},
+    );
+    refused(&glb, "self-child.glb", "node 3 lists itself as its child");
+    let glb = edited_seed(
+        |j| j["nodes"][25]["children"] = serde_json::json!([7]),
+        |_| {},
+    );
+    refused(&glb, "two-parents.glb", "node 7 is a child of node");
+    let glb = edited_seed(
+        |j| j["nodes"][4]["children"] = serde_json::json!([0]),
+        |_| {},
+    );
+    refused(&glb, "cycle.glb", "cycle");
+    let glb = edited_seed(
+        |j| j["nodes"][1]["children"] = serde_json::json!([2, 2]),
+        |_| {},
+    );
+    refused(
+        &glb,
+        "listed-twice.glb",
+        "node 2 is a child of node 1 and again of node 1",
+    );
+    // The same in a .gltf (JSON) document without buffers.
+    for (nodes, needle) in [
+        ("[{\"children\":[0]}]", "node 0 lists itself"),
+        (
+            "[{\"children\":[2]},{\"children\":[2]},{}]",
+            "node 2 is a child",
+        ),
+        (
+            "[{\"children\":[1]},{\"children\":[2]},{\"children\":[0]}]",
+            "cycle",
+        ),
+    ] {
+        let doc = format!("{{\"asset\":{{\"version\":\"2.0\"}},\"nodes\":{nodes}}}");
+        refused(doc.as_bytes(), "graph.gltf", needle);
+    }
+}
+
+/// Writes the glTF regression inputs kept in `fuzz/regressions/gltf/` (run by hand:
+/// `cargo test --release -p dexrig-fit --test fuzz_mesh -- --ignored write_gltf_regressions`).
+#[test]
+#[ignore = "writes committed regression inputs"]
+fn write_gltf_regressions() {
+    let dir = Path::new(DIR).join("../fuzz/regressions/gltf");
+    std::fs::create_dir_all(&dir).unwrap();
+    let set = |acc: usize, field: &'static str, v: serde_json::Value| {
+        edited_seed(move |j| j["accessors"][acc][field] = v, |_| {})
+    };
+    for (name, glb) in [
+        (
+            "joints-componenttype-float.glb",
+            set(1, "componentType", serde_json::json!(5126)),
+        ),
+        (
+            "weights-componenttype-uint.glb",
+            set(2, "componentType", serde_json::json!(5125)),
+        ),
+        (
+            "indices-componenttype-float.glb",
+            set(3, "componentType", serde_json::json!(5126)),
+        ),
+        (
+            "position-stride-4.glb",
+            edited_seed(
+                |j| j["bufferViews"][0]["byteStride"] = serde_json::json!(4),
+                |_| {},
+            ),
+        ),
+        (
+            "self-child.glb",
+            edited_seed(
+                |j| j["nodes"][3]["children"] = serde_json::json!([3]),
+                |_| {},
+            ),
+        ),
+    ] {
+        std::fs::write(dir.join(name), glb).unwrap();
+    }
+}
+
 /// A node chain 200 000 deep (each node the only child of the one before) is resolved
 /// without recursion: the loader returns an error (no skinned mesh), it does not overflow
 /// the test thread's stack. Likewise a parent cycle.

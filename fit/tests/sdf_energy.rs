@@ -14,6 +14,8 @@ use dexrig_fit::rng::Rng;
 use dexrig_fit::sdf::MeshSdf;
 use proptest::prelude::*;
 
+mod fuzz_support;
+
 /// A random closed blob: an icosphere with random smooth radial bumps.
 fn random_blob(seed: u64) -> Mesh {
     let mut rng = Rng::new(seed);
@@ -66,7 +68,8 @@ fn random_soup(seed: u64, n: usize) -> Mesh {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
+    // A fixed seed and case count (CI); `PROPTEST_SEED` / `PROPTEST_CASES` explore others.
+    #![proptest_config(fuzz_support::seeded(24, 0x5df0_e4e7))]
 
     #[test]
     fn closest_point_matches_brute_force(seed in 0u64..1_000_000, soup in any::<bool>()) {

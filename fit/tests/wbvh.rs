@@ -16,6 +16,8 @@ use parry3d::query::PointQuery;
 use parry3d::shape::TriMesh;
 use proptest::prelude::*;
 
+mod fuzz_support;
+
 mod support;
 
 fn parry_of(v: &[Vec3], f: &[[u32; 3]]) -> TriMesh {
@@ -103,7 +105,8 @@ fn check(bvh: &WideBvh, v: &[Vec3], f: &[[u32; 3]], p: &Vec3) -> Result<(), Test
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
+    // A fixed seed and case count (CI); `PROPTEST_SEED` / `PROPTEST_CASES` explore others.
+    #![proptest_config(fuzz_support::seeded(24, 0xb1d0_b1d0))]
 
     #[test]
     fn wide_tree_agrees_with_parry_and_brute_force(seed in 0u64..1_000_000, kind in 0u8..3) {

@@ -206,24 +206,289 @@ fn read_file_capped(path: &Path) -> std::io::Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// Refuses an accessor with more than [`MAX_GLTF_ACCESSOR_COUNT`] elements, naming it.
-fn check_count(
-    accessor: Option<gltf::Accessor<'_>>,
-    what: &str,
-    file: &str,
-) -> Result<(), GltfHandError> {
-    match accessor {
-        Some(a) if a.count() > MAX_GLTF_ACCESSOR_COUNT => Err(GltfHandError::Content {
-            file: file.to_owned(),
-            message: format!(
-                "accessor {} ({what}): {} elements, more than the cap of \
-                 {MAX_GLTF_ACCESSOR_COUNT} (MAX_GLTF_ACCESSOR_COUNT)",
-                a.index(),
-                a.count()
-            ),
-        }),
-        _ => Ok(()),
+/// What an accessor must be for the loader to read it: its element type (`dims` components,
+/// e.g. 3 for VEC3, 16 for MAT4) and the component types allowed, each with the `normalized`
+/// flag it must carry (glTF 2.0 §3.7.2.1 / §3.7.4: JOINTS unsigned byte/short, not
+/// normalized; WEIGHTS float, or normalized unsigned byte/short; indices unsigned
+/// byte/short/int; POSITION and inverse bind matrices float).
+struct AccessorSpec {
+    what: &'static str,
+    dims: gltf::accessor::Dimensions,
+    types: &'static [(gltf::accessor::DataType, bool)],
+}
+
+const POSITIONS: AccessorSpec = AccessorSpec {
+    what: "POSITION",
+    dims: gltf::accessor::Dimensions::Vec3,
+    types: &[(gltf::accessor::DataType::F32, false)],
+};
+const JOINTS_0: AccessorSpec = AccessorSpec {
+    what: "JOINTS_0",
+    dims: gltf::accessor::Dimensions::Vec4,
+    types: &[
+        (gltf::accessor::DataType::U8, false),
+        (gltf::accessor::DataType::U16, false),
+    ],
+};
+const WEIGHTS_0: AccessorSpec = AccessorSpec {
+    what: "WEIGHTS_0",
+    dims: gltf::accessor::Dimensions::Vec4,
+    types: &[
+        (gltf::accessor::DataType::F32, false),
+        (gltf::accessor::DataType::U8, true),
+        (gltf::accessor::DataType::U16, true),
+    ],
+};
+const INDICES: AccessorSpec = AccessorSpec {
+    what: "indices",
+    dims: gltf::accessor::Dimensions::Scalar,
+    types: &[
+        (gltf::accessor::DataType::U8, false),
+        (gltf::accessor::DataType::U16, false),
+        (gltf::accessor::DataType::U32, false),
+    ],
+};
+const INVERSE_BIND_MATRICES: AccessorSpec = AccessorSpec {
+    what: "inverse bind matrices",
+    dims: gltf::accessor::Dimensions::Mat4,
+    types: &[(gltf::accessor::DataType::F32, false)],
+};
+
+fn dims_name(d: gltf::accessor::Dimensions) -> &'static str {
+    use gltf::accessor::Dimensions as D;
+    match d {
+        D::Scalar => "SCALAR",
+        D::Vec2 => "VEC2",
+        D::Vec3 => "VEC3",
+        D::Vec4 => "VEC4",
+        D::Mat2 => "MAT2",
+        D::Mat3 => "MAT3",
+        D::Mat4 => "MAT4",
     }
+}
+
+fn type_name(t: gltf::accessor::DataType) -> &'static str {
+    use gltf::accessor::DataType as T;
+    match t {
+        T::I8 => "BYTE (5120)",
+        T::U8 => "UNSIGNED_BYTE (5121)",
+        T::I16 => "SHORT (5122)",
+        T::U16 => "UNSIGNED_SHORT (5123)",
+        T::U32 => "UNSIGNED_INT (5125)",
+        T::F32 => "FLOAT (5126)",
+    }
+}
+
+/// One component at the start of `b` (little-endian), as f64; normalized integers are
+/// mapped to [0, 1] (glTF's unsigned normalization).
+fn component(t: gltf::accessor::DataType, normalized: bool, b: &[u8]) -> Option<f64> {
+    use gltf::accessor::DataType as T;
+    let (v, max) = match t {
+        T::I8 => (f64::from(i8::from_le_bytes([*b.first()?])), 127.0),
+        T::U8 => (f64::from(*b.first()?), 255.0),
+        T::I16 => (
+            f64::from(i16::from_le_bytes(b.get(..2)?.try_into().ok()?)),
+            32767.0,
+        ),
+        T::U16 => (
+            f64::from(u16::from_le_bytes(b.get(..2)?.try_into().ok()?)),
+            65535.0,
+        ),
+        T::U32 => (
+            f64::from(u32::from_le_bytes(b.get(..4)?.try_into().ok()?)),
+            4_294_967_295.0,
+        ),
+        T::F32 => return Some(f64::from(f32::from_le_bytes(b.get(..4)?.try_into().ok()?))),
+    };
+    Some(if normalized { (v / max).max(-1.0) } else { v })
+}
+
+/// Reads accessor `a` as `spec` says it must be, without gltf's reader utilities (which
+/// panic on a component type or element type they do not expect, and compute
+/// `count - 1` and byte ranges unchecked). Everything is checked first, with checked
+/// arithmetic: the element and component types and the normalized flag, the count
+/// (at most [`MAX_GLTF_ACCESSOR_COUNT`]), the buffer view's and buffer's byte ranges, the
+/// stride (at least the element size), and a sparse accessor's count, index type, strictly
+/// increasing in-range indices and both of its views. An accessor without a buffer view
+/// reads as zeros (then its sparse values), as glTF says. Returns the values, `count × dims`
+/// of them, element by element.
+fn read_accessor<'s>(
+    a: &gltf::Accessor<'_>,
+    spec: &AccessorSpec,
+    buffers: &dyn Fn(gltf::Buffer<'_>) -> Option<&'s [u8]>,
+    file: &str,
+) -> Result<Vec<f64>, GltfHandError> {
+    let err = |message: String| GltfHandError::Content {
+        file: file.to_owned(),
+        message: format!("accessor {} ({}): {message}", a.index(), spec.what),
+    };
+    let (t, dims, normalized) = (a.data_type(), a.dimensions(), a.normalized());
+    if dims != spec.dims {
+        return Err(err(format!(
+            "type {}; expected {}",
+            dims_name(dims),
+            dims_name(spec.dims)
+        )));
+    }
+    if !spec
+        .types
+        .iter()
+        .any(|&(st, sn)| st == t && sn == normalized)
+    {
+        let allowed: Vec<String> = spec
+            .types
+            .iter()
+            .map(|&(st, sn)| format!("{}{}", type_name(st), if sn { " normalized" } else { "" }))
+            .collect();
+        return Err(err(format!(
+            "componentType {}{}; expected {}",
+            type_name(t),
+            if normalized { " normalized" } else { "" },
+            allowed.join(" or ")
+        )));
+    }
+    let count = a.count();
+    if count > MAX_GLTF_ACCESSOR_COUNT {
+        return Err(err(format!(
+            "{count} elements, more than the cap of {MAX_GLTF_ACCESSOR_COUNT} \
+             (MAX_GLTF_ACCESSOR_COUNT)"
+        )));
+    }
+    let n = dims.multiplicity();
+    let csize = t.size();
+    let elem = n * csize; // at most 16 × 4 bytes
+                          // The bytes of buffer view `v` (its range checked against its buffer's data).
+    let view_bytes = |v: &gltf::buffer::View<'_>, role: &str| -> Result<&'s [u8], GltfHandError> {
+        let b = v.buffer();
+        let data = buffers(b.clone()).ok_or_else(|| {
+            err(format!(
+                "{role}buffer view {} reads buffer {}, which has no data in the file \
+                 (only the GLB binary chunk is read)",
+                v.index(),
+                b.index()
+            ))
+        })?;
+        let data = data.get(..b.length().min(data.len())).unwrap_or(data);
+        let end = v.offset().checked_add(v.length());
+        end.and_then(|end| data.get(v.offset()..end))
+            .ok_or_else(|| {
+                err(format!(
+                    "{role}buffer view {}: bytes {}..+{} are beyond buffer {}'s {} bytes",
+                    v.index(),
+                    v.offset(),
+                    v.length(),
+                    b.index(),
+                    data.len()
+                ))
+            })
+    };
+    let mut out = vec![0.0_f64; count * n];
+    if let Some(v) = a.view() {
+        let bytes = view_bytes(&v, "")?;
+        let stride = v.stride().unwrap_or(elem);
+        if stride < elem {
+            return Err(err(format!(
+                "buffer view {}: byteStride {stride} is less than the {elem}-byte element",
+                v.index()
+            )));
+        }
+        if count > 0 {
+            let end = (count - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(a.offset()))
+                .and_then(|x| x.checked_add(elem));
+            if end.is_none_or(|end| end > bytes.len()) {
+                return Err(err(format!(
+                    "{count} elements of {elem} bytes (stride {stride}, offset {}) do not fit \
+                     in buffer view {}'s {} bytes",
+                    a.offset(),
+                    v.index(),
+                    bytes.len()
+                )));
+            }
+        }
+        for (e, dst) in out.chunks_exact_mut(n).enumerate() {
+            let at = a.offset() + e * stride; // in range: checked above
+            for (c, d) in dst.iter_mut().enumerate() {
+                *d = bytes
+                    .get(at + c * csize..)
+                    .and_then(|b| component(t, normalized, b))
+                    .ok_or_else(|| err(format!("element {e} is beyond its buffer view")))?;
+            }
+        }
+    }
+    if let Some(sp) = a.sparse() {
+        let k = sp.count();
+        if k == 0 || k > count {
+            return Err(err(format!(
+                "sparse count {k}; it must be between 1 and the accessor's count {count}"
+            )));
+        }
+        let idx = sp.indices();
+        let it = match idx.index_type() {
+            gltf::accessor::sparse::IndexType::U8 => gltf::accessor::DataType::U8,
+            gltf::accessor::sparse::IndexType::U16 => gltf::accessor::DataType::U16,
+            gltf::accessor::sparse::IndexType::U32 => gltf::accessor::DataType::U32,
+        };
+        let ib = view_bytes(&idx.view(), "sparse indices: ")?;
+        let vb = view_bytes(&sp.values().view(), "sparse values: ")?;
+        let fits = |bytes: &[u8], offset: usize, size: usize| {
+            k.checked_mul(size)
+                .and_then(|x| x.checked_add(offset))
+                .is_some_and(|end| end <= bytes.len())
+        };
+        if !fits(ib, idx.offset(), it.size()) || !fits(vb, sp.values().offset(), elem) {
+            return Err(err(format!(
+                "its {k} sparse indices or values do not fit in their buffer views"
+            )));
+        }
+        let mut last: Option<usize> = None;
+        for s in 0..k {
+            let i = component(it, false, &ib[idx.offset() + s * it.size()..])
+                .ok_or_else(|| err("sparse index beyond its view".into()))?
+                as usize;
+            if i >= count || last.is_some_and(|l| i <= l) {
+                return Err(err(format!(
+                    "sparse index {s} is {i}; indices must increase strictly and stay below \
+                     the count {count}"
+                )));
+            }
+            last = Some(i);
+            let at = sp.values().offset() + s * elem;
+            for c in 0..n {
+                out[i * n + c] = component(t, normalized, &vb[at + c * csize..])
+                    .ok_or_else(|| err("sparse value beyond its view".into()))?;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Every node's parent. A node that lists itself among its children, or is listed as a
+/// child twice (by two parents, or twice by one), is an error: glTF 2.0 §3.5.2 says the
+/// nodes form disjoint strict trees, and loader code that assumes so must not see a graph.
+fn node_parents(nodes: &[gltf::Node<'_>]) -> Result<Vec<Option<usize>>, String> {
+    let mut parent: Vec<Option<usize>> = vec![None; nodes.len()];
+    for n in nodes {
+        for c in n.children() {
+            let c = c.index();
+            if c == n.index() {
+                return Err(format!("node {c} lists itself as its child"));
+            }
+            let Some(slot) = parent.get_mut(c) else {
+                return Err(format!("node {}: child {c} does not exist", n.index()));
+            };
+            if let Some(p) = *slot {
+                return Err(format!(
+                    "node {c} is a child of node {p} and again of node {} (glTF nodes must \
+                     form trees: one parent each)",
+                    n.index()
+                ));
+            }
+            *slot = Some(n.index());
+        }
+    }
+    Ok(parent)
 }
 
 /// Every node's global transform (parents first), `None` for a node whose chain of parents
@@ -332,15 +597,15 @@ pub fn load_gltf_hand(
 
     // Global node transforms of the default scene (or every root when there is none).
     let nodes: Vec<gltf::Node<'_>> = doc.nodes().collect();
-    let mut parent = vec![None; nodes.len()];
-    for n in &nodes {
-        for c in n.children() {
-            if let Some(p) = parent.get_mut(c.index()) {
-                *p = Some(n.index());
-            }
-        }
-    }
+    let parent = node_parents(&nodes).map_err(content)?;
     let global = global_transforms(&nodes, &parent);
+    // glTF's nodes form disjoint strict trees: a chain of parents that loops is an error
+    // (whether or not the hand needs that node).
+    if let Some(i) = global.iter().position(Option::is_none) {
+        return Err(content(format!(
+            "node {i}: its chain of parents is a cycle (glTF nodes must form trees)"
+        )));
+    }
     let global_of = |i: usize| -> Result<Matrix4<f64>, GltfHandError> {
         global
             .get(i)
@@ -358,9 +623,23 @@ pub fn load_gltf_hand(
         return Err(content("no node with a skinned mesh".into()));
     };
     let joints: Vec<gltf::Node<'_>> = skin.joints().collect();
-    check_count(skin.inverse_bind_matrices(), "inverse bind matrices", file)?;
-    let ibm: Vec<Matrix4<f64>> = match skin.reader(buffers).read_inverse_bind_matrices() {
-        Some(it) => it.map(mat4).collect(),
+    let ibm: Vec<Matrix4<f64>> = match skin.inverse_bind_matrices() {
+        Some(a) => {
+            // Checked before reading, so a huge count is never read.
+            if a.count() != joints.len() {
+                return Err(content(format!(
+                    "skin '{}': {} inverse bind matrices for {} joints",
+                    skin.name().unwrap_or("?"),
+                    a.count(),
+                    joints.len()
+                )));
+            }
+            read_accessor(&a, &INVERSE_BIND_MATRICES, &buffers, file)?
+                .chunks_exact(16)
+                // Column-major, as glTF stores matrices.
+                .map(|m| Matrix4::from_column_slice(m))
+                .collect()
+        }
         None => vec![Matrix4::identity(); joints.len()],
     };
     if ibm.len() != joints.len() {
@@ -425,31 +704,30 @@ pub fn load_gltf_hand(
         .primitives()
         .find(|p| p.mode() == gltf::mesh::Mode::Triangles)
         .ok_or_else(|| content(format!("mesh {}: no triangle primitive", mesh.index())))?;
-    for (semantic, what) in [
-        (gltf::Semantic::Positions, "POSITION"),
-        (gltf::Semantic::Joints(0), "JOINTS_0"),
-        (gltf::Semantic::Weights(0), "WEIGHTS_0"),
-    ] {
-        check_count(prim.get(&semantic), what, file)?;
-    }
-    check_count(prim.indices(), "indices", file)?;
-    let reader = prim.reader(buffers);
-    let positions: Vec<[f32; 3]> = reader
-        .read_positions()
-        .ok_or_else(|| content("primitive without POSITION".into()))?
+    let attribute = |semantic: gltf::Semantic, spec: &AccessorSpec| {
+        let a = prim
+            .get(&semantic)
+            .ok_or_else(|| content(format!("primitive without {}", spec.what)))?;
+        read_accessor(&a, spec, &buffers, file)
+    };
+    let positions: Vec<[f32; 3]> = attribute(gltf::Semantic::Positions, &POSITIONS)?
+        .chunks_exact(3)
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
         .collect();
-    let vjoints: Vec<[u16; 4]> = reader
-        .read_joints(0)
-        .ok_or_else(|| content("primitive without JOINTS_0".into()))?
-        .into_u16()
+    // Integers read exactly (u8/u16 in f64).
+    let vjoints: Vec<[u16; 4]> = attribute(gltf::Semantic::Joints(0), &JOINTS_0)?
+        .chunks_exact(4)
+        .map(|j| [j[0] as u16, j[1] as u16, j[2] as u16, j[3] as u16])
         .collect();
-    let vweights: Vec<[f32; 4]> = reader
-        .read_weights(0)
-        .ok_or_else(|| content("primitive without WEIGHTS_0".into()))?
-        .into_f32()
+    let vweights: Vec<[f32; 4]> = attribute(gltf::Semantic::Weights(0), &WEIGHTS_0)?
+        .chunks_exact(4)
+        .map(|w| [w[0] as f32, w[1] as f32, w[2] as f32, w[3] as f32])
         .collect();
-    let indices: Vec<u32> = match reader.read_indices() {
-        Some(i) => i.into_u32().collect(),
+    let indices: Vec<u32> = match prim.indices() {
+        Some(a) => read_accessor(&a, &INDICES, &buffers, file)?
+            .into_iter()
+            .map(|i| i as u32)
+            .collect(),
         None => (0..positions.len() as u32).collect(),
     };
     let nv = positions.len();
@@ -490,6 +768,11 @@ pub fn load_gltf_hand(
         let mut total = 0.0;
         for s in 0..4 {
             let w = f64::from(vweights[i][s]);
+            if !w.is_finite() {
+                return Err(content(format!(
+                    "vertex {i}: WEIGHTS_0 component {s} is not finite"
+                )));
+            }
             if w <= 0.0 {
                 continue;
             }
@@ -520,6 +803,12 @@ pub fn load_gltf_hand(
                 f64::from(p[2]),
             ))
             .coords;
+        if !rest.iter().all(|c| c.is_finite()) {
+            return Err(content(format!(
+                "vertex {i}: its rest position is not finite (check the inverse bind \
+                 matrices and the joints' node transforms)"
+            )));
+        }
         let (sw, dropped) =
             top4(&row).ok_or_else(|| content(format!("vertex {i}: no usable skin weight")))?;
         max_dropped_weight = max_dropped_weight.max(dropped);

@@ -1,6 +1,9 @@
 //! Shared harness of the file-reader fuzz tests (`fit/tests/fuzz_mesh.rs`,
-//! `rig/tests/fuzz_calibration.rs`, `capture/tests/fuzz_dexycb.rs`, `cli/tests/fuzz_bop.rs`;
-//! the last three include this file with `#[path]`).
+//! `fit/tests/fuzz_mano.rs`, `rig/tests/fuzz_{calibration,rig}.rs`,
+//! `capture/tests/fuzz_{dexycb,replay}.rs`, `cli/tests/fuzz_bop.rs`; those outside `fit`
+//! include this file with `#[path]`), and the one place that says how every proptest test of
+//! the workspace is seeded ([`seeded`], also used by `fit/tests/{sdf_energy,wbvh}.rs`,
+//! `salvage/tests/damage_proptest.rs` and `daemon/tests/fuzz_config.rs`).
 //!
 //! Inputs are byte-level mutations of a committed seed corpus (bit flips, byte replacements,
 //! truncation, insertion of huge numbers and lengths as text and as little/big-endian
@@ -8,8 +11,16 @@
 //! worker thread: a panic is a failure (proptest shrinks it), and so is a case that does not
 //! return within [`CASE_TIME_CAP`], a hang detector generous enough for a loaded 2-core box.
 //!
-//! Cases per test: the test's default, or `PROPTEST_CASES` from the environment for longer
-//! runs.
+//! **Deterministic by default.** Every test runs a fixed number of cases from a fixed RNG
+//! seed, so CI runs the same inputs every time and a failure there reproduces. Exploring
+//! other inputs is opt-in, from the environment:
+//! - `PROPTEST_SEED=<u64>` (decimal or `0x…` hex): another fixed seed;
+//!   `PROPTEST_SEED=random`: a fresh seed, printed to stderr so the run can be repeated;
+//! - `PROPTEST_CASES=<n>`: another case count.
+//!
+//! proptest's own environment variables (`PROPTEST_RNG_SEED`, `PROPTEST_RNG_ALGORITHM`,
+//! `PROPTEST_MAX_*`, …, which `Config::default()` reads) do not change which cases run:
+//! [`seeded`] sets those fields itself.
 
 #![allow(dead_code)]
 
@@ -19,25 +30,93 @@ use std::time::Duration;
 
 use proptest::prelude::*;
 use proptest::sample::Index;
-use proptest::test_runner::{Config, FileFailurePersistence};
+use proptest::test_runner::{Config, FileFailurePersistence, RngAlgorithm, RngSeed};
 
 /// Wall-clock cap on one case (a hang detector, not a timing assertion).
 pub const CASE_TIME_CAP: Duration = Duration::from_secs(20);
 
-/// Proptest configuration: `default_cases` unless `PROPTEST_CASES` says otherwise; failures
-/// are kept in `regressions` (the test file's `<name>.proptest-regressions`, an absolute
-/// path) and re-run first.
-pub fn config(default_cases: u32, regressions: &'static str) -> Config {
-    let cases = std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(default_cases);
+/// The RNG seed of every proptest test that does not name its own.
+pub const DEFAULT_SEED: u64 = 0x0dec_5eed;
+
+/// The seed to run from: `PROPTEST_SEED` if set (a u64, decimal or `0x` hex; `random` for
+/// a fresh one, which is printed), else `default_seed`. An unreadable value panics (a
+/// mistyped seed must not silently run the CI cases).
+pub fn seed_from_env(default_seed: u64) -> u64 {
+    let Ok(v) = std::env::var("PROPTEST_SEED") else {
+        if std::env::var_os("PROPTEST_RNG_SEED").is_some() {
+            eprintln!(
+                "note: PROPTEST_RNG_SEED is ignored by dexrig's tests; set PROPTEST_SEED instead"
+            );
+        }
+        return default_seed;
+    };
+    let v = v.trim();
+    if v.eq_ignore_ascii_case("random") {
+        let seed = fresh_seed();
+        eprintln!("PROPTEST_SEED=random: running from seed PROPTEST_SEED={seed}");
+        return seed;
+    }
+    let parsed = match v.strip_prefix("0x").or_else(|| v.strip_prefix("0X")) {
+        Some(hex) => u64::from_str_radix(hex, 16),
+        None => v.parse(),
+    };
+    parsed.unwrap_or_else(|e| panic!("PROPTEST_SEED={v:?}: not a u64 or \"random\" ({e})"))
+}
+
+/// A seed nobody chose: the OS-seeded `RandomState` hasher, mixed with the time and pid.
+fn fresh_seed() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u128(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos()),
+    );
+    h.write_u32(std::process::id());
+    h.finish()
+}
+
+/// The case count: `PROPTEST_CASES` if set (a positive u32), else `default_cases`.
+pub fn cases_from_env(default_cases: u32) -> u32 {
+    match std::env::var("PROPTEST_CASES") {
+        Err(_) => default_cases,
+        Ok(v) => match v.trim().parse::<u32>() {
+            Ok(n) if n > 0 => n,
+            _ => panic!("PROPTEST_CASES={v:?}: not a positive number of cases"),
+        },
+    }
+}
+
+/// A proptest configuration that runs `default_cases` cases from RNG seed `default_seed`
+/// (ChaCha), unless `PROPTEST_CASES` / `PROPTEST_SEED` say otherwise. Everything else that
+/// decides which cases run is set here, not taken from proptest's environment; failure
+/// persistence is proptest's default (the test's `.proptest-regressions` file beside it).
+pub fn seeded(default_cases: u32, default_seed: u64) -> Config {
+    let base = Config::default();
     Config {
-        cases,
-        failure_persistence: Some(Box::new(FileFailurePersistence::Direct(regressions))),
+        cases: cases_from_env(default_cases),
+        rng_seed: RngSeed::Fixed(seed_from_env(default_seed)),
+        rng_algorithm: RngAlgorithm::ChaCha,
+        max_local_rejects: 65_536,
+        max_global_rejects: 1024,
+        max_flat_map_regens: 1_000_000,
+        max_default_size_range: 100,
+        max_shrink_iters: u32::MAX,
         // Shrinking a slow case must end too.
         max_shrink_time: 120_000,
-        ..Config::default()
+        fork: false,
+        timeout: 0,
+        ..base
+    }
+}
+
+/// The fuzz tests' configuration: [`seeded`] with [`DEFAULT_SEED`]; failures are kept in
+/// `regressions` (the test file's `<name>.proptest-regressions`, an absolute path) and
+/// re-run first.
+pub fn config(default_cases: u32, regressions: &'static str) -> Config {
+    Config {
+        failure_persistence: Some(Box::new(FileFailurePersistence::Direct(regressions))),
+        ..seeded(default_cases, DEFAULT_SEED)
     }
 }
 
