@@ -167,7 +167,13 @@ pub fn load_gltf_hand_file(
     side: Side,
 ) -> Result<(HandModel, GltfHandReport), GltfHandError> {
     let name = path.display().to_string();
-    let bytes = read_file_capped(path).map_err(|error| GltfHandError::Io {
+    let bytes = read_file_capped(
+        path,
+        MAX_GLTF_FILE_BYTES,
+        "MAX_GLTF_FILE_BYTES",
+        "the glTF hand file",
+    )
+    .map_err(|error| GltfHandError::Io {
         file: name.clone(),
         error,
     })?;
@@ -184,26 +190,39 @@ pub const MAX_GLTF_FILE_BYTES: u64 = 64 << 20;
 /// vertices.
 pub const MAX_GLTF_ACCESSOR_COUNT: usize = 1 << 20;
 
-/// Reads at most [`MAX_GLTF_FILE_BYTES`] of `path` (by its size first, then by what it yields,
-/// so a device or FIFO cannot make it read without end).
-fn read_file_capped(path: &Path) -> std::io::Result<Vec<u8>> {
-    use std::io::Read;
-    let too_big = || {
-        std::io::Error::new(
+/// Reads at most `cap` bytes of the regular file `path` through `dexrig_files`: a FIFO,
+/// device or directory is refused at once (without blocking), a larger file by its size
+/// before it is read (or while reading, if it grows); the message names the cap
+/// (`cap_name`) but not the path, which the caller's error names once. Shared with the MANO
+/// loader.
+pub(super) fn read_file_capped(
+    path: &Path,
+    cap: u64,
+    cap_name: &str,
+    what: &str,
+) -> std::io::Result<Vec<u8>> {
+    use dexrig_files::FileError;
+    let as_io = |e: FileError| match e {
+        FileError::NotRegular { kind, .. } => std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{what} must be a regular file, but this is {kind}"),
+        ),
+        FileError::TooLarge { cap, .. } => std::io::Error::new(
             std::io::ErrorKind::InvalidData,
-            format!("larger than the {MAX_GLTF_FILE_BYTES}-byte cap (MAX_GLTF_FILE_BYTES)"),
-        )
+            format!("larger than the {cap}-byte cap ({cap_name}); refused"),
+        ),
+        FileError::Io { cause, .. } => cause,
+        other => std::io::Error::other(other.to_string()),
     };
-    let file = std::fs::File::open(path)?;
-    if file.metadata()?.len() > MAX_GLTF_FILE_BYTES {
-        return Err(too_big());
+    let file = dexrig_files::open_regular(path, what).map_err(as_io)?;
+    if file.metadata()?.len() > cap {
+        return Err(as_io(FileError::TooLarge {
+            path: path.to_path_buf(),
+            what: what.to_owned(),
+            cap,
+        }));
     }
-    let mut bytes = Vec::new();
-    file.take(MAX_GLTF_FILE_BYTES + 1).read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > MAX_GLTF_FILE_BYTES {
-        return Err(too_big());
-    }
-    Ok(bytes)
+    dexrig_files::read::read_open_capped(file, path, cap, what).map_err(as_io)
 }
 
 /// What an accessor must be for the loader to read it: its element type (`dims` components,
@@ -561,6 +580,21 @@ pub fn load_gltf_hand(
     // before checking that index: an out-of-range index panics (found by fuzz_mesh). Parse
     // without validation, check every primitive's attribute accessors exist, then validate;
     // and contain any other panic of the validator, so a bad file is an error, never a panic.
+    // gltf 1.4.1's GLB reader subtracts the 12-byte header from the header's length field
+    // unchecked (src/binary.rs:252): a length below 12 overflows (a panic with overflow
+    // checks; found by cargo-fuzz). Checked here first.
+    if let Some(len) = bytes
+        .strip_prefix(b"glTF")
+        .and_then(|rest| rest.get(4..8))
+        .and_then(|l| <[u8; 4]>::try_from(l).ok())
+        .map(u32::from_le_bytes)
+    {
+        if len < 12 {
+            return Err(format(format!(
+                "GLB header: length {len} is less than the 12-byte header itself"
+            )));
+        }
+    }
     let unvalidated =
         gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| format(e.to_string()))?;
     let json = unvalidated.document.as_json();

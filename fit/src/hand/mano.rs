@@ -40,13 +40,12 @@
 //! (touching, or with a vertex within 10 mm of, a vertex on a boundary edge) take no data
 //! association, since that is where the forearm continues.
 //!
-//! **Caps** against hostile files: at most 100,000 vertices and 400,000 faces, at most 2 GiB of
+//! **Caps** against hostile files: at most 100,000 vertices and 400,000 faces, at most 128 MiB of
 //! JSON, and every array is checked against its expected length while it is parsed, so memory
 //! stays proportional to a legitimate model of at most that size.
 
 use std::collections::HashMap;
 use std::fmt;
-use std::io::Read;
 use std::marker::PhantomData;
 use std::path::Path;
 
@@ -60,8 +59,12 @@ use crate::math::Vec3;
 const MAX_VERTICES: usize = 100_000;
 /// Most faces accepted (a closed mesh has about 2 V).
 const MAX_FACES: usize = 4 * MAX_VERTICES;
-/// Most bytes of JSON accepted.
-const MAX_JSON_BYTES: u64 = 2 << 30;
+/// Most bytes of MANO JSON accepted: 128 MiB (a converted MANO model is about 10 MB). With
+/// the vertex and face caps this bounds what a file can make the loader hold: the text plus
+/// at most about 400 MB of arrays (posedirs at [`MAX_VERTICES`] is 324 MB), under 1 GiB.
+/// [`load_mano_json_file`] refuses a larger file by its size before reading it, and a FIFO or
+/// device at once.
+pub const MAX_MANO_JSON_BYTES: u64 = 128 << 20;
 /// Shape coefficients.
 const NUM_BETAS: usize = 10;
 /// Pose blend-shape features: 15 joints × 9 entries of `R − I`.
@@ -488,11 +491,11 @@ pub fn load_mano_json(
     bytes: &[u8],
     source_name: &str,
 ) -> Result<(HandModel, ManoLoadReport), ManoError> {
-    if bytes.len() as u64 > MAX_JSON_BYTES {
+    if bytes.len() as u64 > MAX_MANO_JSON_BYTES {
         return Err(ManoError::TooLarge {
             source_name: source_name.to_string(),
             bytes: bytes.len() as u64,
-            max: MAX_JSON_BYTES,
+            max: MAX_MANO_JSON_BYTES,
         });
     }
     let raw: RawMano = serde_json::from_slice(bytes).map_err(|e| ManoError::Json {
@@ -505,27 +508,16 @@ pub fn load_mano_json(
 /// Reads and loads a converted MANO JSON file (see [`load_mano_json`]); errors name the path.
 pub fn load_mano_json_file(path: &Path) -> Result<(HandModel, ManoLoadReport), ManoError> {
     let source_name = path.display().to_string();
-    let io = |error| ManoError::Io {
+    let bytes = super::gltf_hand::read_file_capped(
+        path,
+        MAX_MANO_JSON_BYTES,
+        "MAX_MANO_JSON_BYTES",
+        "the MANO JSON file",
+    )
+    .map_err(|error| ManoError::Io {
         source_name: source_name.clone(),
         error,
-    };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let len = file.metadata().map_err(io)?.len();
-    let too_large = |bytes| ManoError::TooLarge {
-        source_name: source_name.clone(),
-        bytes,
-        max: MAX_JSON_BYTES,
-    };
-    if len > MAX_JSON_BYTES {
-        return Err(too_large(len));
-    }
-    let mut bytes = Vec::with_capacity(len as usize);
-    file.take(MAX_JSON_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(io)?;
-    if bytes.len() as u64 > MAX_JSON_BYTES {
-        return Err(too_large(bytes.len() as u64));
-    }
+    })?;
     load_mano_json(&bytes, &source_name)
 }
 

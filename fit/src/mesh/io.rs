@@ -122,27 +122,39 @@ pub fn load_mesh(path: &Path, units: MeshUnits) -> Result<Mesh, MeshError> {
 /// A larger file is refused by its size before it is read.
 pub const MAX_MESH_FILE_BYTES: u64 = 256 << 20;
 
-/// Reads at most `cap` bytes of `path`: a file (or a device or FIFO) with more is refused
-/// with [`std::io::ErrorKind::InvalidData`], by its size first and by what it yields.
-pub(crate) fn read_file_capped(path: &Path, cap: u64, cap_name: &str) -> std::io::Result<Vec<u8>> {
-    use std::io::Read;
-    let too_big = || {
-        std::io::Error::new(
+/// Reads at most `cap` bytes of the regular file `path` through `dexrig_files` (the one
+/// rule for the user's files): a FIFO, device or directory is refused at once without
+/// blocking, and a file over `cap` (named `cap_name` in the message) by its size before it
+/// is read, or while reading if it grows. The error carries no path (the caller's error
+/// names the file once).
+pub(crate) fn read_file_capped(
+    path: &Path,
+    cap: u64,
+    cap_name: &str,
+    what: &str,
+) -> std::io::Result<Vec<u8>> {
+    use dexrig_files::FileError;
+    let as_io = |e: FileError| match e {
+        FileError::NotRegular { kind, .. } => std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{what} must be a regular file, but this is {kind}"),
+        ),
+        FileError::TooLarge { cap, .. } => std::io::Error::new(
             std::io::ErrorKind::InvalidData,
-            format!("larger than the {cap}-byte cap ({cap_name})"),
-        )
+            format!("larger than the {cap}-byte cap ({cap_name}); refused"),
+        ),
+        FileError::Io { cause, .. } => cause,
+        other => std::io::Error::other(other.to_string()),
     };
-    let file = std::fs::File::open(path)?;
-    let len = file.metadata()?.len();
-    if len > cap {
-        return Err(too_big());
+    let file = dexrig_files::open_regular(path, what).map_err(as_io)?;
+    if file.metadata()?.len() > cap {
+        return Err(as_io(FileError::TooLarge {
+            path: path.to_path_buf(),
+            what: what.to_owned(),
+            cap,
+        }));
     }
-    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
-    file.take(cap.saturating_add(1)).read_to_end(&mut bytes)?;
-    if u64::try_from(bytes.len()).unwrap_or(u64::MAX) > cap {
-        return Err(too_big());
-    }
-    Ok(bytes)
+    dexrig_files::read::read_open_capped(file, path, cap, what).map_err(as_io)
 }
 
 /// A mesh file's bytes, its format (from the extension, checked before the file is opened)
@@ -152,13 +164,16 @@ fn read_mesh_file(path: &Path) -> Result<(Vec<u8>, MeshFormat, String), MeshErro
     let format = MeshFormat::from_path(path).ok_or_else(|| MeshError::UnsupportedFormat {
         source_name: source_name.clone(),
     })?;
-    let bytes =
-        read_file_capped(path, MAX_MESH_FILE_BYTES, "MAX_MESH_FILE_BYTES").map_err(|error| {
-            MeshError::Io {
-                source_name: source_name.clone(),
-                error,
-            }
-        })?;
+    let bytes = read_file_capped(
+        path,
+        MAX_MESH_FILE_BYTES,
+        "MAX_MESH_FILE_BYTES",
+        "the mesh file",
+    )
+    .map_err(|error| MeshError::Io {
+        source_name: source_name.clone(),
+        error,
+    })?;
     Ok((bytes, format, source_name))
 }
 
