@@ -74,16 +74,19 @@ impl DexYcbConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum DexYcbError {
     /// A file could not be read (missing, permissions).
-    #[error("{path}: cannot read {what}: {source}")]
+    #[error("{path}: cannot read {what}: {cause}")]
     Io {
         /// File.
         path: String,
         /// What the file is.
         what: String,
-        /// Cause.
-        #[source]
-        source: std::io::Error,
+        /// Cause (in the message only, not also a `source()`, so `{:#}` prints it once).
+        cause: std::io::Error,
     },
+    /// Not a regular file (a FIFO, device or directory), or unreadable
+    /// ([`dexrig_files`]'s rule; the message names the file, and there is no `source()`).
+    #[error(transparent)]
+    File(dexrig_files::FileError),
     /// Not valid YAML for its schema (the message names the key).
     #[error("{path}: {message}")]
     Yaml {
@@ -178,19 +181,41 @@ pub const MAX_DEPTH_PNG_BYTES: u64 = 64 << 20;
 /// bound. DexYCB's largest (`pose_m`, frames × hands × 51) holds about 10⁴.
 pub const MAX_NPZ_VALUES: u64 = 1 << 24;
 
+/// Largest npz file opened (`pose.npz`, `labels_*.npz`): 512 MiB, refused by its size before
+/// the archive is read. Two arrays of [`MAX_NPZ_VALUES`] f64 values stored uncompressed are
+/// 256 MiB; DexYCB's `pose.npz` is under 1 MB and a `labels_*.npz` about 100 KB.
+pub const MAX_NPZ_FILE_BYTES: u64 = 512 << 20;
+
 /// Largest `.npy` header accepted (numpy's own `max_header_size` default is 10 000).
 const MAX_NPY_HEADER_BYTES: u64 = 10_000;
 
 /// Deepest bracket nesting accepted in a `.npy` header (a shape is 2 levels).
 const MAX_NPY_HEADER_NESTING: usize = 16;
 
+/// [`dexrig_files::open_regular`] for the file `what`: a regular file only (a FIFO, device
+/// or directory refused without blocking, [`DexYcbError::File`]); a missing or unreadable one
+/// is [`DexYcbError::Io`] ("cannot read …").
+fn open_regular(path: &Path, what: &str) -> Result<File, DexYcbError> {
+    dexrig_files::open_regular(path, what).map_err(|e| match e {
+        dexrig_files::FileError::Io { cause, .. } => DexYcbError::Io {
+            path: path.display().to_string(),
+            what: what.to_owned(),
+            cause,
+        },
+        other => DexYcbError::File(other),
+    })
+}
+
+/// A YAML file's text (`what` names it): through the one file-reading rule
+/// ([`dexrig_files::open_regular`]: a regular file only, a FIFO or device refused without
+/// blocking), refused over [`MAX_YAML_BYTES`] by its size, and capped while reading.
 fn read_text(path: &Path, what: &str) -> Result<String, DexYcbError> {
     use std::io::Read;
     let name = path.display().to_string();
-    let io = |source| DexYcbError::Io {
+    let io = |cause| DexYcbError::Io {
         path: name.clone(),
         what: what.to_owned(),
-        source,
+        cause,
     };
     let too_big = |len: u64| DexYcbError::Field {
         path: name.clone(),
@@ -200,7 +225,7 @@ fn read_text(path: &Path, what: &str) -> Result<String, DexYcbError> {
              (MAX_YAML_BYTES)"
         ),
     };
-    let file = File::open(path).map_err(io)?;
+    let file = open_regular(path, what)?;
     let len = file.metadata().map_err(io)?.len();
     if len > MAX_YAML_BYTES as u64 {
         return Err(too_big(len));
@@ -213,6 +238,16 @@ fn read_text(path: &Path, what: &str) -> Result<String, DexYcbError> {
         return Err(too_big(text.len() as u64));
     }
     Ok(text)
+}
+
+/// Reads and checks a sequence's `meta.yml` at `path` (a regular file of at most
+/// [`MAX_YAML_BYTES`], refused by its size before reading and capped while reading; a FIFO or
+/// device is refused without blocking), then [`parse_meta`].
+///
+/// # Errors
+/// As [`parse_meta`], and the file is missing, not a regular file, or too large.
+pub fn load_meta(path: &Path) -> Result<SequenceMeta, DexYcbError> {
+    parse_meta(&read_text(path, "meta.yml")?, &path.display().to_string())
 }
 
 /// Parses and checks a `meta.yml`.
@@ -294,12 +329,12 @@ pub fn read_depth_png(
         path: name.clone(),
         message,
     };
-    let io = |source| DexYcbError::Io {
+    let io = |cause| DexYcbError::Io {
         path: name.clone(),
         what: "depth PNG".into(),
-        source,
+        cause,
     };
-    let file = File::open(path).map_err(io)?;
+    let file = open_regular(path, "depth PNG")?;
     let len = file.metadata().map_err(io)?.len();
     if len > MAX_DEPTH_PNG_BYTES {
         return Err(bad(format!(
@@ -461,17 +496,30 @@ fn npz_array(
     Ok((shape, data))
 }
 
-/// Opens an npz archive (`what` names it in errors).
+/// Opens an npz archive (`what` names it in errors): a regular file only
+/// ([`dexrig_files::open_regular`]), of at most [`MAX_NPZ_FILE_BYTES`] (checked before the zip
+/// reader sees it, so the directory it allocates for is bounded by the file).
 fn open_npz(
     path: &Path,
     name: &str,
     what: &str,
 ) -> Result<npyz::npz::NpzArchive<BufReader<File>>, DexYcbError> {
-    let file = File::open(path).map_err(|source| DexYcbError::Io {
+    let file = open_regular(path, what)?;
+    let len = file.metadata().map_err(|cause| DexYcbError::Io {
         path: name.to_owned(),
         what: what.to_owned(),
-        source,
+        cause,
     })?;
+    let len = len.len();
+    if len > MAX_NPZ_FILE_BYTES {
+        return Err(DexYcbError::Npz {
+            path: name.to_owned(),
+            array: "*".into(),
+            message: format!(
+                "{len} bytes, more than the {MAX_NPZ_FILE_BYTES}-byte cap (MAX_NPZ_FILE_BYTES)"
+            ),
+        });
+    }
     npyz::npz::NpzArchive::new(BufReader::new(file)).map_err(|e| DexYcbError::Npz {
         path: name.to_owned(),
         array: "*".into(),
@@ -479,14 +527,56 @@ fn open_npz(
     })
 }
 
-fn quat_from_3x4(m: &[f64]) -> [f64; 7] {
-    if m.iter().all(|v| *v == 0.0) {
-        return NO_POSE;
+/// How far a `pose_y` quaternion's norm may be from 1 (DexYCB's are normalised float32s,
+/// about 1e-7 off): the rig's rotation tolerance, [`dexrig_rig::limits::ROTATION_TOLERANCE`].
+pub const QUATERNION_NORM_TOLERANCE: f64 = dexrig_rig::limits::ROTATION_TOLERANCE;
+
+/// The names of a `pose_y` row's values, for errors.
+const POSE7_FIELDS: [&str; 7] = ["qx", "qy", "qz", "qw", "tx", "ty", "tz"];
+const POSE34_FIELDS: [&str; 12] = [
+    "R[0][0]", "R[0][1]", "R[0][2]", "t[0]", "R[1][0]", "R[1][1]", "R[1][2]", "t[1]", "R[2][0]",
+    "R[2][1]", "R[2][2]", "t[2]",
+];
+
+/// One `pose_y` row (7 values `qx qy qz qw tx ty tz`, or 12 of a row-major `[R|t]`) as a
+/// pose, checked at the door: every value finite, the quaternion of unit norm (within
+/// [`QUATERNION_NORM_TOLERANCE`]) or the 3x3 part a rotation
+/// ([`dexrig_rig::limits::check_rotation`]), the translation within the rig's
+/// ±[`dexrig_rig::limits::MAX_TRANSLATION_M`]. An all-zero row is DexYCB's "no pose"
+/// ([`NO_POSE`]). The error names the field (`qw`, `R[1][2]`, `t[0]`).
+fn pose_of_row(v: &[f64]) -> Result<[f64; 7], String> {
+    if v.iter().all(|x| *x == 0.0) {
+        return Ok(NO_POSE);
     }
-    let r = nalgebra::Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
-    let q = dexrig_fit::math::nearest_rotation(&r);
-    let c = q.coords; // x, y, z, w
-    [c.x, c.y, c.z, c.w, m[3], m[7], m[11]]
+    let fields: &[&str] = if v.len() == 7 {
+        &POSE7_FIELDS
+    } else {
+        &POSE34_FIELDS
+    };
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(format!(
+            "field '{}' is {}: not a finite number",
+            fields.get(i).copied().unwrap_or("?"),
+            v[i]
+        ));
+    }
+    let (q, t) = if v.len() == 7 {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]).sqrt();
+        if (n - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+            return Err(format!(
+                "fields 'qx qy qz qw': the quaternion's norm is {n:.6}, not 1 (tolerance \
+                 {QUATERNION_NORM_TOLERANCE:e}): not a rotation"
+            ));
+        }
+        ([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
+    } else {
+        let r = nalgebra::Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
+        dexrig_rig::limits::check_rotation(&r).map_err(|e| format!("fields 'R': {e}"))?;
+        let c = dexrig_fit::math::nearest_rotation(&r).coords; // x, y, z, w
+        ([c.x, c.y, c.z, c.w], [v[3], v[7], v[11]])
+    };
+    dexrig_rig::limits::check_translation(t).map_err(|e| format!("fields 't': {e}"))?;
+    Ok([q[0], q[1], q[2], q[3], t[0], t[1], t[2]])
 }
 
 /// The annotation of a sequence, per frame.
@@ -509,9 +599,14 @@ pub struct SequencePoses {
 /// toolkit's `pose.npz`) or `[F, O, 3, 4]` (row-major `[R|t]`, as `labels_*.npz`), and
 /// `pose_m` as `[F, H, 51]`, with `F = num_frames`, `O = len(ycb_ids)`, `H = len(mano_sides)`.
 ///
+/// Every value is checked at the door (the error names the file, the array, the frame and
+/// the field): `pose_y` finite, each quaternion of unit norm or each 3x3 part a rotation, each
+/// translation within the rig's limit (an all-zero row is [`NO_POSE`]); `pose_m` finite.
+///
 /// # Errors
 /// A missing file or array, another dtype than float32/float64, or another shape (checked
-/// from the array's header before its data is read; see [`MAX_NPZ_VALUES`]).
+/// from the array's header before its data is read; see [`MAX_NPZ_VALUES`]); a file that is
+/// not a regular file or is over [`MAX_NPZ_FILE_BYTES`]; a value as above.
 pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, DexYcbError> {
     let name = path.display().to_string();
     let mut npz = open_npz(path, &name, "pose.npz")?;
@@ -545,22 +640,22 @@ pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, Dex
     let count = (o as usize).min(MAX_TRUTH_OBJECTS);
     let mut objects = Vec::with_capacity(f as usize);
     let mut all_objects = Vec::with_capacity(f as usize);
-    for frame in y
+    for (fi, frame) in y
         .chunks_exact((o as usize * per_obj).max(1))
         .take(f as usize)
+        .enumerate()
     {
         let all: Vec<[f64; 7]> = frame
             .chunks_exact(per_obj)
-            .map(|v| {
-                if per_obj == 7 {
-                    let mut a = [0.0; 7];
-                    a.copy_from_slice(v);
-                    a
-                } else {
-                    quat_from_3x4(v)
-                }
+            .enumerate()
+            .map(|(k, v)| {
+                pose_of_row(v).map_err(|m| DexYcbError::Npz {
+                    path: name.clone(),
+                    array: "pose_y".into(),
+                    message: format!("frame {fi}, object {k} (ycb_ids[{k}]): {m}"),
+                })
             })
-            .collect();
+            .collect::<Result<_, _>>()?;
         let mut poses = [NO_POSE; MAX_TRUTH_OBJECTS];
         for (p, v) in poses.iter_mut().zip(&all) {
             *p = *v;
@@ -569,7 +664,19 @@ pub fn load_poses(path: &Path, meta: &SequenceMeta) -> Result<SequencePoses, Dex
         all_objects.push(all);
     }
     let mut hand = Vec::with_capacity(f as usize);
-    for frame in m.chunks_exact(h as usize * 51).take(f as usize) {
+    for (fi, frame) in m.chunks_exact(h as usize * 51).take(f as usize).enumerate() {
+        if let Some(i) = frame.iter().position(|x| !x.is_finite()) {
+            return Err(DexYcbError::Npz {
+                path: name.clone(),
+                array: "pose_m".into(),
+                message: format!(
+                    "frame {fi}, hand {}, value {}: {} is not a finite number",
+                    i / 51,
+                    i % 51,
+                    frame[i]
+                ),
+            });
+        }
         let mut a = [0.0; 51];
         a.copy_from_slice(&frame[..51]);
         hand.push(a);
@@ -607,10 +714,7 @@ impl DexYcbSource {
     /// Every [`DexYcbError`], naming the file and the field, array or serial.
     pub fn open(cfg: DexYcbConfig) -> Result<Self, DexYcbError> {
         let meta_path = cfg.sequence.join("meta.yml");
-        let meta = parse_meta(
-            &read_text(&meta_path, "meta.yml")?,
-            &meta_path.display().to_string(),
-        )?;
+        let meta = load_meta(&meta_path)?;
         let camera_index = meta
             .serials
             .iter()
@@ -677,7 +781,7 @@ impl DexYcbSource {
                 return Err(DexYcbError::Io {
                     path: p.display().to_string(),
                     what: format!("depth PNG of frame {f}"),
-                    source: std::io::Error::from(std::io::ErrorKind::NotFound),
+                    cause: std::io::Error::from(std::io::ErrorKind::NotFound),
                 });
             }
         }
@@ -769,12 +873,14 @@ impl DexYcbSource {
 /// `None` when the file is absent or the hand unannotated.
 ///
 /// # Errors
-/// A labels file that is not an npz, lacks `joint_3d`, or has another shape.
+/// A labels file that is not a regular file, is over [`MAX_NPZ_FILE_BYTES`], is not an npz,
+/// lacks `joint_3d`, has another shape, or a coordinate that is not finite or is beyond the
+/// rig's limit (the error names the file, the keypoint and the coordinate).
 pub fn frame_keypoints(
     path: &Path,
     t_world_camera: &dexrig_fit::math::Pose,
 ) -> Result<Option<[[f64; 3]; 21]>, DexYcbError> {
-    if !path.is_file() {
+    if !path.exists() {
         return Ok(None);
     }
     let name = path.display().to_string();
@@ -790,6 +896,21 @@ pub fn frame_keypoints(
             })
         }
     })?;
+    for (i, x) in v.iter().take(63).enumerate() {
+        if !(x.is_finite() && x.abs() <= dexrig_rig::limits::MAX_TRANSLATION_M) {
+            return Err(DexYcbError::Npz {
+                path: name,
+                array: "joint_3d".into(),
+                message: format!(
+                    "keypoint {}, coordinate {}: {x:e} m is not a finite number within ±{} m \
+                     (the rig's MAX_TRANSLATION_M)",
+                    i / 3,
+                    ["x", "y", "z"][i % 3],
+                    dexrig_rig::limits::MAX_TRANSLATION_M
+                ),
+            });
+        }
+    }
     if v.iter().take(63).all(|x| *x == -1.0) {
         return Ok(None);
     }
@@ -863,5 +984,296 @@ impl Source for DexYcbSource {
             keypoints: self.keypoints.get(f).copied().unwrap_or([[0.0; 3]; 21]),
             object_poses: *p.objects.get(f)?,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use npyz::WriterBuilder;
+
+    fn temp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("dexrig-dexycb-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn write_npz(path: &Path, arrays: &[(&str, Vec<u64>, Vec<f64>)]) {
+        let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
+        for (name, shape, data) in arrays {
+            let mut w = npz
+                .array::<f64>(name, Default::default())
+                .unwrap()
+                .default_dtype()
+                .shape(shape)
+                .begin_nd()
+                .unwrap();
+            w.extend(data.iter().copied()).unwrap();
+            w.finish().unwrap();
+        }
+    }
+
+    fn meta(frames: u32) -> SequenceMeta {
+        SequenceMeta {
+            serials: vec!["s1".into()],
+            num_frames: frames,
+            ycb_ids: vec![2, 5],
+            ycb_grasp_ind: Some(0),
+            mano_sides: vec!["right".into()],
+            mano_calib: vec!["subject".into()],
+            extrinsics: "x".into(),
+        }
+    }
+
+    /// 3 frames × 2 objects of `[qx qy qz qw tx ty tz]`, all valid; `pose_m` all valid.
+    fn pose_y_7() -> Vec<f64> {
+        let mut v = Vec::new();
+        for f in 0..3 {
+            for o in 0..2 {
+                v.extend([
+                    0.0,
+                    0.0,
+                    0.6,
+                    0.8,
+                    0.1 * f64::from(f),
+                    0.05 * f64::from(o),
+                    0.6,
+                ]);
+            }
+        }
+        v
+    }
+
+    fn pose_y_34() -> Vec<f64> {
+        let mut v = Vec::new();
+        for f in 0..3 {
+            for _ in 0..2 {
+                v.extend([
+                    0.0,
+                    -1.0,
+                    0.0,
+                    0.1 * f64::from(f),
+                    1.0,
+                    0.0,
+                    0.0,
+                    0.2,
+                    0.0,
+                    0.0,
+                    1.0,
+                    0.3,
+                ]);
+            }
+        }
+        v
+    }
+
+    fn pose_m() -> Vec<f64> {
+        (0..3 * 51).map(|i| f64::from(i % 51) * 0.01).collect()
+    }
+
+    fn load(
+        dir: &Path,
+        y: Vec<f64>,
+        y_shape: Vec<u64>,
+        m: Vec<f64>,
+    ) -> Result<SequencePoses, String> {
+        let p = dir.join("pose.npz");
+        write_npz(&p, &[("pose_y", y_shape, y), ("pose_m", vec![3, 1, 51], m)]);
+        load_poses(&p, &meta(3)).map_err(|e| e.to_string())
+    }
+
+    /// NaN, ∞, a quaternion that is not of unit norm, a 3x4 whose 3x3 part is 2·I or a
+    /// reflection, and a translation of 1e300 m: refused at load, naming the file, the array,
+    /// the frame and the field (NaN was imported as JSON null before, and fit/eval failed on
+    /// it later).
+    #[test]
+    fn bad_pose_values_are_refused_naming_file_array_frame_and_field() {
+        let dir = temp_dir("poses");
+        let ok = load(&dir, pose_y_7(), vec![3, 2, 7], pose_m()).unwrap();
+        assert_eq!(ok.objects.len(), 3);
+        let ok = load(&dir, pose_y_34(), vec![3, 2, 3, 4], pose_m()).unwrap();
+        assert!((ok.all_objects[2][1][4] - 0.2).abs() < 1e-12);
+        // An all-zero row is "no pose".
+        let mut y = pose_y_7();
+        y[7..14].fill(0.0);
+        let ok = load(&dir, y, vec![3, 2, 7], pose_m()).unwrap();
+        assert_eq!(ok.all_objects[0][1], NO_POSE);
+        let set7 = |i: usize, v: f64| {
+            let mut y = pose_y_7();
+            y[i] = v;
+            y
+        };
+        let set34 = |i: usize, v: f64| {
+            let mut y = pose_y_34();
+            y[i] = v;
+            y
+        };
+        let two_i = {
+            let mut y = pose_y_34();
+            for k in [12 * 3, 12 * 3 + 5, 12 * 3 + 10] {
+                y[k] = 2.0;
+            }
+            y[12 * 3 + 1] = 0.0;
+            y[12 * 3 + 4] = 0.0;
+            y
+        };
+        let reflect = set34(12 * 5 + 10, -1.0);
+        let cases: Vec<(Vec<f64>, Vec<u64>, &str, &str)> = vec![
+            (
+                set7(7 * 3 + 3, f64::NAN),
+                vec![3, 2, 7],
+                "frame 1, object 1",
+                "'qw'",
+            ),
+            (
+                set7(7 * 4 + 4, f64::INFINITY),
+                vec![3, 2, 7],
+                "frame 2, object 0",
+                "'tx'",
+            ),
+            (set7(3, 2.0), vec![3, 2, 7], "frame 0, object 0", "norm"),
+            (
+                set7(7 * 5 + 6, 1e300),
+                vec![3, 2, 7],
+                "frame 2, object 1",
+                "MAX_TRANSLATION_M",
+            ),
+            (
+                set34(7, f64::NAN),
+                vec![3, 2, 3, 4],
+                "frame 0, object 0",
+                "'t[1]'",
+            ),
+            (
+                two_i,
+                vec![3, 2, 3, 4],
+                "frame 1, object 1",
+                "not a rotation",
+            ),
+            (
+                reflect,
+                vec![3, 2, 3, 4],
+                "frame 2, object 1",
+                "determinant",
+            ),
+            (
+                set34(12 + 11, -1e300),
+                vec![3, 2, 3, 4],
+                "frame 0, object 1",
+                "MAX_TRANSLATION_M",
+            ),
+        ];
+        for (y, shape, at, field) in cases {
+            let e = load(&dir, y, shape, pose_m()).unwrap_err();
+            assert!(
+                e.contains("pose.npz")
+                    && e.contains("'pose_y'")
+                    && e.contains(at)
+                    && e.contains(field),
+                "{at} {field}: {e}"
+            );
+        }
+        let mut m = pose_m();
+        m[51 + 50] = f64::NAN;
+        let e = load(&dir, pose_y_7(), vec![3, 2, 7], m).unwrap_err();
+        assert!(
+            e.contains("pose.npz")
+                && e.contains("'pose_m'")
+                && e.contains("frame 1")
+                && e.contains("value 50"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A labels npz whose `joint_3d` holds NaN or 1e300: refused, naming the file, the
+    /// keypoint and the coordinate; −1 (unannotated) is still no hand.
+    #[test]
+    fn bad_keypoints_are_refused_naming_file_and_keypoint() {
+        let dir = temp_dir("labels");
+        let p = dir.join("labels_000004.npz");
+        let pose = dexrig_fit::math::Pose::identity();
+        let kp: Vec<f64> = (0..63).map(|i| 0.01 * f64::from(i)).collect();
+        write_npz(&p, &[("joint_3d", vec![1, 21, 3], kp.clone())]);
+        assert!(frame_keypoints(&p, &pose).unwrap().is_some());
+        write_npz(&p, &[("joint_3d", vec![1, 21, 3], vec![-1.0; 63])]);
+        assert!(frame_keypoints(&p, &pose).unwrap().is_none());
+        for (v, needle) in [
+            (f64::NAN, "keypoint 5, coordinate z"),
+            (1e300, "keypoint 5, coordinate z"),
+        ] {
+            let mut bad = kp.clone();
+            bad[17] = v;
+            write_npz(&p, &[("joint_3d", vec![1, 21, 3], bad)]);
+            let e = frame_keypoints(&p, &pose).unwrap_err().to_string();
+            assert!(
+                e.contains("labels_000004.npz") && e.contains("joint_3d") && e.contains(needle),
+                "{e}"
+            );
+        }
+        assert!(frame_keypoints(&dir.join("labels_000009.npz"), &pose)
+            .unwrap()
+            .is_none());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// meta.yml, a depth PNG, pose.npz and a labels npz that are a FIFO, /dev/zero or a
+    /// directory: refused at once naming the file (meta.yml → /dev/zero grew to gigabytes in
+    /// import-dexycb, and a FIFO blocked for ever); an npz over the cap is refused by its
+    /// size before the zip reader sees it.
+    #[test]
+    fn non_regular_and_oversized_files_are_refused() {
+        let dir = temp_dir("files");
+        let fifo = dir.join("x.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let started = std::time::Instant::now();
+        let pose = dexrig_fit::math::Pose::identity();
+        for (p, needle) in [
+            (fifo.clone(), "a FIFO"),
+            (PathBuf::from("/dev/zero"), "a character device"),
+            (dir.clone(), "a directory"),
+        ] {
+            let name = p.display().to_string();
+            let check = |e: String| {
+                assert!(e.contains(&name) && e.contains(needle), "{e}");
+            };
+            check(load_meta(&p).unwrap_err().to_string());
+            let mut out = vec![0u16; 640 * 480];
+            check(
+                read_depth_png(&p, 640, 480, &mut out, &mut Vec::new())
+                    .unwrap_err()
+                    .to_string(),
+            );
+            check(load_poses(&p, &meta(3)).unwrap_err().to_string());
+            check(frame_keypoints(&p, &pose).unwrap_err().to_string());
+        }
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        let big = dir.join("big.npz");
+        let f = std::fs::File::create(&big).unwrap();
+        f.set_len(MAX_NPZ_FILE_BYTES + 1).unwrap();
+        let e = load_poses(&big, &meta(3)).unwrap_err().to_string();
+        assert!(
+            e.contains("big.npz") && e.contains("MAX_NPZ_FILE_BYTES"),
+            "{e}"
+        );
+        let e = frame_keypoints(&big, &pose).unwrap_err().to_string();
+        assert!(
+            e.contains("big.npz") && e.contains("MAX_NPZ_FILE_BYTES"),
+            "{e}"
+        );
+        let big = dir.join("meta.yml");
+        let f = std::fs::File::create(&big).unwrap();
+        f.set_len(MAX_YAML_BYTES as u64 + 1).unwrap();
+        let e = load_meta(&big).unwrap_err().to_string();
+        assert!(
+            e.contains("meta.yml") && e.contains("MAX_YAML_BYTES"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -7,11 +7,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::{Parser, ValueEnum};
 
 use dexrig_capture::calibration::load_rig;
-use dexrig_capture::dexycb::{parse_meta, DexYcbConfig, DexYcbSource};
+use dexrig_capture::dexycb::{load_meta, DexYcbConfig, DexYcbSource};
 use dexrig_capture::discover::DiscoveryRoots;
 use dexrig_capture::replay::{Pacing, ReplayConfig, ReplaySource};
 use dexrig_capture::sim::{sim_serial, SimSource};
@@ -495,9 +495,7 @@ fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Re
                 Some(x) => x.clone(),
                 None => {
                     let p = seq.join("meta.yml");
-                    let text = std::fs::read_to_string(&p)
-                        .with_context(|| format!("{}: cannot read meta.yml", p.display()))?;
-                    let meta = parse_meta(&text, &p.display().to_string())?;
+                    let meta = load_meta(&p)?;
                     let n = s.camera_index.unwrap_or(0) as usize;
                     let Some(x) = meta.serials.get(n) else {
                         bail!(
@@ -552,18 +550,32 @@ fn spawn_stop_backstop(stop: Arc<AtomicBool>) {
     }
 }
 
-/// The epoch file's text: at most its first 64 bytes (an epoch is at most 20 digits and a
-/// newline), so a wrong path such as `/dev/zero` cannot make the wait read without end;
-/// `None` while it cannot be read.
-fn read_epoch_file(path: &std::path::Path) -> Option<String> {
+/// Most bytes of the epoch file read (an epoch is at most 20 digits and a newline).
+const MAX_EPOCH_FILE_BYTES: u64 = 64;
+
+/// The epoch file's text, read through the one file-reading rule: it must be a regular file
+/// (a FIFO, device such as `/dev/zero` or directory is an error at once, naming the file:
+/// the wait must neither block nor read without end), and at most its first
+/// [`MAX_EPOCH_FILE_BYTES`] bytes are read. `Ok(None)` while it does not exist yet or cannot
+/// be read (the writer may not have made it).
+fn read_epoch_file(path: &std::path::Path) -> Result<Option<String>, String> {
     use std::io::Read;
+    let file = match dexrig_files::open_regular(path, "--epoch-file") {
+        Ok(f) => f,
+        Err(e @ dexrig_files::FileError::NotRegular { .. }) => {
+            return Err(format!("{e}: not an epoch file"));
+        }
+        Err(_) => return Ok(None),
+    };
     let mut bytes = Vec::new();
-    std::fs::File::open(path)
-        .ok()?
-        .take(64)
+    if file
+        .take(MAX_EPOCH_FILE_BYTES)
         .read_to_end(&mut bytes)
-        .ok()?;
-    Some(String::from_utf8_lossy(&bytes).into_owned())
+        .is_err()
+    {
+        return Ok(None);
+    }
+    Ok(Some(String::from_utf8_lossy(&bytes).into_owned()))
 }
 
 fn init_logging() {
@@ -618,7 +630,14 @@ fn main() -> ExitCode {
             if stop.load(Ordering::Relaxed) {
                 return ExitCode::SUCCESS;
             }
-            if let Some(text) = read_epoch_file(f) {
+            let text = match read_epoch_file(f) {
+                Ok(t) => t,
+                Err(e) => {
+                    tracing::error!("{e}");
+                    return ExitCode::from(2);
+                }
+            };
+            if let Some(text) = text {
                 match text.trim().parse::<u64>() {
                     Ok(e) => {
                         if let Err(err) = check_epoch(e, &f.display().to_string()) {
@@ -628,7 +647,7 @@ fn main() -> ExitCode {
                         epoch_ns = e;
                         break;
                     }
-                    Err(e) if text.ends_with('\n') || text.len() >= 64 => {
+                    Err(e) if text.ends_with('\n') || text.len() as u64 >= MAX_EPOCH_FILE_BYTES => {
                         tracing::error!(
                             "{}: '{}' is not an epoch in ns: {e}",
                             f.display(),
@@ -672,5 +691,48 @@ fn main() -> ExitCode {
             tracing::error!("{e:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    /// `--epoch-file`: a regular file is read (64 bytes at most), a missing one is waited for,
+    /// and a FIFO, `/dev/zero` or a directory is an error at once naming the file (a FIFO
+    /// blocked the wait for ever before).
+    #[test]
+    fn the_epoch_file_must_be_a_regular_file() {
+        let dir = std::env::temp_dir().join(format!("dexrig-epoch-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("epoch");
+        assert_eq!(read_epoch_file(&f), Ok(None));
+        std::fs::write(&f, "123\n").unwrap();
+        assert_eq!(read_epoch_file(&f), Ok(Some("123\n".into())));
+        std::fs::write(&f, "9".repeat(1000)).unwrap();
+        assert_eq!(read_epoch_file(&f).unwrap().unwrap().len(), 64);
+        let fifo = dir.join("epoch.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let started = std::time::Instant::now();
+        for (p, needle) in [
+            (fifo.as_path(), "a FIFO"),
+            (std::path::Path::new("/dev/zero"), "a character device"),
+            (dir.as_path(), "a directory"),
+        ] {
+            let e = read_epoch_file(p).unwrap_err();
+            assert!(
+                e.contains(&p.display().to_string())
+                    && e.contains(needle)
+                    && e.contains("not an epoch"),
+                "{e}"
+            );
+        }
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
