@@ -52,14 +52,19 @@ pub const RESULTS_HEADER: [&str; 7] = ["scene_id", "im_id", "obj_id", "score", "
 #[derive(Debug, thiserror::Error)]
 pub enum BopError {
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Io {
         /// The file (or a placeholder such as `<output>` for writers).
         path: PathBuf,
-        /// The underlying I/O error.
-        #[source]
-        source: std::io::Error,
+        /// The underlying I/O error (in the message only, not also a `source()`, so `{:#}`
+        /// prints it once).
+        cause: std::io::Error,
     },
+    /// An input that is not a regular file (a FIFO, device or directory: refused without
+    /// blocking), or that cannot be opened ([`dexrig_files`]'s rule; the message names the
+    /// file, and there is no `source()`).
+    #[error(transparent)]
+    File(dexrig_files::FileError),
     /// One field of a results CSV row is malformed.
     #[error("{file}:{line}: field '{field}': {message}")]
     Field {
@@ -231,14 +236,15 @@ pub fn parse_estimates(text: &str, file_name: &str) -> ParsedEstimates {
     out
 }
 
-/// Reads at most `cap` bytes of `path` as UTF-8 text: a larger file (by its size, or by what
-/// it yields: a device or FIFO) is [`BopError::Io`] with [`std::io::ErrorKind::InvalidData`]
-/// naming the cap.
-fn read_text_capped(path: &Path, cap: u64, cap_name: &str) -> Result<String, BopError> {
-    let bytes = read_capped(path, cap, cap_name)?;
+/// Reads at most `cap` bytes of `path` (`what` names it) as UTF-8 text, through the one
+/// file-reading rule: a regular file only (a FIFO, device or directory is [`BopError::File`],
+/// refused without blocking); a larger file (by its size, or by what it yields while read) is
+/// [`BopError::Io`] with [`std::io::ErrorKind::InvalidData`] naming the cap.
+fn read_text_capped(path: &Path, cap: u64, cap_name: &str, what: &str) -> Result<String, BopError> {
+    let bytes = read_capped(path, cap, cap_name, what)?;
     String::from_utf8(bytes).map_err(|_| BopError::Io {
         path: path.to_path_buf(),
-        source: std::io::Error::new(
+        cause: std::io::Error::new(
             std::io::ErrorKind::InvalidData,
             "stream did not contain valid UTF-8",
         ),
@@ -246,11 +252,11 @@ fn read_text_capped(path: &Path, cap: u64, cap_name: &str) -> Result<String, Bop
 }
 
 /// Reads at most `cap` bytes of `path` (see [`read_text_capped`]).
-fn read_capped(path: &Path, cap: u64, cap_name: &str) -> Result<Vec<u8>, BopError> {
+fn read_capped(path: &Path, cap: u64, cap_name: &str, what: &str) -> Result<Vec<u8>, BopError> {
     use std::io::Read;
-    let io = |source| BopError::Io {
+    let io = |cause| BopError::Io {
         path: path.to_path_buf(),
-        source,
+        cause,
     };
     let too_big = |len: u64| {
         io(std::io::Error::new(
@@ -258,7 +264,10 @@ fn read_capped(path: &Path, cap: u64, cap_name: &str) -> Result<Vec<u8>, BopErro
             format!("{len} bytes, more than the {cap}-byte cap ({cap_name})"),
         ))
     };
-    let file = std::fs::File::open(path).map_err(io)?;
+    let file = dexrig_files::open_regular(path, what).map_err(|e| match e {
+        dexrig_files::FileError::Io { cause, .. } => io(cause),
+        other => BopError::File(other),
+    })?;
     let len = file.metadata().map_err(io)?.len();
     if len > cap {
         return Err(too_big(len));
@@ -279,7 +288,12 @@ fn read_capped(path: &Path, cap: u64, cap_name: &str) -> Result<Vec<u8>, BopErro
 /// Returns [`BopError::Io`] if the file cannot be read (or is not UTF-8, or is
 /// over [`MAX_RESULTS_CSV_BYTES`]); per-row problems are reported in [`ParsedEstimates::errors`].
 pub fn read_estimates(path: &Path) -> Result<ParsedEstimates, BopError> {
-    let text = read_text_capped(path, MAX_RESULTS_CSV_BYTES, "MAX_RESULTS_CSV_BYTES")?;
+    let text = read_text_capped(
+        path,
+        MAX_RESULTS_CSV_BYTES,
+        "MAX_RESULTS_CSV_BYTES",
+        "the BOP results CSV",
+    )?;
     Ok(parse_estimates(&text, &path.display().to_string()))
 }
 
@@ -453,7 +467,12 @@ pub fn scene_camera_path(scene_dir: &Path) -> PathBuf {
 ///
 /// Returns [`BopError::Io`] if the file cannot be read (or is over [`MAX_SCENE_CAMERA_BYTES`]).
 pub fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, SceneCamera>, BopError> {
-    let text = read_text_capped(path, MAX_SCENE_CAMERA_BYTES, "MAX_SCENE_CAMERA_BYTES")?;
+    let text = read_text_capped(
+        path,
+        MAX_SCENE_CAMERA_BYTES,
+        "MAX_SCENE_CAMERA_BYTES",
+        "scene_camera.json",
+    )?;
     parse_scene_camera(&text, &path.display().to_string())
 }
 
@@ -664,7 +683,12 @@ pub fn depth_png_path(scene_dir: &Path, im_id: u32) -> PathBuf {
 ///
 /// Returns [`BopError::Io`] if the file cannot be read (or is over [`MAX_DEPTH_PNG_BYTES`]).
 pub fn read_depth_png(path: &Path) -> Result<DepthImage, BopError> {
-    let bytes = read_capped(path, MAX_DEPTH_PNG_BYTES, "MAX_DEPTH_PNG_BYTES")?;
+    let bytes = read_capped(
+        path,
+        MAX_DEPTH_PNG_BYTES,
+        "MAX_DEPTH_PNG_BYTES",
+        "the depth PNG",
+    )?;
     decode_depth_png(&bytes, &path.display().to_string())
 }
 
@@ -760,9 +784,9 @@ pub fn write_depth_png<W: Write>(out: W, img: &DepthImage) -> Result<(), BopErro
         )));
     }
     let enc_err = |e: png::EncodingError| match e {
-        png::EncodingError::IoError(source) => BopError::Io {
+        png::EncodingError::IoError(cause) => BopError::Io {
             path: PathBuf::from(OUT),
-            source,
+            cause,
         },
         other => png_err(format!("cannot encode PNG: {other}")),
     };
@@ -774,9 +798,9 @@ pub fn write_depth_png<W: Write>(out: W, img: &DepthImage) -> Result<(), BopErro
     let bytes: Vec<u8> = img.data.iter().flat_map(|v| v.to_be_bytes()).collect();
     writer.write_image_data(&bytes).map_err(enc_err)?;
     writer.finish().map_err(enc_err)?;
-    buffered.flush().map_err(|source| BopError::Io {
+    buffered.flush().map_err(|cause| BopError::Io {
         path: PathBuf::from(OUT),
-        source,
+        cause,
     })
 }
 
@@ -1419,5 +1443,42 @@ mod tests {
             write_depth_png(&mut buf, &empty),
             Err(BopError::Png { .. })
         ));
+    }
+
+    /// The results CSV, scene_camera.json and a depth PNG that are a FIFO, `/dev/zero` or a
+    /// directory: refused at once naming the file (a FIFO blocked for ever before); an I/O
+    /// error says its cause once (no `source()`).
+    #[test]
+    fn non_regular_bop_files_are_refused_at_once() {
+        let dir = std::env::temp_dir().join(format!("dexrig-bop-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("x.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let started = std::time::Instant::now();
+        for (p, needle) in [
+            (fifo.as_path(), "a FIFO"),
+            (Path::new("/dev/zero"), "a character device"),
+            (dir.as_path(), "a directory"),
+        ] {
+            let name = p.display().to_string();
+            for e in [
+                read_estimates(p).err().unwrap(),
+                read_scene_camera(p).err().unwrap(),
+                read_depth_png(p).err().unwrap(),
+            ] {
+                let text = e.to_string();
+                assert!(text.contains(&name) && text.contains(needle), "{text}");
+                assert!(std::error::Error::source(&e).is_none(), "{text}");
+            }
+        }
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        let e = read_estimates(&dir.join("missing.csv")).err().unwrap();
+        assert!(std::error::Error::source(&e).is_none(), "{e}");
+        assert!(e.to_string().contains("missing.csv"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -27,8 +27,8 @@ use foxglove::Decode;
 
 use dexrig_eval::vsd::OwnedDepth;
 use dexrig_eval::{
-    evaluate_hand, evaluate_object, symmetries_none, CameraSpec, DepthStore, HandFrame, HandReport,
-    ObjectFrame, ObjectFrameErrors, ObjectModel, ObjectReport,
+    evaluate_hand, evaluate_object, CameraSpec, DepthStore, HandFrame, HandReport, ObjectFrame,
+    ObjectFrameErrors, ObjectModel, ObjectReport,
 };
 use dexrig_ipc_schema::recording::Topic;
 
@@ -62,59 +62,23 @@ pub struct EvalArgs {
     pub models_info: Option<PathBuf>,
 }
 
-/// One object of a BOP `models_info.json`: the fields read.
-#[derive(Debug, Clone, Default, serde::Deserialize)]
-struct ModelInfo {
-    #[serde(default)]
-    symmetries_discrete: Vec<Vec<f64>>,
-    #[serde(default)]
-    symmetries_continuous: Vec<ContinuousMm>,
-}
-
-#[derive(Debug, Clone, serde::Deserialize)]
-struct ContinuousMm {
-    axis: [f64; 3],
-    offset: [f64; 3],
-}
-
-/// The symmetry transformations of object `ycb_id` in `info` (m; the identity included),
-/// as bop_toolkit `misc.get_symmetry_transformations` makes them.
-fn symmetries_of(
-    path: &Path,
-    info: &BTreeMap<String, ModelInfo>,
-    ycb_id: Option<u32>,
-) -> anyhow::Result<Vec<dexrig_eval::Symmetry>> {
-    let Some(m) = ycb_id.and_then(|id| info.get(&id.to_string())) else {
-        return Ok(symmetries_none());
+/// Reads and checks `--models-info` (a regular file of at most
+/// [`dexrig_eval::MAX_MODELS_INFO_BYTES`], read through [`dexrig_files`]; every object's
+/// symmetries rigid and their counts capped: [`dexrig_eval::parse_models_info`]); none
+/// without the flag. Done first, before the recordings are read.
+fn models_info(path: Option<&Path>) -> anyhow::Result<dexrig_eval::ModelsInfo> {
+    let Some(p) = path else {
+        return Ok(dexrig_eval::ModelsInfo::default());
     };
-    let mut discrete = Vec::new();
-    for (i, v) in m.symmetries_discrete.iter().enumerate() {
-        if v.len() != 16 || v.iter().any(|x| !x.is_finite()) {
-            bail!(
-                "{}: object {}: symmetries_discrete[{i}]: {} values; expected 16 (4×4 row-major)",
-                path.display(),
-                ycb_id.unwrap_or(0),
-                v.len()
-            );
-        }
-        discrete.push(dexrig_eval::Symmetry {
-            r: [[v[0], v[1], v[2]], [v[4], v[5], v[6]], [v[8], v[9], v[10]]],
-            t: [v[3] / 1000.0, v[7] / 1000.0, v[11] / 1000.0],
-        });
-    }
-    let continuous: Vec<dexrig_eval::ContinuousSymmetry> = m
-        .symmetries_continuous
-        .iter()
-        .map(|c| dexrig_eval::ContinuousSymmetry {
-            axis: c.axis,
-            offset: c.offset.map(|x| x / 1000.0),
-        })
-        .collect();
-    Ok(dexrig_eval::symmetry_transformations(
-        &discrete,
-        &continuous,
-        dexrig_eval::object::BOP_MAX_SYM_DISC_STEP,
-    ))
+    let text = dexrig_files::read_to_string_capped(
+        p,
+        dexrig_eval::MAX_MODELS_INFO_BYTES,
+        "--models-info (a BOP models_info.json)",
+    )?;
+    Ok(dexrig_eval::parse_models_info(
+        &text,
+        &p.display().to_string(),
+    )?)
 }
 
 /// One object's figures.
@@ -232,7 +196,7 @@ fn depth_of(path: &Path, slots: &BTreeMap<u64, u64>) -> anyhow::Result<DepthStor
         Ok(())
     })?;
     if let Some(c) = cut {
-        eprintln!("{name}: {c}: depth read up to there");
+        eprintln!("{name}: warning: {c}; the rest of the depth was read");
     }
     Ok(store)
 }
@@ -243,6 +207,7 @@ fn depth_of(path: &Path, slots: &BTreeMap<u64, u64>) -> anyhow::Result<DepthStor
 /// The recording is not a fitted dexrig recording, its configuration does not load, or it
 /// has no truth.
 pub fn run(a: &EvalArgs) -> anyhow::Result<EvalReport> {
+    let info = models_info(a.models_info.as_deref())?;
     let f = fitted::read(&a.recording, a.truth.as_deref())?;
     if f.truth.is_empty() {
         bail!(
@@ -306,14 +271,6 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<EvalReport> {
     } else {
         depth_of(&a.recording, &scored_slots)?
     };
-    let info: BTreeMap<String, ModelInfo> = match &a.models_info {
-        Some(p) => serde_json::from_str(
-            &std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?,
-        )
-        .with_context(|| format!("{}: not a BOP models_info.json", p.display()))?,
-        None => BTreeMap::new(),
-    };
-    let info_path = a.models_info.clone().unwrap_or_default();
     let mut out = BTreeMap::new();
     let mut series = Series::default();
     for (spec, (frames, missed)) in f.config.objects.iter().zip(&objects) {
@@ -327,7 +284,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<EvalReport> {
             diameter_m: dexrig_eval::diameter_m(&points),
             points,
             faces,
-            symmetries: symmetries_of(&info_path, &info, spec.ycb_id)?,
+            symmetries: info.symmetries(spec.ycb_id),
         };
         let ev = evaluate_object(&model, &cameras, frames, &depth)
             .with_context(|| format!("object {}", spec.name))?;

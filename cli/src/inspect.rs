@@ -105,6 +105,10 @@ pub enum InspectError {
         /// Why (in the message, not also a `source()`, so `{:#}` does not repeat it).
         cause: std::io::Error,
     },
+    /// Not a regular file (a FIFO, device such as `/dev/urandom`, or directory: refused at
+    /// once, without blocking; the message names the file and what it is, no `source()`).
+    #[error(transparent)]
+    File(dexrig_files::FileError),
     /// Nothing in it reads as MCAP.
     #[error("{path}: not an MCAP file ({message})")]
     NotMcap {
@@ -134,13 +138,16 @@ struct Acc {
 /// Reads `path` and reports what it holds.
 ///
 /// # Errors
-/// The file cannot be opened, or nothing in it reads as MCAP. A file that breaks part way is
-/// not an error: what was read is reported, with `complete: false` and the `error`.
+/// The file cannot be opened, is not a regular file, or nothing in it reads as MCAP (no
+/// magic, or no record that parses). A file that breaks part way is not an error: what was read is reported, with `complete: false` and the `error`.
 pub fn inspect(path: &Path) -> Result<Inspection, InspectError> {
     let name = path.display().to_string();
-    let mut file = File::open(path).map_err(|cause| InspectError::Open {
-        path: name.clone(),
-        cause,
+    let mut file = dexrig_files::open_regular(path, "the recording").map_err(|e| match e {
+        dexrig_files::FileError::Io { cause, .. } => InspectError::Open {
+            path: name.clone(),
+            cause,
+        },
+        other => InspectError::File(other),
     })?;
     let bytes = file.metadata().map_or(0, |m| m.len());
     let mut out = Inspection {
@@ -534,5 +541,56 @@ mod tests {
         assert_eq!(c.end_ns, r.end_ns, "{c:?}");
         let _ = std::fs::remove_file(&whole);
         let _ = std::fs::remove_file(&p);
+    }
+
+    /// `/dev/urandom` (its size reads as 0: "the file is empty" before), a FIFO (blocked
+    /// before) and a directory are refused at once naming the file and what it is; random
+    /// bytes in a regular file are not MCAP because they have no magic, not "empty".
+    #[test]
+    fn devices_fifos_and_random_bytes_are_named_for_what_they_are() {
+        let dir = std::env::temp_dir().join(format!("dexrig-inspect-kinds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("rec.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let started = std::time::Instant::now();
+        for (p, needle) in [
+            (Path::new("/dev/urandom"), "a character device"),
+            (fifo.as_path(), "a FIFO"),
+            (dir.as_path(), "a directory"),
+        ] {
+            let e = inspect(p).unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.contains(&p.display().to_string()) && text.contains(needle),
+                "{text}"
+            );
+            assert!(!text.contains("empty"), "{text}");
+            assert!(std::error::Error::source(&e).is_none(), "{text}");
+        }
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        let mut x = 0x853c_49e6_748f_ea9b_u64;
+        let bytes: Vec<u8> = (0..65_536)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 40) as u8
+            })
+            .collect();
+        let p = file("urandom.bin", &bytes);
+        let text = inspect(&p).unwrap_err().to_string();
+        assert!(
+            text.contains("urandom.bin")
+                && text.contains("not an MCAP file")
+                && text.contains("magic"),
+            "{text}"
+        );
+        assert!(!text.contains("empty"), "{text}");
+        let _ = std::fs::remove_file(&p);
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -19,6 +19,11 @@ pub enum PointsError {
         /// Cause.
         cause: std::io::Error,
     },
+    /// Not a regular file (a FIFO, device or directory: refused without blocking), or it
+    /// cannot be opened ([`dexrig_files`]'s rule; the message names the file, and there is no
+    /// `source()`).
+    #[error(transparent)]
+    File(dexrig_files::FileError),
     /// More than [`MAX_POINTS`] points (a device such as `/dev/zero`, or the wrong file).
     #[error("{path}: more than {max} points ({max_mb} MB): not a point file for a benchmark")]
     TooLarge {
@@ -56,12 +61,13 @@ pub enum PointsError {
 /// Most points [`read_points`] reads (240 MB of f32 xyz); the benchmarks use 200,000.
 pub const MAX_POINTS: usize = 20_000_000;
 
-/// Reads a raw f32 xyz file of at most [`MAX_POINTS`] points. The cap is applied while
-/// reading, so a device or pipe without a size (`/dev/zero`) is refused too.
+/// Reads a raw f32 xyz file of at most [`MAX_POINTS`] points, through the one file-reading
+/// rule: a regular file only (a device such as `/dev/zero`, a FIFO or a directory is refused
+/// at once, without blocking), refused over the cap by its size and capped while reading.
 ///
 /// # Errors
-/// IO errors, a file over the cap, a size that is not a multiple of 12, non-finite
-/// coordinates, an empty file.
+/// IO errors, not a regular file, a file over the cap, a size that is not a multiple of 12,
+/// non-finite coordinates, an empty file.
 pub fn read_points(path: &Path) -> Result<Vec<Vec3>, PointsError> {
     use std::io::Read;
     let name = path.display().to_string();
@@ -75,7 +81,10 @@ pub fn read_points(path: &Path) -> Result<Vec<Vec3>, PointsError> {
         max: MAX_POINTS,
         max_mb: cap >> 20,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
+    let file = dexrig_files::open_regular(path, "the point file").map_err(|e| match e {
+        dexrig_files::FileError::Io { cause, .. } => io(cause),
+        other => PointsError::File(other),
+    })?;
     let len = file.metadata().map_err(io)?.len();
     if usize::try_from(len).map_or(true, |l| l > cap) {
         return Err(too_large());
@@ -178,6 +187,36 @@ mod tests {
         std::fs::write(&p, &nan).unwrap();
         let e = read_points(&p).unwrap_err();
         assert!(e.to_string().contains("point 0"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A point file that is a FIFO, `/dev/zero` or a directory: refused at once, naming the
+    /// file and what it is (a FIFO blocked for ever before).
+    #[test]
+    fn non_regular_point_files_are_refused_at_once() {
+        let dir = std::env::temp_dir().join(format!("dexrig-points-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("p.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let started = std::time::Instant::now();
+        for (p, needle) in [
+            (fifo.as_path(), "a FIFO"),
+            (Path::new("/dev/zero"), "a character device"),
+            (dir.as_path(), "a directory"),
+        ] {
+            let e = read_points(p).unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.contains(&p.display().to_string()) && text.contains(needle),
+                "{text}"
+            );
+            assert!(std::error::Error::source(&e).is_none(), "{text}");
+        }
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         std::fs::remove_dir_all(&dir).ok();
     }
 }
