@@ -11,6 +11,9 @@ use std::time::Duration;
 
 use proptest::prelude::*;
 
+#[path = "../../fit/tests/fuzz_support/mod.rs"]
+mod fuzz_support;
+
 /// Cases per run (CI budget).
 const CASES: u32 = 512;
 
@@ -185,13 +188,12 @@ static ACCEPTED: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::ne
 static REFUSED: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
 
 proptest! {
+    // The same cases every run (CI); `PROPTEST_SEED` / `PROPTEST_CASES` explore others
+    // (see fit/tests/fuzz_support/mod.rs).
     #![proptest_config(ProptestConfig {
-        cases: CASES,
         failure_persistence: None,
         max_shrink_iters: 64,
-        // The same cases every run (CI); change the seed to explore others.
-        rng_seed: proptest::test_runner::RngSeed::Fixed(0x0dec_f17d),
-        ..ProptestConfig::default()
+        ..fuzz_support::seeded(CASES, 0x0dec_f17d)
     })]
 
     #[test]
@@ -218,8 +220,9 @@ proptest! {
             ACCEPTED.load(std::sync::atomic::Ordering::Relaxed),
             REFUSED.load(std::sync::atomic::Ordering::Relaxed),
         );
-        if a + r == CASES {
-            eprintln!("fuzz_config: {CASES} cases, {a} accepted, {r} refused with an error, 0 panics, 0 hangs");
+        let cases = fuzz_support::cases_from_env(CASES);
+        if a + r == cases {
+            eprintln!("fuzz_config: {cases} cases, {a} accepted, {r} refused with an error, 0 panics, 0 hangs");
         }
     }
 }

@@ -13,6 +13,9 @@ use common::*;
 use proptest::prelude::*;
 use proptest::sample::Index;
 
+#[path = "../../fit/tests/fuzz_support/mod.rs"]
+mod fuzz_support;
+
 struct Fixture {
     file: Vec<u8>,
     chunks: Vec<ChunkInfo>,
@@ -122,7 +125,8 @@ fn check(
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    // A fixed seed and case count (CI); `PROPTEST_SEED` / `PROPTEST_CASES` explore others.
+    #![proptest_config(fuzz_support::seeded(64, 0x5a17_a9e0))]
 
     #[test]
     fn truncated_anywhere(comp in 0usize..3, cut in any::<Index>()) {
