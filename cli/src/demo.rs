@@ -4,15 +4,25 @@
 //! (capture → pose published), and object ADD-S and hand MPJPE of the poses it published,
 //! scored against the sim scene here, outside the daemon.
 //!
+//! **The recording** follows `dexrig_files`' output rule: an existing `--out` is replaced only
+//! with `--force`, never a device, FIFO or folder. The daemon records into a temporary file
+//! beside it (`.NAME.PID-N.partial`, one file: rotation off), renamed over `--out` once the
+//! daemon has finalised it; a demo that fails leaves no partial file and an old recording
+//! intact.
+//!
 //! **Stopping.** SIGINT, SIGTERM or SIGHUP to the demo, in any phase (pre-rendering, waiting
-//! for the cameras, running): the daemon gets SIGTERM first (it finalises `demo.mcap`), then
-//! every other child process; a child still running [`STOP_GRACE`] after its SIGTERM gets
-//! SIGKILL. The demo exits (status 130) once none of its children runs. When the demo itself is
-//! SIGKILLed (no handler can run), the daemon and the cameras notice through `--parent-pid`
-//! (given by [`RigRun`](crate::rig::RigRun): their parent pid changes) and stop as on SIGTERM.
+//! for the cameras, running): every child gets SIGTERM at once, the daemon first (it finalises
+//! the recording, which is then renamed into place), the cameras right after it, so they stop
+//! in parallel, not one after the other; a child still running [`STOP_GRACE`] after its
+//! SIGTERM gets SIGKILL (and a recording whose daemon had to be killed is discarded). The demo
+//! exits (status 130) once none of its children runs, which is well within 2 s of the signal
+//! (`cli/tests/outputs.rs` measures it in each phase). When the demo itself is SIGKILLed (no
+//! handler can run), the daemon and the cameras notice through `--parent-pid` (given by
+//! [`RigRun`](crate::rig::RigRun): their parent pid changes) and stop as on SIGTERM.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use dexrig_fitd::Summary;
@@ -41,6 +51,8 @@ pub struct RigDemoOptions {
     pub init_truth: bool,
     /// The daemon's `logging.depth_every` (1: the recording can be fitted again offline).
     pub depth_every: u32,
+    /// Replace an existing recording.
+    pub force: bool,
 }
 
 /// The demo's summary: the daemon's, plus how the frames were made.
@@ -65,11 +77,15 @@ fn lead() -> Duration {
 }
 
 /// How long a child may take to stop after SIGTERM before SIGKILL (the daemon finalises the
-/// recording in this time).
-pub const STOP_GRACE: Duration = Duration::from_secs(15);
+/// recording in this time; it takes well under a second).
+pub const STOP_GRACE: Duration = Duration::from_secs(5);
 
 /// Set once a stop signal arrived: the handler thread stops the children and exits.
 static STOPPING: AtomicBool = AtomicBool::new(false);
+
+/// The recording being written (the daemon's temporary file), for the stop handler to rename
+/// into place once the daemon has finalised it.
+static RECORDING: Mutex<Option<dexrig_files::OutputFile>> = Mutex::new(None);
 
 /// The live (not yet exited: zombies excluded) child processes of `parent`, with their
 /// command names, from `/proc`.
@@ -102,49 +118,75 @@ fn send(pid: u32, sig: rustix::process::Signal) {
     }
 }
 
-/// Stops the children matching `pick`: SIGTERM to each (new ones too, as they appear),
-/// SIGKILL to any still running after [`STOP_GRACE`]; returns once none runs (or a hard cap
-/// of twice the grace passed).
-fn stop_children(me: u32, pick: impl Fn(&str) -> bool) {
+/// Stops every child: SIGTERM to each at once, the daemon first (new ones too, as they
+/// appear), SIGKILL to any still running after [`STOP_GRACE`]; returns once none runs (or a
+/// hard cap of twice the grace passed), and whether the daemon stopped on its SIGTERM (so
+/// its recording is finalised).
+fn stop_children(me: u32) -> bool {
     let start = Instant::now();
     let mut termed = std::collections::BTreeSet::new();
+    let mut daemon_killed = false;
     loop {
-        let live: Vec<u32> = live_children(me)
-            .into_iter()
-            .filter(|(_, comm)| pick(comm))
-            .map(|(pid, _)| pid)
-            .collect();
+        let mut live = live_children(me);
         if live.is_empty() || start.elapsed() > 2 * STOP_GRACE {
-            return;
+            return !daemon_killed && live.iter().all(|(_, c)| c != "dexrig-fitd");
         }
+        // The daemon first: it finalises the recording while the cameras stop.
+        live.sort_by_key(|(_, comm)| comm != "dexrig-fitd");
         let kill = start.elapsed() > STOP_GRACE;
-        for pid in live {
+        for (pid, comm) in live {
             if kill {
+                daemon_killed |= comm == "dexrig-fitd";
                 send(pid, rustix::process::Signal::KILL);
             } else if termed.insert(pid) {
                 send(pid, rustix::process::Signal::TERM);
             }
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
-/// The stop handler: the daemon first (it finalises the recording), then every other child;
+/// The stop handler: every child stopped at once (the daemon first: it finalises the
+/// recording); the recording renamed into place if the daemon finalised it, else removed;
 /// then the work folder is removed and the demo exits with status 130.
 fn on_stop(work_dir: &Path) {
     if STOPPING.swap(true, Ordering::SeqCst) {
         return;
     }
+    let t = Instant::now();
     let me = std::process::id();
     eprintln!(
-        "dexrig demo: stopping: SIGTERM to the daemon, then the cameras (SIGKILL after {} s)",
+        "dexrig demo: stopping: SIGTERM to the daemon and the cameras (SIGKILL after {} s)",
         STOP_GRACE.as_secs()
     );
-    stop_children(me, |comm| comm == "dexrig-fitd");
-    stop_children(me, |_| true);
+    let finalised = stop_children(me);
+    let recording = RECORDING.lock().ok().and_then(|mut r| r.take());
+    if let Some(r) = recording {
+        if finalised && r.temp_path().is_file() {
+            match commit_recording(r) {
+                Ok(p) => eprintln!("dexrig demo: the recording so far: {}", p.display()),
+                Err(e) => eprintln!("dexrig demo: {e:#}"),
+            }
+        }
+    }
+    dexrig_files::cleanup_pending();
     let _ = std::fs::remove_dir_all(work_dir);
-    eprintln!("dexrig demo: stopped; its processes are gone");
+    eprintln!(
+        "dexrig demo: stopped in {:.2} s; its processes are gone",
+        t.elapsed().as_secs_f64()
+    );
     std::process::exit(130);
+}
+
+/// Renames the daemon's finished recording over `--out` (flushed to disk first: the daemon
+/// wrote it through its own handle).
+fn commit_recording(r: dexrig_files::OutputFile) -> anyhow::Result<PathBuf> {
+    let tmp = r.temp_path().to_path_buf();
+    if let Ok(f) = std::fs::File::open(&tmp) {
+        f.sync_all()
+            .map_err(|e| anyhow::anyhow!("{}: cannot write the recording: {e}", tmp.display()))?;
+    }
+    Ok(r.commit()?)
 }
 
 /// Runs the demo. SIGINT, SIGTERM or SIGHUP stop it and its processes (see the module
@@ -154,6 +196,11 @@ fn on_stop(work_dir: &Path) {
 /// Missing binaries, or a process that fails (its log is quoted).
 pub fn run(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     let r = run_rig(opts);
+    if r.is_err() && !STOPPING.load(Ordering::SeqCst) {
+        // A failed demo leaves no partial recording (an old one stays as it was).
+        let recording = RECORDING.lock().ok().and_then(|mut r| r.take());
+        drop(recording);
+    }
     if STOPPING.load(Ordering::SeqCst) {
         // The handler thread is stopping the children and exits the process; what failed
         // here failed because of it.
@@ -176,11 +223,25 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     } else {
         std::env::current_dir()?.join(&opts.mcap)
     };
-    let _ = std::fs::remove_file(&mcap);
     let work_dir = std::env::temp_dir().join(format!("dexrig-demo-{}", std::process::id()));
     let handler_dir = work_dir.clone();
     ctrlc::set_handler(move || on_stop(&handler_dir))
         .map_err(|e| anyhow::anyhow!("cannot install the SIGINT/SIGTERM/SIGHUP handler: {e}"))?;
+    // The output rule before anything starts; the daemon records into the temporary file
+    // (it creates it itself, never over an existing file, so its name is freed for it).
+    let recording = dexrig_files::OutputFile::create(
+        &mcap,
+        &dexrig_files::OutputRule {
+            force: opts.force,
+            inputs: &[],
+            what: "--out",
+        },
+    )?;
+    let _ = std::fs::remove_file(recording.temp_path());
+    let tmp = recording.temp_path().to_path_buf();
+    if let Ok(mut r) = RECORDING.lock() {
+        *r = Some(recording);
+    }
     let mut notes = Vec::new();
     let hand = match opts.hand {
         dexrig_capture::sim::SimHand::Webxr
@@ -214,7 +275,13 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         depth_every: opts.depth_every,
         scene: scene_spec,
         tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
-        ..RigSpec::sim("demo", work_dir.clone(), Some(mcap))?
+        // One file (renamed into place at the end): no rotation.
+        extra_config: format!(
+            "rotate_mb = {}\nrotate_s = {}\n",
+            1u64 << 40,
+            100u64 * 365 * 86_400
+        ),
+        ..RigSpec::sim("demo", work_dir.clone(), Some(tmp.clone()))?
     };
     let lead = lead();
     eprintln!(
@@ -240,7 +307,23 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
             dexrig_capture::clock::monotonic_ns() >= end
         },
     )?;
-    let daemon = run.stop()?;
+    let mut daemon = run.stop()?;
+    // The daemon finalised its recording: renamed over --out.
+    let recording = RECORDING.lock().ok().and_then(|mut r| r.take());
+    if let Some(r) = recording {
+        let done = commit_recording(r)?;
+        let tmp_name = tmp.display().to_string();
+        let done_name = done.display().to_string();
+        for p in daemon
+            .mcap_paths
+            .iter_mut()
+            .chain(std::iter::once(&mut daemon.mcap_path))
+        {
+            if *p == tmp_name {
+                p.clone_from(&done_name);
+            }
+        }
+    }
     let frames_late = (0..opts.cameras)
         .map(|i| {
             let text = std::fs::read_to_string(work_dir.join(format!("capture{i}.log")))

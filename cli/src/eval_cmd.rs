@@ -51,6 +51,9 @@ pub struct EvalArgs {
     /// Also write a PNG: error over time per model, and the hand's PCK curve.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Replace an existing --plot file.
+    #[arg(long)]
+    pub force: bool,
     /// Skip VSD (it needs every scored set's depth in memory: 0.6 MB per camera and set).
     #[arg(long)]
     pub no_vsd: bool,
@@ -334,7 +337,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<EvalReport> {
         series,
     };
     if let Some(p) = &a.plot {
-        crate::eval_plot::plot(&report, p)?;
+        crate::eval_plot::plot(&report, p, a)?;
     }
     Ok(report)
 }
@@ -403,5 +406,66 @@ pub fn print(r: &EvalReport) {
             num(h.report.pa_auc_50mm)
         ),
         None => println!("hand: no set with both a tracked hand and true keypoints"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    /// `--models-info` naming a FIFO, `/dev/zero` or a directory (a FIFO blocked and
+    /// `/dev/zero` grew to gigabytes before), a file with a 2·I "symmetry", and one with
+    /// 100,000 continuous symmetries (which hung eval): each refused at once, naming the file.
+    #[test]
+    fn unusable_models_info_is_refused_at_the_door() {
+        let dir = std::env::temp_dir().join(format!("dexrig-eval-mi-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("mi.fifo");
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let two_i = dir.join("two_i.json");
+        std::fs::write(
+            &two_i,
+            r#"{"2": {"symmetries_discrete": [[2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1]]}}"#,
+        )
+        .unwrap();
+        let many = dir.join("many.json");
+        let one = r#"{"axis": [0, 0, 1], "offset": [0, 0, 0]}"#;
+        std::fs::write(
+            &many,
+            format!(
+                r#"{{"2": {{"symmetries_continuous": [{}]}}}}"#,
+                vec![one; 100_000].join(",")
+            ),
+        )
+        .unwrap();
+        let started = std::time::Instant::now();
+        for (p, needle) in [
+            (fifo.clone(), "a FIFO"),
+            (PathBuf::from("/dev/zero"), "a character device"),
+            (dir.clone(), "a directory"),
+            (two_i, "not orthonormal"),
+            (many, "100000 symmetries_continuous"),
+        ] {
+            let e = format!("{:#}", models_info(Some(&p)).unwrap_err());
+            assert!(
+                e.contains(&p.display().to_string()) && e.contains(needle),
+                "{e}"
+            );
+        }
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        let ok = dir.join("ok.json");
+        std::fs::write(
+            &ok,
+            r#"{"2": {"symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]]}}"#,
+        )
+        .unwrap();
+        assert_eq!(models_info(Some(&ok)).unwrap().symmetries(Some(2)).len(), 2);
+        assert!(models_info(None).unwrap().is_empty());
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -3,13 +3,22 @@
 //! `plotters` into a PNG. Text needs a TrueType font: `$DEXRIG_FONT`, else DejaVu Sans or
 //! Liberation Sans where Debian installs them; without one the plot is drawn without text
 //! (and a warning says so).
+//!
+//! **The file** follows `dexrig_files`' output rule: an existing file is replaced only with
+//! `--force`; an input of the evaluation (the fitted recording, `--truth`, `--models-info`)
+//! never, nor a device, FIFO or folder; the PNG is drawn in memory, encoded into a temporary
+//! file beside it and renamed once complete.
 
+use std::io::Write;
 use std::path::Path;
 
 use anyhow::Context;
 use plotters::prelude::*;
 
-use crate::eval_cmd::EvalReport;
+use crate::eval_cmd::{EvalArgs, EvalReport};
+
+/// The plot's size (px).
+const SIZE: (u32, u32) = (1400, 520);
 
 const FONT_PATHS: [&str; 3] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -45,19 +54,67 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
-/// Writes the plot.
+/// The output rule of `--plot` for these arguments: `--force`, and the files the evaluation
+/// reads as inputs.
+pub fn check(out: &Path, a: &EvalArgs) -> anyhow::Result<()> {
+    let inputs = inputs(a);
+    dexrig_files::check_output(out, &rule(a, &inputs))?;
+    Ok(())
+}
+
+fn inputs(a: &EvalArgs) -> Vec<&Path> {
+    std::iter::once(a.recording.as_path())
+        .chain(a.truth.as_deref())
+        .chain(a.models_info.as_deref())
+        .collect()
+}
+
+fn rule<'a>(a: &EvalArgs, inputs: &'a [&'a Path]) -> dexrig_files::OutputRule<'a> {
+    dexrig_files::OutputRule {
+        force: a.force,
+        inputs,
+        what: "--plot",
+    }
+}
+
+/// Writes the plot of `r` to `out` by the output rule of `a` ([`check`]).
 ///
 /// # Errors
-/// The PNG cannot be written.
-pub fn plot(r: &EvalReport, out: &Path) -> anyhow::Result<()> {
+/// `out` may not be written (it exists without `--force`, it is an input, a device, FIFO
+/// or folder, its folder is missing), or the PNG cannot be drawn or written (named).
+pub fn plot(r: &EvalReport, out: &Path, a: &EvalArgs) -> anyhow::Result<()> {
+    let inputs = inputs(a);
+    let mut file = dexrig_files::OutputFile::create(out, &rule(a, &inputs))?;
+    let mut rgb = vec![0u8; SIZE.0 as usize * SIZE.1 as usize * 3];
+    draw(r, &mut rgb).with_context(|| format!("{}: cannot draw the plot", out.display()))?;
+    let name = out.display().to_string();
+    let png_err = |e: png::EncodingError| anyhow::anyhow!("{name}: cannot write the plot: {e}");
+    {
+        let mut buffered = std::io::BufWriter::new(file.file());
+        let mut enc = png::Encoder::new(&mut buffered, SIZE.0, SIZE.1);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().map_err(png_err)?;
+        w.write_image_data(&rgb).map_err(png_err)?;
+        w.finish().map_err(png_err)?;
+        buffered
+            .flush()
+            .with_context(|| format!("{name}: cannot write the plot"))?;
+    }
+    file.commit()?;
+    Ok(())
+}
+
+/// Draws the plot into `rgb` (SIZE, 8-bit RGB).
+fn draw(r: &EvalReport, rgb: &mut [u8]) -> anyhow::Result<()> {
     let text = register_font();
     if !text {
         eprintln!(
             "dexrig eval --plot: no TrueType font found (set DEXRIG_FONT=FILE.ttf): the plot has no labels"
         );
     }
-    let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(out, (1400, 520)).into_drawing_area();
+    let mut draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::with_buffer(rgb, SIZE).into_drawing_area();
         root.fill(&WHITE)?;
         let (left, right) = root.split_horizontally(900);
         let mut series: Vec<(String, Vec<(f64, f64)>)> = r
@@ -145,7 +202,5 @@ pub fn plot(r: &EvalReport, out: &Path) -> anyhow::Result<()> {
         root.present()?;
         Ok(())
     };
-    draw()
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .with_context(|| format!("{}: cannot draw the plot", out.display()))
+    draw().map_err(|e| anyhow::anyhow!("{e}"))
 }

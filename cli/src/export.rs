@@ -7,10 +7,16 @@
 //! | `bop` | a BOP results CSV (`bop_toolkit_lib/inout.py` `save_bop_results`) | `scene_id,im_id,obj_id,score,R,t,time`: one row per camera, set and found object; `scene_id` = the camera's index in the configuration + 1, `im_id` = the frame slot, `obj_id` = the object's `ycb_id` (else its index + 1), `score` = the tracker's confidence, `R` 9 numbers row-major and `t` (mm) of `T_camera_object` in the recording's mesh frame, `time` = the set's fit time (s) |
 //! | `hpe` | dex-ycb-toolkit's HPE result file (`hpe_eval.py` `_load_results`) | one line per camera and set with a tracked hand: 64 comma-separated numbers, the image index then 21 × (x, y, z) keypoints in mm in that camera's frame; index = camera index × F + frame slot, F = the largest frame slot + 1 (the order of dex-ycb-toolkit's dataset for one sequence) |
 
-use std::io::Write;
+//!
+//! **The file** follows `dexrig_files`' output rule: an existing `--out` is replaced only with
+//! `--force`, the recording never (also through a link), a device, FIFO or folder never; it
+//! is written to a temporary file beside it and renamed once complete, so a failed export (a
+//! full disk: the error names the file) leaves no partial file and an old one intact.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
 use npyz::WriterBuilder;
 
 use dexrig_fit::math::{Pose, Vec3};
@@ -39,6 +45,9 @@ pub struct ExportArgs {
     /// The file to write.
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// What was written.
@@ -69,7 +78,7 @@ pub fn pose_of(v: &[f64]) -> Option<Pose> {
 
 const NO_POSE: [f64; 7] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
 
-fn write_dexycb(f: &Fitted, out: &Path) -> anyhow::Result<usize> {
+fn write_dexycb(f: &Fitted, file: &mut File, out: &Path) -> anyhow::Result<usize> {
     let n = f.sets.len();
     let o = f.config.objects.len();
     let mut pose_y = Vec::with_capacity(n * o * 7);
@@ -91,9 +100,8 @@ fn write_dexycb(f: &Fitted, out: &Path) -> anyhow::Result<usize> {
         }
         slots.push(i64::try_from(s.frame_slot).unwrap_or(i64::MAX));
     }
-    let mut npz = npyz::npz::NpzWriter::create(out)
-        .with_context(|| format!("{}: cannot create", out.display()))?;
-    let io = |e: std::io::Error| anyhow::anyhow!("{}: {e}", out.display());
+    let mut npz = npyz::npz::NpzWriter::new(BufWriter::new(file));
+    let io = |e: std::io::Error| anyhow::anyhow!("{}: cannot write: {e}", out.display());
     {
         let mut w = npz
             .array::<f64>("pose_y", Default::default())
@@ -127,19 +135,24 @@ fn write_dexycb(f: &Fitted, out: &Path) -> anyhow::Result<usize> {
         w.extend(slots).map_err(io)?;
         w.finish().map_err(io)?;
     }
-    drop(npz);
+    // Finished here, not on drop (which would swallow a full disk's error).
+    let mut buffered = npz
+        .zip_writer()
+        .finish()
+        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", out.display()))?;
+    buffered.flush().map_err(io)?;
     Ok(n)
 }
 
-fn create(out: &Path) -> anyhow::Result<std::io::BufWriter<std::fs::File>> {
-    Ok(std::io::BufWriter::new(
-        std::fs::File::create(out).with_context(|| format!("{}: cannot create", out.display()))?,
-    ))
+/// Names `out` in a write error (a full disk, say).
+fn named(out: &Path) -> impl Fn(std::io::Error) -> anyhow::Error + '_ {
+    move |e| anyhow::anyhow!("{}: cannot write: {e}", out.display())
 }
 
-fn write_bop(f: &Fitted, out: &Path) -> anyhow::Result<usize> {
-    let mut w = create(out)?;
-    writeln!(w, "scene_id,im_id,obj_id,score,R,t,time")?;
+fn write_bop(f: &Fitted, file: &mut File, out: &Path) -> anyhow::Result<usize> {
+    let io = named(out);
+    let mut w = BufWriter::new(file);
+    writeln!(w, "scene_id,im_id,obj_id,score,R,t,time").map_err(&io)?;
     let mut rows = 0;
     for s in &f.sets {
         for (ci, cam) in f.config.cameras.iter().enumerate() {
@@ -168,12 +181,13 @@ fn write_bop(f: &Fitted, out: &Path) -> anyhow::Result<usize> {
                     t.y,
                     t.z,
                     s.fit_ms / 1000.0
-                )?;
+                )
+                .map_err(&io)?;
                 rows += 1;
             }
         }
     }
-    w.flush()?;
+    w.flush().map_err(&io)?;
     Ok(rows)
 }
 
@@ -187,14 +201,15 @@ fn hand_keypoints(s: &FitSet) -> Option<Vec<Vec3>> {
     })
 }
 
-fn write_hpe(f: &Fitted, out: &Path) -> anyhow::Result<usize> {
+fn write_hpe(f: &Fitted, file: &mut File, out: &Path) -> anyhow::Result<usize> {
+    let io = named(out);
     let frames = f
         .sets
         .iter()
         .map(|s| s.frame_slot)
         .max()
         .map_or(0, |m| m + 1);
-    let mut w = create(out)?;
+    let mut w = BufWriter::new(file);
     let mut rows = 0;
     for (ci, cam) in f.config.cameras.iter().enumerate() {
         let cam_inv = cam.pose.inverse();
@@ -208,29 +223,35 @@ fn write_hpe(f: &Fitted, out: &Path) -> anyhow::Result<usize> {
                 let c = cam_inv * nalgebra::Point3::from(k) * 1000.0;
                 line.push_str(&format!(",{:?},{:?},{:?}", c.x, c.y, c.z));
             }
-            writeln!(w, "{line}")?;
+            writeln!(w, "{line}").map_err(&io)?;
             rows += 1;
         }
     }
-    w.flush()?;
+    w.flush().map_err(&io)?;
     Ok(rows)
 }
 
 /// Exports.
 ///
 /// # Errors
-/// The recording is not a fitted dexrig recording (see [`fitted::FittedError`]), or the file
-/// cannot be written.
+/// `--out` may not be written (see the module docs), the recording is not a fitted dexrig
+/// recording (see [`fitted::FittedError`]), or the file cannot be written (named).
 pub fn run(a: &ExportArgs) -> anyhow::Result<ExportSummary> {
-    if a.out == a.recording {
-        bail!("--out {}: that is the recording", a.out.display());
-    }
+    let mut out = dexrig_files::OutputFile::create(
+        &a.out,
+        &dexrig_files::OutputRule {
+            force: a.force,
+            inputs: &[&a.recording],
+            what: "--out",
+        },
+    )?;
     let f = fitted::read(&a.recording, None)?;
     let rows = match a.format {
-        Format::Dexycb => write_dexycb(&f, &a.out)?,
-        Format::Bop => write_bop(&f, &a.out)?,
-        Format::Hpe => write_hpe(&f, &a.out)?,
+        Format::Dexycb => write_dexycb(&f, out.file(), &a.out)?,
+        Format::Bop => write_bop(&f, out.file(), &a.out)?,
+        Format::Hpe => write_hpe(&f, out.file(), &a.out)?,
     };
+    out.commit()?;
     Ok(ExportSummary {
         out: a.out.display().to_string(),
         sets: f.sets.len(),

@@ -21,12 +21,16 @@ pub struct FitCmd {
     pub threads: Option<usize>,
     /// Start from the recorded truth.
     pub init_from_truth: bool,
+    /// Replace an existing output.
+    pub force: bool,
 }
 
 /// Runs it.
 ///
 /// # Errors
-/// The recording cannot be fitted (see [`dexrig_fitd::offline::OfflineError`]).
+/// The output may not be written (it exists without `--force`, it is an input, a device,
+/// FIFO or folder), the recording cannot be fitted, or no set was fitted (see
+/// [`dexrig_fitd::offline::OfflineError`]); nothing is written then.
 pub fn run(c: &FitCmd) -> anyhow::Result<FitSummary> {
     let opts = FitOptions {
         recording: c.recording.clone(),
@@ -35,6 +39,7 @@ pub fn run(c: &FitCmd) -> anyhow::Result<FitSummary> {
         from_s: c.from_s,
         threads: c.threads,
         init_from_truth: c.init_from_truth.then_some(true),
+        force: c.force,
     };
     let bar = std::io::stderr().is_terminal().then(|| {
         let b = indicatif::ProgressBar::new(0);

@@ -23,6 +23,13 @@
 //!
 //! **Missing frames** are reported (per serial: read, missing, the first missing indices) and
 //! never invented: the set lists the camera under `cameras_missing`.
+//!
+//! **The output** follows `dexrig_files`' rule: an existing `--out` is replaced only with
+//! `--force`; a file the import reads (`meta.yml`, `pose.npz`, the calibration files, the
+//! meshes, a depth PNG or labels file) never, nor a device, FIFO or folder; the recording is
+//! written to a temporary file beside `--out` and renamed once complete, so a failed import
+//! leaves no partial file and an old recording intact. The first write error (a full disk)
+//! ends the import, naming the file.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -31,7 +38,7 @@ use anyhow::{bail, Context};
 
 use dexrig_capture::dexycb::{frame_keypoints, load_poses, parse_meta, read_depth_png};
 use dexrig_fitd::foxglove_msgs as fg;
-use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, Payload};
+use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, LoggerStats, Payload, StartOptions};
 use dexrig_ipc_schema::recording::{self as rec, RawSetJson, TruthJson};
 
 /// DexYCB's object classes, by YCB id (1–21): dex-ycb-toolkit `_YCB_CLASSES`.
@@ -76,18 +83,34 @@ pub struct ImportArgs {
     /// The object models folder (default: SEQDIR/../../models).
     #[arg(long)]
     pub models: Option<PathBuf>,
-    /// Frame rate of the sequence (Hz).
-    #[arg(long, default_value_t = 30.0)]
+    /// Frame rate of the sequence (Hz, 0.1–1000).
+    #[arg(long, default_value_t = 30.0, value_parser = fps_flag)]
     pub fps: f64,
-    /// Image size (px) of the depth PNGs and of the intrinsics file chosen.
-    #[arg(long, default_value_t = 640)]
+    /// Image size (px, 1–4096) of the depth PNGs and of the intrinsics file chosen.
+    #[arg(long, default_value_t = 640, value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub width: u32,
-    /// Image height (px).
-    #[arg(long, default_value_t = 480)]
+    /// Image height (px, 1–4096).
+    #[arg(long, default_value_t = 480, value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub height: u32,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--fps`: a finite rate from 0.1 to 1000 Hz (clap names the flag in the error).
+fn fps_flag(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("{s:?}: not a number ({e})"))?;
+    if v.is_finite() && (0.1..=1000.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v}: use 0.1 to 1000 Hz"))
+    }
 }
 
 /// Frames of one serial.
@@ -200,17 +223,25 @@ fn absolute(p: &Path) -> PathBuf {
 /// written.
 #[allow(clippy::too_many_lines)]
 pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
-    if !(args.fps.is_finite() && args.fps > 0.0 && args.fps <= 1000.0) {
-        bail!("--fps {}: give a rate in (0, 1000] Hz", args.fps);
+    if !(args.fps.is_finite() && (0.1..=1000.0).contains(&args.fps)) {
+        bail!("--fps {}: use 0.1 to 1000 Hz", args.fps);
     }
     let seq = absolute(&args.sequence);
     let meta_path = seq.join("meta.yml");
-    let meta_text = std::fs::read_to_string(&meta_path).with_context(|| {
-        format!(
-            "{}: cannot read the sequence's meta.yml",
-            meta_path.display()
-        )
-    })?;
+    // Refused before anything is read: an output that may not be written there.
+    let out = dexrig_files::OutputFile::create(
+        &args.out,
+        &dexrig_files::OutputRule {
+            force: args.force,
+            inputs: &[&meta_path, &seq.join("pose.npz")],
+            what: "--out",
+        },
+    )?;
+    let meta_text = dexrig_files::read_to_string_capped(
+        &meta_path,
+        dexrig_capture::dexycb::MAX_YAML_BYTES as u64,
+        "the sequence's meta.yml",
+    )?;
     let meta = parse_meta(&meta_text, &meta_path.display().to_string())?;
     if meta.serials.is_empty() {
         bail!("{}: serials: none listed", meta_path.display());
@@ -265,7 +296,18 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     let cfg = dexrig_fitd::config::parse(&text, &cfg_name, &seq)
         .context("the configuration import-dexycb made does not load")?;
     let cameras = &cfg.cameras;
+    // Every file read is an input the output may not be (checked again before the rename,
+    // with the depth PNGs and labels read).
+    let mut read: Vec<PathBuf> = vec![meta_path.clone(), ext_path.clone()];
+    read.extend(
+        meta.serials
+            .iter()
+            .map(|s| intrinsics_dir.join(format!("{s}_{}x{}.yml", args.width, args.height))),
+    );
+    read.extend(objects.iter().map(|o| o.1.clone()));
     let pose_path = seq.join("pose.npz");
+    read.push(pose_path.clone());
+    check_inputs(&args.out, &read)?;
     let poses = if pose_path.is_file() {
         Some(load_poses(&pose_path, &meta)?)
     } else {
@@ -276,23 +318,22 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
         None
     };
 
-    let out_dir = args
-        .out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-    let (logger, log) = Logger::start(LoggerOptions {
-        dir: out_dir,
-        file: args
-            .out
-            .file_name()
-            .map(|f| f.to_string_lossy().into_owned()),
-        queue: 256,
-        rotate_bytes: u64::MAX,
-        rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
-        compression: Some(mcap::Compression::Lz4),
-        lossless: true,
-    })
+    let tmp = out.temp_path();
+    let (logger, log) = Logger::start_with(
+        LoggerOptions {
+            dir: tmp
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+            file: tmp.file_name().map(|f| f.to_string_lossy().into_owned()),
+            queue: 256,
+            rotate_bytes: u64::MAX,
+            rotate_after: std::time::Duration::from_secs(u64::from(u32::MAX)),
+            compression: Some(mcap::Compression::Lz4),
+            lossless: true,
+        },
+        StartOptions::one_shot(),
+    )
     .with_context(|| format!("{}: cannot write the recording", args.out.display()))?;
 
     let t0 = FIRST_FRAME_UNIX_NS;
@@ -367,6 +408,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
                 continue;
             }
             read_depth_png(&png, args.width, args.height, &mut depth, &mut scratch)?;
+            read.push(png);
             count.read += 1;
             present.push(c.serial.clone());
             log.send(item(
@@ -409,7 +451,9 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
             let mut keypoints = None;
             for c in cameras {
                 let labels = seq.join(&c.serial).join(format!("labels_{f:06}.npz"));
-                if let Some(k) = frame_keypoints(&labels, &c.pose)? {
+                let k = frame_keypoints(&labels, &c.pose)?;
+                read.push(labels);
+                if let Some(k) = k {
                     keypoints = Some(k);
                     break;
                 }
@@ -440,6 +484,8 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
         if let Some(b) = &bar {
             b.inc(1);
         }
+        // Stop fast: an output that cannot be written ends the import.
+        write_error(&args.out, &out, log.stats())?;
     }
     if let Some(b) = &bar {
         b.finish_and_clear();
@@ -447,7 +493,6 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     drop(log);
     let st = logger.finish();
     if summary.sets == 0 {
-        let _ = std::fs::remove_file(&args.out);
         bail!(
             "{}: no depth PNG (<serial>/aligned_depth_to_color_%06d.png) of any of its {} serials for any of its {} frames: nothing to import",
             seq.display(),
@@ -455,17 +500,45 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
             meta.num_frames
         );
     }
-    let errors = st.errors.load(std::sync::atomic::Ordering::Relaxed);
-    if errors > 0 {
-        let message = st
-            .last_error
-            .lock()
-            .ok()
-            .and_then(|e| e.clone())
-            .unwrap_or_default();
-        bail!("{}: {errors} write errors: {message}", args.out.display());
-    }
+    write_error(&args.out, &out, &st)?;
+    check_inputs(&args.out, &read)?;
+    out.commit()?;
     Ok(summary)
+}
+
+/// `--out` may not be any file the import read (by device and inode: links too).
+fn check_inputs(out: &Path, read: &[PathBuf]) -> anyhow::Result<()> {
+    let inputs: Vec<&Path> = read.iter().map(PathBuf::as_path).collect();
+    dexrig_files::check_output(
+        out,
+        &dexrig_files::OutputRule {
+            force: true,
+            inputs: &inputs,
+            what: "--out",
+        },
+    )?;
+    Ok(())
+}
+
+/// The output's first write error, named by `--out` (the logger's text names the temporary
+/// file, which is removed).
+fn write_error(
+    out: &Path,
+    file: &dexrig_files::OutputFile,
+    st: &LoggerStats,
+) -> anyhow::Result<()> {
+    if st.errors.load(std::sync::atomic::Ordering::Relaxed) == 0 {
+        return Ok(());
+    }
+    let message = st
+        .last_error
+        .lock()
+        .ok()
+        .and_then(|e| e.clone())
+        .unwrap_or_default();
+    let tmp = format!("{}: ", file.temp_path().display());
+    let message = message.strip_prefix(&tmp).unwrap_or(&message);
+    bail!("{}: cannot write the recording: {message}", out.display());
 }
 
 /// The summary for a person.

@@ -82,6 +82,9 @@ enum Command {
         /// Output .obj path.
         #[arg(long)]
         out: PathBuf,
+        /// Replace an existing --out.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -131,6 +134,9 @@ struct DemoArgs {
     /// The recording.
     #[arg(long, default_value = "demo.mcap")]
     out: PathBuf,
+    /// Replace an existing --out.
+    #[arg(long)]
+    force: bool,
     /// Render the cameras live instead of pre-rendering the 10 s grasp loop at start (on a
     /// 2-core machine live rendering of 8 cameras takes most of the CPU, so frames run late).
     #[arg(long)]
@@ -184,6 +190,9 @@ struct FitArgs {
     /// Start hand and objects from the recorded truth (default: as the recording was made).
     #[arg(long)]
     init_from_truth: bool,
+    /// Replace an existing --out.
+    #[arg(long)]
+    force: bool,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -209,6 +218,9 @@ struct RefineArgs {
     /// Worker threads, 1–256 (results do not depend on it).
     #[arg(long, default_value_t = 2, value_parser = flag::threads)]
     threads: usize,
+    /// Replace an existing --out.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -434,6 +446,9 @@ enum BenchCommand {
         /// Output file.
         #[arg(long)]
         out: PathBuf,
+        /// Replace an existing --out.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -461,6 +476,53 @@ fn load_any_mesh(spec: &str) -> anyhow::Result<(String, Mesh)> {
     Ok((name, mesh))
 }
 
+/// The temporary file of `out` by the output rule (`dexrig_files`): an existing file only with
+/// `force`, never one of `inputs`, a device, FIFO or folder; [`dexrig_files::OutputFile::commit`]
+/// renames it into place.
+fn output(out: &Path, force: bool, inputs: &[&Path]) -> anyhow::Result<dexrig_files::OutputFile> {
+    Ok(dexrig_files::OutputFile::create(
+        out,
+        &dexrig_files::OutputRule {
+            force,
+            inputs,
+            what: "--out",
+        },
+    )?)
+}
+
+/// SIGINT, SIGTERM and SIGHUP to a one-shot command that writes a file: its temporary output
+/// files are removed (an old output stays as it was; nothing partial is left) and it exits
+/// with 128 + the signal: 130, 143, 129. SIGXFSZ is caught too, so a file-size limit gives a
+/// write error naming the file. One handler per process: `dexrig demo` has its own
+/// (ctrlc) and `dexrig replay` iceoryx2's, so neither calls this.
+fn remove_outputs_on_stop(what: &'static str) -> anyhow::Result<()> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM, SIGXFSZ};
+    // A file-size limit (RLIMIT_FSIZE) makes a write fail with EFBIG, reported with the
+    // file's name, instead of killing the process with SIGXFSZ.
+    signal_hook::flag::register(SIGXFSZ, std::sync::Arc::default())
+        .context("cannot handle SIGXFSZ")?;
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP])
+        .context("cannot install the SIGINT/SIGTERM/SIGHUP handler")?;
+    std::thread::Builder::new()
+        .name("dexrig-stop".into())
+        .spawn(move || {
+            if let Some(sig) = signals.forever().next() {
+                dexrig_files::cleanup_pending();
+                let name = match sig {
+                    SIGINT => "SIGINT",
+                    SIGTERM => "SIGTERM",
+                    _ => "SIGHUP",
+                };
+                eprintln!(
+                    "dexrig {what}: interrupted by {name}: its unfinished output was removed"
+                );
+                std::process::exit(128 + sig);
+            }
+        })
+        .context("cannot start the signal thread")?;
+    Ok(())
+}
+
 fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(v)?);
     Ok(())
@@ -479,6 +541,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 side: a.scene.side(),
                 init_truth: a.scene.init == "truth",
                 depth_every: a.depth_every,
+                force: a.force,
             })?;
             if a.json {
                 print_json(&s)?;
@@ -495,6 +558,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
         Command::ImportDexycb(a) => {
+            remove_outputs_on_stop("import-dexycb")?;
             let s = import_dexycb::run(&a)?;
             if a.json {
                 print_json(&s)?;
@@ -503,6 +567,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Eval(a) => {
+            if let Some(p) = &a.plot {
+                // Refused before the evaluation, not after it.
+                dexrig::eval_plot::check(p, &a)?;
+                remove_outputs_on_stop("eval")?;
+            }
             let r = eval_cmd::run(&a)?;
             if a.json {
                 print_json(&r)?;
@@ -510,8 +579,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 eval_cmd::print(&r);
             }
         }
-        Command::Recover(a) => dexrig::recover::run(&a)?,
+        Command::Recover(a) => {
+            remove_outputs_on_stop("recover")?;
+            dexrig::recover::run(&a)?;
+        }
         Command::Export(a) => {
+            remove_outputs_on_stop("export")?;
             let s = export::run(&a)?;
             println!(
                 "dexrig export: {} sets into {} ({} rows)",
@@ -519,6 +592,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             );
         }
         Command::Fit(a) => {
+            remove_outputs_on_stop("fit")?;
             let s = fit_cmd::run(&fit_cmd::FitCmd {
                 recording: a.recording,
                 config: a.config,
@@ -526,6 +600,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 from_s: a.from_s,
                 threads: a.threads,
                 init_from_truth: a.init_from_truth,
+                force: a.force,
             })?;
             if a.json {
                 print_json(&s)?;
@@ -543,6 +618,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if s.interrupted {
                 return Ok(ExitCode::from(130));
             }
+            if let Some(e) = &s.eval_error {
+                eprintln!(
+                    "error: dexrig replay: the evaluation of {} failed: {e}",
+                    s.out
+                );
+                return Ok(ExitCode::from(1));
+            }
         }
         Command::Demo(a) => {
             let s = demo_offline::run(&demo_offline::DemoOptions {
@@ -559,6 +641,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Refine(a) => {
+            remove_outputs_on_stop("refine")?;
+            let scene_camera = a.scene_dir.join("scene_camera.json");
+            let out = output(&a.out, a.force, &[&a.estimates, &scene_camera])?;
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(a.threads.max(1))
                 .build()?;
@@ -566,8 +651,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 model_units: a.model_units,
                 ..Default::default()
             };
+            let tmp = out.temp_path().to_path_buf();
             let s =
-                pool.install(|| refine::run(&a.scene_dir, &a.models, &a.estimates, &a.out, &opts))?;
+                pool.install(|| refine::run(&a.scene_dir, &a.models, &a.estimates, &tmp, &opts))?;
+            out.commit()?;
             for m in &s.malformed {
                 eprintln!("error: {m} (row not written)");
             }
@@ -827,17 +914,23 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             shell,
             seed,
             out,
+            force,
         }) => {
+            remove_outputs_on_stop("bench points")?;
+            let file = output(&out, force, &[Path::new(&mesh)])?;
             let (_, m) = load_any_mesh(&mesh)?;
             let pts = points_io::near_surface_points(&m, count, shell, seed);
-            points_io::write_points(&out, &pts)?;
+            points_io::write_points(file.temp_path(), &pts)?;
+            file.commit()?;
             println!("wrote {} points to {}", pts.len(), out.display());
         }
-        Command::ExportMesh { object, out } => {
+        Command::ExportMesh { object, out, force } => {
+            remove_outputs_on_stop("export-mesh")?;
             let (_, m) = load_any_mesh(&format!("builtin:{object}"))?;
-            let f = std::fs::File::create(&out)
-                .with_context(|| format!("{}: cannot create", out.display()))?;
-            write_obj(&m, f).with_context(|| format!("{}: cannot write", out.display()))?;
+            let mut file = output(&out, force, &[])?;
+            write_obj(&m, file.file())
+                .with_context(|| format!("{}: cannot write", out.display()))?;
+            file.commit()?;
             println!(
                 "wrote {} ({} vertices, {} triangles)",
                 out.display(),

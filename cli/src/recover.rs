@@ -1,13 +1,21 @@
-//! `dexrig recover BROKEN.mcap --out FIXED.mcap [--json]`: salvage everything readable from
-//! a broken MCAP file (a writer killed before its summary, a file cut at any byte, corrupt
-//! bytes anywhere) and rewrite it as a valid MCAP with a summary and indexes. Prints what was
-//! recovered and what was lost (messages, chunks, bytes, per topic, the first problems), or
-//! the report as one JSON object. The scanner never panics on any input; see
+//! `dexrig recover BROKEN.mcap --out FIXED.mcap [--force] [--json]`: salvage everything
+//! readable from a broken MCAP file (a writer killed before its summary, a file cut at any
+//! byte, corrupt bytes anywhere) and rewrite it as a valid MCAP with a summary and indexes.
+//! Prints what was recovered and what was lost (messages, chunks, bytes, per topic, the first
+//! problems), or the report as one JSON object. The scanner never panics on any input; see
 //! `dexrig_salvage`.
+//!
+//! **The output** follows `dexrig_files`' rule: an existing `--out` is replaced only with
+//! `--force`, the input never (also through a link), a device, FIFO or folder never; it is
+//! written to a temporary file beside it and renamed once complete, so a failed or interrupted
+//! recover leaves no partial file. A file in which nothing at all is readable (no schema,
+//! channel, message, metadata or attachment) is an error and writes nothing.
 
+use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
+use dexrig_salvage::{RecoverReport, Salvaged, Salvager};
 
 /// Arguments of `dexrig recover`.
 #[derive(clap::Args, Debug)]
@@ -18,30 +26,112 @@ pub struct RecoverArgs {
     /// Where to write the recovered file (never the input itself).
     #[arg(long, value_name = "FIXED.mcap")]
     pub out: PathBuf,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
     /// Print the report as one JSON object.
     #[arg(long)]
     pub json: bool,
 }
 
+/// Salvages `args.input` into `args.output` by the output rule; the report.
+///
+/// # Errors
+/// The output may not be written there (see the module docs), the input cannot be read or
+/// is not MCAP at all, nothing in it is readable, or the output cannot be written (the error
+/// names the file). Damage inside the input is reported, not an error.
+pub fn recover(args: &RecoverArgs) -> anyhow::Result<RecoverReport> {
+    let mut out = dexrig_files::OutputFile::create(
+        &args.out,
+        &dexrig_files::OutputRule {
+            force: args.force,
+            inputs: &[&args.input],
+            what: "--out",
+        },
+    )?;
+    let file = dexrig_files::open_regular(&args.input, "the recording to recover")?;
+    let mut salvager = Salvager::new(file, &args.input)?;
+    let name = args.out.display().to_string();
+    let write = |e: mcap::McapError| {
+        let cause = match e {
+            mcap::McapError::Io(io) => io.to_string(),
+            e => e.to_string(),
+        };
+        anyhow::anyhow!("{name}: cannot write the recovered recording: {cause}")
+    };
+    let mut kept = 0u64;
+    {
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile(salvager.profile().unwrap_or(""))
+            .library(concat!("dexrig-recover/", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(out.file()))
+            .map_err(write)?;
+        for item in &mut salvager {
+            kept += 1;
+            match item?.record {
+                Salvaged::Schema(s) => {
+                    writer
+                        .add_schema_with_id(s.id, &s.name, &s.encoding, &s.data)
+                        .map_err(write)?;
+                }
+                Salvaged::Channel(c) => {
+                    let schema_id = c.schema.as_ref().map_or(0, |s| s.id);
+                    writer
+                        .add_channel_with_id(
+                            c.id,
+                            schema_id,
+                            &c.topic,
+                            &c.message_encoding,
+                            &c.metadata,
+                        )
+                        .map_err(write)?;
+                }
+                Salvaged::Message(m) => {
+                    let header = mcap::records::MessageHeader {
+                        channel_id: m.channel.id,
+                        sequence: m.sequence,
+                        log_time: m.log_time,
+                        publish_time: m.publish_time,
+                    };
+                    writer
+                        .write_to_known_channel(&header, &m.data)
+                        .map_err(write)?;
+                }
+                Salvaged::Metadata(m) => writer.write_metadata(&m).map_err(write)?,
+                Salvaged::Attachment(a) => writer.attach(&a).map_err(write)?,
+            }
+        }
+        if kept == 0 {
+            let report = salvager.report();
+            bail!(
+                "{}: no MCAP record is readable in it ({} bytes{}): nothing to recover; {} not written",
+                args.input.display(),
+                report.bytes_total,
+                report
+                    .damage_summary()
+                    .map_or_else(String::new, |d| format!("; {d}")),
+                args.out.display()
+            );
+        }
+        writer.finish().map_err(write)?;
+        let mut buffered = writer.into_inner();
+        buffered
+            .flush()
+            .with_context(|| format!("{name}: cannot write the recovered recording"))?;
+    }
+    let mut report = salvager.report().clone();
+    report.errors.shrink_to_fit();
+    out.commit()?;
+    Ok(report)
+}
+
 /// Runs `dexrig recover`.
 ///
 /// # Errors
-/// If `--out` is the input, or the input cannot be read (or is not MCAP at all), or the
-/// output cannot be written. Damage inside the input is reported, not an error.
+/// As [`recover`].
 pub fn run(args: &RecoverArgs) -> anyhow::Result<()> {
-    let input = args
-        .input
-        .canonicalize()
-        .with_context(|| format!("cannot open {}", args.input.display()))?;
-    if let Ok(out) = args.out.canonicalize() {
-        anyhow::ensure!(
-            out != input,
-            "--out {} is the input file; write the recovered file somewhere else",
-            args.out.display()
-        );
-    }
-    let report = dexrig_salvage::recover(&args.input, &args.out)
-        .with_context(|| format!("recovering {}", args.input.display()))?;
+    let report = recover(args)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -55,6 +55,15 @@
 //! high `--speed` (a short frame period) a recorded set can arrive spread over more than half
 //! a period and go out as two partial sets, both with the recorded frame slot.
 //!
+//! **The output** follows `dexrig_files`' rule: never the recording or `--config` (also
+//! through a link), an existing file only with `--force`, never a device, FIFO or folder. The
+//! daemon records into a temporary file beside `--out` (`.NAME.PID-N.partial`), renamed over
+//! `--out` once the daemon has finalised it, so a failed replay leaves no partial file and an
+//! old output intact. A `--work` folder that holds files is reused only with `--force`.
+//!
+//! **Exit status:** 0; 1 when the replay ran but its evaluation failed (`eval_error`); 2 on an
+//! error; 130 when interrupted.
+//!
 //! **Stopping.** Every child is stopped when this command ends, however it ends (a guard:
 //! SIGTERM, then SIGKILL after a grace period). SIGINT and SIGTERM to `dexrig replay` are
 //! caught — the `dexrig` crate has no `ctrlc` dependency, so the handler is iceoryx2's own
@@ -91,9 +100,9 @@ pub struct ReplayArgs {
     /// The recording: an MCAP file of dexrig-fitd (or `dexrig import-dexycb`) with the depth
     /// of the sets to replay (`logging.depth_every = 1` replays every set).
     pub recording: PathBuf,
-    /// Speed against the recorded capture times (1 = realtime, 2 = twice as fast); the daemon
-    /// runs at the recorded frame rate times this.
-    #[arg(long, default_value_t = 1.0)]
+    /// Speed against the recorded capture times (1 = realtime, 2 = twice as fast; 0.01–100);
+    /// the daemon runs at the recorded frame rate times this.
+    #[arg(long, default_value_t = 1.0, value_parser = speed_flag)]
     pub speed: f64,
     /// The output recording (default: `<recording stem>.replay.mcap` beside the recording).
     #[arg(long)]
@@ -112,9 +121,27 @@ pub struct ReplayArgs {
     /// Do not score the output against the recorded truth.
     #[arg(long)]
     pub no_eval: bool,
+    /// Replace an existing --out, and reuse a --work folder that holds files.
+    #[arg(long)]
+    pub force: bool,
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--speed`: the capture processes' range (`dexrig-capture --speed`), so a speed they refuse
+/// is refused at parse time, naming the flag.
+fn speed_flag(s: &str) -> Result<f64, String> {
+    use dexrig_capture::replay::{MAX_SPEED, MIN_SPEED};
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("{s:?}: not a number ({e})"))?;
+    if v.is_finite() && (MIN_SPEED..=MAX_SPEED).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v}: use a factor from {MIN_SPEED} to {MAX_SPEED}"))
+    }
 }
 
 /// One camera of the replay.
@@ -789,15 +816,24 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             recording.with_file_name(format!("{stem}.replay.mcap"))
         }
     };
-    let same = out == recording
-        || std::fs::canonicalize(&out)
-            .ok()
-            .zip(std::fs::canonicalize(&recording).ok())
-            .is_some_and(|(x, y)| x == y);
-    if same {
-        bail!("--out {}: that is the recording replayed", out.display());
+    // The output rule, before anything starts: never the recording or --config (also
+    // through a link), an existing file only with --force, never a device, FIFO or folder.
+    // The daemon records into a temporary file beside --out, renamed over it once the daemon
+    // has finalised it.
+    let mut inputs: Vec<&Path> = vec![&recording];
+    if let Some(c) = &a.config {
+        inputs.push(c);
     }
-    let (Some(out_dir), Some(out_file)) = (out.parent(), out.file_name()) else {
+    let output = dexrig_files::OutputFile::create(
+        &out,
+        &dexrig_files::OutputRule {
+            force: a.force,
+            inputs: &inputs,
+            what: "--out",
+        },
+    )?;
+    let tmp_out = output.temp_path().to_path_buf();
+    let (Some(out_dir), Some(out_file)) = (tmp_out.parent(), tmp_out.file_name()) else {
         bail!("--out {}: not a file path", out.display());
     };
     let bin_dir = crate::rig::find_bin_dir()?;
@@ -814,6 +850,17 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         Some(w) => std::path::absolute(w)?,
         None => std::env::temp_dir().join(format!("dexrig-replay-{}", std::process::id())),
     };
+    if !temp_work && !a.force {
+        // Its fitd.toml, summary.json, epoch and logs would be replaced.
+        if let Ok(mut entries) = std::fs::read_dir(&work) {
+            if entries.next().is_some() {
+                bail!(
+                    "--work {}: the folder exists and holds files; give --force to reuse it (its fitd.toml, summary.json, epoch and process logs are replaced)",
+                    work.display()
+                );
+            }
+        }
+    }
     if temp_work {
         let _ = std::fs::remove_dir_all(&work);
     }
@@ -872,9 +919,9 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     } else {
         (probe.raw_sets > 0 && probe.truncated.is_none()).then_some(probe.raw_sets)
     };
-    let _ = std::fs::remove_file(&out);
-    std::fs::create_dir_all(out_dir)
-        .with_context(|| format!("{}: cannot create", out_dir.display()))?;
+    // The daemon creates its recording itself (never over an existing file): the temporary
+    // file's name is freed for it.
+    let _ = std::fs::remove_file(&tmp_out);
     let rig = format!("replay{}", std::process::id());
     let epoch_file = work.join("epoch");
     let summary_path = work.join("summary.json");
@@ -1138,8 +1185,33 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             d.tail()
         )
     })?;
-    let daemon: Summary = serde_json::from_str(&text)
+    let mut daemon: Summary = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a dexrig-fitd summary", summary_path.display()))?;
+    // Finalised by the daemon (also when interrupted): renamed over --out.
+    if !tmp_out.is_file() {
+        bail!(
+            "{}: dexrig-fitd wrote no recording ({} missing):\n{}",
+            out.display(),
+            tmp_out.display(),
+            d.tail()
+        );
+    }
+    if let Ok(f) = File::open(&tmp_out) {
+        f.sync_all()
+            .with_context(|| format!("{}: cannot write the recording", out.display()))?;
+    }
+    output.commit()?;
+    let tmp_name = tmp_out.display().to_string();
+    let out_name = out.display().to_string();
+    for p in daemon
+        .mcap_paths
+        .iter_mut()
+        .chain(std::iter::once(&mut daemon.mcap_path))
+    {
+        if *p == tmp_name {
+            p.clone_from(&out_name);
+        }
+    }
     if daemon.mcap_paths.len() > 1 {
         eprintln!(
             "warning: dexrig-fitd wrote {} files: {}",
@@ -1170,6 +1242,7 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             truth: Some(recording.clone()),
             json: false,
             plot: None,
+            force: false,
             no_vsd: true,
             models_info: None,
         };

@@ -185,7 +185,7 @@ pub fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<std::process
         if t.elapsed() > timeout {
             return None;
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
@@ -228,6 +228,15 @@ impl PoseWatch {
             sub,
             seen: 0,
         })
+    }
+
+    /// Takes every pose message received so far; returns [`PoseWatch::seen`].
+    ///
+    /// # Errors
+    /// The subscriber failed.
+    pub fn poll(&mut self) -> anyhow::Result<u64> {
+        self.drain(&mut |_| false)?;
+        Ok(self.seen)
     }
 
     /// Hands every pose message received now to `on_pose`; returns true as soon as it does.

@@ -231,8 +231,9 @@ fn a_point_file_without_a_size_or_over_the_cap_is_refused_naming_it() {
     };
     let (code, err) = run("/dev/zero");
     assert_eq!(code, Some(2), "{err}");
+    // Refused as a device (dexrig-files: regular files only), before a byte is read.
     assert!(
-        err.contains("/dev/zero") && err.contains("more than"),
+        err.contains("/dev/zero") && err.contains("must be a regular file"),
         "{err}"
     );
     // A (sparse) regular file one point over the cap is refused from its size.
