@@ -51,6 +51,9 @@ pub struct EvalArgs {
     /// Also write a PNG: error over time per model, and the hand's PCK curve.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Replace an existing --plot file.
+    #[arg(long)]
+    pub force: bool,
     /// Skip VSD (it needs every scored set's depth in memory: 0.6 MB per camera and set).
     #[arg(long)]
     pub no_vsd: bool,
@@ -334,7 +337,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<EvalReport> {
         series,
     };
     if let Some(p) = &a.plot {
-        crate::eval_plot::plot(&report, p)?;
+        crate::eval_plot::plot(&report, p, a)?;
     }
     Ok(report)
 }
