@@ -305,6 +305,7 @@ fn dexycb_sequence_imports_fits_evaluates_and_exports() {
         width: 640,
         height: 480,
         json: false,
+        force: false,
     })
     .unwrap();
     assert_eq!(summary.frames, FRAMES);
@@ -422,6 +423,7 @@ fn evaluate(work: &Path, fit: &Path, raw: &Path, s: &Sequence) {
         plot: Some(plot.clone()),
         no_vsd: false,
         models_info: Some(info.clone()),
+        force: false,
     })
     .unwrap();
     assert_eq!(r.sets, FRAMES as usize);
@@ -509,6 +511,7 @@ fn export_round_trip(work: &Path, fit: &Path, cams: &[Pose]) {
         recording: fit.to_path_buf(),
         format: Format::Dexycb,
         out: npz.clone(),
+        force: false,
     })
     .unwrap();
     assert_eq!(s.rows, sets.len());
@@ -568,6 +571,7 @@ fn export_round_trip(work: &Path, fit: &Path, cams: &[Pose]) {
         recording: fit.to_path_buf(),
         format: Format::Bop,
         out: csv.clone(),
+        force: false,
     })
     .unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();
@@ -619,6 +623,7 @@ fn export_round_trip(work: &Path, fit: &Path, cams: &[Pose]) {
         recording: fit.to_path_buf(),
         format: Format::Hpe,
         out: txt.clone(),
+        force: false,
     })
     .unwrap();
     let tracked: Vec<&serde_json::Value> = sets.iter().filter(|x| x["hand"].is_object()).collect();
