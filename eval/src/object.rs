@@ -52,14 +52,14 @@ pub fn not_rigid(s: &Symmetry) -> Option<String> {
             ortho = ortho.max((v - IDENTITY[i][j]).abs());
         }
     }
-    if ortho > SYMMETRY_ROTATION_TOLERANCE {
+    if ortho.is_nan() || ortho > SYMMETRY_ROTATION_TOLERANCE {
         return Some(format!(
             "its rotation part is not orthonormal (R Rᵀ differs from I by {ortho:.3e}; \
              tolerance {SYMMETRY_ROTATION_TOLERANCE:e}): not a rigid motion"
         ));
     }
     let det = det3(&s.r);
-    if (det - 1.0).abs() > SYMMETRY_ROTATION_TOLERANCE {
+    if det.is_nan() || (det - 1.0).abs() > SYMMETRY_ROTATION_TOLERANCE {
         return Some(format!(
             "its rotation part has determinant {det:.6}, not +1 (a reflection): not a rigid \
              motion"

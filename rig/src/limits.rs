@@ -58,14 +58,14 @@ pub fn check_rotation(r: &nalgebra::Matrix3<f64>) -> Result<(), String> {
         return Err("the 3x3 part is not a rotation: it holds a non-finite value".into());
     }
     let ortho = (r * r.transpose() - nalgebra::Matrix3::identity()).amax();
-    if !(ortho <= ROTATION_TOLERANCE) {
+    if ortho.is_nan() || ortho > ROTATION_TOLERANCE {
         return Err(format!(
             "the 3x3 part is not a rotation: R Rᵀ differs from the identity by {ortho:.3e} \
              (tolerance {ROTATION_TOLERANCE:e})"
         ));
     }
     let det = r.determinant();
-    if !((det - 1.0).abs() <= ROTATION_TOLERANCE) {
+    if det.is_nan() || (det - 1.0).abs() > ROTATION_TOLERANCE {
         return Err(format!(
             "the 3x3 part is not a rotation: its determinant is {det:.6} (a reflection or \
              scaled; tolerance {ROTATION_TOLERANCE:e})"
