@@ -434,8 +434,11 @@ fn daemon_config(
 ) -> anyhow::Result<DaemonConfig> {
     let (text, base, source, name) = match &a.config {
         Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("--config {}: cannot read", p.display()))?;
+            let text = dexrig_files::read_to_string_capped(
+                p,
+                dexrig_fitd::config::MAX_CONFIG_BYTES,
+                "--config",
+            )?;
             let abs = std::path::absolute(p)?;
             let base = abs
                 .parent()
