@@ -629,6 +629,37 @@ fn obj_index_zero_is_named_as_invalid() {
         "{msg}"
     );
     assert!(!msg.contains("18446744073709551615"), "{msg}");
+    // Found by cargo-fuzz: index 0 in a texture-coordinate slot made tobj 4.0.5 compute
+    // `usize::MAX * 2` (an overflow panic with overflow checks); it is refused first, naming
+    // the line; so are normal indices beyond anything the file could hold.
+    for (text, needle) in [
+        (
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/0 3/1\n",
+            "texture coordinate index 0 is invalid",
+        ),
+        (
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//9223372036854775807\n",
+            "normal index 9223372036854775807 is out of range",
+        ),
+        (
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -9223372036854775808\n",
+            "n.obj",
+        ),
+    ] {
+        let msg =
+            load_mesh_from_bytes(text.as_bytes(), MeshFormat::Obj, MeshUnits::Metres, "n.obj")
+                .unwrap_err()
+                .to_string();
+        assert!(msg.contains("n.obj") && msg.contains(needle), "{msg}");
+    }
+    let kept = std::fs::read(
+        Path::new(DIR).join("../fuzz/regressions/obj/crash-09ae2c4d-texcoord-index-0.obj"),
+    )
+    .unwrap();
+    let msg = load_mesh_from_bytes(&kept, MeshFormat::Obj, MeshUnits::Metres, "kept.obj")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("kept.obj"), "{msg}");
     // Past the last vertex stays a FaceIndexOutOfRange with the zero-based index.
     let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n";
     let e = load_mesh_from_bytes(text.as_bytes(), MeshFormat::Obj, MeshUnits::Metres, "p.obj")

@@ -265,8 +265,18 @@ pub fn rig_toml(bytes: &[u8]) {
     std::fs::write(&path, bytes).unwrap();
     let r = dexrig_rig::calibration::load_rig(&path);
     let _ = std::fs::remove_file(&path);
-    if let Some(rig) = names(r, &name) {
-        assert!(!rig.cameras.is_empty());
+    match r {
+        Ok(rig) => assert!(!rig.cameras.is_empty()),
+        // The error names the rig file, or the calibration file it names that could not be
+        // read (a path in the rig's folder).
+        Err(e) => {
+            let msg = e.to_string();
+            let dir = rig_dir().display().to_string();
+            assert!(
+                msg.contains(&name) || msg.contains(&dir),
+                "error names neither {name} nor a file in {dir}: {msg}"
+            );
+        }
     }
 }
 

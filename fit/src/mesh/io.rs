@@ -319,6 +319,7 @@ fn read_obj(bytes: &[u8], source_name: &str) -> Result<RawMesh, MeshError> {
     };
     let ignore_materials =
         |_: &Path| -> tobj::MTLLoadResult { Ok((Vec::new(), Default::default())) };
+    check_obj_indices(bytes, source_name)?;
     let mut reader = bytes;
     // tobj 4.0.5 has unchecked arithmetic on resolved relative (negative) texture/normal indices,
     // which overflows (a panic when overflow checks are on) for absurd values; contain that so a
@@ -378,6 +379,51 @@ fn read_obj(bytes: &[u8], source_name: &str) -> Result<RawMesh, MeshError> {
         return Err(too_many_vertices(source_name));
     }
     Ok((vertices, faces))
+}
+
+/// Refuses, before `tobj` sees them, face, line and point indices no OBJ file can hold: 0
+/// in any slot (OBJ indices start at 1) or a magnitude above the file's line count. tobj
+/// 4.0.5 turns index 0 into `usize::MAX` and multiplies it unchecked (`vt * 2 + 1`,
+/// lib.rs:1055: an overflow panic with overflow checks, found by cargo-fuzz in a texture
+/// coordinate slot); this keeps every index it computes with small. A bad vertex slot is
+/// reported as [`obj_out_of_range_error`] does; a texture or normal slot names the line.
+fn check_obj_indices(bytes: &[u8], source_name: &str) -> Result<(), MeshError> {
+    let text = String::from_utf8_lossy(bytes);
+    let max = text.lines().count() as u64;
+    for (line_index, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        if !matches!(words.next(), Some("f" | "l" | "p")) {
+            continue;
+        }
+        for word in words {
+            for (slot, part) in word.split('/').enumerate() {
+                let Ok(i) = part.parse::<i64>() else {
+                    continue; // empty (`1//3`) or not a number: tobj's own error
+                };
+                if i != 0 && i.unsigned_abs() <= max {
+                    continue;
+                }
+                if slot == 0 {
+                    return Err(obj_out_of_range_error(bytes, source_name));
+                }
+                let what = if slot == 1 {
+                    "texture coordinate"
+                } else {
+                    "normal"
+                };
+                let why = if i == 0 {
+                    "is invalid (OBJ indices start at 1)".to_owned()
+                } else {
+                    format!("is out of range (the file has {max} lines)")
+                };
+                return Err(parse_error(
+                    source_name,
+                    format!("OBJ line {}: {what} index {i} {why}", line_index + 1),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `tobj` reports an out-of-range face index without saying which face; find the first `f`
