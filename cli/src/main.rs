@@ -131,9 +131,11 @@ struct DemoArgs {
     /// Simulated cameras (1–8).
     #[arg(long, default_value_t = 8, value_parser = flag::sim_cameras)]
     cameras: usize,
-    /// The recording.
-    #[arg(long, default_value = "demo.mcap")]
-    out: PathBuf,
+    /// The recording. Left out: `demo.mcap`, or the first free `demo-NNN.mcap` beside it
+    /// when that exists (so running the demo again never replaces an earlier recording). Given
+    /// and existing: refused unless `--force`.
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Replace an existing --out.
     #[arg(long)]
     force: bool,
@@ -523,6 +525,20 @@ fn remove_outputs_on_stop(what: &'static str) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `demo.mcap`, or the first of `demo-001.mcap` … `demo-999.mcap` that does not exist (the
+/// daemon's own `-NNN` rule for a recording it would not overwrite); `demo.mcap` again when
+/// all exist, which the output rule then refuses without `--force`.
+fn default_demo_out() -> PathBuf {
+    let first = PathBuf::from("demo.mcap");
+    if std::fs::symlink_metadata(&first).is_err() {
+        return first;
+    }
+    (1..=999)
+        .map(|n| PathBuf::from(format!("demo-{n:03}.mcap")))
+        .find(|p| std::fs::symlink_metadata(p).is_err())
+        .unwrap_or(first)
+}
+
 fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(v)?);
     Ok(())
@@ -534,7 +550,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let s = dexrig::demo::run(&dexrig::demo::RigDemoOptions {
                 seconds: a.seconds,
                 cameras: a.cameras,
-                mcap: a.out,
+                mcap: a.out.clone().unwrap_or_else(default_demo_out),
                 live: a.live,
                 hand: a.scene.hand()?,
                 hand_scale: a.scene.hand_scale,
