@@ -416,6 +416,29 @@ impl Case {
 /// Debug dumps that must not be an error's text.
 const DEBUG_DUMPS: [&str; 5] = ["Os {", "Error {", "Custom {", "{ kind:", "{ code:"];
 
+/// The first `Name { field: ` in `text` (a struct's Debug form), if any.
+fn struct_debug(text: &str) -> Option<String> {
+    let b = text.as_bytes();
+    let mut from = 0;
+    while let Some(i) = text[from..].find(" { ").map(|i| i + from) {
+        from = i + 3;
+        let name_start = text[..i]
+            .rfind(|c: char| !c.is_ascii_alphanumeric() && c != '_')
+            .map_or(0, |j| j + 1);
+        let name = &text[name_start..i];
+        let rest = &text[i + 3..];
+        let field_len = rest
+            .find(|c: char| !(c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_'))
+            .unwrap_or(0);
+        let capital = name.chars().next().is_some_and(|c| c.is_ascii_uppercase());
+        if capital && field_len > 0 && b.get(i + 3 + field_len) == Some(&b':') {
+            let end = (i + 3 + field_len + 1).min(text.len());
+            return Some(text[name_start..end].to_owned());
+        }
+    }
+    None
+}
+
 /// Runs `case` and returns why it failed (empty: it held). Prints its line.
 fn check(case: &Case) -> Vec<String> {
     let before = snapshot(&case.dir);
@@ -474,6 +497,8 @@ fn check(case: &Case) -> Vec<String> {
         }
         if let Some(d) = DEBUG_DUMPS.iter().find(|d| err.contains(**d)) {
             why.push(format!("the error is a Debug dump ({d:?})"));
+        } else if let Some(d) = struct_debug(err) {
+            why.push(format!("the error holds a Debug dump ({d:?})"));
         }
         if err.trim().is_empty() {
             why.push("no error message at all".into());
@@ -1120,6 +1145,124 @@ fn damaged_chunks(bytes: &[u8]) -> Vec<(&'static str, Vec<u8>, bool)> {
             false,
         ),
     ]
+}
+
+/// CRC-32 (IEEE), for the hand-made PNG and zip files.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xffff_ffff_u32;
+    for b in bytes {
+        c ^= u32::from(*b);
+        for _ in 0..8 {
+            c = if c & 1 == 1 {
+                (c >> 1) ^ 0xedb8_8320
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+/// A PNG with only a header (IHDR: `w` × `h`, 16-bit grey) and an empty IDAT and IEND.
+fn png_header_only(w: u32, h: u32) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8], data: &[u8]| {
+        out.extend((data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend_from_slice(data);
+        out.extend_from_slice(&body);
+        out.extend(crc32(&body).to_be_bytes());
+    };
+    let mut ihdr = Vec::new();
+    ihdr.extend(w.to_be_bytes());
+    ihdr.extend(h.to_be_bytes());
+    ihdr.extend([16, 0, 0, 0, 0]);
+    chunk(b"IHDR", &ihdr);
+    chunk(b"IDAT", &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
+    chunk(b"IEND", &[]);
+    out
+}
+
+/// A zip of stored (uncompressed) files.
+fn stored_zip(files: &[(&str, Vec<u8>)]) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut central = Vec::new();
+    for (name, data) in files {
+        let offset = u32::try_from(out.len()).unwrap();
+        let crc = crc32(data);
+        let len = u32::try_from(data.len()).unwrap();
+        let name_len = u16::try_from(name.len()).unwrap();
+        let common = |v: &mut Vec<u8>| {
+            v.extend(20_u16.to_le_bytes());
+            v.extend(0_u16.to_le_bytes());
+            v.extend(0_u16.to_le_bytes());
+            v.extend(0_u16.to_le_bytes());
+            v.extend(0x21_u16.to_le_bytes());
+            v.extend(crc.to_le_bytes());
+            v.extend(len.to_le_bytes());
+            v.extend(len.to_le_bytes());
+            v.extend(name_len.to_le_bytes());
+            v.extend(0_u16.to_le_bytes());
+        };
+        out.extend(0x0403_4b50_u32.to_le_bytes());
+        common(&mut out);
+        out.extend(name.as_bytes());
+        out.extend(data);
+        central.extend(0x0201_4b50_u32.to_le_bytes());
+        central.extend(20_u16.to_le_bytes());
+        common(&mut central);
+        central.extend(0_u16.to_le_bytes());
+        central.extend(0_u16.to_le_bytes());
+        central.extend(0_u16.to_le_bytes());
+        central.extend(0_u32.to_le_bytes());
+        central.extend(offset.to_le_bytes());
+        central.extend(name.as_bytes());
+    }
+    let cd_offset = u32::try_from(out.len()).unwrap();
+    let cd_len = u32::try_from(central.len()).unwrap();
+    out.extend(central);
+    let n = u16::try_from(files.len()).unwrap();
+    out.extend(0x0605_4b50_u32.to_le_bytes());
+    out.extend(0_u16.to_le_bytes());
+    out.extend(0_u16.to_le_bytes());
+    out.extend(n.to_le_bytes());
+    out.extend(n.to_le_bytes());
+    out.extend(cd_len.to_le_bytes());
+    out.extend(cd_offset.to_le_bytes());
+    out.extend(0_u16.to_le_bytes());
+    out
+}
+
+/// A version-1 `.npy` header of little-endian float64 with the Python tuple `shape`,
+/// followed by `data` bytes (however few).
+fn npy_f64_header(shape: &str, data: &[u8]) -> Vec<u8> {
+    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape}, }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend(u16::try_from(header.len()).unwrap().to_le_bytes());
+    out.extend(header.as_bytes());
+    out.extend_from_slice(data);
+    out
+}
+
+/// `depth` levels of `open` then `close`.
+fn nested(open: &str, close: &str, depth: usize) -> String {
+    format!("{}{}", open.repeat(depth), close.repeat(depth))
+}
+
+/// A YAML alias bomb (9 levels of 9 references: 9^9 strings if expanded).
+fn yaml_alias_bomb() -> String {
+    let mut t = String::from(
+        "a0: &a0 [\"lol\",\"lol\",\"lol\",\"lol\",\"lol\",\"lol\",\"lol\",\"lol\",\"lol\"]\n",
+    );
+    for i in 1..10 {
+        let r = format!("*a{}", i - 1);
+        t.push_str(&format!("a{i}: &a{i} [{}]\n", vec![r; 9].join(",")));
+    }
+    t
 }
 
 fn dexrig() -> PathBuf {
@@ -2362,6 +2505,7 @@ fn import_dexycb_hostile_sequences() {
             &d.join("raw.mcap"),
         ])
     };
+    let mut late = Vec::new();
     let mut push = |name: String, rel: &str, how: Replace, expect: Expect, also: &[&[&str]]| {
         let d = case_dir(&name);
         setup_dataset(&d);
@@ -2504,6 +2648,83 @@ fn import_dexycb_hostile_sequences() {
             &[&["fx"]],
         );
     }
+    // Depth PNGs: a header claiming 65535 × 65535 (nothing behind it), the wrong size,
+    // 8-bit colour, random bytes.
+    for (label, bytes) in [
+        ("header 65535x65535", png_header_only(65535, 65535)),
+        ("header 0x0", png_header_only(0, 0)),
+        ("random bytes", random_bytes(4096, 13)),
+    ] {
+        push(
+            format!("import-dexycb a depth PNG: {label}"),
+            &png_rel,
+            Replace::Bytes(bytes),
+            Expect::Refused,
+            &[],
+        );
+    }
+    {
+        let name = "import-dexycb a depth PNG of 32x24".to_owned();
+        let d = case_dir(&name);
+        setup_dataset(&d);
+        let p = sequence_in(&d).join(&png_rel);
+        write_png16(&p, 32, 24, |_, _| 500);
+        late.push(
+            Case::new(&name, &dexrig(), &d, Expect::Refused)
+                .args(import(&d))
+                .names(&p),
+        );
+    }
+    // pose.npz whose arrays claim shapes far beyond the file (and meta.yml).
+    for (label, shape) in [
+        ("pose_y shape (1000000000, 1, 7)", "(1000000000, 1, 7)"),
+        ("pose_y shape (5, 4294967295, 7)", "(5, 4294967295, 7)"),
+        ("pose_y shape of 100 levels", "((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((((5,),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),),)"),
+    ] {
+        let m: Vec<u8> = pose_m_values().iter().flat_map(|v| v.to_le_bytes()).collect();
+        let zip = stored_zip(&[
+            ("pose_y.npy", npy_f64_header(shape, &[0u8; 280])),
+            ("pose_m.npy", npy_f64_header(&format!("({FRAMES}, 1, 51)"), &m)),
+        ]);
+        push(
+            format!("import-dexycb pose.npz {label}"),
+            "pose.npz",
+            Replace::Bytes(zip),
+            Expect::Refused,
+            &[&["pose_y"]],
+        );
+    }
+    // meta.yml: an alias bomb, 100,000 levels of brackets.
+    push(
+        "import-dexycb meta.yml alias bomb".into(),
+        "meta.yml",
+        Replace::Bytes(format!("{}{}", yaml_alias_bomb(), meta_yml()).into_bytes()),
+        Expect::Refused,
+        &[],
+    );
+    push(
+        "import-dexycb meta.yml 100,000 levels of [".into(),
+        "meta.yml",
+        Replace::Bytes(
+            meta_yml()
+                .replace(
+                    "pcnn_init:\n- - 0.0\n  - 0.0\n",
+                    &format!("pcnn_init: {}\n", nested("[", "]", 100_000)),
+                )
+                .into_bytes(),
+        ),
+        Expect::Refused,
+        &[],
+    );
+    push(
+        "import-dexycb extrinsics 100,000 levels of {".into(),
+        &ext_rel,
+        Replace::Bytes(
+            format!("{EXTRINSICS}deep: {}\n", nested("{a: ", "}", 100_000)).into_bytes(),
+        ),
+        Expect::Refused,
+        &[],
+    );
     // meta.yml over its 1 MiB cap (a long comment), and with a num_frames no sequence has
     // (and no pose.npz to check it against: the import must not walk 4 billion frames).
     let mut big = meta_yml();
@@ -2553,6 +2774,7 @@ fn import_dexycb_hostile_sequences() {
         .args(os([&"import-dexycb", &p, &"--out", &d.join("raw.mcap")]))
         .names(&p),
     );
+    cases.extend(late);
     run_group("import-dexycb", cases);
 }
 
@@ -2689,6 +2911,33 @@ fn hostile_configurations() {
             }),
         ));
     }
+    variants.push((
+        "100,000 levels of [ in the TOML".into(),
+        bc(|d| {
+            Some((
+                format!("deep = {}\n", nested("[", "]", 100_000)),
+                None,
+                d.join("fitd.toml"),
+            ))
+        }),
+    ));
+    variants.push((
+        "100,000 levels of { in the TOML".into(),
+        bc(|d| {
+            Some((
+                format!("deep = {}\n", nested("{a = ", "}", 100_000)),
+                None,
+                d.join("fitd.toml"),
+            ))
+        }),
+    ));
+    variants.push((
+        "[hand] shape_file = 100,000 levels of [".into(),
+        bc(|d| {
+            let p = put(d, "shape.json", nested("[", "]", 100_000).as_bytes());
+            Some((format!("[hand]\nshape_file = {:?}\n", s(&p)), None, p))
+        }),
+    ));
     variants.push((
         "inline rig width = height = 100000".into(),
         bc(|d| Some((String::new(), None, d.join("fitd.toml")))),
@@ -2864,6 +3113,12 @@ fn eval_hostile_models_info() {
         vec![],
     ));
     variants.push(("not JSON", "{\"1\": [".into(), Expect::Refused, vec![]));
+    variants.push((
+        "100,000 levels of [",
+        nested("[", "]", 100_000),
+        Expect::Refused,
+        vec![],
+    ));
     for (label, text, expect, also) in variants {
         let name = format!("eval --models-info {label}");
         let d = case_dir(&name);
@@ -2891,4 +3146,18 @@ fn eval_hostile_models_info() {
             .names(&p),
     );
     run_group("eval --models-info", cases);
+}
+
+#[test]
+fn struct_debug_finds_debug_dumps() {
+    assert_eq!(
+        struct_debug("budget breached: Nodes { nodes: 250001 } at line 1").as_deref(),
+        Some("Nodes { nodes:")
+    );
+    assert_eq!(
+        struct_debug("x: Os { code: 2, kind: NotFound }").as_deref(),
+        Some("Os { code:")
+    );
+    assert_eq!(struct_debug("the file {a: {a: } is bad"), None);
+    assert_eq!(struct_debug("error: /tmp/x: no such file"), None);
 }
