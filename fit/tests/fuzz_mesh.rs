@@ -645,6 +645,10 @@ fn obj_index_zero_is_named_as_invalid() {
             "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -9223372036854775808\n",
             "n.obj",
         ),
+        (
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nf 1/1 2/-1 3/-12\n",
+            "texture coordinate index -12 reaches before the first (2 defined so far)",
+        ),
     ] {
         let msg =
             load_mesh_from_bytes(text.as_bytes(), MeshFormat::Obj, MeshUnits::Metres, "n.obj")
@@ -652,14 +656,17 @@ fn obj_index_zero_is_named_as_invalid() {
                 .to_string();
         assert!(msg.contains("n.obj") && msg.contains(needle), "{msg}");
     }
-    let kept = std::fs::read(
-        Path::new(DIR).join("../fuzz/regressions/obj/crash-09ae2c4d-texcoord-index-0.obj"),
-    )
-    .unwrap();
-    let msg = load_mesh_from_bytes(&kept, MeshFormat::Obj, MeshUnits::Metres, "kept.obj")
-        .unwrap_err()
-        .to_string();
-    assert!(msg.contains("kept.obj"), "{msg}");
+    for kept in [
+        "crash-09ae2c4d-texcoord-index-0.obj",
+        "crash-8b329266-texcoord-relative-before-first.obj",
+    ] {
+        let kept =
+            std::fs::read(Path::new(DIR).join("../fuzz/regressions/obj").join(kept)).unwrap();
+        let msg = load_mesh_from_bytes(&kept, MeshFormat::Obj, MeshUnits::Metres, "kept.obj")
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("kept.obj"), "{msg}");
+    }
     // Past the last vertex stays a FaceIndexOutOfRange with the zero-based index.
     let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n";
     let e = load_mesh_from_bytes(text.as_bytes(), MeshFormat::Obj, MeshUnits::Metres, "p.obj")

@@ -290,52 +290,14 @@ pub fn daemon_config(bytes: &[u8]) {
     );
 }
 
-/// One object of a BOP `models_info.json`: the fields `dexrig eval --models-info` reads
-/// (a copy of `cli/src/eval_cmd.rs`'s private `ModelInfo`, which has no public parser).
-#[derive(Debug, Clone, Default, serde::Deserialize)]
-struct ModelInfo {
-    #[serde(default)]
-    symmetries_discrete: Vec<Vec<f64>>,
-    #[serde(default)]
-    symmetries_continuous: Vec<ContinuousMm>,
-}
-
-#[derive(Debug, Clone, serde::Deserialize)]
-struct ContinuousMm {
-    axis: [f64; 3],
-    offset: [f64; 3],
-}
-
-/// A BOP `models_info.json` and every object's symmetry transformations, as
-/// `dexrig eval --models-info` makes them (`dexrig_eval::symmetry_transformations`).
+/// A BOP `models_info.json` as `dexrig eval --models-info` reads it
+/// (`dexrig_eval::parse_models_info`: every object's symmetries checked, counted and made).
 pub fn models_info(bytes: &[u8]) {
-    let Ok(info) = serde_json::from_slice::<std::collections::BTreeMap<String, ModelInfo>>(bytes)
-    else {
-        return;
-    };
-    for m in info.values().take(64) {
-        let mut discrete = Vec::new();
-        for v in &m.symmetries_discrete {
-            if v.len() != 16 || v.iter().any(|x| !x.is_finite()) {
-                return; // refused by eval_cmd with an error naming the file
-            }
-            discrete.push(dexrig_eval::Symmetry {
-                r: [[v[0], v[1], v[2]], [v[4], v[5], v[6]], [v[8], v[9], v[10]]],
-                t: [v[3] / 1000.0, v[7] / 1000.0, v[11] / 1000.0],
-            });
+    let name = "fuzz_models_info.json";
+    let text = String::from_utf8_lossy(bytes);
+    if let Some(info) = names(dexrig_eval::parse_models_info(&text, name), name) {
+        for id in 0..32 {
+            assert!(!info.symmetries(Some(id)).is_empty());
         }
-        let continuous: Vec<dexrig_eval::ContinuousSymmetry> = m
-            .symmetries_continuous
-            .iter()
-            .map(|c| dexrig_eval::ContinuousSymmetry {
-                axis: c.axis,
-                offset: c.offset.map(|x| x / 1000.0),
-            })
-            .collect();
-        let _ = dexrig_eval::symmetry_transformations(
-            &discrete,
-            &continuous,
-            dexrig_eval::object::BOP_MAX_SYM_DISC_STEP,
-        );
     }
 }

@@ -14,7 +14,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 /// Targets whose campaigns found crashes (their inputs are committed).
-const FOUND_CRASHES: &[&str] = &["gltf", "obj", "rig_toml"];
+const FOUND_CRASHES: &[&str] = &["gltf", "obj", "rig_toml", "models_info"];
 
 /// A hang detector per input (the readers take milliseconds on these small files).
 const INPUT_CAP: Duration = Duration::from_secs(60);

@@ -381,46 +381,62 @@ fn read_obj(bytes: &[u8], source_name: &str) -> Result<RawMesh, MeshError> {
     Ok((vertices, faces))
 }
 
-/// Refuses, before `tobj` sees them, face, line and point indices no OBJ file can hold: 0
-/// in any slot (OBJ indices start at 1) or a magnitude above the file's line count. tobj
-/// 4.0.5 turns index 0 into `usize::MAX` and multiplies it unchecked (`vt * 2 + 1`,
-/// lib.rs:1055: an overflow panic with overflow checks, found by cargo-fuzz in a texture
-/// coordinate slot); this keeps every index it computes with small. A bad vertex slot is
-/// reported as [`obj_out_of_range_error`] does; a texture or normal slot names the line.
+/// Refuses, before `tobj` sees them, face, line and point indices `tobj` would compute with
+/// out of range: 0 in any slot (OBJ indices start at 1), a positive index above the file's
+/// line count, or a relative (negative) index reaching before the first position, texture
+/// coordinate or normal defined so far. tobj 4.0.5 turns index 0 into `usize::MAX`, resolves
+/// relative indices as `count + x` cast to usize unchecked, and then multiplies them
+/// (`vt * 2 + 1`, lib.rs:1055: an overflow panic with overflow checks; found twice by
+/// cargo-fuzz, index 0 and `-12` after 5 texture coordinates, both in a texture coordinate
+/// slot). A bad vertex slot is reported as [`obj_out_of_range_error`] does; a texture or
+/// normal slot names the line.
 fn check_obj_indices(bytes: &[u8], source_name: &str) -> Result<(), MeshError> {
     let text = String::from_utf8_lossy(bytes);
     let max = text.lines().count() as u64;
+    // Positions, texture coordinates and normals defined so far (tobj's relative base).
+    let mut defined = [0_u64; 3];
     for (line_index, line) in text.lines().enumerate() {
         let mut words = line.split_whitespace();
-        if !matches!(words.next(), Some("f" | "l" | "p")) {
-            continue;
-        }
-        for word in words {
-            for (slot, part) in word.split('/').enumerate() {
-                let Ok(i) = part.parse::<i64>() else {
-                    continue; // empty (`1//3`) or not a number: tobj's own error
-                };
-                if i != 0 && i.unsigned_abs() <= max {
-                    continue;
+        match words.next() {
+            Some("v") => defined[0] += 1,
+            Some("vt") => defined[1] += 1,
+            Some("vn") => defined[2] += 1,
+            Some("f" | "l" | "p") => {
+                for word in words {
+                    for (slot, part) in word.split('/').enumerate().take(3) {
+                        let Ok(i) = part.parse::<i64>() else {
+                            continue; // empty (`1//3`) or not a number: tobj's own error
+                        };
+                        let bound = if i < 0 { defined[slot] } else { max };
+                        if i != 0 && i.unsigned_abs() <= bound {
+                            continue;
+                        }
+                        if slot == 0 {
+                            return Err(obj_out_of_range_error(bytes, source_name));
+                        }
+                        let what = if slot == 1 {
+                            "texture coordinate"
+                        } else {
+                            "normal"
+                        };
+                        let why = if i == 0 {
+                            "is invalid (OBJ indices start at 1)".to_owned()
+                        } else if i < 0 {
+                            format!(
+                                "reaches before the first ({} defined so far)",
+                                defined[slot]
+                            )
+                        } else {
+                            format!("is out of range (the file has {max} lines)")
+                        };
+                        return Err(parse_error(
+                            source_name,
+                            format!("OBJ line {}: {what} index {i} {why}", line_index + 1),
+                        ));
+                    }
                 }
-                if slot == 0 {
-                    return Err(obj_out_of_range_error(bytes, source_name));
-                }
-                let what = if slot == 1 {
-                    "texture coordinate"
-                } else {
-                    "normal"
-                };
-                let why = if i == 0 {
-                    "is invalid (OBJ indices start at 1)".to_owned()
-                } else {
-                    format!("is out of range (the file has {max} lines)")
-                };
-                return Err(parse_error(
-                    source_name,
-                    format!("OBJ line {}: {what} index {i} {why}", line_index + 1),
-                ));
             }
+            _ => {}
         }
     }
     Ok(())
