@@ -322,7 +322,24 @@ struct Case {
 
 static CASE_N: AtomicUsize = AtomicUsize::new(0);
 
+/// This binary's folder in the temp dir (folders of earlier runs whose process is gone are
+/// removed the first time). A failing case's folder is kept there for a look.
 fn work_root() -> PathBuf {
+    static CLEANED: OnceLock<()> = OnceLock::new();
+    CLEANED.get_or_init(|| {
+        let Ok(rd) = std::fs::read_dir(std::env::temp_dir()) else {
+            return;
+        };
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(pid) = name.strip_prefix("dexrig-hostile-datasets-") else {
+                continue;
+            };
+            if pid.parse::<u32>().is_ok() && !Path::new("/proc").join(pid).exists() {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    });
     let r = std::env::temp_dir().join(format!("dexrig-hostile-datasets-{}", std::process::id()));
     std::fs::create_dir_all(&r).unwrap();
     std::fs::canonicalize(&r).unwrap()
@@ -574,6 +591,17 @@ fn check(case: &Case) -> Vec<String> {
     );
     if why.is_empty() {
         let _ = std::fs::remove_dir_all(&case.dir);
+        // replay's --work folder (kept by replay).
+        let root = work_root();
+        for a in &case.args {
+            let p = Path::new(a);
+            let replay_work = p.parent() == Some(root.as_path())
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("replay-work-"));
+            if replay_work && p.is_dir() {
+                let _ = std::fs::remove_dir_all(p);
+            }
+        }
         Vec::new()
     } else {
         let tail: String = {
