@@ -1265,7 +1265,7 @@ fn stored_zip(files: &[(&str, Vec<u8>)]) -> Vec<u8> {
 /// followed by `data` bytes (however few).
 fn npy_f64_header(shape: &str, data: &[u8]) -> Vec<u8> {
     let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape}, }}");
-    while (10 + header.len() + 1) % 64 != 0 {
+    while !(10 + header.len() + 1).is_multiple_of(64) {
         header.push(' ');
     }
     header.push('\n');
@@ -1406,7 +1406,7 @@ fn glb_with_child(glb: &[u8], parent: usize, child: usize) -> Vec<u8> {
     children.push(serde_json::json!(child));
     node["children"] = serde_json::Value::Array(children);
     let mut j = serde_json::to_vec(&json).unwrap();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let total = 12 + 8 + j.len() + rest.len();
