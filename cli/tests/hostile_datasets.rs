@@ -6,8 +6,8 @@
 //! - no panic: not exit 101, not killed by a signal (SIGABRT 134 included), no `panicked at`;
 //! - an end within [`BOUND`] (a hang detector that kills the process group and fails, not a
 //!   timing assertion);
-//! - a refusal is a non-zero exit whose error names the file, in Display text (no `Os {`,
-//!   `Error {`, `Custom {` Debug dump);
+//! - a refusal is a non-zero exit (2 for `dexrig`: the README's exit codes) whose error names
+//!   the file, in Display text (no `Os {`, `Error {`, or any `Name { field:` Debug dump);
 //! - the case folder afterwards is byte for byte what it was: every input and every existing
 //!   output unchanged, every device node (a `mknod` copy of /dev/null) and FIFO still there,
 //!   no partial or temporary file left (a case that succeeds may change only its own output);
@@ -521,13 +521,26 @@ fn check(case: &Case) -> Vec<String> {
             why.push("no error message at all".into());
         }
     };
-    let success = ended && out.rc == 0;
+    // README "Exit codes": 0 done; 1 done but incomplete (replay: its eval of the output
+    // failed, the output kept); 2 an error, nothing written. The daemon: any non-zero.
+    let prog = case
+        .prog
+        .file_name()
+        .map_or_else(String::new, |f| f.to_string_lossy().into_owned());
+    let is_replay = prog == "dexrig" && case.args.first().is_some_and(|a| a == "replay");
+    let success = ended && (out.rc == 0 || (is_replay && out.rc == 1));
+    if ended && out.rc != 0 && !success && prog == "dexrig" && out.rc != 2 {
+        why.push(format!(
+            "exit {}: an error is exit 2 (README, Exit codes)",
+            out.rc
+        ));
+    }
     match case.expect {
         Expect::Refused => {
-            if ended && out.rc == 0 {
-                why.push("exit 0: it was expected to refuse".into());
+            if success {
+                why.push(format!("exit {}: it was expected to refuse", out.rc));
             }
-            if ended && out.rc != 0 {
+            if ended && !success {
                 refused_ok(&mut why);
             }
             why.extend(differences(&before, &after, &[]));
@@ -536,6 +549,7 @@ fn check(case: &Case) -> Vec<String> {
             if ended && out.rc != 0 {
                 why.push(format!("exit {}: it was expected to succeed", out.rc));
             }
+            let success = success && out.rc == 0;
             if success {
                 for o in &case.outputs {
                     if before.get(o) == after.get(o) {
@@ -2354,17 +2368,25 @@ fn writer_cases(w: &Writer) -> Vec<Case> {
                     .names(&p)
                     .also(&["--force"])
             });
-            // A path in a folder that does not exist: refused naming it, or written (the
-            // folder made); a refusal leaves no folder behind.
+            // A path in a folder that does not exist, and a dangling symlink: refused (the
+            // README's output rule), nothing made.
             let d = case_dir(&format!("{} missing folder{fl}", w.name));
             let input = (w.setup)(&d);
             let p = d.join("no-such-folder").join("out");
             cases.push(
-                mk("a path in a missing folder", &d, &p, &input, Expect::Either)
-                    .names(&d.join("no-such-folder"))
-                    .output("no-such-folder")
-                    .output("no-such-folder/out"),
+                mk(
+                    "a path in a missing folder",
+                    &d,
+                    &p,
+                    &input,
+                    Expect::Refused,
+                )
+                .names(&d.join("no-such-folder")),
             );
+            let d = case_dir(&format!("{} dangling symlink{fl}", w.name));
+            let input = (w.setup)(&d);
+            let link = symlink(&d, "out-link", &d.join("nothing-here"));
+            cases.push(mk("a dangling symlink", &d, &link, &input, Expect::Refused).names(&link));
         }
     }
     cases
