@@ -140,7 +140,9 @@ impl SdfGrid {
             name: name.to_owned(),
             message: what,
         };
-        if !(voxel_m.is_finite() && voxel_m > 0.0) || !(padding_m.is_finite() && padding_m >= 0.0) {
+        let sizes_ok =
+            voxel_m.is_finite() && voxel_m > 0.0 && padding_m.is_finite() && padding_m >= 0.0;
+        if !sizes_ok {
             return Err(too_large(format!(
                 "a distance grid needs a finite voxel > 0 and padding >= 0 (got {voxel_m} m, \
                  {padding_m} m)"

@@ -671,7 +671,7 @@ pub fn load_gltf_hand(
             read_accessor(&a, &INVERSE_BIND_MATRICES, &buffers, file)?
                 .chunks_exact(16)
                 // Column-major, as glTF stores matrices.
-                .map(|m| Matrix4::from_column_slice(m))
+                .map(Matrix4::from_column_slice)
                 .collect()
         }
         None => vec![Matrix4::identity(); joints.len()],
