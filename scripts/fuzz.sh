@@ -110,23 +110,28 @@ run_one() {
     corpus "$t"
     mkdir -p "$art"
     local before
-    before=$(ls "$art" | wc -l)
+    before=$(ls "$art")
     set +e
     nice -n "$nice_level" "$bin_dir/$t" "$root/fuzz/corpus/$t" \
         -max_total_time="$seconds" -rss_limit_mb="$rss_mb" -timeout="$per_input" \
         -print_final_stats=1 -artifact_prefix="$art" -close_fd_mask=1 >"$log" 2>&1
     local rc=$?
     set -e
-    local execs eps found=0 f
+    local execs eps found=0 f kept
     execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
     eps=$(grep -o 'stat::average_exec_per_sec: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
     mkdir -p "$root/fuzz/regressions/$t"
+    # This run's new artifacts go into the regression corpus, unless the same bytes are
+    # already there (under a descriptive name, say).
+    kept=$(cd "$root/fuzz/regressions/$t" && sha1sum -- * 2>/dev/null | cut -d' ' -f1)
     for f in "$art"*; do
         [[ -f "$f" ]] || continue
-        cp -n "$f" "$root/fuzz/regressions/$t/"
+        grep -qxF "$(basename "$f")" <<<"$before" && continue
         found=$((found + 1))
+        grep -qxF "$(sha1sum <"$f" | cut -d' ' -f1)" <<<"$kept" && continue
+        cp "$f" "$root/fuzz/regressions/$t/"
+        echo "fuzz.sh: $t: $(basename "$f") kept in fuzz/regressions/$t/ (give it a descriptive name and commit it)" >&2
     done
-    found=$((found - before))
     printf '| %s | %s | %s | %s s | %s | %s | %s | exit %s |\n' "$(date -u +%F)" "$commit" "$t" \
         "$seconds" "${execs:-?}" "${eps:-?}" "$found" "$rc" | tee -a "$root/fuzz/logs/campaign.md"
 }
