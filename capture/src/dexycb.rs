@@ -70,6 +70,10 @@ impl DexYcbConfig {
     }
 }
 
+/// Most frames a `meta.yml` may declare (`num_frames`): 1,000,000, 9 h at 30 fps. A DexYCB
+/// sequence has 72; 4,294,967,295 made the import walk 4 G frames looking for depth PNGs.
+pub const MAX_FRAMES: u32 = 1_000_000;
+
 /// DexYCB errors; each names the file and the field, array or serial.
 #[derive(Debug, thiserror::Error)]
 pub enum DexYcbError {
@@ -270,7 +274,7 @@ pub fn parse_meta(text: &str, path: &str) -> Result<SequenceMeta, DexYcbError> {
     }
     let m: SequenceMeta = serde_saphyr::from_str(text).map_err(|e| DexYcbError::Yaml {
         path: path.to_owned(),
-        message: e.to_string(),
+        message: dexrig_rig::calibration::yaml_error_text(&e),
     })?;
     let field = |field: &str, message: String| DexYcbError::Field {
         path: path.to_owned(),
@@ -282,6 +286,16 @@ pub fn parse_meta(text: &str, path: &str) -> Result<SequenceMeta, DexYcbError> {
     }
     if m.num_frames == 0 {
         return Err(field("num_frames", "0 frames".into()));
+    }
+    if m.num_frames > MAX_FRAMES {
+        return Err(field(
+            "num_frames",
+            format!(
+                "{} frames, more than the cap of {MAX_FRAMES} (MAX_FRAMES, 9 h at 30 fps; a \
+                 DexYCB sequence has 72)",
+                m.num_frames
+            ),
+        ));
     }
     if let Some(g) = m.ycb_grasp_ind {
         if g as usize >= m.ycb_ids.len() {
@@ -777,7 +791,11 @@ impl DexYcbSource {
         };
         for f in 0..s.meta.num_frames {
             let p = s.depth_path(f);
-            if !p.is_file() {
+            if std::fs::symlink_metadata(&p).is_ok() {
+                // There, but perhaps a FIFO, device or folder: named as such, never read.
+                dexrig_files::open_regular(&p, &format!("the depth PNG of frame {f}"))
+                    .map_err(DexYcbError::File)?;
+            } else {
                 return Err(DexYcbError::Io {
                     path: p.display().to_string(),
                     what: format!("depth PNG of frame {f}"),

@@ -308,7 +308,9 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     let pose_path = seq.join("pose.npz");
     read.push(pose_path.clone());
     check_inputs(&args.out, &read)?;
-    let poses = if pose_path.is_file() {
+    // Absent means no truth; anything there (a FIFO, a device, a folder, a dangling link)
+    // is read, and so refused by the reading rule with its name.
+    let poses = if std::fs::symlink_metadata(&pose_path).is_ok() {
         Some(load_poses(&pose_path, &meta)?)
     } else {
         eprintln!(
@@ -399,7 +401,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
             let png = seq
                 .join(&c.serial)
                 .join(format!("aligned_depth_to_color_{f:06}.png"));
-            if !png.is_file() {
+            if std::fs::symlink_metadata(&png).is_err() {
                 count.missing += 1;
                 if count.first_missing.len() < 10 {
                     count.first_missing.push(f);

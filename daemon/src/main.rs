@@ -37,7 +37,10 @@ struct Args {
     /// Stop after this many seconds (default: until SIGINT/SIGTERM).
     #[arg(long)]
     seconds: Option<f64>,
-    /// Write the run summary (counters, latencies, accuracy, MCAP paths) here at exit.
+    /// Write the run summary (counters, latencies, accuracy, MCAP paths) here at exit. Checked
+    /// at start-up by the output rule of `dexrig-files`: a device, FIFO or folder, or the
+    /// configuration itself, is refused; an existing regular file is replaced (a restarted
+    /// daemon writes its summary again), through a temporary file renamed at exit.
     #[arg(long)]
     summary_json: Option<PathBuf>,
     /// Override the rig id (service prefix) of the configuration.
@@ -96,6 +99,14 @@ fn seconds_flag(s: f64) -> anyhow::Result<Duration> {
 
 fn real_main(args: &Args) -> anyhow::Result<()> {
     let mut cfg = config::load(&args.config)?;
+    let summary_rule = dexrig_files::write::OutputRule {
+        force: true,
+        inputs: &[args.config.as_path()],
+        what: "--summary-json",
+    };
+    if let Some(p) = &args.summary_json {
+        dexrig_files::check_output(p, &summary_rule)?;
+    }
     if let Some(r) = &args.rig {
         cfg.rig.clone_from(r);
     }
@@ -137,7 +148,10 @@ fn real_main(args: &Args) -> anyhow::Result<()> {
     );
     if let Some(p) = &args.summary_json {
         let text = serde_json::to_string_pretty(&summary)?;
-        std::fs::write(p, text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        let mut out = dexrig_files::OutputFile::create(p, &summary_rule)?;
+        std::io::Write::write_all(&mut out, text.as_bytes())
+            .map_err(|e| anyhow::anyhow!("{}: cannot write --summary-json: {e}", p.display()))?;
+        out.commit()?;
     }
     Ok(())
 }

@@ -149,7 +149,7 @@ pub fn parse_intrinsics(
     check_size(text, path)?;
     let y: YamlIntrinsics = serde_saphyr::from_str(text).map_err(|e| CalibrationError::Parse {
         path: path.to_owned(),
-        message: e.to_string(),
+        message: yaml_error_text(&e),
     })?;
     let c = y.color;
     for (key, v) in [
@@ -218,7 +218,7 @@ pub fn parse_extrinsics(text: &str, path: &str) -> Result<Extrinsics, Calibratio
     check_size(text, path)?;
     let y: YamlExtrinsics = serde_saphyr::from_str(text).map_err(|e| CalibrationError::Parse {
         path: path.to_owned(),
-        message: e.to_string(),
+        message: yaml_error_text(&e),
     })?;
     let mut cameras = BTreeMap::new();
     let mut table = None;
@@ -646,5 +646,67 @@ mod tests {
                 "{text}: {e}"
             );
         }
+    }
+}
+
+/// A YAML parser error as text for a person: serde-saphyr prints a breached budget (an alias
+/// bomb, 100,000 levels of nesting) in Debug form (`budget breached: Nodes { nodes: 250001 }`);
+/// that part becomes `too large or too deeply nested for the YAML parser's limits (nodes
+/// 250001)`. Other errors are their Display text.
+pub fn yaml_error_text(e: &impl std::fmt::Display) -> String {
+    const MARK: &str = "budget breached: ";
+    let mut s = e.to_string();
+    let mut from = 0;
+    // Every occurrence: serde-saphyr repeats the message under its source snippet.
+    while let Some(k) = s[from..].find(MARK) {
+        let i = from + k;
+        let rest = &s[i + MARK.len()..];
+        let (detail, used) = match rest.split_once(" {") {
+            Some((name, tail)) if !name.contains(char::is_whitespace) => {
+                let (fields, _) = tail.split_once('}').unwrap_or((tail, ""));
+                let used = name.len() + 2 + fields.len() + usize::from(tail.contains('}'));
+                let fields = fields.trim().replace(':', "");
+                let detail = if fields.is_empty() {
+                    name.to_lowercase()
+                } else {
+                    fields
+                };
+                (detail, used)
+            }
+            _ => {
+                let end = rest
+                    .find(|c: char| !c.is_ascii_alphanumeric())
+                    .unwrap_or(rest.len());
+                (rest[..end].to_lowercase(), end)
+            }
+        };
+        let text =
+            format!("too large or too deeply nested for the YAML parser's limits ({detail})");
+        s.replace_range(i..i + MARK.len() + used.min(rest.len()), &text);
+        from = i + text.len();
+    }
+    s
+}
+
+#[cfg(test)]
+mod yaml_error_tests {
+    #[test]
+    fn budget_breach_is_not_debug_text() {
+        let t = super::yaml_error_text(&"at line 3: budget breached: Nodes { nodes: 250001 }");
+        assert_eq!(
+            t,
+            "at line 3: too large or too deeply nested for the YAML parser's limits (nodes 250001)"
+        );
+        assert!(!t.contains('{'));
+        let t = super::yaml_error_text(&"budget breached: SequenceUnbalanced");
+        assert!(t.contains("(sequenceunbalanced)"), "{t}");
+        assert_eq!(super::yaml_error_text(&"plain"), "plain");
+        let t = super::yaml_error_text(
+            &"line 6: budget breached: Depth { depth: 65 }\n  ^ budget breached: Depth { depth: 65 }",
+        );
+        assert!(
+            !t.contains('{') && t.matches("(depth 65)").count() == 2,
+            "{t}"
+        );
     }
 }
