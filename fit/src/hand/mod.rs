@@ -18,7 +18,9 @@ pub use gltf_hand::{
     load_gltf_hand, load_gltf_hand_file, GltfHandError, GltfHandReport, MANO_FROM_WEBXR,
     MAX_GLTF_ACCESSOR_COUNT, MAX_GLTF_FILE_BYTES, WEBXR_JOINTS, WEBXR_TIPS,
 };
-pub use mano::{load_mano_json, load_mano_json_file, ManoError, ManoLoadReport};
+pub use mano::{
+    load_mano_json, load_mano_json_file, ManoError, ManoLoadReport, MAX_MANO_JSON_BYTES,
+};
 pub use model::{
     closed_joints, identity_pca, joint_parent, HandModel, HandPose, HandShape, JointLimits, Posed,
     ShapedHand, Side, SkinWeights, DEXYCB_KEYPOINTS, FINGER_OF_JOINT, NUM_JOINTS, NUM_KEYPOINTS,
