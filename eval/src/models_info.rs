@@ -274,7 +274,7 @@ mod tests {
         // Within the per-list caps but over the product cap: 1 continuous × 10 discrete.
         let text = format!(
             r#"{{"3": {{"symmetries_discrete": [{}], "symmetries_continuous": [{{"axis": [0, 0, 1], "offset": [0, 0, 0]}}]}}}}"#,
-            vec![one; 10].join(",")
+            [one; 10].join(",")
         );
         let e = parse_models_info(&text, "mi.json").unwrap_err().to_string();
         assert!(e.contains("MAX_SYMMETRY_TRANSFORMATIONS"), "{e}");

@@ -11,7 +11,7 @@ pub mod read;
 pub mod write;
 
 pub use read::{open_regular, read_capped, read_to_string_capped};
-pub use write::{cleanup_pending, check_output, OutputFile, OutputRule};
+pub use write::{check_output, cleanup_pending, OutputFile, OutputRule};
 
 use std::path::PathBuf;
 

@@ -110,7 +110,10 @@ mod tests {
     fn refuses_fifo_dir_device_without_blocking() {
         let dir = tempfile::tempdir().unwrap();
         let fifo = dir.path().join("f");
-        let st = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+        let st = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
         assert!(st.success());
         let e = read_capped(&fifo, 10, "the configuration").unwrap_err();
         assert!(e.to_string().contains("a FIFO"), "{e}");
