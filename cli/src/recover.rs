@@ -15,7 +15,7 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use dexrig_salvage::{RecoverReport, Salvaged, Salvager};
+use dexrig_salvage::{RecoverReport, Salvager};
 
 /// Arguments of `dexrig recover`.
 #[derive(clap::Args, Debug)]
@@ -59,7 +59,7 @@ pub fn recover(args: &RecoverArgs) -> anyhow::Result<RecoverReport> {
         };
         anyhow::anyhow!("{name}: cannot write the recovered recording: {cause}")
     };
-    let mut kept = 0u64;
+    let kept;
     {
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -67,41 +67,10 @@ pub fn recover(args: &RecoverArgs) -> anyhow::Result<RecoverReport> {
             .library(concat!("dexrig-recover/", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(out.file()))
             .map_err(write)?;
-        for item in &mut salvager {
-            kept += 1;
-            match item?.record {
-                Salvaged::Schema(s) => {
-                    writer
-                        .add_schema_with_id(s.id, &s.name, &s.encoding, &s.data)
-                        .map_err(write)?;
-                }
-                Salvaged::Channel(c) => {
-                    let schema_id = c.schema.as_ref().map_or(0, |s| s.id);
-                    writer
-                        .add_channel_with_id(
-                            c.id,
-                            schema_id,
-                            &c.topic,
-                            &c.message_encoding,
-                            &c.metadata,
-                        )
-                        .map_err(write)?;
-                }
-                Salvaged::Message(m) => {
-                    let header = mcap::records::MessageHeader {
-                        channel_id: m.channel.id,
-                        sequence: m.sequence,
-                        log_time: m.log_time,
-                        publish_time: m.publish_time,
-                    };
-                    writer
-                        .write_to_known_channel(&header, &m.data)
-                        .map_err(write)?;
-                }
-                Salvaged::Metadata(m) => writer.write_metadata(&m).map_err(write)?,
-                Salvaged::Attachment(a) => writer.attach(&a).map_err(write)?,
-            }
-        }
+        kept = dexrig_salvage::copy_salvaged(&mut salvager, &mut writer).map_err(|e| match e {
+            dexrig_salvage::CopyError::Read(e) => anyhow::Error::from(e),
+            dexrig_salvage::CopyError::Write(e) => write(e),
+        })?;
         if kept == 0 {
             let report = salvager.report();
             bail!(

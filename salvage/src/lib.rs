@@ -217,6 +217,64 @@ pub fn recover_with(
     }
 }
 
+/// What stopped [`copy_salvaged`]: reading the input, or writing the output.
+#[derive(Debug)]
+pub enum CopyError {
+    /// The input could not be read (see [`SalvageError`]).
+    Read(SalvageError),
+    /// The writer failed.
+    Write(mcap::McapError),
+}
+
+/// Writes every record `salvager` yields (schemas, channels with their ids, messages,
+/// metadata, attachments) into `writer`, in file order; returns how many records it wrote.
+/// The one copy loop of [`recover`] and `dexrig recover`.
+///
+/// # Errors
+/// [`CopyError::Read`] if the input cannot be read, [`CopyError::Write`] if the writer fails.
+pub fn copy_salvaged<R: std::io::Read + std::io::Seek, W: Write + std::io::Seek>(
+    salvager: &mut Salvager<R>,
+    writer: &mut mcap::Writer<W>,
+) -> Result<u64, CopyError> {
+    let mut kept = 0u64;
+    for item in salvager {
+        kept += 1;
+        match item.map_err(CopyError::Read)?.record {
+            Salvaged::Schema(s) => {
+                writer
+                    .add_schema_with_id(s.id, &s.name, &s.encoding, &s.data)
+                    .map_err(CopyError::Write)?;
+            }
+            Salvaged::Channel(c) => {
+                let schema_id = c.schema.as_ref().map_or(0, |s| s.id);
+                writer
+                    .add_channel_with_id(
+                        c.id,
+                        schema_id,
+                        &c.topic,
+                        &c.message_encoding,
+                        &c.metadata,
+                    )
+                    .map_err(CopyError::Write)?;
+            }
+            Salvaged::Message(m) => {
+                let header = mcap::records::MessageHeader {
+                    channel_id: m.channel.id,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                };
+                writer
+                    .write_to_known_channel(&header, &m.data)
+                    .map_err(CopyError::Write)?;
+            }
+            Salvaged::Metadata(m) => writer.write_metadata(&m).map_err(CopyError::Write)?,
+            Salvaged::Attachment(a) => writer.attach(&a).map_err(CopyError::Write)?,
+        }
+    }
+    Ok(kept)
+}
+
 fn write_salvaged(
     mut salvager: Salvager<File>,
     partial: &Path,
@@ -239,40 +297,10 @@ fn write_salvaged(
         .library(concat!("dexrig-salvage/", env!("CARGO_PKG_VERSION")))
         .create(BufWriter::new(file))
         .map_err(write)?;
-    for item in &mut salvager {
-        match item?.record {
-            Salvaged::Schema(s) => {
-                writer
-                    .add_schema_with_id(s.id, &s.name, &s.encoding, &s.data)
-                    .map_err(write)?;
-            }
-            Salvaged::Channel(c) => {
-                let schema_id = c.schema.as_ref().map_or(0, |s| s.id);
-                writer
-                    .add_channel_with_id(
-                        c.id,
-                        schema_id,
-                        &c.topic,
-                        &c.message_encoding,
-                        &c.metadata,
-                    )
-                    .map_err(write)?;
-            }
-            Salvaged::Message(m) => {
-                let header = mcap::records::MessageHeader {
-                    channel_id: m.channel.id,
-                    sequence: m.sequence,
-                    log_time: m.log_time,
-                    publish_time: m.publish_time,
-                };
-                writer
-                    .write_to_known_channel(&header, &m.data)
-                    .map_err(write)?;
-            }
-            Salvaged::Metadata(m) => writer.write_metadata(&m).map_err(write)?,
-            Salvaged::Attachment(a) => writer.attach(&a).map_err(write)?,
-        }
-    }
+    copy_salvaged(&mut salvager, &mut writer).map_err(|e| match e {
+        CopyError::Read(e) => e,
+        CopyError::Write(e) => write(e),
+    })?;
     writer.finish().map_err(write)?;
     let file = writer
         .into_inner()
