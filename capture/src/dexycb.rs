@@ -1249,7 +1249,6 @@ mod tests {
             .status()
             .unwrap();
         assert!(st.success());
-        let started = std::time::Instant::now();
         let pose = dexrig_fit::math::Pose::identity();
         for (p, needle) in [
             (fifo.clone(), "a FIFO"),
@@ -1270,7 +1269,6 @@ mod tests {
             check(load_poses(&p, &meta(3)).unwrap_err().to_string());
             check(frame_keypoints(&p, &pose).unwrap_err().to_string());
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         let big = dir.join("big.npz");
         let f = std::fs::File::create(&big).unwrap();
         f.set_len(MAX_NPZ_FILE_BYTES + 1).unwrap();

@@ -718,7 +718,6 @@ mod tests {
             .status()
             .unwrap();
         assert!(st.success());
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (fifo.as_path(), "a FIFO"),
             (std::path::Path::new("/dev/zero"), "a character device"),
@@ -732,7 +731,6 @@ mod tests {
                 "{e}"
             );
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

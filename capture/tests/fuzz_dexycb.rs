@@ -12,6 +12,9 @@
 //! the file.
 //!
 //! Longer runs: `PROPTEST_CASES=100000 cargo test --release -p dexrig-capture --test fuzz_dexycb`.
+//!
+//! Deterministic in CI: a fixed seed (`RngSeed::Fixed`, through `fuzz_support::seeded`) and a
+//! fixed case count; `PROPTEST_SEED` and `PROPTEST_CASES` opt in to other cases.
 
 #[path = "../../fit/tests/fuzz_support/mod.rs"]
 mod fuzz_support;

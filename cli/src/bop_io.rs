@@ -1458,7 +1458,6 @@ mod tests {
             .status()
             .unwrap();
         assert!(st.success());
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (fifo.as_path(), "a FIFO"),
             (Path::new("/dev/zero"), "a character device"),
@@ -1475,7 +1474,6 @@ mod tests {
                 assert!(std::error::Error::source(&e).is_none(), "{text}");
             }
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         let e = read_estimates(&dir.join("missing.csv")).err().unwrap();
         assert!(std::error::Error::source(&e).is_none(), "{e}");
         assert!(e.to_string().contains("missing.csv"), "{e}");

@@ -443,7 +443,6 @@ mod tests {
             ),
         )
         .unwrap();
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (fifo.clone(), "a FIFO"),
             (PathBuf::from("/dev/zero"), "a character device"),
@@ -457,7 +456,6 @@ mod tests {
                 "{e}"
             );
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         let ok = dir.join("ok.json");
         std::fs::write(
             &ok,

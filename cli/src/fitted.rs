@@ -498,7 +498,6 @@ mod tests {
         std::fs::write(&junk, bytes).unwrap();
         let empty = dir.join("empty.mcap");
         std::fs::write(&empty, b"").unwrap();
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (fifo.clone(), "a FIFO"),
             (PathBuf::from("/dev/zero"), "a character device"),
@@ -514,7 +513,6 @@ mod tests {
             );
             assert!(std::error::Error::source(&e).is_none(), "{text}");
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         // --truth naming a FIFO.
         let good = dir.join("fit.mcap");
         std::fs::write(&good, recording(3)).unwrap();

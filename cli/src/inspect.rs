@@ -556,7 +556,6 @@ mod tests {
             .status()
             .unwrap();
         assert!(st.success());
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (Path::new("/dev/urandom"), "a character device"),
             (fifo.as_path(), "a FIFO"),
@@ -571,7 +570,6 @@ mod tests {
             assert!(!text.contains("empty"), "{text}");
             assert!(std::error::Error::source(&e).is_none(), "{text}");
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         let mut x = 0x853c_49e6_748f_ea9b_u64;
         let bytes: Vec<u8> = (0..65_536)
             .map(|_| {

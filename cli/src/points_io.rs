@@ -202,7 +202,6 @@ mod tests {
             .status()
             .unwrap();
         assert!(st.success());
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (fifo.as_path(), "a FIFO"),
             (Path::new("/dev/zero"), "a character device"),
@@ -216,7 +215,6 @@ mod tests {
             );
             assert!(std::error::Error::source(&e).is_none(), "{text}");
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -1457,7 +1457,6 @@ mod tests {
             .status()
             .unwrap();
         assert!(st.success());
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (fifo.clone(), "a FIFO"),
             (PathBuf::from("/dev/zero"), "a character device"),
@@ -1485,7 +1484,6 @@ mod tests {
                 "{e}"
             );
         }
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

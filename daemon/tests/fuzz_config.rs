@@ -4,6 +4,9 @@
 //! tokens such as `1e308`, `-1`, `nan`, `[[`) of the committed seed corpus in
 //! `tests/corpus/`, a fixed number of cases, each run on its own thread under a time cap (a
 //! hang detector, not a speed test). Every case must return Ok or an error: no panic, no hang.
+//!
+//! Deterministic in CI: a fixed seed (`RngSeed::Fixed`, through `fuzz_support::seeded`) and a
+//! fixed case count; `PROPTEST_SEED` and `PROPTEST_CASES` opt in to other cases.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;

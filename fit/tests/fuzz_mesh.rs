@@ -10,6 +10,9 @@
 //! Also here: the caps (file size) and the OBJ index 0 error.
 //!
 //! Longer runs: `PROPTEST_CASES=100000 cargo test --release -p dexrig-fit --test fuzz_mesh`.
+//!
+//! Deterministic in CI: a fixed seed (`RngSeed::Fixed`, through `fuzz_support::seeded`) and a
+//! fixed case count; `PROPTEST_SEED` and `PROPTEST_CASES` opt in to other cases.
 
 mod fuzz_support;
 

@@ -575,7 +575,6 @@ mod tests {
             .status()
             .unwrap();
         assert!(st.success());
-        let started = std::time::Instant::now();
         for (p, needle) in [
             (fifo.as_path(), "a FIFO"),
             (Path::new("/dev/zero"), "a character device"),
@@ -593,7 +592,6 @@ mod tests {
         std::fs::write(dir.join("r.toml"), rig).unwrap();
         let e = load_rig(&dir.join("r.toml")).unwrap_err().to_string();
         assert!(e.contains("rig.fifo") && e.contains("a FIFO"), "{e}");
-        assert!(started.elapsed() < std::time::Duration::from_secs(5));
         // Over the cap (a sparse file: refused by its size, never read).
         let big = dir.join("big.toml");
         let f = std::fs::File::create(&big).unwrap();

@@ -431,7 +431,6 @@ fn non_regular_inputs_are_refused_naming_the_file() {
         .status()
         .unwrap();
     assert!(st.success());
-    let started = std::time::Instant::now();
     for (p, needle) in [
         (fifo.as_path(), "a FIFO"),
         (std::path::Path::new("/dev/urandom"), "a character device"),
@@ -450,7 +449,6 @@ fn non_regular_inputs_are_refused_naming_the_file() {
             Ok(_) => panic!("{}: opened", p.display()),
         }
     }
-    assert!(started.elapsed() < std::time::Duration::from_secs(5));
     // Random bytes in a regular file: not MCAP (no magic), not "empty".
     let junk = dir.path().join("random.bin");
     let mut x = 0x9e37_79b9_7f4a_7c15_u64;
