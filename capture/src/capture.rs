@@ -226,24 +226,27 @@ pub fn run(
                     | if info.replayed { flags::REPLAYED } else { 0 }
                     | if gap { flags::GAP_BEFORE } else { 0 };
                 *sample.user_header_mut() = header;
+                // The truth of the slot goes out before its frame: a daemon that has the
+                // frame then has its truth too (sent after, it could miss the set it
+                // belongs to on a loaded machine, and that set would go unscored).
+                if let (Some(tp), Some(t)) = (&truth_publisher, source.truth(slot - base)) {
+                    match tp.loan_uninit() {
+                        Ok(s) => {
+                            if let Err(e) = s.write_payload(t).send() {
+                                tracing::warn!(camera = %serial, error = ?e, "truth not sent");
+                            }
+                        }
+                        Err(e) => {
+                            tracing::warn!(camera = %serial, error = ?e, "truth not loaned");
+                        }
+                    }
+                }
                 match sample.send() {
                     Ok(_) => {
                         counters.published += 1;
                         gap = false;
                         if let Err(e) = notifier.notify() {
                             tracing::warn!(camera = %serial, error = ?e, "event not notified");
-                        }
-                        if let (Some(tp), Some(t)) = (&truth_publisher, source.truth(slot - base)) {
-                            match tp.loan_uninit() {
-                                Ok(s) => {
-                                    if let Err(e) = s.write_payload(t).send() {
-                                        tracing::warn!(camera = %serial, error = ?e, "truth not sent");
-                                    }
-                                }
-                                Err(e) => {
-                                    tracing::warn!(camera = %serial, error = ?e, "truth not loaned");
-                                }
-                            }
                         }
                     }
                     Err(e) => {

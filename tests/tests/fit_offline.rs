@@ -14,6 +14,7 @@ use std::time::Duration;
 
 use dexrig::rig::{RigRun, RigSpec};
 use dexrig_fitd::offline::{fit_recording, FitOptions, FitSummary, OfflineError};
+use dexrig_fitd::Summary;
 use dexrig_ipc_schema::HAND_TRACKING;
 
 /// Every `/fit/poses` message of `path`, in file order, as JSON.
@@ -75,7 +76,7 @@ fn fit(rec: &Path, out: &Path, threads: Option<usize>, from_s: Option<f64>) -> F
 /// A live run of the sim rig recording every set's depth, stopped once the hand has been
 /// tracked for 25 sets; with `truth`, hand and objects start from the sim's truth (recorded
 /// on `/truth/poses`), else the hand is found from depth alone.
-fn record_live(work: &Path, truth: bool) -> PathBuf {
+fn record_live(work: &Path, truth: bool) -> (PathBuf, Summary) {
     let rec = work.join(if truth {
         "live-truth.mcap"
     } else {
@@ -120,7 +121,7 @@ fn record_live(work: &Path, truth: bool) -> PathBuf {
     if !truth {
         assert!(s.hand_acquisitions >= 1, "no hand acquired live: {s:?}");
     }
-    rec
+    (rec, s)
 }
 
 #[test]
@@ -128,7 +129,7 @@ fn an_offline_fit_of_a_live_recording_reproduces_its_poses_exactly() {
     let work = std::env::temp_dir().join(format!("dexrig-fitoff-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     std::fs::create_dir_all(&work).unwrap();
-    let rec = record_live(&work, false);
+    let (rec, _) = record_live(&work, false);
     let live = poses(&rec);
     assert!(live.len() >= 25, "{} sets recorded", live.len());
     assert!(
@@ -220,7 +221,7 @@ fn an_offline_fit_started_from_recorded_truth_equals_live_and_is_scored() {
     let work = std::env::temp_dir().join(format!("dexrig-fitoff-truth-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     std::fs::create_dir_all(&work).unwrap();
-    let rec = record_live(&work, true);
+    let (rec, live_summary) = record_live(&work, true);
     let live = poses(&rec);
     let out = work.join("fit.mcap");
     let s = fit(&rec, &out, None, None);
@@ -233,7 +234,15 @@ fn an_offline_fit_started_from_recorded_truth_equals_live_and_is_scored() {
     let add_s = s
         .object_add_s_mm
         .expect("object ADD-S scored against the recorded truth");
-    assert_eq!(mpjpe.n as u64, s.sets, "{s:?}");
+    // Scored on the same sets as live, to the same figure. (Not every set need have truth: a
+    // set closed at its deadline without camera 0, the one that publishes truth, has none.)
+    let live_mpjpe = &live_summary.hand_mpjpe_mm;
+    assert_eq!(mpjpe.n, live_mpjpe.n, "offline {s:?}\nlive {live_summary:?}");
+    assert!(
+        (mpjpe.mean - live_mpjpe.mean).abs() < 1e-6,
+        "offline {s:?}\nlive {live_summary:?}"
+    );
+    assert!(mpjpe.n > 0, "{s:?}");
     assert!(
         add_s.n > 0 && add_s.mean.is_finite() && mpjpe.mean.is_finite(),
         "{s:?}"
