@@ -8,6 +8,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`acquire`] | hand acquisition from depth alone (no starting pose, no truth) |
+//! | [`detect`] | global 6D detection of a known mesh from depth alone (PPF voting, verified on E_depth and free space) |
 //! | [`calibrate`] | the subject's hand shape, estimated jointly over several sets, then frozen |
 //! | [`math`] | pose and twist types, the SE(3) update convention |
 //! | [`freespace`] | free-space evidence: depth measured behind a fitted model's surface |
@@ -38,6 +39,7 @@ pub mod bone_grid;
 pub mod calibrate;
 pub mod camera;
 pub mod cloud;
+pub mod detect;
 pub mod energy;
 pub mod freespace;
 pub mod geometry;
