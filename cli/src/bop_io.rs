@@ -32,6 +32,10 @@ pub const MAX_RESULTS_CSV_BYTES: u64 = 64 << 20;
 /// a thousand images; a parsed JSON value takes up to about 12 times its text).
 pub const MAX_SCENE_CAMERA_BYTES: u64 = 16 << 20;
 
+/// Largest `scene_gt.json` or targets file [`read_scene_gt_targets`] and [`read_targets`]
+/// read: 64 MiB.
+pub const MAX_TARGETS_BYTES: u64 = 64 << 20;
+
 /// Largest depth PNG file [`read_depth_png`] reads: 64 MiB (an uncompressed PNG of
 /// [`MAX_DEPTH_PIXELS`] 16-bit pixels is 32 MiB and a bit).
 pub const MAX_DEPTH_PNG_BYTES: u64 = 64 << 20;
@@ -98,6 +102,14 @@ pub enum BopError {
         /// The offending key inside the entry (e.g. `cam_K`), if any.
         key: Option<String>,
         /// What is wrong.
+        message: String,
+    },
+    /// A `scene_gt.json` or targets file is malformed.
+    #[error("{file}: {message}")]
+    Targets {
+        /// Name of the file.
+        file: String,
+        /// What is wrong (the entry and key named).
         message: String,
     },
     /// A depth PNG is malformed, of an unsupported kind, or cannot be encoded.
@@ -1479,4 +1491,114 @@ mod tests {
         assert!(e.to_string().contains("missing.csv"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
+}
+
+// ---------------------------------------------------------------------------
+// Detection targets: BOP test_targets, or the object ids of scene_gt.json
+// ---------------------------------------------------------------------------
+
+/// One detection target: find `inst_count` instances of `obj_id` in image `im_id`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Target {
+    /// BOP scene id (`None` from a `scene_gt.json`, which does not say it).
+    pub scene_id: Option<u32>,
+    /// BOP image id.
+    pub im_id: u32,
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Instances of the object in the image.
+    pub inst_count: u32,
+}
+
+fn json_u32(v: &serde_json::Value, key: &str, at: &str, file: &str) -> Result<u32, BopError> {
+    v.get(key)
+        .and_then(serde_json::Value::as_u64)
+        .and_then(|n| u32::try_from(n).ok())
+        .ok_or_else(|| BopError::Targets {
+            file: file.to_string(),
+            message: format!("{at}: key '{key}': missing or not a non-negative integer below 2^32"),
+        })
+}
+
+/// Parses a BOP `test_targets` file: a JSON list of `{"scene_id", "im_id", "obj_id",
+/// "inst_count"}`.
+pub fn parse_targets(text: &str, file: &str) -> Result<Vec<Target>, BopError> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| BopError::Targets {
+        file: file.to_string(),
+        message: format!("not JSON: {e}"),
+    })?;
+    let list = v.as_array().ok_or_else(|| BopError::Targets {
+        file: file.to_string(),
+        message: "not a JSON list of targets".into(),
+    })?;
+    let mut out = Vec::with_capacity(list.len());
+    for (i, t) in list.iter().enumerate() {
+        let at = format!("target {i}");
+        out.push(Target {
+            scene_id: Some(json_u32(t, "scene_id", &at, file)?),
+            im_id: json_u32(t, "im_id", &at, file)?,
+            obj_id: json_u32(t, "obj_id", &at, file)?,
+            inst_count: json_u32(t, "inst_count", &at, file)?.max(1),
+        });
+    }
+    Ok(out)
+}
+
+/// Parses the object ids of a `scene_gt.json` (`{"im_id": [{"obj_id": …, …}, …]}`), and
+/// nothing else: its poses are never read. Instances of one object in one image are counted.
+pub fn parse_scene_gt_targets(text: &str, file: &str) -> Result<Vec<Target>, BopError> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| BopError::Targets {
+        file: file.to_string(),
+        message: format!("not JSON: {e}"),
+    })?;
+    let map = v.as_object().ok_or_else(|| BopError::Targets {
+        file: file.to_string(),
+        message: "not a JSON object keyed by image id".into(),
+    })?;
+    let mut counts: BTreeMap<(u32, u32), u32> = BTreeMap::new();
+    for (k, list) in map {
+        let im_id: u32 = k.parse().map_err(|_| BopError::Targets {
+            file: file.to_string(),
+            message: format!("image '{k}': the key is not an image id"),
+        })?;
+        let list = list.as_array().ok_or_else(|| BopError::Targets {
+            file: file.to_string(),
+            message: format!("image '{k}': not a list of objects"),
+        })?;
+        for (i, o) in list.iter().enumerate() {
+            let obj = json_u32(o, "obj_id", &format!("image '{k}' object {i}"), file)?;
+            *counts.entry((im_id, obj)).or_insert(0) += 1;
+        }
+    }
+    Ok(counts
+        .into_iter()
+        .map(|((im_id, obj_id), inst_count)| Target {
+            scene_id: None,
+            im_id,
+            obj_id,
+            inst_count,
+        })
+        .collect())
+}
+
+/// Reads a BOP `test_targets` file ([`parse_targets`]).
+pub fn read_targets(path: &Path) -> Result<Vec<Target>, BopError> {
+    let text = read_text_capped(
+        path,
+        MAX_TARGETS_BYTES,
+        "MAX_TARGETS_BYTES",
+        "the targets file",
+    )?;
+    parse_targets(&text, &path.display().to_string())
+}
+
+/// Reads the object ids of a `scene_gt.json` ([`parse_scene_gt_targets`]).
+pub fn read_scene_gt_targets(path: &Path) -> Result<Vec<Target>, BopError> {
+    let text = read_text_capped(
+        path,
+        MAX_TARGETS_BYTES,
+        "MAX_TARGETS_BYTES",
+        "scene_gt.json",
+    )?;
+    parse_scene_gt_targets(&text, &path.display().to_string())
 }

@@ -4,6 +4,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`bop_io`] | BOP files: results CSV, `scene_camera.json`, 16-bit depth PNG |
+//! | [`detect_cmd`] | `dexrig detect`: objects found from depth alone on a BOP scene, as BOP results |
 //! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
 //! | [`demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
 //! | [`fit_cmd`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
@@ -35,6 +36,7 @@ pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;
 pub mod demo_offline;
+pub mod detect_cmd;
 pub mod eval_cmd;
 pub mod eval_plot;
 pub mod export;

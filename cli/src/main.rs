@@ -71,6 +71,10 @@ enum Command {
     Export(export::ExportArgs),
     /// Refine 6D pose estimates (BOP results CSV) against depth images of a BOP scene.
     Refine(RefineArgs),
+    /// Find known objects in a BOP scene from depth alone (point-pair-feature voting, each
+    /// pose refined and verified on the depth): a BOP results CSV that `refine --estimates`
+    /// reads as it is.
+    Detect(DetectArgs),
     /// Benchmarks (closest-point throughput, solver convergence) and their input files.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -217,6 +221,37 @@ struct RefineArgs {
     /// Units of the model files: mm (BOP) or m.
     #[arg(long, default_value = "mm")]
     model_units: MeshUnits,
+    /// Worker threads, 1–256 (results do not depend on it).
+    #[arg(long, default_value_t = 2, value_parser = flag::threads)]
+    threads: usize,
+    /// Replace an existing --out.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args, Debug)]
+struct DetectArgs {
+    /// BOP scene folder: scene_camera.json, depth/{im_id:06d}.png (and scene_gt.json for the
+    /// default targets).
+    #[arg(long)]
+    scene_dir: PathBuf,
+    /// Folder with obj_{obj_id:06d}.ply or .obj models (or the YCB scans by name).
+    #[arg(long)]
+    models: PathBuf,
+    /// Units of the model files: mm (BOP) or m.
+    #[arg(long, default_value = "mm")]
+    model_units: MeshUnits,
+    /// The objects to find, BOP test_targets JSON; default: the object ids (only) of the
+    /// scene's scene_gt.json.
+    #[arg(long)]
+    targets: Option<PathBuf>,
+    /// Output, BOP results CSV: scene_id,im_id,obj_id,score,R,t,time (t in mm, in the frame
+    /// of the given meshes; time: the image's detection time, s).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
     /// Worker threads, 1–256 (results do not depend on it).
     #[arg(long, default_value_t = 2, value_parser = flag::threads)]
     threads: usize,
@@ -654,6 +689,55 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 print_json(&s)?;
             } else {
                 demo_offline::print_summary(&s);
+            }
+        }
+        Command::Detect(a) => {
+            remove_outputs_on_stop("detect")?;
+            let scene_camera = a.scene_dir.join("scene_camera.json");
+            let scene_gt = a.scene_dir.join("scene_gt.json");
+            let mut inputs: Vec<&Path> = vec![&scene_camera, &scene_gt];
+            if let Some(t) = &a.targets {
+                inputs.push(t);
+            }
+            let out = output(&a.out, a.force, &inputs)?;
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(a.threads.max(1))
+                .build()?;
+            let opts = dexrig::detect_cmd::DetectOptions {
+                scene_dir: a.scene_dir.clone(),
+                models: a.models.clone(),
+                model_units: a.model_units,
+                targets: a.targets.clone(),
+                params: Default::default(),
+            };
+            let tmp = out.temp_path().to_path_buf();
+            let mut s = pool.install(|| dexrig::detect_cmd::run(&opts, &tmp))?;
+            out.commit()?;
+            s.out = a.out.display().to_string();
+            if a.json {
+                print_json(&s)?;
+            } else {
+                for t in &s.per_target {
+                    match &t.error {
+                        Some(e) => eprintln!("warning: image {} object {}: {e}", t.im_id, t.obj_id),
+                        None => println!(
+                            "image {} object {}: {} rows, best score {:.3}",
+                            t.im_id, t.obj_id, t.rows, t.best_score
+                        ),
+                    }
+                }
+                println!(
+                    "found {} of {} targets in {} images ({} rows; {:.2} s per image, median) -> {}",
+                    s.found,
+                    s.targets,
+                    s.images,
+                    s.rows,
+                    s.image_s.p50,
+                    a.out.display()
+                );
+            }
+            if s.found < s.targets {
+                return Ok(ExitCode::from(1));
             }
         }
         Command::Refine(a) => {

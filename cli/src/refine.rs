@@ -137,12 +137,43 @@ pub enum RefineError {
     },
 }
 
-/// Finds `obj_{id:06}.ply` or `.obj` in `models_dir`.
+/// The YCB-Video objects (BOP `ycbv`) by `obj_id` − 1, as the YCB scans are named.
+pub const YCBV_NAMES: [&str; 21] = [
+    "002_master_chef_can",
+    "003_cracker_box",
+    "004_sugar_box",
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "007_tuna_fish_can",
+    "008_pudding_box",
+    "009_gelatin_box",
+    "010_potted_meat_can",
+    "011_banana",
+    "019_pitcher_base",
+    "021_bleach_cleanser",
+    "024_bowl",
+    "025_mug",
+    "035_power_drill",
+    "036_wood_block",
+    "037_scissors",
+    "040_large_marker",
+    "051_large_clamp",
+    "052_extra_large_clamp",
+    "061_foam_brick",
+];
+
+/// Finds `obj_{id:06}.ply` or `.obj` in `models_dir` (BOP's names), else the YCB scan of
+/// YCB-Video object `obj_id` by its name (`003_cracker_box.obj` for 2, [`YCBV_NAMES`]).
 pub fn model_path(models_dir: &Path, obj_id: u32) -> Option<PathBuf> {
-    ["ply", "obj"]
+    let bop = ["ply", "obj"]
         .iter()
-        .map(|ext| models_dir.join(format!("obj_{obj_id:06}.{ext}")))
-        .find(|p| p.is_file())
+        .map(|ext| models_dir.join(format!("obj_{obj_id:06}.{ext}")));
+    let ycb = (obj_id as usize)
+        .checked_sub(1)
+        .and_then(|i| YCBV_NAMES.get(i))
+        .into_iter()
+        .flat_map(|n| ["obj", "ply"].map(|ext| models_dir.join(format!("{n}.{ext}"))));
+    bop.chain(ycb).find(|p| p.is_file())
 }
 
 /// Runs the refinement over `estimates`, writing `out`.
@@ -428,10 +459,12 @@ fn render_score(
     score
 }
 
-fn load_model(models_dir: &Path, obj_id: u32, units: MeshUnits) -> Result<Model, String> {
+/// Loads and repairs model `obj_id` from `models_dir` ([`model_path`]) and builds its BVH; the
+/// error names the file or the folder.
+pub fn load_model(models_dir: &Path, obj_id: u32, units: MeshUnits) -> Result<Model, String> {
     let path = model_path(models_dir, obj_id).ok_or_else(|| {
         format!(
-            "no model obj_{obj_id:06}.ply or .obj in {}",
+            "no model obj_{obj_id:06}.ply or .obj (nor a YCB-Video scan by name) in {}",
             models_dir.display()
         )
     })?;

@@ -133,12 +133,18 @@ fn voting_on_the_models_own_samples_finds_the_pose_exactly() {
             .iter()
             .map(|a| {
                 truth.rotation
-                    * UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(*a), std::f64::consts::PI)
+                    * UnitQuaternion::from_axis_angle(
+                        &nalgebra::Unit::new_normalize(*a),
+                        std::f64::consts::PI,
+                    )
             })
             .chain([truth.rotation])
             .map(|r| r.angle_to(&top.pose.rotation))
             .fold(f64::INFINITY, f64::min);
-        assert!(nearest < 1e-6, "{nearest} rad from the nearest symmetric pose");
+        assert!(
+            nearest < 1e-6,
+            "{nearest} rad from the nearest symmetric pose"
+        );
         // The peak stands out: the runner-up cluster has far fewer votes.
         if let Some(second) = clusters.get(1) {
             assert!(second.votes < 0.5 * top.votes, "{top:?} vs {second:?}");
@@ -164,7 +170,9 @@ fn objects_lying_on_their_sides_and_touching_are_found_on_rendered_depth() {
         let model = PpfModel::build(mesh, name, &params).unwrap();
         let sdf = MeshSdf::new(mesh, name).unwrap();
         let found = detect(&model, &sdf, &scene, &params);
-        let best = found.first().unwrap_or_else(|| panic!("{name}: nothing detected"));
+        let best = found
+            .first()
+            .unwrap_or_else(|| panic!("{name}: nothing detected"));
         let e = add_s(&sdf, &best.pose, &truth);
         assert!(
             e < 0.003,

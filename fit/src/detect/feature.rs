@@ -205,7 +205,10 @@ mod tests {
 
     #[test]
     fn alpha_and_the_canonical_frames_recover_a_rigid_motion() {
-        let (m1, n1) = (Vec3::new(0.02, 0.01, -0.03), Vec3::new(0.3, -0.5, 0.8).normalize());
+        let (m1, n1) = (
+            Vec3::new(0.02, 0.01, -0.03),
+            Vec3::new(0.3, -0.5, 0.8).normalize(),
+        );
         let m2 = Vec3::new(-0.04, 0.05, 0.01);
         for (roll, pitch, yaw) in [(0.0, 0.0, 0.0), (0.4, -1.1, 2.0), (3.0, 0.2, -2.9)] {
             let t = Pose::from_parts(

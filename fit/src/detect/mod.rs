@@ -24,7 +24,10 @@ pub mod vote;
 
 pub use model::PpfModel;
 pub use scene::DetectScene;
-pub use verify::{verify, Evidence};
+pub use verify::{verify, Effort, Evidence};
+
+/// Coarsely ranked hypotheses refined fully, per detection asked for.
+pub const FINE_PER_DETECTION: usize = 2;
 
 use crate::math::Pose;
 use crate::sdf::MeshSdf;
@@ -124,7 +127,10 @@ impl DetectParams {
             return bad("ref_stride", "must be at least 1");
         }
         if self.max_clusters == 0 || self.max_detections == 0 {
-            return bad("max_clusters", "max_clusters and max_detections must be at least 1");
+            return bad(
+                "max_clusters",
+                "max_clusters and max_detections must be at least 1",
+            );
         }
         for (f, v) in [
             ("cluster_t_rel", self.cluster_t_rel),
@@ -139,9 +145,11 @@ impl DetectParams {
         if self.gates_m.iter().any(|g| !(g.is_finite() && *g > 0.0)) {
             return bad("gates_m", "must be finite and positive");
         }
-        if !(0.0..=1.0).contains(&self.min_support) || !(0.0..=1.0).contains(&self.max_violation)
-        {
-            return bad("min_support", "min_support and max_violation must lie in [0, 1]");
+        if !(0.0..=1.0).contains(&self.min_support) || !(0.0..=1.0).contains(&self.max_violation) {
+            return bad(
+                "min_support",
+                "min_support and max_violation must lie in [0, 1]",
+            );
         }
         Ok(())
     }
@@ -157,7 +165,8 @@ pub struct Detection {
     /// The evidence at the refined pose.
     pub evidence: Evidence,
     /// Score in [0, 1] (BOP results' `score`): the supported share of the rendered,
-    /// unoccluded model, less twice the violated share.
+    /// unoccluded model, less twice the violated share; below the best detection's, scaled by
+    /// the share of its evidence rank, so scores order as the ranking does.
     pub score: f64,
 }
 
@@ -171,9 +180,24 @@ pub fn detect(
     params: &DetectParams,
 ) -> Vec<Detection> {
     let clusters = vote::vote(model, scene, params);
+    // Every cluster refined coarsely and ranked by its evidence; the best few refined fully.
+    let mut coarse: Vec<(usize, Evidence)> = clusters
+        .iter()
+        .take(params.max_clusters)
+        .enumerate()
+        .filter_map(|(i, c)| {
+            verify::refine_and_verify(model, sdf, &c.pose, scene, params, Effort::Coarse)
+                .map(|ev| (i, ev))
+        })
+        .collect();
+    coarse.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()).then(a.0.cmp(&b.0)));
     let mut out: Vec<Detection> = Vec::new();
-    for c in clusters.iter().take(params.max_clusters) {
-        let Some(ev) = verify::refine_and_verify(model, sdf, &c.pose, scene, params) else {
+    for (i, ev) in coarse
+        .iter()
+        .take(FINE_PER_DETECTION * params.max_detections)
+    {
+        let Some(ev) = verify::refine_and_verify(model, sdf, &ev.pose, scene, params, Effort::Fine)
+        else {
             continue;
         };
         if !ev.accepted(params) {
@@ -181,18 +205,24 @@ pub fn detect(
         }
         out.push(Detection {
             pose: ev.pose,
-            votes: c.votes,
+            votes: clusters[*i].votes,
             evidence: ev,
             score: ev.score(),
         });
     }
     out.sort_by(|a, b| b.evidence.rank().total_cmp(&a.evidence.rank()));
+    // Scores ordered as the ranking: a later detection's score is scaled by its rank's share
+    // of the best one's, so a reader that keeps the best-scored rows keeps the best-ranked.
+    let best_rank = out.first().map_or(1.0, |d| d.evidence.rank().max(1e-9));
+    for d in &mut out {
+        d.score *= (d.evidence.rank() / best_rank).clamp(0.0, 1.0);
+    }
     let mut kept: Vec<Detection> = Vec::new();
     let t_gate = params.cluster_t_rel * model.diameter();
     for d in out {
-        let dup = kept.iter().any(|k| {
-            crate::metrics::add_s_sampled(sdf, &k.pose, &d.pose, 300) < t_gate
-        });
+        let dup = kept
+            .iter()
+            .any(|k| crate::metrics::add_s_sampled(sdf, &k.pose, &d.pose, 300) < t_gate);
         if !dup {
             kept.push(d);
         }

@@ -36,7 +36,7 @@ pub struct Evidence {
     pub occluded: usize,
     /// Share of the model's surface samples more than `free_space_m` below the plane.
     pub below_plane: f64,
-    /// E_depth over the inliers of the finest gate (m²), as the tracker computes it.
+    /// E_depth over the inliers of the last gate used (m²), as the tracker computes it.
     pub energy: f64,
     /// Points within the finest gate.
     pub inliers: usize,
@@ -103,6 +103,15 @@ fn points_near(scene: &DetectScene<'_>, centre: &Vec3, radius: f64, max: usize) 
     near.into_iter().step_by(step).collect()
 }
 
+/// How hard [`refine_and_verify`] works.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effort {
+    /// The two coarse gates on a few hundred points: enough to rank hypotheses.
+    Coarse,
+    /// Every gate, then the two finest again on the points gathered around the result.
+    Fine,
+}
+
 /// Refines `init` on E_depth and measures the evidence at the result; `None` when too few
 /// scene points lie near the hypothesis.
 pub fn refine_and_verify(
@@ -111,36 +120,45 @@ pub fn refine_and_verify(
     init: &Pose,
     scene: &DetectScene<'_>,
     params: &DetectParams,
+    effort: Effort,
 ) -> Option<Evidence> {
     let radius = 0.6 * model.diameter();
     let mut pose = *init;
     let mut inliers = 0;
-    let mut energy = 0.0;
-    // Twice: the second pass gathers the points again around the refined pose.
-    for gates in [&params.gates_m[..], &params.gates_m[1..]] {
+    let passes: &[(&[f64], usize)] = match effort {
+        Effort::Coarse => &[(&params.gates_m[..2], 300)],
+        // The second pass gathers the points again around the refined pose.
+        Effort::Fine => &[(&params.gates_m[..], 1000), (&params.gates_m[1..], 1000)],
+    };
+    let mut pts = Vec::new();
+    for (gates, max) in passes {
         let c = pose.transform_point(&model.centre().into()).coords;
-        let pts = points_near(scene, &c, radius, 1500);
+        pts = points_near(scene, &c, radius, *max);
         if pts.len() < MIN_POINTS {
             return None;
         }
         let r = solve_lm_schedule(sdf, &pose, &pts, &LmOptions::default(), gates);
         pose = r.pose;
         inliers = r.inliers;
-        let gate = params.gates_m[2];
-        let inl: Vec<Vec3> = pts
-            .iter()
-            .filter(|p| {
-                sdf.closest_world(&pose, p)
-                    .is_some_and(|c| c.signed_distance().abs() < gate)
-            })
-            .copied()
-            .collect();
-        energy = if inl.is_empty() {
-            f64::INFINITY
-        } else {
-            crate::energy::e_depth(sdf, &pose, &inl)
-        };
     }
+    let gate = *passes
+        .last()
+        .map_or(&params.gates_m[..], |p| p.0)
+        .last()
+        .unwrap_or(&0.01);
+    let inl: Vec<Vec3> = pts
+        .iter()
+        .filter(|p| {
+            sdf.closest_world(&pose, p)
+                .is_some_and(|c| c.signed_distance().abs() < gate)
+        })
+        .copied()
+        .collect();
+    let energy = if inl.is_empty() {
+        f64::INFINITY
+    } else {
+        crate::energy::e_depth(sdf, &pose, &inl)
+    };
     let mut ev = verify(model, sdf, &pose, scene, params);
     ev.energy = energy;
     ev.inliers = inliers;
@@ -186,7 +204,9 @@ pub fn verify(
                 if let Some(pl) = &scene.plane {
                     let pc = k.back_project(u as f64, v as f64, zm);
                     let pw = view.camera.pose.transform_point(&pc.into()).coords;
-                    if pl.distance(&pw).abs() <= scene.plane_m && (zm - zr).abs() <= params.support_m {
+                    if pl.distance(&pw).abs() <= scene.plane_m
+                        && (zm - zr).abs() <= params.support_m
+                    {
                         // The model's surface lies on the table here: says nothing.
                         continue;
                     }
@@ -206,7 +226,9 @@ pub fn verify(
         let pts = model.points();
         let below = pts
             .iter()
-            .filter(|p| pl.distance(&pose.transform_point(&(**p).into()).coords) < -params.free_space_m)
+            .filter(|p| {
+                pl.distance(&pose.transform_point(&(**p).into()).coords) < -params.free_space_m
+            })
             .count();
         ev.below_plane = below as f64 / pts.len().max(1) as f64;
     }

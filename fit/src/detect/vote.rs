@@ -4,7 +4,7 @@
 //! al.'s flag). The peak of each accumulator is one pose; the poses are clustered and the
 //! clusters' votes summed.
 
-use super::feature::{alpha, ppf, pose_from_alpha, to_canonical};
+use super::feature::{alpha, pose_from_alpha, ppf, to_canonical};
 use super::model::{subsample_oriented, PpfModel};
 use super::scene::DetectScene;
 use super::DetectParams;
@@ -137,7 +137,10 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
                         }
                     }
                 }
-                let (best, &votes) = acc.iter().enumerate().max_by_key(|(k, v)| (**v, usize::MAX - k))?;
+                let (best, &votes) = acc
+                    .iter()
+                    .enumerate()
+                    .max_by_key(|(k, v)| (**v, usize::MAX - k))?;
                 if votes < 3 {
                     return None;
                 }
@@ -158,7 +161,11 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
 /// Greedy pose clustering (Drost et al.): best-voted first, each pose joins the first cluster
 /// whose seed is within the translation (of the model centre) and rotation thresholds, or
 /// seeds a new one. A cluster's pose is its seed; its votes are the sum of its members'.
-pub fn cluster(hyps: &mut [Hypothesis], model: &PpfModel, params: &DetectParams) -> Vec<Hypothesis> {
+pub fn cluster(
+    hyps: &mut [Hypothesis],
+    model: &PpfModel,
+    params: &DetectParams,
+) -> Vec<Hypothesis> {
     hyps.sort_by(|a, b| b.votes.total_cmp(&a.votes));
     let t_gate = params.cluster_t_rel * model.diameter();
     let c = model.centre();
@@ -166,7 +173,8 @@ pub fn cluster(hyps: &mut [Hypothesis], model: &PpfModel, params: &DetectParams)
     for h in hyps.iter() {
         let ch = h.pose.transform_point(&c.into()).coords;
         match out.iter_mut().find(|(s, cs)| {
-            (cs - ch).norm() < t_gate && s.pose.rotation.angle_to(&h.pose.rotation) < params.cluster_r_rad
+            (cs - ch).norm() < t_gate
+                && s.pose.rotation.angle_to(&h.pose.rotation) < params.cluster_r_rad
         }) {
             Some((s, _)) => s.votes += h.votes,
             None => out.push((*h, ch)),
