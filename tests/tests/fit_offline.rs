@@ -155,9 +155,16 @@ fn an_offline_fit_of_a_live_recording_reproduces_its_poses_exactly() {
     let s = fit(&rec, &out, None, Some(1.5));
     let from = s.from_sequence.expect("a snapshot restored");
     let resumed = poses(&out);
+    // The first set the live run fitted after the snapshot's (on a loaded machine the live
+    // daemon may have skipped sets, so not necessarily `from + 1`).
+    let next = live
+        .iter()
+        .filter_map(|p| p["sequence"].as_u64())
+        .find(|s| *s > from)
+        .expect("live sets after the snapshot");
     assert_eq!(
         resumed.first().map(|p| p["sequence"].as_u64()),
-        Some(Some(from + 1))
+        Some(Some(next))
     );
     assert_eq!(
         resumed.len(),
@@ -168,7 +175,7 @@ fn an_offline_fit_of_a_live_recording_reproduces_its_poses_exactly() {
     // Objects restored where the live run had them: the first resumed set within 5 mm.
     let live_next = live
         .iter()
-        .find(|p| p["sequence"].as_u64() == Some(from + 1))
+        .find(|p| p["sequence"].as_u64() == Some(next))
         .unwrap();
     for (a, b) in live_next["objects"]
         .as_array()
