@@ -8,6 +8,7 @@
 //! | [`fusion`] | back-projection, world frame, workspace crop, point budget |
 //! | [`budget`] | the tracker's control loop: point budget and LM pass cap per set, to keep up |
 //! | [`hand_shape`] | the subject's hand shape: collected, estimated in the hand worker, frozen |
+//! | [`detect_worker`] | the object detector beside the tracker: start-up, re-detection, evidence checks |
 //! | [`init`] | the automatic initialiser for objects standing on the table |
 //! | [`tracker`] | the tracker as a task: `new`, `process` a set, `postprocess`, `stop`; no IPC, an injected clock |
 //! | [`record`] | a set's recording messages, the configuration's metadata, `/fit/state` snapshots |
@@ -22,6 +23,7 @@
 pub mod assembler;
 pub mod budget;
 pub mod config;
+pub mod detect_worker;
 pub mod foxglove_msgs;
 pub mod fusion;
 pub mod hand_shape;

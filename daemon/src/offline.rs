@@ -38,7 +38,7 @@ use crate::config::{ConfigError, Resolved};
 use crate::logger::{LogSender, Logger, LoggerOptions, LoggerStats, StartOptions};
 use crate::pipeline::{fusion_for, Frame, PipelineFlags, Set};
 use crate::record::Snapshot;
-use crate::stats::{mean_max, MeanMax, RunStats};
+use crate::stats::{mean_max, p50_max, MeanMax, P50Max, RunStats};
 use crate::tracker::{
     Models, Replayed, TrackInput, TrackOutput, Tracker, TrackerError, TrackerSetup, WorkerMode,
 };
@@ -109,6 +109,15 @@ pub struct FitSummary {
     pub hand_acquisitions: u64,
     /// Tracks replaced after a check.
     pub hand_switches: u64,
+    /// Object detections run (start-up, after loss, after failed checks).
+    #[serde(default)]
+    pub object_detections: u64,
+    /// Their time (ms): median and maximum.
+    #[serde(default)]
+    pub object_detect_ms: P50Max,
+    /// Detections that replaced a tracked or lost pose.
+    #[serde(default)]
+    pub object_redetections: u64,
 }
 
 /// Why a recording could not be fitted.
@@ -385,6 +394,9 @@ struct PosesRecord {
     /// Absent in recordings of older daemons; `null` when nothing was taken.
     #[serde(default, deserialize_with = "present_or_null")]
     worker_taken: Option<Option<String>>,
+    /// Absent in older recordings, `null` without a detector.
+    #[serde(default)]
+    detect_taken: Option<bool>,
 }
 
 /// `Some(None)` for an explicit `null`, `None` (via `default`) for an absent key.
@@ -780,6 +792,7 @@ fn replayed(p: &PosesRecord, cfg: &Resolved, from_snapshot: bool) -> Replayed {
         } else {
             p.worker_taken.as_ref().map(Option::is_some)
         },
+        detect_taken: if from_snapshot { None } else { p.detect_taken },
     }
 }
 
@@ -998,6 +1011,9 @@ impl FitSummary {
             reinits: st.reinits,
             hand_acquisitions: st.hand_acquisitions,
             hand_switches: st.hand_switches,
+            object_detections: st.object_detections,
+            object_detect_ms: p50_max(&st.object_detect_ms),
+            object_redetections: st.object_redetections,
         }
     }
 }

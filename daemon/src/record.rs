@@ -382,6 +382,7 @@ fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) 
         "max_passes": r.work.passes,
         "passes": r.passes,
         "worker_taken": r.worker_taken,
+        "detect_taken": t.detects().then_some(r.detect_taken),
     })
     .to_string()
 }

@@ -57,6 +57,24 @@ pub fn mean_max(xs: &[f64]) -> MeanMax {
     }
 }
 
+/// Median and maximum (ms), nearest rank (all 0 for an empty sample).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct P50Max {
+    /// Median.
+    pub p50: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// [`P50Max`] of a sample, by the one percentile definition ([`quantiles`]).
+pub fn p50_max(xs: &[f64]) -> P50Max {
+    let q = quantiles(xs);
+    P50Max {
+        p50: q.p50,
+        max: q.max,
+    }
+}
+
 /// The names of the latency stages, in pipeline order (each from the set's capture time).
 pub const STAGES: [&str; 6] = [
     "received",
@@ -137,6 +155,12 @@ pub struct RunStats {
     pub hand_switches: u64,
     /// The subject's hand shape and where it stands.
     pub hand_shape: HandShapeReport,
+    /// Object detections run.
+    pub object_detections: u64,
+    /// Their times (ms).
+    pub object_detect_ms: Vec<f64>,
+    /// Detections that replaced a tracked or lost pose.
+    pub object_redetections: u64,
 }
 
 /// Where the subject's shape estimate stands (lower-case names in JSON).
@@ -287,6 +311,16 @@ pub struct Summary {
     /// The subject's hand shape.
     #[serde(default)]
     pub hand_shape: HandShapeReport,
+    /// Object detections run (start-up, after loss, after failed checks).
+    #[serde(default)]
+    pub object_detections: u64,
+    /// Their time (ms): median and maximum.
+    #[serde(default)]
+    pub object_detect_ms: P50Max,
+    /// Detections that replaced a tracked or lost pose (after loss, or a pose the depth
+    /// contradicted).
+    #[serde(default)]
+    pub object_redetections: u64,
     /// MCAP files written.
     pub mcap_paths: Vec<String>,
     /// The first MCAP file.

@@ -33,11 +33,13 @@ use dexrig_ipc_schema::{
 
 use crate::budget::{Budget, Work};
 use crate::config::Resolved;
+use crate::detect_worker::{DetectJob, DetectRunner, DetectWorker, OwnedDepth, Want};
 use crate::fusion::{Fusion, FusionStats};
 use crate::hand_shape::{shape_accepted, Done, FindResult, Job, ShapeProgress};
 use crate::logger::LogItem;
 use crate::pipeline::{PipelineFlags, Set};
 use crate::stats::RunStats;
+use dexrig_fit::detect::DetectParams;
 
 /// A model whose checked surface points are seen through more often than this share is
 /// contradicted by free space (see [`dexrig_fit::freespace`]). Measured on the sim: the true
@@ -61,6 +63,11 @@ const CHECK_EVERY_SETS: u64 = 10;
 /// in the daemon (`bench accuracy --hand-scale 0.9`) the tracks started palm-for-back were
 /// replaced by searches 62–72 mm away scoring 0.06–0.35 better.
 const CHECK_MARGIN: f64 = 0.02;
+/// The object detector checks the tracked poses every this many sets (off the tracking
+/// thread: a check renders each model once per camera) ...
+const DETECT_CHECK_EVERY_SETS: u64 = 5;
+/// ... and detects an object whose pose failed this many checks in a row.
+const DETECT_BAD_CHECKS: u32 = 3;
 const CHECK_GAP_M: f64 = 0.02;
 
 /// Errors building the tracker.
@@ -75,6 +82,9 @@ pub enum TrackerError {
     /// The hand worker thread.
     #[error("hand worker thread: {0}")]
     Worker(std::io::Error),
+    /// The object detector.
+    #[error("{0}")]
+    Detector(crate::detect_worker::DetectWorkerError),
     /// A snapshot that does not fit this configuration.
     #[error("snapshot: {0}")]
     Snapshot(String),
@@ -187,6 +197,8 @@ pub struct Replayed {
     /// Whether the hand worker's result was taken on this set (`None`: not recorded; a
     /// result is taken on the set after its job).
     pub worker_taken: Option<bool>,
+    /// Whether the object detector's result was taken on this set (`None`: not recorded).
+    pub detect_taken: Option<bool>,
 }
 
 /// One set given to [`Tracker::process`].
@@ -242,6 +254,8 @@ pub struct SetReport {
     pub keypoints: Option<[Vec3; 21]>,
     /// The hand worker's result taken on this set: `find`, `check` or `shape`.
     pub worker_taken: Option<&'static str>,
+    /// The object detector's result was taken on this set.
+    pub detect_taken: bool,
     /// Re-initialisations this set.
     pub reinits: u64,
     /// The fit's own time (ms): the only field two runs of the same sets may differ in.
@@ -516,6 +530,18 @@ pub struct Tracker<'m> {
     checks_left: u32,
     next_check: u64,
     stamps: Stamps,
+    /// The object detector (none with `--init-from-truth`: truth, then the table initialiser).
+    detector: DetectWorker,
+    det_params: DetectParams,
+    det_busy: bool,
+    /// Per object: detect it on the next job (after loss).
+    det_want: Vec<bool>,
+    /// Per object: checks failed in a row.
+    det_bad: Vec<u32>,
+    /// Per object: it had a pose once (a later detection is a re-detection).
+    det_posed: Vec<bool>,
+    /// The set from which the next check is sent.
+    det_next_check: u64,
 }
 
 impl<'m> Tracker<'m> {
@@ -581,6 +607,23 @@ impl<'m> Tracker<'m> {
         } else {
             HandWorker::None
         };
+        let detector = if flags.init_from_truth {
+            DetectWorker::None
+        } else {
+            let solver_threads = if cfg.solver.threads == 0 {
+                std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+            } else {
+                cfg.solver.threads
+            };
+            // Live, beside the tracker on half the cores; in lockstep, on the solver's.
+            let threads = match worker {
+                WorkerMode::Thread => (solver_threads / 2).max(1),
+                WorkerMode::Lockstep => solver_threads,
+            };
+            let runner = DetectRunner::new(cfg, threads, Arc::clone(&clock))
+                .map_err(TrackerError::Detector)?;
+            DetectWorker::start(worker, runner).map_err(TrackerError::Detector)?
+        };
         let budget = Budget::new(cfg.budget);
         let shape = ShapeProgress::new(&cfg.hand);
         let offset_ns = clock.realtime_offset_ns();
@@ -638,17 +681,30 @@ impl<'m> Tracker<'m> {
             checks_left: 0,
             next_check: 0,
             stamps: Stamps::default(),
+            det_params: detector.params(),
+            detector,
+            det_busy: false,
+            det_want: vec![false; n],
+            det_bad: vec![0; n],
+            det_posed: cfg.objects.iter().map(|o| o.initial.is_some()).collect(),
+            det_next_check: 0,
         })
     }
 
     /// Ends the hand worker (waits for a job in flight). The tracker fits nothing after it.
     pub fn stop(&mut self) {
         self.worker.stop();
+        self.detector.stop();
     }
 
     /// Its flags.
     pub fn flags(&self) -> PipelineFlags {
         self.flags
+    }
+
+    /// Whether the object detector runs (not with `--init-from-truth`).
+    pub fn detects(&self) -> bool {
+        self.detector.enabled()
     }
 
     /// The objects' poses while no joint tracker holds them (m, world).
@@ -686,6 +742,11 @@ impl<'m> Tracker<'m> {
             *done = None;
         }
         self.acq_busy = false;
+        self.detector.forget();
+        self.det_busy = false;
+        self.det_want.iter_mut().for_each(|w| *w = false);
+        self.det_bad.iter_mut().for_each(|b| *b = 0);
+        self.det_next_check = 0;
         self.shape.restore(shape);
         if let Ok(mut st) = self.stats.lock() {
             st.hand_shape = self.shape.report().clone();
@@ -716,6 +777,7 @@ impl<'m> Tracker<'m> {
         r.work = work;
         r.reinits = 0;
         r.worker_taken = None;
+        r.detect_taken = false;
         self.take_truth(input.truth, set);
         r.slot = set_slot(set);
         // Fuse: the ingest thread already back-projected and cropped each frame.
@@ -723,7 +785,11 @@ impl<'m> Tracker<'m> {
         r.fusion = self.fusion.combine_to(&parts, work.points, &mut self.cloud);
         self.stamps.fused = self.clock.monotonic_ns();
         self.seed_from_truth();
-        r.reinits += self.seed_objects_on_table();
+        r.reinits += if self.detector.enabled() {
+            self.detect_take(set.sequence, input.replayed, r)
+        } else {
+            self.seed_objects_on_table()
+        };
         let acquired_now = self.hand_worker_step(set, &parts, input.replayed, r);
         if acquired_now {
             if let Ok(mut st) = self.stats.lock() {
@@ -744,6 +810,7 @@ impl<'m> Tracker<'m> {
             None => self.object_poses.clone(),
         };
         r.reinits += self.handle_loss(set.sequence, r);
+        self.detect_send(set);
         self.send_check(set, &parts);
         let t_shape0 = self.clock.monotonic_ns();
         self.shape_step(&parts, r);
@@ -817,6 +884,164 @@ impl<'m> Tracker<'m> {
             }
         }
         posed
+    }
+
+    /// The object detector's result, on the set it is taken: poses objects that had none,
+    /// replaces a tracked (or lost) pose by a better-supported detection, and counts the
+    /// checks that failed. Returns the objects posed for the first time.
+    fn detect_take(&mut self, seq: u64, replayed: Option<Replayed>, r: &mut SetReport) -> u64 {
+        let taken = replayed.and_then(|p| p.detect_taken);
+        let Some(done) = self.detector.take(taken) else {
+            if taken == Some(true) {
+                tracing::warn!(
+                    "set {seq}: the recording took an object detector result here, and this run has none: the fit departs from the recording"
+                );
+            }
+            return 0;
+        };
+        r.detect_taken = true;
+        self.det_busy = false;
+        self.det_next_check = seq + DETECT_CHECK_EVERY_SETS;
+        let params = self.det_params;
+        let mut posed = 0;
+        let mut redetected = 0;
+        let mut times = Vec::new();
+        for (k, res) in done
+            .objects
+            .iter()
+            .enumerate()
+            .take(self.object_poses.len())
+        {
+            if let Some(e) = &res.checked {
+                if res.bad(&params) {
+                    self.det_bad[k] += 1;
+                    tracing::debug!(
+                        "set {}: {} fails its check ({} in a row): {:.0} % supported, {:.0} % seen through, {} visible",
+                        done.seq,
+                        self.cfg.objects[k].name,
+                        self.det_bad[k],
+                        e.support() * 100.0,
+                        e.violation() * 100.0,
+                        e.visible()
+                    );
+                } else if e.visible() >= crate::detect_worker::MIN_VISIBLE {
+                    self.det_bad[k] = 0;
+                }
+            }
+            let Some(ms) = res.detect_ms else { continue };
+            times.push(ms);
+            self.det_bad[k] = 0;
+            let had = res.checked.map(|e| e.pose);
+            match res.replacement(&self.models.sdfs[k], had) {
+                Some(d) => {
+                    tracing::info!(
+                        "set {seq}: {} detected on set {} in {ms:.0} ms ({:.0} % of it supported, {} votes){}",
+                        self.cfg.objects[k].name,
+                        done.seq,
+                        d.evidence.support() * 100.0,
+                        d.votes,
+                        match res.checked {
+                            Some(e) => format!(
+                                ": replaces its pose (rank {:.0} against {:.0})",
+                                d.evidence.rank(),
+                                e.rank()
+                            ),
+                            None => String::new(),
+                        }
+                    );
+                    self.object_poses[k] = Some(d.pose);
+                    self.object_health[k].reset();
+                    if let Some(h) = self.joint.as_mut().and_then(|t| t.object_health.get_mut(k)) {
+                        h.reset();
+                    }
+                    self.lost_run_obj[k] = 0;
+                    self.free_run_obj[k] = 0;
+                    if self.det_posed[k] {
+                        redetected += 1;
+                    } else {
+                        posed += 1;
+                    }
+                    self.det_posed[k] = true;
+                    self.det_want[k] = false;
+                }
+                None => {
+                    if had.is_some() {
+                        // The pose it has is the best supported: keep it.
+                        self.det_want[k] = false;
+                    }
+                    tracing::debug!(
+                        "set {seq}: {} detection on set {} in {ms:.0} ms: {}",
+                        self.cfg.objects[k].name,
+                        done.seq,
+                        if res.found.is_some() {
+                            "no better pose than the tracked one"
+                        } else {
+                            "not found"
+                        }
+                    );
+                }
+            }
+        }
+        if let Ok(mut st) = self.stats.lock() {
+            st.object_detections += times.len() as u64;
+            st.object_detect_ms.extend(times);
+            st.object_redetections += redetected;
+        }
+        posed
+    }
+
+    /// Hands the object detector a job when it is idle: objects without a pose (or lost) to
+    /// detect, and every `DETECT_CHECK_EVERY_SETS` sets the tracked poses to check (an object
+    /// that failed the checks before is detected at once if it fails this one too).
+    fn detect_send(&mut self, set: &Set) {
+        if !self.detector.enabled() || self.det_busy {
+            return;
+        }
+        let poses = self.object_poses.clone();
+        let want: Vec<Want> = (0..poses.len())
+            .map(|k| {
+                if self.det_want[k] || poses[k].is_none() {
+                    Want::Detect
+                } else if self.det_bad[k] + 1 >= DETECT_BAD_CHECKS {
+                    Want::DetectIfBad
+                } else {
+                    Want::Check
+                }
+            })
+            .collect();
+        let check_now = set.sequence >= self.det_next_check && poses.iter().any(Option::is_some);
+        if !(check_now || want.contains(&Want::Detect)) {
+            return;
+        }
+        let depth = set
+            .frames
+            .iter()
+            .enumerate()
+            .filter_map(|(i, f)| {
+                let f = f.as_ref()?;
+                Some(OwnedDepth {
+                    camera: i,
+                    depth: f.frame.depth.clone(),
+                    stride_px: f.frame.header.stride_px as usize,
+                    unit_m: f64::from(f.frame.header.depth_unit_m),
+                })
+            })
+            .collect();
+        let hand = self
+            .joint
+            .as_ref()
+            .map(|t| t.hand.posed.vertices.clone())
+            .unwrap_or_default();
+        let job = DetectJob {
+            seq: set.sequence,
+            depth,
+            hand,
+            poses,
+            want,
+        };
+        if self.detector.send(job) {
+            self.det_busy = true;
+        }
     }
 
     /// Hand acquisition: takes the worker's result, or hands it this set's unexplained
@@ -1274,6 +1499,11 @@ impl<'m> Tracker<'m> {
                 } else {
                     cfg.objects[k].initial
                 };
+                // The detector is asked (its pose replaces the lost one, or the configured one
+                // when it explains the depth better).
+                if self.detector.enabled() {
+                    self.det_want[k] = true;
+                }
                 reinit += 1;
             }
         }
