@@ -8,6 +8,7 @@
 //! | [`grasp`] | the scripted grasp (hand, forearm, can) with ground truth |
 //! | [`synth`] | synthetic multi-camera observations and trajectories ([`synth::SimRig`]) |
 //! | [`noise`] | the D415 depth noise model and stereo edge artefacts |
+//! | [`placement`] | the table objects' placement (`--objects-pose`): stable resting poses from the convex hull, seeded resting, touching and leaning placements |
 //! | [`scene`] | the sim scene, defined once: hand, objects, grasp, cameras, truth, renders |
 //!
 //! Units: metres; poses `T_world_x`. Deterministic: the same seed gives the same depth on
@@ -15,5 +16,6 @@
 
 pub mod grasp;
 pub mod noise;
+pub mod placement;
 pub mod scene;
 pub mod synth;

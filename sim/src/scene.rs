@@ -14,6 +14,7 @@ use dexrig_fit::render::{render_depth, DepthImage, RenderItem};
 use dexrig_fit::sdf::MeshSdf;
 
 use crate::grasp::{forearm_mesh, grasp_script_at, hand_with_forearm, GraspScript, GRASP_FRAMES};
+use crate::placement::{Keepout, Placed, Placement, TableObject};
 use crate::synth::{table_mesh, table_pose};
 
 pub use dexrig_rig::cameras::{sim_cameras, sim_serial};
@@ -134,6 +135,8 @@ pub struct SimScene {
     table: Mesh,
     script: GraspScript,
     spec: SceneSpec,
+    placement: Placement,
+    placed: Vec<Placed>,
 }
 
 /// Loads a YCB scan, standing it on the table at `(x, y)` turned by `deg` about world z.
@@ -197,6 +200,17 @@ impl SimScene {
     /// A hand scale outside 0.8–1.2, a WebXR hand file that is missing or invalid (named), a
     /// YCB file that exists but does not load (named), or a failed BVH build.
     pub fn with_spec(spec: &SceneSpec) -> Result<Self, SceneError> {
+        Self::with_placement(spec, Placement::default())
+    }
+
+    /// Like [`SimScene::with_spec`], the table objects (every object but the grasped can)
+    /// placed by `placement` ([`crate::placement::place`]): upright (the scene's own poses,
+    /// the same as [`SimScene::with_spec`]), resting or random, seeded. The truth
+    /// ([`SimScene::object_poses`]) is the placed poses.
+    ///
+    /// # Errors
+    /// As [`SimScene::with_spec`].
+    pub fn with_placement(spec: &SceneSpec, placement: Placement) -> Result<Self, SceneError> {
         if !(spec.hand_scale.is_finite() && (0.8..=1.2).contains(&spec.hand_scale)) {
             return Err(SceneError::HandScale(spec.hand_scale));
         }
@@ -269,6 +283,7 @@ impl SimScene {
                 }
             }
         }
+        let placed = place_table_objects(&mut objects, placement, spec.side)?;
         let can = &objects[0];
         let can_sdf = MeshSdf::new(&can.mesh, &can.name)?;
         let script = grasp_script_at(&model, &shaped, &can_sdf, can.rest, GRASP_FRAMES);
@@ -281,7 +296,19 @@ impl SimScene {
             table: table_mesh(),
             script,
             spec: spec.clone(),
+            placement,
+            placed,
         })
+    }
+
+    /// How the table objects were placed ([`SimScene::with_placement`]).
+    pub fn placement(&self) -> Placement {
+        self.placement
+    }
+
+    /// How each object was placed, in scene order (the grasped can first, always upright).
+    pub fn placed(&self) -> &[Placed] {
+        &self.placed
     }
 
     /// The scene's specification.
@@ -373,6 +400,76 @@ impl SimScene {
         });
         render_depth(self.camera(i), &items, img);
     }
+}
+
+/// Places `objects[1..]` (the table objects; the first, the grasped can, stays) by
+/// `placement`, keeping clear of the can at rest and of its path when lifted and handed over
+/// (12 cm up, 10 cm along +y, −y for a left hand: [`crate::grasp`]); how each was placed, the
+/// can first, with indices of other objects in scene order.
+fn place_table_objects(
+    objects: &mut [SceneObject],
+    placement: Placement,
+    side: Side,
+) -> Result<Vec<Placed>, SceneError> {
+    let Some((can, table)) = objects.split_first_mut() else {
+        return Ok(Vec::new());
+    };
+    let axis = can.rest.translation.vector;
+    let radius = can
+        .mesh
+        .vertices()
+        .iter()
+        .map(|v| {
+            let p = can.rest * nalgebra::Point3::from(*v);
+            (p.x - axis.x).hypot(p.y - axis.y)
+        })
+        .fold(0.0, f64::max);
+    let m = if side == Side::Left { -1.0 } else { 1.0 };
+    let (lo, _) = can.mesh.bounds();
+    let keep = [
+        Keepout {
+            from: [axis.x, axis.y],
+            to: [axis.x, axis.y],
+            radius,
+            above_z: f64::MIN,
+        },
+        // Lifted: the hand around it, from a little below the can's lifted bottom.
+        Keepout {
+            from: [axis.x, axis.y],
+            to: [axis.x, axis.y + 0.10 * m],
+            radius,
+            above_z: (can.rest * nalgebra::Point3::from(lo)).z.max(0.0) + 0.12 - 0.03,
+        },
+    ];
+    let inputs: Vec<TableObject<'_>> = table
+        .iter()
+        .map(|o| TableObject {
+            mesh: &o.mesh,
+            upright: o.rest,
+        })
+        .collect();
+    let poses = crate::placement::place(&inputs, &keep, placement)?;
+    let mut placed = vec![Placed::Upright];
+    for (o, (pose, how)) in table.iter_mut().zip(poses) {
+        o.rest = pose;
+        placed.push(match how {
+            Placed::Touching { index, other } => Placed::Touching {
+                index,
+                other: other + 1,
+            },
+            Placed::Leaning {
+                index,
+                on,
+                tilt_rad,
+            } => Placed::Leaning {
+                index,
+                on: on + 1,
+                tilt_rad,
+            },
+            h => h,
+        });
+    }
+    Ok(placed)
 }
 
 /// Depth (m) to millimetres with rounding, saturating at 0 and 65535, as the sim publishes it.
