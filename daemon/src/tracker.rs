@@ -68,6 +68,9 @@ const CHECK_MARGIN: f64 = 0.02;
 const DETECT_CHECK_EVERY_SETS: u64 = 5;
 /// ... and detects an object whose pose failed this many checks in a row.
 const DETECT_BAD_CHECKS: u32 = 3;
+/// An object the detector did not find is tried again this many sets later (each try costs
+/// the detector a second or more).
+const DETECT_RETRY_SETS: u64 = 10;
 const CHECK_GAP_M: f64 = 0.02;
 
 /// Errors building the tracker.
@@ -542,6 +545,9 @@ pub struct Tracker<'m> {
     det_posed: Vec<bool>,
     /// The set from which the next check is sent.
     det_next_check: u64,
+    /// Per object: after a detection that found nothing, the set from which it is tried
+    /// again.
+    det_retry_at: Vec<u64>,
 }
 
 impl<'m> Tracker<'m> {
@@ -688,6 +694,7 @@ impl<'m> Tracker<'m> {
             det_bad: vec![0; n],
             det_posed: cfg.objects.iter().map(|o| o.initial.is_some()).collect(),
             det_next_check: 0,
+            det_retry_at: vec![0; n],
         })
     }
 
@@ -747,6 +754,7 @@ impl<'m> Tracker<'m> {
         self.det_want.iter_mut().for_each(|w| *w = false);
         self.det_bad.iter_mut().for_each(|b| *b = 0);
         self.det_next_check = 0;
+        self.det_retry_at.iter_mut().for_each(|r| *r = 0);
         self.shape.restore(shape);
         if let Ok(mut st) = self.stats.lock() {
             st.hand_shape = self.shape.report().clone();
@@ -968,6 +976,8 @@ impl<'m> Tracker<'m> {
                     if had.is_some() {
                         // The pose it has is the best supported: keep it.
                         self.det_want[k] = false;
+                    } else if res.found.is_none() {
+                        self.det_retry_at[k] = seq + DETECT_RETRY_SETS;
                     }
                     tracing::debug!(
                         "set {seq}: {} detection on set {} in {ms:.0} ms: {}",
@@ -1000,7 +1010,8 @@ impl<'m> Tracker<'m> {
         let poses = self.object_poses.clone();
         let want: Vec<Want> = (0..poses.len())
             .map(|k| {
-                if self.det_want[k] || poses[k].is_none() {
+                if (self.det_want[k] || poses[k].is_none()) && set.sequence >= self.det_retry_at[k]
+                {
                     Want::Detect
                 } else if self.det_bad[k] + 1 >= DETECT_BAD_CHECKS {
                     Want::DetectIfBad
