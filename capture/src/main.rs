@@ -137,7 +137,7 @@ struct Args {
     /// Exact depth instead of D415-like noise (sim).
     #[arg(long)]
     no_noise: bool,
-    /// Noise seed (sim).
+    /// Noise seed (sim), and the placement seed of --objects-pose resting and random.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Also publish ground truth on `[<rig>/]dexrig/sim/truth` (sim: hand parameters,
@@ -175,6 +175,12 @@ struct Args {
     /// scans missing from the data folder).
     #[arg(long, value_parser = ["builtin", "ycb"])]
     objects: Option<String>,
+    /// How the sim places its table objects (not the grasped can): `upright` (standing as
+    /// always, the default), `resting` (each in one of its mesh's stable resting poses, a box
+    /// on its side, a drill on its back, turned and shifted by --seed) or `random` (resting,
+    /// plus one pair touching or one object leaning on another).
+    #[arg(long, value_parser = ["upright", "resting", "random"])]
+    objects_pose: Option<String>,
     /// After the sim's handover the hand leaves every view for 1 s, then the grasp starts
     /// again (an 11 s loop): a tracker must find the hand again.
     #[arg(long)]
@@ -381,9 +387,10 @@ fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Re
             || args.hand_scale.is_some()
             || args.side.is_some()
             || args.objects.is_some()
+            || args.objects_pose.is_some()
             || args.hand_leaves)
     {
-        bail!("--hold-at, --hand-model, --hand-scale, --side, --objects and --hand-leaves are for --source sim");
+        bail!("--hold-at, --hand-model, --hand-scale, --side, --objects, --objects-pose and --hand-leaves are for --source sim");
     }
     if args.device.is_some() && !matches!(args.source, SourceKind::V4l) {
         bail!(
@@ -439,10 +446,33 @@ fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Re
                 },
                 hand_leaves: args.hand_leaves,
             };
-            let mut src =
-                SimSource::with_scene(index as usize, s.fps, !args.no_noise, args.seed, &spec)?;
+            let placement = dexrig_capture::sim::Placement {
+                mode: args
+                    .objects_pose
+                    .as_deref()
+                    .and_then(dexrig_capture::sim::ObjectsPose::parse)
+                    .unwrap_or_default(),
+                seed: args.seed,
+            };
+            let mut src = SimSource::with_placement(
+                index as usize,
+                s.fps,
+                !args.no_noise,
+                args.seed,
+                &spec,
+                placement,
+            )?;
             for (i, source) in src.scene().object_sources().iter().enumerate() {
                 tracing::info!("sim object {i}: {}", source);
+            }
+            if placement.mode != dexrig_capture::sim::ObjectsPose::Upright {
+                for (i, how) in src.scene().placed().iter().enumerate() {
+                    tracing::info!(
+                        "sim object {i} placed ({}, seed {}): {how:?}",
+                        placement.mode.name(),
+                        placement.seed
+                    );
+                }
             }
             if let Some(t) = args.hold_at {
                 src = src.hold_at(t)?;

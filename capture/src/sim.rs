@@ -11,6 +11,7 @@ use dexrig_sim::noise::{D415Noise, Rng};
 
 use crate::source::{FrameMeta, Source, SourceError, SourceInfo};
 
+pub use dexrig_sim::placement::{ObjectsPose, Placement};
 pub use dexrig_sim::scene::{
     data_dir, quantise_mm, sim_cameras, sim_serial, SceneError, SceneObject, SceneSpec, SimHand,
     SimObjects, SimScene, HAND_AWAY_FRAMES, SIM_YCB_OBJECTS,
@@ -49,6 +50,22 @@ impl SimSource {
         seed: u64,
         spec: &SceneSpec,
     ) -> Result<Self, SourceError> {
+        Self::with_placement(index, fps, noise, seed, spec, Placement::default())
+    }
+
+    /// Like [`SimSource::with_scene`], the table objects placed by `placement`
+    /// ([`SimScene::with_placement`]; upright is [`SimSource::with_scene`]).
+    ///
+    /// # Errors
+    /// An index outside the rig, or a scene that cannot be built.
+    pub fn with_placement(
+        index: usize,
+        fps: f64,
+        noise: bool,
+        seed: u64,
+        spec: &SceneSpec,
+        placement: Placement,
+    ) -> Result<Self, SourceError> {
         let camera = sim_cameras()
             .into_iter()
             .nth(index)
@@ -56,7 +73,7 @@ impl SimSource {
                 serial: sim_serial(index),
                 message: "the sim rig has cameras 0–7".into(),
             })?;
-        let scene = SimScene::with_spec(spec).map_err(|e| SourceError::Device {
+        let scene = SimScene::with_placement(spec, placement).map_err(|e| SourceError::Device {
             serial: camera.serial.clone(),
             message: e.to_string(),
         })?;

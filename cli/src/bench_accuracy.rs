@@ -12,7 +12,7 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use dexrig_capture::sim::{SceneSpec, SimHand, SimObjects, SimScene};
+use dexrig_capture::sim::{ObjectsPose, Placement, SceneSpec, SimHand, SimObjects, SimScene};
 use dexrig_fit::hand::Side;
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
@@ -37,6 +37,10 @@ pub struct AccuracyOptions {
     pub load: usize,
     /// The daemon estimates the subject's hand shape (`[hand] estimate_shape`).
     pub estimate_shape: bool,
+    /// How the sim places the table objects (`--objects-pose`).
+    pub objects_pose: ObjectsPose,
+    /// The placement seed (`--seed`; unused when upright).
+    pub seed: u64,
 }
 
 /// Mean, 90th percentile, max.
@@ -109,6 +113,10 @@ pub struct AccuracyReport {
     pub side: String,
     /// Where each object's mesh came from (scan path or built-in stand-in).
     pub source: Vec<String>,
+    /// How the sim placed the table objects: `upright`, `resting` or `random`.
+    pub objects_pose: String,
+    /// The placement seed (unused when upright).
+    pub seed: u64,
     /// Pose sets scored.
     pub sets: u64,
     /// Processes: real (`dexrig-capture` × 8 and `dexrig-fitd`).
@@ -193,7 +201,13 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         objects: SimObjects::Ycb,
         hand_leaves: true,
     };
-    let scene = SimScene::with_spec(&scene_spec)?;
+    let scene = SimScene::with_placement(
+        &scene_spec,
+        Placement {
+            mode: o.objects_pose,
+            seed: o.seed,
+        },
+    )?;
     let work = std::env::temp_dir().join(format!("dexrig-accuracy-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&work);
     let side = if o.side == Side::Left {
@@ -204,6 +218,8 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     let spec = RigSpec {
         init_from_truth: o.init_truth,
         scene: scene_spec.clone(),
+        objects_pose: o.objects_pose,
+        seed: o.seed,
         tracker_hand: format!(
             "side = {side:?}\nmodel = \"builtin\"\nestimate_shape = {}\n",
             o.estimate_shape
@@ -453,6 +469,8 @@ impl<'a> Scorer<'a> {
             }
             .into(),
             source: self.scene.object_sources(),
+            objects_pose: self.scene.placement().mode.name().into(),
+            seed: self.scene.placement().seed,
             sets: self.sets,
             mode: "processes: 8 dexrig-capture --source sim --prerender, dexrig-fitd".into(),
             load: 0,

@@ -53,6 +53,10 @@ pub struct RigDemoOptions {
     pub depth_every: u32,
     /// Replace an existing recording.
     pub force: bool,
+    /// How the sim places the table objects (`--objects-pose`).
+    pub objects_pose: dexrig_capture::sim::ObjectsPose,
+    /// The placement seed (`--seed`; unused when upright).
+    pub seed: u64,
 }
 
 /// The demo's summary: the daemon's, plus how the frames were made.
@@ -260,7 +264,11 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         objects: dexrig_capture::sim::SimObjects::Ycb,
         hand_leaves: false,
     };
-    let scene = dexrig_capture::sim::SimScene::with_spec(&scene_spec)?;
+    let placement = dexrig_capture::sim::Placement {
+        mode: opts.objects_pose,
+        seed: opts.seed,
+    };
+    let scene = dexrig_capture::sim::SimScene::with_placement(&scene_spec, placement)?;
     let sources = scene.object_sources();
     let scans = sources.iter().all(|s| !s.starts_with("builtin:"));
     let side = if opts.side == dexrig_fit::hand::Side::Left {
@@ -274,6 +282,8 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         init_from_truth: opts.init_truth,
         depth_every: opts.depth_every,
         scene: scene_spec,
+        objects_pose: opts.objects_pose,
+        seed: opts.seed,
         tracker_hand: format!("side = {side:?}\nmodel = \"builtin\"\n"),
         // One file (renamed into place at the end): no rotation.
         extra_config: format!(
@@ -335,7 +345,7 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     Ok(RigDemoSummary {
         daemon,
         source: format!(
-            "{}, hand {}, objects {}",
+            "{}, hand {}, objects {}{}",
             if opts.live {
                 "sim-live"
             } else {
@@ -346,6 +356,11 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
                 "YCB scans".to_owned()
             } else {
                 format!("with built-in stand-ins ({})", sources.join(", "))
+            },
+            if placement.mode == dexrig_capture::sim::ObjectsPose::Upright {
+                String::new()
+            } else {
+                format!(", {} (seed {})", placement.mode.name(), placement.seed)
             }
         ),
         frames_late,

@@ -110,9 +110,19 @@ struct SceneArgs {
     /// restarts) them from the sim's truth service.
     #[arg(long, default_value = "none", value_parser = ["truth", "none"])]
     init: String,
+    /// How the sim places its table objects (not the grasped can): `upright` (standing, as
+    /// always), `resting` (each in one of its stable resting poses: a box on its side, the
+    /// drill on its back; turned and shifted by --seed) or `random` (resting, plus one pair
+    /// touching or one object leaning on another).
+    #[arg(long, default_value = "upright", value_parser = ["upright", "resting", "random"])]
+    objects_pose: String,
 }
 
 impl SceneArgs {
+    fn objects_pose(&self) -> dexrig_capture::sim::ObjectsPose {
+        dexrig_capture::sim::ObjectsPose::parse(&self.objects_pose).unwrap_or_default()
+    }
+
     fn hand(&self) -> anyhow::Result<dexrig_capture::sim::SimHand> {
         dexrig_capture::sim::SimHand::parse(&self.hand_model)
             .ok_or_else(|| anyhow::anyhow!("--hand-model {}", self.hand_model))
@@ -162,7 +172,8 @@ struct DemoArgs {
     /// Offline: frames to simulate (30 fps; 300 = 10 s), 1–100000.
     #[arg(long, default_value_t = 300, value_parser = flag::frames)]
     frames: usize,
-    /// Seed of the simulated depth noise.
+    /// Seed of the simulated depth noise (offline), and of the placement with --objects-pose
+    /// resting or random (which then seeds the sim cameras' noise too).
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Exact depth instead of D415-like noise.
@@ -431,6 +442,10 @@ enum BenchCommand {
         /// sets, then freezes it; `fixed`: it keeps its model's own shape.
         #[arg(long, default_value = "estimate", value_parser = ["estimate", "fixed"])]
         shape: String,
+        /// Seed of the placement with --objects-pose resting or random (which then seeds the
+        /// sim cameras' noise too).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -593,6 +608,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 init_truth: a.scene.init == "truth",
                 depth_every: a.depth_every,
                 force: a.force,
+                objects_pose: a.scene.objects_pose(),
+                seed: a.seed,
             })?;
             if a.json {
                 print_json(&s)?;
@@ -906,6 +923,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seconds,
             load,
             shape,
+            seed,
             json,
         }) => {
             let r = dexrig::bench_accuracy::run(&dexrig::bench_accuracy::AccuracyOptions {
@@ -916,6 +934,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 seconds,
                 load,
                 estimate_shape: shape == "estimate",
+                objects_pose: scene.objects_pose(),
+                seed,
             })?;
             if json {
                 print_json(&r)?;

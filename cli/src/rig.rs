@@ -41,6 +41,13 @@ pub struct RigSpec {
     pub hold_at_s: Option<f64>,
     /// What the sim cameras render (hand model, size, side, objects).
     pub scene: dexrig_capture::sim::SceneSpec,
+    /// How the sim places its table objects (`dexrig-capture --objects-pose`; default
+    /// upright, the scene as always).
+    pub objects_pose: dexrig_capture::sim::ObjectsPose,
+    /// The placement seed (`dexrig-capture --seed`, which also seeds the cameras' noise),
+    /// passed only when `objects_pose` is not upright, so an upright rig's frames stay as they
+    /// were (the capture's own default noise seed).
+    pub seed: u64,
     /// The `[hand]` lines of the daemon's config: the model the tracker fits.
     pub tracker_hand: String,
     /// Extra command-line arguments of `dexrig-fitd`.
@@ -70,6 +77,8 @@ impl RigSpec {
             init_from_truth: true,
             hold_at_s: None,
             scene: dexrig_capture::sim::SceneSpec::default(),
+            objects_pose: dexrig_capture::sim::ObjectsPose::Upright,
+            seed: 0,
             tracker_hand: "side = \"right\"\nmodel = \"builtin\"\n".into(),
             daemon_args: Vec::new(),
             daemon_wrapper: Vec::new(),
@@ -327,6 +336,20 @@ pub fn scene_args(scene: &dexrig_capture::sim::SceneSpec) -> Vec<String> {
     args
 }
 
+/// The capture flags that place the sim's table objects: none when upright (the default),
+/// else `--objects-pose MODE --seed N`.
+pub fn placement_args(mode: dexrig_capture::sim::ObjectsPose, seed: u64) -> Vec<String> {
+    if mode == dexrig_capture::sim::ObjectsPose::Upright {
+        return Vec::new();
+    }
+    vec![
+        "--objects-pose".into(),
+        mode.name().into(),
+        "--seed".into(),
+        seed.to_string(),
+    ]
+}
+
 /// The daemon configuration of the simulated demo rig.
 pub fn sim_config(spec: &RigSpec) -> String {
     let logging = match &spec.mcap {
@@ -571,6 +594,7 @@ impl RigRun {
             cmd.args(["--hold-at", &t.to_string()]);
         }
         cmd.args(scene_args(&self.spec.scene));
+        cmd.args(placement_args(self.spec.objects_pose, self.spec.seed));
         let child = cmd.spawn().map_err(|e| {
             anyhow::anyhow!(
                 "{}: {e}",
