@@ -5,9 +5,9 @@
 //! The objects to find come from a BOP `test_targets` file, or by default from the object ids
 //! of the scene's `scene_gt.json` (its ids only, as BOP's targets give them: the poses are
 //! never read). Each image's depth becomes one [`DetectScene`] (the camera frame is the world
-//! frame); each target object is detected in it by [`dexrig_fit::detect::detect`], and up to
-//! `max(inst_count, 3)` scored rows are written per target, best first (BOP keeps the best
-//! `inst_count` per target).
+//! frame); the image's targets are detected in it together by
+//! [`dexrig_fit::detect::detect_objects`] (no depth explains two objects), and up to
+//! `inst_count` scored rows are written per target, best first.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -15,7 +15,9 @@ use std::time::Instant;
 
 use dexrig_fit::camera::{Camera, Intrinsics};
 use dexrig_fit::detect::scene::SceneOptions;
-use dexrig_fit::detect::{detect, DetectParams, DetectScene, PpfModel};
+use dexrig_fit::detect::{
+    detect_objects, DetectParams, DetectScene, PpfModel, Target as DetectTarget,
+};
 use dexrig_fit::freespace::DepthView;
 use dexrig_fit::math::{rotation_row_major, Pose};
 use dexrig_fit::mesh::MeshUnits;
@@ -210,9 +212,12 @@ pub fn run(opts: &DetectOptions, out: &Path) -> Result<DetectSummary, DetectCmdE
             stride_px: depth.width as usize,
             unit_m: cam.depth_scale_mm / 1000.0,
         }];
-        let scene = DetectScene::from_views(&views, &SceneOptions::default());
+        let mut scene = DetectScene::from_views(&views, &SceneOptions::default());
         let first_row = rows.len();
         let build_before = build_s;
+        // The models first (built once, not in the image's time), then every target of the
+        // image detected together, so no depth explains two objects.
+        let mut wanted: Vec<(&Target, &Model)> = Vec::new();
         for t in ts {
             let model = models.entry(t.obj_id).or_insert_with(|| {
                 let b = Instant::now();
@@ -226,25 +231,32 @@ pub fn run(opts: &DetectOptions, out: &Path) -> Result<DetectSummary, DetectCmdE
                 build_s += b.elapsed().as_secs_f64();
                 m
             });
-            let model = match model {
-                Ok(m) => m,
-                Err(e) => {
-                    reports.push(TargetReport {
-                        im_id: *im_id,
-                        obj_id: t.obj_id,
-                        rows: 0,
-                        best_score: 0.0,
-                        error: Some(format!("field 'obj_id': {e}")),
-                    });
-                    continue;
-                }
-            };
-            let params = DetectParams {
-                max_detections: (t.inst_count as usize).max(3),
-                ..opts.params
-            };
-            let found = detect(&model.ppf, &model.sdf, &scene, &params);
-            for d in &found {
+            if let Err(e) = model {
+                reports.push(TargetReport {
+                    im_id: *im_id,
+                    obj_id: t.obj_id,
+                    rows: 0,
+                    best_score: 0.0,
+                    error: Some(format!("field 'obj_id': {e}")),
+                });
+            }
+        }
+        for t in ts {
+            if let Some(Ok(m)) = models.get(&t.obj_id) {
+                wanted.push((t, m));
+            }
+        }
+        let targets_here: Vec<DetectTarget<'_>> = wanted
+            .iter()
+            .map(|(t, m)| DetectTarget {
+                model: &m.ppf,
+                sdf: &m.sdf,
+                instances: t.inst_count as usize,
+            })
+            .collect();
+        let found_all = detect_objects(&targets_here, &mut scene, &opts.params);
+        for ((t, _), found) in wanted.iter().zip(&found_all) {
+            for d in found {
                 let tm = d.pose.translation.vector * 1000.0;
                 rows.push(Estimate {
                     scene_id: sid,

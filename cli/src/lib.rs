@@ -20,6 +20,7 @@
 //! | [`rig`] | launches a simulated rig (daemon + capture processes) |
 //! | [`bench`] | `dexrig bench …` |
 //! | [`bench_accuracy`] | `dexrig bench accuracy`: the tracker against a foreign hand and YCB scans |
+//! | [`bench_detect`] | `dexrig bench detect`: the detector on the real frame and on lying / touching scenes |
 //! | [`bench_latency`] | `dexrig bench latency`: the pipeline as processes, per-stage latency |
 //! | [`bench_refine`] | `dexrig bench refine`: refinement on generated scenes (small, glossy, occluded) |
 //! | [`bench_transport`] | `dexrig bench transport`: shared memory vs a Unix socket |
@@ -29,6 +30,7 @@
 
 pub mod bench;
 pub mod bench_accuracy;
+pub mod bench_detect;
 pub mod bench_latency;
 pub mod bench_refine;
 pub mod bench_sim_render;

@@ -316,6 +316,24 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The global detector (what `dexrig detect` runs) on the real YCB-Video frame and on
+    /// generated table-top scenes of YCB scans lying, touching and leaning (the sim's resting
+    /// and random placements): objects found, ADD-S detected and refined, refinement trials
+    /// from 2 cm / 10° off, time per image.
+    Detect {
+        /// Generated scenes per placement mode (resting, random), 0–1000.
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(0..=1000))]
+        seeds: u64,
+        /// Refinement trials per object and scene, 0–10000.
+        #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=10000))]
+        trials: u64,
+        /// Rayon threads, 1–256 (results do not depend on it).
+        #[arg(long, default_value_t = 2, value_parser = flag::threads)]
+        threads: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Iterations and time to converge: Levenberg–Marquardt vs gradient descent.
     Solve {
         /// Mesh (.obj/.ply, metres) or builtin:NAME.
@@ -845,6 +863,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 print_json(&r)?;
             } else {
                 dexrig::bench_refine::print(&r);
+            }
+        }
+        Command::Bench(BenchCommand::Detect {
+            seeds,
+            trials,
+            threads,
+            json,
+        }) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads.max(1))
+                .build()?;
+            let r = pool.install(|| {
+                dexrig::bench_detect::run(&dexrig::bench_detect::DetectBenchOptions {
+                    seeds,
+                    trials: trials as usize,
+                    params: Default::default(),
+                })
+            })?;
+            if json {
+                print_json(&r)?;
+            } else {
+                dexrig::bench_detect::print(&r);
             }
         }
         Command::Bench(BenchCommand::Solve {

@@ -4,7 +4,9 @@
 
 use dexrig_fit::camera::{Camera, Intrinsics};
 use dexrig_fit::detect::scene::SceneOptions;
-use dexrig_fit::detect::{detect, verify, vote, DetectParams, DetectScene, PpfModel};
+use dexrig_fit::detect::{
+    detect, detect_objects, verify, vote, DetectParams, DetectScene, PpfModel, Target,
+};
 use dexrig_fit::freespace::DepthView;
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::mesh::{shapes, Mesh};
@@ -108,6 +110,7 @@ fn voting_on_the_models_own_samples_finds_the_pose_exactly() {
             normals: model.normals().iter().map(|n| truth.rotation * n).collect(),
             plane: None,
             plane_m: 0.0,
+            explained: Vec::new(),
         };
         let clusters = vote::vote(&model, &scene, &params);
         let top = clusters.first().expect("a hypothesis");
@@ -232,4 +235,51 @@ fn detection_is_the_same_for_any_thread_count() {
     let (a, b) = (run(1), run(3));
     assert!(!a.is_empty());
     assert_eq!(a, b);
+}
+
+#[test]
+fn objects_detected_together_do_not_share_depth() {
+    // A thin marker-like rod lies beside the can: alone, the rod fits as well onto a strip of
+    // the can's side as onto itself; detected together, the can takes its own depth first and
+    // the rod is found where it lies.
+    let (_, can) = box_and_can();
+    let rod = shapes::cylinder_mesh(0.009, 0.12, 24, 4);
+    let cam = camera();
+    let can_pose = pose([0.1, 0.05, 0.07], 0.0, 0.0, 0.0);
+    let rod_pose = pose([-0.08, -0.05, 0.009], std::f64::consts::FRAC_PI_2, 0.0, 0.7);
+    let depth = render(&cam, &[(&can, can_pose), (&rod, rod_pose)], 0.001, 5);
+    let views = [view(&cam, &depth)];
+    let params = DetectParams::default();
+    let can_model = PpfModel::build(&can, "can", &params).unwrap();
+    let can_sdf = MeshSdf::new(&can, "can").unwrap();
+    let rod_model = PpfModel::build(&rod, "rod", &params).unwrap();
+    let rod_sdf = MeshSdf::new(&rod, "rod").unwrap();
+    let mut scene = DetectScene::from_views(&views, &SceneOptions::default());
+    let targets = [
+        Target {
+            model: &rod_model,
+            sdf: &rod_sdf,
+            instances: 1,
+        },
+        Target {
+            model: &can_model,
+            sdf: &can_sdf,
+            instances: 1,
+        },
+    ];
+    let found = detect_objects(&targets, &mut scene, &params);
+    for ((d, truth), name) in found.iter().zip([rod_pose, can_pose]).zip(["rod", "can"]) {
+        let sdf = if name == "rod" { &rod_sdf } else { &can_sdf };
+        let best = d.first().unwrap_or_else(|| panic!("{name}: not found"));
+        let e = add_s(sdf, &best.pose, &truth);
+        assert!(e < 0.003, "{name}: ADD-S {:.1} mm: {best:?}", e * 1e3);
+    }
+    // What the can explains is set apart: its pixels, and no voting point left on it.
+    assert!(scene.explained.iter().flatten().any(|e| *e));
+    let inv = can_pose.inverse();
+    assert!(scene.points.iter().all(|p| {
+        can_sdf
+            .closest_within(&inv.transform_point(&(*p).into()).coords, 0.005)
+            .is_none()
+    }));
 }

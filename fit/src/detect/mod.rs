@@ -91,8 +91,8 @@ impl Default for DetectParams {
         Self {
             sample_rel: 0.05,
             angle_bins: 30,
-            ref_stride: 5,
-            max_clusters: 24,
+            ref_stride: 8,
+            max_clusters: 12,
             max_detections: 3,
             cluster_t_rel: 0.1,
             cluster_r_rad: 0.35,
@@ -231,4 +231,83 @@ pub fn detect(
         }
     }
     kept
+}
+
+/// One object to find in a scene with others ([`detect_objects`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Target<'a> {
+    /// Its PPF model.
+    pub model: &'a PpfModel,
+    /// Its SDF.
+    pub sdf: &'a MeshSdf,
+    /// Instances to find at most.
+    pub instances: usize,
+}
+
+/// Detects several objects in one scene, so that no depth explains two of them: each object's
+/// candidates are found ([`detect`]); then, best rank first over all objects, a candidate is
+/// verified again against the depth not yet explained and, if still accepted, taken, and the
+/// pixels and points it explains are set apart ([`DetectScene::explain`]). An object left
+/// without a detection is detected once more on what is left. Returns the detections per
+/// target, best first. Deterministic.
+pub fn detect_objects(
+    targets: &[Target<'_>],
+    scene: &mut DetectScene<'_>,
+    params: &DetectParams,
+) -> Vec<Vec<Detection>> {
+    let mut out: Vec<Vec<Detection>> = vec![Vec::new(); targets.len()];
+    let mut pending: Vec<(usize, Detection)> = Vec::new();
+    for (k, t) in targets.iter().enumerate() {
+        let p = DetectParams {
+            max_detections: t.instances.max(1) + 1,
+            ..*params
+        };
+        pending.extend(
+            detect(t.model, t.sdf, scene, &p)
+                .into_iter()
+                .map(|d| (k, d)),
+        );
+    }
+    for retry in [false, true] {
+        if retry {
+            for (k, t) in targets.iter().enumerate() {
+                if out[k].is_empty() {
+                    let p = DetectParams {
+                        max_detections: t.instances.max(1),
+                        ..*params
+                    };
+                    pending.extend(
+                        detect(t.model, t.sdf, scene, &p)
+                            .into_iter()
+                            .map(|d| (k, d)),
+                    );
+                }
+            }
+        }
+        pending.sort_by(|a, b| {
+            b.1.evidence
+                .rank()
+                .total_cmp(&a.1.evidence.rank())
+                .then(a.0.cmp(&b.0))
+        });
+        for (k, d) in std::mem::take(&mut pending) {
+            let t = &targets[k];
+            if out[k].len() >= t.instances.max(1) {
+                continue;
+            }
+            let mut ev = verify(t.model, t.sdf, &d.pose, scene, params);
+            ev.energy = d.evidence.energy;
+            ev.inliers = d.evidence.inliers;
+            if !ev.accepted(params) {
+                continue;
+            }
+            scene.explain(t.sdf, &d.pose, params.support_m);
+            out[k].push(Detection {
+                evidence: ev,
+                score: ev.score(),
+                ..d
+            });
+        }
+    }
+    out
 }

@@ -72,6 +72,9 @@ pub struct DetectScene<'a> {
     pub plane: Option<Plane>,
     /// Points within this (m) of `plane` belong to it.
     pub plane_m: f64,
+    /// Per view, per pixel (row-major): explained by an object already accepted, so it says
+    /// nothing for or against another ([`DetectScene::explain`]); empty: nothing explained.
+    pub explained: Vec<Vec<bool>>,
 }
 
 /// Depth (m) of pixel (u, v), `None` without a return.
@@ -141,6 +144,7 @@ impl<'a> DetectScene<'a> {
             normals,
             plane: None,
             plane_m: opts.plane_m,
+            explained: Vec::new(),
         };
         if opts.remove_plane {
             scene.plane = dominant_plane(&scene.points, opts.plane_m, opts.plane_min_share)
@@ -165,6 +169,54 @@ impl<'a> DetectScene<'a> {
         }
         self.points.truncate(j);
         self.normals.truncate(j);
+    }
+
+    /// Whether pixel `px` of view `view` is explained by an accepted object.
+    pub fn is_explained(&self, view: usize, px: usize) -> bool {
+        self.explained
+            .get(view)
+            .and_then(|m| m.get(px))
+            .copied()
+            .unwrap_or(false)
+    }
+
+    /// Marks what `mesh` (its `vertices` and `faces`, object frame) at `pose` explains: the
+    /// pixels whose depth lies within `tol` (m) of its rendered surface, and the voting points
+    /// within `tol` of that surface (dropped).
+    pub fn explain(&mut self, sdf: &crate::sdf::MeshSdf, pose: &crate::math::Pose, tol: f64) {
+        let item = crate::render::RenderItem {
+            vertices: sdf.vertices(),
+            faces: sdf.faces(),
+            pose: *pose,
+        };
+        let mut img = crate::render::DepthImage::empty(0, 0);
+        if self.explained.len() != self.views.len() {
+            self.explained = self
+                .views
+                .iter()
+                .map(|v| vec![false; v.camera.intrinsics.pixel_count()])
+                .collect();
+        }
+        for (vi, view) in self.views.iter().enumerate() {
+            crate::render::render_depth(view.camera, &[item], &mut img);
+            let w = view.camera.intrinsics.width as usize;
+            for (i, z) in img.data.iter().enumerate() {
+                if *z <= 0.0 {
+                    continue;
+                }
+                let (u, v) = (i % w, i / w);
+                if let Some(zm) = depth_at(view, u, v) {
+                    if (zm - f64::from(*z)).abs() <= tol {
+                        self.explained[vi][i] = true;
+                    }
+                }
+            }
+        }
+        let inv = pose.inverse();
+        self.retain(|p| {
+            let q = inv.transform_point(&(*p).into()).coords;
+            sdf.closest_within(&q, tol).is_none()
+        });
     }
 
     /// Number of points that vote.

@@ -69,10 +69,13 @@ impl Evidence {
         (self.support() - 2.0 * self.violation() - self.below_plane).clamp(0.0, 1.0)
     }
 
-    /// The ranking among hypotheses of one object: supported pixels, less twice the violated
-    /// ones and the sunk share, so a pose showing more agreeing surface wins.
+    /// The ranking among hypotheses: supported pixels weighted by the supported share, less
+    /// five times the violated ones, scaled down by the sunk share. A pose showing more
+    /// agreeing surface wins, but not one that buys a larger silhouette with free-space
+    /// violations (an object fitted onto part of a bigger one).
     pub fn rank(&self) -> f64 {
-        (self.supported as f64 - 2.0 * self.violated as f64) * (1.0 - self.below_plane)
+        (self.supported as f64 * self.support() - 5.0 * self.violated as f64)
+            * (1.0 - self.below_plane)
     }
 
     /// Whether the evidence accepts the pose.
@@ -184,7 +187,7 @@ pub fn verify(
         pose: *pose,
     };
     let mut img = DepthImage::empty(0, 0);
-    for view in &scene.views {
+    for (vi, view) in scene.views.iter().enumerate() {
         render_depth(view.camera, &[item], &mut img);
         let k = view.camera.intrinsics;
         let w = k.width as usize;
@@ -197,7 +200,7 @@ pub fn verify(
                 let Some(&raw) = view.depth.get(v * view.stride_px + u) else {
                     continue;
                 };
-                if raw == 0 {
+                if raw == 0 || scene.is_explained(vi, v * w + u) {
                     continue;
                 }
                 let zm = f64::from(raw) * view.unit_m;

@@ -102,12 +102,13 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
                     vec![u32::MAX; n_model * n_alpha],
                     Vec::new(),
                     Vec::new(),
+                    Vec::<u32>::new(),
                 )
             },
-            |(acc, sum, flag, near, keys), &r| {
-                acc.iter_mut().for_each(|a| *a = 0);
-                sum.iter_mut().for_each(|a| *a = 0.0);
-                flag.iter_mut().for_each(|f| *f = u32::MAX);
+            |(acc, sum, flag, near, keys, touched), &r| {
+                // Only the cells this reference voted in are cleared afterwards (clearing the
+                // whole accumulator per reference cost more than the voting).
+                touched.clear();
                 let (sr, nr) = (pts[r], nrm[r]);
                 let canon = to_canonical(&sr, &nr);
                 grid.within(&pts, &sr, diameter, near);
@@ -130,6 +131,9 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
                             let bin = ((a / two_pi * n_alpha as f64) as usize).min(n_alpha - 1);
                             let cell = e.point as usize * n_alpha + bin;
                             if flag[cell] != i as u32 {
+                                if acc[cell] == 0 {
+                                    touched.push(cell as u32);
+                                }
                                 flag[cell] = i as u32;
                                 acc[cell] += 1;
                                 sum[cell] += a;
@@ -137,16 +141,32 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
                         }
                     }
                 }
-                let (best, &votes) = acc
-                    .iter()
-                    .enumerate()
-                    .max_by_key(|(k, v)| (**v, usize::MAX - k))?;
+                let mut best = (0usize, 0u32);
+                for &c in touched.iter() {
+                    let c = c as usize;
+                    let v = acc[c];
+                    if v > best.1 || (v == best.1 && c < best.0) {
+                        best = (c, v);
+                    }
+                }
+                let (best, votes) = best;
+                let mean_alpha = if votes > 0 {
+                    sum[best] / f64::from(votes)
+                } else {
+                    0.0
+                };
+                for &c in touched.iter() {
+                    let c = c as usize;
+                    acc[c] = 0;
+                    sum[c] = 0.0;
+                    flag[c] = u32::MAX;
+                }
                 if votes < 3 {
                     return None;
                 }
                 let mp = best / n_alpha;
                 // The mean α of the peak's votes, not its bin's centre: exact for exact data.
-                let a = sum[best] / f64::from(votes);
+                let a = mean_alpha;
                 Some(Hypothesis {
                     pose: pose_from_alpha(&canon, model.canonical(mp), a),
                     votes: f64::from(votes),
