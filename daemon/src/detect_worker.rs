@@ -41,7 +41,7 @@ const OTHER_OBJECT_M: f64 = 0.01;
 /// hidden by the hand or out of view is neither confirmed nor refused.
 pub const MIN_VISIBLE: usize = 40;
 /// A detection replaces a posed object only when its rank beats the pose's own by this share
-/// (of the pose's rank, at least 20 pixels' worth) and it lies this far (ADD-S, m) from it.
+/// (of the pose's rank, at least 20 pixels' worth) and it lies this far (ADD, m) from it.
 const RANK_MARGIN: f64 = 0.1;
 const REPLACE_GAP_M: f64 = 0.01;
 
@@ -109,7 +109,11 @@ impl ObjectResult {
         };
         let own = ev.rank();
         let better = d.evidence.rank() > own + (RANK_MARGIN * own.abs()).max(20.0);
-        let apart = dexrig_fit::metrics::add_s_sampled(sdf, &d.pose, &pose, 300) > REPLACE_GAP_M;
+        // ADD, not ADD-S: a box a quarter turn off is only a few mm off by ADD-S. A pose
+        // onto a symmetry of the tracked one is apart, and it ranks no better.
+        let v = sdf.vertices();
+        let sample: Vec<Vec3> = v.iter().step_by((v.len() / 300).max(1)).copied().collect();
+        let apart = dexrig_fit::metrics::add(&sample, &d.pose, &pose) > REPLACE_GAP_M;
         (better && apart).then_some(d)
     }
 }

@@ -6,12 +6,12 @@
 //! ([`crate::offline`], a recording) run the same code.
 //!
 //! **What makes a run repeatable.** Everything that feeds the poses is a function of the sets
-//! given, except two things a live run decides by the clock: the work per set (the control
-//! loop of [`crate::budget`]) and the set on which the hand worker's result is taken (it runs
-//! beside the tracker). Both are recorded on `/fit/poses` (`budget_points`, `max_passes`,
-//! `worker_taken`); [`Replayed`] hands them back, and [`WorkerMode::Lockstep`] runs the worker's
-//! jobs in the tracker's thread and delivers each result on the recorded set (or, with no
-//! record, on the next set).
+//! given, except what a live run decides by the clock: the work per set (the control loop of
+//! [`crate::budget`]) and the sets on which the hand worker's and the object detector's
+//! results are taken (both run beside the tracker). All are recorded on `/fit/poses`
+//! (`budget_points`, `max_passes`, `worker_taken`, `detect_taken`); [`Replayed`] hands them
+//! back, and [`WorkerMode::Lockstep`] runs both workers' jobs in the tracker's thread and
+//! delivers each result on the recorded set (or, with no record, on the next set).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
@@ -733,6 +733,9 @@ impl<'m> Tracker<'m> {
         shape: crate::stats::HandShapeReport,
     ) {
         self.drop_hand();
+        for (p, o) in self.det_posed.iter_mut().zip(&objects) {
+            *p |= o.is_some();
+        }
         self.object_poses = objects;
         self.hand_init = hand;
         for h in &mut self.object_health {
@@ -1333,11 +1336,11 @@ impl<'m> Tracker<'m> {
             "objects tracked alone".to_owned()
         } else {
             format!(
-                "objects without a pose yet (the table initialiser found no fitting cluster{}): {}",
+                "objects without a pose yet ({}): {}",
                 if self.flags.init_from_truth {
-                    ", or no truth yet"
+                    "no truth yet, and the table initialiser found no fitting cluster"
                 } else {
-                    ""
+                    "the detector is running or found none yet"
                 },
                 unposed.join(", ")
             )
@@ -1498,7 +1501,8 @@ impl<'m> Tracker<'m> {
         for k in 0..n {
             if self.lost_run_obj[k] >= cfg.solver.reinit_after {
                 self.lost_run_obj[k] = 0;
-                // Back to the configured pose, truth, or the table initialiser.
+                // Back to the configured pose or truth (then the table initialiser), or none: the
+                // detector poses it.
                 self.object_health[k].reset();
                 if let Some(t) = self.joint.as_mut() {
                     if let Some(h) = t.object_health.get_mut(k) {

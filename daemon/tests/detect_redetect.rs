@@ -1,7 +1,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 //! The object detector in the tracker task (lockstep, set by set, sim sets rendered
 //! in-process, the YCB scene held at 1 s of the grasp: can, cracker box and drill on the table,
-//! the hand approaching): a box configured a quarter turn from how it lies is noticed by its
+//! the hand approaching): a box configured a quarter turn (about a horizontal axis) from how it
+//! lies is noticed by its
 //! evidence checks (free space seen through, surface without depth) and re-detected; objects
 //! without any pose are detected at start-up. The hand starts from its true pose through
 //! `[hand] initial_params`, so no truth enters the tracker (`--init-from-truth` keeps truth,
@@ -58,8 +59,9 @@ fn config(initial: &[Option<Pose>], hand_params: &[f64; 51]) -> dexrig_fitd::con
 }
 
 /// Runs `sets` sets, the objects configured at `perturb[k] * truth` (`None`: no pose);
-/// returns per set each object's ADD-S (mm; `None`: no pose), and the run's counters.
-fn run(perturb: &[Option<Pose>], sets: u64) -> (Vec<Vec<Option<f64>>>, RunStats) {
+/// returns per set each object's ADD-S (mm; `None`: no pose), the run's counters, and per set
+/// the box's ADD (mm; infinite without a pose).
+fn run(perturb: &[Option<Pose>], sets: u64) -> (Vec<Vec<Option<f64>>>, RunStats, Vec<f64>) {
     let spec = SceneSpec {
         objects: SimObjects::Ycb,
         ..SceneSpec::default()
@@ -75,11 +77,16 @@ fn run(perturb: &[Option<Pose>], sets: u64) -> (Vec<Vec<Option<f64>>>, RunStats)
     let (hand, _) = cams[0].truth(0);
     let truth = cams[0].scene().object_poses(HELD_SLOT);
     assert_eq!(truth.len(), 3);
-    // Perturbations in the object's own frame.
+    // Perturbations in the world frame, about the object's origin.
     let initial: Vec<Option<Pose>> = perturb
         .iter()
         .zip(&truth)
-        .map(|(d, t)| d.map(|d| t * d))
+        .map(|(d, t)| {
+            d.map(|d| {
+                let at = Pose::from_parts(t.translation, nalgebra::UnitQuaternion::identity());
+                at * d * at.inverse() * t
+            })
+        })
         .collect();
     let cfg = config(&initial, &hand.to_params());
     let fusion = fusion_for(&cfg);
@@ -101,6 +108,7 @@ fn run(perturb: &[Option<Pose>], sets: u64) -> (Vec<Vec<Option<f64>>>, RunStats)
     .unwrap();
     let mut out = TrackOutput::default();
     let mut add_s = Vec::new();
+    let mut add = Vec::new();
     for slot in 0..sets {
         let (set, _) = sim_set(&mut cams, &fusion, slot);
         t.process(
@@ -120,10 +128,13 @@ fn run(perturb: &[Option<Pose>], sets: u64) -> (Vec<Vec<Option<f64>>>, RunStats)
                 })
                 .collect::<Vec<_>>(),
         );
+        add.push(out.report.objects[1].map_or(f64::INFINITY, |p| {
+            dexrig_fit::metrics::add(models.sdfs[1].vertices(), &p, &truth[1]) * 1e3
+        }));
     }
     t.stop();
     drop(t);
-    (add_s, stats.into_inner().unwrap())
+    (add_s, stats.into_inner().unwrap(), add)
 }
 
 fn column(add_s: &[Vec<Option<f64>>], k: usize) -> Vec<Option<f64>> {
@@ -132,37 +143,42 @@ fn column(add_s: &[Vec<Option<f64>>], k: usize) -> Vec<Option<f64>> {
 
 #[test]
 fn a_box_configured_a_quarter_turn_off_is_redetected_by_its_evidence() {
+    // About the vertical: the box's long side where its short side is (the built-in box,
+    // lying flat, is then only about 10 mm off by ADD-S, and some 60 mm by ADD).
     let quarter = Pose::from_parts(
         nalgebra::Translation3::identity(),
         nalgebra::UnitQuaternion::from_axis_angle(&Vec3::z_axis(), std::f64::consts::FRAC_PI_2),
     );
     let id = Some(Pose::identity());
-    let (add_s, st) = run(&[id, Some(quarter), id], 45);
+    let (add_s, st, add) = run(&[id, Some(quarter), id], 45);
     let bx = column(&add_s, 1);
     eprintln!("box ADD-S per set (mm): {bx:?}");
+    eprintln!("box ADD per set (mm): {add:?}");
     eprintln!(
         "detections {}, re-detections {}, times {:?}",
         st.object_detections, st.object_redetections, st.object_detect_ms
     );
     assert!(
-        bx[0].is_some_and(|e| e > 15.0),
-        "the box did not start wrong: {bx:?}"
+        add[0] > 30.0,
+        "the box did not start wrong: ADD {:.1} mm",
+        add[0]
     );
-    assert!(st.object_redetections >= 1, "never re-detected: {bx:?}");
+    assert!(
+        st.object_redetections >= 1,
+        "never re-detected: ADD {add:?}"
+    );
     assert!(st.object_detections >= st.object_redetections);
-    // Within 30 sets of the start it is within 10 mm, and stays there; the others stay.
-    let first_good = bx
+    // Within 30 sets of the start it is within 10 mm ADD-S and stays there (the built-in box
+    // has four symmetries, so ADD may not agree; ADD-S does); the others stay.
+    let settled = bx
         .iter()
-        .position(|e| e.is_some_and(|e| e < 10.0))
-        .expect("never within 10 mm");
+        .rposition(|e| !e.is_some_and(|e| e < 10.0))
+        .map_or(0, |i| i + 1);
     assert!(
-        first_good <= 30,
-        "within 10 mm only from set {first_good}: {bx:?}"
+        settled <= 30,
+        "within 10 mm only from set {settled}: {bx:?}"
     );
-    assert!(
-        bx[first_good..].iter().all(|e| e.is_some_and(|e| e < 10.0)),
-        "{bx:?}"
-    );
+    assert!(bx.last().unwrap().is_some_and(|e| e < 2.0), "{bx:?}");
     for k in [0, 2] {
         let c = column(&add_s, k);
         assert!(
@@ -174,7 +190,7 @@ fn a_box_configured_a_quarter_turn_off_is_redetected_by_its_evidence() {
 
 #[test]
 fn objects_without_a_pose_are_detected_at_start_up() {
-    let (add_s, st) = run(&[None, None, None], 12);
+    let (add_s, st, _) = run(&[None, None, None], 12);
     eprintln!("ADD-S per set (mm): {add_s:?}");
     assert!(
         st.object_detections >= 3,
