@@ -91,6 +91,32 @@ pub fn subsample_oriented(points: &[(Vec3, Vec3)], step: f64, max_angle: f64) ->
     kept
 }
 
+/// Entries kept per key at most. A perfectly flat or round model (a box's faces, a
+/// cylinder's side) puts thousands of equivalent pairs under one key, and every scene pair
+/// that looks them up votes thousands of times: the cost of voting grows with the square of
+/// a bucket's size. An evenly spaced subset keeps the vote's shape (every entry of such a
+/// bucket stands for a pose equivalent under the model's own symmetry or flatness) at a
+/// bounded cost. The YCB scans' buckets hold 17–210 entries on average per lookup; a
+/// generated box's 2,500 and a sphere's 14,800.
+pub const MAX_BUCKET: usize = 256;
+
+/// The CSR table with every bucket longer than `max` cut to `max` evenly spaced entries.
+fn cap_buckets(offsets: &[u32], entries: &[Entry], max: usize) -> (Vec<u32>, Vec<Entry>) {
+    let mut o = Vec::with_capacity(offsets.len());
+    let mut e = Vec::with_capacity(entries.len().min((offsets.len() - 1) * max));
+    o.push(0u32);
+    for w in offsets.windows(2) {
+        let b = &entries[w[0] as usize..w[1] as usize];
+        if b.len() <= max {
+            e.extend_from_slice(b);
+        } else {
+            e.extend((0..max).map(|i| b[i * b.len() / max]));
+        }
+        o.push(e.len() as u32);
+    }
+    (o, e)
+}
+
 impl PpfModel {
     /// Samples `mesh` (object frame, m) at `sample_rel × diameter` and builds its hash table.
     ///
@@ -164,6 +190,7 @@ impl PpfModel {
             entries[*at as usize] = e;
             *at += 1;
         }
+        let (offsets, entries) = cap_buckets(&counts, &entries, MAX_BUCKET);
         Ok(Self {
             name: name.to_string(),
             diameter,
@@ -173,7 +200,7 @@ impl PpfModel {
             points,
             normals,
             canon,
-            offsets: counts,
+            offsets,
             entries,
         })
     }
@@ -247,20 +274,39 @@ mod tests {
         let m = PpfModel::build(&mesh, "box", &DetectParams::default()).unwrap();
         let n = m.points().len();
         assert!(n > 50, "{n} samples");
-        // Every ordered pair of distinct samples fits the distance range (≤ diameter).
-        assert_eq!(m.entry_count(), n * (n - 1));
-        // A pair's feature finds the pair's entry under its key.
-        for (i, j) in [(0, 1), (3, n - 1), (n / 2, 7)] {
-            let f = ppf(&m.points[i], &m.normals[i], &m.points[j], &m.normals[j]).unwrap();
-            let key = m.quantiser().key_of(&f).unwrap();
-            let want = alpha(m.canonical(i), &m.points[j]) as f32;
-            assert!(
-                m.entries(key)
-                    .iter()
-                    .any(|e| e.point == i as u32 && e.alpha == want),
-                "pair ({i}, {j}) not under its key"
-            );
+        // Every ordered pair of distinct samples fits the distance range (≤ diameter), and
+        // is kept unless its bucket was cut to MAX_BUCKET.
+        let mut kept = 0;
+        let mut checked = 0;
+        for i in 0..n {
+            for j in 0..n {
+                if i == j {
+                    continue;
+                }
+                let f = ppf(&m.points[i], &m.normals[i], &m.points[j], &m.normals[j]).unwrap();
+                let key = m.quantiser().key_of(&f).unwrap();
+                let bucket = m.entries(key);
+                assert!(bucket.len() <= MAX_BUCKET);
+                if bucket.len() < MAX_BUCKET {
+                    // Not cut: the pair's own entry is there.
+                    let want = alpha(m.canonical(i), &m.points[j]) as f32;
+                    assert!(
+                        bucket
+                            .iter()
+                            .any(|e| e.point == i as u32 && e.alpha == want),
+                        "pair ({i}, {j}) not under its key"
+                    );
+                    kept += 1;
+                }
+                checked += 1;
+            }
         }
+        assert_eq!(checked, n * (n - 1));
+        assert!(
+            kept > 0 && m.entry_count() < n * (n - 1),
+            "{kept} {}",
+            m.entry_count()
+        );
         // Normals are outward: the box's centre lies behind every sample.
         for (p, nrm) in m.points().iter().zip(m.normals()) {
             assert!((p - m.centre()).dot(nrm) > 0.0);
