@@ -2,6 +2,8 @@
 //! ground truth read only by this test), its output refined by `dexrig refine` as it is, and
 //! the command's handling of bad targets and existing outputs.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

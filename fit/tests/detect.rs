@@ -2,6 +2,8 @@
 //! back exactly), rendered table-top scenes with objects lying on their sides and touching, a
 //! symmetric object, evidence against wrong poses, and thread-count independence.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use dexrig_fit::camera::{Camera, Intrinsics};
 use dexrig_fit::detect::scene::SceneOptions;
 use dexrig_fit::detect::{

@@ -244,7 +244,10 @@ fn an_offline_fit_started_from_recorded_truth_equals_live_and_is_scored() {
     // Scored on the same sets as live, to the same figure. (Not every set need have truth: a
     // set closed at its deadline without camera 0, the one that publishes truth, has none.)
     let live_mpjpe = &live_summary.hand_mpjpe_mm;
-    assert_eq!(mpjpe.n, live_mpjpe.n, "offline {s:?}\nlive {live_summary:?}");
+    assert_eq!(
+        mpjpe.n, live_mpjpe.n,
+        "offline {s:?}\nlive {live_summary:?}"
+    );
     assert!(
         (mpjpe.mean - live_mpjpe.mean).abs() < 1e-6,
         "offline {s:?}\nlive {live_summary:?}"

@@ -11,7 +11,7 @@ use nalgebra::{Rotation3, Translation3, UnitQuaternion};
 pub fn ppf(p1: &Vec3, n1: &Vec3, p2: &Vec3, n2: &Vec3) -> Option<[f64; 4]> {
     let d = p2 - p1;
     let len = d.norm();
-    if !(len > 1e-9) {
+    if len.is_nan() || len <= 1e-9 {
         return None;
     }
     let dn = d / len;

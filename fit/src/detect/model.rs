@@ -49,7 +49,7 @@ pub fn sample_surface(mesh: &Mesh, step: f64, per_step: f64, cap: usize) -> Vec<
         };
         let cr = (b - a).cross(&(c - a));
         let twice = cr.norm();
-        if !(twice > 1e-18) {
+        if twice.is_nan() || twice <= 1e-18 {
             continue;
         }
         let n = cr / twice;
