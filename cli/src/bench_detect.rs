@@ -14,7 +14,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use dexrig_fit::camera::{Camera, Intrinsics};
+use dexrig_fit::camera::Intrinsics;
 use dexrig_fit::detect::scene::SceneOptions;
 use dexrig_fit::detect::{detect_objects, DetectParams, DetectScene, Detection, PpfModel, Target};
 use dexrig_fit::freespace::DepthView;
@@ -215,21 +215,6 @@ fn refine_trials(
     (within, diverged)
 }
 
-fn pinhole(cam: &SceneCamera, w: u32, h: u32) -> Camera {
-    Camera {
-        serial: "bench".into(),
-        intrinsics: Intrinsics {
-            width: w,
-            height: h,
-            fx: cam.fx,
-            fy: cam.fy,
-            cx: cam.cx,
-            cy: cam.cy,
-        },
-        pose: Pose::identity(),
-    }
-}
-
 /// `T_camera_table`: the table 0.75 m along the optical axis, seen from 50° above it.
 fn table_pose() -> Pose {
     Pose::new(
@@ -295,7 +280,7 @@ pub fn run(o: &DetectBenchOptions) -> anyhow::Result<DetectBenchReport> {
                 pose_from_rt(&r, &(Vec3::new(t[0], t[1], t[2]) / 1000.0)),
             ));
         }
-        let camera = pinhole(&cam, depth.width, depth.height);
+        let camera = crate::refine::bop_pinhole(&cam, depth.width, depth.height);
         let views = [DepthView {
             camera: &camera,
             depth: &depth.data,
@@ -339,7 +324,7 @@ pub fn run(o: &DetectBenchOptions) -> anyhow::Result<DetectBenchReport> {
         cy: k.cy,
         depth_scale_mm: DEPTH_SCALE_MM,
     };
-    let camera = pinhole(&cam, k.width, k.height);
+    let camera = crate::refine::bop_pinhole(&cam, k.width, k.height);
     let table = box_mesh(Vec3::new(1.2, 1.2, 0.02), 0.05);
     for mode in [ObjectsPose::Resting, ObjectsPose::Random] {
         for seed in 0..o.seeds {
@@ -390,19 +375,7 @@ pub fn run(o: &DetectBenchOptions) -> anyhow::Result<DetectBenchReport> {
                 ..D415Noise::default()
             }
             .apply(&mut img, k.fx, &mut nrng);
-            let depth = DepthImage {
-                width: img.width,
-                height: img.height,
-                data: img
-                    .data
-                    .iter()
-                    .map(|z| {
-                        (f64::from(*z) * 1000.0 / DEPTH_SCALE_MM)
-                            .round()
-                            .clamp(0.0, 65535.0) as u16
-                    })
-                    .collect(),
-            };
+            let depth = crate::bench_refine::to_png_units(&img, DEPTH_SCALE_MM);
             let views = [DepthView {
                 camera: &camera,
                 depth: &depth.data,

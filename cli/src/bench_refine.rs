@@ -299,6 +299,23 @@ fn scene(
     (img, truth, visible_share)
 }
 
+/// A rendered depth image (m) in 16-bit PNG units of `scale_mm` mm each (0: no depth).
+pub fn to_png_units(img: &Rendered, scale_mm: f64) -> DepthImage {
+    DepthImage {
+        width: img.width,
+        height: img.height,
+        data: img
+            .data
+            .iter()
+            .map(|z| {
+                (f64::from(*z) * 1000.0 / scale_mm)
+                    .round()
+                    .clamp(0.0, 65535.0) as u16
+            })
+            .collect(),
+    }
+}
+
 /// Runs the benchmark.
 ///
 /// # Errors
@@ -337,19 +354,7 @@ pub fn run(o: &RefineBenchOptions) -> anyhow::Result<RefineBenchReport> {
                 );
                 let (img, truth, visible) =
                     scene(mesh, condition, &mut rng, &camera, &table, &hand);
-                let depth = DepthImage {
-                    width: img.width,
-                    height: img.height,
-                    data: img
-                        .data
-                        .iter()
-                        .map(|z| {
-                            (f64::from(*z) * 1000.0 / DEPTH_SCALE_MM)
-                                .round()
-                                .clamp(0.0, 65535.0) as u16
-                        })
-                        .collect(),
-                };
+                let depth = to_png_units(&img, DEPTH_SCALE_MM);
                 let dir = rng.unit_vector();
                 let axis = rng.unit_vector();
                 let init = Pose::from_parts(

@@ -13,13 +13,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use dexrig_fit::camera::{Camera, Intrinsics};
 use dexrig_fit::detect::scene::SceneOptions;
 use dexrig_fit::detect::{
     detect_objects, DetectParams, DetectScene, PpfModel, Target as DetectTarget,
 };
 use dexrig_fit::freespace::DepthView;
-use dexrig_fit::math::{rotation_row_major, Pose};
+use dexrig_fit::math::rotation_row_major;
 use dexrig_fit::mesh::MeshUnits;
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_ipc_schema::stats::Quantiles;
@@ -194,18 +193,7 @@ pub fn run(opts: &DetectOptions, out: &Path) -> Result<DetectSummary, DetectCmdE
         };
         images += 1;
         let started = Instant::now();
-        let camera = Camera {
-            serial: format!("im {im_id}"),
-            intrinsics: Intrinsics {
-                width: depth.width,
-                height: depth.height,
-                fx: cam.fx,
-                fy: cam.fy,
-                cx: cam.cx,
-                cy: cam.cy,
-            },
-            pose: Pose::identity(),
-        };
+        let camera = crate::refine::bop_pinhole(cam, depth.width, depth.height);
         let views = [DepthView {
             camera: &camera,
             depth: &depth.data,

@@ -137,30 +137,9 @@ pub enum RefineError {
     },
 }
 
-/// The YCB-Video objects (BOP `ycbv`) by `obj_id` − 1, as the YCB scans are named.
-pub const YCBV_NAMES: [&str; 21] = [
-    "002_master_chef_can",
-    "003_cracker_box",
-    "004_sugar_box",
-    "005_tomato_soup_can",
-    "006_mustard_bottle",
-    "007_tuna_fish_can",
-    "008_pudding_box",
-    "009_gelatin_box",
-    "010_potted_meat_can",
-    "011_banana",
-    "019_pitcher_base",
-    "021_bleach_cleanser",
-    "024_bowl",
-    "025_mug",
-    "035_power_drill",
-    "036_wood_block",
-    "037_scissors",
-    "040_large_marker",
-    "051_large_clamp",
-    "052_extra_large_clamp",
-    "061_foam_brick",
-];
+/// The YCB-Video objects (BOP `ycbv`) by `obj_id` − 1, as the YCB scans are named: the same
+/// 21 classes in the same order as DexYCB's YCB ids.
+pub use crate::import_dexycb::YCB_CLASSES as YCBV_NAMES;
 
 /// Finds `obj_{id:06}.ply` or `.obj` in `models_dir` (BOP's names), else the YCB scan of
 /// YCB-Video object `obj_id` by its name (`003_cracker_box.obj` for 2, [`YCBV_NAMES`]).
@@ -400,11 +379,17 @@ fn dominant_plane(pts: &[Vec3], tol: f64) -> Option<(Vec3, f64)> {
 
 /// The BOP camera as a pinhole at the camera frame's origin.
 fn pinhole(cam: &SceneCamera, depth: &DepthImage) -> Camera {
+    bop_pinhole(cam, depth.width, depth.height)
+}
+
+/// The BOP camera of a `width`×`height` image as a pinhole at the camera frame's origin (the
+/// camera frame is the world frame).
+pub fn bop_pinhole(cam: &SceneCamera, width: u32, height: u32) -> Camera {
     Camera {
         serial: String::new(),
         intrinsics: Intrinsics {
-            width: depth.width,
-            height: depth.height,
+            width,
+            height,
             fx: cam.fx,
             fy: cam.fy,
             cx: cam.cx,
