@@ -56,6 +56,10 @@ const REFINE_SHARE_DROP: f64 = 0.15;
 /// apart, counted from the result of the last.
 const CHECKS: u32 = 2;
 const CHECK_EVERY_SETS: u64 = 10;
+/// A hand acquired while some object still has no pose waits for the joint tracker; after
+/// this many sets its pose is refined again on a newer set, so the tracker does not start
+/// from where the hand was seconds ago (and lose it at once).
+const HAND_WAIT_REFRESH_SETS: u64 = 15;
 /// A search replaces the tracked hand when its score is this much lower (better) and its
 /// keypoints lie `CHECK_GAP_M` (m) or more from the track's on average. Measured: in-process
 /// (`fit/examples/acquire_scales.rs --check-after 20`, 36 tracks) the three switches this
@@ -495,6 +499,11 @@ pub struct Tracker<'m> {
     object_health: Vec<ModelHealth>,
     object_poses: Vec<Option<Pose>>,
     hand_init: Option<HandPose>,
+    /// The set `hand_init` was acquired on (`None`: configured, from truth or a snapshot).
+    hand_init_seq: Option<u64>,
+    /// `hand_init` is being refined again ([`HAND_WAIT_REFRESH_SETS`]): its next
+    /// acquisition is not a new one.
+    hand_refresh: bool,
     pub(crate) joint: Option<JointTracker<'m>>,
     /// The hand (built before the first set), while no joint tracker holds it.
     hand_built: Option<HandState>,
@@ -548,6 +557,9 @@ pub struct Tracker<'m> {
     /// Per object: after a detection that found nothing, the set from which it is tried
     /// again.
     det_retry_at: Vec<u64>,
+    /// The objects in the order the detector takes them, one per job: cheapest (fewest
+    /// model pairs) first, so the first poses arrive after one object's detection, not all.
+    det_order: Vec<usize>,
 }
 
 impl<'m> Tracker<'m> {
@@ -613,6 +625,7 @@ impl<'m> Tracker<'m> {
         } else {
             HandWorker::None
         };
+        let mut det_order: Vec<usize> = Vec::new();
         let detector = if flags.init_from_truth {
             DetectWorker::None
         } else {
@@ -628,6 +641,9 @@ impl<'m> Tracker<'m> {
             };
             let runner = DetectRunner::new(cfg, threads, Arc::clone(&clock))
                 .map_err(TrackerError::Detector)?;
+            let costs = runner.costs();
+            det_order = (0..costs.len()).collect();
+            det_order.sort_by_key(|&k| (costs[k], k));
             DetectWorker::start(worker, runner).map_err(TrackerError::Detector)?
         };
         let budget = Budget::new(cfg.budget);
@@ -657,6 +673,8 @@ impl<'m> Tracker<'m> {
             object_health: vec![ModelHealth::default(); n],
             object_poses: cfg.objects.iter().map(|o| o.initial).collect(),
             hand_init: cfg.hand.initial_params.map(|p| HandPose::from_params(&p)),
+            hand_init_seq: None,
+            hand_refresh: false,
             joint: None,
             hand_built: Some(hs),
             lost_run_hand: 0,
@@ -695,6 +713,7 @@ impl<'m> Tracker<'m> {
             det_posed: cfg.objects.iter().map(|o| o.initial.is_some()).collect(),
             det_next_check: 0,
             det_retry_at: vec![0; n],
+            det_order,
         })
     }
 
@@ -738,6 +757,8 @@ impl<'m> Tracker<'m> {
         }
         self.object_poses = objects;
         self.hand_init = hand;
+        self.hand_init_seq = None;
+        self.hand_refresh = false;
         for h in &mut self.object_health {
             h.reset();
         }
@@ -809,6 +830,7 @@ impl<'m> Tracker<'m> {
             self.checks_left = CHECKS;
             self.next_check = set.sequence + CHECK_EVERY_SETS;
         }
+        self.refresh_waiting_hand(set.sequence);
         self.build_joint_tracker();
         self.log_waiting(set.sequence);
         self.stamps.solve0 = self.clock.monotonic_ns();
@@ -1011,7 +1033,7 @@ impl<'m> Tracker<'m> {
             return;
         }
         let poses = self.object_poses.clone();
-        let want: Vec<Want> = (0..poses.len())
+        let mut want: Vec<Want> = (0..poses.len())
             .map(|k| {
                 if (self.det_want[k] || poses[k].is_none()) && set.sequence >= self.det_retry_at[k]
                 {
@@ -1023,6 +1045,19 @@ impl<'m> Tracker<'m> {
                 }
             })
             .collect();
+        // One object detected per job, so each pose arrives as soon as it is found; the
+        // others wait for the next job.
+        if let Some(&first) = self
+            .det_order
+            .iter()
+            .find(|&&k| want.get(k) == Some(&Want::Detect))
+        {
+            for (k, w) in want.iter_mut().enumerate() {
+                if k != first && *w == Want::Detect {
+                    *w = Want::Check;
+                }
+            }
+        }
         let check_now = set.sequence >= self.det_next_check && poses.iter().any(Option::is_some);
         if !(check_now || want.contains(&Want::Detect)) {
             return;
@@ -1150,6 +1185,8 @@ impl<'m> Tracker<'m> {
             self.hand_built = Some(t.hand);
         }
         self.hand_init = None;
+        self.hand_init_seq = None;
+        self.hand_refresh = false;
     }
 
     /// A search's or refine's result; returns whether the hand is acquired.
@@ -1177,6 +1214,7 @@ impl<'m> Tracker<'m> {
                     self.found_share * 100.0
                 );
                 self.refines = 0;
+                self.hand_refresh = false;
                 if let Ok(mut st) = self.stats.lock() {
                     st.hand_acquisition_failures += 1;
                 }
@@ -1197,10 +1235,12 @@ impl<'m> Tracker<'m> {
                     a.rms_m * 1e3
                 );
                 self.hand_init = Some(a.pose);
-                true
+                self.hand_init_seq = Some(now);
+                !std::mem::take(&mut self.hand_refresh)
             }
             Err(e) => {
                 tracing::debug!("set {seq}: no hand acquired ({e:?}, {ms:.0} ms)");
+                self.hand_refresh = false;
                 if let Ok(mut st) = self.stats.lock() {
                     st.hand_acquisition_failures += 1;
                 }
@@ -1266,6 +1306,24 @@ impl<'m> Tracker<'m> {
         };
         if self.worker.send(job) {
             self.acq_busy = true;
+        }
+    }
+
+    /// A hand acquired [`HAND_WAIT_REFRESH_SETS`] ago that still waits for an object's pose
+    /// goes back to the worker to be refined on a newer set.
+    fn refresh_waiting_hand(&mut self, seq: u64) {
+        if self.joint.is_some() || self.object_poses.iter().all(Option::is_some) {
+            return;
+        }
+        let Some(at) = self.hand_init_seq else { return };
+        if seq < at + HAND_WAIT_REFRESH_SETS || self.acq_busy {
+            return;
+        }
+        if let Some(h) = self.hand_init.take() {
+            self.hand_init_seq = None;
+            self.to_refine = Some(h);
+            self.refines = 0;
+            self.hand_refresh = true;
         }
     }
 
@@ -1399,7 +1457,7 @@ impl<'m> Tracker<'m> {
         for k in 0..n {
             if self.object_poses[k].is_some() {
                 if let Some((o, f)) = it.next() {
-                    let v = self.object_health[k].judge(f, &self.loss);
+                    let v = self.object_health[k].judge_of(f, res.points, &self.loss);
                     if !v.lost {
                         self.object_poses[k] = Some(o.pose);
                     }
@@ -1501,6 +1559,16 @@ impl<'m> Tracker<'m> {
         for k in 0..n {
             if self.lost_run_obj[k] >= cfg.solver.reinit_after {
                 self.lost_run_obj[k] = 0;
+                tracing::info!(
+                    "set {seq}: {} lost for {} sets in a row ({}); starting it again",
+                    cfg.objects[k].name,
+                    cfg.solver.reinit_after,
+                    if self.free_run_obj[k] >= cfg.solver.loss_sustain {
+                        "cameras see through it"
+                    } else {
+                        "its fit is bad or has no points"
+                    }
+                );
                 // Back to the configured pose or truth (then the table initialiser), or none: the
                 // detector poses it.
                 self.object_health[k].reset();

@@ -1264,8 +1264,12 @@ impl Default for LossThresholds {
 /// One model's running fit statistics and loss verdicts.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ModelHealth {
-    /// Running (exponential, α = 0.1) inlier count over the sets judged good.
+    /// Running (exponential, α = 0.1) inlier count over the sets judged good, at the
+    /// running point budget `typical_points` when the solve's points are known
+    /// ([`ModelHealth::judge_of`]).
     pub typical_inliers: f64,
+    /// Running count of the points the solves judged good were given (0: not known).
+    pub typical_points: f64,
     /// Running RMS residual (m) over the sets judged good.
     pub typical_rms_m: f64,
     /// Sets judged good so far.
@@ -1289,7 +1293,20 @@ pub struct Verdict {
 impl ModelHealth {
     /// Judges this set's fit and updates the statistics (good sets only).
     pub fn judge(&mut self, fit: &ModelFit, th: &LossThresholds) -> Verdict {
-        let inl = fit.inliers as f64;
+        self.judge_of(fit, 0, th)
+    }
+
+    /// [`ModelHealth::judge`] for a solve given `points` points (0: not known): the inlier
+    /// count is compared with the model's typical one at the same budget, so a tracker that
+    /// cuts its points under load (the budget controller) does not see every model's
+    /// inliers "collapse" and declare them lost.
+    pub fn judge_of(&mut self, fit: &ModelFit, points: usize, th: &LossThresholds) -> Verdict {
+        let raw = fit.inliers as f64;
+        let inl = if points > 0 && self.typical_points > 0.0 {
+            raw * self.typical_points / points as f64
+        } else {
+            raw
+        };
         let warm = self.good_sets >= 5;
         let no_evidence = fit.inliers < th.min_inliers || !fit.rms_m.is_finite();
         let rms_bad =
@@ -1303,6 +1320,15 @@ impl ModelHealth {
             let a = if self.good_sets == 0 { 1.0 } else { 0.1 };
             self.typical_inliers += a * (inl - self.typical_inliers);
             self.typical_rms_m += a * (fit.rms_m - self.typical_rms_m);
+            if points > 0 {
+                let b = if self.typical_points > 0.0 { a } else { 1.0 };
+                // The count stays at the budget it is compared at.
+                let next = self.typical_points + b * (points as f64 - self.typical_points);
+                if self.typical_points > 0.0 {
+                    self.typical_inliers *= next / self.typical_points;
+                }
+                self.typical_points = next;
+            }
             self.good_sets += 1;
         }
         let lost = no_evidence || self.bad_run >= th.sustain.max(1);
@@ -1409,14 +1435,16 @@ impl<'a> JointTracker<'a> {
             &mut self.workspace,
         );
         let loss = self.loss;
-        let hand_verdict = self.hand_health.judge(&report.hand, &loss);
+        let hand_verdict = self
+            .hand_health
+            .judge_of(&report.hand, report.points, &loss);
         self.object_health
             .resize(self.objects.len(), ModelHealth::default());
         let object_verdicts: Vec<Verdict> = report
             .objects
             .iter()
             .zip(self.object_health.iter_mut())
-            .map(|(f, h)| h.judge(f, &loss))
+            .map(|(f, h)| h.judge_of(f, report.points, &loss))
             .collect();
         let hand_lost = hand_verdict.lost;
         let objects_lost: Vec<bool> = object_verdicts.iter().map(|v| v.lost).collect();

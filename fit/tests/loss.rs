@@ -258,3 +258,28 @@ fn loss_is_judged_against_the_models_own_statistics() {
     let mut any = ModelHealth::default();
     assert!(any.judge(&fit(500, 21.0), &th).bad);
 }
+
+#[test]
+fn a_smaller_point_budget_is_not_a_collapse() {
+    use dexrig_fit::joint::{LossThresholds, ModelHealth};
+    let th = LossThresholds::default();
+    let mut h = ModelHealth::default();
+    for _ in 0..20 {
+        assert!(!h.judge_of(&fit(8_000, 2.0), 20_000, &th).bad);
+    }
+    // The tracker cuts its budget 13× under load: the inliers fall with it, and that is not
+    // a collapse (before, every model was declared lost here).
+    for _ in 0..10 {
+        let v = h.judge_of(&fit(600, 2.0), 1_500, &th);
+        assert!(!v.bad && !v.lost && v.confidence > 0.9, "{v:?}");
+    }
+    // At the new budget, a real collapse is still one.
+    let v = h.judge_of(&fit(60, 2.0), 1_500, &th);
+    assert!(v.bad, "{v:?}");
+    // Without the budget (judge), the same drop is judged a collapse, as it always was.
+    let mut old = ModelHealth::default();
+    for _ in 0..20 {
+        old.judge(&fit(8_000, 2.0), &th);
+    }
+    assert!(old.judge(&fit(600, 2.0), &th).bad);
+}
