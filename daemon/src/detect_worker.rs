@@ -19,7 +19,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use dexrig_fit::camera::Camera;
-use dexrig_fit::detect::scene::SceneOptions;
+use dexrig_fit::detect::scene::{Plane, SceneOptions};
 use dexrig_fit::detect::{
     detect, verify, DetectParams, DetectScene, Detection, Evidence, PpfModel,
 };
@@ -139,6 +139,8 @@ pub struct DetectRunner {
     objects: Vec<(PpfModel, MeshSdf)>,
     cameras: Vec<Camera>,
     table_inv: Pose,
+    /// The table top (the configured table frame's z = 0 plane, normal along its +z).
+    table_plane: Plane,
     ws_min: Vec3,
     ws_max: Vec3,
     scene: SceneOptions,
@@ -195,6 +197,13 @@ impl DetectRunner {
             objects,
             cameras: cfg.cameras.clone(),
             table_inv: cfg.table.inverse(),
+            table_plane: {
+                let n = cfg.table.rotation * Vec3::z();
+                Plane {
+                    normal: n,
+                    offset: n.dot(&cfg.table.translation.vector),
+                }
+            },
             ws_min: Vec3::from(cfg.workspace.min),
             ws_max: Vec3::from(cfg.workspace.max),
             scene: SceneOptions {
@@ -206,6 +215,12 @@ impl DetectRunner {
             pool,
             clock,
         })
+    }
+
+    /// Per object (configuration order): the size of its PPF table (entries), which its
+    /// detection's cost grows with.
+    pub fn costs(&self) -> Vec<usize> {
+        self.objects.iter().map(|(m, _)| m.entry_count()).collect()
     }
 
     /// Runs a job.
@@ -237,14 +252,16 @@ impl DetectRunner {
         if views.is_empty() {
             return out;
         }
-        // The checks: the views and the plane only (a coarse lattice finds the plane).
-        let coarse = DetectScene::from_views(
+        // The checks: the views and the configured table only (no points are needed).
+        let mut coarse = DetectScene::from_views_where(
             &views,
             &SceneOptions {
-                pixel_stride: 8,
+                remove_plane: false,
                 ..self.scene
             },
+            |_| false,
         );
+        coarse.plane = Some(self.table_plane);
         let mut detect_k = vec![false; n];
         for k in 0..n.min(job.poses.len()) {
             let want = job.want.get(k).copied().unwrap_or(Want::Check);
@@ -264,25 +281,29 @@ impl DetectRunner {
         drop(coarse);
         // The detection scene: more points with several views, fewer per view.
         let stride = if views.len() > 2 { 4 } else { 2 };
-        let mut scene = DetectScene::from_views(
+        // Cropped to the workspace (and off the tracked hand) before the normals are
+        // fitted; the table is the configured one, not searched for (the crop leaves it out).
+        let (inv, lo, hi) = (self.table_inv, self.ws_min, self.ws_max);
+        let hand = PointGrid::new(&job.hand, HAND_M);
+        let mut scene = DetectScene::from_views_where(
             &views,
             &SceneOptions {
                 pixel_stride: stride,
+                remove_plane: false,
                 ..self.scene
             },
+            |p| {
+                let q = inv.transform_point(&(*p).into()).coords;
+                q.x >= lo.x
+                    && q.y >= lo.y
+                    && q.z >= lo.z
+                    && q.x <= hi.x
+                    && q.y <= hi.y
+                    && q.z <= hi.z
+                    && !hand.near(p)
+            },
         );
-        let (inv, lo, hi) = (self.table_inv, self.ws_min, self.ws_max);
-        let hand = PointGrid::new(&job.hand, HAND_M);
-        scene.retain(|p| {
-            let q = inv.transform_point(&(*p).into()).coords;
-            q.x >= lo.x
-                && q.y >= lo.y
-                && q.z >= lo.z
-                && q.x <= hi.x
-                && q.y <= hi.y
-                && q.z <= hi.z
-                && !hand.near(p)
-        });
+        scene.plane = Some(self.table_plane);
         // Poses that explain points: the job's, less those being detected; then each found.
         let mut explained: Vec<Option<Pose>> = (0..n)
             .map(|k| {

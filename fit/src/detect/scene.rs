@@ -86,6 +86,18 @@ fn depth_at(view: &DepthView<'_>, u: usize, v: usize) -> Option<f64> {
 impl<'a> DetectScene<'a> {
     /// Back-projects every view, fits normals and sets the dominant plane apart.
     pub fn from_views(views: &[DepthView<'a>], opts: &SceneOptions) -> Self {
+        Self::from_views_where(views, opts, |_| true)
+    }
+
+    /// [`DetectScene::from_views`] keeping only the points (world frame) for which `keep`
+    /// holds, tested before their normals are fitted: a rig's workspace crop costs nothing
+    /// for the pixels outside it. With a crop that leaves the table out, set
+    /// [`SceneOptions::remove_plane`] false and give the plane ([`DetectScene::plane`]).
+    pub fn from_views_where(
+        views: &[DepthView<'a>],
+        opts: &SceneOptions,
+        keep: impl Fn(&Vec3) -> bool,
+    ) -> Self {
         let mut points = Vec::new();
         let mut normals = Vec::new();
         for view in views {
@@ -104,6 +116,10 @@ impl<'a> DetectScene<'a> {
                         continue;
                     }
                     let pc = k.back_project(u as f64, v as f64, z);
+                    let pw = view.camera.pose.transform_point(&pc.into()).coords;
+                    if !keep(&pw) {
+                        continue;
+                    }
                     window.clear();
                     // A 5×5 lattice over the window.
                     let step = (r / 2).max(1);
@@ -130,7 +146,6 @@ impl<'a> DetectScene<'a> {
                     if n.dot(&pc) > 0.0 {
                         n = -n;
                     }
-                    let pw = view.camera.pose.transform_point(&pc.into()).coords;
                     let nw = view.camera.pose.rotation * n;
                     debug_assert!(nw.dot(&(eye - pw)) >= -1e-9);
                     points.push(pw);

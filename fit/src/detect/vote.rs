@@ -20,6 +20,25 @@ pub struct Hypothesis {
     pub votes: f64,
 }
 
+/// One (model point, α bin) cell of a reference point's accumulator.
+#[derive(Clone, Copy)]
+struct Cell {
+    /// The sum of the α (rad) voted into it, for the peak's mean α.
+    sum: f64,
+    /// Votes.
+    votes: u32,
+    /// The last scene point that voted into it (one vote per scene pair and cell).
+    flag: u32,
+}
+
+impl Cell {
+    const EMPTY: Self = Self {
+        sum: 0.0,
+        votes: 0,
+        flag: u32::MAX,
+    };
+}
+
 /// A uniform grid over points, for the neighbours within one cell side.
 struct Grid {
     cell: f64,
@@ -92,20 +111,19 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
     let n_alpha = params.angle_bins as usize;
     let n_model = model.points().len();
     let two_pi = std::f64::consts::TAU;
+    let bin_per_rad = n_alpha as f64 / two_pi;
     let peaks: Vec<Option<Hypothesis>> = refs
         .par_iter()
         .map_init(
             || {
                 (
-                    vec![0u32; n_model * n_alpha],
-                    vec![0f64; n_model * n_alpha],
-                    vec![u32::MAX; n_model * n_alpha],
+                    vec![Cell::EMPTY; n_model * n_alpha],
                     Vec::new(),
                     Vec::new(),
                     Vec::<u32>::new(),
                 )
             },
-            |(acc, sum, flag, near, keys, touched), &r| {
+            |(acc, near, keys, touched), &r| {
                 // Only the cells this reference voted in are cleared afterwards (clearing the
                 // whole accumulator per reference cost more than the voting).
                 touched.clear();
@@ -113,14 +131,13 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
                 let canon = to_canonical(&sr, &nr);
                 grid.within(&pts, &sr, diameter, near);
                 for &i in near.iter() {
-                    let i = i as usize;
-                    if i == r {
+                    if i as usize == r {
                         continue;
                     }
-                    let Some(f) = ppf(&sr, &nr, &pts[i], &nrm[i]) else {
+                    let Some(f) = ppf(&sr, &nr, &pts[i as usize], &nrm[i as usize]) else {
                         continue;
                     };
-                    let a_s = alpha(&canon, &pts[i]);
+                    let a_s = alpha(&canon, &pts[i as usize]);
                     model.quantiser().spread_keys(&f, keys);
                     for &key in keys.iter() {
                         for e in model.entries(key) {
@@ -128,38 +145,37 @@ pub fn vote(model: &PpfModel, scene: &DetectScene<'_>, params: &DetectParams) ->
                             if a < 0.0 {
                                 a += two_pi;
                             }
-                            let bin = ((a / two_pi * n_alpha as f64) as usize).min(n_alpha - 1);
-                            let cell = e.point as usize * n_alpha + bin;
-                            if flag[cell] != i as u32 {
-                                if acc[cell] == 0 {
-                                    touched.push(cell as u32);
+                            let bin = ((a * bin_per_rad) as usize).min(n_alpha - 1);
+                            let idx = e.point as usize * n_alpha + bin;
+                            // One cache line per vote: count, flag and sum side by side.
+                            let c = &mut acc[idx];
+                            if c.flag != i {
+                                if c.votes == 0 {
+                                    touched.push(idx as u32);
                                 }
-                                flag[cell] = i as u32;
-                                acc[cell] += 1;
-                                sum[cell] += a;
+                                c.flag = i;
+                                c.votes += 1;
+                                c.sum += a;
                             }
                         }
                     }
                 }
                 let mut best = (0usize, 0u32);
-                for &c in touched.iter() {
-                    let c = c as usize;
-                    let v = acc[c];
-                    if v > best.1 || (v == best.1 && c < best.0) {
-                        best = (c, v);
+                for &t in touched.iter() {
+                    let t = t as usize;
+                    let v = acc[t].votes;
+                    if v > best.1 || (v == best.1 && t < best.0) {
+                        best = (t, v);
                     }
                 }
                 let (best, votes) = best;
                 let mean_alpha = if votes > 0 {
-                    sum[best] / f64::from(votes)
+                    acc[best].sum / f64::from(votes)
                 } else {
                     0.0
                 };
-                for &c in touched.iter() {
-                    let c = c as usize;
-                    acc[c] = 0;
-                    sum[c] = 0.0;
-                    flag[c] = u32::MAX;
+                for &t in touched.iter() {
+                    acc[t as usize] = Cell::EMPTY;
                 }
                 if votes < 3 {
                     return None;
