@@ -132,6 +132,18 @@ pub struct AccuracyReport {
     /// Tracks the daemon replaced because a fresh search explained the points better (its
     /// checks of each new track), from its summary.
     pub hand_switches: u64,
+    /// Per object name: sets from the first scored set to the first in which its pose is
+    /// right (ADD-S below 10 % of its diameter, BOP's threshold); `None`: never right.
+    pub object_found_sets: BTreeMap<String, Option<u64>>,
+    /// Per object name: the longest run of sets in which it had a pose that was wrong (ADD-S
+    /// at or above 10 % of its diameter).
+    pub object_wrong_sets_max: BTreeMap<String, u64>,
+    /// Object detections the daemon ran (its summary's `object_detections`).
+    pub object_detections: u64,
+    /// Their time (ms, the summary's `object_detect_ms`).
+    pub object_detect_ms: dexrig_fitd::stats::P50Max,
+    /// Tracked poses the detector replaced (the summary's `object_redetections`).
+    pub object_redetections: u64,
 }
 
 /// Procrustes-aligned MPJPE (m): `b` aligned to `a` with scale, rotation and translation.
@@ -252,6 +264,11 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
     r.load = o.load;
     r.points_p50 = summary.as_ref().map_or(f64::NAN, |s| s.points_p50);
     r.hand_switches = summary.as_ref().map_or(0, |s| s.hand_switches);
+    if let Ok(s) = &summary {
+        r.object_detections = s.object_detections;
+        r.object_detect_ms = s.object_detect_ms;
+        r.object_redetections = s.object_redetections;
+    }
     r.hand_shape = summary.ok().map(|s| s.hand_shape);
     Ok(r)
 }
@@ -265,6 +282,12 @@ pub struct Scorer<'a> {
     pa: Vec<f64>,
     kp_err: Vec<f64>,
     adds: Vec<Vec<f64>>,
+    /// Per object: 10 % of its diameter (m), BOP's ADD-S threshold.
+    right_m: Vec<f64>,
+    /// Per object: the set (1-based) in which its pose was first right.
+    found_at: Vec<Option<u64>>,
+    /// Per object: the run of sets with a wrong pose now, and the longest.
+    wrong_run: Vec<(u64, u64)>,
     sets: u64,
     tracked: u64,
     hand_losses: u64,
@@ -303,6 +326,13 @@ impl<'a> Scorer<'a> {
             pa: Vec::new(),
             kp_err: Vec::new(),
             adds: vec![Vec::new(); n],
+            right_m: scene
+                .objects()
+                .iter()
+                .map(|ob| 0.1 * ob.mesh.diameter())
+                .collect(),
+            found_at: vec![None; n],
+            wrong_run: vec![(0, 0); n],
             sets: 0,
             tracked: 0,
             hand_losses: 0,
@@ -390,7 +420,16 @@ impl<'a> Scorer<'a> {
             any_lost |= q.lost != 0 && q.inliers > 0;
             if q.inliers > 0 {
                 let est = pose_of(&p.object_poses[k]);
-                adds.push(dexrig_fit::metrics::add_s(sdf, &est, truth) * 1e3);
+                let e = dexrig_fit::metrics::add_s(sdf, &est, truth);
+                adds.push(e * 1e3);
+                let run = &mut self.wrong_run[k];
+                if e < self.right_m[k] {
+                    self.found_at[k].get_or_insert(sets);
+                    run.0 = 0;
+                } else {
+                    run.0 += 1;
+                    run.1 = run.1.max(run.0);
+                }
             }
         }
         self.object_losses += u64::from(any_lost);
@@ -477,6 +516,23 @@ impl<'a> Scorer<'a> {
             points_p50: f64::NAN,
             hand_shape: None,
             hand_switches: 0,
+            object_found_sets: self
+                .scene
+                .objects()
+                .iter()
+                .map(|o| o.name.clone())
+                .zip(self.found_at.iter().map(|f| f.map(|s| s - 1)))
+                .collect(),
+            object_wrong_sets_max: self
+                .scene
+                .objects()
+                .iter()
+                .map(|o| o.name.clone())
+                .zip(self.wrong_run.iter().map(|r| r.1))
+                .collect(),
+            object_detections: 0,
+            object_detect_ms: dexrig_fitd::stats::P50Max::default(),
+            object_redetections: 0,
         }
     }
 }
