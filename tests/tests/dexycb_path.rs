@@ -367,7 +367,62 @@ fn dexycb_sequence_imports_fits_evaluates_and_exports() {
     evaluate(&work, &fit, &raw, &s);
     eprintln!("evaluated: {:.1} s", t0.elapsed().as_secs_f64());
     export_round_trip(&work, &fit, &cams_of(&s));
+    from_depth_alone(&work, &raw, &s);
     let _ = std::fs::remove_dir_all(&work);
+}
+
+/// The same sequence fitted from depth alone, as a lab starting from a dataset would: no
+/// truth, no configured pose. Every object must be found by the detector and scored by `dexrig
+/// eval` against the recorded truth (before, the can was lost in all 60 sets).
+fn from_depth_alone(work: &Path, raw: &Path, s: &Sequence) {
+    let fit = work.join("fit-depth.mcap");
+    let fs = dexrig_fitd::offline::fit_recording(
+        &dexrig_fitd::offline::FitOptions {
+            recording: raw.to_path_buf(),
+            out: fit.clone(),
+            init_from_truth: Some(false),
+            ..Default::default()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(fs.sets, u64::from(FRAMES), "{fs:?}");
+    assert!(
+        fs.object_detections >= s.objects.len() as u64,
+        "every object needs a detection: {fs:?}"
+    );
+    let r = dexrig::eval_cmd::run(&dexrig::eval_cmd::EvalArgs {
+        recording: fit.clone(),
+        truth: Some(raw.to_path_buf()),
+        json: true,
+        plot: None,
+        no_vsd: true,
+        models_info: None,
+        force: false,
+    })
+    .unwrap();
+    eprintln!(
+        "from depth alone: {}",
+        serde_json::to_value(&r).unwrap()["objects"]
+    );
+    assert_eq!(r.objects.len(), s.objects.len(), "{:?}", r.objects.keys());
+    for (name, o) in &r.objects {
+        // Found within the first sets (one detection per job, each on the set after it) and
+        // held: scored in nearly every frame, and right (ADD-S under 10 % of the diameter)
+        // in nearly all of those.
+        assert!(
+            o.report.frames + 10 >= FRAMES as usize,
+            "{name}: posed in only {} of {FRAMES} frames ({} missed)",
+            o.report.frames,
+            o.missed
+        );
+        assert!(
+            o.report.recall_add_s_10pct >= 0.9,
+            "{name}: only {:.0} % of its frames within 10 % of its diameter (ADD-S mean {:.1} mm)",
+            o.report.recall_add_s_10pct * 100.0,
+            o.report.add_s_mm
+        );
+    }
 }
 
 /// The first key (path) where two JSON reports differ by more than 1e-6 (relative above 1).
