@@ -341,17 +341,7 @@ fn dexycb_sequence_imports_fits_evaluates_and_exports() {
     // metrics, not the tracker's accuracy (`dexrig bench accuracy` does, from depth alone);
     // from truth, the hand is tracked in every set, so the hand metrics are compared too.
     let fit = work.join("fit.mcap");
-    let fs = dexrig_fitd::offline::fit_recording(
-        &dexrig_fitd::offline::FitOptions {
-            recording: raw.clone(),
-            out: fit.clone(),
-            init_from_truth: Some(true),
-            ..Default::default()
-        },
-        &mut |_| {},
-    )
-    .unwrap();
-    assert_eq!(fs.sets, u64::from(FRAMES), "{fs:?}");
+    fit_all_sets(&raw, &fit, true);
     let poses = dexrig_e2e::fit_poses(&fit);
     assert_eq!(poses.len(), FRAMES as usize);
     for p in &poses {
@@ -371,22 +361,29 @@ fn dexycb_sequence_imports_fits_evaluates_and_exports() {
     let _ = std::fs::remove_dir_all(&work);
 }
 
-/// The same sequence fitted from depth alone, as a lab starting from a dataset would: no
-/// truth, no configured pose. Every object must be found by the detector and scored by `dexrig
-/// eval` against the recorded truth (before, the can was lost in all 60 sets).
-fn from_depth_alone(work: &Path, raw: &Path, s: &Sequence) {
-    let fit = work.join("fit-depth.mcap");
+/// `dexrig fit` of `raw` into `out`, from the recorded truth or from depth alone; every set
+/// is fitted.
+fn fit_all_sets(raw: &Path, out: &Path, from_truth: bool) -> dexrig_fitd::offline::FitSummary {
     let fs = dexrig_fitd::offline::fit_recording(
         &dexrig_fitd::offline::FitOptions {
             recording: raw.to_path_buf(),
-            out: fit.clone(),
-            init_from_truth: Some(false),
+            out: out.to_path_buf(),
+            init_from_truth: Some(from_truth),
             ..Default::default()
         },
         &mut |_| {},
     )
     .unwrap();
     assert_eq!(fs.sets, u64::from(FRAMES), "{fs:?}");
+    fs
+}
+
+/// The same sequence fitted from depth alone, as a lab starting from a dataset would: no
+/// truth, no configured pose. Every object must be found by the detector and scored by `dexrig
+/// eval` against the recorded truth (before, the can was lost in all 60 sets).
+fn from_depth_alone(work: &Path, raw: &Path, s: &Sequence) {
+    let fit = work.join("fit-depth.mcap");
+    let fs = fit_all_sets(raw, &fit, false);
     assert!(
         fs.object_detections >= s.objects.len() as u64,
         "every object needs a detection: {fs:?}"
