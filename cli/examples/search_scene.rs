@@ -14,7 +14,7 @@
 use anyhow::{anyhow, Context};
 use dexrig::scene_cloud::SceneCloud;
 use dexrig_capture::sim::{SceneSpec, SimHand, SimObjects};
-use dexrig_fit::acquire::{acquire_sized, check_hand, refine_hand};
+use dexrig_fit::acquire::{acquire_sized, check_hand, refine_hand, NoPace};
 use dexrig_fit::hand::{HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fit::math::Vec3;
@@ -92,7 +92,15 @@ fn main() -> anyhow::Result<()> {
         let mut line = format!("slot {slot:3}: ");
         hand.set_shape(&base);
         let t0 = std::time::Instant::now();
-        let r = acquire_sized(&mut hand, &c.points, &table, &c.explained, &opts, &sizes);
+        let r = acquire_sized(
+            &mut hand,
+            &c.points,
+            &table,
+            &c.explained,
+            &opts,
+            &sizes,
+            &NoPace,
+        );
         line += &format!("{:.0} ms, ", t0.elapsed().as_secs_f64() * 1e3);
         match r {
             Err(e) => line += &format!("{e:?}"),
@@ -111,7 +119,14 @@ fn main() -> anyhow::Result<()> {
                 );
                 if check > 0 {
                     let later = sc.observe(slot + check);
-                    match refine_hand(&mut hand, &later.points, &later.explained, a.pose, &opts) {
+                    match refine_hand(
+                        &mut hand,
+                        &later.points,
+                        &later.explained,
+                        a.pose,
+                        &opts,
+                        &NoPace,
+                    ) {
                         Err(e) => line += &format!("; refined at {}: {e:?}", slot + check),
                         Ok(r) => {
                             let et = mpjpe_mm(&hand, &later.truth);
@@ -122,6 +137,7 @@ fn main() -> anyhow::Result<()> {
                                 &later.explained,
                                 r.pose,
                                 &opts,
+                                &NoPace,
                             ) {
                                 Err(e) => line += &format!("; check: {e:?}"),
                                 Ok(k) => {

@@ -144,6 +144,15 @@ pub struct AccuracyReport {
     pub object_detect_ms: dexrig_fitd::stats::P50Max,
     /// Tracked poses the detector replaced (the summary's `object_redetections`).
     pub object_redetections: u64,
+    /// Whole hand searches the daemon ran (its summary's `hand_searches`).
+    pub hand_searches: u64,
+    /// Their times (ms, the summary's `hand_search_ms`: p50, p90, max among others).
+    pub hand_search_ms: dexrig_fitd::stats::Quantiles,
+    /// Candidate hand poses its worker fitted (the summary's `hand_search_candidates`).
+    pub hand_search_candidates: u64,
+    /// Frame sets the daemon dropped because its tracker was busy (its summary's
+    /// `framesets_dropped`).
+    pub framesets_dropped: u64,
 }
 
 /// Procrustes-aligned MPJPE (m): `b` aligned to `a` with scale, rotation and translation.
@@ -268,6 +277,10 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         r.object_detections = s.object_detections;
         r.object_detect_ms = s.object_detect_ms;
         r.object_redetections = s.object_redetections;
+        r.hand_searches = s.hand_searches;
+        r.hand_search_ms = s.hand_search_ms;
+        r.hand_search_candidates = s.hand_search_candidates;
+        r.framesets_dropped = s.framesets_dropped;
     }
     r.hand_shape = summary.ok().map(|s| s.hand_shape);
     Ok(r)
@@ -533,6 +546,10 @@ impl<'a> Scorer<'a> {
             object_detections: 0,
             object_detect_ms: dexrig_fitd::stats::P50Max::default(),
             object_redetections: 0,
+            hand_searches: 0,
+            hand_search_ms: dexrig_fitd::stats::Quantiles::default(),
+            hand_search_candidates: 0,
+            framesets_dropped: 0,
         }
     }
 }

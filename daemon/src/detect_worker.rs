@@ -162,13 +162,16 @@ pub enum DetectWorkerError {
 }
 
 impl DetectRunner {
-    /// Builds every object's PPF model (about 0.2 s for a 20 cm object) and distance.
+    /// Builds every object's PPF model (about 0.2 s for a 20 cm object) and distance, and a
+    /// pool of `threads` threads; `background`: they run at the workers' lower priority
+    /// ([`crate::worker_pace::WORKER_NICE`]), beside a live tracker.
     ///
     /// # Errors
     /// A mesh the detector cannot sample.
     pub fn new(
         cfg: &Resolved,
         threads: usize,
+        background: bool,
         clock: Arc<dyn Clock>,
     ) -> Result<Self, DetectWorkerError> {
         let params = DetectParams::default();
@@ -191,6 +194,11 @@ impl DetectRunner {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads.max(1))
             .thread_name(|i| format!("detect-{i}"))
+            .start_handler(move |_| {
+                if background {
+                    crate::worker_pace::lower_this_thread();
+                }
+            })
             .build()
             .map_err(|e| DetectWorkerError::Thread(e.to_string()))?;
         Ok(Self {
@@ -436,6 +444,7 @@ impl DetectWorker {
                 let thread = std::thread::Builder::new()
                     .name("object-detect".into())
                     .spawn(move || {
+                        crate::worker_pace::lower_this_thread();
                         while let Ok(job) = job_rx.recv() {
                             if res_tx.send(runner.run(&job)).is_err() {
                                 break;

@@ -87,13 +87,27 @@ pub enum Job {
     },
 }
 
+/// What a search, refine or check cost the hand worker.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Cost {
+    /// Its time, from the job's start to its end (ms, the worker's clock; live, pauses
+    /// included).
+    pub ms: f64,
+    /// Candidate poses it fitted ([`dexrig_fit::acquire::Pace`] checkpoints).
+    pub candidates: u64,
+    /// Checkpoints at which it waited for the tracker to finish a set.
+    pub paused: u64,
+    /// A whole search (a search from nothing, or a check's fresh search); false for a refine.
+    pub search: bool,
+}
+
 /// What the hand worker sends back (with the time it took, ms).
 #[allow(clippy::large_enum_variant)]
 pub enum Done {
     /// A search or refinement on set `seq`.
-    Find(u64, f64, FindResult),
+    Find(u64, Cost, FindResult),
     /// A check of the tracked hand on set `seq`.
-    Check(u64, f64, Result<Checked, NotAcquired>),
+    Check(u64, Cost, Result<Checked, NotAcquired>),
     /// A shape estimate.
     Shape(
         f64,

@@ -8,6 +8,7 @@
 //! | [`fusion`] | back-projection, world frame, workspace crop, point budget |
 //! | [`budget`] | the tracker's control loop: point budget and LM pass cap per set, to keep up |
 //! | [`hand_shape`] | the subject's hand shape: collected, estimated in the hand worker, frozen |
+//! | [`worker_pace`] | the workers' CPU share: lower thread priority, paused while the tracker fits a set |
 //! | [`detect_worker`] | the object detector beside the tracker: start-up, re-detection, evidence checks |
 //! | [`init`] | the automatic initialiser for objects standing on the table |
 //! | [`tracker`] | the tracker as a task: `new`, `process` a set, `postprocess`, `stop`; no IPC, an injected clock |
@@ -36,6 +37,7 @@ pub mod record;
 pub mod shape_file;
 pub mod stats;
 pub mod tracker;
+pub mod worker_pace;
 
 pub use ingest::{run, RunOptions};
 pub use stats::Summary;

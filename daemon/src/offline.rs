@@ -118,6 +118,15 @@ pub struct FitSummary {
     /// Detections that replaced a tracked or lost pose.
     #[serde(default)]
     pub object_redetections: u64,
+    /// Whole hand searches run (from nothing, or a check's fresh search).
+    #[serde(default)]
+    pub hand_searches: u64,
+    /// Their times (ms).
+    #[serde(default)]
+    pub hand_search_ms: crate::stats::Quantiles,
+    /// Candidate hand poses fitted (searches, checks and refines).
+    #[serde(default)]
+    pub hand_search_candidates: u64,
 }
 
 /// Why a recording could not be fitted.
@@ -1014,6 +1023,9 @@ impl FitSummary {
             object_detections: st.object_detections,
             object_detect_ms: p50_max(&st.object_detect_ms),
             object_redetections: st.object_redetections,
+            hand_searches: st.hand_searches,
+            hand_search_ms: crate::stats::quantiles(&st.hand_search_ms),
+            hand_search_candidates: st.hand_search_candidates,
         }
     }
 }

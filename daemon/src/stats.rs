@@ -159,6 +159,12 @@ pub struct RunStats {
     pub object_detections: u64,
     /// Their times (ms).
     pub object_detect_ms: Vec<f64>,
+    /// Whole hand searches the worker finished (from nothing, or a check's fresh search).
+    pub hand_searches: u64,
+    /// Their times (ms, pauses for the tracker included).
+    pub hand_search_ms: Vec<f64>,
+    /// Candidate hand poses the worker fitted (searches, checks and refines).
+    pub hand_search_candidates: u64,
     /// Detections that replaced a tracked or lost pose.
     pub object_redetections: u64,
 }
@@ -321,6 +327,18 @@ pub struct Summary {
     /// contradicted).
     #[serde(default)]
     pub object_redetections: u64,
+    /// Whole hand searches finished (a search from nothing, or a check's fresh search; a
+    /// refine of a found hand is not one).
+    #[serde(default)]
+    pub hand_searches: u64,
+    /// Their times (ms), from the job's start to its end; live, this includes the pauses in
+    /// which the search waited for the tracker to fit a set.
+    #[serde(default)]
+    pub hand_search_ms: Quantiles,
+    /// Candidate hand poses the worker fitted (searches, checks and refines): the search's
+    /// cost in work rather than time.
+    #[serde(default)]
+    pub hand_search_candidates: u64,
     /// MCAP files written.
     pub mcap_paths: Vec<String>,
     /// The first MCAP file.

@@ -35,10 +35,11 @@ use crate::budget::{Budget, Work};
 use crate::config::Resolved;
 use crate::detect_worker::{DetectJob, DetectRunner, DetectWorker, OwnedDepth, Want};
 use crate::fusion::{Fusion, FusionStats};
-use crate::hand_shape::{shape_accepted, Done, FindResult, Job, ShapeProgress};
+use crate::hand_shape::{shape_accepted, Cost, Done, FindResult, Job, ShapeProgress};
 use crate::logger::LogItem;
 use crate::pipeline::{PipelineFlags, Set};
 use crate::stats::RunStats;
+use crate::worker_pace::{LoopGate, WorkerPace};
 use dexrig_fit::detect::DetectParams;
 
 /// A model whose checked surface points are seen through more often than this share is
@@ -302,9 +303,21 @@ struct JobRunner {
     aopts: AcquireOptions,
     table: Pose,
     clock: Arc<dyn Clock>,
+    /// Counts candidates; live, holds the search while the tracker fits a set.
+    pace: WorkerPace,
 }
 
 impl JobRunner {
+    fn cost(&self, t0: u64, search: bool) -> Cost {
+        let (candidates, paused) = self.pace.take();
+        Cost {
+            ms: self.clock.ms_since(t0),
+            candidates,
+            paused,
+            search,
+        }
+    }
+
     fn run(&mut self, job: Job) -> Done {
         let t0 = self.clock.monotonic_ns();
         match job {
@@ -316,6 +329,7 @@ impl JobRunner {
                 base,
                 sizes,
             } => {
+                let search = refine.is_none();
                 let r: FindResult = match refine {
                     Some(pose) => dexrig_fit::acquire::refine_hand(
                         &mut self.hs,
@@ -323,6 +337,7 @@ impl JobRunner {
                         &explained,
                         pose,
                         &self.aopts,
+                        &self.pace,
                     )
                     .map(|a| (a, true, self.hs.shape().scale)),
                     None => {
@@ -334,11 +349,12 @@ impl JobRunner {
                             &explained,
                             &self.aopts,
                             &sizes,
+                            &self.pace,
                         )
                         .map(|(a, scale)| (a, false, scale))
                     }
                 };
-                Done::Find(seq, self.clock.ms_since(t0), r)
+                Done::Find(seq, self.cost(t0, search), r)
             }
             Job::Check {
                 seq,
@@ -353,8 +369,9 @@ impl JobRunner {
                     &explained,
                     tracked,
                     &self.aopts,
+                    &self.pace,
                 );
-                Done::Check(seq, self.clock.ms_since(t0), r)
+                Done::Check(seq, self.cost(t0, true), r)
             }
             Job::Shape { sets, start } => {
                 let r = dexrig_fit::calibrate::estimate_shape(
@@ -389,6 +406,7 @@ impl HandWorker {
                 let thread = std::thread::Builder::new()
                     .name("hand-acquire".into())
                     .spawn(move || {
+                        crate::worker_pace::lower_this_thread();
                         while let Ok(job) = job_rx.recv() {
                             if res_tx.send(runner.run(job)).is_err() {
                                 break;
@@ -530,6 +548,8 @@ pub struct Tracker<'m> {
     estimate_shape: bool,
     pub(crate) shape: ShapeProgress,
     worker: HandWorker,
+    /// Closed while [`Tracker::process`] fits a set: the live hand search waits at it.
+    gate: Arc<LoopGate>,
     acq_busy: bool,
     /// A found hand waiting to be refined on a newer set (search results are sets old).
     to_refine: Option<HandPose>,
@@ -605,6 +625,7 @@ impl<'m> Tracker<'m> {
             .build()?;
         let acquire = !flags.init_from_truth && cfg.hand.initial_params.is_none();
         let estimate_shape = cfg.hand.estimate_shape;
+        let gate = LoopGate::new();
         let hand_worker = if acquire || estimate_shape {
             let runner = JobRunner {
                 hs: HandState::with_shape(
@@ -620,6 +641,10 @@ impl<'m> Tracker<'m> {
                 },
                 table: cfg.table,
                 clock: Arc::clone(&clock),
+                pace: match worker {
+                    WorkerMode::Thread => WorkerPace::gated(Arc::clone(&gate)),
+                    WorkerMode::Lockstep => WorkerPace::counting(),
+                },
             };
             HandWorker::start(worker, runner)?
         } else {
@@ -639,8 +664,13 @@ impl<'m> Tracker<'m> {
                 WorkerMode::Thread => (solver_threads / 2).max(1),
                 WorkerMode::Lockstep => solver_threads,
             };
-            let runner = DetectRunner::new(cfg, threads, Arc::clone(&clock))
-                .map_err(TrackerError::Detector)?;
+            let runner = DetectRunner::new(
+                cfg,
+                threads,
+                worker == WorkerMode::Thread,
+                Arc::clone(&clock),
+            )
+            .map_err(TrackerError::Detector)?;
             let costs = runner.costs();
             det_order = (0..costs.len()).collect();
             det_order.sort_by_key(|&k| (costs[k], k));
@@ -697,6 +727,7 @@ impl<'m> Tracker<'m> {
             estimate_shape,
             shape,
             worker: hand_worker,
+            gate,
             acq_busy: false,
             to_refine: None,
             refines: 0,
@@ -795,6 +826,7 @@ impl<'m> Tracker<'m> {
     /// the poses in `out.pose` and the results in `out.report`.
     pub fn process(&mut self, input: &TrackInput<'_>, out: &mut TrackOutput) {
         let set = input.set;
+        self.gate.close();
         let start = self.clock.monotonic_ns();
         self.stamps = Stamps {
             start,
@@ -851,6 +883,7 @@ impl<'m> Tracker<'m> {
         r.keypoints = self.joint.as_ref().map(|t| t.hand.keypoints());
         self.pose_message(set, &out.report, &mut out.pose);
         out.pose.publish_monotonic_ns = self.clock.monotonic_ns();
+        self.gate.open();
     }
 
     fn take_truth(&mut self, truth_in: &[TruthMessage], set: &Set) {
@@ -1106,9 +1139,18 @@ impl<'m> Tracker<'m> {
         if let Some(done) = self.worker.take(replayed) {
             r.worker_taken = Some(done_kind(&done));
             self.acq_busy = false;
+            if let Done::Find(_, c, _) | Done::Check(_, c, _) = &done {
+                if let Ok(mut st) = self.stats.lock() {
+                    st.hand_search_candidates += c.candidates;
+                    if c.search {
+                        st.hand_searches += 1;
+                        st.hand_search_ms.push(c.ms);
+                    }
+                }
+            }
             match done {
-                Done::Find(seq, ms, res) => found = Some((seq, ms, res)),
-                Done::Check(seq, ms, res) => self.checked(set.sequence, seq, ms, res),
+                Done::Find(seq, c, res) => found = Some((seq, c.ms, res)),
+                Done::Check(seq, c, res) => self.checked(set.sequence, seq, c.ms, res),
                 Done::Shape(ms, res) => {
                     let hand = match self.joint.as_mut() {
                         Some(t) => Some(&mut t.hand),

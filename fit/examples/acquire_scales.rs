@@ -14,7 +14,9 @@
 //! kept; the line shows the MPJPE kept and, in brackets, the tracked and found scores and the
 //! MPJPE each had. Needs the WebXR hand (`$DEXRIG_DATA/hand` or `../shared/data/hand`).
 
-use dexrig_fit::acquire::{acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions};
+use dexrig_fit::acquire::{
+    acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions, NoPace,
+};
 use dexrig_fit::hand::{default_hand, load_gltf_hand_file, HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fit::math::Pose;
@@ -92,13 +94,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let (points, explained, mut truth) = observe(k0);
                 let mut hand = HandState::new(default_hand(side), &[0.0; 10], HandPose::default())?;
                 let t0 = std::time::Instant::now();
-                let mut got = acquire_hand(&mut hand, &points, &Pose::identity(), &explained, &o);
+                let mut got = acquire_hand(
+                    &mut hand,
+                    &points,
+                    &Pose::identity(),
+                    &explained,
+                    &o,
+                    &NoPace,
+                );
                 search_ms.push(t0.elapsed().as_secs_f64() * 1e3);
                 let k = k0 + later;
                 if later > 0 {
                     if let Ok(a) = got {
                         let (points, explained, t) = observe(k);
-                        got = refine_hand(&mut hand, &points, &explained, a.pose, &o);
+                        got = refine_hand(&mut hand, &points, &explained, a.pose, &o, &NoPace);
                         truth = t;
                     }
                 }
@@ -112,7 +121,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         k += check;
                         let (points, explained, t) = observe(k);
                         truth = t;
-                        if let Ok(r) = refine_hand(&mut hand, &points, &explained, a.pose, &o) {
+                        if let Ok(r) =
+                            refine_hand(&mut hand, &points, &explained, a.pose, &o, &NoPace)
+                        {
                             let c = check_hand(
                                 &mut hand,
                                 &points,
@@ -120,6 +131,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                                 &explained,
                                 r.pose,
                                 &o,
+                                &NoPace,
                             );
                             if let Ok(c) = c {
                                 hand.set_pose(c.tracked);

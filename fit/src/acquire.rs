@@ -40,6 +40,23 @@ use crate::hand::{HandPose, Side};
 use crate::joint::{solve_joint_coarse_to_fine, HandState, JointOptions};
 use crate::math::{Pose, Vec3};
 
+/// Where a search may be held back: [`Pace::checkpoint`] is called before each candidate pose
+/// is fitted (and before each follow step of [`refine_hand`]), so a caller running the search
+/// beside a real-time loop can pause it there while the loop works, and count the candidates
+/// the search fitted. The fitting core knows no clock: what a checkpoint does is the caller's.
+pub trait Pace {
+    /// Called before each candidate fit; may block.
+    fn checkpoint(&self);
+}
+
+/// Runs the search straight through.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoPace;
+
+impl Pace for NoPace {
+    fn checkpoint(&self) {}
+}
+
 /// Translation steps of [`refine_hand`]'s follow stage.
 const FOLLOW_STEPS: usize = 10;
 /// Residuals over this are left out of a follow step (m).
@@ -246,8 +263,9 @@ pub fn acquire_hand(
     table: &Pose,
     explained: &[bool],
     opts: &AcquireOptions,
+    pace: &dyn Pace,
 ) -> Result<Acquired, NotAcquired> {
-    search(hand, points, table, explained, opts, None).map(|(a, _)| a)
+    search(hand, points, table, explained, opts, None, pace).map(|(a, _)| a)
 }
 
 /// [`acquire_hand`] at several sizes, the subject's being unknown: each of `sizes` multiplies
@@ -268,6 +286,7 @@ pub fn acquire_sized(
     explained: &[bool],
     opts: &AcquireOptions,
     sizes: &[f64],
+    pace: &dyn Pace,
 ) -> Result<(Acquired, f64), NotAcquired> {
     let base = *hand.shape();
     let mut best: Option<(Acquired, f64)> = None;
@@ -280,7 +299,7 @@ pub fn acquire_sized(
             hand_length_m: opts.hand_length_m * k,
             ..*opts
         };
-        match acquire_hand(hand, points, table, explained, &o) {
+        match acquire_hand(hand, points, table, explained, &o, pace) {
             Ok(a) => {
                 if best.as_ref().is_none_or(|(b, _)| a.score < b.score) {
                     best = Some((a, shape.scale));
@@ -319,8 +338,9 @@ pub fn check_hand(
     explained: &[bool],
     tracked: HandPose,
     opts: &AcquireOptions,
+    pace: &dyn Pace,
 ) -> Result<Checked, NotAcquired> {
-    let (found, seed) = search(hand, points, table, explained, opts, Some(tracked))?;
+    let (found, seed) = search(hand, points, table, explained, opts, Some(tracked), pace)?;
     let (tracked, tracked_score) = seed.ok_or(NotAcquired::NoArm)?;
     hand.set_pose(tracked);
     let kt = hand.keypoints();
@@ -344,6 +364,7 @@ fn search(
     explained: &[bool],
     opts: &AcquireOptions,
     seed: Option<HandPose>,
+    pace: &dyn Pace,
 ) -> Result<(Acquired, Option<(HandPose, f64)>), NotAcquired> {
     let inv = table.inverse();
     let free: Vec<Vec3> = points
@@ -453,6 +474,7 @@ fn search(
                     joints: canonical(side, k),
                     trans: wrist - rq * j0,
                 };
+                pace.checkpoint();
                 hand.set_pose(pose);
                 let o = JointOptions {
                     gate: 0.04,
@@ -477,6 +499,7 @@ fn search(
     // Stage 2: the best few, everything, coarse to fine.
     let mut best: Option<(f64, HandPose, f64, f64)> = None;
     for (_, start) in coarse.iter().take(STAGE2) {
+        pace.checkpoint();
         hand.set_pose(*start);
         let rep =
             solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.04, 0.02, 0.01]);
@@ -487,6 +510,7 @@ fn search(
         }
     }
     let seeded = seed.map(|start| {
+        pace.checkpoint();
         hand.set_pose(start);
         let rep =
             solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.04, 0.02, 0.01]);
@@ -527,6 +551,7 @@ pub fn refine_hand(
     explained: &[bool],
     pose: HandPose,
     opts: &AcquireOptions,
+    pace: &dyn Pace,
 ) -> Result<Acquired, NotAcquired> {
     hand.set_pose(pose);
     // The unexplained points near the hand (world, m): within `reach` hand lengths of the
@@ -551,6 +576,7 @@ pub fn refine_hand(
     // only (ICP's mean residual, data to model, residuals under `FOLLOW_GATE_M`), re-selecting
     // the points near the hand each step, until a step is under 2 mm.
     for _ in 0..FOLLOW_STEPS {
+        pace.checkpoint();
         let around = near(hand, 1.0);
         let mut sum = Vec3::zeros();
         let mut n = 0usize;
@@ -579,6 +605,7 @@ pub fn refine_hand(
         max_iterations: opts.iterations,
         ..JointOptions::default()
     };
+    pace.checkpoint();
     let rep = solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.03, 0.015, 0.01]);
     let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
     if share < opts.min_inlier_share {

@@ -7,7 +7,7 @@
 mod support;
 
 use dexrig_fit::acquire::{
-    acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions, NotAcquired,
+    acquire_hand, check_hand, explained_by, refine_hand, AcquireOptions, NoPace, NotAcquired,
 };
 use dexrig_fit::hand::{default_hand, HandModel, HandPose, Side};
 use dexrig_fit::joint::HandState;
@@ -106,6 +106,7 @@ fn static_hand_is_found(side: Side, scale: f64) {
             &Pose::identity(),
             &explained,
             &AcquireOptions::default(),
+            &NoPace,
         )
         .unwrap_or_else(|e| panic!("frame {k}: {e:?}"));
         let e = mpjpe(&hand.keypoints(), &truth_kp);
@@ -145,11 +146,18 @@ fn a_hand_found_sets_ago_is_followed_before_it_is_refined() {
             let (points, explained, _) = observe(k);
             let mut hand =
                 HandState::new(default_hand(side), &[0.0; 10], HandPose::default()).unwrap();
-            let found = acquire_hand(&mut hand, &points, &Pose::identity(), &explained, &o)
-                .unwrap_or_else(|e| panic!("{side:?} frame {k}: {e:?}"));
+            let found = acquire_hand(
+                &mut hand,
+                &points,
+                &Pose::identity(),
+                &explained,
+                &o,
+                &NoPace,
+            )
+            .unwrap_or_else(|e| panic!("{side:?} frame {k}: {e:?}"));
             let (points, explained, truth) = observe(k + 40);
             let moved = mpjpe(&hand.keypoints(), &truth);
-            let got = refine_hand(&mut hand, &points, &explained, found.pose, &o)
+            let got = refine_hand(&mut hand, &points, &explained, found.pose, &o, &NoPace)
                 .unwrap_or_else(|e| panic!("{side:?} refined at frame {}: {e:?}", k + 40));
             let e = mpjpe(&hand.keypoints(), &truth);
             eprintln!(
@@ -181,7 +189,15 @@ fn a_check_keeps_a_right_track_and_replaces_one_palm_for_back() {
         let o = AcquireOptions::default();
         let (points, explained, truth) = grasp.observe(&mut rig, 40);
         let mut hand = HandState::new(default_hand(side), &[0.0; 10], HandPose::default()).unwrap();
-        let right = acquire_hand(&mut hand, &points, &Pose::identity(), &explained, &o).unwrap();
+        let right = acquire_hand(
+            &mut hand,
+            &points,
+            &Pose::identity(),
+            &explained,
+            &o,
+            &NoPace,
+        )
+        .unwrap();
         assert!(mpjpe(&hand.keypoints(), &truth) < 0.02);
         // The right track: kept.
         let c = check_hand(
@@ -191,6 +207,7 @@ fn a_check_keeps_a_right_track_and_replaces_one_palm_for_back() {
             &explained,
             right.pose,
             &o,
+            &NoPace,
         )
         .unwrap();
         eprintln!(
@@ -216,7 +233,16 @@ fn a_check_keeps_a_right_track_and_replaces_one_palm_for_back() {
         hand.set_pose(wrong);
         let moved = (hand.keypoints()[0] + hand.keypoints()[9]) * 0.5;
         wrong.trans += centre - moved;
-        let c = check_hand(&mut hand, &points, &Pose::identity(), &explained, wrong, &o).unwrap();
+        let c = check_hand(
+            &mut hand,
+            &points,
+            &Pose::identity(),
+            &explained,
+            wrong,
+            &o,
+            &NoPace,
+        )
+        .unwrap();
         hand.set_pose(c.tracked);
         let tracked_err = mpjpe(&hand.keypoints(), &truth);
         eprintln!(
@@ -251,6 +277,51 @@ fn no_arm_means_no_hand() {
         &Pose::identity(),
         &[],
         &AcquireOptions::default(),
+        &NoPace,
     );
     assert_eq!(r.err(), Some(NotAcquired::NoArm));
+}
+
+/// The search's cost is counted in candidates: every candidate pose it fits passes a
+/// checkpoint first (where the daemon can hold the search back while its loop works), once
+/// per first-stage hypothesis and once per pose the second stage fits whole.
+#[test]
+fn every_candidate_passes_a_checkpoint() {
+    struct Count(std::cell::Cell<usize>);
+    impl dexrig_fit::acquire::Pace for Count {
+        fn checkpoint(&self) {
+            self.0.set(self.0.get() + 1);
+        }
+    }
+    let grasp = Grasp::new(Side::Right, 1.0);
+    let mut rig = SimRig::dexycb_like(3);
+    rig.budget = 6000;
+    let (points, explained, _) = grasp.observe(&mut rig, 60);
+    let mut hand =
+        HandState::new(default_hand(Side::Right), &[0.0; 10], HandPose::default()).unwrap();
+    let count = Count(std::cell::Cell::new(0));
+    let got = acquire_hand(
+        &mut hand,
+        &points,
+        &Pose::identity(),
+        &explained,
+        &AcquireOptions::default(),
+        &count,
+    )
+    .unwrap();
+    assert!(got.hypotheses > 4);
+    assert_eq!(count.0.get(), got.hypotheses + 4);
+    // A check fits the tracked pose too.
+    let before = count.0.get();
+    let c = check_hand(
+        &mut hand,
+        &points,
+        &Pose::identity(),
+        &explained,
+        got.pose,
+        &AcquireOptions::default(),
+        &count,
+    )
+    .unwrap();
+    assert_eq!(count.0.get() - before, c.found.hypotheses + 5);
 }

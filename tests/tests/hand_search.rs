@@ -12,7 +12,7 @@
 
 use dexrig::scene_cloud::SceneCloud;
 use dexrig_capture::sim::{data_dir, SceneSpec, SimHand, SimObjects};
-use dexrig_fit::acquire::{acquire_hand, acquire_sized};
+use dexrig_fit::acquire::{acquire_hand, acquire_sized, NoPace};
 use dexrig_fit::hand::{HandPose, Side};
 use dexrig_fit::joint::HandState;
 use dexrig_fitd::hand_shape::SEARCH_SIZES;
@@ -55,7 +55,7 @@ fn the_entering_hand_is_found_on_the_arm_not_the_forearm() {
         let mut hand = HandState::with_shape(model.clone(), shape, HandPose::default()).unwrap();
         let c = sc.observe(0);
         let table = sc.table();
-        let got = acquire_hand(&mut hand, &c.points, &table, &c.explained, &opts)
+        let got = acquire_hand(&mut hand, &c.points, &table, &c.explained, &opts, &NoPace)
             .unwrap_or_else(|e| panic!("seed {seed}: {e:?}"));
         let e = mpjpe(&hand, &c.truth);
         eprintln!(
@@ -95,6 +95,7 @@ fn a_small_hand_is_found_at_a_smaller_size_the_right_way_up() {
             &c.explained,
             &opts,
             &SEARCH_SIZES,
+            &NoPace,
         )
         .unwrap_or_else(|e| panic!("slot {slot}: {e:?}"));
         let e = mpjpe(&hand, &c.truth);
