@@ -150,6 +150,9 @@ pub struct AccuracyReport {
     pub hand_search_ms: dexrig_fitd::stats::Quantiles,
     /// Candidate hand poses its worker fitted (the summary's `hand_search_candidates`).
     pub hand_search_candidates: u64,
+    /// Time its hand worker waited for the tracker to finish a set (ms, the summary's
+    /// `hand_search_paused_ms`).
+    pub hand_search_paused_ms: f64,
     /// Frame sets the daemon dropped because its tracker was busy (its summary's
     /// `framesets_dropped`).
     pub framesets_dropped: u64,
@@ -280,6 +283,7 @@ pub fn run(o: &AccuracyOptions) -> anyhow::Result<AccuracyReport> {
         r.hand_searches = s.hand_searches;
         r.hand_search_ms = s.hand_search_ms;
         r.hand_search_candidates = s.hand_search_candidates;
+        r.hand_search_paused_ms = s.hand_search_paused_ms;
         r.framesets_dropped = s.framesets_dropped;
     }
     r.hand_shape = summary.ok().map(|s| s.hand_shape);
@@ -549,6 +553,7 @@ impl<'a> Scorer<'a> {
             hand_searches: 0,
             hand_search_ms: dexrig_fitd::stats::Quantiles::default(),
             hand_search_candidates: 0,
+            hand_search_paused_ms: 0.0,
             framesets_dropped: 0,
         }
     }

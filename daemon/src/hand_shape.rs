@@ -90,13 +90,15 @@ pub enum Job {
 /// What a search, refine or check cost the hand worker.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Cost {
-    /// Its time, from the job's start to its end (ms, the worker's clock; live, pauses
-    /// included).
+    /// Its working time (ms, the worker's clock): from the job's start to its end, less the
+    /// time it waited for the tracker at its checkpoints.
     pub ms: f64,
     /// Candidate poses it fitted ([`dexrig_fit::acquire::Pace`] checkpoints).
     pub candidates: u64,
     /// Checkpoints at which it waited for the tracker to finish a set.
     pub paused: u64,
+    /// Time it waited there (ms).
+    pub paused_ms: f64,
     /// A whole search (a search from nothing, or a check's fresh search); false for a refine.
     pub search: bool,
 }
@@ -115,9 +117,15 @@ pub enum Done {
     ),
 }
 
-/// An estimate is taken when it lowers the joint energy over its sets by at least 2 %.
+/// An estimate is taken when it lowers the joint energy over its sets by at least 2 % and no
+/// parameter sits at its bound ([`dexrig_fit::calibrate::ShapeOptions::at_bounds`]: the solve
+/// clamps there, so the data wanted more than the model allows).
 pub fn shape_accepted(e: &ShapeEstimate) -> bool {
-    e.shape.is_finite() && e.energy_after < 0.98 * e.energy_before
+    e.shape.is_finite()
+        && e.energy_after < 0.98 * e.energy_before
+        && dexrig_fit::calibrate::ShapeOptions::default()
+            .at_bounds(&e.shape)
+            .is_empty()
 }
 
 /// The tracked hand after a set's fit, as the shape collection judges it.
@@ -301,6 +309,7 @@ impl ShapeProgress {
                     sets: SHAPE_SETS,
                     energy_before: e.energy_before,
                     energy_after: e.energy_after,
+                    refused_at_bounds: std::mem::take(&mut self.report.refused_at_bounds),
                 };
                 if let Some(path) = &spec.shape_file {
                     let rec = crate::shape_file::ShapeRecord {
@@ -323,13 +332,27 @@ impl ShapeProgress {
                 }
             }
             other => {
+                let bounded = match &other {
+                    Ok(e) => dexrig_fit::calibrate::ShapeOptions::default().at_bounds(&e.shape),
+                    Err(_) => Vec::new(),
+                };
                 let why = match &other {
+                    Ok(e) if !bounded.is_empty() => format!(
+                        "{} at {} bounds (scale {:.3}, palm {:.3}, girth {:.3}, fingers {:.3?})",
+                        bounded.join(", "),
+                        if bounded.len() == 1 { "its" } else { "their" },
+                        e.shape.scale,
+                        e.shape.palm,
+                        e.shape.girth,
+                        e.shape.fingers
+                    ),
                     Ok(e) => format!(
                         "energy {:.3e} → {:.3e}, not 2 % lower",
                         e.energy_before, e.energy_after
                     ),
                     Err(err) => err.to_string(),
                 };
+                self.report.refused_at_bounds = bounded.iter().map(|s| (*s).to_owned()).collect();
                 if self.attempts >= MAX_ATTEMPTS {
                     tracing::info!(
                         "hand shape: estimate {} of {MAX_ATTEMPTS} not taken ({why}); the shape it started from is kept",
@@ -423,5 +446,46 @@ mod tests {
                 "{p:?} is not a hand point in the world frame"
             );
         }
+    }
+
+    /// An estimate that lowers the energy but leaves a parameter at its bound is refused, the
+    /// shape it started from kept, and the parameter named in the report.
+    #[test]
+    fn an_estimate_at_its_bounds_is_refused_and_reported() {
+        let spec = HandSpec {
+            model: default_hand(Side::Right),
+            betas: [0.0; 10],
+            initial_params: None,
+            model_name: "builtin".into(),
+            shape: HandShape::from_betas(&[0.0; 10]),
+            shape_file: None,
+            shape_loaded: false,
+            estimate_shape: true,
+        };
+        let stats = Mutex::new(RunStats::new(1, 0));
+        let estimate = |palm: f64| ShapeEstimate {
+            shape: HandShape {
+                scale: 1.1,
+                palm,
+                ..HandShape::from_betas(&[0.0; 10])
+            },
+            poses: Vec::new(),
+            energy_before: 2e-5,
+            energy_after: 1e-5,
+            inlier_share: (0.8, 0.9),
+            iterations: 30,
+            points: 1000,
+        };
+        let mut p = ShapeProgress::new(&spec);
+        assert!(!shape_accepted(&estimate(1.25)));
+        p.finish(10, 1.0, Ok(estimate(1.25)), None, &spec, &stats);
+        assert_ne!(p.report().state, ShapeState::Estimated);
+        assert_eq!(p.report().shape.palm, 1.0, "the starting shape is kept");
+        assert_eq!(p.report().refused_at_bounds, vec!["palm".to_owned()]);
+        // The same estimate inside the bounds is taken.
+        assert!(shape_accepted(&estimate(1.2)));
+        p.finish(20, 1.0, Ok(estimate(1.2)), None, &spec, &stats);
+        assert_eq!(p.report().state, ShapeState::Estimated);
+        assert_eq!(p.report().shape.palm, 1.2);
     }
 }

@@ -745,6 +745,7 @@ fn summary(
         hand_searches: st.hand_searches,
         hand_search_ms: crate::stats::quantiles(&st.hand_search_ms),
         hand_search_candidates: st.hand_search_candidates,
+        hand_search_paused_ms: st.hand_search_paused_ms,
         object_lost: st.object_lost.iter().sum(),
         reinits: st.reinits,
         cpu_s: cpu_seconds(),

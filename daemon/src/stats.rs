@@ -161,8 +161,10 @@ pub struct RunStats {
     pub object_detect_ms: Vec<f64>,
     /// Whole hand searches the worker finished (from nothing, or a check's fresh search).
     pub hand_searches: u64,
-    /// Their times (ms, pauses for the tracker included).
+    /// Their working times (ms, less the pauses in which they waited for the tracker).
     pub hand_search_ms: Vec<f64>,
+    /// Time the hand worker's jobs waited for the tracker to finish a set (ms, all jobs).
+    pub hand_search_paused_ms: f64,
     /// Candidate hand poses the worker fitted (searches, checks and refines).
     pub hand_search_candidates: u64,
     /// Detections that replaced a tracked or lost pose.
@@ -199,6 +201,10 @@ pub struct HandShapeReport {
     pub energy_before: f64,
     /// See `energy_before`.
     pub energy_after: f64,
+    /// The last estimate refused because these parameters sat at their bounds (`scale`,
+    /// `palm`, `girth`, `thumb` … `pinky`); empty when none was.
+    #[serde(default)]
+    pub refused_at_bounds: Vec<String>,
 }
 
 impl RunStats {
@@ -331,10 +337,15 @@ pub struct Summary {
     /// refine of a found hand is not one).
     #[serde(default)]
     pub hand_searches: u64,
-    /// Their times (ms), from the job's start to its end; live, this includes the pauses in
-    /// which the search waited for the tracker to fit a set.
+    /// Their working times (ms): from the job's start to its end, less the pauses in which
+    /// the search waited at a checkpoint for the tracker to finish a set (those are in
+    /// `hand_search_paused_ms`).
     #[serde(default)]
     pub hand_search_ms: Quantiles,
+    /// Time the hand worker's jobs (searches, checks, refines) waited for the tracker (ms,
+    /// summed; 0 offline, where the worker runs in the tracker's own thread).
+    #[serde(default)]
+    pub hand_search_paused_ms: f64,
     /// Candidate hand poses the worker fitted (searches, checks and refines): the search's
     /// cost in work rather than time.
     #[serde(default)]

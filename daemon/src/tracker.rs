@@ -309,11 +309,12 @@ struct JobRunner {
 
 impl JobRunner {
     fn cost(&self, t0: u64, search: bool) -> Cost {
-        let (candidates, paused) = self.pace.take();
+        let p = self.pace.take();
         Cost {
-            ms: self.clock.ms_since(t0),
-            candidates,
-            paused,
+            ms: (self.clock.ms_since(t0) - p.paused_ms).max(0.0),
+            candidates: p.candidates,
+            paused: p.paused,
+            paused_ms: p.paused_ms,
             search,
         }
     }
@@ -642,7 +643,7 @@ impl<'m> Tracker<'m> {
                 table: cfg.table,
                 clock: Arc::clone(&clock),
                 pace: match worker {
-                    WorkerMode::Thread => WorkerPace::gated(Arc::clone(&gate)),
+                    WorkerMode::Thread => WorkerPace::gated(Arc::clone(&gate), Arc::clone(&clock)),
                     WorkerMode::Lockstep => WorkerPace::counting(),
                 },
             };
@@ -1142,6 +1143,7 @@ impl<'m> Tracker<'m> {
             if let Done::Find(_, c, _) | Done::Check(_, c, _) = &done {
                 if let Ok(mut st) = self.stats.lock() {
                     st.hand_search_candidates += c.candidates;
+                    st.hand_search_paused_ms += c.paused_ms;
                     if c.search {
                         st.hand_searches += 1;
                         st.hand_search_ms.push(c.ms);

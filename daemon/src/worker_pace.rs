@@ -13,6 +13,8 @@
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
+use dexrig_ipc_schema::clock::Clock;
+
 /// The nice value of the worker threads (the tracker's stay at the process's own, usually 0).
 pub const WORKER_NICE: i32 = 10;
 
@@ -76,11 +78,31 @@ impl LoopGate {
 
 /// The hand worker's [`dexrig_fit::acquire::Pace`]: counts the candidates each job fits and,
 /// live, holds the search at the gate while the tracker fits a set.
-#[derive(Debug)]
 pub struct WorkerPace {
-    gate: Option<Arc<LoopGate>>,
+    gate: Option<(Arc<LoopGate>, Arc<dyn Clock>)>,
     candidates: std::cell::Cell<u64>,
     paused: std::cell::Cell<u64>,
+    paused_ms: std::cell::Cell<f64>,
+}
+
+impl std::fmt::Debug for WorkerPace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WorkerPace")
+            .field("gated", &self.gate.is_some())
+            .field("candidates", &self.candidates.get())
+            .finish()
+    }
+}
+
+/// What a job's checkpoints counted ([`WorkerPace::take`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Paced {
+    /// Candidate poses fitted.
+    pub candidates: u64,
+    /// Checkpoints that waited for the tracker.
+    pub paused: u64,
+    /// Time spent waiting there (ms, the tracker's clock).
+    pub paused_ms: f64,
 }
 
 impl WorkerPace {
@@ -90,29 +112,37 @@ impl WorkerPace {
             gate: None,
             candidates: std::cell::Cell::new(0),
             paused: std::cell::Cell::new(0),
+            paused_ms: std::cell::Cell::new(0.0),
         }
     }
 
-    /// Counting, and waiting at `gate`.
-    pub fn gated(gate: Arc<LoopGate>) -> Self {
+    /// Counting, and waiting at `gate` (waits timed by `clock`).
+    pub fn gated(gate: Arc<LoopGate>, clock: Arc<dyn Clock>) -> Self {
         Self {
-            gate: Some(gate),
+            gate: Some((gate, clock)),
             ..Self::counting()
         }
     }
 
-    /// Candidates fitted and checkpoints that waited since the last call; resets both.
-    pub fn take(&self) -> (u64, u64) {
-        (self.candidates.take(), self.paused.take())
+    /// What the checkpoints counted since the last call; resets it.
+    pub fn take(&self) -> Paced {
+        Paced {
+            candidates: self.candidates.take(),
+            paused: self.paused.take(),
+            paused_ms: self.paused_ms.take(),
+        }
     }
 }
 
 impl dexrig_fit::acquire::Pace for WorkerPace {
     fn checkpoint(&self) {
         self.candidates.set(self.candidates.get() + 1);
-        if let Some(g) = &self.gate {
+        if let Some((g, clock)) = &self.gate {
+            let t0 = clock.monotonic_ns();
             if g.wait_open(MAX_PAUSE) {
                 self.paused.set(self.paused.get() + 1);
+                self.paused_ms
+                    .set(self.paused_ms.get() + clock.ms_since(t0));
             }
         }
     }
@@ -122,18 +152,28 @@ impl dexrig_fit::acquire::Pace for WorkerPace {
 mod tests {
     use super::*;
     use dexrig_fit::acquire::Pace;
+    use dexrig_ipc_schema::clock::SystemClock;
 
     #[test]
     fn a_checkpoint_waits_for_the_gate_to_open() {
         let gate = LoopGate::new();
-        let pace = WorkerPace::gated(Arc::clone(&gate));
+        let clock: Arc<dyn Clock> = Arc::new(SystemClock);
+        let pace = WorkerPace::gated(Arc::clone(&gate), Arc::clone(&clock));
         pace.checkpoint();
-        assert_eq!(pace.take(), (1, 0), "an open gate does not hold");
+        assert_eq!(
+            pace.take(),
+            Paced {
+                candidates: 1,
+                ..Paced::default()
+            },
+            "an open gate does not hold"
+        );
         gate.close();
         let (tx, rx) = std::sync::mpsc::channel();
         let g2 = Arc::clone(&gate);
+        let c2 = Arc::clone(&clock);
         let t = std::thread::spawn(move || {
-            let pace = WorkerPace::gated(g2);
+            let pace = WorkerPace::gated(g2, c2);
             // Held until the gate opens (or MAX_PAUSE, which the main thread does not wait for).
             pace.checkpoint();
             tx.send(pace.take()).unwrap();
@@ -141,14 +181,15 @@ mod tests {
         // Open once the worker has reached the checkpoint or passed it.
         gate.open();
         t.join().unwrap();
-        let (cand, _) = rx.recv().unwrap();
-        assert_eq!(cand, 1);
+        assert_eq!(rx.recv().unwrap().candidates, 1);
         // A closed gate that nobody opens still lets the search go on after MAX_PAUSE.
         gate.close();
-        let pace = WorkerPace::gated(Arc::clone(&gate));
+        let pace = WorkerPace::gated(Arc::clone(&gate), clock);
         pace.checkpoint();
         pace.checkpoint();
-        assert_eq!(pace.take(), (2, 2));
+        let got = pace.take();
+        assert_eq!((got.candidates, got.paused), (2, 2));
+        assert!(got.paused_ms > 0.0);
     }
 
     #[test]

@@ -69,6 +69,41 @@ impl Default for ShapeOptions {
     }
 }
 
+/// How close to a bound counts as at it (relative to the bound).
+const AT_BOUND: f64 = 1e-3;
+
+impl ShapeOptions {
+    /// The parameters of `shape` that sit at one of these bounds (`scale`, `palm`, `girth`,
+    /// `thumb`, `index`, `middle`, `ring`, `pinky`), within 0.1 % of it. The solve clamps
+    /// each parameter to its bounds, so one found there wanted to go beyond: the data did
+    /// not fit the model at any allowed value, and the estimate says nothing reliable about
+    /// it (a palm at 1.25 on a 1.1× hand in the sim).
+    pub fn at_bounds(&self, shape: &HandShape) -> Vec<&'static str> {
+        let at = |x: f64, (lo, hi): (f64, f64)| {
+            (x - lo).abs() <= AT_BOUND * lo.abs() || (x - hi).abs() <= AT_BOUND * hi.abs()
+        };
+        let mut out = Vec::new();
+        if at(shape.scale, self.scale_bounds) {
+            out.push("scale");
+        }
+        if at(shape.palm, self.palm_bounds) {
+            out.push("palm");
+        }
+        if at(shape.girth, self.girth_bounds) {
+            out.push("girth");
+        }
+        for (name, &f) in ["thumb", "index", "middle", "ring", "pinky"]
+            .iter()
+            .zip(&shape.fingers)
+        {
+            if at(f, self.finger_bounds) {
+                out.push(name);
+            }
+        }
+        out
+    }
+}
+
 /// One tracked set: its points (m, world; the hand's and nearby, objects' already taken out)
 /// and the tracker's hand pose for it.
 #[derive(Debug, Clone)]
@@ -419,4 +454,27 @@ pub fn estimate_shape(
         iterations,
         points,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameters_at_their_bounds_are_named() {
+        let o = ShapeOptions::default();
+        let mut s = HandShape::from_betas(&[0.0; 10]);
+        assert!(
+            o.at_bounds(&s).is_empty(),
+            "the model's own shape is inside"
+        );
+        s.palm = 1.25;
+        s.fingers[4] = 0.8;
+        s.scale = 1.1;
+        assert_eq!(o.at_bounds(&s), vec!["palm", "pinky"]);
+        s.palm = 1.24;
+        assert_eq!(o.at_bounds(&s), vec!["pinky"]);
+        s.scale = 0.7;
+        assert_eq!(o.at_bounds(&s), vec!["scale", "pinky"]);
+    }
 }
