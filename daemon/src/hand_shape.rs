@@ -99,7 +99,8 @@ pub struct Cost {
     pub paused: u64,
     /// Time it waited there (ms).
     pub paused_ms: f64,
-    /// A whole search (a search from nothing, or a check's fresh search); false for a refine.
+    /// A search from nothing, or a check's fresh search; false for a refine. (One that found
+    /// no arm fits no candidate and is not counted as a search.)
     pub search: bool,
 }
 

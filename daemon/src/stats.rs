@@ -159,7 +159,8 @@ pub struct RunStats {
     pub object_detections: u64,
     /// Their times (ms).
     pub object_detect_ms: Vec<f64>,
-    /// Whole hand searches the worker finished (from nothing, or a check's fresh search).
+    /// Whole hand searches the worker finished (from nothing, or a check's fresh search) that
+    /// fitted at least one candidate.
     pub hand_searches: u64,
     /// Their working times (ms, less the pauses in which they waited for the tracker).
     pub hand_search_ms: Vec<f64>,
@@ -333,8 +334,9 @@ pub struct Summary {
     /// contradicted).
     #[serde(default)]
     pub object_redetections: u64,
-    /// Whole hand searches finished (a search from nothing, or a check's fresh search; a
-    /// refine of a found hand is not one).
+    /// Whole hand searches finished: a search from nothing, or a check's fresh search, that
+    /// fitted at least one candidate (a look that found no arm entering the workspace fits
+    /// none and takes a few ms; a refine of a found hand is not a search either).
     #[serde(default)]
     pub hand_searches: u64,
     /// Their working times (ms): from the job's start to its end, less the pauses in which

@@ -1144,7 +1144,8 @@ impl<'m> Tracker<'m> {
                 if let Ok(mut st) = self.stats.lock() {
                     st.hand_search_candidates += c.candidates;
                     st.hand_search_paused_ms += c.paused_ms;
-                    if c.search {
+                    // A look that found no arm fits nothing: it is not counted as a search.
+                    if c.search && c.candidates > 0 {
                         st.hand_searches += 1;
                         st.hand_search_ms.push(c.ms);
                     }
