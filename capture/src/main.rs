@@ -160,9 +160,10 @@ struct Args {
     /// frames is rendered.
     #[arg(long)]
     hold_at: Option<f64>,
-    /// The hand the sim renders: `default` (the built-in hand the tracker fits by default) or
-    /// `webxr` (the WebXR generic hand from the data folder, another shape).
-    #[arg(long, value_parser = ["default", "webxr"])]
+    /// The hand the sim renders: `default` (the built-in hand the tracker fits by default),
+    /// `webxr` (the WebXR generic hand from the data folder, another shape) or `dart` (DART's
+    /// hand model from the data folder, a third).
+    #[arg(long, value_parser = ["default", "webxr", "dart"])]
     hand_model: Option<String>,
     /// The rendered hand's size about its wrist (0.8–1.2): the subject's hand.
     #[arg(long)]
@@ -433,6 +434,7 @@ fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Re
             let spec = dexrig_capture::sim::SceneSpec {
                 hand: match args.hand_model.as_deref() {
                     Some("webxr") => dexrig_capture::sim::SimHand::Webxr,
+                    Some("dart") => dexrig_capture::sim::SimHand::Dart,
                     _ => dexrig_capture::sim::SimHand::Default,
                 },
                 hand_scale: args.hand_scale.unwrap_or(1.0),

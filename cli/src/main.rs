@@ -97,8 +97,9 @@ enum Command {
 struct SceneArgs {
     /// The hand the sim renders: `webxr` (the WebXR generic hand from the data folder, not
     /// the model the tracker fits; the demo falls back to the default hand when the file is
-    /// absent) or `default` (the tracker's own model).
-    #[arg(long, default_value = "webxr", value_parser = ["default", "webxr"])]
+    /// absent), `dart` (DART's hand model from the data folder, a third shape) or `default`
+    /// (the tracker's own model).
+    #[arg(long, default_value = "webxr", value_parser = ["default", "webxr", "dart"])]
     hand_model: String,
     /// The rendered hand's size (0.8–1.2).
     #[arg(long, default_value_t = 1.0, value_parser = flag::hand_scale)]

@@ -27,6 +27,9 @@ pub enum SimHand {
     /// The WebXR generic hand (`hand/webxr_generic_hand_{left,right}.glb` in the data folder),
     /// another shape than the tracker's.
     Webxr,
+    /// DART's hand model (`hand/dart_leftHand/leftHand.xml` in the data folder, BSD): spheres
+    /// and cylinders on a palm mesh, a third shape; its left hand mirrored for the right.
+    Dart,
 }
 
 impl SimHand {
@@ -35,14 +38,16 @@ impl SimHand {
         match self {
             SimHand::Default => "default",
             SimHand::Webxr => "webxr",
+            SimHand::Dart => "dart",
         }
     }
 
-    /// From `default` or `webxr`.
+    /// From `default`, `webxr` or `dart`.
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "default" => Some(SimHand::Default),
             "webxr" => Some(SimHand::Webxr),
+            "dart" => Some(SimHand::Dart),
             _ => None,
         }
     }
@@ -167,11 +172,14 @@ pub enum SceneError {
     #[error("--hand-scale {0}: use 0.8 to 1.2 (a subject's hand size)")]
     HandScale(f64),
     /// The WebXR hand was asked for and there is no data folder.
-    #[error("--hand-model webxr: no data folder ($DEXRIG_DATA or ../shared/data) with hand/webxr_generic_hand_*.glb")]
+    #[error("--hand-model webxr or dart: no data folder ($DEXRIG_DATA or ../shared/data) with hand/webxr_generic_hand_*.glb or hand/dart_leftHand/leftHand.xml")]
     NoDataFolder,
     /// The WebXR hand file did not load (the error names it).
     #[error(transparent)]
     Hand(#[from] dexrig_fit::hand::GltfHandError),
+    /// The DART hand model did not load (the error names the file).
+    #[error(transparent)]
+    DartHand(#[from] dexrig_fit::hand::DartHandError),
     /// A YCB scan exists but did not load (the error names it).
     #[error(transparent)]
     Mesh(#[from] dexrig_fit::mesh::MeshError),
@@ -227,6 +235,11 @@ impl SimScene {
                     .join("hand")
                     .join(format!("webxr_generic_hand_{side}.glb"));
                 dexrig_fit::hand::load_gltf_hand_file(&path, spec.side)?.0
+            }
+            SimHand::Dart => {
+                let dir = data_dir().ok_or(SceneError::NoDataFolder)?;
+                let path = dir.join("hand").join("dart_leftHand").join("leftHand.xml");
+                dexrig_fit::hand::load_dart_hand_file(&path, spec.side)?.0
             }
         };
         let model = if spec.hand_scale == 1.0 {

@@ -926,7 +926,7 @@ pub fn load_gltf_hand(
 }
 
 /// The default hand's per-DoF limits, mirrored for a left hand.
-fn webxr_limits(side: Side) -> JointLimits {
+pub(super) fn webxr_limits(side: Side) -> JointLimits {
     let mut l = super::default_hand::limits();
     if side == Side::Left {
         for lim in &mut l {

@@ -7,12 +7,16 @@
 //! the global rotation turns the hand about the rest-shape root joint `j0`, then the translation
 //! is added (DexYCB convention, dex-ycb-toolkit issue #23).
 
+mod dart_hand;
 mod default_hand;
 mod gltf_hand;
 mod mano;
 mod model;
 mod surface_nets;
 
+pub use dart_hand::{
+    load_dart_hand, load_dart_hand_file, DartHandError, DartHandReport, MAX_DART_FILE_BYTES,
+};
 pub use default_hand::{default_hand, DEFAULT_HAND_CELL_M};
 pub use gltf_hand::{
     load_gltf_hand, load_gltf_hand_file, GltfHandError, GltfHandReport, MANO_FROM_WEBXR,
