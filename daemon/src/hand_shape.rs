@@ -145,6 +145,8 @@ pub struct TrackedHand<'a> {
 /// Where the shape stands.
 pub struct ShapeProgress {
     report: HandShapeReport,
+    /// The configured shape the estimate starts from.
+    start: HandShape,
     sets: Vec<ShapeSet>,
     tracked_run: u32,
     attempts: u32,
@@ -162,6 +164,7 @@ impl ShapeProgress {
             ShapeState::Fixed
         };
         Self {
+            start: hand.shape,
             report: HandShapeReport {
                 state,
                 shape: hand.shape,
@@ -177,6 +180,18 @@ impl ShapeProgress {
     /// The shape and its state, for `/fit/poses` and the summary.
     pub fn report(&self) -> &HandShapeReport {
         &self.report
+    }
+
+    /// The shape a search's sizes ([`ShapeProgress::search_sizes`]) scale: while the shape
+    /// is being estimated, the configured one (the size found by the last search is not a
+    /// base for the next: sizes would compound, 0.85 × 0.85 after one re-acquisition); else
+    /// the shape in use.
+    pub fn search_base(&self) -> HandShape {
+        if self.report.state == ShapeState::Estimating {
+            self.start
+        } else {
+            self.report.shape
+        }
     }
 
     /// The sizes a search tries: several while the subject's shape is being estimated (its
@@ -488,5 +503,27 @@ mod tests {
         p.finish(20, 1.0, Ok(estimate(1.2)), None, &spec, &stats);
         assert_eq!(p.report().state, ShapeState::Estimated);
         assert_eq!(p.report().shape.palm, 1.2);
+    }
+
+    /// While the shape is estimated, each search's sizes scale the configured shape, not the
+    /// size the last search found (they compounded to 0.72 after one re-acquisition).
+    #[test]
+    fn search_sizes_do_not_compound() {
+        let spec = HandSpec {
+            model: default_hand(Side::Right),
+            betas: [0.0; 10],
+            initial_params: None,
+            model_name: "builtin".into(),
+            shape: HandShape::from_betas(&[0.0; 10]),
+            shape_file: None,
+            shape_loaded: false,
+            estimate_shape: true,
+        };
+        let stats = Mutex::new(RunStats::new(1, 0));
+        let mut p = ShapeProgress::new(&spec);
+        p.sized(0.85, &stats);
+        assert_eq!(p.report().shape.scale, 0.85);
+        assert_eq!(p.search_base().scale, 1.0);
+        assert!(p.search_sizes().len() > 1);
     }
 }

@@ -1322,7 +1322,7 @@ impl<'m> Tracker<'m> {
             explained,
             points,
             refine: self.to_refine.take(),
-            base: self.shape.report().shape,
+            base: self.shape.search_base(),
             sizes: self.shape.search_sizes(),
         };
         if self.worker.send(job) {
