@@ -418,12 +418,13 @@ pub enum DetectWorker {
         /// Detached on stop: it ends by itself once its channels close.
         _thread: std::thread::JoinHandle<()>,
     },
-    /// In the tracker's thread.
+    /// In lockstep with the tracker ([`crate::lockstep`]): on a thread of its own, each result
+    /// taken on the set the recording names.
     Lockstep {
-        /// The runner.
-        exec: Box<DetectRunner>,
-        /// The result waiting to be taken.
-        done: Option<Box<DetectDone>>,
+        /// The thread.
+        worker: crate::lockstep::Lockstep<DetectJob, DetectDone>,
+        /// The runner's parameters.
+        params: DetectParams,
     },
 }
 
@@ -435,8 +436,11 @@ impl DetectWorker {
     pub fn start(mode: WorkerMode, runner: DetectRunner) -> Result<Self, DetectWorkerError> {
         Ok(match mode {
             WorkerMode::Lockstep => Self::Lockstep {
-                exec: Box::new(runner),
-                done: None,
+                params: runner.params,
+                worker: crate::lockstep::Lockstep::start("object-detect", move |job: DetectJob| {
+                    runner.run(&job)
+                })
+                .map_err(|e| DetectWorkerError::Thread(e.to_string()))?,
             },
             WorkerMode::Thread => {
                 let (tx, job_rx) = crossbeam_channel::bounded::<DetectJob>(1);
@@ -469,7 +473,7 @@ impl DetectWorker {
     /// The detector's parameters.
     pub fn params(&self) -> DetectParams {
         match self {
-            Self::Lockstep { exec, .. } => exec.params,
+            Self::Lockstep { params, .. } => *params,
             _ => DetectParams::default(),
         }
     }
@@ -479,13 +483,7 @@ impl DetectWorker {
         match self {
             Self::None => false,
             Self::Thread { tx, .. } => tx.try_send(job).is_ok(),
-            Self::Lockstep { exec, done } => {
-                if done.is_some() {
-                    return false;
-                }
-                *done = Some(Box::new(exec.run(&job)));
-                true
-            }
+            Self::Lockstep { worker, .. } => worker.send(job),
         }
     }
 
@@ -495,17 +493,14 @@ impl DetectWorker {
         match self {
             Self::None => None,
             Self::Thread { rx, .. } => rx.try_recv().ok(),
-            Self::Lockstep { done, .. } => match taken {
-                Some(false) => None,
-                _ => done.take().map(|d| *d),
-            },
+            Self::Lockstep { worker, .. } => worker.take(taken),
         }
     }
 
     /// Forgets a lockstep result not yet taken (a snapshot restored).
     pub fn forget(&mut self) {
-        if let Self::Lockstep { done, .. } = self {
-            *done = None;
+        if let Self::Lockstep { worker, .. } = self {
+            worker.forget();
         }
     }
 

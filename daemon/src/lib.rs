@@ -8,6 +8,7 @@
 //! | [`fusion`] | back-projection, world frame, workspace crop, point budget |
 //! | [`budget`] | the tracker's control loop: point budget and LM pass cap per set, to keep up |
 //! | [`hand_shape`] | the subject's hand shape: collected, estimated in the hand worker, frozen |
+//! | [`lockstep`] | `dexrig fit`'s workers: a thread each, results taken on the set the recording names |
 //! | [`worker_pace`] | the workers' CPU share: lower thread priority, paused while the tracker fits a set |
 //! | [`detect_worker`] | the object detector beside the tracker: start-up, re-detection, evidence checks |
 //! | [`init`] | the automatic initialiser for objects standing on the table |
@@ -30,6 +31,7 @@ pub mod fusion;
 pub mod hand_shape;
 pub mod ingest;
 pub mod init;
+pub mod lockstep;
 pub mod logger;
 pub mod offline;
 pub mod pipeline;

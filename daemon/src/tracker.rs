@@ -10,8 +10,9 @@
 //! [`crate::budget`]) and the sets on which the hand worker's and the object detector's
 //! results are taken (both run beside the tracker). All are recorded on `/fit/poses`
 //! (`budget_points`, `max_passes`, `worker_taken`, `detect_taken`); [`Replayed`] hands them
-//! back, and [`WorkerMode::Lockstep`] runs both workers' jobs in the tracker's thread and
-//! delivers each result on the recorded set (or, with no record, on the next set).
+//! back, and [`WorkerMode::Lockstep`] runs both workers' jobs on threads of their own
+//! ([`crate::lockstep`]) and delivers each result on the recorded set, waiting for it there
+//! (or, with no record, on the next set).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
@@ -172,8 +173,9 @@ pub enum WorkerMode {
     /// In a thread of its own, beside the tracker; results are taken on the first set after
     /// they are done (live).
     Thread,
-    /// In the tracker's thread, when the job is sent; its result is taken on the set
-    /// [`Replayed::worker_taken`] names, or on the next set (offline, repeatable).
+    /// On a thread of its own from the set the job is sent ([`crate::lockstep`]); its result
+    /// is taken on the set [`Replayed::worker_taken`] names, the tracker waiting for it there,
+    /// or on the next set (offline, repeatable).
     Lockstep,
 }
 
@@ -290,10 +292,9 @@ enum HandWorker {
         /// flight must not hold up the daemon's shutdown).
         _thread: std::thread::JoinHandle<()>,
     },
-    Lockstep {
-        exec: Box<JobRunner>,
-        done: Option<Box<Done>>,
-    },
+    /// In lockstep ([`crate::lockstep`]): a thread of its own, each result taken on the set
+    /// the recording names.
+    Lockstep(crate::lockstep::Lockstep<Job, Done>),
 }
 
 /// What runs the worker's jobs: its own hand state (searches at several sizes, and the shape
@@ -396,10 +397,13 @@ impl JobRunner {
 impl HandWorker {
     fn start(mode: WorkerMode, runner: JobRunner) -> Result<Self, TrackerError> {
         Ok(match mode {
-            WorkerMode::Lockstep => Self::Lockstep {
-                exec: Box::new(runner),
-                done: None,
-            },
+            WorkerMode::Lockstep => {
+                let mut runner = runner;
+                Self::Lockstep(crate::lockstep::Lockstep::start(
+                    "hand-acquire",
+                    move |job| runner.run(job),
+                )?)
+            }
             WorkerMode::Thread => {
                 let (tx, job_rx) = crossbeam_channel::bounded::<Job>(1);
                 let (res_tx, rx) = crossbeam_channel::bounded::<Done>(1);
@@ -428,13 +432,7 @@ impl HandWorker {
         match self {
             Self::None => false,
             Self::Thread { tx, .. } => tx.try_send(job).is_ok(),
-            Self::Lockstep { exec, done } => {
-                if done.is_some() {
-                    return false;
-                }
-                *done = Some(Box::new(exec.run(job)));
-                true
-            }
+            Self::Lockstep(w) => w.send(job),
         }
     }
 
@@ -443,13 +441,7 @@ impl HandWorker {
         match self {
             Self::None => None,
             Self::Thread { rx, .. } => rx.try_recv().ok(),
-            Self::Lockstep { done, .. } => match replayed {
-                Some(Replayed {
-                    worker_taken: Some(false),
-                    ..
-                }) => None,
-                _ => done.take().map(|d| *d),
-            },
+            Self::Lockstep(w) => w.take(replayed.and_then(|r| r.worker_taken)),
         }
     }
 
@@ -801,8 +793,8 @@ impl<'m> Tracker<'m> {
         self.to_refine = None;
         self.refines = 0;
         self.checks_left = 0;
-        if let HandWorker::Lockstep { done, .. } = &mut self.worker {
-            *done = None;
+        if let HandWorker::Lockstep(w) = &mut self.worker {
+            w.forget();
         }
         self.acq_busy = false;
         self.detector.forget();
