@@ -390,14 +390,11 @@ fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) 
 impl Tracker<'_> {
     /// The state to start again from after set `sequence`.
     pub fn snapshot(&self, sequence: u64, capture_unix_ns: u64) -> Snapshot {
-        let objects = match &self.joint {
-            Some(j) => j.objects.iter().map(|o| Some(xyzw_t(&o.pose))).collect(),
-            None => self
-                .object_poses()
-                .iter()
-                .map(|p| p.map(|p| xyzw_t(&p)))
-                .collect(),
-        };
+        let objects = self
+            .poses_now()
+            .iter()
+            .map(|p| p.map(|p| xyzw_t(&p)))
+            .collect();
         let hand = match (&self.joint, self.hand_init()) {
             (Some(j), _) => Some(SnapshotHand {
                 params: j.hand.pose.to_params().to_vec(),

@@ -78,6 +78,12 @@ const DETECT_BAD_CHECKS: u32 = 3;
 /// the detector a second or more).
 const DETECT_RETRY_SETS: u64 = 10;
 const CHECK_GAP_M: f64 = 0.02;
+/// Where an object waits in the joint tracker until it is detected (m, world): 10 m below
+/// the table, beyond every gate, so it fits no points.
+const PARKED: Pose = Pose::from_parts(
+    nalgebra::Translation3::new(0.0, 0.0, -10.0),
+    nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(1.0, 0.0, 0.0, 0.0)),
+);
 
 /// Errors building the tracker.
 #[derive(Debug, thiserror::Error)]
@@ -516,6 +522,10 @@ pub struct Tracker<'m> {
     /// acquisition is not a new one.
     hand_refresh: bool,
     pub(crate) joint: Option<JointTracker<'m>>,
+    /// Per object: in the joint tracker without a pose yet ([`PARKED`], fitting no points,
+    /// published as unposed) until the detector poses it. The hand does not wait for every
+    /// object: it is tracked from the set it is found.
+    parked: Vec<bool>,
     /// The hand (built before the first set), while no joint tracker holds it.
     hand_built: Option<HandState>,
     lost_run_hand: u32,
@@ -699,6 +709,7 @@ impl<'m> Tracker<'m> {
             hand_init_seq: None,
             hand_refresh: false,
             joint: None,
+            parked: vec![false; n],
             hand_built: Some(hs),
             lost_run_hand: 0,
             lost_run_obj: vec![0; n],
@@ -739,6 +750,20 @@ impl<'m> Tracker<'m> {
             det_retry_at: vec![0; n],
             det_order,
         })
+    }
+
+    /// Every object's pose now (m, world): the joint tracker's while it runs (`None` for a
+    /// parked object), else the objects' own.
+    pub(crate) fn poses_now(&self) -> Vec<Option<Pose>> {
+        match &self.joint {
+            Some(t) => t
+                .objects
+                .iter()
+                .enumerate()
+                .map(|(k, o)| (!self.parked[k]).then_some(o.pose))
+                .collect(),
+            None => self.object_poses.clone(),
+        }
     }
 
     /// Ends the hand worker (waits for a job in flight). The tracker fits nothing after it.
@@ -863,10 +888,7 @@ impl<'m> Tracker<'m> {
         self.free_space(set, r);
         self.stamps.solved = self.clock.monotonic_ns();
         r.fit_ms = self.stamps.solved.saturating_sub(self.stamps.solve0) as f64 * 1e-6;
-        r.objects = match &self.joint {
-            Some(t) => t.objects.iter().map(|o| Some(o.pose)).collect(),
-            None => self.object_poses.clone(),
-        };
+        r.objects = self.poses_now();
         r.reinits += self.handle_loss(set.sequence, r);
         self.detect_send(set);
         self.send_check(set, &parts);
@@ -1219,8 +1241,14 @@ impl<'m> Tracker<'m> {
     fn drop_hand(&mut self) {
         if let Some(t) = self.joint.take() {
             self.object_health.clone_from(&t.object_health);
+            for (k, h) in self.object_health.iter_mut().enumerate() {
+                if self.parked[k] {
+                    h.reset();
+                }
+            }
             self.hand_built = Some(t.hand);
         }
+        self.parked.iter_mut().for_each(|p| *p = false);
         self.hand_init = None;
         self.hand_init_seq = None;
         self.hand_refresh = false;
@@ -1331,8 +1359,8 @@ impl<'m> Tracker<'m> {
         {
             return;
         }
+        let objects = self.poses_now();
         let Some(t) = &self.joint else { return };
-        let objects: Vec<Option<Pose>> = t.objects.iter().map(|o| Some(o.pose)).collect();
         let tracked = t.hand.pose;
         let (points, explained) = self.worker_cloud(parts, &objects);
         let job = Job::Check {
@@ -1364,9 +1392,14 @@ impl<'m> Tracker<'m> {
         }
     }
 
-    /// Builds the joint tracker once the hand and every object have a starting pose.
+    /// Builds the joint tracker once the hand has a starting pose; objects without one yet
+    /// are parked in it until the detector poses them. Without a detector (objects from truth
+    /// or the table initialiser) it waits for every object, as the objects' poses come at
+    /// once there.
     fn build_joint_tracker(&mut self) {
-        if self.joint.is_some() || !self.object_poses.iter().all(Option::is_some) {
+        if self.joint.is_some()
+            || (!self.detector.enabled() && !self.object_poses.iter().all(Option::is_some))
+        {
             return;
         }
         let Some(h) = self.hand_init else { return };
@@ -1386,6 +1419,9 @@ impl<'m> Tracker<'m> {
             },
         };
         let models = self.models;
+        for (k, p) in self.object_poses.iter().enumerate() {
+            self.parked[k] = p.is_none();
+        }
         let objs = self
             .object_poses
             .iter()
@@ -1393,7 +1429,7 @@ impl<'m> Tracker<'m> {
             .map(|(k, p)| ObjectState {
                 sdf: &models.sdfs[k],
                 grid: Some(&models.grids[k]),
-                pose: p.unwrap_or_else(Pose::identity),
+                pose: p.unwrap_or(PARKED),
             })
             .collect();
         let mut t = JointTracker::new(hs, objs, self.opts);
@@ -1447,10 +1483,16 @@ impl<'m> Tracker<'m> {
     fn fit(&mut self, work: Work, r: &mut SetReport) {
         let n = self.cfg.objects.len();
         if let Some(t) = self.joint.as_mut() {
-            // A re-initialised object pose (after loss) replaces the tracked one.
+            // A re-initialised object pose (after loss) replaces the tracked one; a detected
+            // one takes a parked object into the fit.
             for (k, o) in t.objects.iter_mut().enumerate() {
                 if let Some(p) = self.object_poses[k] {
                     o.pose = p;
+                    if std::mem::take(&mut self.parked[k]) {
+                        if let Some(h) = t.object_health.get_mut(k) {
+                            h.reset();
+                        }
+                    }
                 }
             }
             t.opts.max_iterations = work.passes;
@@ -1463,6 +1505,20 @@ impl<'m> Tracker<'m> {
             r.passes = f.report.iterations;
             r.hand_conf = f.hand_verdict.confidence;
             r.object_conf = f.object_verdicts.iter().map(|v| v.confidence).collect();
+            // A parked object has no pose to lose.
+            for (k, parked) in self.parked.iter().enumerate() {
+                if *parked {
+                    if let Some(l) = r.objects_lost.get_mut(k) {
+                        *l = false;
+                    }
+                    if let Some(c) = r.object_conf.get_mut(k) {
+                        *c = 0.0;
+                    }
+                    if let Some(f) = r.object_fits.get_mut(k) {
+                        *f = ModelFit::default();
+                    }
+                }
+            }
             return;
         }
         // No hand yet: objects alone, warm-started from their last pose.
@@ -1548,10 +1604,7 @@ impl<'m> Tracker<'m> {
                 r.hand_lost = true;
             }
         }
-        let poses_now: Vec<Option<Pose>> = match &self.joint {
-            Some(t) => t.objects.iter().map(|o| Some(o.pose)).collect(),
-            None => self.object_poses.clone(),
-        };
+        let poses_now = self.poses_now();
         for (k, pose) in poses_now.iter().enumerate() {
             let Some(pose) = pose else { continue };
             self.free_world.clear();
