@@ -464,11 +464,9 @@ mod tests {
         }
     }
 
-    /// An estimate that lowers the energy but leaves a parameter at its bound is refused, the
-    /// shape it started from kept, and the parameter named in the report.
-    #[test]
-    fn an_estimate_at_its_bounds_is_refused_and_reported() {
-        let spec = HandSpec {
+    /// The default right hand, its shape to be estimated.
+    fn estimating_spec() -> HandSpec {
+        HandSpec {
             model: default_hand(Side::Right),
             betas: [0.0; 10],
             initial_params: None,
@@ -477,7 +475,14 @@ mod tests {
             shape_file: None,
             shape_loaded: false,
             estimate_shape: true,
-        };
+        }
+    }
+
+    /// An estimate that lowers the energy but leaves a parameter at its bound is refused, the
+    /// shape it started from kept, and the parameter named in the report.
+    #[test]
+    fn an_estimate_at_its_bounds_is_refused_and_reported() {
+        let spec = estimating_spec();
         let stats = Mutex::new(RunStats::new(1, 0));
         let estimate = |palm: f64| ShapeEstimate {
             shape: HandShape {
@@ -509,16 +514,7 @@ mod tests {
     /// size the last search found (they compounded to 0.72 after one re-acquisition).
     #[test]
     fn search_sizes_do_not_compound() {
-        let spec = HandSpec {
-            model: default_hand(Side::Right),
-            betas: [0.0; 10],
-            initial_params: None,
-            model_name: "builtin".into(),
-            shape: HandShape::from_betas(&[0.0; 10]),
-            shape_file: None,
-            shape_loaded: false,
-            estimate_shape: true,
-        };
+        let spec = estimating_spec();
         let stats = Mutex::new(RunStats::new(1, 0));
         let mut p = ShapeProgress::new(&spec);
         p.sized(0.85, &stats);
