@@ -153,8 +153,8 @@ fn a_held_sim_scene_is_static_and_bad_hold_times_are_refused() {
     );
 }
 
-/// The foreign-model scene: the WebXR hand at several sizes and both sides grasps the YCB can
-/// scan beside two more scans. Its truth keypoints are the rendered hand's own joints: at every
+/// The foreign-model scenes: the WebXR hand and DART's hand at several sizes and both sides
+/// grasp the YCB can scan beside two more scans. Its truth keypoints are the rendered hand's own joints: at every
 /// slot checked, each wrist/MCP keypoint a camera sees lies just behind the rendered surface
 /// there (inside the hand, within 2.5 cm). Optional PNG dumps with `DEXRIG_SIM_PNG=dir`.
 #[test]
@@ -172,6 +172,8 @@ fn the_webxr_hand_grasps_ycb_scans_and_its_keypoints_are_its_own() {
     for (hand, side, scale) in [
         (SimHand::Webxr, Side::Right, 1.1),
         (SimHand::Webxr, Side::Left, 0.9),
+        (SimHand::Dart, Side::Right, 1.0),
+        (SimHand::Dart, Side::Left, 1.1),
     ] {
         let spec = SceneSpec {
             hand,
