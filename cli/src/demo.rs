@@ -280,6 +280,9 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
         cameras: opts.cameras,
         prerender: !opts.live,
         init_from_truth: opts.init_truth,
+        // The sim's truth goes into the recording (never into the fit without --init truth),
+        // so `dexrig eval` scores the demo's file on its own.
+        record_truth: true,
         depth_every: opts.depth_every,
         scene: scene_spec,
         objects_pose: opts.objects_pose,

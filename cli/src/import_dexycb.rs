@@ -351,7 +351,11 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     log.send(item(
         format!("metadata:{}", rec::CONFIG_METADATA),
         t0,
-        Payload::Metadata(dexrig_fitd::record::config_record(&cfg, false, &units)),
+        Payload::Metadata(dexrig_fitd::record::config_record(
+            &cfg,
+            dexrig_fitd::pipeline::PipelineFlags::default(),
+            &units,
+        )),
     ));
     let mut first = Vec::new();
     dexrig_fitd::record::calibration_messages(

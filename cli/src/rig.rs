@@ -36,6 +36,9 @@ pub struct RigSpec {
     pub depth_every: u32,
     /// Start the models from the truth service.
     pub init_from_truth: bool,
+    /// Record the truth service as `/truth/poses` without fitting from it
+    /// (`dexrig-fitd --record-truth`), so the recording can be scored by `dexrig eval`.
+    pub record_truth: bool,
     /// Hold the scripted grasp at this scene time (s): a static scene
     /// (`dexrig-capture --hold-at`). `None`: the 10 s grasp loop.
     pub hold_at_s: Option<f64>,
@@ -75,6 +78,7 @@ impl RigSpec {
             extra_config: String::new(),
             depth_every: 3,
             init_from_truth: true,
+            record_truth: false,
             hold_at_s: None,
             scene: dexrig_capture::sim::SceneSpec::default(),
             objects_pose: dexrig_capture::sim::ObjectsPose::Upright,
@@ -87,7 +91,7 @@ impl RigSpec {
 }
 
 /// Subscribers on rig `rig`'s truth service (`dexrig/sim/truth`), counted by iceoryx2. The
-/// daemon subscribes only with `--init-from-truth`.
+/// daemon subscribes only with `--init-from-truth` or `--record-truth`.
 ///
 /// # Errors
 /// The node or service cannot be opened (named).
@@ -474,6 +478,9 @@ impl RigRun {
         }
         if self.spec.init_from_truth {
             cmd.arg("--init-from-truth");
+        }
+        if self.spec.record_truth {
+            cmd.arg("--record-truth");
         }
         let t = Instant::now();
         let daemon = cmd

@@ -29,6 +29,7 @@ fn main() {
         cfg: &cfg,
         flags: PipelineFlags {
             init_from_truth: true,
+            ..PipelineFlags::default()
         },
         models: &models,
         fusion: &fusion,

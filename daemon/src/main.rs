@@ -34,6 +34,11 @@ struct Args {
     /// (`[<rig>/]dexrig/sim/truth`). For benchmarks and the demo.
     #[arg(long)]
     init_from_truth: bool,
+    /// Subscribe to the simulated truth service and record it as `/truth/poses`, never fitting
+    /// from it (the tracker finds everything from depth), so `dexrig eval` can score the
+    /// recording. `dexrig demo` passes it.
+    #[arg(long)]
+    record_truth: bool,
     /// Stop after this many seconds (default: until SIGINT/SIGTERM).
     #[arg(long)]
     seconds: Option<f64>,
@@ -129,6 +134,7 @@ fn real_main(args: &Args) -> anyhow::Result<()> {
         &RunOptions {
             flags: PipelineFlags {
                 init_from_truth: args.init_from_truth,
+                record_truth: args.record_truth,
             },
             duration,
             no_log: args.no_log,

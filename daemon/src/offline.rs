@@ -780,11 +780,13 @@ fn finish_output(out: dexrig_files::OutputFile, logger: Logger) -> Result<(), Of
 
 /// The flags: given, or as recorded.
 fn flags_of(opts: &FitOptions, meta: Option<&mcap::records::Metadata>) -> PipelineFlags {
-    let recorded = meta
-        .and_then(|m| m.metadata.get(rec::CONFIG_KEY_FLAGS))
-        .is_some_and(|f| f.split_whitespace().any(|a| a == "--init-from-truth"));
+    let recorded = PipelineFlags::from_args(
+        meta.and_then(|m| m.metadata.get(rec::CONFIG_KEY_FLAGS))
+            .map_or("", String::as_str),
+    );
     PipelineFlags {
-        init_from_truth: opts.init_from_truth.unwrap_or(recorded),
+        init_from_truth: opts.init_from_truth.unwrap_or(recorded.init_from_truth),
+        record_truth: recorded.record_truth,
     }
 }
 

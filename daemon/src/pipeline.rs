@@ -100,6 +100,41 @@ impl Mailbox {
 pub struct PipelineFlags {
     /// Start (and re-start after loss) hand and objects from the truth service.
     pub init_from_truth: bool,
+    /// Subscribe to the truth service and record it (`/truth/poses`) without fitting from
+    /// it, so the recording can be scored (`dexrig eval`). Implied by `init_from_truth`.
+    pub record_truth: bool,
+}
+
+impl PipelineFlags {
+    /// Whether the truth service is subscribed to (and its messages recorded).
+    #[must_use]
+    pub fn takes_truth(self) -> bool {
+        self.init_from_truth || self.record_truth
+    }
+
+    /// The flags as the `dexrig.config` record writes them (`--init-from-truth`,
+    /// `--record-truth`, space-separated; empty for none).
+    #[must_use]
+    pub fn to_args(self) -> String {
+        let mut v = Vec::new();
+        if self.init_from_truth {
+            v.push("--init-from-truth");
+        }
+        if self.record_truth {
+            v.push("--record-truth");
+        }
+        v.join(" ")
+    }
+
+    /// The flags of a `dexrig.config` record's flag string ([`Self::to_args`]).
+    #[must_use]
+    pub fn from_args(args: &str) -> Self {
+        let has = |f: &str| args.split_whitespace().any(|a| a == f);
+        Self {
+            init_from_truth: has("--init-from-truth"),
+            record_truth: has("--record-truth"),
+        }
+    }
 }
 
 /// Why the tracker thread stopped.
@@ -172,7 +207,8 @@ impl TrackerLinks for ShmLinks {
 }
 
 /// Runs the tracker thread until `stop`; returns when it is set and the mailbox is empty.
-/// Creates the pose publisher (and, with `--init-from-truth`, the truth subscriber) on
+/// Creates the pose publisher (and, with `--init-from-truth` or `--record-truth`, the truth
+/// subscriber) on
 /// iceoryx2, then [`run_with`].
 ///
 /// # Errors
@@ -188,8 +224,9 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> Result<()
             "create publisher on {}",
             names.poses()
         )))?;
-    // Truth enters the daemon only with --init-from-truth: without it, nothing subscribes.
-    let truth = if flags.init_from_truth {
+    // Truth enters the daemon only with --init-from-truth (fitted from) or --record-truth
+    // (recorded and scored, never fitted from): without them, nothing subscribes.
+    let truth = if flags.takes_truth() {
         let t = open_truth_service(&node, &names.truth())?;
         Some(
             t.subscriber_builder()

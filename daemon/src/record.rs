@@ -82,7 +82,7 @@ fn config_metadata(t: &Tracker<'_>, set: &Set) -> mcap::records::Metadata {
                 .map(|s| (s.clone(), a.frame.header.depth_unit_m))
         })
         .collect();
-    config_record(t.cfg, t.flags().init_from_truth, &units)
+    config_record(t.cfg, t.flags(), &units)
 }
 
 /// The `dexrig.config` metadata record: the configuration's text, base folder, path and
@@ -90,7 +90,7 @@ fn config_metadata(t: &Tracker<'_>, set: &Set) -> mcap::records::Metadata {
 /// writes it at the head of every file; `dexrig import-dexycb` writes it into a raw recording.
 pub fn config_record(
     cfg: &crate::config::Resolved,
-    init_from_truth: bool,
+    flags: crate::pipeline::PipelineFlags,
     depth_units: &[(String, f32)],
 ) -> mcap::records::Metadata {
     let mut m = BTreeMap::new();
@@ -100,14 +100,7 @@ pub fn config_record(
         cfg.base_dir.display().to_string(),
     );
     m.insert(rec::CONFIG_KEY_PATH.to_owned(), cfg.path.clone());
-    m.insert(
-        rec::CONFIG_KEY_FLAGS.to_owned(),
-        if init_from_truth {
-            "--init-from-truth".to_owned()
-        } else {
-            String::new()
-        },
-    );
+    m.insert(rec::CONFIG_KEY_FLAGS.to_owned(), flags.to_args());
     for o in &cfg.objects {
         let path = o
             .mesh_path

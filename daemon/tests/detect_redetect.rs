@@ -97,6 +97,7 @@ fn run(perturb: &[Option<Pose>], sets: u64) -> (Vec<Vec<Option<f64>>>, RunStats,
         cfg: &cfg,
         flags: PipelineFlags {
             init_from_truth: false,
+            ..PipelineFlags::default()
         },
         models: &models,
         fusion: &fusion,

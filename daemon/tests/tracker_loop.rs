@@ -72,6 +72,7 @@ fn track(threads: usize) -> Vec<PoseMessage> {
                 &cfg,
                 PipelineFlags {
                     init_from_truth: true,
+                    ..PipelineFlags::default()
                 },
                 TrackerIo {
                     mailbox: &mailbox,
@@ -157,6 +158,7 @@ fn the_tracker_task_runs_set_by_set_and_a_snapshot_restores_it() {
         cfg: &cfg,
         flags: PipelineFlags {
             init_from_truth: true,
+            ..PipelineFlags::default()
         },
         models: &models,
         fusion: &fusion,

@@ -1,0 +1,124 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! A `dexrig demo` recording is self-contained: the daemon records the sim's truth
+//! (`dexrig-fitd --record-truth`, never fitted from with init none), and `dexrig eval` scores
+//! the file on its own. The hand's figures equal the demo's own "accuracy" block for the same
+//! sets (the daemon records a set or two after the demo stopped watching; those are left out of
+//! the comparison).
+//!
+//! Real processes: two sim cameras and `dexrig-fitd`, which need `dexrig-fitd` and
+//! `dexrig-capture` beside `dexrig` in target/release (`cargo build --release --locked --bins`).
+//! The demo's hand is the project's own default hand, so no data folder is needed for it.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use serde_json::Value;
+
+const DEXRIG: &str = env!("CARGO_BIN_EXE_dexrig");
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dexrig-demo-eval-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs `dexrig ARGS`; returns its stdout parsed as JSON (failing with its stderr otherwise).
+fn json_of(args: &[&str]) -> Value {
+    let out = Command::new(DEXRIG).args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "dexrig {}: {err}", args.join(" "));
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("dexrig {}: stdout is not JSON ({e}): {err}", args.join(" ")))
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
+}
+
+#[test]
+fn eval_scores_a_fresh_demo_recording_as_the_demo_did() {
+    let d = temp_dir("score");
+    let mcap = d.join("demo.mcap");
+    let demo = json_of(&[
+        "demo",
+        "--cameras",
+        "2",
+        "--seconds",
+        "4",
+        "--hand-model",
+        "default",
+        "--out",
+        mcap.to_str().unwrap(),
+        "--json",
+    ]);
+    let acc = &demo["accuracy"];
+    assert_eq!(acc["init"], "none", "{acc}");
+    let demo_sets = acc["sets"].as_u64().unwrap();
+    let demo_mpjpe = &acc["hand_mpjpe_mm"];
+    let n = usize::try_from(demo_mpjpe["n"].as_u64().unwrap()).unwrap();
+    assert!(
+        n >= 10,
+        "the demo tracked the hand in only {n} of {demo_sets} sets: nothing to compare"
+    );
+
+    let eval = json_of(&["eval", mcap.to_str().unwrap(), "--json", "--no-vsd"]);
+    assert_eq!(
+        eval["truth"], eval["recording"],
+        "scored against the file's own /truth/poses"
+    );
+    let eval_sets = eval["sets"].as_u64().unwrap();
+    // The daemon records until it stops, a moment after the demo stopped watching.
+    assert!(
+        (demo_sets..=demo_sets + 3).contains(&eval_sets),
+        "the demo scored {demo_sets} sets, the recording holds {eval_sets}"
+    );
+
+    // The hand, set by set in file order: the demo's first n scored sets are eval's first n.
+    let series: Vec<(u64, f64)> = eval["series"]["hand"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p[0].as_u64().unwrap(), f(&p[1])))
+        .collect();
+    assert!(
+        series.len() >= n,
+        "eval scored the hand in {} sets, the demo in {n}",
+        series.len()
+    );
+    let same = &series[..n];
+    let mean = same.iter().map(|p| p.1).sum::<f64>() / n as f64;
+    let max = same.iter().map(|p| p.1).fold(0.0, f64::max);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+    assert!(
+        close(mean, f(&demo_mpjpe["mean"])),
+        "MPJPE over the same {n} sets: eval {mean} mm, the demo {} mm",
+        demo_mpjpe["mean"]
+    );
+    assert!(
+        close(max, f(&demo_mpjpe["max"])),
+        "largest MPJPE over the same {n} sets: eval {max} mm, the demo {} mm",
+        demo_mpjpe["max"]
+    );
+    // Every scored slot is a set of the recording, in order.
+    assert!(series.windows(2).all(|w| w[0].0 < w[1].0), "{series:?}");
+
+    // Every object of the demo is scored or counted missed in every set.
+    let objects = eval["objects"].as_object().unwrap();
+    let names = acc["object_add_s_mm"].as_object().unwrap();
+    assert_eq!(
+        objects.keys().collect::<Vec<_>>(),
+        names.keys().collect::<Vec<_>>()
+    );
+    for (name, o) in objects {
+        let frames = o["frames"].as_u64().unwrap();
+        let missed = o["missed"].as_u64().unwrap();
+        assert_eq!(frames + missed, eval_sets, "{name}: {o}");
+        let demo_n = names[name]["n"].as_u64().unwrap();
+        assert!(
+            frames >= demo_n,
+            "{name}: eval scored {frames} sets, the demo {demo_n}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
