@@ -35,6 +35,14 @@ if grep -E '^dexrig-sim ' <<<"$fit_deps"; then
     echo "test.sh: dexrig-fit depends on dexrig-sim; the fitting core must not (README, Layout)" >&2
     exit 1
 fi
+# Neither the rig's calibration crate nor the simulator links iceoryx2: they take the contract's
+# constants from dexrig-contract, whose iceoryx2 feature only the IPC glue turns on.
+for crate in dexrig-rig dexrig-sim; do
+    if cargo tree -p "$crate" -e normal --locked --prefix none | grep -E '^iceoryx2 '; then
+        echo "test.sh: $crate links iceoryx2; it must not (README, Layout)" >&2
+        exit 1
+    fi
+done
 # The end-to-end tests start dexrig-capture and dexrig-fitd from target/release.
 cargo build --workspace --release --locked --bins
 busy=()

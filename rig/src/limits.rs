@@ -15,11 +15,11 @@ pub const MAX_FPS: f64 = 1000.0;
 /// The widest and tallest image (px).
 pub const MAX_SIDE: u32 = 4096;
 /// The most pixels a frame may have (width × height): the shared-memory frame limit,
-/// [`dexrig_ipc_schema::MAX_PIXELS`] (1280 × 720).
-pub const MAX_PIXELS: u64 = dexrig_ipc_schema::MAX_PIXELS as u64;
+/// [`dexrig_contract::MAX_PIXELS`] (1280 × 720).
+pub const MAX_PIXELS: u64 = dexrig_contract::MAX_PIXELS as u64;
 /// The longest camera serial (bytes): what a frame header holds,
-/// [`dexrig_ipc_schema::SERIAL_LEN`].
-pub const MAX_SERIAL_LEN: usize = dexrig_ipc_schema::SERIAL_LEN;
+/// [`dexrig_contract::SERIAL_LEN`].
+pub const MAX_SERIAL_LEN: usize = dexrig_contract::SERIAL_LEN;
 
 /// The farthest a camera (or the table frame) may be from the world origin, per coordinate
 /// (m): the daemon's workspace and depth limit (`dexrig_fitd::config::MAX_EXTENT_M`, 100 m). A
