@@ -43,6 +43,10 @@ for crate in dexrig-rig dexrig-sim; do
         exit 1
     fi
 done
+# The house rules of the tree (scripts/arch-check.py): no new import circle, no new function
+# over 150 lines, no new file spelling the /fit/poses field names; those that remain are
+# listed in scripts/arch-baseline.json, which only shrinks.
+python3 scripts/arch-check.py
 # The end-to-end tests start dexrig-capture and dexrig-fitd from target/release.
 cargo build --workspace --release --locked --bins
 busy=()

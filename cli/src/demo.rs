@@ -270,7 +270,6 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     };
     let scene = dexrig_capture::sim::SimScene::with_placement(&scene_spec, placement)?;
     let sources = scene.object_sources();
-    let scans = sources.iter().all(|s| !s.starts_with("builtin:"));
     let side = if opts.side == dexrig_fit::hand::Side::Left {
         "left"
     } else {
@@ -347,28 +346,35 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     let _ = std::fs::remove_dir_all(&work_dir);
     Ok(RigDemoSummary {
         daemon,
-        source: format!(
-            "{}, hand {}, objects {}{}",
-            if opts.live {
-                "sim-live"
-            } else {
-                "sim-prerendered"
-            },
-            hand.name(),
-            if scans {
-                "YCB scans".to_owned()
-            } else {
-                format!("with built-in stand-ins ({})", sources.join(", "))
-            },
-            if placement.mode == dexrig_capture::sim::ObjectsPose::Upright {
-                String::new()
-            } else {
-                format!(", {} (seed {})", placement.mode.name(), placement.seed)
-            }
-        ),
+        source: source_line(opts.live, hand, &sources, placement),
         frames_late,
         accuracy: scorer.report(opts.init_truth),
     })
+}
+
+/// The summary's `source`: how the cameras render, the hand, the objects and their placement.
+fn source_line(
+    live: bool,
+    hand: dexrig_capture::sim::SimHand,
+    sources: &[String],
+    placement: dexrig_capture::sim::Placement,
+) -> String {
+    let scans = sources.iter().all(|s| !s.starts_with("builtin:"));
+    format!(
+        "{}, hand {}, objects {}{}",
+        if live { "sim-live" } else { "sim-prerendered" },
+        hand.name(),
+        if scans {
+            "YCB scans".to_owned()
+        } else {
+            format!("with built-in stand-ins ({})", sources.join(", "))
+        },
+        if placement.mode == dexrig_capture::sim::ObjectsPose::Upright {
+            String::new()
+        } else {
+            format!(", {} (seed {})", placement.mode.name(), placement.seed)
+        }
+    )
 }
 
 /// The last `<name> <n>` counter in a capture log.

@@ -336,9 +336,6 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<EvalReport> {
         hand,
         series,
     };
-    if let Some(p) = &a.plot {
-        crate::eval_plot::plot(&report, p, a)?;
-    }
     Ok(report)
 }
 

@@ -660,6 +660,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 remove_outputs_on_stop("eval")?;
             }
             let r = eval_cmd::run(&a)?;
+            if let Some(p) = &a.plot {
+                dexrig::eval_plot::plot(&r, p, &a)?;
+            }
             if a.json {
                 print_json(&r)?;
             } else {

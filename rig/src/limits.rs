@@ -5,7 +5,7 @@
 
 use dexrig_fit::camera::Intrinsics;
 
-use crate::calibration::CalibrationError;
+use crate::error::CalibrationError;
 
 /// The lowest frame rate (Hz): a frame slot lasts at most 1 s, so a capture process waiting
 /// for its next slot sees a SIGTERM within a second.

@@ -468,7 +468,7 @@ fn evaluate(work: &Path, fit: &Path, raw: &Path, s: &Sequence) {
         r#"{"2": {"diameter": 0.0, "symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]]}}"#,
     )
     .unwrap();
-    let r = dexrig::eval_cmd::run(&dexrig::eval_cmd::EvalArgs {
+    let args = dexrig::eval_cmd::EvalArgs {
         recording: fit.to_path_buf(),
         truth: Some(raw.to_path_buf()),
         json: true,
@@ -476,8 +476,9 @@ fn evaluate(work: &Path, fit: &Path, raw: &Path, s: &Sequence) {
         no_vsd: false,
         models_info: Some(info.clone()),
         force: false,
-    })
-    .unwrap();
+    };
+    let r = dexrig::eval_cmd::run(&args).unwrap();
+    dexrig::eval_plot::plot(&r, &plot, &args).unwrap();
     assert_eq!(r.sets, FRAMES as usize);
     assert_eq!(r.objects.keys().cloned().collect::<Vec<_>>(), {
         let mut n = s.objects.clone();

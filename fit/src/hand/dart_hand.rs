@@ -362,45 +362,7 @@ pub fn load_dart_hand(
         )));
     }
     r.frame(root, "", &Isometry3::identity(), 0)?;
-    // The 15 finger joints, each at its frame's origin (the A/A frame for the first).
-    let mut file_joints = [Vec3::zeros(); NUM_JOINTS];
-    for finger in ["Index", "Middle", "Pinky", "Ring", "Thumb"] {
-        for frame in ["A/A", "F/E 2", "F/E 3"] {
-            let full = format!("{finger} {frame}");
-            let j = mano_joint_of(&full).unwrap_or(0);
-            file_joints[j] = *r
-                .joints
-                .get(&full)
-                .ok_or_else(|| r.content(format!("no frame {full:?} (MANO joint {j})")))?;
-        }
-        let fe1 = format!("{finger} F/E 1");
-        if !r.joints.contains_key(&fe1) {
-            return Err(r.content(format!("no frame {fe1:?}")));
-        }
-    }
-    // Fingertips: the far end of the last frame's geometry along its bone (the frame's y, the
-    // direction from the joint before it).
-    let mut file_tips = [Vec3::zeros(); 5];
-    for (t, finger) in ["Thumb", "Index", "Middle", "Ring", "Pinky"]
-        .iter()
-        .enumerate()
-    {
-        let last = format!("{finger} F/E 3");
-        let origin = file_joints[TIP_JOINTS[t]];
-        let before = file_joints[TIP_JOINTS[t] - 1];
-        let dir = (origin - before).normalize();
-        let far = r
-            .pieces
-            .iter()
-            .filter(|p| p.frame == last)
-            .flat_map(|p| p.vertices.iter())
-            .map(|v| (v - origin).dot(&dir))
-            .fold(f64::NAN, f64::max);
-        if !far.is_finite() || far <= 0.0 {
-            return Err(r.content(format!("frame {last:?} has no geometry past its joint")));
-        }
-        file_tips[t] = origin + dir * far;
-    }
+    let (file_joints, file_tips) = file_keypoints(&r)?;
     // The hand frame. A right hand mirrors the file's x first.
     let mirror = if side == Side::Right {
         Matrix3::from_diagonal(&Vec3::new(-1.0, 1.0, 1.0))
@@ -486,4 +448,49 @@ pub fn load_dart_hand(
         no_association,
     };
     Ok((model, report))
+}
+
+/// The 15 finger joints (each at its frame's origin, the A/A frame for the first) and the 5
+/// fingertips (the far end of the last frame's geometry along its bone), in the file's frame.
+fn file_keypoints(r: &Reader<'_>) -> Result<([Vec3; NUM_JOINTS], [Vec3; 5]), DartHandError> {
+    // The 15 finger joints, each at its frame's origin (the A/A frame for the first).
+    let mut file_joints = [Vec3::zeros(); NUM_JOINTS];
+    for finger in ["Index", "Middle", "Pinky", "Ring", "Thumb"] {
+        for frame in ["A/A", "F/E 2", "F/E 3"] {
+            let full = format!("{finger} {frame}");
+            let j = mano_joint_of(&full).unwrap_or(0);
+            file_joints[j] = *r
+                .joints
+                .get(&full)
+                .ok_or_else(|| r.content(format!("no frame {full:?} (MANO joint {j})")))?;
+        }
+        let fe1 = format!("{finger} F/E 1");
+        if !r.joints.contains_key(&fe1) {
+            return Err(r.content(format!("no frame {fe1:?}")));
+        }
+    }
+    // Fingertips: the far end of the last frame's geometry along its bone (the frame's y, the
+    // direction from the joint before it).
+    let mut file_tips = [Vec3::zeros(); 5];
+    for (t, finger) in ["Thumb", "Index", "Middle", "Ring", "Pinky"]
+        .iter()
+        .enumerate()
+    {
+        let last = format!("{finger} F/E 3");
+        let origin = file_joints[TIP_JOINTS[t]];
+        let before = file_joints[TIP_JOINTS[t] - 1];
+        let dir = (origin - before).normalize();
+        let far = r
+            .pieces
+            .iter()
+            .filter(|p| p.frame == last)
+            .flat_map(|p| p.vertices.iter())
+            .map(|v| (v - origin).dot(&dir))
+            .fold(f64::NAN, f64::max);
+        if !far.is_finite() || far <= 0.0 {
+            return Err(r.content(format!("frame {last:?} has no geometry past its joint")));
+        }
+        file_tips[t] = origin + dir * far;
+    }
+    Ok((file_joints, file_tips))
 }
