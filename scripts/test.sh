@@ -47,6 +47,9 @@ done
 # over 150 lines, no new file spelling the /fit/poses field names; those that remain are
 # listed in scripts/arch-baseline.json, which only shrinks.
 python3 scripts/arch-check.py
+# The README, BENCHMARKS.md and the manual (docs/): links, includes, the chapter list, and every
+# repository path they name.
+python3 scripts/check-docs.py
 # The end-to-end tests start dexrig-capture and dexrig-fitd from target/release.
 cargo build --workspace --release --locked --bins
 busy=()

@@ -1,7 +1,7 @@
 //! The DexYCB source: publishes one camera (serial) of a DexYCB sequence folder at its frame
 //! rate, and the sequence's annotation as ground truth.
 //!
-//! Layout read (dex-ycb-toolkit; see `/work/shared/docs/domain-notes.md`):
+//! Layout read (dex-ycb-toolkit; see `docs/datasets.md` and dex-ycb-toolkit's `dex_ycb.py`):
 //!
 //! ```text
 //! <root>/calibration/intrinsics/<serial>_<W>x<H>.yml          colour intrinsics (apply to aligned depth)

@@ -1,6 +1,6 @@
 //! `dexrig bench accuracy`: the tracker against a scene it was not built from.
 //!
-//! It runs the rig as real processes ([`crate::rig`]): 8 pre-rendering `dexrig-capture --source
+//! It runs the rig as real processes ([`crate::launch`]): 8 pre-rendering `dexrig-capture --source
 //! sim` cameras rendering the chosen hand (`--hand-model`, `--hand-scale`, `--side`) and the
 //! YCB scans, and `dexrig-fitd` fitting the built-in default hand and the scans. It watches the
 //! pose service as a downstream consumer would and scores every set against the sim scene,
@@ -18,7 +18,7 @@ use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_ipc_schema::{HAND_LOST, HAND_TRACKING};
 
-use crate::rig::{RigRun, RigSpec};
+use crate::launch::{RigRun, RigSpec};
 
 /// What to run.
 #[derive(Debug, Clone)]

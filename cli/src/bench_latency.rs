@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use dexrig_fitd::stats::Quantiles;
 
-use crate::rig::{RigRun, RigSpec};
+use crate::launch::{RigRun, RigSpec};
 
 /// Settings.
 #[derive(Debug, Clone)]
@@ -166,7 +166,7 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
         .map(cpu_of)
         .collect();
     let end_ns = run.epoch_ns() + (o.seconds * 1e9) as u64;
-    crate::rig::sleep_until_monotonic(end_ns);
+    crate::launch::sleep_until_monotonic(end_ns);
     let end_cpu: Vec<f64> = std::iter::once(dpid)
         .chain(cpids.iter().copied())
         .map(cpu_of)

@@ -18,7 +18,7 @@
 //! exits (status 130) once none of its children runs, which is well within 2 s of the signal
 //! (`cli/tests/outputs.rs` measures it in each phase). When the demo itself is SIGKILLed (no
 //! handler can run), the daemon and the cameras notice through `--parent-pid` (given by
-//! [`RigRun`](crate::rig::RigRun): their parent pid changes) and stop as on SIGTERM.
+//! [`RigRun`](crate::launch::RigRun): their parent pid changes) and stop as on SIGTERM.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use dexrig_fitd::Summary;
 
-use crate::rig::{RigRun, RigSpec};
+use crate::launch::{RigRun, RigSpec};
 
 /// Demo settings.
 #[derive(Debug, Clone)]

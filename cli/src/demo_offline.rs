@@ -8,12 +8,12 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use dexrig_fit::follow::{FollowOptions, RigidFollower};
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance};
 use dexrig_fit::mesh::shapes::builtin;
 use dexrig_fit::metrics::add_s;
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_fit::tracker::{RigidTracker, TrackerOptions};
 use dexrig_sim::synth::{demo_trajectory, SimRig};
 
 use crate::bench::{median, Quantiles};
@@ -105,7 +105,7 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoSummary> {
         rig.noise = None;
     }
     let n = opts.frames.max(1);
-    let mut tracker = RigidTracker::new(demo_trajectory(0, n), TrackerOptions::default());
+    let mut tracker = RigidFollower::new(demo_trajectory(0, n), FollowOptions::default());
     let (mut adds, mut te, mut re, mut its, mut fit, mut sim, mut npts) =
         (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
     let mut lost = 0;

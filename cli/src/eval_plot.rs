@@ -15,7 +15,7 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::prelude::*;
 
-use crate::eval_cmd::{EvalArgs, EvalReport};
+use crate::eval::{EvalArgs, EvalReport};
 
 /// The plot's size (px).
 const SIZE: (u32, u32) = (1400, 520);

@@ -4,20 +4,20 @@
 //! | module | what |
 //! |---|---|
 //! | [`bop_io`] | BOP files: results CSV, `scene_camera.json`, 16-bit depth PNG |
-//! | [`detect_cmd`] | `dexrig detect`: objects found from depth alone on a BOP scene, as BOP results |
+//! | [`detect`] | `dexrig detect`: objects found from depth alone on a BOP scene, as BOP results |
 //! | [`refine`] | `dexrig refine`: depth refinement of BOP pose estimates |
 //! | [`demo`] | `dexrig demo`: the rig as real processes (8 sim cameras + the daemon) |
-//! | [`fit_cmd`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
+//! | [`fit`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
 //! | [`inspect`] | `dexrig inspect`: what a recording holds, read linearly |
-//! | [`replay_cmd`] | `dexrig replay`: a recording through the rig as processes (capture replay + daemon) |
+//! | [`replay`] | `dexrig replay`: a recording through the rig as processes (capture replay + daemon) |
 //! | [`fitted`] | a fitted recording read for `eval` and `export`: poses, truth, configuration |
-//! | [`eval_cmd`] | `dexrig eval`: a fitted recording scored with ADD(-S), BOP AR, MPJPE, PCK AUC |
+//! | [`eval`] | `dexrig eval`: a fitted recording scored with ADD(-S), BOP AR, MPJPE, PCK AUC |
 //! | [`eval_plot`] | `dexrig eval --plot`: error over time and the PCK curve, as PNG |
 //! | [`export`] | `dexrig export`: poses as DexYCB `pose.npz`, BOP CSV, dex-ycb-toolkit HPE |
 //! | [`recover`] | `dexrig recover`: a broken recording's readable records, rewritten whole |
 //! | [`import_dexycb`] | `dexrig import-dexycb`: a DexYCB sequence as a raw recording |
 //! | [`demo_offline`] | `dexrig demo --offline`: single-process rigid tracking demo |
-//! | [`rig`] | launches a simulated rig (daemon + capture processes) |
+//! | [`launch`] | launches a rig as processes (the capture processes and the daemon; `RigSpec`, `RigRun`) |
 //! | [`bench`] | `dexrig bench …` |
 //! | [`bench_accuracy`] | `dexrig bench accuracy`: the tracker against a foreign hand and YCB scans |
 //! | [`bench_detect`] | `dexrig bench detect`: the detector on the real frame and on lying / touching scenes |
@@ -38,17 +38,17 @@ pub mod bench_transport;
 pub mod bop_io;
 pub mod demo;
 pub mod demo_offline;
-pub mod detect_cmd;
-pub mod eval_cmd;
+pub mod detect;
+pub mod eval;
 pub mod eval_plot;
 pub mod export;
-pub mod fit_cmd;
+pub mod fit;
 pub mod fitted;
 pub mod import_dexycb;
 pub mod inspect;
+pub mod launch;
 pub mod points_io;
 pub mod recover;
 pub mod refine;
-pub mod replay_cmd;
-pub mod rig;
+pub mod replay;
 pub mod scene_cloud;

@@ -7,8 +7,7 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
 use dexrig::{
-    bench, bench_transport, demo_offline, eval_cmd, export, fit_cmd, import_dexycb, points_io,
-    refine,
+    bench, bench_transport, demo_offline, eval, export, fit, import_dexycb, points_io, refine,
 };
 use dexrig_fit::mesh::shapes::{builtin, BUILTIN_OBJECTS};
 use dexrig_fit::mesh::{load_mesh_repaired, write_obj, Mesh, MeshUnits};
@@ -41,7 +40,7 @@ enum Command {
     /// per recorded camera on one epoch (at the recorded times / --speed) and `dexrig-fitd` with
     /// the recorded configuration, recording --out; prints the daemon's summary and, when the
     /// recording has truth, `dexrig eval` of the output.
-    Replay(dexrig::replay_cmd::ReplayArgs),
+    Replay(dexrig::replay::ReplayArgs),
     /// What a recording holds: topics (schema, messages, bytes, rate), duration, each camera's
     /// depth frames and gaps, the sets the daemon dropped or fitted partial, metadata, and
     /// whether the file is complete with its summary. Any MCAP file, read linearly, up to where
@@ -61,7 +60,7 @@ enum Command {
     /// Score a fitted recording against its truth: ADD, ADD-S, their AUC (0-10 cm), recall at
     /// 10 % of the diameter, BOP's MSSD/MSPD/VSD recalls and AR per object; MPJPE, PA-MPJPE
     /// and the PCK AUC (0-50 mm) of the hand, per keypoint too; over time with --plot.
-    Eval(eval_cmd::EvalArgs),
+    Eval(eval::EvalArgs),
     /// Rescue a broken recording (cut short, corrupt bytes, no summary): every readable
     /// record, read linearly past damaged chunks, rewritten as a complete MCAP with summary and
     /// index; reports the messages and bytes lost. Any MCAP file.
@@ -659,14 +658,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 dexrig::eval_plot::check(p, &a)?;
                 remove_outputs_on_stop("eval")?;
             }
-            let r = eval_cmd::run(&a)?;
+            let r = eval::run(&a)?;
             if let Some(p) = &a.plot {
                 dexrig::eval_plot::plot(&r, p, &a)?;
             }
             if a.json {
                 print_json(&r)?;
             } else {
-                eval_cmd::print(&r);
+                eval::print(&r);
             }
         }
         Command::Recover(a) => {
@@ -683,7 +682,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Fit(a) => {
             remove_outputs_on_stop("fit")?;
-            let s = fit_cmd::run(&fit_cmd::FitCmd {
+            let s = fit::run(&fit::FitCmd {
                 recording: a.recording,
                 config: a.config,
                 out: a.out,
@@ -695,15 +694,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if a.json {
                 print_json(&s)?;
             } else {
-                fit_cmd::print(&s);
+                fit::print(&s);
             }
         }
         Command::Replay(a) => {
-            let s = dexrig::replay_cmd::run(&a)?;
+            let s = dexrig::replay::run(&a)?;
             if a.json {
                 print_json(&s)?;
             } else {
-                dexrig::replay_cmd::print(&s);
+                dexrig::replay::print(&s);
             }
             if s.interrupted {
                 return Ok(ExitCode::from(130));
@@ -742,7 +741,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(a.threads.max(1))
                 .build()?;
-            let opts = dexrig::detect_cmd::DetectOptions {
+            let opts = dexrig::detect::DetectOptions {
                 scene_dir: a.scene_dir.clone(),
                 models: a.models.clone(),
                 model_units: a.model_units,
@@ -750,7 +749,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 params: Default::default(),
             };
             let tmp = out.temp_path().to_path_buf();
-            let mut s = pool.install(|| dexrig::detect_cmd::run(&opts, &tmp))?;
+            let mut s = pool.install(|| dexrig::detect::run(&opts, &tmp))?;
             out.commit()?;
             s.out = a.out.display().to_string();
             if a.json {

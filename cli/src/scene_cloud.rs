@@ -65,7 +65,7 @@ impl SceneCloud {
         };
         let text = format!(
             "[cameras]\nsim = 8\nfps = 30\n\n{}[hand]\nside = \"{side}\"\n",
-            crate::rig::object_config(spec)
+            crate::launch::object_config(spec)
         );
         let cfg = dexrig_fitd::config::parse(&text, "scene_cloud", std::path::Path::new("."))?;
         let fusion = dexrig_fitd::pipeline::fusion_for(&cfg);

@@ -546,7 +546,7 @@ fn the_demo_stops_within_2_s_of_sigterm_and_keeps_its_rule() {
             if !epoch.is_file() {
                 return false;
             }
-            watch = Some(dexrig::rig::PoseWatch::new(&format!("demo{pid}")).unwrap());
+            watch = Some(dexrig::launch::PoseWatch::new(&format!("demo{pid}")).unwrap());
         }
         watch.as_mut().is_some_and(|w| w.poll().unwrap() >= 3)
     };

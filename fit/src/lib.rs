@@ -19,7 +19,7 @@
 //! | [`grid`] | precomputed signed-distance grids (DART) and the [`grid::DistanceField`] trait |
 //! | [`energy`] | E_depth (DexYCB §A.1), Eq. 7 gradients, robust variant |
 //! | [`solver`] | Levenberg–Marquardt and gradient descent on SE(3) |
-//! | [`tracker`] | warm-started frame-to-frame rigid tracking |
+//! | [`follow`] | [`follow::RigidFollower`]: one rigid object followed frame to frame from a known start (the offline `dexrig demo --offline`; the rig's tracker is `dexrig_fitd::tracker`) |
 //! | [`hand`] | MANO-compatible articulated hand, default hand, pose Jacobian |
 //! | [`joint`] | joint hand + objects LM solve with priors, limits, temporal and penetration terms |
 //! | [`camera`] | pinhole cameras, back-projection, depth-step tests |
@@ -41,6 +41,7 @@ pub mod camera;
 pub mod cloud;
 pub mod detect;
 pub mod energy;
+pub mod follow;
 pub mod freespace;
 pub mod geometry;
 pub mod grid;
@@ -54,5 +55,4 @@ pub mod render;
 pub mod rng;
 pub mod sdf;
 pub mod solver;
-pub mod tracker;
 pub mod wbvh;

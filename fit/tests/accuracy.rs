@@ -4,6 +4,7 @@
 
 mod support;
 
+use dexrig_fit::follow::{FollowOptions, RigidFollower};
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::math::{rotation_angle_between, translation_distance, Pose, Vec3};
 use dexrig_fit::mesh::shapes::builtin;
@@ -14,7 +15,6 @@ use dexrig_fit::sdf::MeshSdf;
 use dexrig_fit::solver::{
     solve_gradient_descent, solve_lm_grid_then_exact, solve_lm_schedule, GdOptions, LmOptions,
 };
-use dexrig_fit::tracker::{RigidTracker, TrackerOptions};
 use dexrig_sim::synth::{demo_trajectory, SimRig};
 
 const GATES: [f64; 3] = [0.05, 0.02, 0.01];
@@ -150,7 +150,7 @@ fn track_300(use_grid: bool) {
     let grid = use_grid.then(|| SdfGrid::new(&sdf, "box", 0.002, 0.02).unwrap());
     let mut rig = SimRig::dexycb_like(11);
     let n = 300;
-    let mut tracker = RigidTracker::new(demo_trajectory(0, n), TrackerOptions::default());
+    let mut tracker = RigidFollower::new(demo_trajectory(0, n), FollowOptions::default());
     let mut worst = 0.0_f64;
     for k in 0..n {
         let truth = demo_trajectory(k, n);
@@ -181,7 +181,7 @@ fn tracking_is_bit_identical_across_thread_counts() {
             .unwrap();
         pool.install(|| {
             let mut rig = SimRig::dexycb_like(5);
-            let mut tracker = RigidTracker::new(demo_trajectory(0, 60), TrackerOptions::default());
+            let mut tracker = RigidFollower::new(demo_trajectory(0, 60), FollowOptions::default());
             (0..20)
                 .map(|k| {
                     let pts = rig.observe(&[(&mesh, demo_trajectory(k, 60))]);
@@ -205,7 +205,7 @@ fn loss_of_track_is_detected_when_the_object_vanishes() {
     let sdf = MeshSdf::new(&mesh, "box").unwrap();
     let mut rig = SimRig::dexycb_like(3);
     let truth = truth_pose();
-    let mut tracker = RigidTracker::new(truth, TrackerOptions::default());
+    let mut tracker = RigidFollower::new(truth, FollowOptions::default());
     let pts = rig.observe(&[(&mesh, truth)]);
     assert!(!tracker.update(&sdf, &pts).1.lost);
     let before = tracker.pose();

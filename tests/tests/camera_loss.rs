@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::launch::{RigRun, RigSpec};
 
 const TIMEOUT: Duration = Duration::from_secs(240);
 

@@ -6,7 +6,7 @@
 
 use std::time::{Duration, Instant};
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::launch::{RigRun, RigSpec};
 
 #[test]
 fn a_killed_daemon_loses_at_most_about_a_second_of_recording() {

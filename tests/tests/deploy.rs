@@ -81,7 +81,7 @@ fn text(o: &Output) -> String {
 /// Runs `systemd/install.sh ARGS` with the binaries of target/release; panics with its
 /// output when it fails.
 fn install(args: &[&str]) -> String {
-    let bin = dexrig::rig::find_bin_dir().unwrap();
+    let bin = dexrig::launch::find_bin_dir().unwrap();
     assert!(
         bin.join("dexrig").is_file(),
         "{}: no dexrig binary; cargo build --release --workspace --bins",

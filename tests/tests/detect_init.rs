@@ -10,7 +10,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{truth_subscribers, RigRun, RigSpec};
+use dexrig::launch::{truth_subscribers, RigRun, RigSpec};
 use dexrig_capture::sim::{SceneSpec, SimObjects, SimScene};
 use dexrig_fit::math::Pose;
 use dexrig_fit::sdf::MeshSdf;

@@ -388,7 +388,7 @@ fn from_depth_alone(work: &Path, raw: &Path, s: &Sequence) {
         fs.object_detections >= s.objects.len() as u64,
         "every object needs a detection: {fs:?}"
     );
-    let r = dexrig::eval_cmd::run(&dexrig::eval_cmd::EvalArgs {
+    let r = dexrig::eval::run(&dexrig::eval::EvalArgs {
         recording: fit.clone(),
         truth: Some(raw.to_path_buf()),
         json: true,
@@ -468,7 +468,7 @@ fn evaluate(work: &Path, fit: &Path, raw: &Path, s: &Sequence) {
         r#"{"2": {"diameter": 0.0, "symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]]}}"#,
     )
     .unwrap();
-    let args = dexrig::eval_cmd::EvalArgs {
+    let args = dexrig::eval::EvalArgs {
         recording: fit.to_path_buf(),
         truth: Some(raw.to_path_buf()),
         json: true,
@@ -477,7 +477,7 @@ fn evaluate(work: &Path, fit: &Path, raw: &Path, s: &Sequence) {
         models_info: Some(info.clone()),
         force: false,
     };
-    let r = dexrig::eval_cmd::run(&args).unwrap();
+    let r = dexrig::eval::run(&args).unwrap();
     dexrig::eval_plot::plot(&r, &plot, &args).unwrap();
     assert_eq!(r.sets, FRAMES as usize);
     assert_eq!(r.objects.keys().cloned().collect::<Vec<_>>(), {

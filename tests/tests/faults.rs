@@ -17,7 +17,7 @@
 
 use std::time::{Duration, Instant};
 
-use dexrig::rig::{RigRun, RigSpec, Signal};
+use dexrig::launch::{RigRun, RigSpec, Signal};
 
 const TIMEOUT: Duration = Duration::from_secs(240);
 const ALL: u64 = (1 << 8) - 1;
@@ -41,7 +41,7 @@ fn the_daemon_killed_restarted_and_stopped_loses_nothing_it_should_keep() {
     // SIGKILL, then a new daemon.
     let (daemon_before, cams_before) = run.pids();
     // Its two nodes, alive.
-    assert_eq!(dexrig::rig::nodes_of_pid(daemon_before).unwrap(), (2, 0));
+    assert_eq!(dexrig::launch::nodes_of_pid(daemon_before).unwrap(), (2, 0));
     let killed = Instant::now();
     let seen_before_kill = watch.seen;
     run.kill_daemon();
@@ -61,7 +61,7 @@ fn the_daemon_killed_restarted_and_stopped_loses_nothing_it_should_keep() {
     assert!(reported.is_some(), "{new_log}");
     // The killed daemon's nodes (ingest, tracker) are gone once the new one is READY:
     // cleaned by it, or by any process of the host that started a node meanwhile.
-    let (alive, dead) = dexrig::rig::nodes_of_pid(daemon_before).unwrap();
+    let (alive, dead) = dexrig::launch::nodes_of_pid(daemon_before).unwrap();
     assert_eq!(
         (alive, dead),
         (0, 0),

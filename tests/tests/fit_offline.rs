@@ -12,7 +12,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::launch::{RigRun, RigSpec};
 use dexrig_fitd::offline::{fit_recording, FitOptions, FitSummary, OfflineError};
 use dexrig_fitd::Summary;
 use dexrig_ipc_schema::HAND_TRACKING;

@@ -9,7 +9,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::launch::{RigRun, RigSpec};
 use dexrig_capture::sim::{SceneSpec, SimHand};
 use dexrig_fitd::stats::ShapeState;
 

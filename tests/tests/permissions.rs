@@ -14,7 +14,7 @@ use std::collections::BTreeSet;
 use std::os::unix::fs::PermissionsExt;
 use std::time::Duration;
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::launch::{RigRun, RigSpec};
 
 /// The socket inodes process `pid` holds.
 fn socket_inodes(pid: u32) -> BTreeSet<u64> {

@@ -20,7 +20,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::launch::{RigRun, RigSpec};
 
 /// Cameras of the live recording.
 const CAMERAS: usize = 3;
@@ -85,7 +85,7 @@ fn recording() -> (MutexGuard<'static, Option<PathBuf>>, PathBuf) {
 
 /// `target/release/dexrig`, next to the capture and daemon binaries.
 fn dexrig_bin() -> PathBuf {
-    let p = dexrig::rig::find_bin_dir().unwrap().join("dexrig");
+    let p = dexrig::launch::find_bin_dir().unwrap().join("dexrig");
     assert!(
         p.is_file(),
         "{} is missing: build it with `cargo build --release --workspace --bins`",

@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{truth_subscribers, RigRun, RigSpec};
+use dexrig::launch::{truth_subscribers, RigRun, RigSpec};
 
 #[test]
 fn eight_cameras_and_the_daemon_track_the_grasp_and_record_a_readable_mcap() {

@@ -12,7 +12,7 @@
 
 use std::time::Duration;
 
-use dexrig::rig::{RigRun, RigSpec};
+use dexrig::launch::{RigRun, RigSpec};
 use dexrig_ipc_schema::HAND_TRACKING;
 
 /// Sets with the hand tracked before the run is stopped.

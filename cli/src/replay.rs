@@ -74,7 +74,7 @@
 //! replay's length plus five minutes, so it stops itself; the capture processes end with their
 //! recording anyway.
 
-use crate::rig::{signal, wait_timeout};
+use crate::launch::{signal, wait_timeout};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::IsTerminal;
@@ -92,7 +92,7 @@ use dexrig_fitd::stats::Quantiles;
 use dexrig_fitd::Summary;
 use dexrig_ipc_schema::recording::{self as rec, Topic};
 
-use crate::eval_cmd::{EvalArgs, EvalReport};
+use crate::eval::{EvalArgs, EvalReport};
 
 /// The command's arguments.
 #[derive(Debug, Clone, clap::Args)]
@@ -839,7 +839,7 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     let (Some(out_dir), Some(out_file)) = (tmp_out.parent(), tmp_out.file_name()) else {
         bail!("--out {}: not a file path", out.display());
     };
-    let bin_dir = crate::rig::find_bin_dir()?;
+    let bin_dir = crate::launch::find_bin_dir()?;
     for b in ["dexrig-capture", "dexrig-fitd"] {
         if !bin_dir.join(b).is_file() {
             bail!(
@@ -1249,8 +1249,7 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             no_vsd: true,
             models_info: None,
         };
-        let h =
-            std::thread::spawn(move || crate::eval_cmd::run(&args).map_err(|e| format!("{e:#}")));
+        let h = std::thread::spawn(move || crate::eval::run(&args).map_err(|e| format!("{e:#}")));
         loop {
             if h.is_finished() {
                 match h.join() {
@@ -1339,7 +1338,7 @@ pub fn print(s: &ReplaySummary) {
     }
     println!("  started from {}; configuration: {}", s.init, s.config);
     if let Some(e) = &s.eval {
-        crate::eval_cmd::print(e);
+        crate::eval::print(e);
     } else if let Some(e) = &s.eval_error {
         println!("  dexrig eval failed: {e}");
     }

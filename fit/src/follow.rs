@@ -9,7 +9,7 @@ use crate::solver::{solve_lm, solve_lm_grid_then_exact, LmOptions};
 
 /// Tracker parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrackerOptions {
+pub struct FollowOptions {
     /// The per-frame solve.
     pub lm: LmOptions,
     /// Predict with the last inter-frame motion (constant velocity) instead of the last pose.
@@ -24,7 +24,7 @@ pub struct TrackerOptions {
     pub exact_iterations: usize,
 }
 
-impl Default for TrackerOptions {
+impl Default for FollowOptions {
     fn default() -> Self {
         Self {
             lm: LmOptions::default(),
@@ -54,15 +54,15 @@ pub struct FitQuality {
 
 /// A warm-started tracker for one rigid object.
 #[derive(Debug, Clone)]
-pub struct RigidTracker {
-    opts: TrackerOptions,
+pub struct RigidFollower {
+    opts: FollowOptions,
     last: Pose,
     velocity: Option<Pose>,
 }
 
-impl RigidTracker {
+impl RigidFollower {
     /// A tracker starting from `initial` (`T_world_object`).
-    pub fn new(initial: Pose, opts: TrackerOptions) -> Self {
+    pub fn new(initial: Pose, opts: FollowOptions) -> Self {
         Self {
             opts,
             last: initial,
@@ -96,8 +96,8 @@ impl RigidTracker {
         self.update_with(sdf, None, points)
     }
 
-    /// Like [`RigidTracker::update`]; with a grid, the solve runs on the grid and finishes with
-    /// [`TrackerOptions::exact_iterations`] exact linearisations.
+    /// Like [`RigidFollower::update`]; with a grid, the solve runs on the grid and finishes with
+    /// [`FollowOptions::exact_iterations`] exact linearisations.
     pub fn update_with(
         &mut self,
         sdf: &MeshSdf,
