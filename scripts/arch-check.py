@@ -27,10 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BASELINE = ROOT / "scripts" / "arch-baseline.json"
 MAX_FN_LINES = 150
-CRATES = ["fit", "sim", "cli", "contract", "ipc-schema", "rig", "capture", "daemon", "eval",
+CRATES = ["fit", "sim", "cli", "contract", "recording", "ipc-schema", "rig", "capture", "daemon", "eval",
           "salvage", "files", "tests"]
 # Keys of a `/fit/poses` message that no other message has: a file spelling four or more of
-# them (as strings or as field names) spells the message.
+# them (as strings, or as the fields of a struct) spells the message.
 FIT_POSES_KEYS = ["cameras_present", "cameras_missing", "budget_points", "max_passes",
                   "worker_taken", "detect_taken", "pose_xyzw_t"]
 
@@ -209,11 +209,17 @@ def tree(package):
 
 
 def fit_poses_files():
+    """Files that define or spell the message's fields: as strings ("cameras_present", in a
+    json! literal, a hand-written schema or a parser) or as the fields of a struct (`pub
+    cameras_present:`). A struct literal that fills the one definition (`FitPoses { … }`) is
+    checked by the compiler and does not count."""
     found = []
     for crate in CRATES:
         for p in source_files(crate):
-            text = p.read_text()
-            if sum(1 for k in FIT_POSES_KEYS if re.search(rf"\b{k}\b", text)) >= 4:
+            code = p.read_text()
+            spelled = sum(1 for k in FIT_POSES_KEYS
+                          if re.search(rf'"{k}"|\\"{k}\\"|\bpub {k}\s*:', code))
+            if spelled >= 4:
                 found.append(str(p.relative_to(ROOT)))
     return sorted(found)
 

@@ -50,6 +50,16 @@ python3 scripts/arch-check.py
 # The README, BENCHMARKS.md and the manual (docs/): links, includes, the chapter list, and every
 # repository path they name.
 python3 scripts/check-docs.py
+# The manual builds (mdBook, from crates.io into target/tools the first time).
+MDBOOK=$(command -v mdbook || echo target/tools/bin/mdbook)
+if [ ! -x "$MDBOOK" ]; then
+    cargo install mdbook --version 0.5.4 --no-default-features --locked --root target/tools
+fi
+"$MDBOOK" build docs --dest-dir "$PWD/target/book" 2>&1 | tee target/book.log
+if grep -q ERROR target/book.log; then
+    echo "test.sh: the manual (docs/) does not build: see the ERROR lines above" >&2
+    exit 1
+fi
 # The end-to-end tests start dexrig-capture and dexrig-fitd from target/release.
 cargo build --workspace --release --locked --bins
 busy=()

@@ -54,54 +54,9 @@ pub enum FittedError {
     NotFitted(String),
 }
 
-/// One object's fitted pose in a set.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
-pub struct FitObject {
-    /// The object's name (the configuration's).
-    pub name: String,
-    /// `T_world_object` `[qx, qy, qz, qw, tx, ty, tz]` (m); `None` before it was found.
-    pub pose_xyzw_t: Option<Vec<f64>>,
-    /// Declared lost in this set.
-    #[serde(default)]
-    pub lost: bool,
-    /// The tracker's confidence (0–1).
-    #[serde(default)]
-    pub confidence: f64,
-}
-
-/// The fitted hand of a set.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
-pub struct FitHand {
-    /// The 51 pose parameters (the tracker's hand model).
-    pub params: Vec<f64>,
-    /// The 21 keypoints (m, world).
-    pub keypoints: Vec<[f64; 3]>,
-    /// Declared lost in this set.
-    #[serde(default)]
-    pub lost: bool,
-    /// The tracker's confidence (0–1).
-    #[serde(default)]
-    pub confidence: f64,
-}
-
-/// One set's `/fit/poses`: the fields read here.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
-pub struct FitSet {
-    /// Set number.
-    pub sequence: u64,
-    /// Frame slot (the frame index of an imported sequence).
-    pub frame_slot: u64,
-    /// Capture time (ns since the Unix epoch).
-    pub capture_unix_ns: u64,
-    /// The objects, in configuration order.
-    pub objects: Vec<FitObject>,
-    /// The hand, while tracked.
-    #[serde(default)]
-    pub hand: Option<FitHand>,
-    /// Fit time of the set (ms).
-    #[serde(default)]
-    pub fit_ms: f64,
-}
+/// One set's `/fit/poses`, one object of it and its hand: the recording's own message types
+/// ([`dexrig_recording`]), read whole.
+pub use dexrig_recording::{FitHand, FitObject, FitPoses as FitSet};
 
 /// What was read.
 #[derive(Debug, Clone)]

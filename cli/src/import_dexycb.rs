@@ -449,7 +449,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
             ns,
             Payload::Json {
                 schema_name: rec::RAW_SETS_SCHEMA_NAME,
-                schema: rec::RAW_SETS_SCHEMA,
+                schema: dexrig_recording::raw_sets_schema(),
                 text: serde_json::to_string(&set)?,
             },
         ));
@@ -482,7 +482,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
                 ns,
                 Payload::Json {
                     schema_name: rec::TRUTH_SCHEMA_NAME,
-                    schema: rec::TRUTH_SCHEMA,
+                    schema: dexrig_recording::truth_schema(),
                     text: serde_json::to_string(&truth)?,
                 },
             ));

@@ -8,6 +8,10 @@
 //! Real processes: two sim cameras and `dexrig-fitd`, which need `dexrig-fitd` and
 //! `dexrig-capture` beside `dexrig` in target/release (`cargo build --release --locked --bins`).
 //! The demo's hand is the project's own default hand, so no data folder is needed for it.
+//!
+//! Every JSON message of the recording validates against the JSON Schema its channel carries
+//! (generated from `dexrig-recording`'s structs), checked by the Python `jsonschema` package
+//! (`tests/py/validate_schemas.py`, in the venv of `scripts/setup-pyreader.sh`).
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -30,6 +34,19 @@ fn json_of(args: &[&str]) -> Value {
     assert!(out.status.success(), "dexrig {}: {err}", args.join(" "));
     serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("dexrig {}: stdout is not JSON ({e}): {err}", args.join(" ")))
+}
+
+/// The Python of the reader venv: `$DEXRIG_PYTHON`, else `target/py-mcap/bin/python`.
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("DEXRIG_PYTHON") {
+        return p.into();
+    }
+    let local = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/py-mcap/bin/python");
+    assert!(
+        local.is_file(),
+        "the Python reader venv is missing: run scripts/setup-pyreader.sh (scripts/test.sh does), or set DEXRIG_PYTHON"
+    );
+    local
 }
 
 fn f(v: &Value) -> f64 {
@@ -120,5 +137,29 @@ fn eval_scores_a_fresh_demo_recording_as_the_demo_did() {
             "{name}: eval scored {frames} sets, the demo {demo_n}"
         );
     }
+
+    // Every JSON message against its channel's schema, by an independent validator.
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/py/validate_schemas.py");
+    let out = Command::new(python())
+        .arg(&script)
+        .arg(&mcap)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "messages that do not validate against their schema: {text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_str(&text).unwrap();
+    for topic in ["/fit/poses", "/truth/poses", "/fit/state", "/diag/stats"] {
+        let n = v["topics"][topic]["messages"].as_u64().unwrap_or(0);
+        assert!(n > 0, "no {topic} message was validated: {text}");
+    }
+    assert_eq!(
+        v["topics"]["/fit/poses"]["messages"].as_u64(),
+        Some(eval_sets),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -147,7 +147,7 @@ fn recording(path: &Path, sets: u64, depth_mm: u16) {
             ns,
             Payload::Json {
                 schema_name: rec::POSES_SCHEMA_NAME,
-                schema: rec::POSES_SCHEMA,
+                schema: dexrig_recording::poses_schema(),
                 text: serde_json::json!({
                     "sequence": seq,
                     "frame_slot": seq,

@@ -3,22 +3,22 @@
 //! JSON schemas of dexrig's own topics. Frames: `world`, `cam/<serial>` (optical frame),
 //! `object/<name>`, `hand`.
 
-/// Fitted hand and object poses per frame set (JSON, [`POSES_SCHEMA`]).
+/// Fitted hand and object poses per frame set (JSON; its type and schema: `dexrig_recording::FitPoses`).
 pub const FIT_POSES: &str = "/fit/poses";
 /// The fused point cloud (foxglove.PointCloud, world frame, m).
 pub const FIT_POINTS: &str = "/fit/points";
 /// The posed meshes (foxglove.SceneUpdate).
 pub const FIT_SCENE: &str = "/fit/scene";
-/// Simulated truth per frame slot (JSON, [`TRUTH_SCHEMA`]).
+/// Simulated truth per frame slot (JSON, [`TruthJson`]; its schema: `dexrig_recording::truth_schema`).
 pub const TRUTH_POSES: &str = "/truth/poses";
 /// The daemon's counters and latencies, once a second (JSON, [`STATS_SCHEMA`]).
 pub const DIAG_STATS: &str = "/diag/stats";
-/// The tracker's state every `logging.snapshot_s` (JSON, [`STATE_SCHEMA`]): where offline
+/// The tracker's state every `logging.snapshot_s` (JSON; type and schema: `dexrig_recording::FitState`): where offline
 /// fitting (`dexrig fit --from-s`) can start.
 pub const FIT_STATE: &str = "/fit/state";
 
 /// The frame sets of a raw recording, one message after each set's depth (JSON,
-/// [`RAW_SETS_SCHEMA`]): what `dexrig import-dexycb` writes where a fitted recording has
+/// [`RawSetJson`]; its schema: `dexrig_recording::raw_sets_schema`): what `dexrig import-dexycb` writes where a fitted recording has
 /// `/fit/poses`, so `dexrig fit` knows which depth frames make a set.
 pub const RAW_SETS: &str = "/raw/sets";
 
@@ -107,6 +107,8 @@ impl Topic {
 /// the hand's 51 parameters, its 21 keypoints (m, world), and per object `[qx, qy, qz, qw, tx,
 /// ty, tz]` (m, world).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[cfg_attr(feature = "schema", schemars(title = "dexrig.TruthPoses"))]
 pub struct TruthJson {
     /// The frame slot it belongs to.
     pub frame_slot: u64,
@@ -195,15 +197,10 @@ pub fn parse_truth(text: &[u8]) -> Result<crate::TruthMessage, TruthJsonError> {
     serde_json::from_slice::<TruthJson>(text)?.to_message()
 }
 
-/// JSON schema of `/fit/poses`.
-pub const POSES_SCHEMA: &str = r#"{"title":"dexrig.FitPoses","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}},"objects":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"pose_xyzw_t":{"type":"array","items":{"type":"number"}},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}}},"hand":{"type":"object","properties":{"params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"inliers":{"type":"integer"},"rms_mm":{"type":"number"},"lost":{"type":"boolean"},"confidence":{"type":"number"}}},"hand_state":{"type":"string"},"hand_shape":{"type":"object","properties":{"state":{"type":"string"},"shape":{"type":"object","properties":{"scale":{"type":"number"},"palm":{"type":"number"},"girth":{"type":"number"},"fingers":{"type":"array","items":{"type":"number"}},"betas":{"type":"array","items":{"type":"number"}}}},"sets":{"type":"integer"},"energy_before":{"type":"number"},"energy_after":{"type":"number"}}},"fit_ms":{"type":"number"},"points":{"type":"integer"},"budget_points":{"type":"integer"},"max_passes":{"type":"integer"},"passes":{"type":"integer"},"worker_taken":{"type":["string","null"]}}}"#;
-
-/// JSON schema of `/raw/sets`: the set's sequence number, frame slot, capture time (Unix ns)
-/// and the cameras whose depth it has (and those it lacks).
-pub const RAW_SETS_SCHEMA: &str = r#"{"title":"dexrig.RawSet","type":"object","properties":{"sequence":{"type":"integer"},"frame_slot":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"cameras_present":{"type":"array","items":{"type":"string"}},"cameras_missing":{"type":"array","items":{"type":"string"}}}}"#;
-
 /// One `/raw/sets` message.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[cfg_attr(feature = "schema", schemars(title = "dexrig.RawSet"))]
 pub struct RawSetJson {
     /// The set's number, from 0.
     pub sequence: u64,
@@ -216,12 +213,6 @@ pub struct RawSetJson {
     /// Serials without depth in this set.
     pub cameras_missing: Vec<String>,
 }
-
-/// JSON schema of `/truth/poses`.
-pub const TRUTH_SCHEMA: &str = r#"{"title":"dexrig.TruthPoses","type":"object","properties":{"frame_slot":{"type":"integer"},"hand_params":{"type":"array","items":{"type":"number"}},"keypoints":{"type":"array"},"objects":{"type":"array","items":{"type":"array","items":{"type":"number"}}}}}"#;
-
-/// JSON schema of `/fit/state`.
-pub const STATE_SCHEMA: &str = r#"{"title":"dexrig.FitState","type":"object","properties":{"sequence":{"type":"integer"},"capture_unix_ns":{"type":"integer"},"objects":{"type":"array","items":{"type":["array","null"],"items":{"type":"number"}}},"hand":{"type":["object","null"],"properties":{"params":{"type":"array","items":{"type":"number"}},"tracked":{"type":"boolean"}}},"hand_shape":{"type":"object"}}}"#;
 
 /// JSON schema of `/diag/stats`.
 pub const STATS_SCHEMA: &str =
@@ -271,13 +262,10 @@ mod tests {
 
     #[test]
     fn the_schemas_name_themselves() {
-        for (schema, name) in [
-            (POSES_SCHEMA, POSES_SCHEMA_NAME),
-            (TRUTH_SCHEMA, TRUTH_SCHEMA_NAME),
-            (STATS_SCHEMA, STATS_SCHEMA_NAME),
-            (STATE_SCHEMA, STATE_SCHEMA_NAME),
-        ] {
-            assert!(schema.contains(&format!("\"title\":\"{name}\"")), "{name}");
-        }
+        let name = STATS_SCHEMA_NAME;
+        assert!(
+            STATS_SCHEMA.contains(&format!("\"title\":\"{name}\"")),
+            "{name}"
+        );
     }
 }

@@ -145,4 +145,5 @@ pub fn mesh_entity(
     }
 }
 
-pub use dexrig_ipc_schema::recording::{POSES_SCHEMA, STATS_SCHEMA, TRUTH_SCHEMA};
+pub use dexrig_ipc_schema::recording::STATS_SCHEMA;
+pub use dexrig_recording::{poses_schema, truth_schema};

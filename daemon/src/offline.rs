@@ -391,30 +391,8 @@ fn file_error_text(e: &dexrig_files::FileError) -> String {
         .map_or(text.clone(), str::to_owned)
 }
 
-/// The fields of `/fit/poses` a set is rebuilt from.
-#[derive(Debug, Clone, serde::Deserialize)]
-struct PosesRecord {
-    sequence: u64,
-    frame_slot: u64,
-    capture_unix_ns: u64,
-    cameras_present: Vec<String>,
-    budget_points: Option<usize>,
-    max_passes: Option<usize>,
-    /// Absent in recordings of older daemons; `null` when nothing was taken.
-    #[serde(default, deserialize_with = "present_or_null")]
-    worker_taken: Option<Option<String>>,
-    /// Absent in older recordings, `null` without a detector.
-    #[serde(default)]
-    detect_taken: Option<bool>,
-}
-
-/// `Some(None)` for an explicit `null`, `None` (via `default`) for an absent key.
-fn present_or_null<'de, D: serde::Deserializer<'de>>(
-    d: D,
-) -> Result<Option<Option<String>>, D::Error> {
-    use serde::Deserialize;
-    Option::<String>::deserialize(d).map(Some)
-}
+/// The fields of `/fit/poses` a set is rebuilt from: the recording's own message type.
+type PosesRecord = dexrig_recording::FitPoses;
 
 /// One camera's recorded depth frame of the set being read.
 struct Depth {

@@ -11,36 +11,13 @@ use sha2::Digest;
 use crate::foxglove_msgs as fg;
 use crate::logger::{LogItem, Payload};
 use crate::pipeline::Set;
-use crate::stats::HandShapeReport;
 use crate::tracker::{from_xyzw_t, xyzw_t, TrackOutput, Tracker, TrackerError};
+use dexrig_recording::{FitHand, FitObject, FitPoses};
 
 const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
 const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
 
-/// The tracker's state as `/fit/state` records it: enough to start fitting again from that
-/// set (poses and shape; loss counters and the hand worker's work in flight start afresh).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Snapshot {
-    /// The set it was taken after.
-    pub sequence: u64,
-    /// That set's capture time (ns since the Unix epoch).
-    pub capture_unix_ns: u64,
-    /// Per object (config order): `[qx, qy, qz, qw, tx, ty, tz]` (m, world), `null` unposed.
-    pub objects: Vec<Option<[f64; 7]>>,
-    /// The hand, when tracked or about to be.
-    pub hand: Option<SnapshotHand>,
-    /// The subject's shape and where its estimate stands.
-    pub hand_shape: HandShapeReport,
-}
-
-/// The hand in a [`Snapshot`].
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct SnapshotHand {
-    /// Its 51 pose parameters.
-    pub params: Vec<f64>,
-    /// Tracked (else found and waiting for the objects).
-    pub tracked: bool,
-}
+pub use dexrig_recording::{FitState as Snapshot, FitStateHand as SnapshotHand};
 
 /// SHA-256 of `bytes`, as `sha256:<hex>`.
 pub fn sha256(bytes: &[u8]) -> String {
@@ -222,7 +199,7 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
         capture_mono_ns: Some(set.capture_ns),
         payload: Payload::Json {
             schema_name: rec::POSES_SCHEMA_NAME,
-            schema: rec::POSES_SCHEMA,
+            schema: dexrig_recording::poses_schema(),
             text: poses,
         },
     });
@@ -232,7 +209,7 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
             rec::TRUTH_POSES.into(),
             Payload::Json {
                 schema_name: rec::TRUTH_SCHEMA_NAME,
-                schema: rec::TRUTH_SCHEMA,
+                schema: dexrig_recording::truth_schema(),
                 text: tj,
             },
         ));
@@ -248,7 +225,7 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
                 rec::FIT_STATE.into(),
                 Payload::Json {
                     schema_name: rec::STATE_SCHEMA_NAME,
-                    schema: rec::STATE_SCHEMA,
+                    schema: dexrig_recording::state_schema(),
                     text,
                 },
             ));
@@ -332,52 +309,52 @@ fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) 
         .into_iter()
         .map(|i| t.serials[i].as_str())
         .collect();
-    let objects: Vec<serde_json::Value> = cfg
+    let objects = cfg
         .objects
         .iter()
         .enumerate()
         .map(|(k, o)| {
             let f = r.object_fits.get(k).copied().unwrap_or_default();
-            serde_json::json!({
-                "name": o.name,
-                "pose_xyzw_t": r.objects[k].map(|p| xyzw_t(&p).to_vec()),
-                "inliers": f.inliers,
-                "rms_mm": f.rms_m * 1e3,
-                "lost": r.objects_lost.get(k).copied().unwrap_or(true),
-                "confidence": r.object_conf.get(k).copied().unwrap_or(0.0),
-            })
+            FitObject {
+                name: o.name.clone(),
+                pose_xyzw_t: r.objects[k].map(|p| xyzw_t(&p).to_vec()),
+                inliers: f.inliers,
+                rms_mm: f.rms_m * 1e3,
+                lost: r.objects_lost.get(k).copied().unwrap_or(true),
+                confidence: r.object_conf.get(k).copied().unwrap_or(0.0),
+            }
         })
         .collect();
     let hand = match (&t.joint, &r.keypoints, &r.hand_fit) {
-        (Some(j), Some(kp), Some(hf)) => serde_json::json!({
-            "params": j.hand.pose.to_params().to_vec(),
-            "keypoints": kp.iter().map(|k| [k.x, k.y, k.z]).collect::<Vec<_>>(),
-            "inliers": hf.inliers,
-            "rms_mm": hf.rms_m * 1e3,
-            "lost": r.hand_lost,
-            "confidence": r.hand_conf,
+        (Some(j), Some(kp), Some(hf)) => Some(FitHand {
+            params: j.hand.pose.to_params().to_vec(),
+            keypoints: kp.iter().map(|k| [k.x, k.y, k.z]).collect(),
+            inliers: hf.inliers,
+            rms_mm: hf.rms_m * 1e3,
+            lost: r.hand_lost,
+            confidence: r.hand_conf,
         }),
-        _ => serde_json::Value::Null,
+        _ => None,
     };
-    serde_json::json!({
-        "sequence": set.sequence,
-        "frame_slot": r.slot,
-        "capture_unix_ns": capture_unix,
-        "cameras_present": present,
-        "cameras_missing": missing,
-        "objects": objects,
-        "hand": hand,
-        "hand_state": dexrig_ipc_schema::hand_state_name(out.pose.hand_state),
-        "hand_shape": t.shape.report(),
-        "fit_ms": r.fit_ms,
-        "points": r.fusion.points,
-        "budget_points": r.work.points,
-        "max_passes": r.work.passes,
-        "passes": r.passes,
-        "worker_taken": r.worker_taken,
-        "detect_taken": t.detects().then_some(r.detect_taken),
-    })
-    .to_string()
+    let poses = FitPoses {
+        sequence: set.sequence,
+        frame_slot: r.slot,
+        capture_unix_ns: capture_unix,
+        cameras_present: present.iter().map(|s| (*s).to_owned()).collect(),
+        cameras_missing: missing.iter().map(|s| (*s).to_owned()).collect(),
+        objects,
+        hand,
+        hand_state: dexrig_ipc_schema::hand_state_name(out.pose.hand_state).to_owned(),
+        hand_shape: t.shape.report().clone(),
+        fit_ms: r.fit_ms,
+        points: r.fusion.points,
+        budget_points: Some(r.work.points),
+        max_passes: Some(r.work.passes),
+        passes: r.passes,
+        worker_taken: Some(r.worker_taken.map(str::to_owned)),
+        detect_taken: t.detects().then_some(r.detect_taken),
+    };
+    serde_json::to_string(&poses).unwrap_or_default()
 }
 
 impl Tracker<'_> {

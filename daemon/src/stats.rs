@@ -172,41 +172,7 @@ pub struct RunStats {
     pub object_redetections: u64,
 }
 
-/// Where the subject's shape estimate stands (lower-case names in JSON).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ShapeState {
-    /// `estimate_shape = false`: the model's own shape (with the configured betas).
-    #[default]
-    Fixed,
-    /// Collecting tracked sets, or solving.
-    Estimating,
-    /// Frozen at the estimate.
-    Estimated,
-    /// No estimate lowered the energy: the model's own shape is kept.
-    Kept,
-    /// Loaded from `[hand] shape_file`.
-    Loaded,
-}
-
-/// The subject's hand shape in the summary and in `/fit/poses`.
-#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
-pub struct HandShapeReport {
-    /// Where the estimate stands.
-    pub state: ShapeState,
-    /// The shape in use.
-    pub shape: dexrig_fit::hand::HandShape,
-    /// Sets the estimate used (0 until there is one).
-    pub sets: usize,
-    /// Mean joint energy over those sets at the model's own shape and at the estimate (m²).
-    pub energy_before: f64,
-    /// See `energy_before`.
-    pub energy_after: f64,
-    /// The last estimate refused because these parameters sat at their bounds (`scale`,
-    /// `palm`, `girth`, `thumb` … `pinky`); empty when none was.
-    #[serde(default)]
-    pub refused_at_bounds: Vec<String>,
-}
+pub use dexrig_recording::{HandShapeReport, ShapeState};
 
 impl RunStats {
     /// Empty stats for `cameras` cameras and `objects` objects.

@@ -47,7 +47,7 @@ fn poses(seq: u64, serial: &str) -> LogItem {
         rec::FIT_POSES,
         Payload::Json {
             schema_name: rec::POSES_SCHEMA_NAME,
-            schema: rec::POSES_SCHEMA,
+            schema: dexrig_recording::poses_schema(),
             text: serde_json::json!({
                 "sequence": seq,
                 "frame_slot": seq,

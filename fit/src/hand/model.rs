@@ -86,6 +86,7 @@ pub const FINGER_OF_JOINT: [usize; NUM_JOINTS] = [0, 1, 1, 1, 2, 2, 2, 4, 4, 4, 
 /// per-finger bone-length scales; for MANO files the 10 β. Both apply to any model (β are ignored without blend
 /// shapes).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct HandShape {
     /// Global scale about the wrist joint (1: the model's size).
     pub scale: f64,
