@@ -607,16 +607,22 @@ impl SetReader {
                     }
                 }
                 Topic::FitPoses | Topic::RawSets => {
-                    let poses: PosesRecord =
-                        serde_json::from_slice(&data).map_err(|e| OfflineError::BadMessage {
-                            path: path.clone(),
-                            topic: if topic == Topic::RawSets {
-                                rec::RAW_SETS
-                            } else {
-                                rec::FIT_POSES
-                            },
-                            message: e.to_string(),
-                        })?;
+                    let bad = |e: serde_json::Error| OfflineError::BadMessage {
+                        path: path.clone(),
+                        topic: if topic == Topic::RawSets {
+                            rec::RAW_SETS
+                        } else {
+                            rec::FIT_POSES
+                        },
+                        message: e.to_string(),
+                    };
+                    let poses: PosesRecord = if topic == Topic::RawSets {
+                        serde_json::from_slice(&data)
+                            .map(PosesRecord::from_raw_set)
+                            .map_err(bad)?
+                    } else {
+                        serde_json::from_slice(&data).map_err(bad)?
+                    };
                     if !self.any_depth && !poses.cameras_present.is_empty() {
                         return Err(OfflineError::NoDepth(path));
                     }

@@ -171,6 +171,31 @@ pub struct FitPoses {
     pub detect_taken: Option<bool>,
 }
 
+impl FitPoses {
+    /// A raw recording's set (`/raw/sets`) as the poses of a set not fitted yet: its numbers
+    /// and cameras, no object, no hand, no budget or worker decision recorded.
+    pub fn from_raw_set(r: RawSet) -> Self {
+        Self {
+            sequence: r.sequence,
+            frame_slot: r.frame_slot,
+            capture_unix_ns: r.capture_unix_ns,
+            cameras_present: r.cameras_present,
+            cameras_missing: r.cameras_missing,
+            objects: Vec::new(),
+            hand: None,
+            hand_state: String::new(),
+            hand_shape: HandShapeReport::default(),
+            fit_ms: 0.0,
+            points: 0,
+            budget_points: None,
+            max_passes: None,
+            passes: 0,
+            worker_taken: None,
+            detect_taken: None,
+        }
+    }
+}
+
 /// `/fit/state`: the tracker's state every `logging.snapshot_s`, enough to start fitting
 /// again from that set (`dexrig fit --from-s`: poses and shape; loss counters and the hand
 /// worker's work in flight start afresh).
