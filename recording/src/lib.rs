@@ -131,6 +131,7 @@ pub struct FitPoses {
     #[serde(default)]
     pub cameras_missing: Vec<String>,
     /// The objects, in configuration order.
+    #[serde(default)]
     pub objects: Vec<FitObject>,
     /// The hand; `null` while none is tracked.
     #[serde(default)]
