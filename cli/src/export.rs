@@ -175,7 +175,7 @@ fn write_bop(f: &Fitted, file: &mut File, out: &Path) -> anyhow::Result<usize> {
                     ci + 1,
                     s.frame_slot,
                     spec.ycb_id.map_or(k as u64 + 1, u64::from),
-                    o.confidence,
+                    o.fit.confidence,
                     rs.join(" "),
                     t.x,
                     t.y,

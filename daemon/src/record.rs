@@ -12,7 +12,7 @@ use crate::foxglove_msgs as fg;
 use crate::logger::{LogItem, Payload};
 use crate::pipeline::Set;
 use crate::tracker::{from_xyzw_t, xyzw_t, TrackOutput, Tracker, TrackerError};
-use dexrig_recording::{FitHand, FitObject, FitPoses};
+use dexrig_recording::{FitHand, FitObject, FitPoses, FitQuality};
 
 const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
 const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
@@ -318,10 +318,12 @@ fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) 
             FitObject {
                 name: o.name.clone(),
                 pose_xyzw_t: r.objects[k].map(|p| xyzw_t(&p).to_vec()),
-                inliers: f.inliers,
-                rms_mm: f.rms_m * 1e3,
-                lost: r.objects_lost.get(k).copied().unwrap_or(true),
-                confidence: r.object_conf.get(k).copied().unwrap_or(0.0),
+                fit: FitQuality {
+                    inliers: f.inliers,
+                    rms_mm: f.rms_m * 1e3,
+                    lost: r.objects_lost.get(k).copied().unwrap_or(true),
+                    confidence: r.object_conf.get(k).copied().unwrap_or(0.0),
+                },
             }
         })
         .collect();
@@ -329,10 +331,12 @@ fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) 
         (Some(j), Some(kp), Some(hf)) => Some(FitHand {
             params: j.hand.pose.to_params().to_vec(),
             keypoints: kp.iter().map(|k| [k.x, k.y, k.z]).collect(),
-            inliers: hf.inliers,
-            rms_mm: hf.rms_m * 1e3,
-            lost: r.hand_lost,
-            confidence: r.hand_conf,
+            fit: FitQuality {
+                inliers: hf.inliers,
+                rms_mm: hf.rms_m * 1e3,
+                lost: r.hand_lost,
+                confidence: r.hand_conf,
+            },
         }),
         _ => None,
     };

@@ -5,7 +5,7 @@
 //!
 //! | item | topic | what |
 //! |---|---|---|
-//! | [`FitPoses`] ([`FitObject`], [`FitHand`]) | `/fit/poses` | the fitted hand and objects of one frame set |
+//! | [`FitPoses`] ([`FitObject`], [`FitHand`], [`FitQuality`]) | `/fit/poses` | the fitted hand and objects of one frame set |
 //! | [`HandShapeReport`] ([`ShapeState`]) | in `/fit/poses` and the summary | the subject's hand shape |
 //! | [`FitState`] ([`FitStateHand`]) | `/fit/state` | the tracker's state every `logging.snapshot_s`, where `dexrig fit --from-s` starts |
 //! | [`TruthPoses`] | `/truth/poses` | ground truth per frame slot (the contract's [`dexrig_contract::recording::TruthJson`]) |
@@ -78,6 +78,17 @@ pub struct FitObject {
     /// `T_world_object` `[qx, qy, qz, qw, tx, ty, tz]` (m); `null` before it was found (or
     /// while it is parked, undetected).
     pub pose_xyzw_t: Option<Vec<f64>>,
+    /// How well it fitted.
+    #[serde(flatten)]
+    pub fit: FitQuality,
+}
+
+/// How well a model of a [`FitPoses`] fitted its points in the set (in the JSON, beside the
+/// model's other fields).
+#[derive(
+    Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+pub struct FitQuality {
     /// Points that fitted it in this set.
     #[serde(default)]
     pub inliers: usize,
@@ -99,18 +110,9 @@ pub struct FitHand {
     pub params: Vec<f64>,
     /// The 21 keypoints (m, world), in MANO's order.
     pub keypoints: Vec<[f64; 3]>,
-    /// Points that fitted it in this set.
-    #[serde(default)]
-    pub inliers: usize,
-    /// Their RMS distance to the surface (mm).
-    #[serde(default)]
-    pub rms_mm: f64,
-    /// Declared lost in this set.
-    #[serde(default)]
-    pub lost: bool,
-    /// The tracker's confidence (0–1).
-    #[serde(default)]
-    pub confidence: f64,
+    /// How well it fitted.
+    #[serde(flatten)]
+    pub fit: FitQuality,
 }
 
 /// `/fit/poses`: one frame set's fit, as the daemon published it. Readers of older recordings
