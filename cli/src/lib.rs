@@ -10,6 +10,7 @@
 //! | [`fit`] | `dexrig fit`: a recording fitted again offline by the daemon's tracker |
 //! | [`inspect`] | `dexrig inspect`: what a recording holds, read linearly |
 //! | [`replay`] | `dexrig replay`: a recording through the rig as processes (capture replay + daemon) |
+//! | [`flag`] | the range-checked values of the flags, from one table |
 //! | [`fitted`] | a fitted recording read for `eval` and `export`: poses, truth, configuration |
 //! | [`eval`] | `dexrig eval`: a fitted recording scored with ADD(-S), BOP AR, MPJPE, PCK AUC |
 //! | [`eval_plot`] | `dexrig eval --plot`: error over time and the PCK curve, as PNG |
@@ -44,6 +45,7 @@ pub mod eval_plot;
 pub mod export;
 pub mod fit;
 pub mod fitted;
+pub mod flag;
 pub mod import_dexycb;
 pub mod inspect;
 pub mod launch;

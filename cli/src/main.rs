@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 
+use dexrig::flag;
 use dexrig::{
     bench, bench_transport, demo_offline, eval, export, fit, import_dexycb, points_io, refine,
 };
@@ -1112,131 +1113,5 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
-    }
-}
-
-/// Range-checked flag values: clap reports a value outside its range as an error naming the
-/// flag (`invalid value '10000' for '--threads <THREADS>': 10000: use 1 to 256`).
-mod flag {
-    /// An integer in `lo..=hi`.
-    fn int(s: &str, lo: usize, hi: usize) -> Result<usize, String> {
-        let v: usize = s
-            .trim()
-            .parse()
-            .map_err(|e| format!("{s:?}: not a whole number ({e})"))?;
-        if (lo..=hi).contains(&v) {
-            Ok(v)
-        } else {
-            Err(format!("{v}: use {lo} to {hi}"))
-        }
-    }
-
-    /// A finite number in `lo..=hi` (above `lo` when `open`).
-    fn real(s: &str, lo: f64, hi: f64, open: bool, unit: &str) -> Result<f64, String> {
-        let v: f64 = s
-            .trim()
-            .parse()
-            .map_err(|e| format!("{s:?}: not a number ({e})"))?;
-        let low_ok = if open { v > lo } else { v >= lo };
-        if v.is_finite() && low_ok && v <= hi {
-            Ok(v)
-        } else if open {
-            Err(format!("{v}: use above {lo}, at most {hi}{unit}"))
-        } else {
-            Err(format!("{v}: use {lo} to {hi}{unit}"))
-        }
-    }
-
-    /// Worker or solver threads: 1–256 (more only cost memory and start-up time).
-    pub fn threads(s: &str) -> Result<usize, String> {
-        int(s, 1, 256)
-    }
-    /// Cameras of the built-in sim rig: 1–8.
-    pub fn sim_cameras(s: &str) -> Result<usize, String> {
-        int(s, 1, 8)
-    }
-    /// Publisher processes of `bench transport`: 1–64.
-    pub fn publishers(s: &str) -> Result<usize, String> {
-        int(s, 1, 64)
-    }
-    /// A camera index: 0–63.
-    pub fn camera_index(s: &str) -> Result<usize, String> {
-        int(s, 0, 63)
-    }
-    /// Busy threads beside a benchmark: 0–64.
-    pub fn load(s: &str) -> Result<usize, String> {
-        int(s, 0, 64)
-    }
-    /// Frames of the offline demo: 1–100000 (about 55 min at 30 fps).
-    pub fn frames(s: &str) -> Result<usize, String> {
-        int(s, 1, 100_000)
-    }
-    /// Frames or slots of a benchmark: 1–10000.
-    pub fn bench_frames(s: &str) -> Result<usize, String> {
-        int(s, 1, 10_000)
-    }
-    /// Trials of a benchmark: 1–10000.
-    pub fn trials(s: &str) -> Result<usize, String> {
-        int(s, 1, 10_000)
-    }
-    /// Timed passes: 1–1000.
-    pub fn passes(s: &str) -> Result<usize, String> {
-        int(s, 1, 1000)
-    }
-    /// LM linearisations: 1–50 (as `[solver] max_passes`).
-    pub fn iterations(s: &str) -> Result<usize, String> {
-        int(s, 1, 50)
-    }
-    /// LM linearisations that may be none: 0–50.
-    pub fn iterations0(s: &str) -> Result<usize, String> {
-        int(s, 0, 50)
-    }
-    /// A point budget: 100–2000000 (as `[solver] max_points`).
-    pub fn budget_points(s: &str) -> Result<usize, String> {
-        int(s, 100, 2_000_000)
-    }
-    /// Points written by `bench points`: 1 to what `bench sdf` reads.
-    pub fn point_count(s: &str) -> Result<usize, String> {
-        int(s, 1, dexrig::points_io::MAX_POINTS)
-    }
-    /// A run length: above 0, at most 86400 s.
-    pub fn seconds(s: &str) -> Result<f64, String> {
-        real(s, 0.0, 86_400.0, true, " s")
-    }
-    /// A benchmark's publishing time: above 0, at most 3600 s.
-    pub fn bench_seconds(s: &str) -> Result<f64, String> {
-        real(s, 0.0, 3600.0, true, " s")
-    }
-    /// A time into a recording: 0 to 10^9 s.
-    pub fn from_s(s: &str) -> Result<f64, String> {
-        real(s, 0.0, 1e9, false, " s")
-    }
-    /// A frame rate: 0.1–1000 Hz.
-    pub fn fps(s: &str) -> Result<f64, String> {
-        real(s, 0.1, 1000.0, false, " Hz")
-    }
-    /// The rendered hand's size: 0.8–1.2.
-    pub fn hand_scale(s: &str) -> Result<f64, String> {
-        real(s, 0.8, 1.2, false, "")
-    }
-    /// An association gate: above 0, at most 10 m.
-    pub fn gate_m(s: &str) -> Result<f64, String> {
-        real(s, 0.0, 10.0, true, " m")
-    }
-    /// A distance-grid spacing: 0.0005–0.1 m.
-    pub fn grid_m(s: &str) -> Result<f64, String> {
-        real(s, 0.0005, 0.1, false, " m")
-    }
-    /// A surface shell: 0–1 m.
-    pub fn shell_m(s: &str) -> Result<f64, String> {
-        real(s, 0.0, 1.0, false, " m")
-    }
-    /// A start's translation error: 0–1000 mm.
-    pub fn init_mm(s: &str) -> Result<f64, String> {
-        real(s, 0.0, 1000.0, false, " mm")
-    }
-    /// A start's rotation error: 0–180 deg.
-    pub fn init_deg(s: &str) -> Result<f64, String> {
-        real(s, 0.0, 180.0, false, " deg")
     }
 }
