@@ -615,27 +615,7 @@ fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Demo(a) if !a.offline => {
-            let s = dexrig::demo::run(&dexrig::demo::RigDemoOptions {
-                seconds: a.seconds,
-                cameras: a.cameras,
-                mcap: a.out.clone().unwrap_or_else(default_demo_out),
-                live: a.live,
-                hand: a.scene.hand()?,
-                hand_scale: a.scene.hand_scale,
-                side: a.scene.side(),
-                init_truth: a.scene.init == "truth",
-                depth_every: a.depth_every,
-                force: a.force,
-                objects_pose: a.scene.objects_pose(),
-                seed: a.seed,
-            })?;
-            if a.json {
-                print_json(&s)?;
-            } else {
-                dexrig::demo::print(&s);
-            }
-        }
+        Command::Demo(a) => demo_cmd(a),
         Command::Inspect { file, json } => {
             let r = dexrig::inspect::inspect(&file)?;
             if json {
@@ -643,176 +623,256 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 dexrig::inspect::print(&r);
             }
+            Ok(ExitCode::SUCCESS)
         }
-        Command::ImportDexycb(a) => {
-            remove_outputs_on_stop("import-dexycb")?;
-            let s = import_dexycb::run(&a)?;
-            if a.json {
-                print_json(&s)?;
-            } else {
-                import_dexycb::print(&s);
-            }
-        }
-        Command::Eval(a) => {
-            if let Some(p) = &a.plot {
-                // Refused before the evaluation, not after it.
-                dexrig::eval_plot::check(p, &a)?;
-                remove_outputs_on_stop("eval")?;
-            }
-            let r = eval::run(&a)?;
-            if let Some(p) = &a.plot {
-                dexrig::eval_plot::plot(&r, p, &a)?;
-            }
-            if a.json {
-                print_json(&r)?;
-            } else {
-                eval::print(&r);
-            }
-        }
-        Command::Recover(a) => {
-            remove_outputs_on_stop("recover")?;
-            dexrig::recover::run(&a)?;
-        }
-        Command::Export(a) => {
-            remove_outputs_on_stop("export")?;
-            let s = export::run(&a)?;
+        Command::ImportDexycb(a) => import_dexycb_cmd(a),
+        Command::Eval(a) => eval_cmd(a),
+        Command::Recover(a) => recover_cmd(a),
+        Command::Export(a) => export_cmd(a),
+        Command::Fit(a) => fit_cmd(a),
+        Command::Replay(a) => replay_cmd(a),
+        Command::Detect(a) => detect_cmd(a),
+        Command::Refine(a) => refine_cmd(a),
+        Command::ExportMesh { object, out, force } => {
+            remove_outputs_on_stop("export-mesh")?;
+            let (_, m) = load_any_mesh(&format!("builtin:{object}"))?;
+            let mut file = output(&out, force, &[])?;
+            write_obj(&m, file.file())
+                .with_context(|| format!("{}: cannot write", out.display()))?;
+            file.commit()?;
             println!(
-                "dexrig export: {} sets into {} ({} rows)",
-                s.sets, s.out, s.rows
+                "wrote {} ({} vertices, {} triangles)",
+                out.display(),
+                m.vertices().len(),
+                m.faces().len()
             );
+            Ok(ExitCode::SUCCESS)
         }
-        Command::Fit(a) => {
-            remove_outputs_on_stop("fit")?;
-            let s = fit::run(&fit::FitCmd {
-                recording: a.recording,
-                config: a.config,
-                out: a.out,
-                from_s: a.from_s,
-                threads: a.threads,
-                init_from_truth: a.init_from_truth,
-                force: a.force,
-            })?;
-            if a.json {
-                print_json(&s)?;
-            } else {
-                fit::print(&s);
+        Command::Bench(b) => bench_cmd(b),
+    }
+}
+
+/// `dexrig demo`: the rig as processes, or `--offline` the single-process rigid demo.
+fn demo_cmd(a: DemoArgs) -> anyhow::Result<ExitCode> {
+    if !a.offline {
+        let s = dexrig::demo::run(&dexrig::demo::RigDemoOptions {
+            seconds: a.seconds,
+            cameras: a.cameras,
+            mcap: a.out.clone().unwrap_or_else(default_demo_out),
+            live: a.live,
+            hand: a.scene.hand()?,
+            hand_scale: a.scene.hand_scale,
+            side: a.scene.side(),
+            init_truth: a.scene.init == "truth",
+            depth_every: a.depth_every,
+            force: a.force,
+            objects_pose: a.scene.objects_pose(),
+            seed: a.seed,
+        })?;
+        if a.json {
+            print_json(&s)?;
+        } else {
+            dexrig::demo::print(&s);
+        }
+    } else {
+        let s = demo_offline::run(&demo_offline::DemoOptions {
+            object: a.object,
+            frames: a.frames,
+            seed: a.seed,
+            noise: !a.no_noise,
+            grid_voxel_m: (!a.exact).then_some(0.002),
+        })?;
+        if a.json {
+            print_json(&s)?;
+        } else {
+            demo_offline::print_summary(&s);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig import-dexycb`.
+fn import_dexycb_cmd(a: import_dexycb::ImportArgs) -> anyhow::Result<ExitCode> {
+    remove_outputs_on_stop("import-dexycb")?;
+    let s = import_dexycb::run(&a)?;
+    if a.json {
+        print_json(&s)?;
+    } else {
+        import_dexycb::print(&s);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig eval`.
+fn eval_cmd(a: eval::EvalArgs) -> anyhow::Result<ExitCode> {
+    if let Some(p) = &a.plot {
+        // Refused before the evaluation, not after it.
+        dexrig::eval_plot::check(p, &a)?;
+        remove_outputs_on_stop("eval")?;
+    }
+    let r = eval::run(&a)?;
+    if let Some(p) = &a.plot {
+        dexrig::eval_plot::plot(&r, p, &a)?;
+    }
+    if a.json {
+        print_json(&r)?;
+    } else {
+        eval::print(&r);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig recover`.
+fn recover_cmd(a: dexrig::recover::RecoverArgs) -> anyhow::Result<ExitCode> {
+    remove_outputs_on_stop("recover")?;
+    dexrig::recover::run(&a)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig export`.
+fn export_cmd(a: export::ExportArgs) -> anyhow::Result<ExitCode> {
+    remove_outputs_on_stop("export")?;
+    let s = export::run(&a)?;
+    println!(
+        "dexrig export: {} sets into {} ({} rows)",
+        s.sets, s.out, s.rows
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig fit`.
+fn fit_cmd(a: FitArgs) -> anyhow::Result<ExitCode> {
+    remove_outputs_on_stop("fit")?;
+    let s = fit::run(&fit::FitCmd {
+        recording: a.recording,
+        config: a.config,
+        out: a.out,
+        from_s: a.from_s,
+        threads: a.threads,
+        init_from_truth: a.init_from_truth,
+        force: a.force,
+    })?;
+    if a.json {
+        print_json(&s)?;
+    } else {
+        fit::print(&s);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig replay`.
+fn replay_cmd(a: dexrig::replay::ReplayArgs) -> anyhow::Result<ExitCode> {
+    let s = dexrig::replay::run(&a)?;
+    if a.json {
+        print_json(&s)?;
+    } else {
+        dexrig::replay::print(&s);
+    }
+    if s.interrupted {
+        return Ok(ExitCode::from(130));
+    }
+    if let Some(e) = &s.eval_error {
+        eprintln!(
+            "error: dexrig replay: the evaluation of {} failed: {e}",
+            s.out
+        );
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig detect`.
+fn detect_cmd(a: DetectArgs) -> anyhow::Result<ExitCode> {
+    remove_outputs_on_stop("detect")?;
+    let scene_camera = a.scene_dir.join("scene_camera.json");
+    let scene_gt = a.scene_dir.join("scene_gt.json");
+    let mut inputs: Vec<&Path> = vec![&scene_camera, &scene_gt];
+    if let Some(t) = &a.targets {
+        inputs.push(t);
+    }
+    let out = output(&a.out, a.force, &inputs)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads.max(1))
+        .build()?;
+    let opts = dexrig::detect::DetectOptions {
+        scene_dir: a.scene_dir.clone(),
+        models: a.models.clone(),
+        model_units: a.model_units,
+        targets: a.targets.clone(),
+        params: Default::default(),
+    };
+    let tmp = out.temp_path().to_path_buf();
+    let mut s = pool.install(|| dexrig::detect::run(&opts, &tmp))?;
+    out.commit()?;
+    s.out = a.out.display().to_string();
+    if a.json {
+        print_json(&s)?;
+    } else {
+        for t in &s.per_target {
+            match &t.error {
+                Some(e) => eprintln!("warning: image {} object {}: {e}", t.im_id, t.obj_id),
+                None => println!(
+                    "image {} object {}: {} rows, best score {:.3}",
+                    t.im_id, t.obj_id, t.rows, t.best_score
+                ),
             }
         }
-        Command::Replay(a) => {
-            let s = dexrig::replay::run(&a)?;
-            if a.json {
-                print_json(&s)?;
-            } else {
-                dexrig::replay::print(&s);
-            }
-            if s.interrupted {
-                return Ok(ExitCode::from(130));
-            }
-            if let Some(e) = &s.eval_error {
-                eprintln!(
-                    "error: dexrig replay: the evaluation of {} failed: {e}",
-                    s.out
-                );
-                return Ok(ExitCode::from(1));
-            }
-        }
-        Command::Demo(a) => {
-            let s = demo_offline::run(&demo_offline::DemoOptions {
-                object: a.object,
-                frames: a.frames,
-                seed: a.seed,
-                noise: !a.no_noise,
-                grid_voxel_m: (!a.exact).then_some(0.002),
-            })?;
-            if a.json {
-                print_json(&s)?;
-            } else {
-                demo_offline::print_summary(&s);
-            }
-        }
-        Command::Detect(a) => {
-            remove_outputs_on_stop("detect")?;
-            let scene_camera = a.scene_dir.join("scene_camera.json");
-            let scene_gt = a.scene_dir.join("scene_gt.json");
-            let mut inputs: Vec<&Path> = vec![&scene_camera, &scene_gt];
-            if let Some(t) = &a.targets {
-                inputs.push(t);
-            }
-            let out = output(&a.out, a.force, &inputs)?;
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(a.threads.max(1))
-                .build()?;
-            let opts = dexrig::detect::DetectOptions {
-                scene_dir: a.scene_dir.clone(),
-                models: a.models.clone(),
-                model_units: a.model_units,
-                targets: a.targets.clone(),
-                params: Default::default(),
-            };
-            let tmp = out.temp_path().to_path_buf();
-            let mut s = pool.install(|| dexrig::detect::run(&opts, &tmp))?;
-            out.commit()?;
-            s.out = a.out.display().to_string();
-            if a.json {
-                print_json(&s)?;
-            } else {
-                for t in &s.per_target {
-                    match &t.error {
-                        Some(e) => eprintln!("warning: image {} object {}: {e}", t.im_id, t.obj_id),
-                        None => println!(
-                            "image {} object {}: {} rows, best score {:.3}",
-                            t.im_id, t.obj_id, t.rows, t.best_score
-                        ),
-                    }
-                }
-                println!(
-                    "found {} of {} targets in {} images ({} rows; {:.2} s per image, median) -> {}",
-                    s.found,
-                    s.targets,
-                    s.images,
-                    s.rows,
-                    s.image_s.p50,
-                    a.out.display()
-                );
-            }
-            if s.found < s.targets {
-                return Ok(ExitCode::from(1));
-            }
-        }
-        Command::Refine(a) => {
-            remove_outputs_on_stop("refine")?;
-            let scene_camera = a.scene_dir.join("scene_camera.json");
-            let out = output(&a.out, a.force, &[&a.estimates, &scene_camera])?;
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(a.threads.max(1))
-                .build()?;
-            let opts = refine::RefineOptions {
-                model_units: a.model_units,
-                ..Default::default()
-            };
-            let tmp = out.temp_path().to_path_buf();
-            let s =
-                pool.install(|| refine::run(&a.scene_dir, &a.models, &a.estimates, &tmp, &opts))?;
-            out.commit()?;
-            for m in &s.malformed {
-                eprintln!("error: {m} (row not written)");
-            }
-            for k in &s.skipped {
-                eprintln!("warning: {} (written unrefined)", k.reason);
-            }
-            println!(
-                "refined {} of {} estimates, {} written unrefined, {} malformed rows dropped -> {}",
-                s.refined,
-                s.refined + s.skipped.len(),
-                s.skipped.len(),
-                s.malformed.len(),
-                a.out.display()
-            );
-            if !s.malformed.is_empty() || !s.skipped.is_empty() {
-                return Ok(ExitCode::from(1));
-            }
-        }
-        Command::Bench(BenchCommand::Sdf {
+        println!(
+            "found {} of {} targets in {} images ({} rows; {:.2} s per image, median) -> {}",
+            s.found,
+            s.targets,
+            s.images,
+            s.rows,
+            s.image_s.p50,
+            a.out.display()
+        );
+    }
+    if s.found < s.targets {
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig refine`.
+fn refine_cmd(a: RefineArgs) -> anyhow::Result<ExitCode> {
+    remove_outputs_on_stop("refine")?;
+    let scene_camera = a.scene_dir.join("scene_camera.json");
+    let out = output(&a.out, a.force, &[&a.estimates, &scene_camera])?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads.max(1))
+        .build()?;
+    let opts = refine::RefineOptions {
+        model_units: a.model_units,
+        ..Default::default()
+    };
+    let tmp = out.temp_path().to_path_buf();
+    let s = pool.install(|| refine::run(&a.scene_dir, &a.models, &a.estimates, &tmp, &opts))?;
+    out.commit()?;
+    for m in &s.malformed {
+        eprintln!("error: {m} (row not written)");
+    }
+    for k in &s.skipped {
+        eprintln!("warning: {} (written unrefined)", k.reason);
+    }
+    println!(
+        "refined {} of {} estimates, {} written unrefined, {} malformed rows dropped -> {}",
+        s.refined,
+        s.refined + s.skipped.len(),
+        s.skipped.len(),
+        s.malformed.len(),
+        a.out.display()
+    );
+    if !s.malformed.is_empty() || !s.skipped.is_empty() {
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig bench …`: the fitting core's benchmarks here, the rest in [`bench_rig_cmd`] and
+/// [`bench_tools_cmd`].
+fn bench_cmd(cmd: BenchCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        BenchCommand::Sdf {
             mesh,
             points,
             threads,
@@ -820,7 +880,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             passes,
             grid,
             json,
-        }) => {
+        } => {
             let (_, m) = load_any_mesh(&mesh)?;
             let pts = points_io::read_points(&points)?;
             let r = bench::bench_sdf(&m, &pts, threads, max_dist, passes, grid)?;
@@ -843,12 +903,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        Command::Bench(BenchCommand::Refine {
+        BenchCommand::Refine {
             trials,
             seed,
             plain,
             json,
-        }) => {
+        } => {
             if trials == 0 {
                 anyhow::bail!("--trials 0: use at least 1");
             }
@@ -869,12 +929,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 dexrig::bench_refine::print(&r);
             }
         }
-        Command::Bench(BenchCommand::Detect {
+        BenchCommand::Detect {
             seeds,
             trials,
             threads,
             json,
-        }) => {
+        } => {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads.max(1))
                 .build()?;
@@ -891,13 +951,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 dexrig::bench_detect::print(&r);
             }
         }
-        Command::Bench(BenchCommand::Solve {
+        BenchCommand::Solve {
             mesh,
             trials,
             init_mm,
             init_deg,
             json,
-        }) => {
+        } => {
             let (name, m) = load_any_mesh(&mesh)?;
             let r = bench::bench_solve(&name, &m, trials, init_mm, init_deg, 1)?;
             if json {
@@ -915,7 +975,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        Command::Bench(BenchCommand::Fit {
+        BenchCommand::Fit {
             points,
             threads,
             frames,
@@ -924,7 +984,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             hand_exact_iterations,
             max_iterations,
             json,
-        }) => {
+        } => {
             let opts = dexrig_fit::joint::JointOptions {
                 max_iterations,
                 hand_grid,
@@ -941,14 +1001,23 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
             }
         }
-        Command::Bench(BenchCommand::Transport {
+        other => return bench_rig_cmd(other),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig bench …`: the benchmarks of the rig as processes and of the transport (the rest:
+/// [`bench_cmd`], [`bench_tools_cmd`]).
+fn bench_rig_cmd(cmd: BenchCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        BenchCommand::Transport {
             cameras,
             fps,
             seconds,
             seed,
             stagger,
             json,
-        }) => {
+        } => {
             let r = bench_transport::bench_transport(&bench_transport::TransportOptions {
                 cameras,
                 fps,
@@ -962,14 +1031,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 print!("{r}");
             }
         }
-        Command::Bench(BenchCommand::Accuracy {
+        BenchCommand::Accuracy {
             scene,
             seconds,
             load,
             shape,
             seed,
             json,
-        }) => {
+        } => {
             let r = dexrig::bench_accuracy::run(&dexrig::bench_accuracy::AccuracyOptions {
                 hand: scene.hand()?,
                 hand_scale: scene.hand_scale,
@@ -987,14 +1056,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             }
         }
-        Command::Bench(BenchCommand::Latency {
+        BenchCommand::Latency {
             cameras,
             fps,
             seconds,
             live,
             load,
             json,
-        }) => {
+        } => {
             if load > 64 {
                 anyhow::bail!("--load {load}: use 0 to 64 busy threads");
             }
@@ -1011,13 +1080,22 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 dexrig::bench_latency::print(&r);
             }
         }
-        Command::Bench(BenchCommand::SimRender {
+        other => return bench_tools_cmd(other),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dexrig bench …`: the sim's render time, the transport benchmark's publisher process and
+/// the point files (the rest: [`bench_cmd`], [`bench_rig_cmd`]).
+fn bench_tools_cmd(cmd: BenchCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        BenchCommand::SimRender {
             cameras,
             frames,
             fps,
             seed,
             json,
-        }) => {
+        } => {
             let r = dexrig::bench_sim_render::bench_sim_render(cameras, frames, fps, seed)?;
             if json {
                 print_json(&r)?;
@@ -1047,7 +1125,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
             }
         }
-        Command::Bench(BenchCommand::TransportPublisher {
+        BenchCommand::TransportPublisher {
             transport,
             camera,
             rig,
@@ -1057,7 +1135,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             width,
             height,
             phase_ns,
-        }) => {
+        } => {
             let (sent, late) =
                 bench_transport::run_publisher(&bench_transport::PublisherOptions {
                     transport,
@@ -1072,14 +1150,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 })?;
             println!("sent {sent} late {late}");
         }
-        Command::Bench(BenchCommand::Points {
+        BenchCommand::Points {
             mesh,
             count,
             shell,
             seed,
             out,
             force,
-        }) => {
+        } => {
             remove_outputs_on_stop("bench points")?;
             let file = output(&out, force, &[Path::new(&mesh)])?;
             let (_, m) = load_any_mesh(&mesh)?;
@@ -1088,20 +1166,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             file.commit()?;
             println!("wrote {} points to {}", pts.len(), out.display());
         }
-        Command::ExportMesh { object, out, force } => {
-            remove_outputs_on_stop("export-mesh")?;
-            let (_, m) = load_any_mesh(&format!("builtin:{object}"))?;
-            let mut file = output(&out, force, &[])?;
-            write_obj(&m, file.file())
-                .with_context(|| format!("{}: cannot write", out.display()))?;
-            file.commit()?;
-            println!(
-                "wrote {} ({} vertices, {} triangles)",
-                out.display(),
-                m.vertices().len(),
-                m.faces().len()
-            );
-        }
+        other => anyhow::bail!("dexrig bench: {other:?} is one of bench_cmd's or bench_rig_cmd's"),
     }
     Ok(ExitCode::SUCCESS)
 }
