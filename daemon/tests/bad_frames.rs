@@ -4,6 +4,8 @@
 //! The daemon keeps running and exits cleanly on SIGTERM, sent once it has reported (two
 //! STATUS lines after the last frame) rather than after a fixed time.
 
+mod support;
+
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
@@ -12,15 +14,7 @@ use dexrig_ipc_schema::{open_depth_event, open_depth_service, FrameHeader, Servi
 
 #[test]
 fn wrong_version_and_wrong_size_are_dropped_and_counted() {
-    let dir = std::env::temp_dir().join(format!("dexrig-badframes-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let rig = format!("bad{}", std::process::id());
-    let cfg = dir.join("fitd.toml");
-    std::fs::write(
-        &cfg,
-        format!("[services]\nrig = \"{rig}\"\n[cameras]\nsim = 2\n[logging]\nenabled = false\n"),
-    )
-    .unwrap();
+    let (dir, rig, cfg) = support::sim_daemon_dir("bad", 2);
     let summary = dir.join("summary.json");
     let log = std::fs::File::create(dir.join("fitd.log")).unwrap();
     // systemd's notification socket, played by the test.
@@ -154,16 +148,7 @@ fn wrong_version_and_wrong_size_are_dropped_and_counted() {
 /// versions); the two good cameras' frames are all taken and fitted in sets of their own.
 #[test]
 fn a_camera_of_another_schema_version_is_refused_and_disturbs_no_other() {
-    let dir = std::env::temp_dir().join(format!("dexrig-skew-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let rig = format!("skew{}", std::process::id());
-    let cfg = dir.join("fitd.toml");
-    std::fs::write(
-        &cfg,
-        format!("[services]\nrig = \"{rig}\"\n[cameras]\nsim = 3\n[logging]\nenabled = false\n"),
-    )
-    .unwrap();
+    let (dir, rig, cfg) = support::sim_daemon_dir("skew", 3);
     let summary = dir.join("summary.json");
     let log_path = dir.join("fitd.log");
     let log = std::fs::File::create(&log_path).unwrap();

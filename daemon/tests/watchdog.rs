@@ -5,6 +5,8 @@
 //! `--test-stall-after-sets`), no WATCHDOG=1 (and no STATUS) arrives over a window of many
 //! watchdog periods, so systemd would restart it. SIGTERM still stops it cleanly.
 
+mod support;
+
 use std::os::unix::net::UnixDatagram;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -44,16 +46,7 @@ fn pings(notes: &[String]) -> usize {
 
 #[test]
 fn a_wedged_main_loop_sends_no_watchdog_ping() {
-    let dir = std::env::temp_dir().join(format!("dexrig-watchdog-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let rig = format!("wd{}", std::process::id());
-    let cfg = dir.join("fitd.toml");
-    std::fs::write(
-        &cfg,
-        format!("[services]\nrig = \"{rig}\"\n[cameras]\nsim = 1\n[logging]\nenabled = false\n"),
-    )
-    .unwrap();
+    let (dir, rig, cfg) = support::sim_daemon_dir("wd", 1);
     let log_path = dir.join("fitd.log");
     let log = std::fs::File::create(&log_path).unwrap();
     let notify_path = dir.join("notify.sock");

@@ -4,31 +4,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
+
 use dexrig_fit::bone_grid::{BoneGridOptions, BoneGrids};
 use dexrig_fit::hand::{default_hand, joint_parent, HandPose, Side, NUM_JOINTS, NUM_POSE_PARAMS};
 use dexrig_fit::joint::{solve_joint, HandHistory, HandState, JointOptions};
 use dexrig_fit::math::Vec3;
 use dexrig_fit::rng::Rng;
-
-fn random_pose(rng: &mut Rng) -> HandPose {
-    let mut p = HandPose {
-        global: rng.unit_vector() * rng.range(0.0, 2.5),
-        ..HandPose::default()
-    };
-    for j in &mut p.joints {
-        *j = Vec3::new(
-            rng.range(-0.2, 0.2),
-            rng.range(-0.1, 1.0),
-            rng.range(-0.2, 0.2),
-        );
-    }
-    p.trans = Vec3::new(
-        rng.range(-0.2, 0.2),
-        rng.range(-0.2, 0.2),
-        rng.range(0.0, 0.3),
-    );
-    p
-}
 
 #[test]
 fn rigid_point_jacobian_matches_central_differences() {
@@ -36,7 +18,7 @@ fn rigid_point_jacobian_matches_central_differences() {
     let shaped = model.shaped(&[0.0; 10]);
     let mut rng = Rng::new(11);
     for _ in 0..20 {
-        let pose = random_pose(&mut rng);
+        let pose = support::random_pose(&mut rng);
         let posed = model.pose(&shaped, &pose);
         for bone in 0..NUM_JOINTS {
             // A rest point near the bone, carried rigidly: q = R_b (x − J_b) + p_b.
@@ -163,7 +145,7 @@ fn bone_culling_and_search_order_do_not_change_the_answer() {
     let mut rng = Rng::new(3);
     let pose = HandPose {
         joints: dexrig_fit::hand::closed_joints(Side::Right, 0.6),
-        ..random_pose(&mut rng)
+        ..support::random_pose(&mut rng)
     };
     let posed = model.pose(&shaped, &pose);
     let frames = grids.frames(&shaped, &posed);

@@ -3,6 +3,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
+
 use dexrig_fit::hand::{default_hand, HandPose, Side, NUM_POSE_PARAMS};
 use dexrig_fit::joint::{
     hand_energy_and_gradient, solve_joint_coarse_to_fine, HandHistory, HandState, JointOptions,
@@ -19,33 +21,13 @@ use dexrig_sim::grasp::{
 };
 use dexrig_sim::synth::SimRig;
 
-fn random_pose(rng: &mut Rng) -> HandPose {
-    let mut p = HandPose {
-        global: rng.unit_vector() * rng.range(0.0, 2.5),
-        ..HandPose::default()
-    };
-    for j in &mut p.joints {
-        *j = Vec3::new(
-            rng.range(-0.2, 0.2),
-            rng.range(-0.1, 1.0),
-            rng.range(-0.2, 0.2),
-        );
-    }
-    p.trans = Vec3::new(
-        rng.range(-0.2, 0.2),
-        rng.range(-0.2, 0.2),
-        rng.range(0.0, 0.3),
-    );
-    p
-}
-
 #[test]
 fn point_jacobian_matches_central_differences() {
     let model = default_hand(Side::Right);
     let shaped = model.shaped(&[0.0; 10]);
     let mut rng = Rng::new(4);
     for _ in 0..20 {
-        let pose = random_pose(&mut rng);
+        let pose = support::random_pose(&mut rng);
         let posed = model.pose(&shaped, &pose);
         for _ in 0..10 {
             let t = (rng.next_u64() % model.faces.len() as u64) as u32;

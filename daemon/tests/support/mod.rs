@@ -56,3 +56,25 @@ pub fn sim_config(threads: usize) -> dexrig_fitd::config::Resolved {
     );
     dexrig_fitd::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap()
 }
+
+/// A fresh scratch folder `dexrig-<tag>-<pid>` for a daemon process under test, with its
+/// configuration `fitd.toml`: `cameras` sim cameras on rig `<tag><pid>`, recording off.
+/// Returns (folder, rig id, configuration path).
+pub fn sim_daemon_dir(
+    tag: &str,
+    cameras: usize,
+) -> (std::path::PathBuf, String, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("dexrig-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rig = format!("{tag}{}", std::process::id());
+    let cfg = dir.join("fitd.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[services]\nrig = \"{rig}\"\n[cameras]\nsim = {cameras}\n[logging]\nenabled = false\n"
+        ),
+    )
+    .unwrap();
+    (dir, rig, cfg)
+}

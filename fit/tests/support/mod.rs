@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use dexrig_fit::hand::{load_gltf_hand_file, HandModel, Side};
+use dexrig_fit::hand::{load_gltf_hand_file, HandModel, HandPose, Side};
+use dexrig_fit::math::Vec3;
+use dexrig_fit::rng::Rng;
 
 /// `$DEXRIG_DATA`, else `../shared/data` beside the repository.
 pub fn data_dir() -> PathBuf {
@@ -37,4 +39,26 @@ pub fn webxr_hand(side: Side) -> Option<HandModel> {
     let name = if side == Side::Left { "left" } else { "right" };
     data_file(&format!("hand/webxr_generic_hand_{name}.glb"))
         .map(|p| load_gltf_hand_file(&p, side).unwrap().0)
+}
+
+/// A random hand pose for the Jacobian checks: any global rotation up to 2.5 rad, joint
+/// angles within the model's usual range (rad), the wrist within 0.2 m of the origin.
+pub fn random_pose(rng: &mut Rng) -> HandPose {
+    let mut p = HandPose {
+        global: rng.unit_vector() * rng.range(0.0, 2.5),
+        ..HandPose::default()
+    };
+    for j in &mut p.joints {
+        *j = Vec3::new(
+            rng.range(-0.2, 0.2),
+            rng.range(-0.1, 1.0),
+            rng.range(-0.2, 0.2),
+        );
+    }
+    p.trans = Vec3::new(
+        rng.range(-0.2, 0.2),
+        rng.range(-0.2, 0.2),
+        rng.range(0.0, 0.3),
+    );
+    p
 }
