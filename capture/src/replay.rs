@@ -322,35 +322,10 @@ pub fn parse_truth(text: &[u8]) -> Result<TruthMessage, rec::TruthJsonError> {
     rec::parse_truth(text)
 }
 
-/// Checks a decoded depth image against the expected size; `Err` says what was found.
+/// Checks a decoded depth image against the expected size; `Err` says what was found
+/// ([`dexrig_recording::depth::check`]).
 fn check_image(img: &RawImage, width: u32, height: u32) -> Result<(), String> {
-    if img.encoding != "16UC1" {
-        return Err(format!(
-            "encoding '{}'; depth must be 16UC1 (little-endian u16)",
-            img.encoding
-        ));
-    }
-    if (img.width, img.height) != (width, height) {
-        return Err(format!(
-            "{}x{}; the calibration is {width}x{height}",
-            img.width, img.height
-        ));
-    }
-    if u64::from(img.step) != u64::from(width) * 2 {
-        return Err(format!(
-            "step {} bytes; expected width×2 = {}",
-            img.step,
-            u64::from(width) * 2
-        ));
-    }
-    let want = u64::from(width) * u64::from(height) * 2;
-    if img.data.len() as u64 != want {
-        return Err(format!(
-            "{} bytes of data; width×height×2 = {want}",
-            img.data.len()
-        ));
-    }
-    Ok(())
+    dexrig_recording::depth::check(img, Some((width, height))).map_err(|e| e.to_string())
 }
 
 /// Scans the recording; with `only`, the depth frames of other serials are indexed by their
@@ -404,8 +379,8 @@ fn scan(path: &Path, truth: bool, only: Option<&str>) -> Result<Scan, ReplayErro
             }
             Topic::Depth(serial) => {
                 let t = rec::depth_topic(&serial);
-                let img = <RawImage as Decode>::decode(&m.data[..])
-                    .map_err(|e| bad(t.clone(), format!("not a foxglove.RawImage: {e}")))?;
+                let img = dexrig_recording::depth::decode_header(&m.data[..])
+                    .map_err(|e| bad(t.clone(), e.to_string()))?;
                 let cam = out.cameras.entry(serial).or_default();
                 let size = *cam.first_size.get_or_insert((img.width, img.height));
                 if cam.problem.is_none() {
@@ -850,12 +825,10 @@ impl Source for ReplaySource {
             index: k,
             message,
         };
-        let img = <RawImage as Decode>::decode(&m.data[..])
-            .map_err(|e| bad(format!("not a foxglove.RawImage: {e}")))?;
-        check_image(&img, self.width, self.height).map_err(bad)?;
-        for (d, s) in out.iter_mut().zip(img.data.chunks_exact(2)) {
-            *d = u16::from_le_bytes([s[0], s[1]]);
-        }
+        let img =
+            dexrig_recording::depth::decode_image(&m.data[..], Some((self.width, self.height)))
+                .map_err(|e| bad(e.to_string()))?;
+        dexrig_recording::depth::pixels_into(&img, out);
         // Read and decoded first, so the frame goes out on time.
         let mut host_capture_ns = None;
         if let Pacing::Speed(_) = self.cfg.pacing {

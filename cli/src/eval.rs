@@ -23,7 +23,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use foxglove::Decode;
 
 use dexrig_eval::vsd::OwnedDepth;
 use dexrig_eval::{
@@ -166,27 +165,13 @@ fn depth_of(path: &Path, slots: &BTreeMap<u64, u64>) -> anyhow::Result<DepthStor
         else {
             return Ok(());
         };
-        let Ok(img) = foxglove::schemas::RawImage::decode(data) else {
+        let Ok(img) = dexrig_recording::depth::decode(data) else {
             return Ok(());
         };
-        let Some(slot) = img
-            .timestamp
-            .and_then(|t| slots.get(&t.total_nanos()))
-            .copied()
-        else {
+        let Some(slot) = img.timestamp_ns.and_then(|t| slots.get(&t)).copied() else {
             return Ok(());
         };
-        if img.encoding != "16UC1"
-            || img.step != img.width * 2
-            || img.data.len() != img.width as usize * img.height as usize * 2
-        {
-            return Ok(());
-        }
-        let data = img
-            .data
-            .chunks_exact(2)
-            .map(|b| u16::from_le_bytes([b[0], b[1]]))
-            .collect();
+        let data = img.depth;
         store.insert(
             slot,
             serial,

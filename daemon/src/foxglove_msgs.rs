@@ -52,19 +52,7 @@ pub fn transform(parent: &str, child: &str, p: &Pose, unix_ns: u64) -> FrameTran
 
 /// A 16UC1 depth image (little-endian u16 in the camera's depth unit).
 pub fn depth_image(serial: &str, width: u32, height: u32, depth: &[u16], unix_ns: u64) -> RawImage {
-    let mut data = vec![0u8; depth.len() * 2];
-    for (b, d) in data.chunks_exact_mut(2).zip(depth) {
-        b.copy_from_slice(&d.to_le_bytes());
-    }
-    RawImage {
-        timestamp: Some(ts(unix_ns)),
-        frame_id: format!("cam/{serial}"),
-        width,
-        height,
-        encoding: "16UC1".into(),
-        step: width * 2,
-        data: data.into(),
-    }
+    dexrig_recording::depth::encode(serial, width, height, depth, unix_ns)
 }
 
 /// The camera's pinhole calibration (no distortion: D415 depth is rectified).

@@ -25,8 +25,6 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use foxglove::Decode;
-
 use dexrig_fit::math::Vec3;
 use dexrig_ipc_schema::clock::Clock;
 use dexrig_ipc_schema::recording::{self as rec, Topic};
@@ -469,26 +467,8 @@ fn decode_depth(
         serial: serial.to_owned(),
         message,
     };
-    let img = foxglove::schemas::RawImage::decode(data)
-        .map_err(|e| bad(format!("depth image does not decode: {e}")))?;
-    if img.encoding != "16UC1" {
-        return Err(bad(format!("depth encoding '{}', not 16UC1", img.encoding)));
-    }
-    let want = u64::from(img.step) * u64::from(img.height);
-    if img.step != img.width * 2 || img.data.len() as u64 != want {
-        return Err(bad(format!(
-            "depth image {}×{} with step {} has {} bytes",
-            img.width,
-            img.height,
-            img.step,
-            img.data.len()
-        )));
-    }
-    let depth = img
-        .data
-        .chunks_exact(2)
-        .map(|b| u16::from_le_bytes([b[0], b[1]]))
-        .collect();
+    let img = dexrig_recording::depth::decode(data).map_err(|e| bad(e.to_string()))?;
+    let depth = img.depth;
     Ok(Depth {
         width: img.width,
         height: img.height,

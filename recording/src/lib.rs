@@ -10,6 +10,7 @@
 //! | [`FitState`] ([`FitStateHand`]) | `/fit/state` | the tracker's state every `logging.snapshot_s`, where `dexrig fit --from-s` starts |
 //! | [`TruthPoses`] | `/truth/poses` | ground truth per frame slot (the contract's [`dexrig_contract::recording::TruthJson`]) |
 //! | [`RawSet`] | `/raw/sets` | which depth frames make a set in a raw recording |
+//! | [`depth`] | `/cam/<serial>/depth` | the one encode/decode pair of a recorded depth frame |
 //! | [`poses_schema`], [`state_schema`], [`truth_schema`], [`raw_sets_schema`] | | the generated JSON Schemas |
 //!
 //! Topic and schema names stay in [`dexrig_contract::recording`], which every process reads
@@ -19,6 +20,8 @@
 //! field's name says `_mm` or `_ms`; times in ns since the Unix epoch (`_unix_ns`).
 
 use std::sync::OnceLock;
+
+pub mod depth;
 
 pub use dexrig_contract::recording::{RawSetJson as RawSet, TruthJson as TruthPoses};
 
