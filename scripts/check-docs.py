@@ -9,12 +9,15 @@
 - every `{{#include PATH}}` of the manual exists;
 - docs/src/SUMMARY.md lists every chapter in docs/src, and every chapter it lists exists;
 - every repository path written in backticks (`daemon/src/config.rs`, `scripts/test.sh`, …)
-  exists, so a renamed or removed file breaks the suite.
+  is a file or folder git tracks (so the check gives on a clean clone what it gives here), or
+  a place git ignores on purpose (an output such as `fuzz/logs/campaign.md`), so a renamed or
+  removed file breaks the suite.
 
 Exit 1 naming each broken reference (file:line).
 """
 
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -43,7 +46,24 @@ def anchors(path):
     return out
 
 
+def tracked():
+    """Every file git tracks and every folder above one."""
+    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                         check=True).stdout.split("\n")
+    paths = set()
+    for f in filter(None, out):
+        parts = f.split("/")
+        for k in range(1, len(parts) + 1):
+            paths.add("/".join(parts[:k]))
+    return paths
+
+
+def ignored(path):
+    return subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT).returncode == 0
+
+
 def main():
+    repo = tracked()
     docs = [ROOT / "README.md", ROOT / "BENCHMARKS.md"] + sorted((ROOT / "docs/src").glob("*.md"))
     bad = []
     for doc in docs:
@@ -65,8 +85,8 @@ def main():
                 if not (doc.parent / inc).resolve().exists():
                     bad.append(f"{where}: include {inc}: no such file")
             for p in PATH_RE.findall(line):
-                if not (ROOT / p).exists():
-                    bad.append(f"{where}: `{p}`: no such file or folder")
+                if p.rstrip("/") not in repo and not ignored(p):
+                    bad.append(f"{where}: `{p}`: no such file or folder in git")
     summary = ROOT / "docs/src/SUMMARY.md"
     listed = set(re.findall(r"\]\(([^)]+\.md)\)", summary.read_text()))
     for ch in sorted((ROOT / "docs/src").glob("*.md")):
