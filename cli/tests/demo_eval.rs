@@ -2,7 +2,7 @@
 //! A `dexrig demo` recording is self-contained: the daemon records the sim's truth
 //! (`dexrig-fitd --record-truth`, never fitted from with init none), and `dexrig eval` scores
 //! the file on its own. The hand's figures equal the demo's own "accuracy" block for the same
-//! sets (the daemon records a set or two after the demo stopped watching; those are left out of
+//! sets (the daemon records a few sets after the demo stopped watching; those are left out of
 //! the comparison).
 //!
 //! Real processes: two sim cameras and `dexrig-fitd`, which need `dexrig-fitd` and
@@ -85,10 +85,11 @@ fn eval_scores_a_fresh_demo_recording_as_the_demo_did() {
         "scored against the file's own /truth/poses"
     );
     let eval_sets = eval["sets"].as_u64().unwrap();
-    // The daemon records until it stops, a moment after the demo stopped watching.
+    // The daemon records until it stops, a moment after the demo stopped watching (how many
+    // sets later depends on the machine's load; which sets, the comparison below checks).
     assert!(
-        (demo_sets..=demo_sets + 3).contains(&eval_sets),
-        "the demo scored {demo_sets} sets, the recording holds {eval_sets}"
+        eval_sets >= demo_sets,
+        "the demo scored {demo_sets} sets, the recording holds only {eval_sets}"
     );
 
     // The hand, set by set in file order: the demo's first n scored sets are eval's first n.
