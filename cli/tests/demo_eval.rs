@@ -8,6 +8,8 @@
 //! Real processes: two sim cameras and `dexrig-fitd`, which need `dexrig-fitd` and
 //! `dexrig-capture` beside `dexrig` in target/release (`cargo build --release --locked --bins`).
 //! The demo's hand is the project's own default hand, so no data folder is needed for it.
+//! Once started from truth (the hand tracked from the first sets on any machine), once from
+//! depth alone (the demo's default), where the hand is compared over the sets it was found in.
 //!
 //! Every JSON message of the recording validates against the JSON Schema its channel carries
 //! (generated from `dexrig-recording`'s structs), checked by the Python `jsonschema` package
@@ -53,9 +55,21 @@ fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
 }
 
+/// Twice, one after the other (two demos side by side would share the CPU with each other as
+/// well): started from the sim's truth, where the hand is tracked from the first sets on any
+/// machine and its figures are compared over at least 10 sets; then found from depth alone
+/// (the demo's default, the daemon recording truth it never fits from), where how soon the
+/// hand is found depends on the machine, so its figures are compared over the sets it was
+/// tracked in, however many.
 #[test]
 fn eval_scores_a_fresh_demo_recording_as_the_demo_did() {
-    let d = temp_dir("score");
+    demo_then_eval("truth", true);
+    demo_then_eval("none", false);
+}
+
+/// A 4 s, 2-camera demo with `--init INIT`, then `dexrig eval` of its recording, compared.
+fn demo_then_eval(init: &str, hand_from_start: bool) {
+    let d = temp_dir(init);
     let mcap = d.join("demo.mcap");
     let demo = json_of(&[
         "demo",
@@ -65,18 +79,20 @@ fn eval_scores_a_fresh_demo_recording_as_the_demo_did() {
         "4",
         "--hand-model",
         "default",
+        "--init",
+        init,
         "--out",
         mcap.to_str().unwrap(),
         "--json",
     ]);
     let acc = &demo["accuracy"];
-    assert_eq!(acc["init"], "none", "{acc}");
+    assert_eq!(acc["init"], init, "{acc}");
     let demo_sets = acc["sets"].as_u64().unwrap();
     let demo_mpjpe = &acc["hand_mpjpe_mm"];
     let n = usize::try_from(demo_mpjpe["n"].as_u64().unwrap()).unwrap();
     assert!(
-        n >= 10,
-        "the demo tracked the hand in only {n} of {demo_sets} sets: nothing to compare"
+        n >= 10 || !hand_from_start,
+        "started from truth, the demo tracked the hand in only {n} of {demo_sets} sets"
     );
 
     let eval = json_of(&["eval", mcap.to_str().unwrap(), "--json", "--no-vsd"]);
@@ -104,20 +120,22 @@ fn eval_scores_a_fresh_demo_recording_as_the_demo_did() {
         "eval scored the hand in {} sets, the demo in {n}",
         series.len()
     );
-    let same = &series[..n];
-    let mean = same.iter().map(|p| p.1).sum::<f64>() / n as f64;
-    let max = same.iter().map(|p| p.1).fold(0.0, f64::max);
-    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
-    assert!(
-        close(mean, f(&demo_mpjpe["mean"])),
-        "MPJPE over the same {n} sets: eval {mean} mm, the demo {} mm",
-        demo_mpjpe["mean"]
-    );
-    assert!(
-        close(max, f(&demo_mpjpe["max"])),
-        "largest MPJPE over the same {n} sets: eval {max} mm, the demo {} mm",
-        demo_mpjpe["max"]
-    );
+    if n > 0 {
+        let same = &series[..n];
+        let mean = same.iter().map(|p| p.1).sum::<f64>() / n as f64;
+        let max = same.iter().map(|p| p.1).fold(0.0, f64::max);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+        assert!(
+            close(mean, f(&demo_mpjpe["mean"])),
+            "MPJPE over the same {n} sets: eval {mean} mm, the demo {} mm",
+            demo_mpjpe["mean"]
+        );
+        assert!(
+            close(max, f(&demo_mpjpe["max"])),
+            "largest MPJPE over the same {n} sets: eval {max} mm, the demo {} mm",
+            demo_mpjpe["max"]
+        );
+    }
     // Every scored slot is a set of the recording, in order.
     assert!(series.windows(2).all(|w| w[0].0 < w[1].0), "{series:?}");
 
