@@ -367,155 +367,44 @@ fn search(
     pace: &dyn Pace,
 ) -> Result<(Acquired, Option<(HandPose, f64)>), NotAcquired> {
     let inv = table.inverse();
-    let free: Vec<Vec3> = points
-        .iter()
-        .enumerate()
-        .filter(|(i, p)| {
-            let q = inv.transform_point(&(**p).into()).coords;
-            q.z > 0.012 && !explained.get(*i).copied().unwrap_or(false)
-        })
-        .map(|(_, p)| *p)
-        .collect();
-    let near_boundary = |p: &Vec3| {
-        let q = inv.transform_point(&(*p).into()).coords;
-        (q.x - opts.workspace_min.x) < opts.boundary_m
-            || (opts.workspace_max.x - q.x) < opts.boundary_m
-            || (q.y - opts.workspace_min.y) < opts.boundary_m
-            || (opts.workspace_max.y - q.y) < opts.boundary_m
-            || (opts.workspace_max.z - q.z) < opts.boundary_m
-    };
-    let arm = crate::cloud::voxel_clusters(&free, CLUSTER_VOXEL_M, &|p| *p)
-        .into_iter()
-        .filter(|c| c.len() >= opts.min_points)
-        .find(|c| c.iter().any(near_boundary))
-        .ok_or(NotAcquired::NoArm)?;
-    // Principal axis.
-    let n = arm.len() as f64;
-    let mean: Vec3 = arm.iter().sum::<Vec3>() / n;
-    let mut cov = nalgebra::Matrix3::zeros();
-    for p in &arm {
-        let d = p - mean;
-        cov += d * d.transpose();
-    }
-    let eig = nalgebra::SymmetricEigen::new(cov / n);
-    let mut best_i = 0;
-    for i in 1..3 {
-        if eig.eigenvalues[i] > eig.eigenvalues[best_i] {
-            best_i = i;
-        }
-    }
-    let mut axis: Vec3 = eig.eigenvectors.column(best_i).into();
-    // Towards the end away from the boundary: the boundary points' mean lies behind.
-    let entry: Vec<&Vec3> = arm.iter().filter(|p| near_boundary(p)).collect();
-    let entry_mean: Vec3 = entry.iter().copied().sum::<Vec3>() / entry.len().max(1) as f64;
-    if (mean - entry_mean).dot(&axis) < 0.0 {
-        axis = -axis;
-    }
-    let end = arm
-        .iter()
-        .map(|p| (p - mean).dot(&axis))
-        .fold(f64::MIN, f64::max);
-    let tip = mean + axis * end;
+    let at_boundary = |p: &Vec3| near_boundary(&inv, opts, p);
+    let arm = find_arm(points, &inv, explained, opts)?;
+    let end = HandEnd::of_arm(&arm, &at_boundary);
     let local: Vec<Vec3> = arm
         .iter()
-        .filter(|p| (*p - tip).norm() < opts.hand_length_m + 0.02)
+        .filter(|p| (*p - end.tip).norm() < opts.hand_length_m + 0.02)
         .copied()
         .collect();
     // Model-to-data support: every measured point near the hand end, objects' included.
     let support = Support::new(
         points
             .iter()
-            .filter(|p| (*p - tip).norm() < opts.hand_length_m + 0.05)
+            .filter(|p| (*p - end.tip).norm() < opts.hand_length_m + 0.05)
             .copied(),
         opts.support_m,
     );
-    let bare = |h: &HandState| {
-        if opts.support_weight > 0.0 {
-            opts.support_weight * support.unsupported_share(&h.posed.vertices, 4)
-        } else {
-            0.0
-        }
+    let fit = Fitting {
+        local,
+        support,
+        opts,
+        jopts: JointOptions {
+            max_iterations: opts.iterations,
+            ..JointOptions::default()
+        },
+        pace,
     };
-    // A frame about the axis: u ⟂ axis, w = axis × u.
-    let helper = if axis.z.abs() < 0.9 {
-        Vec3::z()
-    } else {
-        Vec3::x()
-    };
-    let u = axis.cross(&helper).normalize();
-    let w = axis.cross(&u);
-    let side = hand.model.side;
-    let j0 = hand.shaped.joints[0];
-    let jopts = JointOptions {
-        max_iterations: opts.iterations,
-        ..JointOptions::default()
-    };
-    // Stage 1: every hypothesis, global pose only (fingers held), at a 40 mm gate, on at most
-    // `COARSE_POINTS` of the local points (evenly strided): a 40 mm gate needs no density.
-    let stride = local.len().div_ceil(COARSE_POINTS).max(1);
-    let sparse: Vec<Vec3> = local.iter().step_by(stride).copied().collect();
-    let mut coarse: Vec<(f64, HandPose)> = Vec::new();
-    let mut hypotheses = 0;
-    let score = |share: f64, rms: f64| (1.0 - share) + rms * 10.0;
-    for back in [1.0, 0.85] {
-        let wrist = tip - axis * (opts.hand_length_m * back);
-        for roll in 0..8 {
-            let a = f64::from(roll) * std::f64::consts::FRAC_PI_4;
-            // Hand x (fingers) along the axis; hand z (back of the hand) turned about it.
-            let z = u * a.cos() + w * a.sin();
-            let y = z.cross(&axis);
-            let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-                axis, y, z,
-            ]));
-            let rq = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
-            for k in 0..3 {
-                let pose = HandPose {
-                    global: rq.scaled_axis(),
-                    joints: canonical(side, k),
-                    trans: wrist - rq * j0,
-                };
-                pace.checkpoint();
-                hand.set_pose(pose);
-                let o = JointOptions {
-                    gate: 0.04,
-                    freeze_fingers: true,
-                    max_iterations: 4,
-                    ..jopts
-                };
-                let rep = crate::joint::solve_joint(
-                    Some(hand),
-                    &mut [],
-                    &sparse,
-                    &crate::joint::HandHistory::default(),
-                    &o,
-                );
-                hypotheses += 1;
-                let share = rep.hand.inliers as f64 / sparse.len().max(1) as f64;
-                coarse.push((score(share, rep.hand.rms_m) + bare(hand), hand.pose));
-            }
-        }
-    }
-    coarse.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (coarse, hypotheses) = fit.coarse(hand, &end);
     // Stage 2: the best few, everything, coarse to fine.
     let mut best: Option<(f64, HandPose, f64, f64)> = None;
     for (_, start) in coarse.iter().take(STAGE2) {
-        pace.checkpoint();
-        hand.set_pose(*start);
-        let rep =
-            solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.04, 0.02, 0.01]);
-        let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
-        let sc = score(share, rep.hand.rms_m) + bare(hand);
+        let (sc, share, rms) = fit.whole(hand, *start);
         if best.as_ref().is_none_or(|b| sc < b.0) {
-            best = Some((sc, hand.pose, share, rep.hand.rms_m));
+            best = Some((sc, hand.pose, share, rms));
         }
     }
     let seeded = seed.map(|start| {
-        pace.checkpoint();
-        hand.set_pose(start);
-        let rep =
-            solve_joint_coarse_to_fine(Some(hand), &mut [], &local, &jopts, &[0.04, 0.02, 0.01]);
-        let share = rep.hand.inliers as f64 / local.len().max(1) as f64;
-        (hand.pose, score(share, rep.hand.rms_m) + bare(hand))
+        let (sc, _, _) = fit.whole(hand, start);
+        (hand.pose, sc)
     });
     let Some((sc, pose, share, rms)) = best else {
         return Err(NotAcquired::NoArm);
@@ -534,6 +423,195 @@ fn search(
         },
         seeded,
     ))
+}
+
+/// Whether `p` (world, m) lies within [`AcquireOptions::boundary_m`] of a side face or the
+/// top of the workspace crop; `inv` is `T_table_world`.
+fn near_boundary(inv: &Pose, opts: &AcquireOptions, p: &Vec3) -> bool {
+    let q = inv.transform_point(&(*p).into()).coords;
+    (q.x - opts.workspace_min.x) < opts.boundary_m
+        || (opts.workspace_max.x - q.x) < opts.boundary_m
+        || (q.y - opts.workspace_min.y) < opts.boundary_m
+        || (opts.workspace_max.y - q.y) < opts.boundary_m
+        || (opts.workspace_max.z - q.z) < opts.boundary_m
+}
+
+/// The arm (world, m): the first cluster of at least [`AcquireOptions::min_points`] of the
+/// unexplained points above the table that touches the workspace boundary; `inv` is
+/// `T_table_world`.
+fn find_arm(
+    points: &[Vec3],
+    inv: &Pose,
+    explained: &[bool],
+    opts: &AcquireOptions,
+) -> Result<Vec<Vec3>, NotAcquired> {
+    let free: Vec<Vec3> = points
+        .iter()
+        .enumerate()
+        .filter(|(i, p)| {
+            let q = inv.transform_point(&(**p).into()).coords;
+            q.z > 0.012 && !explained.get(*i).copied().unwrap_or(false)
+        })
+        .map(|(_, p)| *p)
+        .collect();
+    crate::cloud::voxel_clusters(&free, CLUSTER_VOXEL_M, &|p| *p)
+        .into_iter()
+        .filter(|c| c.len() >= opts.min_points)
+        .find(|c| c.iter().any(|p| near_boundary(inv, opts, p)))
+        .ok_or(NotAcquired::NoArm)
+}
+
+/// The hand end of the arm (world, m).
+struct HandEnd {
+    /// The arm's principal axis (unit), pointing away from the boundary towards the hand.
+    axis: Vec3,
+    /// The arm's farthest extent along `axis` from its mean: the end of the fingers.
+    tip: Vec3,
+}
+
+impl HandEnd {
+    /// The end of `arm` away from its points `near_boundary` (where it enters the workspace).
+    fn of_arm(arm: &[Vec3], near_boundary: &dyn Fn(&Vec3) -> bool) -> Self {
+        // Principal axis.
+        let n = arm.len() as f64;
+        let mean: Vec3 = arm.iter().sum::<Vec3>() / n;
+        let mut cov = nalgebra::Matrix3::zeros();
+        for p in arm {
+            let d = p - mean;
+            cov += d * d.transpose();
+        }
+        let eig = nalgebra::SymmetricEigen::new(cov / n);
+        let mut best_i = 0;
+        for i in 1..3 {
+            if eig.eigenvalues[i] > eig.eigenvalues[best_i] {
+                best_i = i;
+            }
+        }
+        let mut axis: Vec3 = eig.eigenvectors.column(best_i).into();
+        // Towards the end away from the boundary: the boundary points' mean lies behind.
+        let entry: Vec<&Vec3> = arm.iter().filter(|p| near_boundary(p)).collect();
+        let entry_mean: Vec3 = entry.iter().copied().sum::<Vec3>() / entry.len().max(1) as f64;
+        if (mean - entry_mean).dot(&axis) < 0.0 {
+            axis = -axis;
+        }
+        let end = arm
+            .iter()
+            .map(|p| (p - mean).dot(&axis))
+            .fold(f64::MIN, f64::max);
+        Self {
+            axis,
+            tip: mean + axis * end,
+        }
+    }
+}
+
+/// Fits and scores the search's candidate poses on the points near the hand end.
+struct Fitting<'a> {
+    /// The arm's points within a hand length of the end (world, m).
+    local: Vec<Vec3>,
+    /// Every measured point near the end, for the model-to-data term.
+    support: Support,
+    opts: &'a AcquireOptions,
+    /// The solver's settings (the search's iteration count).
+    jopts: JointOptions,
+    pace: &'a dyn Pace,
+}
+
+impl Fitting<'_> {
+    /// A fit's score (lower is better): the share of its points left unexplained, plus
+    /// 10 × its RMS (m), plus the weighted share of `h`'s surface no measured point supports.
+    fn score(&self, share: f64, rms: f64, h: &HandState) -> f64 {
+        let fit = (1.0 - share) + rms * 10.0;
+        let bare = if self.opts.support_weight > 0.0 {
+            self.opts.support_weight * self.support.unsupported_share(&h.posed.vertices, 4)
+        } else {
+            0.0
+        };
+        fit + bare
+    }
+
+    /// Stage 1: every hypothesis, global pose only (fingers held), at a 40 mm gate, on at most
+    /// `COARSE_POINTS` of the local points (evenly strided): a 40 mm gate needs no density.
+    /// Returns the fitted poses with their scores, best first, and how many were fitted.
+    fn coarse(&self, hand: &mut HandState, end: &HandEnd) -> (Vec<(f64, HandPose)>, usize) {
+        let axis = end.axis;
+        // A frame about the axis: u ⟂ axis, w = axis × u.
+        let helper = if axis.z.abs() < 0.9 {
+            Vec3::z()
+        } else {
+            Vec3::x()
+        };
+        let u = axis.cross(&helper).normalize();
+        let w = axis.cross(&u);
+        let side = hand.model.side;
+        let j0 = hand.shaped.joints[0];
+        let stride = self.local.len().div_ceil(COARSE_POINTS).max(1);
+        let sparse: Vec<Vec3> = self.local.iter().step_by(stride).copied().collect();
+        let mut coarse: Vec<(f64, HandPose)> = Vec::new();
+        let mut hypotheses = 0;
+        for back in [1.0, 0.85] {
+            let wrist = end.tip - axis * (self.opts.hand_length_m * back);
+            for roll in 0..8 {
+                let a = f64::from(roll) * std::f64::consts::FRAC_PI_4;
+                // Hand x (fingers) along the axis; hand z (back of the hand) turned about it.
+                let z = u * a.cos() + w * a.sin();
+                let y = z.cross(&axis);
+                let r =
+                    nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+                        axis, y, z,
+                    ]));
+                let rq = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
+                for k in 0..3 {
+                    let pose = HandPose {
+                        global: rq.scaled_axis(),
+                        joints: canonical(side, k),
+                        trans: wrist - rq * j0,
+                    };
+                    self.pace.checkpoint();
+                    hand.set_pose(pose);
+                    let o = JointOptions {
+                        gate: 0.04,
+                        freeze_fingers: true,
+                        max_iterations: 4,
+                        ..self.jopts
+                    };
+                    let rep = crate::joint::solve_joint(
+                        Some(hand),
+                        &mut [],
+                        &sparse,
+                        &crate::joint::HandHistory::default(),
+                        &o,
+                    );
+                    hypotheses += 1;
+                    let share = rep.hand.inliers as f64 / sparse.len().max(1) as f64;
+                    coarse.push((self.score(share, rep.hand.rms_m, hand), hand.pose));
+                }
+            }
+        }
+        coarse.sort_by(|a, b| a.0.total_cmp(&b.0));
+        (coarse, hypotheses)
+    }
+
+    /// Fits the whole hand from `start` on the local points, coarse to fine (40, 20 and
+    /// 10 mm gates); `hand` ends at the fitted pose. Returns its score, inlier share and
+    /// RMS (m).
+    fn whole(&self, hand: &mut HandState, start: HandPose) -> (f64, f64, f64) {
+        self.pace.checkpoint();
+        hand.set_pose(start);
+        let rep = solve_joint_coarse_to_fine(
+            Some(hand),
+            &mut [],
+            &self.local,
+            &self.jopts,
+            &[0.04, 0.02, 0.01],
+        );
+        let share = rep.hand.inliers as f64 / self.local.len().max(1) as f64;
+        (
+            self.score(share, rep.hand.rms_m, hand),
+            share,
+            rep.hand.rms_m,
+        )
+    }
 }
 
 /// Refines an acquired `pose` on a newer cloud (`points`, world, m; `explained[i]` true where

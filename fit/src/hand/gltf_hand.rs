@@ -32,7 +32,7 @@ use std::path::Path;
 use nalgebra::{Matrix3, Matrix4, Point3};
 
 use super::mano::top4;
-use super::model::{HandModel, JointLimits, Side, NUM_JOINTS, TIP_JOINTS};
+use super::model::{HandModel, JointLimits, Side, SkinWeights, NUM_JOINTS, TIP_JOINTS};
 use crate::math::Vec3;
 
 /// The 25 WebXR Hand Input joint names, in the order of the spec.
@@ -337,50 +337,127 @@ fn read_accessor<'s>(
     buffers: &dyn Fn(gltf::Buffer<'_>) -> Option<&'s [u8]>,
     file: &str,
 ) -> Result<Vec<f64>, GltfHandError> {
-    let err = |message: String| GltfHandError::Content {
-        file: file.to_owned(),
-        message: format!("accessor {} ({}): {message}", a.index(), spec.what),
-    };
-    let (t, dims, normalized) = (a.data_type(), a.dimensions(), a.normalized());
-    if dims != spec.dims {
-        return Err(err(format!(
-            "type {}; expected {}",
-            dims_name(dims),
-            dims_name(spec.dims)
+    let r = AccessorRead::new(a, spec, buffers, file);
+    r.check_types()?;
+    if r.count > MAX_GLTF_ACCESSOR_COUNT {
+        return Err(r.err(format!(
+            "{} elements, more than the cap of {MAX_GLTF_ACCESSOR_COUNT} \
+             (MAX_GLTF_ACCESSOR_COUNT)",
+            r.count
         )));
     }
-    if !spec
-        .types
-        .iter()
-        .any(|&(st, sn)| st == t && sn == normalized)
-    {
-        let allowed: Vec<String> = spec
+    let mut out = vec![0.0_f64; r.count * r.n];
+    if let Some(v) = a.view() {
+        r.read_view(&v, &mut out)?;
+    }
+    if let Some(sp) = a.sparse() {
+        r.read_sparse(&sp, &mut out)?;
+    }
+    Ok(out)
+}
+
+/// One accessor being read by [`read_accessor`]: the accessor, what it must be, where its
+/// buffers' bytes lie, the file its errors name, and its layout (read from the accessor,
+/// checked by [`AccessorRead::check_types`] before it is relied on).
+struct AccessorRead<'r, 's> {
+    a: &'r gltf::Accessor<'r>,
+    spec: &'r AccessorSpec,
+    buffers: &'r dyn Fn(gltf::Buffer<'_>) -> Option<&'s [u8]>,
+    file: &'r str,
+    /// The component type.
+    t: gltf::accessor::DataType,
+    /// Whether integer components are normalized.
+    normalized: bool,
+    /// Elements (not yet checked against [`MAX_GLTF_ACCESSOR_COUNT`]).
+    count: usize,
+    /// Components per element.
+    n: usize,
+    /// Bytes per component.
+    csize: usize,
+    /// Bytes per element: at most 16 × 4.
+    elem: usize,
+}
+
+impl<'r, 's> AccessorRead<'r, 's> {
+    /// The read of `a` as `spec` says; `buffers` gives a buffer's bytes, `file` names errors.
+    fn new(
+        a: &'r gltf::Accessor<'r>,
+        spec: &'r AccessorSpec,
+        buffers: &'r dyn Fn(gltf::Buffer<'_>) -> Option<&'s [u8]>,
+        file: &'r str,
+    ) -> Self {
+        let t = a.data_type();
+        let n = a.dimensions().multiplicity();
+        let csize = t.size();
+        Self {
+            a,
+            spec,
+            buffers,
+            file,
+            t,
+            normalized: a.normalized(),
+            count: a.count(),
+            n,
+            csize,
+            elem: n * csize,
+        }
+    }
+
+    /// A content error naming the accessor and its role.
+    fn err(&self, message: String) -> GltfHandError {
+        GltfHandError::Content {
+            file: self.file.to_owned(),
+            message: format!(
+                "accessor {} ({}): {message}",
+                self.a.index(),
+                self.spec.what
+            ),
+        }
+    }
+
+    /// The element type and the component type (with its normalized flag) are the spec's.
+    fn check_types(&self) -> Result<(), GltfHandError> {
+        let (t, dims, normalized) = (self.t, self.a.dimensions(), self.normalized);
+        let spec = self.spec;
+        if dims != spec.dims {
+            return Err(self.err(format!(
+                "type {}; expected {}",
+                dims_name(dims),
+                dims_name(spec.dims)
+            )));
+        }
+        if !spec
             .types
             .iter()
-            .map(|&(st, sn)| format!("{}{}", type_name(st), if sn { " normalized" } else { "" }))
-            .collect();
-        return Err(err(format!(
-            "componentType {}{}; expected {}",
-            type_name(t),
-            if normalized { " normalized" } else { "" },
-            allowed.join(" or ")
-        )));
+            .any(|&(st, sn)| st == t && sn == normalized)
+        {
+            let allowed: Vec<String> = spec
+                .types
+                .iter()
+                .map(|&(st, sn)| {
+                    format!("{}{}", type_name(st), if sn { " normalized" } else { "" })
+                })
+                .collect();
+            return Err(self.err(format!(
+                "componentType {}{}; expected {}",
+                type_name(t),
+                if normalized { " normalized" } else { "" },
+                allowed.join(" or ")
+            )));
+        }
+        Ok(())
     }
-    let count = a.count();
-    if count > MAX_GLTF_ACCESSOR_COUNT {
-        return Err(err(format!(
-            "{count} elements, more than the cap of {MAX_GLTF_ACCESSOR_COUNT} \
-             (MAX_GLTF_ACCESSOR_COUNT)"
-        )));
-    }
-    let n = dims.multiplicity();
-    let csize = t.size();
-    let elem = n * csize; // at most 16 × 4 bytes
-                          // The bytes of buffer view `v` (its range checked against its buffer's data).
-    let view_bytes = |v: &gltf::buffer::View<'_>, role: &str| -> Result<&'s [u8], GltfHandError> {
+
+    /// The bytes of buffer view `v` (its range checked against its buffer's data); `role`
+    /// prefixes the error messages ("" for the accessor's own view).
+    fn view_bytes(
+        &self,
+        v: &gltf::buffer::View<'_>,
+        role: &str,
+    ) -> Result<&'s [u8], GltfHandError> {
         let b = v.buffer();
-        let data = buffers(b.clone()).ok_or_else(|| {
-            err(format!(
+        let data = (self.buffers)(b.clone()).ok_or_else(|| {
+            self.err(format!(
                 "{role}buffer view {} reads buffer {}, which has no data in the file \
                  (only the GLB binary chunk is read)",
                 v.index(),
@@ -391,7 +468,7 @@ fn read_accessor<'s>(
         let end = v.offset().checked_add(v.length());
         end.and_then(|end| data.get(v.offset()..end))
             .ok_or_else(|| {
-                err(format!(
+                self.err(format!(
                     "{role}buffer view {}: bytes {}..+{} are beyond buffer {}'s {} bytes",
                     v.index(),
                     v.offset(),
@@ -400,13 +477,16 @@ fn read_accessor<'s>(
                     data.len()
                 ))
             })
-    };
-    let mut out = vec![0.0_f64; count * n];
-    if let Some(v) = a.view() {
-        let bytes = view_bytes(&v, "")?;
+    }
+
+    /// Reads the `count` elements from the accessor's buffer view `v` into `out` (`count × n`
+    /// values), after checking the stride and that every element lies inside the view.
+    fn read_view(&self, v: &gltf::buffer::View<'_>, out: &mut [f64]) -> Result<(), GltfHandError> {
+        let (a, count, elem) = (self.a, self.count, self.elem);
+        let bytes = self.view_bytes(v, "")?;
         let stride = v.stride().unwrap_or(elem);
         if stride < elem {
-            return Err(err(format!(
+            return Err(self.err(format!(
                 "buffer view {}: byteStride {stride} is less than the {elem}-byte element",
                 v.index()
             )));
@@ -417,7 +497,7 @@ fn read_accessor<'s>(
                 .and_then(|x| x.checked_add(a.offset()))
                 .and_then(|x| x.checked_add(elem));
             if end.is_none_or(|end| end > bytes.len()) {
-                return Err(err(format!(
+                return Err(self.err(format!(
                     "{count} elements of {elem} bytes (stride {stride}, offset {}) do not fit \
                      in buffer view {}'s {} bytes",
                     a.offset(),
@@ -426,20 +506,29 @@ fn read_accessor<'s>(
                 )));
             }
         }
-        for (e, dst) in out.chunks_exact_mut(n).enumerate() {
+        for (e, dst) in out.chunks_exact_mut(self.n).enumerate() {
             let at = a.offset() + e * stride; // in range: checked above
             for (c, d) in dst.iter_mut().enumerate() {
                 *d = bytes
-                    .get(at + c * csize..)
-                    .and_then(|b| component(t, normalized, b))
-                    .ok_or_else(|| err(format!("element {e} is beyond its buffer view")))?;
+                    .get(at + c * self.csize..)
+                    .and_then(|b| component(self.t, self.normalized, b))
+                    .ok_or_else(|| self.err(format!("element {e} is beyond its buffer view")))?;
             }
         }
+        Ok(())
     }
-    if let Some(sp) = a.sparse() {
+
+    /// Writes the sparse values `sp` over `out`, after checking their count, both views and
+    /// that the indices increase strictly and stay below `count`.
+    fn read_sparse(
+        &self,
+        sp: &gltf::accessor::sparse::Sparse<'_>,
+        out: &mut [f64],
+    ) -> Result<(), GltfHandError> {
+        let (count, n, elem) = (self.count, self.n, self.elem);
         let k = sp.count();
         if k == 0 || k > count {
-            return Err(err(format!(
+            return Err(self.err(format!(
                 "sparse count {k}; it must be between 1 and the accessor's count {count}"
             )));
         }
@@ -449,25 +538,25 @@ fn read_accessor<'s>(
             gltf::accessor::sparse::IndexType::U16 => gltf::accessor::DataType::U16,
             gltf::accessor::sparse::IndexType::U32 => gltf::accessor::DataType::U32,
         };
-        let ib = view_bytes(&idx.view(), "sparse indices: ")?;
-        let vb = view_bytes(&sp.values().view(), "sparse values: ")?;
+        let ib = self.view_bytes(&idx.view(), "sparse indices: ")?;
+        let vb = self.view_bytes(&sp.values().view(), "sparse values: ")?;
         let fits = |bytes: &[u8], offset: usize, size: usize| {
             k.checked_mul(size)
                 .and_then(|x| x.checked_add(offset))
                 .is_some_and(|end| end <= bytes.len())
         };
         if !fits(ib, idx.offset(), it.size()) || !fits(vb, sp.values().offset(), elem) {
-            return Err(err(format!(
+            return Err(self.err(format!(
                 "its {k} sparse indices or values do not fit in their buffer views"
             )));
         }
         let mut last: Option<usize> = None;
         for s in 0..k {
             let i = component(it, false, &ib[idx.offset() + s * it.size()..])
-                .ok_or_else(|| err("sparse index beyond its view".into()))?
+                .ok_or_else(|| self.err("sparse index beyond its view".into()))?
                 as usize;
             if i >= count || last.is_some_and(|l| i <= l) {
-                return Err(err(format!(
+                return Err(self.err(format!(
                     "sparse index {s} is {i}; indices must increase strictly and stay below \
                      the count {count}"
                 )));
@@ -475,12 +564,12 @@ fn read_accessor<'s>(
             last = Some(i);
             let at = sp.values().offset() + s * elem;
             for c in 0..n {
-                out[i * n + c] = component(t, normalized, &vb[at + c * csize..])
-                    .ok_or_else(|| err("sparse value beyond its view".into()))?;
+                out[i * n + c] = component(self.t, self.normalized, &vb[at + c * self.csize..])
+                    .ok_or_else(|| self.err("sparse value beyond its view".into()))?;
             }
         }
+        Ok(())
     }
-    Ok(out)
 }
 
 /// Every node's parent. A node that lists itself among its children, or is listed as a
@@ -559,6 +648,14 @@ fn mat4(m: [[f32; 4]; 4]) -> Matrix4<f64> {
     Matrix4::from_fn(|r, c| f64::from(m[c][r]))
 }
 
+/// A maker of [`GltfHandError::Content`] errors naming `file`.
+fn content_error(file: &str) -> impl Fn(String) -> GltfHandError + '_ {
+    move |message| GltfHandError::Content {
+        file: file.to_owned(),
+        message,
+    }
+}
+
 /// Loads a WebXR glTF hand from bytes; `file` names it in errors.
 ///
 /// # Errors
@@ -568,10 +665,74 @@ pub fn load_gltf_hand(
     side: Side,
     file: &str,
 ) -> Result<(HandModel, GltfHandReport), GltfHandError> {
-    let content = |message: String| GltfHandError::Content {
-        file: file.to_owned(),
-        message,
+    let content = content_error(file);
+    let doc = parse_gltf(bytes, file)?;
+    let blob = doc.blob.as_deref();
+    let buffers = |b: gltf::Buffer<'_>| match b.source() {
+        gltf::buffer::Source::Bin => blob,
+        gltf::buffer::Source::Uri(_) => None,
     };
+
+    // Global node transforms of the default scene (or every root when there is none).
+    let nodes: Vec<gltf::Node<'_>> = doc.nodes().collect();
+    let global = checked_global_transforms(&nodes, file)?;
+
+    // The skinned mesh node.
+    let mesh_node = nodes
+        .iter()
+        .find(|n| n.mesh().is_some() && n.skin().is_some())
+        .ok_or_else(|| content("no node with a skinned mesh".into()))?;
+    let (Some(mesh), Some(skin)) = (mesh_node.mesh(), mesh_node.skin()) else {
+        return Err(content("no node with a skinned mesh".into()));
+    };
+    let joints: Vec<gltf::Node<'_>> = skin.joints().collect();
+    let skin_joints = read_skin_joints(&skin, &joints, &global, &buffers, file)?;
+    let frame = HandFrame::new(&skin_joints.file_joints, side, file)?;
+    let prim = read_primitive(&mesh, &buffers, file)?;
+    let rest = rest_vertices(&prim, &skin_joints, &joints, &frame, file)?;
+    let (faces, dropped_faces) = triangles(&prim.indices, &rest.remap, &rest.v_template, file)?;
+    // A mirror in the file frame would turn the faces inside out; keep them counter-clockwise
+    // from outside as the file has them (a rotation here, never a reflection).
+
+    let file_joints = skin_joints.file_joints;
+    let (joints_template, tip_offsets, tips) =
+        joints_and_tips(&file_joints, &frame, &rest.v_template);
+    let v_template = rest.v_template;
+    let no_association = faces
+        .iter()
+        .map(|f| f.iter().map(|&i| v_template[i as usize].x).sum::<f64>() / 3.0 < 0.0)
+        .collect();
+    let report = GltfHandReport {
+        file_vertices: prim.positions.len(),
+        vertices: v_template.len(),
+        faces: faces.len(),
+        dropped_faces,
+        max_dropped_weight: rest.max_dropped_weight,
+        hand_from_file: frame.hand_from_file(),
+        file_joints,
+    };
+    let model = HandModel {
+        side,
+        v_template,
+        faces,
+        weights: rest.weights,
+        joints_template,
+        j_regressor: None,
+        shapedirs: None,
+        posedirs: None,
+        hands_components: super::model::identity_pca(),
+        hands_mean: [0.0; 45],
+        tips,
+        tip_offsets: Some(tip_offsets),
+        limits: webxr_limits(side),
+        no_association,
+    };
+    Ok((model, report))
+}
+
+/// Parses and validates the glTF document in `bytes` (`.glb` or `.gltf`); `file` names it in
+/// errors. Guards the gltf crates' known panics on malformed input first.
+fn parse_gltf(bytes: &[u8], file: &str) -> Result<gltf::Gltf, GltfHandError> {
     let format = |message: String| GltfHandError::Format {
         file: file.to_owned(),
         message,
@@ -619,20 +780,22 @@ pub fn load_gltf_hand(
     let document = std::panic::catch_unwind(move || gltf::Document::from_json(json))
         .map_err(|_| format("the glTF validator (gltf-json) failed on malformed input".into()))?
         .map_err(|e| format(e.to_string()))?;
-    let doc = gltf::Gltf {
+    Ok(gltf::Gltf {
         document,
         blob: blob_bytes,
-    };
-    let blob = doc.blob.as_deref();
-    let buffers = |b: gltf::Buffer<'_>| match b.source() {
-        gltf::buffer::Source::Bin => blob,
-        gltf::buffer::Source::Uri(_) => None,
-    };
+    })
+}
 
-    // Global node transforms of the default scene (or every root when there is none).
-    let nodes: Vec<gltf::Node<'_>> = doc.nodes().collect();
-    let parent = node_parents(&nodes).map_err(content)?;
-    let global = global_transforms(&nodes, &parent);
+/// Every node's global transform (file scene frame, m), after checking that the nodes form
+/// trees: a node listed as a child twice, or a chain of parents that loops, is an error
+/// (whether or not the hand needs that node). Every entry is `Some`.
+fn checked_global_transforms(
+    nodes: &[gltf::Node<'_>],
+    file: &str,
+) -> Result<Vec<Option<Matrix4<f64>>>, GltfHandError> {
+    let content = content_error(file);
+    let parent = node_parents(nodes).map_err(&content)?;
+    let global = global_transforms(nodes, &parent);
     // glTF's nodes form disjoint strict trees: a chain of parents that loops is an error
     // (whether or not the hand needs that node).
     if let Some(i) = global.iter().position(Option::is_none) {
@@ -640,35 +803,43 @@ pub fn load_gltf_hand(
             "node {i}: its chain of parents is a cycle (glTF nodes must form trees)"
         )));
     }
-    let global_of = |i: usize| -> Result<Matrix4<f64>, GltfHandError> {
-        global
-            .get(i)
-            .copied()
-            .flatten()
-            .ok_or_else(|| content(format!("node {i}: its transform cannot be resolved")))
-    };
+    Ok(global)
+}
 
-    // The skinned mesh node.
-    let mesh_node = nodes
-        .iter()
-        .find(|n| n.mesh().is_some() && n.skin().is_some())
-        .ok_or_else(|| content("no node with a skinned mesh".into()))?;
-    let (Some(mesh), Some(skin)) = (mesh_node.mesh(), mesh_node.skin()) else {
-        return Err(content("no node with a skinned mesh".into()));
+/// The skin's joints as the loader uses them, in the skin's joint order.
+struct SkinJoints {
+    /// Every joint's rest position (m, file scene frame), by name.
+    file_joints: BTreeMap<String, Vec3>,
+    /// The MANO joint each skin joint's vertices go to (`None`: not a WebXR hand joint).
+    joint_mano: Vec<Option<usize>>,
+    /// Each joint's skinning matrix at rest, `G_j · IBM_j` (file scene frame).
+    skin_mats: Vec<Matrix4<f64>>,
+}
+
+/// Reads the skin's inverse bind matrices and its `joints`' global transforms (`global`, by
+/// node) into [`SkinJoints`], and checks that the 25 WebXR joints are among them.
+fn read_skin_joints<'s>(
+    skin: &gltf::Skin<'_>,
+    joints: &[gltf::Node<'_>],
+    global: &[Option<Matrix4<f64>>],
+    buffers: &dyn Fn(gltf::Buffer<'_>) -> Option<&'s [u8]>,
+    file: &str,
+) -> Result<SkinJoints, GltfHandError> {
+    let content = content_error(file);
+    let count_error = |matrices: usize| {
+        content(format!(
+            "skin '{}': {matrices} inverse bind matrices for {} joints",
+            skin.name().unwrap_or("?"),
+            joints.len()
+        ))
     };
-    let joints: Vec<gltf::Node<'_>> = skin.joints().collect();
     let ibm: Vec<Matrix4<f64>> = match skin.inverse_bind_matrices() {
         Some(a) => {
             // Checked before reading, so a huge count is never read.
             if a.count() != joints.len() {
-                return Err(content(format!(
-                    "skin '{}': {} inverse bind matrices for {} joints",
-                    skin.name().unwrap_or("?"),
-                    a.count(),
-                    joints.len()
-                )));
+                return Err(count_error(a.count()));
             }
-            read_accessor(&a, &INVERSE_BIND_MATRICES, &buffers, file)?
+            read_accessor(&a, &INVERSE_BIND_MATRICES, buffers, file)?
                 .chunks_exact(16)
                 // Column-major, as glTF stores matrices.
                 .map(Matrix4::from_column_slice)
@@ -677,18 +848,18 @@ pub fn load_gltf_hand(
         None => vec![Matrix4::identity(); joints.len()],
     };
     if ibm.len() != joints.len() {
-        return Err(content(format!(
-            "skin '{}': {} inverse bind matrices for {} joints",
-            skin.name().unwrap_or("?"),
-            ibm.len(),
-            joints.len()
-        )));
+        return Err(count_error(ibm.len()));
     }
     let mut file_joints = BTreeMap::new();
     let mut joint_mano = Vec::with_capacity(joints.len());
     let mut skin_mats = Vec::with_capacity(joints.len());
     for (j, n) in joints.iter().enumerate() {
-        let g = global_of(n.index())?;
+        let i = n.index();
+        let g = global
+            .get(i)
+            .copied()
+            .flatten()
+            .ok_or_else(|| content(format!("node {i}: its transform cannot be resolved")))?;
         let name = n.name().unwrap_or("");
         file_joints.insert(name.to_owned(), Vec3::new(g[(0, 3)], g[(1, 3)], g[(2, 3)]));
         joint_mano.push(mano_joint_of(name));
@@ -700,40 +871,103 @@ pub fn load_gltf_hand(
             skin.name().unwrap_or("?")
         )));
     }
-    let fj = |n: &str| file_joints.get(n).copied().unwrap_or_else(Vec3::zeros);
+    Ok(SkinJoints {
+        file_joints,
+        joint_mano,
+        skin_mats,
+    })
+}
 
-    // The hand frame (see the module docs).
-    let wrist = fj("wrist");
-    let x = (fj("middle-finger-phalanx-proximal") - wrist).normalize();
-    let across = fj("index-finger-phalanx-proximal") - fj("pinky-finger-phalanx-proximal");
-    let mut z = x.cross(&across);
-    if side == Side::Left {
-        z = -z;
-    }
-    if !(x.iter().all(|c| c.is_finite()) && z.norm() > 1e-6) {
-        return Err(content(
-            "the wrist, middle, index and pinky joints do not span a hand frame".into(),
-        ));
-    }
-    let z = z.normalize();
-    let y = z.cross(&x);
-    let r = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
-    let to_hand = |p: &Vec3| r * (p - wrist);
-    // The thumb opposes towards the palm (−z); the other side's file would put it at +z.
-    let thumb_z = to_hand(&fj("thumb-tip")).z;
-    if thumb_z > 0.0 {
-        let other = if side == Side::Right { "left" } else { "right" };
-        return Err(content(format!(
-            "the thumb lies on the back of a {side:?} hand; is this a {other} hand?"
-        )));
-    }
-    let mut hand_from_file = Matrix4::identity();
-    hand_from_file.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    hand_from_file
-        .fixed_view_mut::<3, 1>(0, 3)
-        .copy_from(&(-(r * wrist)));
+/// The rest position of the WebXR joint `name` (m, file scene frame); the origin if absent.
+fn file_joint(file_joints: &BTreeMap<String, Vec3>, name: &str) -> Vec3 {
+    file_joints.get(name).copied().unwrap_or_else(Vec3::zeros)
+}
 
-    // The primitive: positions, joints, weights, triangles.
+/// The hand frame (see the module docs) in the file's scene frame: `p_hand = r · (p − wrist)`.
+struct HandFrame {
+    /// The `wrist` joint (m, file scene frame): the hand frame's origin.
+    wrist: Vec3,
+    /// Rows: the hand frame's x, y and z axes in the file scene frame.
+    r: Matrix3<f64>,
+}
+
+impl HandFrame {
+    /// The hand frame of the joints `file_joints` of a `side` hand; an error when the joints
+    /// span no frame or the thumb lies on the other side's side.
+    fn new(
+        file_joints: &BTreeMap<String, Vec3>,
+        side: Side,
+        file: &str,
+    ) -> Result<Self, GltfHandError> {
+        let content = content_error(file);
+        let fj = |n: &str| file_joint(file_joints, n);
+        let wrist = fj("wrist");
+        let x = (fj("middle-finger-phalanx-proximal") - wrist).normalize();
+        let across = fj("index-finger-phalanx-proximal") - fj("pinky-finger-phalanx-proximal");
+        let mut z = x.cross(&across);
+        if side == Side::Left {
+            z = -z;
+        }
+        if !(x.iter().all(|c| c.is_finite()) && z.norm() > 1e-6) {
+            return Err(content(
+                "the wrist, middle, index and pinky joints do not span a hand frame".into(),
+            ));
+        }
+        let z = z.normalize();
+        let y = z.cross(&x);
+        let frame = Self {
+            wrist,
+            r: Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]),
+        };
+        // The thumb opposes towards the palm (−z); the other side's file would put it at +z.
+        let thumb_z = frame.to_hand(&fj("thumb-tip")).z;
+        if thumb_z > 0.0 {
+            let other = if side == Side::Right { "left" } else { "right" };
+            return Err(content(format!(
+                "the thumb lies on the back of a {side:?} hand; is this a {other} hand?"
+            )));
+        }
+        Ok(frame)
+    }
+
+    /// `p` (m, file scene frame) in the hand frame (m).
+    fn to_hand(&self, p: &Vec3) -> Vec3 {
+        self.r * (p - self.wrist)
+    }
+
+    /// `T_hand_file` as a homogeneous matrix.
+    fn hand_from_file(&self) -> Matrix4<f64> {
+        let mut hand_from_file = Matrix4::identity();
+        hand_from_file
+            .fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&self.r);
+        hand_from_file
+            .fixed_view_mut::<3, 1>(0, 3)
+            .copy_from(&(-(self.r * self.wrist)));
+        hand_from_file
+    }
+}
+
+/// The triangle primitive's vertex attributes and indices, as the file has them.
+struct Primitive {
+    /// POSITION (file's mesh frame).
+    positions: Vec<[f32; 3]>,
+    /// JOINTS_0: skin joint indices.
+    vjoints: Vec<[u16; 4]>,
+    /// WEIGHTS_0.
+    vweights: Vec<[f32; 4]>,
+    /// Triangle corners (vertex indices; `0..n` when the primitive has no indices).
+    indices: Vec<u32>,
+}
+
+/// Reads the first triangle primitive of `mesh` and checks that its attributes agree in
+/// length and its indices make whole triangles.
+fn read_primitive<'s>(
+    mesh: &gltf::Mesh<'_>,
+    buffers: &dyn Fn(gltf::Buffer<'_>) -> Option<&'s [u8]>,
+    file: &str,
+) -> Result<Primitive, GltfHandError> {
+    let content = content_error(file);
     let prim = mesh
         .primitives()
         .find(|p| p.mode() == gltf::mesh::Mode::Triangles)
@@ -742,7 +976,7 @@ pub fn load_gltf_hand(
         let a = prim
             .get(&semantic)
             .ok_or_else(|| content(format!("primitive without {}", spec.what)))?;
-        read_accessor(&a, spec, &buffers, file)
+        read_accessor(&a, spec, buffers, file)
     };
     let positions: Vec<[f32; 3]> = attribute(gltf::Semantic::Positions, &POSITIONS)?
         .chunks_exact(3)
@@ -758,7 +992,7 @@ pub fn load_gltf_hand(
         .map(|w| [w[0] as f32, w[1] as f32, w[2] as f32, w[3] as f32])
         .collect();
     let indices: Vec<u32> = match prim.indices() {
-        Some(a) => read_accessor(&a, &INDICES, &buffers, file)?
+        Some(a) => read_accessor(&a, &INDICES, buffers, file)?
             .into_iter()
             .map(|i| i as u32)
             .collect(),
@@ -778,15 +1012,44 @@ pub fn load_gltf_hand(
             indices.len()
         )));
     }
+    Ok(Primitive {
+        positions,
+        vjoints,
+        vweights,
+        indices,
+    })
+}
 
-    // Rest vertices as the scene shows them (Σ w G_j IBM_j v), weights mapped onto MANO.
+/// The merged rest vertices and their MANO skin weights.
+struct RestVertices {
+    /// Each file vertex's merged vertex.
+    remap: Vec<u32>,
+    /// Merged rest vertices (m, hand frame).
+    v_template: Vec<Vec3>,
+    /// Each merged vertex's 4 largest MANO weights, renormalised.
+    weights: Vec<SkinWeights>,
+    /// The largest weight dropped by keeping 4.
+    max_dropped_weight: f64,
+}
+
+/// Rest vertices as the scene shows them (Σ w G_j IBM_j v), in the hand frame, weights
+/// mapped onto MANO; vertices at exactly the same file position are merged.
+fn rest_vertices(
+    prim: &Primitive,
+    skin: &SkinJoints,
+    joints: &[gltf::Node<'_>],
+    frame: &HandFrame,
+    file: &str,
+) -> Result<RestVertices, GltfHandError> {
+    let content = content_error(file);
+    let nv = prim.positions.len();
     let mut merged: BTreeMap<[u32; 3], u32> = BTreeMap::new();
     let mut remap = Vec::with_capacity(nv);
     let mut v_template = Vec::new();
     let mut weights = Vec::new();
     let mut max_dropped_weight: f64 = 0.0;
     for i in 0..nv {
-        let p = positions[i];
+        let p = prim.positions[i];
         if let Some(c) = p.iter().position(|c| !c.is_finite()) {
             return Err(content(format!(
                 "POSITION {i}: component {c} is not finite"
@@ -797,39 +1060,8 @@ pub fn load_gltf_hand(
             remap.push(k);
             continue;
         }
-        let mut row = [0.0; NUM_JOINTS];
-        let mut skin_m = Matrix4::zeros();
-        let mut total = 0.0;
-        for s in 0..4 {
-            let w = f64::from(vweights[i][s]);
-            if !w.is_finite() {
-                return Err(content(format!(
-                    "vertex {i}: WEIGHTS_0 component {s} is not finite"
-                )));
-            }
-            if w <= 0.0 {
-                continue;
-            }
-            let j = usize::from(vjoints[i][s]);
-            let (Some(m), Some(mj)) = (skin_mats.get(j), joint_mano.get(j)) else {
-                return Err(content(format!(
-                    "vertex {i}: JOINTS_0 names joint {j}, the skin has {}",
-                    joints.len()
-                )));
-            };
-            let mj = mj.ok_or_else(|| {
-                content(format!(
-                    "vertex {i}: skinned to joint '{}', which is not a WebXR hand joint",
-                    joints.get(j).and_then(|n| n.name()).unwrap_or("?")
-                ))
-            })?;
-            row[mj] += w;
-            skin_m += m * w;
-            total += w;
-        }
-        if total <= 0.0 {
-            return Err(content(format!("vertex {i}: all its skin weights are 0")));
-        }
+        let (row, skin_m, total) =
+            vertex_skin(i, &prim.vjoints[i], &prim.vweights[i], skin, joints, file)?;
         let rest = (skin_m / total)
             .transform_point(&Point3::new(
                 f64::from(p[0]),
@@ -849,9 +1081,75 @@ pub fn load_gltf_hand(
         let k = v_template.len() as u32;
         merged.insert(key, k);
         remap.push(k);
-        v_template.push(to_hand(&rest));
+        v_template.push(frame.to_hand(&rest));
         weights.push(sw);
     }
+    Ok(RestVertices {
+        remap,
+        v_template,
+        weights,
+        max_dropped_weight,
+    })
+}
+
+/// Vertex `i`'s skinning from its JOINTS_0 `vjoints` and WEIGHTS_0 `vweights`: its weight
+/// on each MANO joint, the weighted sum of its joints' skinning matrices, and the total
+/// (positive) weight, which is checked to be positive.
+fn vertex_skin(
+    i: usize,
+    vjoints: &[u16; 4],
+    vweights: &[f32; 4],
+    skin: &SkinJoints,
+    joints: &[gltf::Node<'_>],
+    file: &str,
+) -> Result<([f64; NUM_JOINTS], Matrix4<f64>, f64), GltfHandError> {
+    let content = content_error(file);
+    let mut row = [0.0; NUM_JOINTS];
+    let mut skin_m = Matrix4::zeros();
+    let mut total = 0.0;
+    for s in 0..4 {
+        let w = f64::from(vweights[s]);
+        if !w.is_finite() {
+            return Err(content(format!(
+                "vertex {i}: WEIGHTS_0 component {s} is not finite"
+            )));
+        }
+        if w <= 0.0 {
+            continue;
+        }
+        let j = usize::from(vjoints[s]);
+        let (Some(m), Some(mj)) = (skin.skin_mats.get(j), skin.joint_mano.get(j)) else {
+            return Err(content(format!(
+                "vertex {i}: JOINTS_0 names joint {j}, the skin has {}",
+                joints.len()
+            )));
+        };
+        let mj = mj.ok_or_else(|| {
+            content(format!(
+                "vertex {i}: skinned to joint '{}', which is not a WebXR hand joint",
+                joints.get(j).and_then(|n| n.name()).unwrap_or("?")
+            ))
+        })?;
+        row[mj] += w;
+        skin_m += m * w;
+        total += w;
+    }
+    if total <= 0.0 {
+        return Err(content(format!("vertex {i}: all its skin weights are 0")));
+    }
+    Ok((row, skin_m, total))
+}
+
+/// The triangles of `indices` over the merged vertices (`remap`, `v_template`, m), and how
+/// many were dropped as degenerate (a repeated vertex, or an area near 0).
+fn triangles(
+    indices: &[u32],
+    remap: &[u32],
+    v_template: &[Vec3],
+    file: &str,
+) -> Result<(Vec<[u32; 3]>, usize), GltfHandError> {
+    let content = content_error(file);
+    let nv = remap.len();
     let mut faces = Vec::with_capacity(indices.len() / 3);
     let mut dropped_faces = 0;
     for (t, tri) in indices.chunks_exact(3).enumerate() {
@@ -870,20 +1168,28 @@ pub fn load_gltf_hand(
         }
         faces.push(f);
     }
-    // A mirror in the file frame would turn the faces inside out; keep them counter-clockwise
-    // from outside as the file has them (a rotation here, never a reflection).
+    Ok((faces, dropped_faces))
+}
 
+/// The MANO joints' rest positions, the tips' offsets from their finger's last joint, and
+/// the vertex nearest each tip, all in the hand frame (m), from the file's joints.
+fn joints_and_tips(
+    file_joints: &BTreeMap<String, Vec3>,
+    frame: &HandFrame,
+    v_template: &[Vec3],
+) -> ([Vec3; NUM_JOINTS], [Vec3; 5], [u32; 5]) {
+    let fj = |n: &str| file_joint(file_joints, n);
     let mut joints_template = [Vec3::zeros(); NUM_JOINTS];
     for (j, n) in MANO_FROM_WEBXR.iter().enumerate() {
-        joints_template[j] = to_hand(&fj(n));
+        joints_template[j] = frame.to_hand(&fj(n));
     }
     let mut tip_offsets = [Vec3::zeros(); 5];
     for (t, n) in WEBXR_TIPS.iter().enumerate() {
-        tip_offsets[t] = to_hand(&fj(n)) - joints_template[TIP_JOINTS[t]];
+        tip_offsets[t] = frame.to_hand(&fj(n)) - joints_template[TIP_JOINTS[t]];
     }
     // Fingertip vertices (kept for the model's tip vertex list): the vertex nearest each tip.
     let tips = WEBXR_TIPS.map(|n| {
-        let p = to_hand(&fj(n));
+        let p = frame.to_hand(&fj(n));
         let mut best = (0u32, f64::INFINITY);
         for (i, v) in v_template.iter().enumerate() {
             let d = (v - p).norm();
@@ -893,36 +1199,7 @@ pub fn load_gltf_hand(
         }
         best.0
     });
-    let no_association = faces
-        .iter()
-        .map(|f| f.iter().map(|&i| v_template[i as usize].x).sum::<f64>() / 3.0 < 0.0)
-        .collect();
-    let report = GltfHandReport {
-        file_vertices: nv,
-        vertices: v_template.len(),
-        faces: faces.len(),
-        dropped_faces,
-        max_dropped_weight,
-        hand_from_file,
-        file_joints,
-    };
-    let model = HandModel {
-        side,
-        v_template,
-        faces,
-        weights,
-        joints_template,
-        j_regressor: None,
-        shapedirs: None,
-        posedirs: None,
-        hands_components: super::model::identity_pca(),
-        hands_mean: [0.0; 45],
-        tips,
-        tip_offsets: Some(tip_offsets),
-        limits: webxr_limits(side),
-        no_association,
-    };
-    Ok((model, report))
+    (joints_template, tip_offsets, tips)
 }
 
 /// The default hand's per-DoF limits, mirrored for a left hand.

@@ -521,19 +521,69 @@ pub fn load_mano_json_file(path: &Path) -> Result<(HandModel, ManoLoadReport), M
     load_mano_json(&bytes, &source_name)
 }
 
+/// Validates the parsed document `raw` and builds the model (hand frame, m) and the report;
+/// `ctx` names the source in errors. Keys are checked in the order of the module docs' table.
 fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), ManoError> {
-    // Vertices.
-    let v_rows = rows(ctx.required("v_template", raw.v_template)?);
+    let v_template = read_vertices(ctx, raw.v_template)?;
+    let nv = v_template.len();
+    let faces = read_faces(ctx, raw.f, nv)?;
+    let (weights, max_dropped_weight) = read_skin_weights(ctx, raw.weights, nv)?;
+    let (j_regressor, joints_template) = read_joint_regressor(ctx, raw.j_regressor, &v_template)?;
+    check_kintree(ctx, raw.kintree_table)?;
+    let shapedirs = read_shapedirs(ctx, raw.shapedirs, nv)?;
+    let posedirs = read_posedirs(ctx, raw.posedirs, nv)?;
+    let (hands_components, hands_mean) = read_pca(ctx, raw.hands_components, raw.hands_mean)?;
+    let side = read_side(ctx, raw.side.as_deref())?;
+    let tips = read_tips(ctx, raw.tips, nv)?;
+
+    let limits: JointLimits =
+        [[(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2); 3]; 15];
+    let no_association = wrist_faces(&v_template, &faces);
+    let report = ManoLoadReport {
+        max_dropped_weight,
+        vertices: nv,
+        faces: faces.len(),
+    };
+    let model = HandModel {
+        side,
+        v_template,
+        faces,
+        weights,
+        joints_template,
+        j_regressor: Some(j_regressor),
+        shapedirs: Some(shapedirs),
+        posedirs: Some(posedirs),
+        hands_components,
+        hands_mean,
+        tips,
+        tip_offsets: None,
+        limits,
+        no_association,
+    };
+    Ok((model, report))
+}
+
+/// `v_template`: the rest vertices (m), at least one.
+fn read_vertices(
+    ctx: &Ctx<'_>,
+    v_template: Option<Rows<MAX_VERTICES, 3>>,
+) -> Result<Vec<Vec3>, ManoError> {
+    let v_rows = rows(ctx.required("v_template", v_template)?);
     let nv = v_rows.len();
     if nv == 0 {
         return Err(ctx.invalid("v_template", "no vertices".into()));
     }
     ctx.matrix("v_template", &v_rows, nv, "one per vertex", 3)?;
-    let v_template: Vec<Vec3> = v_rows.iter().map(|r| Vec3::new(r[0], r[1], r[2])).collect();
-    drop(v_rows);
+    Ok(v_rows.iter().map(|r| Vec3::new(r[0], r[1], r[2])).collect())
+}
 
-    // Faces.
-    let f_rows = rows(ctx.required("f", raw.f)?);
+/// `f`: the triangles, at least one, over `nv` vertices, none repeating a vertex.
+fn read_faces(
+    ctx: &Ctx<'_>,
+    f: Option<Rows<MAX_FACES, 3>>,
+    nv: usize,
+) -> Result<Vec<[u32; 3]>, ManoError> {
+    let f_rows = rows(ctx.required("f", f)?);
     if f_rows.is_empty() {
         return Err(ctx.invalid("f", "no faces".into()));
     }
@@ -561,10 +611,17 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
         }
         faces.push(tri);
     }
-    drop(f_rows);
+    Ok(faces)
+}
 
-    // Skinning weights: the 4 largest of each row.
-    let w_rows = rows(ctx.required("weights", raw.weights)?);
+/// `weights`: the 4 largest skinning weights of each of the `nv` vertices' rows, and the
+/// largest weight dropped.
+fn read_skin_weights(
+    ctx: &Ctx<'_>,
+    weights: Option<Rows<MAX_VERTICES, NUM_JOINTS>>,
+    nv: usize,
+) -> Result<(Vec<SkinWeights>, f64), ManoError> {
+    let w_rows = rows(ctx.required("weights", weights)?);
     ctx.matrix(
         "weights",
         &w_rows,
@@ -584,12 +641,27 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
         weights.push(sw);
         max_dropped_weight = max_dropped_weight.max(dropped);
     }
-    drop(w_rows);
+    Ok((weights, max_dropped_weight))
+}
 
-    // Joint regressor, sparse, and the template joints.
-    let j_rows = rows(ctx.required("J_regressor", raw.j_regressor)?);
-    ctx.matrix("J_regressor", &j_rows, NUM_JOINTS, "one per joint", nv)?;
-    let j_regressor: Vec<Vec<(u32, f64)>> = j_rows
+/// A joint regressor stored sparse: per joint, its (vertex, weight) pairs of nonzero weight.
+type SparseRegressor = Vec<Vec<(u32, f64)>>;
+
+/// `J_regressor`, stored sparse, and the template joints it regresses from `v_template` (m).
+fn read_joint_regressor(
+    ctx: &Ctx<'_>,
+    j_regressor: Option<Rows<NUM_JOINTS, MAX_VERTICES>>,
+    v_template: &[Vec3],
+) -> Result<(SparseRegressor, [Vec3; NUM_JOINTS]), ManoError> {
+    let j_rows = rows(ctx.required("J_regressor", j_regressor)?);
+    ctx.matrix(
+        "J_regressor",
+        &j_rows,
+        NUM_JOINTS,
+        "one per joint",
+        v_template.len(),
+    )?;
+    let j_regressor: SparseRegressor = j_rows
         .iter()
         .map(|r| {
             r.iter()
@@ -604,9 +676,15 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
     for (row, out) in j_regressor.iter().zip(joints_template.iter_mut()) {
         *out = row.iter().map(|&(v, w)| v_template[v as usize] * w).sum();
     }
+    Ok((j_regressor, joints_template))
+}
 
-    // Kinematic tree: must be MANO's.
-    let k_rows = rows(ctx.required("kintree_table", raw.kintree_table)?);
+/// `kintree_table`: the kinematic tree must be MANO's (ids in order, MANO's parents).
+fn check_kintree(
+    ctx: &Ctx<'_>,
+    kintree_table: Option<Rows<2, NUM_JOINTS>>,
+) -> Result<(), ManoError> {
+    let k_rows = rows(ctx.required("kintree_table", kintree_table)?);
     if k_rows.len() != 2 {
         return Err(ctx.invalid(
             "kintree_table",
@@ -638,16 +716,30 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
             ));
         }
     }
+    Ok(())
+}
 
-    // Shape blend shapes: per vertex 3 × 10, row-major.
-    let s_blocks: Vec<Vec<Vec<f64>>> = ctx
-        .required("shapedirs", raw.shapedirs)?
-        .0
-        .into_iter()
-        .map(rows)
-        .collect();
-    ctx.blocks("shapedirs", &s_blocks, nv, NUM_BETAS)?;
-    let shapedirs: Vec<[f64; 30]> = s_blocks
+/// The blend shapes under `key`: `nv` blocks (one per vertex) of 3 rows of `N` finite
+/// numbers.
+fn read_blocks<const N: usize>(
+    ctx: &Ctx<'_>,
+    key: &'static str,
+    blocks: Option<Capped<Rows<3, N>, MAX_VERTICES>>,
+    nv: usize,
+) -> Result<Vec<Vec<Vec<f64>>>, ManoError> {
+    let blocks: Vec<Vec<Vec<f64>>> = ctx.required(key, blocks)?.0.into_iter().map(rows).collect();
+    ctx.blocks(key, &blocks, nv, N)?;
+    Ok(blocks)
+}
+
+/// `shapedirs`: the shape blend shapes (m per unit beta), per vertex 3 × 10, row-major.
+fn read_shapedirs(
+    ctx: &Ctx<'_>,
+    shapedirs: Option<Capped<Rows<3, NUM_BETAS>, MAX_VERTICES>>,
+    nv: usize,
+) -> Result<Vec<[f64; 30]>, ManoError> {
+    let s_blocks = read_blocks(ctx, "shapedirs", shapedirs, nv)?;
+    Ok(s_blocks
         .iter()
         .map(|b| {
             let mut s = [0.0; 30];
@@ -656,27 +748,33 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
             }
             s
         })
-        .collect();
-    drop(s_blocks);
+        .collect())
+}
 
-    // Pose blend shapes: flat (vertex, coordinate, feature).
-    let p_blocks: Vec<Vec<Vec<f64>>> = ctx
-        .required("posedirs", raw.posedirs)?
-        .0
-        .into_iter()
-        .map(rows)
-        .collect();
-    ctx.blocks("posedirs", &p_blocks, nv, NUM_POSE_FEATURES)?;
+/// `posedirs`: the pose blend shapes (m per unit of `R − I`), flat (vertex, coordinate,
+/// feature).
+fn read_posedirs(
+    ctx: &Ctx<'_>,
+    posedirs: Option<Capped<Rows<3, NUM_POSE_FEATURES>, MAX_VERTICES>>,
+    nv: usize,
+) -> Result<Vec<f64>, ManoError> {
+    let p_blocks = read_blocks(ctx, "posedirs", posedirs, nv)?;
     let mut posedirs = Vec::with_capacity(nv * 3 * NUM_POSE_FEATURES);
     for b in &p_blocks {
         for row in b {
             posedirs.extend_from_slice(row);
         }
     }
-    drop(p_blocks);
+    Ok(posedirs)
+}
 
-    // PCA.
-    let c_rows = rows(ctx.required("hands_components", raw.hands_components)?);
+/// `hands_components` (45 × 45, flattened row by row) and `hands_mean` (45, rad): the PCA.
+fn read_pca(
+    ctx: &Ctx<'_>,
+    hands_components: Option<Rows<NUM_PCA, NUM_PCA>>,
+    hands_mean: Option<Capped<f64, NUM_PCA>>,
+) -> Result<(Vec<f64>, [f64; NUM_PCA]), ManoError> {
+    let c_rows = rows(ctx.required("hands_components", hands_components)?);
     ctx.matrix(
         "hands_components",
         &c_rows,
@@ -685,7 +783,7 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
         NUM_PCA,
     )?;
     let hands_components: Vec<f64> = c_rows.concat();
-    let mean = ctx.required("hands_mean", raw.hands_mean)?.0;
+    let mean = ctx.required("hands_mean", hands_mean)?.0;
     if mean.len() != NUM_PCA {
         return Err(ctx.invalid(
             "hands_mean",
@@ -700,74 +798,56 @@ fn convert(raw: RawMano, ctx: &Ctx<'_>) -> Result<(HandModel, ManoLoadReport), M
     }
     let mut hands_mean = [0.0; NUM_PCA];
     hands_mean.copy_from_slice(&mean);
+    Ok((hands_components, hands_mean))
+}
 
-    // Side and fingertips.
-    let side = match raw.side.as_deref().map(str::to_ascii_lowercase).as_deref() {
-        None | Some("right") => Side::Right,
-        Some("left") => Side::Left,
+/// `side`: `"right"` (the default when absent) or `"left"`, in any case.
+fn read_side(ctx: &Ctx<'_>, side: Option<&str>) -> Result<Side, ManoError> {
+    match side.map(str::to_ascii_lowercase).as_deref() {
+        None | Some("right") => Ok(Side::Right),
+        Some("left") => Ok(Side::Left),
         Some(other) => {
-            return Err(ctx.invalid("side", format!("{other:?}, expected \"right\" or \"left\"")))
+            Err(ctx.invalid("side", format!("{other:?}, expected \"right\" or \"left\"")))
         }
-    };
-    let tips = match raw.tips {
-        Some(t) => {
-            if t.0.len() != 5 {
-                return Err(ctx.invalid(
-                    "tips",
-                    format!(
-                        "{} values, expected 5 (thumb, index, middle, ring, pinky)",
-                        t.0.len()
-                    ),
-                ));
-            }
-            let mut tips = [0u32; 5];
-            for (k, (&x, out)) in t.0.iter().zip(tips.iter_mut()).enumerate() {
-                *out = ctx.index(
-                    "tips",
-                    &|| format!("tip {k}"),
-                    x,
-                    nv,
-                    "the number of vertices",
-                )?;
-            }
-            tips
-        }
-        None => {
-            if let Some(&bad) = DEFAULT_TIPS.iter().find(|&&t| t as usize >= nv) {
-                return Err(ctx.invalid(
-                    "tips",
-                    format!("absent, and the default MANO fingertip vertex {bad} is out of range for {nv} vertices; give 'tips'"),
-                ));
-            }
-            DEFAULT_TIPS
-        }
-    };
+    }
+}
 
-    let limits: JointLimits =
-        [[(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2); 3]; 15];
-    let no_association = wrist_faces(&v_template, &faces);
-    let report = ManoLoadReport {
-        max_dropped_weight,
-        vertices: nv,
-        faces: faces.len(),
+/// `tips`: the 5 fingertip vertices (thumb, index, middle, ring, pinky) below `nv`; MANO's
+/// [`DEFAULT_TIPS`] when absent, if the model has those vertices.
+fn read_tips(
+    ctx: &Ctx<'_>,
+    tips: Option<Capped<f64, 5>>,
+    nv: usize,
+) -> Result<[u32; 5], ManoError> {
+    let Some(t) = tips else {
+        if let Some(&bad) = DEFAULT_TIPS.iter().find(|&&t| t as usize >= nv) {
+            return Err(ctx.invalid(
+                "tips",
+                format!("absent, and the default MANO fingertip vertex {bad} is out of range for {nv} vertices; give 'tips'"),
+            ));
+        }
+        return Ok(DEFAULT_TIPS);
     };
-    let model = HandModel {
-        side,
-        v_template,
-        faces,
-        weights,
-        joints_template,
-        j_regressor: Some(j_regressor),
-        shapedirs: Some(shapedirs),
-        posedirs: Some(posedirs),
-        hands_components,
-        hands_mean,
-        tips,
-        tip_offsets: None,
-        limits,
-        no_association,
-    };
-    Ok((model, report))
+    if t.0.len() != 5 {
+        return Err(ctx.invalid(
+            "tips",
+            format!(
+                "{} values, expected 5 (thumb, index, middle, ring, pinky)",
+                t.0.len()
+            ),
+        ));
+    }
+    let mut tips = [0u32; 5];
+    for (k, (&x, out)) in t.0.iter().zip(tips.iter_mut()).enumerate() {
+        *out = ctx.index(
+            "tips",
+            &|| format!("tip {k}"),
+            x,
+            nv,
+            "the number of vertices",
+        )?;
+    }
+    Ok(tips)
 }
 
 #[cfg(test)]
