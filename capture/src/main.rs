@@ -360,6 +360,19 @@ type Built = (Box<dyn Source>, u32, Option<Arc<AtomicU64>>);
 
 /// Builds the source and the camera index it publishes as.
 fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Result<Built> {
+    check_frame_settings(s)?;
+    check_source_flags(args)?;
+    match args.source {
+        SourceKind::Replay => build_replay(args, s, stop),
+        SourceKind::Sim => build_sim(args, s, stop),
+        SourceKind::V4l => build_v4l(args, s),
+        SourceKind::Dexycb => build_dexycb(args, s),
+    }
+}
+
+/// Checks the frame rate (Hz, within [`FPS_RANGE`]) and the frame size (px, at most
+/// `MAX_PIXELS`) the settings ask for.
+fn check_frame_settings(s: &Settings) -> anyhow::Result<()> {
     if !FPS_RANGE.contains(&s.fps) {
         bail!(
             "--fps {}: give a rate from {} to {} frames per second",
@@ -377,6 +390,12 @@ fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Re
             dexrig_ipc_schema::MAX_PIXELS
         );
     }
+    Ok(())
+}
+
+/// Refuses flags that belong to another source than `--source`: the replay flags, the sim's
+/// scene flags and `--device` (v4l).
+fn check_source_flags(args: &Args) -> anyhow::Result<()> {
     if args.source != SourceKind::Replay
         && (args.recording.is_some() || args.speed.is_some() || args.fast)
     {
@@ -398,162 +417,191 @@ fn build_source(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Re
             "--device is for --source v4l (a V4L2 depth node such as /dev/dexrig/<serial>-depth)"
         );
     }
-    Ok(match args.source {
-        SourceKind::Replay => {
-            let Some(rec) = &args.recording else {
-                bail!("--source replay needs --recording FILE.mcap (a dexrig-fitd recording)");
-            };
-            let mut cfg = ReplayConfig::new(rec);
-            cfg.serial = s.serial.clone();
-            cfg.camera = s.camera_index.map(|c| c as usize);
-            cfg.pacing = if args.fast {
-                Pacing::Fast
-            } else {
-                Pacing::Speed(args.speed.unwrap_or(1.0))
-            };
-            cfg.looping = args.looping;
-            cfg.truth = args.publish_truth;
-            let mut src = ReplaySource::open(cfg)?;
-            src.set_stop(Arc::clone(stop));
-            let index = if s.serial.is_some() {
-                s.camera_index
-            } else {
-                None
-            }
-            .unwrap_or(u32::try_from(src.camera_index()).unwrap_or(0));
-            let epoch = src.epoch_cell();
-            (Box::new(src), index, Some(epoch))
+    Ok(())
+}
+
+/// `--source replay`: one camera of `--recording`, found by serial or by index in the
+/// recording's sorted serials, with the cell for the slot epoch.
+fn build_replay(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Result<Built> {
+    let Some(rec) = &args.recording else {
+        bail!("--source replay needs --recording FILE.mcap (a dexrig-fitd recording)");
+    };
+    let mut cfg = ReplayConfig::new(rec);
+    cfg.serial = s.serial.clone();
+    cfg.camera = s.camera_index.map(|c| c as usize);
+    cfg.pacing = if args.fast {
+        Pacing::Fast
+    } else {
+        Pacing::Speed(args.speed.unwrap_or(1.0))
+    };
+    cfg.looping = args.looping;
+    cfg.truth = args.publish_truth;
+    let mut src = ReplaySource::open(cfg)?;
+    src.set_stop(Arc::clone(stop));
+    let index = if s.serial.is_some() {
+        s.camera_index
+    } else {
+        None
+    }
+    .unwrap_or(u32::try_from(src.camera_index()).unwrap_or(0));
+    let epoch = src.epoch_cell();
+    Ok((Box::new(src), index, Some(epoch)))
+}
+
+/// `--source sim`: camera `--camera` of the sim rig (its serial must match `--serial`, if
+/// given), rendering the scene of the sim flags, pre-rendered with `--prerender` (30 frames
+/// when held with `--hold-at`, else the whole loop; stops early when `stop` is set).
+fn build_sim(args: &Args, s: &Settings, stop: &Arc<AtomicBool>) -> anyhow::Result<Built> {
+    let index = s.camera_index.unwrap_or(0);
+    if let Some(serial) = &s.serial {
+        if *serial != sim_serial(index as usize) {
+            bail!("--source sim: serial {serial} is not camera {index} (sim cameras are sim00–sim07; use --camera)");
         }
-        SourceKind::Sim => {
-            let index = s.camera_index.unwrap_or(0);
-            if let Some(serial) = &s.serial {
-                if *serial != sim_serial(index as usize) {
-                    bail!("--source sim: serial {serial} is not camera {index} (sim cameras are sim00–sim07; use --camera)");
-                }
-            }
-            let spec = dexrig_capture::sim::SceneSpec {
-                hand: match args.hand_model.as_deref() {
-                    Some("webxr") => dexrig_capture::sim::SimHand::Webxr,
-                    Some("dart") => dexrig_capture::sim::SimHand::Dart,
-                    _ => dexrig_capture::sim::SimHand::Default,
-                },
-                hand_scale: args.hand_scale.unwrap_or(1.0),
-                side: match args.side.as_deref() {
-                    Some("left") => dexrig_fit::hand::Side::Left,
-                    _ => dexrig_fit::hand::Side::Right,
-                },
-                objects: match args.objects.as_deref() {
-                    Some("ycb") => dexrig_capture::sim::SimObjects::Ycb,
-                    _ => dexrig_capture::sim::SimObjects::Builtin,
-                },
-                hand_leaves: args.hand_leaves,
-            };
-            let placement = dexrig_capture::sim::Placement {
-                mode: args
-                    .objects_pose
-                    .as_deref()
-                    .and_then(dexrig_capture::sim::ObjectsPose::parse)
-                    .unwrap_or_default(),
-                seed: args.seed,
-            };
-            let mut src = SimSource::with_placement(
-                index as usize,
-                s.fps,
-                !args.no_noise,
-                args.seed,
-                &spec,
-                placement,
-            )?;
-            for (i, source) in src.scene().object_sources().iter().enumerate() {
-                tracing::info!("sim object {i}: {}", source);
-            }
-            if placement.mode != dexrig_capture::sim::ObjectsPose::Upright {
-                for (i, how) in src.scene().placed().iter().enumerate() {
-                    tracing::info!(
-                        "sim object {i} placed ({}, seed {}): {how:?}",
-                        placement.mode.name(),
-                        placement.seed
-                    );
-                }
-            }
-            if let Some(t) = args.hold_at {
-                src = src.hold_at(t)?;
-            }
-            if args.prerender {
-                let frames = if args.hold_at.is_some() {
-                    30
-                } else {
-                    src.scene().frames()
-                };
-                let p =
-                    dexrig_capture::prerender::Prerendered::new_unless_stopped(src, frames, stop)?;
-                (Box::new(p), index, None)
-            } else {
-                (Box::new(src), index, None)
-            }
+    }
+    let (spec, placement) = sim_scene(args);
+    let mut src = SimSource::with_placement(
+        index as usize,
+        s.fps,
+        !args.no_noise,
+        args.seed,
+        &spec,
+        placement,
+    )?;
+    log_sim_objects(&src, placement);
+    if let Some(t) = args.hold_at {
+        src = src.hold_at(t)?;
+    }
+    if args.prerender {
+        let frames = if args.hold_at.is_some() {
+            30
+        } else {
+            src.scene().frames()
+        };
+        let p = dexrig_capture::prerender::Prerendered::new_unless_stopped(src, frames, stop)?;
+        Ok((Box::new(p), index, None))
+    } else {
+        Ok((Box::new(src), index, None))
+    }
+}
+
+/// The sim scene the flags ask for (`--hand-model`, `--hand-scale`, `--side`, `--objects`,
+/// `--hand-leaves`), and the placement of its table objects (`--objects-pose`, `--seed`).
+fn sim_scene(
+    args: &Args,
+) -> (
+    dexrig_capture::sim::SceneSpec,
+    dexrig_capture::sim::Placement,
+) {
+    let spec = dexrig_capture::sim::SceneSpec {
+        hand: match args.hand_model.as_deref() {
+            Some("webxr") => dexrig_capture::sim::SimHand::Webxr,
+            Some("dart") => dexrig_capture::sim::SimHand::Dart,
+            _ => dexrig_capture::sim::SimHand::Default,
+        },
+        hand_scale: args.hand_scale.unwrap_or(1.0),
+        side: match args.side.as_deref() {
+            Some("left") => dexrig_fit::hand::Side::Left,
+            _ => dexrig_fit::hand::Side::Right,
+        },
+        objects: match args.objects.as_deref() {
+            Some("ycb") => dexrig_capture::sim::SimObjects::Ycb,
+            _ => dexrig_capture::sim::SimObjects::Builtin,
+        },
+        hand_leaves: args.hand_leaves,
+    };
+    let placement = dexrig_capture::sim::Placement {
+        mode: args
+            .objects_pose
+            .as_deref()
+            .and_then(dexrig_capture::sim::ObjectsPose::parse)
+            .unwrap_or_default(),
+        seed: args.seed,
+    };
+    (spec, placement)
+}
+
+/// Logs where each of the sim's objects comes from and, unless they stand upright, how
+/// `placement` placed them.
+fn log_sim_objects(src: &SimSource, placement: dexrig_capture::sim::Placement) {
+    for (i, source) in src.scene().object_sources().iter().enumerate() {
+        tracing::info!("sim object {i}: {}", source);
+    }
+    if placement.mode != dexrig_capture::sim::ObjectsPose::Upright {
+        for (i, how) in src.scene().placed().iter().enumerate() {
+            tracing::info!(
+                "sim object {i} placed ({}, seed {}): {how:?}",
+                placement.mode.name(),
+                placement.seed
+            );
         }
-        SourceKind::V4l => {
-            let Some(serial) = &s.serial else {
-                bail!("--source v4l needs --serial S (or --rig-file with --camera N); see --help for listing serials");
-            };
-            let fps = s.fps.round();
-            if (fps - s.fps).abs() > 1e-9 || fps > f64::from(u32::MAX) {
+    }
+}
+
+/// `--source v4l`: the RealSense of `--serial`, at the settings' size and (integer) frame
+/// rate, found under `--sysfs-root`/`--dev-root` or opened at `--device`.
+fn build_v4l(args: &Args, s: &Settings) -> anyhow::Result<Built> {
+    let Some(serial) = &s.serial else {
+        bail!("--source v4l needs --serial S (or --rig-file with --camera N); see --help for listing serials");
+    };
+    let fps = s.fps.round();
+    if (fps - s.fps).abs() > 1e-9 || fps > f64::from(u32::MAX) {
+        bail!(
+            "--source v4l: --fps {} must be an integer camera mode",
+            s.fps
+        );
+    }
+    let mut cfg = V4lConfig::new(serial);
+    cfg.width = s.width;
+    cfg.height = s.height;
+    cfg.fps = fps as u32;
+    cfg.metadata = !args.no_metadata;
+    cfg.device = args.device.clone();
+    cfg.roots = DiscoveryRoots {
+        sysfs: args.sysfs_root.clone(),
+        dev: args.dev_root.clone(),
+    };
+    Ok((
+        Box::new(V4lSource::new(cfg)),
+        s.camera_index.unwrap_or(0),
+        None,
+    ))
+}
+
+/// `--source dexycb`: one camera of `--sequence`, by serial or by index in its meta.yml's
+/// serials.
+fn build_dexycb(args: &Args, s: &Settings) -> anyhow::Result<Built> {
+    let Some(seq) = &args.sequence else {
+        bail!("--source dexycb needs --sequence DIR (the folder with meta.yml)");
+    };
+    let serial = match &s.serial {
+        Some(x) => x.clone(),
+        None => {
+            let p = seq.join("meta.yml");
+            let meta = load_meta(&p)?;
+            let n = s.camera_index.unwrap_or(0) as usize;
+            let Some(x) = meta.serials.get(n) else {
                 bail!(
-                    "--source v4l: --fps {} must be an integer camera mode",
-                    s.fps
+                    "{}: --camera {n}, but the sequence has {} cameras ({})",
+                    p.display(),
+                    meta.serials.len(),
+                    meta.serials.join(", ")
                 );
-            }
-            let mut cfg = V4lConfig::new(serial);
-            cfg.width = s.width;
-            cfg.height = s.height;
-            cfg.fps = fps as u32;
-            cfg.metadata = !args.no_metadata;
-            cfg.device = args.device.clone();
-            cfg.roots = DiscoveryRoots {
-                sysfs: args.sysfs_root.clone(),
-                dev: args.dev_root.clone(),
             };
-            (
-                Box::new(V4lSource::new(cfg)),
-                s.camera_index.unwrap_or(0),
-                None,
-            )
+            x.clone()
         }
-        SourceKind::Dexycb => {
-            let Some(seq) = &args.sequence else {
-                bail!("--source dexycb needs --sequence DIR (the folder with meta.yml)");
-            };
-            let serial = match &s.serial {
-                Some(x) => x.clone(),
-                None => {
-                    let p = seq.join("meta.yml");
-                    let meta = load_meta(&p)?;
-                    let n = s.camera_index.unwrap_or(0) as usize;
-                    let Some(x) = meta.serials.get(n) else {
-                        bail!(
-                            "{}: --camera {n}, but the sequence has {} cameras ({})",
-                            p.display(),
-                            meta.serials.len(),
-                            meta.serials.join(", ")
-                        );
-                    };
-                    x.clone()
-                }
-            };
-            let mut cfg = DexYcbConfig::new(seq, &serial);
-            cfg.calibration = args.calibration.clone();
-            cfg.width = s.width;
-            cfg.height = s.height;
-            cfg.fps = s.fps;
-            cfg.looping = args.looping;
-            cfg.truth = args.publish_truth;
-            let src = DexYcbSource::open(cfg)?;
-            let index = s
-                .camera_index
-                .unwrap_or(u32::try_from(src.camera_index()).unwrap_or(0));
-            (Box::new(src), index, None)
-        }
-    })
+    };
+    let mut cfg = DexYcbConfig::new(seq, &serial);
+    cfg.calibration = args.calibration.clone();
+    cfg.width = s.width;
+    cfg.height = s.height;
+    cfg.fps = s.fps;
+    cfg.looping = args.looping;
+    cfg.truth = args.publish_truth;
+    let src = DexYcbSource::open(cfg)?;
+    let index = s
+        .camera_index
+        .unwrap_or(u32::try_from(src.camera_index()).unwrap_or(0));
+    Ok((Box::new(src), index, None))
 }
 
 /// How long after SIGINT/SIGTERM the process may take to stop cleanly before it exits anyway

@@ -502,70 +502,72 @@ pub struct ReplaySource {
     stop: Arc<AtomicBool>,
 }
 
-impl ReplaySource {
-    /// Opens the recording and scans it (see the module docs): picks the camera, checks its
-    /// calibration and every depth frame's encoding and size.
+/// The camera to replay, as `(serial, index)`: `cfg.serial`, or else the `cfg.camera`-th
+/// (default 0) of the serials with depth frames in the scan `sc`, sorted; the index is the
+/// serial's place among them. `name`: the recording, for the errors.
+///
+/// # Errors
+/// [`ReplayError::NoDepth`] when no camera has depth frames, [`ReplayError::Serial`] for a
+/// serial or camera index not in the recording (listing the serials found).
+fn pick_camera(sc: &Scan, cfg: &ReplayConfig, name: &str) -> Result<(String, usize), ReplayError> {
+    if sc.cameras.values().all(|c| c.frames.is_empty()) {
+        return Err(ReplayError::NoDepth { path: name.into() });
+    }
+    let found = sc
+        .cameras
+        .iter()
+        .filter(|(_, c)| !c.frames.is_empty())
+        .map(|(s, _)| s.clone())
+        .collect::<Vec<_>>();
+    let serial = match &cfg.serial {
+        Some(s) => s.clone(),
+        None => {
+            let n = cfg.camera.unwrap_or(0);
+            found.get(n).cloned().ok_or_else(|| ReplayError::Serial {
+                path: name.into(),
+                what: format!("camera {n}"),
+                found: found.join(", "),
+            })?
+        }
+    };
+    let Some(camera_index) = found.iter().position(|s| *s == serial) else {
+        return Err(ReplayError::Serial {
+            path: name.into(),
+            what: format!("serial {serial}"),
+            found: found.join(", "),
+        });
+    };
+    Ok((serial, camera_index))
+}
+
+impl Camera {
+    /// The frame size (`(width, height)`, px) of camera `serial` of recording `name`: its
+    /// calibration's, else (with a warning) its first depth frame's. The first problem the
+    /// scan found with a frame is taken out here and returned as the error.
     ///
     /// # Errors
-    /// Every [`ReplayError`]: a missing or unreadable file, not an MCAP, no depth topics, an
-    /// unknown serial or camera index (listing the serials found), a frame that is not 16UC1
-    /// or not width×height×2 bytes, undecodable messages, a bad speed.
-    pub fn open(cfg: ReplayConfig) -> Result<Self, ReplayError> {
-        if let Pacing::Speed(s) = cfg.pacing {
-            if !(MIN_SPEED..=MAX_SPEED).contains(&s) {
-                return Err(ReplayError::Speed(s));
-            }
-        }
-        let name = cfg.recording.display().to_string();
-        let mut sc = scan(&cfg.recording, cfg.truth, cfg.serial.as_deref())?;
-        if sc.cameras.values().all(|c| c.frames.is_empty()) {
-            return Err(ReplayError::NoDepth { path: name });
-        }
-        let found = sc
-            .cameras
-            .iter()
-            .filter(|(_, c)| !c.frames.is_empty())
-            .map(|(s, _)| s.clone())
-            .collect::<Vec<_>>();
-        let serial = match &cfg.serial {
-            Some(s) => s.clone(),
-            None => {
-                let n = cfg.camera.unwrap_or(0);
-                found.get(n).cloned().ok_or_else(|| ReplayError::Serial {
-                    path: name.clone(),
-                    what: format!("camera {n}"),
-                    found: found.join(", "),
-                })?
-            }
+    /// [`ReplayError::Message`] on the depth topic: a frame that did not check out, a first
+    /// frame whose size is not the calibration's, a zero size, or more than `MAX_PIXELS`.
+    fn frame_size(&mut self, name: &str, serial: &str) -> Result<(u32, u32), ReplayError> {
+        let topic = rec::depth_topic(serial);
+        let bad = |index: usize, message: String| ReplayError::Message {
+            path: name.into(),
+            topic: topic.clone(),
+            index,
+            message,
         };
-        let Some(camera_index) = found.iter().position(|s| *s == serial) else {
-            return Err(ReplayError::Serial {
-                path: name,
-                what: format!("serial {serial}"),
-                found: found.join(", "),
-            });
-        };
-        let cam = sc.cameras.remove(&serial).unwrap_or_default();
-        let topic = rec::depth_topic(&serial);
-        if let Some((index, message)) = cam.problem {
-            return Err(ReplayError::Message {
-                path: name,
-                topic,
-                index,
-                message,
-            });
+        if let Some((index, message)) = self.problem.take() {
+            return Err(bad(index, message));
         }
-        if let (Some(c), Some(f)) = (cam.calibration, cam.first_size) {
+        if let (Some(c), Some(f)) = (self.calibration, self.first_size) {
             if c != f {
-                return Err(ReplayError::Message {
-                    path: name,
-                    topic,
-                    index: 0,
-                    message: format!("{}x{}; the calibration is {}x{}", f.0, f.1, c.0, c.1),
-                });
+                return Err(bad(
+                    0,
+                    format!("{}x{}; the calibration is {}x{}", f.0, f.1, c.0, c.1),
+                ));
             }
         }
-        let (width, height) = match (cam.calibration, cam.first_size) {
+        let (width, height) = match (self.calibration, self.first_size) {
             (Some(c), _) => c,
             (None, Some(f)) => {
                 tracing::warn!(file = %name, camera = %serial, "no /cam/{serial}/calibration; using the depth frames' size {}x{}", f.0, f.1);
@@ -574,42 +576,72 @@ impl ReplaySource {
             (None, None) => (0, 0),
         };
         if width == 0 || height == 0 {
-            return Err(ReplayError::Message {
-                path: name,
-                topic,
-                index: 0,
-                message: format!("size {width}x{height}"),
-            });
+            return Err(bad(0, format!("size {width}x{height}")));
         }
         if u64::from(width) * u64::from(height) > dexrig_ipc_schema::MAX_PIXELS as u64 {
-            return Err(ReplayError::Message {
-                path: name,
-                topic,
-                index: 0,
-                message: format!(
+            return Err(bad(
+                0,
+                format!(
                     "size {width}x{height}: more than the {} pixels a frame may have",
                     dexrig_ipc_schema::MAX_PIXELS
                 ),
-            });
+            ));
         }
-        let mut frames = cam.frames;
-        if sc.truncated.is_some() && frames.iter().any(|f| sc.slots.contains_key(&f.set_ns)) {
-            // Frame sets whose /fit/poses (the slot) was lost with a damaged chunk or cut off
-            // with the file (not written yet): drop them rather than give them made-up
-            // counters.
-            frames.retain(|f| sc.slots.contains_key(&f.set_ns));
-        }
-        if let Some(why) = &sc.truncated {
-            tracing::warn!(file = %name, camera = %serial, frames = frames.len(), "the recording is damaged or cut short ({why}); replaying the {} readable frames", frames.len());
-        }
-        let slots: Option<Vec<u64>> = frames
-            .iter()
-            .map(|f| sc.slots.get(&f.set_ns).copied())
-            .collect();
-        let counters = match slots {
-            Some(s) if s.windows(2).all(|w| w[1] > w[0]) => s,
-            _ => (0..frames.len() as u64).collect(),
-        };
+        Ok((width, height))
+    }
+}
+
+/// The frames of camera `serial` (of recording `name`) that can be replayed: in a damaged or
+/// cut recording with frame slots, those whose frame set still has its slot in the scan
+/// `sc`; warns when the recording is damaged.
+fn readable_frames(
+    mut frames: Vec<FrameIndex>,
+    sc: &Scan,
+    name: &str,
+    serial: &str,
+) -> Vec<FrameIndex> {
+    if sc.truncated.is_some() && frames.iter().any(|f| sc.slots.contains_key(&f.set_ns)) {
+        // Frame sets whose /fit/poses (the slot) was lost with a damaged chunk or cut off
+        // with the file (not written yet): drop them rather than give them made-up
+        // counters.
+        frames.retain(|f| sc.slots.contains_key(&f.set_ns));
+    }
+    if let Some(why) = &sc.truncated {
+        tracing::warn!(file = %name, camera = %serial, frames = frames.len(), "the recording is damaged or cut short ({why}); replaying the {} readable frames", frames.len());
+    }
+    frames
+}
+
+/// The frame counters of one pass (see the module docs): the recorded frame slots of
+/// `frames` (frame set capture time, Unix ns → slot) when every frame has one and they
+/// rise, else the frames' indices.
+fn frame_counters(frames: &[FrameIndex], slots: &HashMap<u64, u64>) -> Vec<u64> {
+    let slots: Option<Vec<u64>> = frames
+        .iter()
+        .map(|f| slots.get(&f.set_ns).copied())
+        .collect();
+    match slots {
+        Some(s) if s.windows(2).all(|w| w[1] > w[0]) => s,
+        _ => (0..frames.len() as u64).collect(),
+    }
+}
+
+/// The pace of a replayed camera, from its frames and their counters.
+struct Timing {
+    /// Counter increase per pass.
+    span: u64,
+    /// Frame rate (Hz, 0.1–1000): counters per second of capture time, else 30.
+    fps: f64,
+    /// The recording's first depth capture time, of any camera (Unix ns).
+    first_ns: u64,
+    /// Recording length per pass (ns): last capture − first (of any camera) + one frame
+    /// period.
+    loop_ns: u64,
+}
+
+impl Timing {
+    /// The timing of `frames` (with their `counters`) in the recording scanned as `sc`.
+    fn of(frames: &[FrameIndex], counters: &[u64], sc: &Scan) -> Self {
         let (c0, c1) = (
             counters.first().copied().unwrap_or(0),
             counters.last().copied().unwrap_or(0),
@@ -630,15 +662,57 @@ impl ReplaySource {
             .max(t1)
             .saturating_sub(first_ns)
             .saturating_add((1e9 / fps).round() as u64);
-        let truths = if cfg.truth {
-            let t = std::mem::take(&mut sc.truths);
-            if t.is_empty() {
-                tracing::warn!(file = %name, "no /truth/poses in the recording: no truth to publish");
+        Self {
+            span,
+            fps,
+            first_ns,
+            loop_ns,
+        }
+    }
+}
+
+/// The truth messages of the scan `sc` (frame set capture time, Unix ns → truth) when
+/// `truth` is asked for, with a warning naming recording `name` when it has none; else none.
+fn take_truths(truth: bool, sc: &mut Scan, name: &str) -> HashMap<u64, TruthMessage> {
+    if truth {
+        let t = std::mem::take(&mut sc.truths);
+        if t.is_empty() {
+            tracing::warn!(file = %name, "no /truth/poses in the recording: no truth to publish");
+        }
+        t
+    } else {
+        HashMap::new()
+    }
+}
+
+impl ReplaySource {
+    /// Opens the recording and scans it (see the module docs): picks the camera, checks its
+    /// calibration and every depth frame's encoding and size.
+    ///
+    /// # Errors
+    /// Every [`ReplayError`]: a missing or unreadable file, not an MCAP, no depth topics, an
+    /// unknown serial or camera index (listing the serials found), a frame that is not 16UC1
+    /// or not width×height×2 bytes, undecodable messages, a bad speed.
+    pub fn open(cfg: ReplayConfig) -> Result<Self, ReplayError> {
+        if let Pacing::Speed(s) = cfg.pacing {
+            if !(MIN_SPEED..=MAX_SPEED).contains(&s) {
+                return Err(ReplayError::Speed(s));
             }
-            t
-        } else {
-            HashMap::new()
-        };
+        }
+        let name = cfg.recording.display().to_string();
+        let mut sc = scan(&cfg.recording, cfg.truth, cfg.serial.as_deref())?;
+        let (serial, camera_index) = pick_camera(&sc, &cfg, &name)?;
+        let mut cam = sc.cameras.remove(&serial).unwrap_or_default();
+        let (width, height) = cam.frame_size(&name, &serial)?;
+        let frames = readable_frames(cam.frames, &sc, &name, &serial);
+        let counters = frame_counters(&frames, &sc.slots);
+        let Timing {
+            span,
+            fps,
+            first_ns,
+            loop_ns,
+        } = Timing::of(&frames, &counters, &sc);
+        let truths = take_truths(cfg.truth, &mut sc, &name);
         tracing::info!(file = %name, camera = %serial, frames = frames.len(), width, height, fps, "replaying");
         Ok(Self {
             serial,

@@ -229,172 +229,229 @@ pub(crate) fn parse_body(op: u8, buf: &[u8], declared: usize, exact: bool) -> PR
     use mcap::records::op;
     let mut c = Cur::new(buf, declared);
     let body = match op {
-        op::HEADER => {
-            let profile = c.string()?;
-            let _library = c.string()?;
-            Body::Header { profile }
-        }
-        op::FOOTER => {
-            if declared != 20 {
-                return Err(PErr::Bad("footer record is not 20 bytes"));
-            }
-            c.u64()?;
-            c.u64()?;
-            c.u32()?;
-            Body::Footer
-        }
-        op::SCHEMA => {
-            let id = c.u16()?;
-            let name = c.string()?;
-            let encoding = c.string()?;
-            let data = c.bytes_u32()?;
-            Body::Schema {
-                id,
-                name,
-                encoding,
-                data,
-            }
-        }
-        op::CHANNEL => {
-            let id = c.u16()?;
-            let schema_id = c.u16()?;
-            let topic = c.string()?;
-            let message_encoding = c.string()?;
-            let metadata = c.string_map()?;
-            Body::Channel(Channel {
-                id,
-                schema_id,
-                topic,
-                message_encoding,
-                metadata,
-            })
-        }
-        op::MESSAGE => {
-            let header = MessageHeader {
-                channel_id: c.u16()?,
-                sequence: c.u32()?,
-                log_time: c.u64()?,
-                publish_time: c.u64()?,
-            };
-            let n = c.left();
-            let data = c.take(n)?;
-            Body::Message { header, data }
-        }
-        op::CHUNK => {
-            let head = chunk_head(&mut c)?;
-            let (uncompressed_size, records_len) = (head.uncompressed_size, head.records_len);
-            // The records must fill the rest of the body exactly (trailing fields would
-            // come after them; no writer adds any, and a mismatch here is the strongest
-            // sign of a corrupt or false chunk header).
-            if records_len != c.left() as u64 {
-                return Err(PErr::Bad(
-                    "chunk records length does not match the record length",
-                ));
-            }
-            if head.compression.is_empty() && records_len != uncompressed_size {
-                return Err(PErr::Bad(
-                    "uncompressed chunk's size does not match its records length",
-                ));
-            }
-            let records = c.take(c.left())?;
-            Body::Chunk { head, records }
-        }
-        op::MESSAGE_INDEX => {
-            let channel_id = c.u16()?;
-            let entries = c.fixed_entries(16)?;
-            Body::MessageIndex {
-                channel_id,
-                entries,
-            }
-        }
-        op::CHUNK_INDEX => {
-            for _ in 0..4 {
-                c.u64()?;
-            }
-            c.fixed_entries(10)?;
-            c.u64()?;
-            c.string()?;
-            c.u64()?;
-            c.u64()?;
-            Body::Index
-        }
-        op::ATTACHMENT => {
-            let log_time = c.u64()?;
-            let create_time = c.u64()?;
-            let name = c.string()?;
-            let media_type = c.string()?;
-            let data = c.bytes_u64()?;
-            let crc_at = c.pos;
-            let crc = c.u32()?;
-            if crc != 0 {
-                let covered = buf.get(..crc_at).ok_or(PErr::Short)?;
-                if crc32fast::hash(covered) != crc {
-                    return Err(PErr::Bad("attachment crc mismatch"));
-                }
-            }
-            Body::Attachment {
-                log_time,
-                create_time,
-                name,
-                media_type,
-                data,
-                crc,
-            }
-        }
-        op::ATTACHMENT_INDEX => {
-            for _ in 0..5 {
-                c.u64()?;
-            }
-            c.string()?;
-            c.string()?;
-            Body::Index
-        }
-        op::STATISTICS => {
-            let message_count = c.u64()?;
-            let _schema_count = c.u16()?;
-            let _channel_count = c.u32()?;
-            let _attachment_count = c.u32()?;
-            let _metadata_count = c.u32()?;
-            let chunk_count = c.u32()?;
-            let _start = c.u64()?;
-            let _end = c.u64()?;
-            c.fixed_entries(10)?;
-            Body::Statistics {
-                message_count,
-                chunk_count,
-            }
-        }
-        op::METADATA => {
-            let name = c.string()?;
-            let metadata = c.string_map()?;
-            Body::Metadata(Metadata { name, metadata })
-        }
-        op::METADATA_INDEX => {
-            c.u64()?;
-            c.u64()?;
-            c.string()?;
-            Body::Index
-        }
-        op::SUMMARY_OFFSET => {
-            let group = c.u8()?;
-            if !(op::HEADER..=op::DATA_END).contains(&group) && group < 0x80 {
-                return Err(PErr::Bad("summary offset names an invalid opcode"));
-            }
-            c.u64()?;
-            c.u64()?;
-            Body::Index
-        }
-        op::DATA_END => {
-            if declared < 4 {
-                return Err(PErr::Bad("data end record is too short"));
-            }
-            c.u32()?;
-            Body::Index
-        }
+        op::HEADER => header_body(&mut c)?,
+        op::FOOTER => footer_body(&mut c, declared)?,
+        op::SCHEMA => schema_body(&mut c)?,
+        op::CHANNEL => channel_body(&mut c)?,
+        op::MESSAGE => message_body(&mut c)?,
+        op::CHUNK => chunk_body(&mut c)?,
+        op::MESSAGE_INDEX => message_index_body(&mut c)?,
+        op::CHUNK_INDEX => chunk_index_body(&mut c)?,
+        op::ATTACHMENT => attachment_body(&mut c, buf)?,
+        op::ATTACHMENT_INDEX => attachment_index_body(&mut c)?,
+        op::STATISTICS => statistics_body(&mut c)?,
+        op::METADATA => metadata_body(&mut c)?,
+        op::METADATA_INDEX => metadata_index_body(&mut c)?,
+        op::SUMMARY_OFFSET => summary_offset_body(&mut c)?,
+        op::DATA_END => data_end_body(&mut c, declared)?,
         _ => return Err(PErr::Bad("not a known opcode")),
     };
     c.finish(exact)?;
     Ok(body)
+}
+
+/// A Header body: profile and library strings (the library is not kept).
+fn header_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let profile = c.string()?;
+    let _library = c.string()?;
+    Ok(Body::Header { profile })
+}
+
+/// A Footer body, which must be exactly 20 bytes (`declared`, the body's declared length):
+/// summary start, summary offset start (file offsets) and summary CRC, read and dropped.
+fn footer_body<'a>(c: &mut Cur<'a>, declared: usize) -> PResult<Body<'a>> {
+    if declared != 20 {
+        return Err(PErr::Bad("footer record is not 20 bytes"));
+    }
+    c.u64()?;
+    c.u64()?;
+    c.u32()?;
+    Ok(Body::Footer)
+}
+
+/// A Schema body: id, name, encoding and `uint32` length-prefixed data (borrowed).
+fn schema_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let id = c.u16()?;
+    let name = c.string()?;
+    let encoding = c.string()?;
+    let data = c.bytes_u32()?;
+    Ok(Body::Schema {
+        id,
+        name,
+        encoding,
+        data,
+    })
+}
+
+/// A Channel body: id, schema id, topic, message encoding and metadata map.
+fn channel_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let id = c.u16()?;
+    let schema_id = c.u16()?;
+    let topic = c.string()?;
+    let message_encoding = c.string()?;
+    let metadata = c.string_map()?;
+    Ok(Body::Channel(Channel {
+        id,
+        schema_id,
+        topic,
+        message_encoding,
+        metadata,
+    }))
+}
+
+/// A Message body: its header (log and publish times in ns), then data filling the rest of
+/// the declared body (borrowed).
+fn message_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let header = MessageHeader {
+        channel_id: c.u16()?,
+        sequence: c.u32()?,
+        log_time: c.u64()?,
+        publish_time: c.u64()?,
+    };
+    let n = c.left();
+    let data = c.take(n)?;
+    Ok(Body::Message { header, data })
+}
+
+/// A Chunk body: its head ([`chunk_head`]), then records (borrowed) that must fill the rest
+/// of the declared body exactly, and for an uncompressed chunk match its uncompressed size.
+fn chunk_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let head = chunk_head(c)?;
+    let (uncompressed_size, records_len) = (head.uncompressed_size, head.records_len);
+    // The records must fill the rest of the body exactly (trailing fields would
+    // come after them; no writer adds any, and a mismatch here is the strongest
+    // sign of a corrupt or false chunk header).
+    if records_len != c.left() as u64 {
+        return Err(PErr::Bad(
+            "chunk records length does not match the record length",
+        ));
+    }
+    if head.compression.is_empty() && records_len != uncompressed_size {
+        return Err(PErr::Bad(
+            "uncompressed chunk's size does not match its records length",
+        ));
+    }
+    let records = c.take(c.left())?;
+    Ok(Body::Chunk { head, records })
+}
+
+/// A Message Index body: channel id and a map of 16-byte (log time, offset) entries,
+/// counted.
+fn message_index_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let channel_id = c.u16()?;
+    let entries = c.fixed_entries(16)?;
+    Ok(Body::MessageIndex {
+        channel_id,
+        entries,
+    })
+}
+
+/// A Chunk Index body, checked field by field: message start/end times, chunk start
+/// offset and length, the 10-byte message index offsets map, message index length,
+/// compression, compressed and uncompressed sizes.
+fn chunk_index_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    for _ in 0..4 {
+        c.u64()?;
+    }
+    c.fixed_entries(10)?;
+    c.u64()?;
+    c.string()?;
+    c.u64()?;
+    c.u64()?;
+    Ok(Body::Index)
+}
+
+/// An Attachment body: log and create times (ns), name, media type, `uint64`
+/// length-prefixed data (borrowed) and CRC. A non-zero CRC is checked against the bytes of
+/// `buf` (the body prefix the cursor reads) before it.
+fn attachment_body<'a>(c: &mut Cur<'a>, buf: &[u8]) -> PResult<Body<'a>> {
+    let log_time = c.u64()?;
+    let create_time = c.u64()?;
+    let name = c.string()?;
+    let media_type = c.string()?;
+    let data = c.bytes_u64()?;
+    let crc_at = c.pos;
+    let crc = c.u32()?;
+    if crc != 0 {
+        let covered = buf.get(..crc_at).ok_or(PErr::Short)?;
+        if crc32fast::hash(covered) != crc {
+            return Err(PErr::Bad("attachment crc mismatch"));
+        }
+    }
+    Ok(Body::Attachment {
+        log_time,
+        create_time,
+        name,
+        media_type,
+        data,
+        crc,
+    })
+}
+
+/// An Attachment Index body, checked field by field: offset, length, log and create times,
+/// data size, name and media type.
+fn attachment_index_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    for _ in 0..5 {
+        c.u64()?;
+    }
+    c.string()?;
+    c.string()?;
+    Ok(Body::Index)
+}
+
+/// A Statistics body: the message and chunk counts are kept; the other counts, the
+/// message start/end times and the 10-byte channel message counts map are checked.
+fn statistics_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let message_count = c.u64()?;
+    let _schema_count = c.u16()?;
+    let _channel_count = c.u32()?;
+    let _attachment_count = c.u32()?;
+    let _metadata_count = c.u32()?;
+    let chunk_count = c.u32()?;
+    let _start = c.u64()?;
+    let _end = c.u64()?;
+    c.fixed_entries(10)?;
+    Ok(Body::Statistics {
+        message_count,
+        chunk_count,
+    })
+}
+
+/// A Metadata body: name and string map.
+fn metadata_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    let name = c.string()?;
+    let metadata = c.string_map()?;
+    Ok(Body::Metadata(Metadata { name, metadata }))
+}
+
+/// A Metadata Index body, checked field by field: offset, length and name.
+fn metadata_index_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    c.u64()?;
+    c.u64()?;
+    c.string()?;
+    Ok(Body::Index)
+}
+
+/// A Summary Offset body: group opcode (a known one or a private one, 0x80 and up), then
+/// group start and length.
+fn summary_offset_body<'a>(c: &mut Cur<'a>) -> PResult<Body<'a>> {
+    use mcap::records::op;
+    let group = c.u8()?;
+    if !(op::HEADER..=op::DATA_END).contains(&group) && group < 0x80 {
+        return Err(PErr::Bad("summary offset names an invalid opcode"));
+    }
+    c.u64()?;
+    c.u64()?;
+    Ok(Body::Index)
+}
+
+/// A Data End body (`declared` bytes, at least 4): the data section CRC, checked for room.
+fn data_end_body<'a>(c: &mut Cur<'a>, declared: usize) -> PResult<Body<'a>> {
+    if declared < 4 {
+        return Err(PErr::Bad("data end record is too short"));
+    }
+    c.u32()?;
+    Ok(Body::Index)
 }
 
 #[cfg(test)]

@@ -104,6 +104,34 @@ enum Outcome {
     Reject(Cow<'static, str>),
 }
 
+impl Outcome {
+    /// A rejection for a fixed reason.
+    fn reject(why: &'static str) -> Self {
+        Outcome::Reject(Cow::Borrowed(why))
+    }
+}
+
+/// A step of [`Salvager::try_record`]: `Ok(Err(outcome))` settles the candidate record
+/// with that outcome (the later steps are skipped); `Err` is an I/O error reading the input.
+type Step<T> = io::Result<Result<T, Outcome>>;
+
+/// A candidate record whose extent and opcode passed [`Salvager::candidate`]: what the
+/// later steps of [`Salvager::try_record`] check it by.
+struct Candidate {
+    /// Opcode, a known one (0x01..=0x0F).
+    opcode: u8,
+    /// Declared body length (bytes).
+    rec_len: u64,
+    /// `rec_len` as a `usize`.
+    rl: usize,
+    /// File offset of the body (just after the 9-byte record header).
+    body_off: u64,
+    /// File offset just past the body (inside the file, or at its end).
+    end: u64,
+    /// Read inside an unreadable stretch: the stricter checks apply.
+    resync: bool,
+}
+
 /// Message Index records after a chunk: whose they are.
 #[derive(Default)]
 struct Group {
@@ -608,6 +636,10 @@ impl<R: Read + Seek> Salvager<R> {
         self.report.chunks_lost += 1;
     }
 
+    /// Reads the candidate record at file offset `pos` (opcode `opcode`, declared body
+    /// length `rec_len` bytes): its extent and opcode ([`Salvager::candidate`]), its body
+    /// ([`Salvager::load_body`]), then what it holds ([`Salvager::accept`]). With `resync`
+    /// (inside an unreadable stretch) the stricter checks apply.
     fn try_record(
         &mut self,
         pos: u64,
@@ -615,100 +647,158 @@ impl<R: Read + Seek> Salvager<R> {
         rec_len: u64,
         resync: bool,
     ) -> io::Result<Outcome> {
-        let reject = |s: &'static str| Ok(Outcome::Reject(Cow::Borrowed(s)));
+        let cand = match self.candidate(pos, opcode, rec_len, resync)? {
+            Ok(cand) => cand,
+            Err(outcome) => return Ok(outcome),
+        };
+        let (body, exact) = match self.load_body(&cand)? {
+            Ok(loaded) => loaded,
+            Err(outcome) => return Ok(outcome),
+        };
+        let parsed = match parse_body(opcode, &body, cand.rl, exact) {
+            Ok(b) => b,
+            Err(PErr::Bad(why)) => return Ok(Outcome::reject(why)),
+            Err(PErr::Short) => return Ok(Outcome::reject("record body is short")),
+        };
+        if resync && !plausible_after_resync(&parsed) {
+            return Ok(Outcome::reject("implausible record"));
+        }
+        self.accept(&cand, parsed)
+    }
+
+    /// The first checks of a candidate record, from its 9-byte header alone: its body
+    /// (`rec_len` bytes after file offset `pos + 9`) must lie inside the file and fit in a
+    /// `usize`, and its opcode must be a known one; a private record (0x80 and up) is
+    /// accepted here when a record plausibly follows it. A chunk cut off by the end of the
+    /// file is salvaged as far as it goes ([`Salvager::salvage_cut_chunk`]) before it is
+    /// rejected.
+    fn candidate(&mut self, pos: u64, opcode: u8, rec_len: u64, resync: bool) -> Step<Candidate> {
         let body_off = pos + 9;
         let remaining = self.src.len() - body_off;
         if rec_len > remaining {
             if resync {
-                return reject("");
+                return Ok(Err(Outcome::reject("")));
             }
             if opcode == op::CHUNK {
                 // The chunk the writer was in when it died (its length is still the
                 // placeholder), or one cut short.
                 self.salvage_cut_chunk(pos, rec_len)?;
             }
-            return Ok(Outcome::Reject(Cow::Owned(format!(
+            return Ok(Err(Outcome::Reject(Cow::Owned(format!(
                 "record (opcode 0x{opcode:02x}) claims {rec_len} bytes, past the end of the file"
-            ))));
+            )))));
         }
         let end = body_off + rec_len;
         let Ok(rl) = usize::try_from(rec_len) else {
-            return reject("record too large for this machine");
+            return Ok(Err(Outcome::reject("record too large for this machine")));
         };
         if !(op::HEADER..=op::DATA_END).contains(&opcode) {
             if opcode >= 0x80 && !resync && self.next_plausible(end, true)? {
-                return Ok(Outcome::Accept(end, Accepted::Private(opcode)));
+                return Ok(Err(Outcome::Accept(end, Accepted::Private(opcode))));
             }
-            return Ok(Outcome::Reject(Cow::Owned(format!(
+            return Ok(Err(Outcome::Reject(Cow::Owned(format!(
                 "invalid opcode 0x{opcode:02x}"
-            ))));
+            )))));
         }
-        let prefix = self.src.peek(body_off, PREFIX.min(rl))?.to_vec();
-        // Exact: no bytes after the known fields. Spec-wise records may grow trailing
-        // fields, so this is demanded only where a record's end is in doubt.
+        Ok(Ok(Candidate {
+            opcode,
+            rec_len,
+            rl,
+            body_off,
+            end,
+            resync,
+        }))
+    }
+
+    /// The candidate's body and whether its fields must fill it exactly. The header fields
+    /// are first checked from a prefix of at most [`PREFIX`] bytes
+    /// ([`Salvager::check_prefix`]); only then is a longer body read whole, and never one
+    /// over [`MAX_RECORD_LEN`] (a plausible chunk that long is counted as lost).
+    fn load_body(&mut self, cand: &Candidate) -> Step<(Vec<u8>, bool)> {
+        let prefix = self.src.peek(cand.body_off, PREFIX.min(cand.rl))?.to_vec();
+        let (whole, exact) = match self.check_prefix(cand, &prefix)? {
+            Ok(checked) => checked,
+            Err(outcome) => return Ok(Err(outcome)),
+        };
+        if whole {
+            return Ok(Ok((prefix, exact)));
+        }
+        if cand.rec_len > MAX_RECORD_LEN {
+            if cand.opcode == op::CHUNK && self.next_plausible(cand.end, false)? {
+                return Ok(Err(Outcome::LostChunk(
+                    cand.end,
+                    format!(
+                        "chunk of {} bytes is over the {MAX_RECORD_LEN}-byte limit",
+                        cand.rec_len
+                    ),
+                )));
+            }
+            return Ok(Err(Outcome::reject("record too large to load")));
+        }
+        match self.src.read_vec(cand.body_off, cand.rl) {
+            Ok(v) => Ok(Ok((v, exact))),
+            Err(e) if e.kind() == io::ErrorKind::OutOfMemory => {
+                Ok(Err(Outcome::reject("record too large to load")))
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Checks the candidate's header fields in `prefix` (the first bytes of its body) and
+    /// what follows its end: `(whole, exact)`, whether the prefix already holds the whole
+    /// body and whether its fields must fill it exactly. Exact: no bytes after the known
+    /// fields. Spec-wise records may grow trailing fields, so this is demanded only where a
+    /// record's end is in doubt (while resyncing, or when no record follows it).
+    fn check_prefix(&mut self, cand: &Candidate, prefix: &[u8]) -> Step<(bool, bool)> {
+        let (opcode, rl, end, resync) = (cand.opcode, cand.rl, cand.end, cand.resync);
         let mut exact = resync;
-        let mut pre = parse_body(opcode, &prefix, rl, exact).map(|_| ());
+        let mut pre = parse_body(opcode, prefix, rl, exact).map(|_| ());
         if let Err(PErr::Bad(why)) = pre {
-            return reject(why);
+            return Ok(Err(Outcome::reject(why)));
         }
         match opcode {
             op::MESSAGE => {
                 // A message has no structure to check its length against: what follows it
                 // must be a record.
-                let cid = le_u16(&prefix, 0).unwrap_or(0);
+                let cid = le_u16(prefix, 0).unwrap_or(0);
                 if resync && !self.knows_channel(cid) {
-                    return reject("message on an unknown channel");
+                    return Ok(Err(Outcome::reject("message on an unknown channel")));
                 }
                 if !self.next_plausible(end, true)? {
-                    return reject("no record starts where this message ends");
+                    return Ok(Err(Outcome::reject(
+                        "no record starts where this message ends",
+                    )));
                 }
             }
             op::CHUNK | op::ATTACHMENT => {}
             _ => {
                 if !self.next_plausible(end, false)? {
                     if resync {
-                        return reject("no record starts where this record ends");
+                        return Ok(Err(Outcome::reject(
+                            "no record starts where this record ends",
+                        )));
                     }
                     // What follows is damaged; this record still stands if its fields fill
                     // it exactly.
                     exact = true;
-                    pre = parse_body(opcode, &prefix, rl, exact).map(|_| ());
+                    pre = parse_body(opcode, prefix, rl, exact).map(|_| ());
                     if let Err(PErr::Bad(why)) = pre {
-                        return reject(why);
+                        return Ok(Err(Outcome::reject(why)));
                     }
                 }
             }
         }
-        let body = if pre.is_ok() {
-            prefix
-        } else if rec_len > MAX_RECORD_LEN {
-            if opcode == op::CHUNK && self.next_plausible(end, false)? {
-                return Ok(Outcome::LostChunk(
-                    end,
-                    format!("chunk of {rec_len} bytes is over the {MAX_RECORD_LEN}-byte limit"),
-                ));
-            }
-            return reject("record too large to load");
-        } else {
-            match self.src.read_vec(body_off, rl) {
-                Ok(v) => v,
-                Err(e) if e.kind() == io::ErrorKind::OutOfMemory => {
-                    return reject("record too large to load");
-                }
-                Err(e) => return Err(e),
-            }
-        };
-        let parsed = match parse_body(opcode, &body, rl, exact) {
-            Ok(b) => b,
-            Err(PErr::Bad(why)) => return reject(why),
-            Err(PErr::Short) => return reject("record body is short"),
-        };
-        if resync && !plausible_after_resync(&parsed) {
-            return reject("implausible record");
-        }
+        Ok(Ok((pre.is_ok(), exact)))
+    }
+
+    /// What a candidate whose body parsed (`parsed`) holds, as an outcome: a chunk goes on
+    /// to [`Salvager::try_chunk`]; an attachment without a CRC stands only if a record
+    /// plausibly follows it; byte fields are copied out of the body.
+    fn accept(&mut self, cand: &Candidate, parsed: Body<'_>) -> io::Result<Outcome> {
+        let end = cand.end;
         let acc = match parsed {
             Body::Chunk { head, records } => {
-                return self.try_chunk(end, &head, records, resync);
+                return self.try_chunk(end, &head, records, cand.resync);
             }
             Body::Attachment {
                 log_time,
@@ -719,7 +809,9 @@ impl<R: Read + Seek> Salvager<R> {
                 crc,
             } => {
                 if crc == 0 && !self.next_plausible(end, false)? {
-                    return reject("no record starts where this attachment ends");
+                    return Ok(Outcome::reject(
+                        "no record starts where this attachment ends",
+                    ));
                 }
                 Accepted::Attachment(
                     Attachment {
@@ -757,7 +849,7 @@ impl<R: Read + Seek> Salvager<R> {
                 entries,
             },
             Body::Metadata(m) => Accepted::Metadata(m),
-            Body::Footer | Body::Statistics { .. } | Body::Index => Accepted::Other(opcode),
+            Body::Footer | Body::Statistics { .. } | Body::Index => Accepted::Other(cand.opcode),
         };
         Ok(Outcome::Accept(end, acc))
     }
