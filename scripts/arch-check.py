@@ -27,8 +27,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BASELINE = ROOT / "scripts" / "arch-baseline.json"
 MAX_FN_LINES = 150
-CRATES = ["fit", "sim", "cli", "contract", "recording", "ipc-schema", "rig", "capture", "daemon", "eval",
-          "salvage", "files", "tests"]
+def workspace_members():
+    """The workspace's member folders, from the root Cargo.toml's `members = [...]`."""
+    text = (ROOT / "Cargo.toml").read_text()
+    m = re.search(r"^members\s*=\s*\[([^\]]*)\]", text, re.M)
+    if not m:
+        sys.exit("arch-check: no `members = [...]` in Cargo.toml")
+    return re.findall(r'"([^"]+)"', m.group(1))
+
+
+# Every member, so a new crate is checked without editing this script.
+CRATES = workspace_members()
 # Keys of a `/fit/poses` message that no other message has: a file spelling four or more of
 # them (as strings, or as the fields of a struct) spells the message.
 FIT_POSES_KEYS = ["cameras_present", "cameras_missing", "budget_points", "max_passes",

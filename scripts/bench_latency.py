@@ -95,7 +95,7 @@ def main():
         f"Frames: `{runs[0]['source']}` — the {runs[0]['cameras']} capture processes publish frames "
         "rendered once at start, at the real frame rate, so the benchmark measures the pipeline and "
         "not the renderer. The tracker always takes the newest set; a set it had no time for is "
-        "dropped and counted. The control loop (`daemon/src/budget.rs`) picks each set's point "
+        "dropped and counted. The control loop (`track/src/budget.rs`) picks each set's point "
         "budget and LM pass cap so that capture → solved stays within 0.8 of the frame period.",
         "",
         head, sep,

@@ -8,7 +8,7 @@
   hyphens);
 - every `{{#include PATH}}` of the manual exists;
 - docs/src/SUMMARY.md lists every chapter in docs/src, and every chapter it lists exists;
-- every repository path written in backticks (`daemon/src/config.rs`, `scripts/test.sh`, …)
+- every repository path written in backticks (`track/src/config.rs`, `scripts/test.sh`, …)
   is a file or folder git tracks (so the check gives on a clean clone what it gives here), or
   a place git ignores on purpose (an output such as `fuzz/logs/campaign.md`), so a renamed or
   removed file breaks the suite.

@@ -91,7 +91,7 @@ corpus() {
             ;;
         rig_toml) seed "$out" rig/tests/corpus/rig ;;
         daemon_config)
-            seed "$out" daemon/tests/corpus
+            seed "$out" track/tests/corpus
             cp systemd/fitd.example.toml "$out/seed-fitd.example.toml"
             ;;
         models_info) seed "$out" fuzz/seeds/models_info ;;

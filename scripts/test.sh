@@ -35,9 +35,16 @@ if grep -E '^dexrig-sim ' <<<"$fit_deps"; then
     echo "test.sh: dexrig-fit depends on dexrig-sim; the fitting core must not (README, Layout)" >&2
     exit 1
 fi
-# Neither the rig's calibration crate nor the simulator links iceoryx2: they take the contract's
-# constants from dexrig-contract, whose iceoryx2 feature only the IPC glue turns on.
-for crate in dexrig-rig dexrig-sim; do
+# The tracker links no device, capture or simulator code either.
+track_deps=$(cargo tree -p dexrig-track -e normal --locked --prefix none)
+if grep -E '^(v4l|dexrig-capture|dexrig-sim|dexrig-fitd) ' <<<"$track_deps"; then
+    echo "test.sh: dexrig-track depends on the crates above; it must not (README, Layout)" >&2
+    exit 1
+fi
+# Neither the rig's calibration crate, the simulator nor the tracker links iceoryx2: they take
+# the contract's constants from dexrig-contract, whose iceoryx2 feature only the IPC glue turns
+# on.
+for crate in dexrig-rig dexrig-sim dexrig-track; do
     if cargo tree -p "$crate" -e normal --locked --prefix none | grep -E '^iceoryx2 '; then
         echo "test.sh: $crate links iceoryx2; it must not (README, Layout)" >&2
         exit 1

@@ -1,7 +1,7 @@
 //! The replay source: publishes one camera's depth frames (and, if recorded, the truth) from a
 //! dexrig MCAP recording of `dexrig-fitd`, as a live capture process would.
 //!
-//! Topics read (their names: `dexrig_ipc_schema::recording`; the writer: `daemon/src/record.rs`, `daemon/src/logger.rs`, `daemon/src/foxglove_msgs.rs`):
+//! Topics read (their names: `dexrig_ipc_schema::recording`; the writer: `track/src/record.rs`, `recording/src/logger.rs`, `recording/src/foxglove_msgs.rs`):
 //!
 //! | topic | what |
 //! |---|---|

@@ -10,11 +10,12 @@
 use std::sync::{Arc, Mutex};
 
 use dexrig_capture::sim::SimSource;
-use dexrig_fitd::pipeline::{fusion_for, PipelineFlags, Set};
-use dexrig_fitd::stats::RunStats;
-use dexrig_fitd::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
+use dexrig_fitd::pipeline::{PipelineFlags, Set};
 use dexrig_ipc_schema::clock::MockClock;
 use dexrig_ipc_schema::TruthMessage;
+use dexrig_track::fusion::fusion_for;
+use dexrig_track::stats::RunStats;
+use dexrig_track::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
 
 #[path = "../tests/support/mod.rs"]
 mod support;

@@ -7,7 +7,7 @@ use std::time::Instant;
 use dexrig_capture::sim::SimSource;
 use dexrig_capture::Source;
 use dexrig_fit::math::{Pose, Vec3};
-use dexrig_fitd::fusion::{Fusion, FusionOptions};
+use dexrig_track::fusion::{Fusion, FusionOptions};
 
 fn main() {
     let cams = dexrig_capture::sim::sim_cameras();

@@ -27,11 +27,11 @@ use iceoryx2::prelude::*;
 use dexrig_ipc_schema::clock::monotonic_ns;
 use dexrig_ipc_schema::{check_frame, open_depth_event, open_depth_service, ServiceNames};
 
-use crate::assembler::{Arrival, Assembler, Offered};
-use crate::config::Resolved;
-use crate::logger::{LogSender, Logger, LoggerOptions};
 use crate::pipeline::{Frame, Mailbox, PipelineFlags};
-use crate::stats::{mean_max, quantiles, RunStats, Summary};
+use dexrig_recording::logger::{LogSender, Logger, LoggerOptions};
+use dexrig_track::assembler::{Arrival, Assembler, Offered};
+use dexrig_track::config::Resolved;
+use dexrig_track::stats::{mean_max, quantiles, RunStats, Summary};
 
 /// Why the daemon could not run (or stopped): each names the camera, service, file or thread.
 #[derive(Debug, thiserror::Error)]
@@ -163,10 +163,10 @@ fn start_logger(
             },
             lossless: false,
         },
-        crate::logger::StartOptions {
+        dexrig_recording::logger::StartOptions {
             // A daemon restarted after a crash must not truncate the crashed recording.
             keep_existing: true,
-            ..crate::logger::StartOptions::default()
+            ..dexrig_recording::logger::StartOptions::default()
         },
     )
     .map_err(|cause| DaemonError::Logging {
@@ -183,7 +183,7 @@ type TrackerThread = std::thread::JoinHandle<Result<(), crate::pipeline::Pipelin
 struct Shared {
     stats: Arc<Mutex<RunStats>>,
     mailbox: Arc<Mailbox>,
-    fusion: Arc<crate::fusion::Fusion>,
+    fusion: Arc<dexrig_track::fusion::Fusion>,
     tracker_stop: Arc<AtomicBool>,
     /// Depth buffers the tracker gives back for reuse.
     pool: crossbeam_channel::Receiver<Vec<u16>>,
@@ -203,7 +203,7 @@ fn start_tracker(
     let mailbox = Arc::new(Mailbox::default());
     let (pool_tx, pool_rx) = crossbeam_channel::bounded::<Vec<u16>>(4 * cfg.cameras.len() + 8);
     let tracker_stop = Arc::new(AtomicBool::new(false));
-    let fusion = Arc::new(crate::pipeline::fusion_for(cfg));
+    let fusion = Arc::new(dexrig_track::fusion::fusion_for(cfg));
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
     let cfg = cfg.clone();
     let (fu, mb, st, ts) = (
@@ -278,7 +278,7 @@ fn wait_ready(
 /// The main loop's state between wake-ups.
 struct Ingest {
     assembler: Assembler<Frame>,
-    out: Vec<crate::assembler::FrameSet<Frame>>,
+    out: Vec<dexrig_track::assembler::FrameSet<Frame>>,
     /// Per camera: last frame received (ns).
     last_ns: Vec<u64>,
     /// Per camera and kind of fault: when it was last logged.
@@ -431,7 +431,7 @@ impl Ingest {
                 st.budget_now,
                 st.framesets_fitted,
             ),
-            Err(_) => (None, 0, 0, crate::budget::Work::default(), 0),
+            Err(_) => (None, 0, 0, dexrig_track::budget::Work::default(), 0),
         };
         let sets_per_s = self.tick_sets as f64 / dt;
         let status = format!(
@@ -516,12 +516,12 @@ fn diag_stats(
         "log_dropped_queue": tx.stats().dropped_queue.load(Ordering::Relaxed),
         "log_errors": tx.stats().errors.load(Ordering::Relaxed),
     });
-    tx.send(crate::logger::LogItem {
+    tx.send(dexrig_recording::logger::LogItem {
         topic: dexrig_ipc_schema::recording::DIAG_STATS.into(),
         log_ns: unix,
         publish_ns: unix,
         capture_mono_ns: None,
-        payload: crate::logger::Payload::Json {
+        payload: dexrig_recording::logger::Payload::Json {
             schema_name: dexrig_ipc_schema::recording::STATS_SCHEMA_NAME,
             schema: dexrig_ipc_schema::recording::STATS_SCHEMA,
             text: j.to_string(),
@@ -688,7 +688,7 @@ fn summary(
     cfg: &Resolved,
     st: &RunStats,
     seconds: f64,
-    log: Option<&crate::logger::LoggerStats>,
+    log: Option<&dexrig_recording::logger::LoggerStats>,
 ) -> Summary {
     let mut s = Summary {
         seconds,
@@ -721,7 +721,7 @@ fn summary(
         fusion_ms: quantiles(&st.fusion_ms),
         tracker_ms: quantiles(&st.tracker_ms),
         points_p50: quantiles(&st.points).p50,
-        points: crate::stats::median_range(&st.points),
+        points: dexrig_track::stats::median_range(&st.points),
         budget_adapted_sets: st.budget_adapted_sets,
         budget_points_range: [cfg.budget.min_points, cfg.budget.max_points],
         budget_final: st.budget_now,
@@ -740,10 +740,10 @@ fn summary(
         hand_switches: st.hand_switches,
         hand_shape: st.hand_shape.clone(),
         object_detections: st.object_detections,
-        object_detect_ms: crate::stats::p50_max(&st.object_detect_ms),
+        object_detect_ms: dexrig_track::stats::p50_max(&st.object_detect_ms),
         object_redetections: st.object_redetections,
         hand_searches: st.hand_searches,
-        hand_search_ms: crate::stats::quantiles(&st.hand_search_ms),
+        hand_search_ms: dexrig_track::stats::quantiles(&st.hand_search_ms),
         hand_search_candidates: st.hand_search_candidates,
         hand_search_paused_ms: st.hand_search_paused_ms,
         object_lost: st.object_lost.iter().sum(),
@@ -779,17 +779,5 @@ fn summary(
 
 /// This process's CPU time (user + system, s).
 pub fn cpu_seconds() -> f64 {
-    process_cpu_seconds("self").unwrap_or(0.0)
-}
-
-/// CPU time (user + system, s) of process `pid` ("self" for this one) from `/proc/<pid>/stat`
-/// (clock ticks of 1/100 s, Linux's USER_HZ).
-pub fn process_cpu_seconds(pid: &str) -> Option<f64> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
-    let rest = text.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let utime: f64 = f.get(11)?.parse().ok()?;
-    let stime: f64 = f.get(12)?.parse().ok()?;
-    Some((utime + stime) / 100.0)
+    dexrig_track::stats::process_cpu_seconds("self").unwrap_or(0.0)
 }

@@ -9,7 +9,8 @@ use std::time::Duration;
 use clap::Parser;
 
 use dexrig_fitd::pipeline::PipelineFlags;
-use dexrig_fitd::{config, run, RunOptions};
+use dexrig_fitd::{run, RunOptions};
+use dexrig_track::config;
 
 /// dexrig-fitd: the fitting daemon of a dexrig capture rig.
 ///
@@ -27,7 +28,7 @@ use dexrig_fitd::{config, run, RunOptions};
 #[derive(Parser, Debug)]
 #[command(name = "dexrig-fitd", version, about, long_about)]
 struct Args {
-    /// The daemon configuration (TOML; see the README and daemon/src/config.rs).
+    /// The daemon configuration (TOML; see the README and track/src/config.rs).
     #[arg(long)]
     config: PathBuf,
     /// Start (and restart after loss) the hand and objects from the simulated truth service

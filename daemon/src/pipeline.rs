@@ -8,52 +8,20 @@ use std::sync::{Condvar, Mutex};
 
 use iceoryx2::prelude::*;
 
-use dexrig_fit::math::Vec3;
 use dexrig_ipc_schema::clock::Clock;
 use dexrig_ipc_schema::{
-    open_pose_service, open_truth_service, FrameHeader, PoseMessage, ServiceNames, TruthMessage,
+    open_pose_service, open_truth_service, PoseMessage, ServiceNames, TruthMessage,
 };
 
-use crate::assembler::FrameSet;
-use crate::config::Resolved;
-use crate::fusion::{Fusion, FusionOptions};
-use crate::tracker::{
+use dexrig_track::config::Resolved;
+use dexrig_track::fusion::Fusion;
+pub use dexrig_track::set::{Frame, PipelineFlags, Set};
+use dexrig_track::tracker::{
     Models, TrackInput, TrackOutput, Tracker, TrackerError, TrackerSetup, WorkerMode,
 };
 
-/// The fusion settings of a configuration.
-pub fn fusion_for(cfg: &Resolved) -> Fusion {
-    Fusion::new(
-        &cfg.cameras,
-        cfg.table,
-        FusionOptions {
-            min: Vec3::from(cfg.workspace.min),
-            max: Vec3::from(cfg.workspace.max),
-            min_depth_m: cfg.workspace.min_depth_m,
-            max_depth_m: cfg.workspace.max_depth_m,
-            pixel_stride: cfg.workspace.pixel_stride,
-            budget: cfg.budget.max_points,
-            voxel_m: cfg.solver.voxel_m,
-            edge_step_m: cfg.workspace.edge_step_m,
-        },
-    )
-}
-use crate::logger::LogSender;
-use crate::stats::RunStats;
-
-/// A received frame: its header and a copy of its depth.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
-    /// The header as received.
-    pub header: FrameHeader,
-    /// Depth values (row-major, `header.stride_px` per row).
-    pub depth: Vec<u16>,
-    /// Its back-projected points inside the crop box (m, table frame).
-    pub points: Vec<Vec3>,
-}
-
-/// A frame set of received frames.
-pub type Set = FrameSet<Frame>;
+use dexrig_recording::logger::LogSender;
+use dexrig_track::stats::RunStats;
 
 /// One-slot mailbox between ingest and the tracker: a new set replaces an untaken one.
 #[derive(Default)]
@@ -92,48 +60,6 @@ impl Mailbox {
             Err(p) => p.into_inner().0,
         };
         g.take()
-    }
-}
-
-/// Pipeline options from the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct PipelineFlags {
-    /// Start (and re-start after loss) hand and objects from the truth service.
-    pub init_from_truth: bool,
-    /// Subscribe to the truth service and record it (`/truth/poses`) without fitting from
-    /// it, so the recording can be scored (`dexrig eval`). Implied by `init_from_truth`.
-    pub record_truth: bool,
-}
-
-impl PipelineFlags {
-    /// Whether the truth service is subscribed to (and its messages recorded).
-    #[must_use]
-    pub fn takes_truth(self) -> bool {
-        self.init_from_truth || self.record_truth
-    }
-
-    /// The flags as the `dexrig.config` record writes them (`--init-from-truth`,
-    /// `--record-truth`, space-separated; empty for none).
-    #[must_use]
-    pub fn to_args(self) -> String {
-        let mut v = Vec::new();
-        if self.init_from_truth {
-            v.push("--init-from-truth");
-        }
-        if self.record_truth {
-            v.push("--record-truth");
-        }
-        v.join(" ")
-    }
-
-    /// The flags of a `dexrig.config` record's flag string ([`Self::to_args`]).
-    #[must_use]
-    pub fn from_args(args: &str) -> Self {
-        let has = |f: &str| args.split_whitespace().any(|a| a == f);
-        Self {
-            init_from_truth: has("--init-from-truth"),
-            record_truth: has("--record-truth"),
-        }
     }
 }
 
@@ -253,7 +179,7 @@ pub fn run(cfg: &Resolved, flags: PipelineFlags, io: TrackerIo<'_>) -> Result<()
 /// The models (object BVHs and distance grids) are built first, each build timed and logged;
 /// then `ready` is sent, so the daemon says READY only once the tracker can fit the first
 /// set. Each set's work (point budget, LM pass cap) comes from the control loop of
-/// [`crate::budget`], which measures each set's cost on `io.clock`.
+/// [`dexrig_track::budget`], which measures each set's cost on `io.clock`.
 ///
 /// # Errors
 /// Setting up the models.

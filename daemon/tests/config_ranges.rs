@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use dexrig_fitd::config::{parse, ConfigFile};
+use dexrig_track::config::{parse, ConfigFile};
 
 const FILE: &str = "ranges-fitd.toml";
 const OK: &str = "[cameras]\nsim = 2\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n";

@@ -13,10 +13,11 @@ use std::sync::{Arc, Mutex};
 
 use dexrig_capture::sim::{data_dir, SceneSpec, SimObjects, SimSource, SIM_YCB_OBJECTS};
 use dexrig_fit::math::{Pose, Vec3};
-use dexrig_fitd::pipeline::{fusion_for, PipelineFlags};
-use dexrig_fitd::stats::RunStats;
-use dexrig_fitd::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
+use dexrig_fitd::pipeline::PipelineFlags;
 use dexrig_ipc_schema::clock::MockClock;
+use dexrig_track::fusion::fusion_for;
+use dexrig_track::stats::RunStats;
+use dexrig_track::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
 
 mod support;
 
@@ -27,7 +28,7 @@ const HELD_SLOT: u64 = 30;
 
 /// The 8-camera sim rig with the YCB scene's objects (`initial`: their configured poses) and
 /// the hand started at `hand_params`.
-fn config(initial: &[Option<Pose>], hand_params: &[f64; 51]) -> dexrig_fitd::config::Resolved {
+fn config(initial: &[Option<Pose>], hand_params: &[f64; 51]) -> dexrig_track::config::Resolved {
     let mut objects = String::new();
     for ((name, _, _, _, shape), init) in SIM_YCB_OBJECTS.iter().zip(initial) {
         let path = data_dir()
@@ -55,7 +56,7 @@ fn config(initial: &[Option<Pose>], hand_params: &[f64; 51]) -> dexrig_fitd::con
          [solver]\nthreads = 2\n\n[logging]\nenabled = false\n",
         params.join(", ")
     );
-    dexrig_fitd::config::parse(&text, "detect_redetect", std::path::Path::new(".")).unwrap()
+    dexrig_track::config::parse(&text, "detect_redetect", std::path::Path::new(".")).unwrap()
 }
 
 /// Runs `sets` sets, the objects configured at `perturb[k] * truth` (`None`: no pose);

@@ -11,14 +11,13 @@ use std::sync::{Arc, Mutex};
 
 use dexrig_capture::sim::SimSource;
 use dexrig_capture::Source;
-use dexrig_fitd::pipeline::{
-    fusion_for, run_with, Mailbox, PipelineFlags, Set, TrackerIo, TrackerLinks,
-};
-use dexrig_fitd::record::Snapshot;
-use dexrig_fitd::stats::RunStats;
-use dexrig_fitd::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
+use dexrig_fitd::pipeline::{run_with, Mailbox, PipelineFlags, Set, TrackerIo, TrackerLinks};
 use dexrig_ipc_schema::clock::MockClock;
 use dexrig_ipc_schema::{PoseMessage, TruthMessage};
+use dexrig_track::fusion::fusion_for;
+use dexrig_track::record::Snapshot;
+use dexrig_track::stats::RunStats;
+use dexrig_track::tracker::{Models, TrackInput, TrackOutput, Tracker, TrackerSetup, WorkerMode};
 
 mod support;
 

@@ -19,7 +19,7 @@
 //! | [`grid`] | precomputed signed-distance grids (DART) and the [`grid::DistanceField`] trait |
 //! | [`energy`] | E_depth (DexYCB §A.1), Eq. 7 gradients, robust variant |
 //! | [`solver`] | Levenberg–Marquardt and gradient descent on SE(3) |
-//! | [`follow`] | [`follow::RigidFollower`]: one rigid object followed frame to frame from a known start (the offline `dexrig demo --offline`; the rig's tracker is `dexrig_fitd::tracker`) |
+//! | [`follow`] | [`follow::RigidFollower`]: one rigid object followed frame to frame from a known start (the offline `dexrig demo --offline`; the rig's tracker is `dexrig_track::tracker`) |
 //! | [`hand`] | MANO-compatible articulated hand, default hand, pose Jacobian |
 //! | [`joint`] | joint hand + objects LM solve with priors, limits, temporal and penetration terms |
 //! | [`camera`] | pinhole cameras, back-projection, depth-step tests |

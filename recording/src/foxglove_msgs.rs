@@ -1,5 +1,5 @@
 //! Builders of the Foxglove messages the daemon records (the topics and the JSON schemas of
-//! its own live in `dexrig_ipc_schema::recording`). Frames: `world`, `cam/<serial>` (optical frame: x right, y down, z forward),
+//! its own live in `dexrig_contract::recording`). Frames: `world`, `cam/<serial>` (optical frame: x right, y down, z forward),
 //! `object/<name>`, `hand` (the hand's root joint).
 
 use foxglove::schemas::{
@@ -52,7 +52,7 @@ pub fn transform(parent: &str, child: &str, p: &Pose, unix_ns: u64) -> FrameTran
 
 /// A 16UC1 depth image (little-endian u16 in the camera's depth unit).
 pub fn depth_image(serial: &str, width: u32, height: u32, depth: &[u16], unix_ns: u64) -> RawImage {
-    dexrig_recording::depth::encode(serial, width, height, depth, unix_ns)
+    crate::depth::encode(serial, width, height, depth, unix_ns)
 }
 
 /// The camera's pinhole calibration (no distortion: D415 depth is rectified).
@@ -133,5 +133,5 @@ pub fn mesh_entity(
     }
 }
 
-pub use dexrig_ipc_schema::recording::STATS_SCHEMA;
-pub use dexrig_recording::{poses_schema, truth_schema};
+pub use crate::{poses_schema, truth_schema};
+pub use dexrig_contract::recording::STATS_SCHEMA;

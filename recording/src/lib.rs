@@ -12,6 +12,8 @@
 //! | [`RawSet`] | `/raw/sets` | which depth frames make a set in a raw recording |
 //! | [`depth`] | `/cam/<serial>/depth` | the one encode/decode pair of a recorded depth frame |
 //! | [`poses_schema`], [`state_schema`], [`truth_schema`], [`raw_sets_schema`] | | the generated JSON Schemas |
+//! | [`logger`] | every topic | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
+//! | [`foxglove_msgs`] | `/tf`, `/cam/<serial>/calibration`, `/fit/points`, `/fit/scene` | builders of the Foxglove messages a recording holds |
 //!
 //! Topic and schema names stay in [`dexrig_contract::recording`], which every process reads
 //! without this crate.
@@ -22,6 +24,8 @@
 use std::sync::OnceLock;
 
 pub mod depth;
+pub mod foxglove_msgs;
+pub mod logger;
 
 pub use dexrig_contract::recording::{RawSetJson as RawSet, TruthJson as TruthPoses};
 

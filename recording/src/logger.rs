@@ -659,7 +659,7 @@ fn run(
                         if let (Some(c), Ok(mut l)) = (item.capture_mono_ns, stats.logged_ms.lock())
                         {
                             l.push(
-                                dexrig_ipc_schema::clock::monotonic_ns().saturating_sub(c) as f64
+                                dexrig_contract::clock::monotonic_ns().saturating_sub(c) as f64
                                     * 1e-6,
                             );
                         }

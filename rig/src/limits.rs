@@ -22,7 +22,7 @@ pub const MAX_PIXELS: u64 = dexrig_contract::MAX_PIXELS as u64;
 pub const MAX_SERIAL_LEN: usize = dexrig_contract::SERIAL_LEN;
 
 /// The farthest a camera (or the table frame) may be from the world origin, per coordinate
-/// (m): the daemon's workspace and depth limit (`dexrig_fitd::config::MAX_EXTENT_M`, 100 m). A
+/// (m): the daemon's workspace and depth limit (`dexrig_track::config::MAX_EXTENT_M`, 100 m). A
 /// rig is a few metres across; `1e300` is a corrupt or mistyped file.
 pub const MAX_TRANSLATION_M: f64 = 100.0;
 

@@ -363,9 +363,9 @@ fn dexycb_sequence_imports_fits_evaluates_and_exports() {
 
 /// `dexrig fit` of `raw` into `out`, from the recorded truth or from depth alone; every set
 /// is fitted.
-fn fit_all_sets(raw: &Path, out: &Path, from_truth: bool) -> dexrig_fitd::offline::FitSummary {
-    let fs = dexrig_fitd::offline::fit_recording(
-        &dexrig_fitd::offline::FitOptions {
+fn fit_all_sets(raw: &Path, out: &Path, from_truth: bool) -> dexrig_track::offline::FitSummary {
+    let fs = dexrig_track::offline::fit_recording(
+        &dexrig_track::offline::FitOptions {
             recording: raw.to_path_buf(),
             out: out.to_path_buf(),
             init_from_truth: Some(from_truth),

@@ -13,9 +13,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use dexrig::launch::{RigRun, RigSpec};
-use dexrig_fitd::offline::{fit_recording, FitOptions, FitSummary, OfflineError};
-use dexrig_fitd::Summary;
 use dexrig_ipc_schema::HAND_TRACKING;
+use dexrig_track::offline::{fit_recording, FitOptions, FitSummary, OfflineError};
+use dexrig_track::stats::Summary;
 
 /// Every `/fit/poses` message of `path`, in file order, as JSON.
 fn poses(path: &Path) -> Vec<serde_json::Value> {

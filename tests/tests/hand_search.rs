@@ -15,7 +15,7 @@ use dexrig_capture::sim::{data_dir, SceneSpec, SimHand, SimObjects};
 use dexrig_fit::acquire::{acquire_hand, acquire_sized, NoPace};
 use dexrig_fit::hand::{HandPose, Side};
 use dexrig_fit::joint::HandState;
-use dexrig_fitd::hand_shape::SEARCH_SIZES;
+use dexrig_track::hand_shape::SEARCH_SIZES;
 
 fn mpjpe(hand: &HandState, truth: &[dexrig_fit::math::Vec3; 21]) -> f64 {
     dexrig_fit::metrics::mpjpe(&hand.keypoints(), truth)

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use dexrig::launch::{RigRun, RigSpec};
 use dexrig_capture::sim::{SceneSpec, SimHand};
-use dexrig_fitd::stats::ShapeState;
+use dexrig_track::stats::ShapeState;
 
 fn spec(name: &str, work: &std::path::Path, shape_file: &std::path::Path) -> RigSpec {
     RigSpec {
@@ -54,7 +54,7 @@ fn the_daemon_estimates_the_subjects_shape_once_and_reuses_it() {
     let r = &s.hand_shape;
     eprintln!("{}", serde_json::to_string_pretty(r).unwrap());
     assert_eq!(r.state, ShapeState::Estimated);
-    assert_eq!(r.sets, dexrig_fitd::hand_shape::SHAPE_SETS);
+    assert_eq!(r.sets, dexrig_track::hand_shape::SHAPE_SETS);
     assert!(r.energy_after < r.energy_before, "{r:?}");
     // The hand is 1.1× the model: its length (scale × palm, scale × fingers) is found.
     let sh = r.shape;
@@ -66,7 +66,7 @@ fn the_daemon_estimates_the_subjects_shape_once_and_reuses_it() {
     );
     let mid = sh.scale * sh.fingers[2];
     assert!((mid - 1.1).abs() < 0.08, "middle finger {mid}");
-    let saved = dexrig_fitd::shape_file::load(&shape_file).unwrap();
+    let saved = dexrig_track::shape_file::load(&shape_file).unwrap();
     assert_eq!(saved.shape, sh);
     assert_eq!(saved.model, "builtin");
 

@@ -2,7 +2,7 @@
 //! The hand search never costs the tracker a set: the daemon searches for the hand from depth
 //! alone (no truth, no starting pose) in its worker beside the tracker, and every frame set
 //! that goes out while it does is fitted. The worker runs at a lower priority and waits at
-//! each candidate while the tracker fits a set (`dexrig_fitd::worker_pace`).
+//! each candidate while the tracker fits a set (`dexrig_track::worker_pace`).
 //!
 //! The scene is held at 2 s of the scripted grasp (`--hold-at`), the hand open beside the can,
 //! so a slow machine sees the same scene as a fast one however long its searches take. The

@@ -871,13 +871,13 @@ fn objects_of(
     let value = |key: &str, message: String| value_error(name, key, message);
     let mut objects = Vec::new();
     let mut names = std::collections::BTreeSet::new();
-    if sections.len() > dexrig_ipc_schema::MAX_POSE_OBJECTS {
+    if sections.len() > dexrig_contract::MAX_POSE_OBJECTS {
         return Err(value(
             "object",
             format!(
                 "{} objects; the pose message carries at most {}",
                 sections.len(),
-                dexrig_ipc_schema::MAX_POSE_OBJECTS
+                dexrig_contract::MAX_POSE_OBJECTS
             ),
         ));
     }

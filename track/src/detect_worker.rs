@@ -18,6 +18,7 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use dexrig_contract::clock::Clock;
 use dexrig_fit::camera::Camera;
 use dexrig_fit::detect::scene::{Plane, SceneOptions};
 use dexrig_fit::detect::{
@@ -26,10 +27,9 @@ use dexrig_fit::detect::{
 use dexrig_fit::freespace::DepthView;
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_ipc_schema::clock::Clock;
 
 use crate::config::Resolved;
-use crate::tracker::WorkerMode;
+use crate::lockstep::WorkerMode;
 
 /// Scene points this close (m) to a tracked hand vertex are the hand's, not an object's.
 /// Tighter than the table initialiser's 3 cm: a held object's surface lies within 1–2 cm of

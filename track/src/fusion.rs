@@ -237,6 +237,24 @@ impl Fusion {
     }
 }
 
+/// The fusion settings of a configuration.
+pub fn fusion_for(cfg: &crate::config::Resolved) -> Fusion {
+    Fusion::new(
+        &cfg.cameras,
+        cfg.table,
+        FusionOptions {
+            min: Vec3::from(cfg.workspace.min),
+            max: Vec3::from(cfg.workspace.max),
+            min_depth_m: cfg.workspace.min_depth_m,
+            max_depth_m: cfg.workspace.max_depth_m,
+            pixel_stride: cfg.workspace.pixel_stride,
+            budget: cfg.budget.max_points,
+            voxel_m: cfg.solver.voxel_m,
+            edge_step_m: cfg.workspace.edge_step_m,
+        },
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

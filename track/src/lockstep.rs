@@ -73,6 +73,18 @@ impl<J: Send + 'static, D: Send + 'static> Lockstep<J, D> {
     }
 }
 
+/// How the hand worker (search, refine, check, shape estimate) runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WorkerMode {
+    /// In a thread of its own, beside the tracker; results are taken on the first set after
+    /// they are done (live).
+    Thread,
+    /// On a thread of its own from the set the job is sent (this module); its result
+    /// is taken on the set [`crate::tracker::Replayed::worker_taken`] names, the tracker waiting for it there,
+    /// or on the next set (offline, repeatable).
+    Lockstep,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

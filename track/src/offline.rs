@@ -25,21 +25,22 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+use dexrig_contract::clock::Clock;
+use dexrig_contract::recording::{self as rec, Topic};
+use dexrig_contract::{FrameHeader, TruthMessage};
 use dexrig_fit::math::Vec3;
-use dexrig_ipc_schema::clock::Clock;
-use dexrig_ipc_schema::recording::{self as rec, Topic};
-use dexrig_ipc_schema::{FrameHeader, TruthMessage};
 
 use crate::assembler::{Arrival, FrameSet};
 use crate::budget::Work;
 use crate::config::{ConfigError, Resolved};
-use crate::logger::{LogSender, Logger, LoggerOptions, LoggerStats, StartOptions};
-use crate::pipeline::{fusion_for, Frame, PipelineFlags, Set};
+use crate::fusion::fusion_for;
 use crate::record::Snapshot;
+use crate::set::{Frame, PipelineFlags, Set};
 use crate::stats::{mean_max, p50_max, MeanMax, P50Max, RunStats};
 use crate::tracker::{
     Models, Replayed, TrackInput, TrackOutput, Tracker, TrackerError, TrackerSetup, WorkerMode,
 };
+use dexrig_recording::logger::{LogSender, Logger, LoggerOptions, LoggerStats, StartOptions};
 
 /// What to fit and how.
 #[derive(Debug, Clone, Default)]
@@ -248,7 +249,7 @@ struct OfflineClock;
 
 impl Clock for OfflineClock {
     fn monotonic_ns(&self) -> u64 {
-        dexrig_ipc_schema::clock::monotonic_ns()
+        dexrig_contract::clock::monotonic_ns()
     }
     fn realtime_offset_ns(&self) -> i64 {
         0
@@ -771,6 +772,67 @@ fn replayed(p: &PosesRecord, cfg: &Resolved, from_snapshot: bool) -> Replayed {
     }
 }
 
+/// The configuration to fit with (the recording's own, or `opts.config`) and where it came
+/// from, checked: the files it reads are inputs `--out` must not overwrite, `--threads`
+/// applied, and a recording's own configuration must have recorded depth of every set.
+fn fit_configuration(
+    opts: &FitOptions,
+    meta: Option<&mcap::records::Metadata>,
+    path: &str,
+) -> Result<(Resolved, String), OfflineError> {
+    let (mut cfg, config_from) = configuration(opts, meta, path)?;
+    // The files the configuration reads are inputs too.
+    let read: Vec<&Path> = cfg
+        .objects
+        .iter()
+        .filter_map(|o| o.mesh_path.as_deref())
+        .chain(cfg.hand.shape_file.as_deref())
+        .collect();
+    dexrig_files::check_output(
+        &opts.out,
+        &dexrig_files::OutputRule {
+            force: true,
+            inputs: &read,
+            what: "--out",
+        },
+    )
+    .map_err(OfflineError::File)?;
+    if let Some(n) = opts.threads {
+        cfg.solver.threads = n;
+    }
+    if opts.config.is_none() && (!cfg.logging.depth || cfg.logging.depth_every > 1) {
+        return Err(if cfg.logging.depth {
+            OfflineError::Decimated {
+                path: path.to_owned(),
+                every: cfg.logging.depth_every,
+            }
+        } else {
+            OfflineError::NoDepth(path.to_owned())
+        });
+    }
+    Ok((cfg, config_from))
+}
+
+/// Why a fit produced no set: every set damaged, none after the snapshot, or none with depth.
+fn no_sets(path: String, skip_to: Option<u64>, skipped: u64, opts: &FitOptions) -> OfflineError {
+    let why = match (skip_to, skipped) {
+        (_, n) if n > 0 => {
+            format!("every set with depth was in a damaged part of the file ({n} skipped)")
+        }
+        (Some(s), _) => format!("no set after the snapshot of set {s}"),
+        (None, _) => format!(
+            "no {} or {} message with depth in it",
+            rec::FIT_POSES,
+            rec::RAW_SETS
+        ),
+    };
+    OfflineError::NoSets {
+        path,
+        why,
+        out: opts.out.display().to_string(),
+    }
+}
+
 /// Fits `opts.recording` into `opts.out`; `progress` is called after each set.
 ///
 /// # Errors
@@ -802,36 +864,7 @@ pub fn fit_recording(
         None => None,
     };
     let (stream, meta, lookahead) = open_recording(&opts.recording)?;
-    let (mut cfg, config_from) = configuration(opts, meta.as_ref(), &path)?;
-    // The files the configuration reads are inputs too.
-    let read: Vec<&Path> = cfg
-        .objects
-        .iter()
-        .filter_map(|o| o.mesh_path.as_deref())
-        .chain(cfg.hand.shape_file.as_deref())
-        .collect();
-    dexrig_files::check_output(
-        &opts.out,
-        &dexrig_files::OutputRule {
-            force: true,
-            inputs: &read,
-            what: "--out",
-        },
-    )
-    .map_err(OfflineError::File)?;
-    if let Some(n) = opts.threads {
-        cfg.solver.threads = n;
-    }
-    if opts.config.is_none() && (!cfg.logging.depth || cfg.logging.depth_every > 1) {
-        return Err(if cfg.logging.depth {
-            OfflineError::Decimated {
-                path,
-                every: cfg.logging.depth_every,
-            }
-        } else {
-            OfflineError::NoDepth(path)
-        });
-    }
+    let (cfg, config_from) = fit_configuration(opts, meta.as_ref(), &path)?;
     let units = depth_units(&cfg, meta.as_ref());
     let mut reader = SetReader {
         stream,
@@ -924,23 +957,8 @@ pub fn fit_recording(
     drop(tracker);
     drop(log);
     if sets == 0 {
-        let why = match (skip_to, skipped) {
-            (_, n) if n > 0 => {
-                format!("every set with depth was in a damaged part of the file ({n} skipped)")
-            }
-            (Some(s), _) => format!("no set after the snapshot of set {s}"),
-            (None, _) => format!(
-                "no {} or {} message with depth in it",
-                rec::FIT_POSES,
-                rec::RAW_SETS
-            ),
-        };
         logger.finish();
-        return Err(OfflineError::NoSets {
-            path,
-            why,
-            out: opts.out.display().to_string(),
-        });
+        return Err(no_sets(path, skip_to, skipped, opts));
     }
     finish_output(output, logger)?;
     let st = stats.lock().map_err(|_| OfflineError::Read {

@@ -1,23 +1,50 @@
-//! The recording's messages of one fitted set (topics: `dexrig_ipc_schema::recording`), the
-//! configuration's metadata record, and the tracker's snapshots (`/fit/state`) with their
-//! restore: what [`crate::tracker::Tracker::postprocess`] puts in `TrackOutput::log`.
+//! The recording's messages of one fitted set (topics: `dexrig_contract::recording`), the
+//! configuration's metadata record, and the tracker's snapshots (`/fit/state`).
+//!
+//! A [`Recorder`] owns what it records over a run (whether the metadata went out, when the
+//! static messages and the last snapshot were logged) and reads the tracker through a
+//! [`TrackerView`], which [`crate::tracker::Tracker::postprocess`] lends it with the set's
+//! [`SetReport`] and published poses: it never reaches into the tracker.
 
 use std::collections::BTreeMap;
 
-use dexrig_fit::hand::HandPose;
-use dexrig_ipc_schema::recording as rec;
+use dexrig_contract::recording as rec;
+use dexrig_contract::{PoseMessage, TruthMessage};
+use dexrig_fit::joint::HandState;
+use dexrig_fit::math::{Pose, Vec3};
+use dexrig_fit::sdf::MeshSdf;
+use dexrig_recording::foxglove_msgs as fg;
+use dexrig_recording::logger::{LogItem, Payload};
+use dexrig_recording::{FitHand, FitObject, FitPoses, FitQuality, HandShapeReport};
 use sha2::Digest;
 
-use crate::foxglove_msgs as fg;
-use crate::logger::{LogItem, Payload};
-use crate::pipeline::Set;
-use crate::tracker::{from_xyzw_t, xyzw_t, TrackOutput, Tracker, TrackerError};
-use dexrig_recording::{FitHand, FitObject, FitPoses, FitQuality};
+use crate::config::Resolved;
+use crate::set::SetReport;
+use crate::set::{PipelineFlags, Set};
 
 const HAND_COLOR: [f64; 4] = [0.95, 0.75, 0.6, 0.8];
 const OBJECT_COLOR: [f64; 4] = [0.3, 0.6, 0.95, 0.8];
 
 pub use dexrig_recording::{FitState as Snapshot, FitStateHand as SnapshotHand};
+
+/// A pose as `[qx, qy, qz, qw, tx, ty, tz]` (the wire and recording layout).
+pub fn xyzw_t(p: &Pose) -> [f64; 7] {
+    let q = p.rotation.coords;
+    let t = p.translation.vector;
+    [q.x, q.y, q.z, q.w, t.x, t.y, t.z]
+}
+
+/// The inverse of [`xyzw_t`]; `None` for a zero or non-finite quaternion.
+pub fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
+    let q = nalgebra::Quaternion::new(a[3], a[0], a[1], a[2]);
+    if !(q.norm().is_finite() && q.norm() > 1e-9) {
+        return None;
+    }
+    Some(Pose::from_parts(
+        nalgebra::Translation3::new(a[4], a[5], a[6]),
+        nalgebra::UnitQuaternion::from_quaternion(q),
+    ))
+}
 
 /// SHA-256 of `bytes`, as `sha256:<hex>`.
 pub fn sha256(bytes: &[u8]) -> String {
@@ -48,7 +75,7 @@ pub fn mesh_hash(o: &crate::config::ObjectSpec) -> String {
 
 /// The configuration's metadata record (`dexrig.config`) of a recording made from `set`'s
 /// cameras: see [`config_record`], with each camera's depth unit from the set's headers.
-fn config_metadata(t: &Tracker<'_>, set: &Set) -> mcap::records::Metadata {
+fn config_metadata(t: &TrackerView<'_>, set: &Set) -> mcap::records::Metadata {
     let units: Vec<(String, f32)> = set
         .frames
         .iter()
@@ -59,15 +86,15 @@ fn config_metadata(t: &Tracker<'_>, set: &Set) -> mcap::records::Metadata {
                 .map(|s| (s.clone(), a.frame.header.depth_unit_m))
         })
         .collect();
-    config_record(t.cfg, t.flags(), &units)
+    config_record(t.cfg, t.flags, &units)
 }
 
 /// The `dexrig.config` metadata record: the configuration's text, base folder, path and
 /// flags, each mesh by path and hash, and each camera's depth unit (m per count). The daemon
 /// writes it at the head of every file; `dexrig import-dexycb` writes it into a raw recording.
 pub fn config_record(
-    cfg: &crate::config::Resolved,
-    flags: crate::pipeline::PipelineFlags,
+    cfg: &Resolved,
+    flags: PipelineFlags,
     depth_units: &[(String, f32)],
 ) -> mcap::records::Metadata {
     let mut m = BTreeMap::new();
@@ -100,45 +127,176 @@ pub fn config_record(
     }
 }
 
-/// Appends one set's recording to `out.log`.
-#[allow(clippy::too_many_lines)]
-pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, received: u64) {
-    let cfg = t.cfg;
-    let unix = |mono: u64| (mono as i128 + i128::from(t.offset_ns)).max(0) as u64;
-    let capture_unix = unix(set.capture_ns);
-    let log_unix = unix(received);
-    let item = |topic: String, payload: Payload| LogItem {
-        topic,
-        log_ns: log_unix,
-        publish_ns: capture_unix,
-        capture_mono_ns: None,
-        payload,
-    };
-    let log = &mut out.log;
-    if !t.metadata_sent {
-        t.metadata_sent = true;
-        log.push(item(
-            format!("metadata:{}", rec::CONFIG_METADATA),
-            Payload::Metadata(config_metadata(t, set)),
-        ));
+/// What the [`Recorder`] reads of the tracker after one set: borrowed, read-only, lent by
+/// [`crate::tracker::Tracker::postprocess`].
+pub struct TrackerView<'a> {
+    /// The configuration.
+    pub cfg: &'a Resolved,
+    /// The command-line flags (kept in the metadata record).
+    pub flags: PipelineFlags,
+    /// Camera serials, in the set's camera order.
+    pub serials: &'a [String],
+    /// Per object (configuration order): its mesh's distance (m, object frame).
+    pub object_sdfs: &'a [MeshSdf],
+    /// The set's fused cloud (m, world).
+    pub cloud: &'a [Vec3],
+    /// The hand, while the joint tracker holds it (pose, posed mesh, model).
+    pub hand: Option<&'a HandState>,
+    /// The truth of the set (simulated sources).
+    pub truth: Option<&'a TruthMessage>,
+    /// The subject's hand shape estimate.
+    pub shape: &'a HandShapeReport,
+    /// Whether the object detector runs.
+    pub detects: bool,
+    /// The set's results.
+    pub report: &'a SetReport,
+    /// The poses as published.
+    pub pose: &'a PoseMessage,
+    /// The tracker's state after the set, when [`Recorder::snapshot_due`] said so.
+    pub snapshot: Option<Snapshot>,
+}
+
+/// The recording of a run: what it has logged so far, and the clock offset it stamps with.
+#[derive(Debug, Clone)]
+pub struct Recorder {
+    /// Unix time − monotonic time (ns), read once at the start.
+    offset_ns: i64,
+    /// The configuration's metadata record went out.
+    metadata_sent: bool,
+    /// When the calibration and meshes were last logged (monotonic ns; 0: never).
+    last_static_log: u64,
+    /// The capture time of the last `/fit/state` snapshot (monotonic ns).
+    last_snapshot_ns: Option<u64>,
+}
+
+impl Recorder {
+    /// A recorder stamping Unix times as monotonic + `offset_ns` (ns).
+    #[must_use]
+    pub fn new(offset_ns: i64) -> Self {
+        Self {
+            offset_ns,
+            metadata_sent: false,
+            last_static_log: 0,
+            last_snapshot_ns: None,
+        }
     }
-    // Calibration and camera transforms: at start and once a second.
-    let t_start = set.complete_ns.max(set.capture_ns);
-    if t.last_static_log == 0 || t_start.saturating_sub(t.last_static_log) > 1_000_000_000 {
-        t.last_static_log = t_start.max(1);
-        static_messages(t, capture_unix, &item, log);
+
+    /// Unix time (ns) of monotonic time `mono` (ns).
+    #[must_use]
+    pub fn unix_ns(&self, mono: u64) -> u64 {
+        (i128::from(mono) + i128::from(self.offset_ns)).max(0) as u64
     }
-    if cfg.logging.depth
-        && set
-            .sequence
-            .is_multiple_of(u64::from(cfg.logging.depth_every))
-    {
+
+    /// Whether `set` is due a `/fit/state` snapshot (every `logging.snapshot_s`, the first
+    /// set included).
+    #[must_use]
+    pub fn snapshot_due(&self, cfg: &Resolved, set: &Set) -> bool {
+        let every_ns = (cfg.logging.snapshot_s * 1e9) as u64;
+        self.last_snapshot_ns
+            .is_none_or(|s| set.capture_ns.saturating_sub(s) >= every_ns)
+    }
+
+    /// Appends one set's recording to `log`: the metadata record (first set), calibration
+    /// and meshes (once a second), depth (every `logging.depth_every` sets), the cloud, `/tf`,
+    /// the hand's mesh, `/fit/poses`, `/truth/poses` and the snapshot. `received` is the
+    /// newest frame's arrival (monotonic ns).
+    pub fn record(
+        &mut self,
+        t: &TrackerView<'_>,
+        set: &Set,
+        received: u64,
+        log: &mut Vec<LogItem>,
+    ) {
+        let cfg = t.cfg;
+        let capture_unix = self.unix_ns(set.capture_ns);
+        let log_unix = self.unix_ns(received);
+        let item = |topic: String, payload: Payload| LogItem {
+            topic,
+            log_ns: log_unix,
+            publish_ns: capture_unix,
+            capture_mono_ns: None,
+            payload,
+        };
+        if !self.metadata_sent {
+            self.metadata_sent = true;
+            log.push(item(
+                format!("metadata:{}", rec::CONFIG_METADATA),
+                Payload::Metadata(config_metadata(t, set)),
+            ));
+        }
+        // Calibration and camera transforms: at start and once a second.
+        let t_start = set.complete_ns.max(set.capture_ns);
+        if self.last_static_log == 0 || t_start.saturating_sub(self.last_static_log) > 1_000_000_000
+        {
+            self.last_static_log = t_start.max(1);
+            static_messages(t, capture_unix, &item, log);
+        }
+        if cfg.logging.depth
+            && set
+                .sequence
+                .is_multiple_of(u64::from(cfg.logging.depth_every))
+        {
+            self.depth_messages(t, set, capture_unix, log);
+        }
+        if cfg.logging.points {
+            log.push(item(
+                rec::FIT_POINTS.into(),
+                Payload::PointCloud(fg::point_cloud(t.cloud, capture_unix)),
+            ));
+        }
+        pose_messages(t, capture_unix, &item, log);
+        log.push(LogItem {
+            topic: rec::FIT_POSES.into(),
+            log_ns: log_unix,
+            publish_ns: capture_unix,
+            capture_mono_ns: Some(set.capture_ns),
+            payload: Payload::Json {
+                schema_name: rec::POSES_SCHEMA_NAME,
+                schema: dexrig_recording::poses_schema(),
+                text: poses_json(t, set, capture_unix),
+            },
+        });
+        if let Some(truth) = t.truth {
+            let tj =
+                serde_json::to_string(&rec::TruthJson::from_message(truth)).unwrap_or_default();
+            log.push(item(
+                rec::TRUTH_POSES.into(),
+                Payload::Json {
+                    schema_name: rec::TRUTH_SCHEMA_NAME,
+                    schema: dexrig_recording::truth_schema(),
+                    text: tj,
+                },
+            ));
+        }
+        if let Some(snap) = &t.snapshot {
+            self.last_snapshot_ns = Some(set.capture_ns);
+            if let Ok(text) = serde_json::to_string(snap) {
+                log.push(item(
+                    rec::FIT_STATE.into(),
+                    Payload::Json {
+                        schema_name: rec::STATE_SCHEMA_NAME,
+                        schema: dexrig_recording::state_schema(),
+                        text,
+                    },
+                ));
+            }
+        }
+    }
+
+    /// Each camera's depth frame of the set, stamped with its own arrival and capture times.
+    fn depth_messages(
+        &self,
+        t: &TrackerView<'_>,
+        set: &Set,
+        capture_unix: u64,
+        log: &mut Vec<LogItem>,
+    ) {
         for a in set.frames.iter().flatten() {
             let h = &a.frame.header;
             let serial = &t.serials[a.camera];
             log.push(LogItem {
                 topic: rec::depth_topic(serial),
-                log_ns: unix(a.receive_ns),
+                log_ns: self.unix_ns(a.receive_ns),
                 publish_ns: (h.host_monotonic_ns as i128 + i128::from(h.realtime_offset_ns)).max(0)
                     as u64,
                 capture_mono_ns: None,
@@ -152,23 +310,26 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
             });
         }
     }
-    if cfg.logging.points {
-        log.push(item(
-            rec::FIT_POINTS.into(),
-            Payload::PointCloud(fg::point_cloud(&t.cloud, capture_unix)),
-        ));
-    }
-    let r = &out.report;
+}
+
+/// `/tf` with each posed object and the hand's root, and the hand's mesh (`/fit/scene`).
+fn pose_messages(
+    t: &TrackerView<'_>,
+    capture_unix: u64,
+    item: &dyn Fn(String, Payload) -> LogItem,
+    log: &mut Vec<LogItem>,
+) {
+    let cfg = t.cfg;
     let mut tfs: Vec<_> = cfg
         .objects
         .iter()
-        .zip(&r.objects)
+        .zip(&t.report.objects)
         .filter_map(|(o, p)| {
             p.map(|p| fg::transform("world", &format!("object/{}", o.name), &p, capture_unix))
         })
         .collect();
-    if let Some(j) = &t.joint {
-        let root = dexrig_fit::hand::hand_root_pose(&j.hand.shaped, &j.hand.pose);
+    if let Some(h) = t.hand {
+        let root = dexrig_fit::hand::hand_root_pose(&h.shaped, &h.pose);
         tfs.push(fg::transform("world", "hand", &root, capture_unix));
         if cfg.logging.scene {
             log.push(item(
@@ -178,8 +339,8 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
                     entities: vec![fg::mesh_entity(
                         "hand",
                         "world",
-                        &j.hand.posed.vertices,
-                        &j.hand.model.faces,
+                        &h.posed.vertices,
+                        &h.model.faces,
                         HAND_COLOR,
                         capture_unix,
                     )],
@@ -191,46 +352,6 @@ pub fn set_messages(t: &mut Tracker<'_>, set: &Set, out: &mut TrackOutput, recei
         "/tf".into(),
         Payload::Transforms(foxglove::schemas::FrameTransforms { transforms: tfs }),
     ));
-    let poses = poses_json(t, set, out, capture_unix);
-    out.log.push(LogItem {
-        topic: rec::FIT_POSES.into(),
-        log_ns: log_unix,
-        publish_ns: capture_unix,
-        capture_mono_ns: Some(set.capture_ns),
-        payload: Payload::Json {
-            schema_name: rec::POSES_SCHEMA_NAME,
-            schema: dexrig_recording::poses_schema(),
-            text: poses,
-        },
-    });
-    if let Some(truth) = t.truth() {
-        let tj = serde_json::to_string(&rec::TruthJson::from_message(truth)).unwrap_or_default();
-        out.log.push(item(
-            rec::TRUTH_POSES.into(),
-            Payload::Json {
-                schema_name: rec::TRUTH_SCHEMA_NAME,
-                schema: dexrig_recording::truth_schema(),
-                text: tj,
-            },
-        ));
-    }
-    let every_ns = (cfg.logging.snapshot_s * 1e9) as u64;
-    if t.last_snapshot_ns
-        .is_none_or(|s| set.capture_ns.saturating_sub(s) >= every_ns)
-    {
-        t.last_snapshot_ns = Some(set.capture_ns);
-        let snap = t.snapshot(set.sequence, capture_unix);
-        if let Ok(text) = serde_json::to_string(&snap) {
-            out.log.push(item(
-                rec::FIT_STATE.into(),
-                Payload::Json {
-                    schema_name: rec::STATE_SCHEMA_NAME,
-                    schema: dexrig_recording::state_schema(),
-                    text,
-                },
-            ));
-        }
-    }
 }
 
 /// Each camera's calibration, and `/tf` with every camera and the table in the world (at
@@ -263,7 +384,7 @@ pub fn calibration_messages(
 
 /// Calibration, camera and table transforms, and the object meshes.
 fn static_messages(
-    t: &Tracker<'_>,
+    t: &TrackerView<'_>,
     capture_unix: u64,
     item: &dyn Fn(String, Payload) -> LogItem,
     log: &mut Vec<LogItem>,
@@ -274,7 +395,7 @@ fn static_messages(
         let entities = cfg
             .objects
             .iter()
-            .zip(&t.models.sdfs)
+            .zip(t.object_sdfs)
             .map(|(o, s)| {
                 fg::mesh_entity(
                     &o.name,
@@ -297,9 +418,9 @@ fn static_messages(
 }
 
 /// `/fit/poses` of the set.
-fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) -> String {
+fn poses_json(t: &TrackerView<'_>, set: &Set, capture_unix: u64) -> String {
     let cfg = t.cfg;
-    let r = &out.report;
+    let r = t.report;
     let present: Vec<&str> = (0..t.serials.len())
         .filter(|i| set.present >> i & 1 == 1)
         .map(|i| t.serials[i].as_str())
@@ -327,9 +448,9 @@ fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) 
             }
         })
         .collect();
-    let hand = match (&t.joint, &r.keypoints, &r.hand_fit) {
-        (Some(j), Some(kp), Some(hf)) => Some(FitHand {
-            params: j.hand.pose.to_params().to_vec(),
+    let hand = match (t.hand, &r.keypoints, &r.hand_fit) {
+        (Some(h), Some(kp), Some(hf)) => Some(FitHand {
+            params: h.pose.to_params().to_vec(),
             keypoints: kp.iter().map(|k| [k.x, k.y, k.z]).collect(),
             fit: FitQuality {
                 inliers: hf.inliers,
@@ -348,78 +469,15 @@ fn poses_json(t: &Tracker<'_>, set: &Set, out: &TrackOutput, capture_unix: u64) 
         cameras_missing: missing.iter().map(|s| (*s).to_owned()).collect(),
         objects,
         hand,
-        hand_state: dexrig_ipc_schema::hand_state_name(out.pose.hand_state).to_owned(),
-        hand_shape: t.shape.report().clone(),
+        hand_state: dexrig_contract::hand_state_name(t.pose.hand_state).to_owned(),
+        hand_shape: t.shape.clone(),
         fit_ms: r.fit_ms,
         points: r.fusion.points,
         budget_points: Some(r.work.points),
         max_passes: Some(r.work.passes),
         passes: r.passes,
         worker_taken: Some(r.worker_taken.map(str::to_owned)),
-        detect_taken: t.detects().then_some(r.detect_taken),
+        detect_taken: t.detects.then_some(r.detect_taken),
     };
     serde_json::to_string(&poses).unwrap_or_default()
-}
-
-impl Tracker<'_> {
-    /// The state to start again from after set `sequence`.
-    pub fn snapshot(&self, sequence: u64, capture_unix_ns: u64) -> Snapshot {
-        let objects = self
-            .poses_now()
-            .iter()
-            .map(|p| p.map(|p| xyzw_t(&p)))
-            .collect();
-        let hand = match (&self.joint, self.hand_init()) {
-            (Some(j), _) => Some(SnapshotHand {
-                params: j.hand.pose.to_params().to_vec(),
-                tracked: true,
-            }),
-            (None, Some(h)) => Some(SnapshotHand {
-                params: h.to_params().to_vec(),
-                tracked: false,
-            }),
-            (None, None) => None,
-        };
-        Snapshot {
-            sequence,
-            capture_unix_ns,
-            objects,
-            hand,
-            hand_shape: self.shape.report().clone(),
-        }
-    }
-
-    /// Starts from `s`: the objects at its poses, the hand (if it had one) at its pose with
-    /// its shape; the joint tracker is built on the next set.
-    ///
-    /// # Errors
-    /// A snapshot of another configuration (object count, hand parameters).
-    pub fn restore(&mut self, s: &Snapshot) -> Result<(), TrackerError> {
-        if s.objects.len() != self.cfg.objects.len() {
-            return Err(TrackerError::Snapshot(format!(
-                "{} objects, the configuration has {}",
-                s.objects.len(),
-                self.cfg.objects.len()
-            )));
-        }
-        let hand = match &s.hand {
-            Some(h) => {
-                let p: [f64; 51] = h.params.as_slice().try_into().map_err(|_| {
-                    TrackerError::Snapshot(format!(
-                        "hand.params has {} values, not 51",
-                        h.params.len()
-                    ))
-                })?;
-                Some(HandPose::from_params(&p))
-            }
-            None => None,
-        };
-        let objects = s
-            .objects
-            .iter()
-            .map(|p| p.as_ref().and_then(from_xyzw_t))
-            .collect();
-        self.restore_state(objects, hand, s.hand_shape.clone());
-        Ok(())
-    }
 }

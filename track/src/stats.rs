@@ -3,10 +3,10 @@
 
 use std::collections::BTreeMap;
 
-pub use dexrig_ipc_schema::stats::Quantiles;
+pub use dexrig_contract::stats::Quantiles;
 
 /// [`Quantiles::of`]: nearest rank, all 0 with `n = 0` for an empty sample (the one
-/// definition, `dexrig_ipc_schema::stats`).
+/// definition, `dexrig_contract::stats`).
 pub fn quantiles(xs: &[f64]) -> Quantiles {
     Quantiles::of(xs)
 }
@@ -336,6 +336,18 @@ pub struct Summary {
     pub log_errors: u64,
     /// The daemon's CPU time (s, user + system).
     pub cpu_s: f64,
+}
+
+/// CPU time (user + system, s) of process `pid` ("self" for this one) from `/proc/<pid>/stat`
+/// (clock ticks of 1/100 s, Linux's USER_HZ).
+pub fn process_cpu_seconds(pid: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = text.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }
 
 #[cfg(test)]

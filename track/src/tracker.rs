@@ -17,6 +17,11 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
+use dexrig_contract::clock::Clock;
+use dexrig_contract::{
+    FitQuality, PoseMessage, TruthMessage, HAND_LOST, HAND_TRACKING, MAX_POSE_OBJECTS,
+    SCHEMA_MAGIC, SCHEMA_VERSION,
+};
 use dexrig_fit::acquire::AcquireOptions;
 use dexrig_fit::grid::SdfGrid;
 use dexrig_fit::hand::HandPose;
@@ -26,22 +31,21 @@ use dexrig_fit::joint::{
 };
 use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_ipc_schema::clock::Clock;
-use dexrig_ipc_schema::{
-    FitQuality, PoseMessage, TruthMessage, HAND_LOST, HAND_TRACKING, MAX_POSE_OBJECTS,
-    SCHEMA_MAGIC, SCHEMA_VERSION,
-};
 
 use crate::budget::{Budget, Work};
 use crate::config::Resolved;
 use crate::detect_worker::{DetectJob, DetectRunner, DetectWorker, OwnedDepth, Want};
-use crate::fusion::{Fusion, FusionStats};
+use crate::fusion::Fusion;
 use crate::hand_shape::{shape_accepted, Cost, Done, FindResult, Job, ShapeProgress};
-use crate::logger::LogItem;
-use crate::pipeline::{PipelineFlags, Set};
+pub use crate::lockstep::WorkerMode;
+pub use crate::record::{from_xyzw_t, xyzw_t};
+use crate::record::{Recorder, Snapshot, SnapshotHand, TrackerView};
+pub use crate::set::SetReport;
+use crate::set::{PipelineFlags, Set};
 use crate::stats::RunStats;
 use crate::worker_pace::{LoopGate, WorkerPace};
 use dexrig_fit::detect::DetectParams;
+use dexrig_recording::logger::LogItem;
 
 /// A model whose checked surface points are seen through more often than this share is
 /// contradicted by free space (see [`dexrig_fit::freespace`]). Measured on the sim: the true
@@ -173,18 +177,6 @@ impl Models {
     }
 }
 
-/// How the hand worker (search, refine, check, shape estimate) runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum WorkerMode {
-    /// In a thread of its own, beside the tracker; results are taken on the first set after
-    /// they are done (live).
-    Thread,
-    /// On a thread of its own from the set the job is sent ([`crate::lockstep`]); its result
-    /// is taken on the set [`Replayed::worker_taken`] names, the tracker waiting for it there,
-    /// or on the next set (offline, repeatable).
-    Lockstep,
-}
-
 /// What the tracker is built from.
 pub struct TrackerSetup<'m> {
     /// The configuration.
@@ -237,45 +229,6 @@ pub struct TrackOutput {
     pub log: Vec<LogItem>,
     /// The set's results, in configuration order.
     pub report: SetReport,
-}
-
-/// The results of one set.
-#[derive(Debug, Clone, Default)]
-pub struct SetReport {
-    /// Set sequence.
-    pub sequence: u64,
-    /// Its frame slot (the cameras' device frame counter).
-    pub slot: u64,
-    /// The work it was fitted with.
-    pub work: Work,
-    /// LM passes run.
-    pub passes: usize,
-    /// Points fitted.
-    pub fusion: FusionStats,
-    /// Per object: pose now (m, world), `None` while unposed.
-    pub objects: Vec<Option<Pose>>,
-    /// Per object: its fit.
-    pub object_fits: Vec<ModelFit>,
-    /// Per object: lost this set.
-    pub objects_lost: Vec<bool>,
-    /// Per object: confidence (0–1).
-    pub object_conf: Vec<f64>,
-    /// The hand's fit, when tracked.
-    pub hand_fit: Option<ModelFit>,
-    /// Hand lost this set.
-    pub hand_lost: bool,
-    /// Hand confidence (0–1).
-    pub hand_conf: f64,
-    /// The hand's 21 keypoints (m, world), when tracked.
-    pub keypoints: Option<[Vec3; 21]>,
-    /// The hand worker's result taken on this set: `find`, `check` or `shape`.
-    pub worker_taken: Option<&'static str>,
-    /// The object detector's result was taken on this set.
-    pub detect_taken: bool,
-    /// Re-initialisations this set.
-    pub reinits: u64,
-    /// The fit's own time (ms): the only field two runs of the same sets may differ in.
-    pub fit_ms: f64,
 }
 
 /// Stage stamps of the set in flight (monotonic ns, the tracker's clock).
@@ -481,34 +434,56 @@ fn quality(m: &ModelFit, lost: bool, confidence: f64) -> FitQuality {
     }
 }
 
-/// A pose as `[qx, qy, qz, qw, tx, ty, tz]` (the wire and recording layout).
-pub fn xyzw_t(p: &Pose) -> [f64; 7] {
-    let q = p.rotation.coords;
-    let t = p.translation.vector;
-    [q.x, q.y, q.z, q.w, t.x, t.y, t.z]
+/// The solver's thread count: `solver.threads`, or every core for 0.
+fn solver_threads(cfg: &Resolved) -> usize {
+    if cfg.solver.threads == 0 {
+        std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+    } else {
+        cfg.solver.threads
+    }
 }
 
-/// The inverse of [`xyzw_t`]; `None` for a zero or non-finite quaternion.
-pub fn from_xyzw_t(a: &[f64; 7]) -> Option<Pose> {
-    let q = nalgebra::Quaternion::new(a[3], a[0], a[1], a[2]);
-    if !(q.norm().is_finite() && q.norm() > 1e-9) {
-        return None;
+/// The object detector (none with `--init-from-truth`) and the order it takes the objects
+/// in: cheapest (fewest model pairs) first.
+fn start_detector(
+    cfg: &Resolved,
+    flags: PipelineFlags,
+    worker: WorkerMode,
+    clock: &Arc<dyn Clock>,
+) -> Result<(DetectWorker, Vec<usize>), TrackerError> {
+    if flags.init_from_truth {
+        return Ok((DetectWorker::None, Vec::new()));
     }
-    Some(Pose::from_parts(
-        nalgebra::Translation3::new(a[4], a[5], a[6]),
-        nalgebra::UnitQuaternion::from_quaternion(q),
-    ))
+    let solver_threads = solver_threads(cfg);
+    // Live, beside the tracker on half the cores; in lockstep, on the solver's.
+    let threads = match worker {
+        WorkerMode::Thread => (solver_threads / 2).max(1),
+        WorkerMode::Lockstep => solver_threads,
+    };
+    let runner = DetectRunner::new(
+        cfg,
+        threads,
+        worker == WorkerMode::Thread,
+        Arc::clone(clock),
+    )
+    .map_err(TrackerError::Detector)?;
+    let costs = runner.costs();
+    let mut det_order: Vec<usize> = (0..costs.len()).collect();
+    det_order.sort_by_key(|&k| (costs[k], k));
+    let detector = DetectWorker::start(worker, runner).map_err(TrackerError::Detector)?;
+    Ok((detector, det_order))
 }
 
 /// The tracker: hand and objects, from set to set.
 pub struct Tracker<'m> {
-    pub(crate) cfg: &'m Resolved,
+    cfg: &'m Resolved,
     flags: PipelineFlags,
-    pub(crate) models: &'m Models,
+    models: &'m Models,
     fusion: &'m Fusion,
-    pub(crate) stats: &'m Mutex<RunStats>,
-    pub(crate) clock: Arc<dyn Clock>,
-    pub(crate) record: bool,
+    stats: &'m Mutex<RunStats>,
+    clock: Arc<dyn Clock>,
+    /// The recording's state, when recording.
+    recorder: Option<Recorder>,
     opts: JointOptions,
     loss: LossThresholds,
     /// Objects' running fit statistics while they are tracked without the hand (the joint
@@ -521,7 +496,7 @@ pub struct Tracker<'m> {
     /// `hand_init` is being refined again ([`HAND_WAIT_REFRESH_SETS`]): its next
     /// acquisition is not a new one.
     hand_refresh: bool,
-    pub(crate) joint: Option<JointTracker<'m>>,
+    joint: Option<JointTracker<'m>>,
     /// Per object: in the joint tracker without a pose yet ([`PARKED`], fitting no points,
     /// published as unposed) until the detector poses it. The hand does not wait for every
     /// object: it is tracked from the set it is found.
@@ -536,20 +511,14 @@ pub struct Tracker<'m> {
     threads: rayon::ThreadPool,
     truths: BTreeMap<u64, TruthMessage>,
     truth: Option<TruthMessage>,
-    pub(crate) cloud: Vec<Vec3>,
-    pub(crate) serials: Vec<String>,
-    pub(crate) last_static_log: u64,
-    pub(crate) last_snapshot_ns: Option<u64>,
-    /// Unix time − monotonic time (ns), read once at the start.
-    pub(crate) offset_ns: i64,
-    /// The configuration's metadata record went out.
-    pub(crate) metadata_sent: bool,
+    cloud: Vec<Vec3>,
+    serials: Vec<String>,
     budget: Budget,
     last_waiting_log: Option<u64>,
     /// Hand acquisition from depth alone, off the critical path.
     acquire: bool,
     estimate_shape: bool,
-    pub(crate) shape: ShapeProgress,
+    shape: ShapeProgress,
     worker: HandWorker,
     /// Closed while [`Tracker::process`] fits a set: the live hand search waits at it.
     gate: Arc<LoopGate>,
@@ -620,11 +589,7 @@ impl<'m> Tracker<'m> {
             sustain: cfg.solver.loss_sustain,
         };
         let threads = rayon::ThreadPoolBuilder::new()
-            .num_threads(if cfg.solver.threads == 0 {
-                std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
-            } else {
-                cfg.solver.threads
-            })
+            .num_threads(solver_threads(cfg))
             .build()?;
         let acquire = !flags.init_from_truth && cfg.hand.initial_params.is_none();
         let estimate_shape = cfg.hand.estimate_shape;
@@ -653,32 +618,7 @@ impl<'m> Tracker<'m> {
         } else {
             HandWorker::None
         };
-        let mut det_order: Vec<usize> = Vec::new();
-        let detector = if flags.init_from_truth {
-            DetectWorker::None
-        } else {
-            let solver_threads = if cfg.solver.threads == 0 {
-                std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
-            } else {
-                cfg.solver.threads
-            };
-            // Live, beside the tracker on half the cores; in lockstep, on the solver's.
-            let threads = match worker {
-                WorkerMode::Thread => (solver_threads / 2).max(1),
-                WorkerMode::Lockstep => solver_threads,
-            };
-            let runner = DetectRunner::new(
-                cfg,
-                threads,
-                worker == WorkerMode::Thread,
-                Arc::clone(&clock),
-            )
-            .map_err(TrackerError::Detector)?;
-            let costs = runner.costs();
-            det_order = (0..costs.len()).collect();
-            det_order.sort_by_key(|&k| (costs[k], k));
-            DetectWorker::start(worker, runner).map_err(TrackerError::Detector)?
-        };
+        let (detector, det_order) = start_detector(cfg, flags, worker, &clock)?;
         let budget = Budget::new(cfg.budget);
         let shape = ShapeProgress::new(&cfg.hand);
         let offset_ns = clock.realtime_offset_ns();
@@ -700,7 +640,7 @@ impl<'m> Tracker<'m> {
             fusion,
             stats,
             clock,
-            record,
+            recorder: record.then(|| Recorder::new(offset_ns)),
             opts,
             loss,
             object_health: vec![ModelHealth::default(); n],
@@ -721,10 +661,6 @@ impl<'m> Tracker<'m> {
             truth: None,
             cloud: Vec::new(),
             serials: cfg.cameras.iter().map(|c| c.serial.clone()).collect(),
-            last_static_log: 0,
-            last_snapshot_ns: None,
-            offset_ns,
-            metadata_sent: false,
             budget,
             last_waiting_log: None,
             acquire,
@@ -1791,8 +1727,33 @@ impl<'m> Tracker<'m> {
             received,
             &add_s_now,
         );
-        if self.record {
-            crate::record::set_messages(self, set, out, received);
+        let snapshot = self
+            .recorder
+            .as_ref()
+            .is_some_and(|r| r.snapshot_due(self.cfg, set))
+            .then(|| {
+                let unix = self
+                    .recorder
+                    .as_ref()
+                    .map_or(0, |r| r.unix_ns(set.capture_ns));
+                self.snapshot(set.sequence, unix)
+            });
+        if let Some(recorder) = &mut self.recorder {
+            let view = TrackerView {
+                cfg: self.cfg,
+                flags: self.flags,
+                serials: &self.serials,
+                object_sdfs: &self.models.sdfs,
+                cloud: &self.cloud,
+                hand: self.joint.as_ref().map(|j| &j.hand),
+                truth: self.truth.as_ref(),
+                shape: self.shape.report(),
+                detects: self.detector.enabled(),
+                report: &out.report,
+                pose: &out.pose,
+                snapshot,
+            };
+            recorder.record(&view, set, received, &mut out.log);
         }
         // The control loop: this set's cost sets the next set's work. One-off work (the
         // table initialiser, building the tracker, collecting a set for the shape estimate)
@@ -1869,7 +1830,7 @@ impl<'m> Tracker<'m> {
             st.budget_adapted_sets += 1;
         }
         st.reinits += r.reinits;
-        let state = dexrig_ipc_schema::hand_state_name(msg.hand_state);
+        let state = dexrig_contract::hand_state_name(msg.hand_state);
         st.hand_state = state;
         *st.hand_state_sets.entry(state).or_insert(0) += 1;
         if self.joint.is_some() && r.hand_lost {
@@ -1899,6 +1860,69 @@ impl<'m> Tracker<'m> {
                 st.hand_mpjpe_mm.push(e);
             }
         }
+    }
+}
+
+impl Tracker<'_> {
+    /// The state to start again from after set `sequence`.
+    pub fn snapshot(&self, sequence: u64, capture_unix_ns: u64) -> Snapshot {
+        let objects = self
+            .poses_now()
+            .iter()
+            .map(|p| p.map(|p| xyzw_t(&p)))
+            .collect();
+        let hand = match (&self.joint, self.hand_init()) {
+            (Some(j), _) => Some(SnapshotHand {
+                params: j.hand.pose.to_params().to_vec(),
+                tracked: true,
+            }),
+            (None, Some(h)) => Some(SnapshotHand {
+                params: h.to_params().to_vec(),
+                tracked: false,
+            }),
+            (None, None) => None,
+        };
+        Snapshot {
+            sequence,
+            capture_unix_ns,
+            objects,
+            hand,
+            hand_shape: self.shape.report().clone(),
+        }
+    }
+
+    /// Starts from `s`: the objects at its poses, the hand (if it had one) at its pose with
+    /// its shape; the joint tracker is built on the next set.
+    ///
+    /// # Errors
+    /// A snapshot of another configuration (object count, hand parameters).
+    pub fn restore(&mut self, s: &Snapshot) -> Result<(), TrackerError> {
+        if s.objects.len() != self.cfg.objects.len() {
+            return Err(TrackerError::Snapshot(format!(
+                "{} objects, the configuration has {}",
+                s.objects.len(),
+                self.cfg.objects.len()
+            )));
+        }
+        let hand = match &s.hand {
+            Some(h) => {
+                let p: [f64; 51] = h.params.as_slice().try_into().map_err(|_| {
+                    TrackerError::Snapshot(format!(
+                        "hand.params has {} values, not 51",
+                        h.params.len()
+                    ))
+                })?;
+                Some(HandPose::from_params(&p))
+            }
+            None => None,
+        };
+        let objects = s
+            .objects
+            .iter()
+            .map(|p| p.as_ref().and_then(from_xyzw_t))
+            .collect();
+        self.restore_state(objects, hand, s.hand_shape.clone());
+        Ok(())
     }
 }
 

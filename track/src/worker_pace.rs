@@ -13,7 +13,7 @@
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
-use dexrig_ipc_schema::clock::Clock;
+use dexrig_contract::clock::Clock;
 
 /// The nice value of the worker threads (the tracker's stay at the process's own, usually 0).
 pub const WORKER_NICE: i32 = 10;
@@ -151,8 +151,8 @@ impl dexrig_fit::acquire::Pace for WorkerPace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dexrig_contract::clock::SystemClock;
     use dexrig_fit::acquire::Pace;
-    use dexrig_ipc_schema::clock::SystemClock;
 
     #[test]
     fn a_checkpoint_waits_for_the_gate_to_open() {

@@ -155,7 +155,7 @@ fn parse_capped(text: String) -> Result<bool, String> {
         .name("fuzz-case".into())
         .spawn(move || {
             let r = std::panic::catch_unwind(|| {
-                match dexrig_fitd::config::parse(&text, "fuzz.toml", &base) {
+                match dexrig_track::config::parse(&text, "fuzz.toml", &base) {
                     Ok(_) => true,
                     Err(e) => {
                         // Errors name the file.

@@ -7,10 +7,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use dexrig_fitd::foxglove_msgs as fg;
-use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, Payload};
-use dexrig_fitd::offline::{fit_recording, FitOptions, OfflineError};
-use dexrig_ipc_schema::recording as rec;
+use dexrig_contract::recording as rec;
+use dexrig_recording::foxglove_msgs as fg;
+use dexrig_recording::logger::{LogItem, Logger, LoggerOptions, Payload};
+use dexrig_track::offline::{fit_recording, FitOptions, OfflineError};
 
 fn config(logging: &str) -> String {
     format!(
@@ -94,7 +94,7 @@ fn write(dir: &Path, name: &str, items: Vec<LogItem>) -> PathBuf {
     dir.join(name)
 }
 
-fn fit(path: &Path) -> Result<dexrig_fitd::offline::FitSummary, OfflineError> {
+fn fit(path: &Path) -> Result<dexrig_track::offline::FitSummary, OfflineError> {
     fit_recording(
         &FitOptions {
             recording: path.to_path_buf(),
@@ -111,7 +111,7 @@ fn recordings_that_cannot_be_fitted_get_errors_that_say_why() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let good = config("depth_every = 1");
-    let cfg = dexrig_fitd::config::parse(&good, "test", Path::new(".")).unwrap();
+    let cfg = dexrig_track::config::parse(&good, "test", Path::new(".")).unwrap();
     let serial = cfg.cameras[0].serial.clone();
     let (w, h) = (
         cfg.cameras[0].intrinsics.width,

@@ -4,10 +4,10 @@
 
 use dexrig_capture::sim::SimSource;
 use dexrig_capture::Source;
-use dexrig_fitd::assembler::{Arrival, FrameSet};
-use dexrig_fitd::fusion::Fusion;
 use dexrig_fitd::pipeline::{Frame, Set};
 use dexrig_ipc_schema::{FrameHeader, TruthMessage};
+use dexrig_track::assembler::{Arrival, FrameSet};
+use dexrig_track::fusion::Fusion;
 
 /// Set `slot` of the 8 sim cameras, each frame back-projected as ingest does, and its truth.
 pub fn sim_set(cams: &mut [SimSource], fusion: &Fusion, slot: u64) -> (Set, TruthMessage) {
@@ -48,13 +48,13 @@ pub fn sim_set(cams: &mut [SimSource], fusion: &Fusion, slot: u64) -> (Set, Trut
 
 /// The 8-camera sim rig, the can, the right default hand (shape fixed), `threads` solver
 /// threads, no recording.
-pub fn sim_config(threads: usize) -> dexrig_fitd::config::Resolved {
+pub fn sim_config(threads: usize) -> dexrig_track::config::Resolved {
     let text = format!(
         "[cameras]\nsim = 8\nfps = 30\n\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n\n\
          [hand]\nside = \"right\"\nestimate_shape = false\n\n[solver]\nthreads = {threads}\n\n\
          [logging]\nenabled = false\n"
     );
-    dexrig_fitd::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap()
+    dexrig_track::config::parse(&text, "tracker_loop", std::path::Path::new(".")).unwrap()
 }
 
 /// A fresh scratch folder `dexrig-<tag>-<pid>` for a daemon process under test, with its

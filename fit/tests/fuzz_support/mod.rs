@@ -3,7 +3,7 @@
 //! `capture/tests/fuzz_{dexycb,replay}.rs`, `cli/tests/fuzz_bop.rs`; those outside `fit`
 //! include this file with `#[path]`), and the one place that says how every proptest test of
 //! the workspace is seeded ([`seeded`], also used by `fit/tests/{sdf_energy,wbvh}.rs`,
-//! `salvage/tests/damage_proptest.rs` and `daemon/tests/fuzz_config.rs`).
+//! `salvage/tests/damage_proptest.rs` and `track/tests/fuzz_config.rs`).
 //!
 //! Inputs are byte-level mutations of a committed seed corpus (bit flips, byte replacements,
 //! truncation, insertion of huge numbers and lengths as text and as little/big-endian
