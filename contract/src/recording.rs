@@ -11,7 +11,7 @@ pub const FIT_POINTS: &str = "/fit/points";
 pub const FIT_SCENE: &str = "/fit/scene";
 /// Simulated truth per frame slot (JSON, [`TruthJson`]; its schema: `dexrig_recording::truth_schema`).
 pub const TRUTH_POSES: &str = "/truth/poses";
-/// The daemon's counters and latencies, once a second (JSON, [`STATS_SCHEMA`]).
+/// The daemon's counters and latencies, once a second (JSON, `dexrig_recording::DiagStats`).
 pub const DIAG_STATS: &str = "/diag/stats";
 /// The tracker's state every `logging.snapshot_s` (JSON; type and schema: `dexrig_recording::FitState`): where offline
 /// fitting (`dexrig fit --from-s`) can start.
@@ -214,10 +214,6 @@ pub struct RawSetJson {
     pub cameras_missing: Vec<String>,
 }
 
-/// JSON schema of `/diag/stats`.
-pub const STATS_SCHEMA: &str =
-    r#"{"title":"dexrig.DiagStats","type":"object","additionalProperties":true}"#;
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -258,14 +254,5 @@ mod tests {
         let e = j.to_message().unwrap_err().to_string();
         assert!(e.contains("hand_params: 50 values; expected 51"), "{e}");
         assert!(parse_truth(b"{").is_err());
-    }
-
-    #[test]
-    fn the_schemas_name_themselves() {
-        let name = STATS_SCHEMA_NAME;
-        assert!(
-            STATS_SCHEMA.contains(&format!("\"title\":\"{name}\"")),
-            "{name}"
-        );
     }
 }

@@ -494,28 +494,28 @@ fn diag_stats(
 ) {
     let unix =
         (now as i128 + i128::from(dexrig_ipc_schema::clock::realtime_offset_ns())).max(0) as u64;
-    let j = serde_json::json!({
-        "sets_per_s": sets_per_s,
-        "frames": st.frames,
-        "frames_bad": st.frames_bad,
-        "frames_stale": st.frames_stale,
-        "framesets": st.framesets,
-        "framesets_partial": st.framesets_partial,
-        "framesets_dropped": st.framesets_dropped,
-        "framesets_fitted": st.framesets_fitted,
-        "frames_missed": st.frames_missed,
-        "stalls": st.stalls,
-        "set_gap_max_ms": st.set_gap_max_ms,
-        "points_last": st.points.last().copied().unwrap_or(0.0),
-        "budget_points": st.budget_now.points,
-        "budget_passes": st.budget_now.passes,
-        "budget_adapted_sets": st.budget_adapted_sets,
-        "cameras_present": present,
-        "cameras_absent": absent,
-        "latency_p50_ms": lat,
-        "log_dropped_queue": tx.stats().dropped_queue.load(Ordering::Relaxed),
-        "log_errors": tx.stats().errors.load(Ordering::Relaxed),
-    });
+    let j = dexrig_recording::DiagStats {
+        sets_per_s,
+        frames: st.frames,
+        frames_bad: st.frames_bad,
+        frames_stale: st.frames_stale,
+        framesets: st.framesets,
+        framesets_partial: st.framesets_partial,
+        framesets_dropped: st.framesets_dropped,
+        framesets_fitted: st.framesets_fitted,
+        frames_missed: st.frames_missed,
+        stalls: st.stalls,
+        set_gap_max_ms: st.set_gap_max_ms,
+        points_last: st.points.last().copied().unwrap_or(0.0),
+        budget_points: st.budget_now.points,
+        budget_passes: st.budget_now.passes,
+        budget_adapted_sets: st.budget_adapted_sets,
+        cameras_present: present.iter().map(|s| (*s).to_owned()).collect(),
+        cameras_absent: absent.iter().map(|s| (*s).to_owned()).collect(),
+        latency_p50_ms: lat,
+        log_dropped_queue: tx.stats().dropped_queue.load(Ordering::Relaxed),
+        log_errors: tx.stats().errors.load(Ordering::Relaxed),
+    };
     tx.send(dexrig_recording::logger::LogItem {
         topic: dexrig_ipc_schema::recording::DIAG_STATS.into(),
         log_ns: unix,
@@ -523,8 +523,8 @@ fn diag_stats(
         capture_mono_ns: None,
         payload: dexrig_recording::logger::Payload::Json {
             schema_name: dexrig_ipc_schema::recording::STATS_SCHEMA_NAME,
-            schema: dexrig_ipc_schema::recording::STATS_SCHEMA,
-            text: j.to_string(),
+            schema: dexrig_recording::stats_schema(),
+            text: serde_json::to_string(&j).unwrap_or_default(),
         },
     });
 }

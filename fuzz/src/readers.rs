@@ -287,7 +287,7 @@ pub fn daemon_config(bytes: &[u8]) {
     let name = "fuzz-fitd.toml";
     let text = String::from_utf8_lossy(bytes);
     let _ = names(
-        dexrig_fitd::config::parse(&text, name, &scratch_dir().join("daemon")),
+        dexrig_track::config::parse(&text, name, &scratch_dir().join("daemon")),
         name,
     );
 }

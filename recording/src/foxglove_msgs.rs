@@ -132,6 +132,3 @@ pub fn mesh_entity(
         ..Default::default()
     }
 }
-
-pub use crate::{poses_schema, truth_schema};
-pub use dexrig_contract::recording::STATS_SCHEMA;

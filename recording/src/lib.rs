@@ -10,8 +10,10 @@
 //! | [`FitState`] ([`FitStateHand`]) | `/fit/state` | the tracker's state every `logging.snapshot_s`, where `dexrig fit --from-s` starts |
 //! | [`TruthPoses`] | `/truth/poses` | ground truth per frame slot (the contract's [`dexrig_contract::recording::TruthJson`]) |
 //! | [`RawSet`] | `/raw/sets` | which depth frames make a set in a raw recording |
+//! | [`DiagStats`] | `/diag/stats` | the daemon's counters and latencies, once a second |
+//! | [`ConfigMetadata`] | metadata `dexrig.config` | the configuration, flags, meshes and depth units a recording was made with |
 //! | [`depth`] | `/cam/<serial>/depth` | the one encode/decode pair of a recorded depth frame |
-//! | [`poses_schema`], [`state_schema`], [`truth_schema`], [`raw_sets_schema`] | | the generated JSON Schemas |
+//! | [`poses_schema`], [`state_schema`], [`truth_schema`], [`raw_sets_schema`], [`stats_schema`] | | the generated JSON Schemas |
 //! | [`logger`] | every topic | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
 //! | [`foxglove_msgs`] | `/tf`, `/cam/<serial>/calibration`, `/fit/points`, `/fit/scene` | builders of the Foxglove messages a recording holds |
 //!
@@ -23,10 +25,12 @@
 
 use std::sync::OnceLock;
 
+pub mod config_meta;
 pub mod depth;
 pub mod foxglove_msgs;
 pub mod logger;
 
+pub use config_meta::ConfigMetadata;
 pub use dexrig_contract::recording::{RawSetJson as RawSet, TruthJson as TruthPoses};
 
 /// Where the subject's shape estimate stands (lower-case names in JSON).
@@ -241,6 +245,55 @@ fn present_or_null<'de, D: serde::Deserializer<'de>>(
     Option::<String>::deserialize(d).map(Some)
 }
 
+/// `/diag/stats`: the daemon's counters and latencies, once a second. Counters are totals
+/// since the daemon started; a reader of a partial message gets 0 for what it lacks.
+#[derive(
+    Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+#[serde(default)]
+pub struct DiagStats {
+    /// Frame sets fitted per second over the last second.
+    pub sets_per_s: f64,
+    /// Frames received (valid).
+    pub frames: u64,
+    /// Frames refused (bad header or size), counted per camera in the summary.
+    pub frames_bad: u64,
+    /// Frames older than the set being assembled.
+    pub frames_stale: u64,
+    /// Frame sets assembled.
+    pub framesets: u64,
+    /// Sets closed at their deadline with a camera missing.
+    pub framesets_partial: u64,
+    /// Sets dropped because the tracker was busy.
+    pub framesets_dropped: u64,
+    /// Sets fitted.
+    pub framesets_fitted: u64,
+    /// Frames the cameras' counters say were never received.
+    pub frames_missed: u64,
+    /// Stalls: a second without a set.
+    pub stalls: u64,
+    /// Longest gap between two sets (ms).
+    pub set_gap_max_ms: f64,
+    /// Fused points of the last set.
+    pub points_last: f64,
+    /// The control loop's point budget now.
+    pub budget_points: usize,
+    /// The control loop's LM pass cap now.
+    pub budget_passes: usize,
+    /// Sets fitted below the configured point budget.
+    pub budget_adapted_sets: u64,
+    /// Serials of the cameras that delivered in the last second.
+    pub cameras_present: Vec<String>,
+    /// Serials of the configured cameras that did not.
+    pub cameras_absent: Vec<String>,
+    /// Capture → poses published, median over the last second (ms; `None` before a set).
+    pub latency_p50_ms: Option<f64>,
+    /// Recording messages dropped because the logger's queue was full.
+    pub log_dropped_queue: u64,
+    /// Recording write errors.
+    pub log_errors: u64,
+}
+
 fn schema_text<T: schemars::JsonSchema>() -> String {
     serde_json::to_string(&schemars::schema_for!(T)).unwrap_or_default()
 }
@@ -261,6 +314,12 @@ pub fn state_schema() -> &'static str {
 pub fn truth_schema() -> &'static str {
     static S: OnceLock<String> = OnceLock::new();
     S.get_or_init(schema_text::<TruthPoses>)
+}
+
+/// The JSON Schema of `/diag/stats`, generated from [`DiagStats`].
+pub fn stats_schema() -> &'static str {
+    static S: OnceLock<String> = OnceLock::new();
+    S.get_or_init(schema_text::<DiagStats>)
 }
 
 /// The JSON Schema of `/raw/sets`, generated from [`RawSet`].

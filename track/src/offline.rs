@@ -29,6 +29,7 @@ use dexrig_contract::clock::Clock;
 use dexrig_contract::recording::{self as rec, Topic};
 use dexrig_contract::{FrameHeader, TruthMessage};
 use dexrig_fit::math::Vec3;
+use dexrig_recording::ConfigMetadata;
 
 use crate::assembler::{Arrival, FrameSet};
 use crate::budget::Work;
@@ -405,7 +406,7 @@ struct Depth {
 /// The configuration: given, or the recording's own (with the recorded mesh hashes checked).
 fn configuration(
     opts: &FitOptions,
-    meta: Option<&mcap::records::Metadata>,
+    meta: Option<&ConfigMetadata>,
     path: &str,
 ) -> Result<(Resolved, String), OfflineError> {
     if let Some(c) = &opts.config {
@@ -413,21 +414,14 @@ fn configuration(
     }
     let m = meta.ok_or_else(|| OfflineError::NoConfig(path.to_owned()))?;
     let text = m
-        .metadata
-        .get(rec::CONFIG_KEY_TOML)
+        .toml
+        .as_ref()
         .ok_or_else(|| OfflineError::NoConfig(path.to_owned()))?;
-    let base = m
-        .metadata
-        .get(rec::CONFIG_KEY_BASE)
-        .map_or_else(|| PathBuf::from("."), PathBuf::from);
-    let name = m.metadata.get(rec::CONFIG_KEY_PATH).map_or_else(
-        || format!("{path} (recorded configuration)"),
-        |p| format!("{p} (recorded in {path})"),
-    );
+    let base = m.base();
+    let name = m.config_name(path);
     let cfg = crate::config::parse(text, &name, &base)?;
     for o in &cfg.objects {
-        let key = format!("{}{}", rec::CONFIG_KEY_MESH, o.name);
-        if let Some(recorded) = m.metadata.get(&key) {
+        if let Some(recorded) = m.meshes.get(&o.name) {
             let now = crate::record::mesh_hash(o);
             if !recorded.ends_with(&now) {
                 tracing::warn!(
@@ -441,17 +435,12 @@ fn configuration(
 }
 
 /// The depth unit of each camera (m per count), as recorded; 1 mm when not.
-fn depth_units(cfg: &Resolved, meta: Option<&mcap::records::Metadata>) -> Vec<f32> {
+fn depth_units(cfg: &Resolved, meta: Option<&ConfigMetadata>) -> Vec<f32> {
     cfg.cameras
         .iter()
         .map(|c| {
-            meta.and_then(|m| {
-                m.metadata
-                    .get(&format!("{}{}", rec::CONFIG_KEY_DEPTH_UNIT, c.serial))
-            })
-            .and_then(|v| v.parse::<f32>().ok())
-            .filter(|u| u.is_finite() && *u > 0.0)
-            .unwrap_or(0.001)
+            meta.and_then(|m| m.depth_unit_m(&c.serial))
+                .unwrap_or(0.001)
         })
         .collect()
 }
@@ -641,15 +630,16 @@ impl SetReader {
 /// a dexrig recording; with `--config` given it is still read, for the depth units and flags).
 fn open_recording(
     path: &Path,
-) -> Result<(Stream, Option<mcap::records::Metadata>, Vec<Item>), OfflineError> {
+) -> Result<(Stream, Option<ConfigMetadata>, Vec<Item>), OfflineError> {
     let mut stream = Stream::open(path, false)?;
     let mut lookahead = Vec::new();
     loop {
         match stream.next() {
-            Some(Item::Metadata(m)) if m.name == rec::CONFIG_METADATA => {
-                return Ok((stream, Some(m), lookahead));
+            Some(Item::Metadata(m)) => {
+                if let Some(c) = ConfigMetadata::from_record(&m) {
+                    return Ok((stream, Some(c), lookahead));
+                }
             }
-            Some(Item::Metadata(_)) => {}
             Some(item) => {
                 let first_poses = matches!(
                     &item,
@@ -744,11 +734,8 @@ fn finish_output(out: dexrig_files::OutputFile, logger: Logger) -> Result<(), Of
 }
 
 /// The flags: given, or as recorded.
-fn flags_of(opts: &FitOptions, meta: Option<&mcap::records::Metadata>) -> PipelineFlags {
-    let recorded = PipelineFlags::from_args(
-        meta.and_then(|m| m.metadata.get(rec::CONFIG_KEY_FLAGS))
-            .map_or("", String::as_str),
-    );
+fn flags_of(opts: &FitOptions, meta: Option<&ConfigMetadata>) -> PipelineFlags {
+    let recorded = PipelineFlags::from_args(meta.and_then(|m| m.flags.as_deref()).unwrap_or(""));
     PipelineFlags {
         init_from_truth: opts.init_from_truth.unwrap_or(recorded.init_from_truth),
         record_truth: recorded.record_truth,
@@ -777,7 +764,7 @@ fn replayed(p: &PosesRecord, cfg: &Resolved, from_snapshot: bool) -> Replayed {
 /// applied, and a recording's own configuration must have recorded depth of every set.
 fn fit_configuration(
     opts: &FitOptions,
-    meta: Option<&mcap::records::Metadata>,
+    meta: Option<&ConfigMetadata>,
     path: &str,
 ) -> Result<(Resolved, String), OfflineError> {
     let (mut cfg, config_from) = configuration(opts, meta, path)?;

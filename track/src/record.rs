@@ -6,8 +6,6 @@
 //! [`TrackerView`], which [`crate::tracker::Tracker::postprocess`] lends it with the set's
 //! [`SetReport`] and published poses: it never reaches into the tracker.
 
-use std::collections::BTreeMap;
-
 use dexrig_contract::recording as rec;
 use dexrig_contract::{PoseMessage, TruthMessage};
 use dexrig_fit::joint::HandState;
@@ -15,7 +13,7 @@ use dexrig_fit::math::{Pose, Vec3};
 use dexrig_fit::sdf::MeshSdf;
 use dexrig_recording::foxglove_msgs as fg;
 use dexrig_recording::logger::{LogItem, Payload};
-use dexrig_recording::{FitHand, FitObject, FitPoses, FitQuality, HandShapeReport};
+use dexrig_recording::{ConfigMetadata, FitHand, FitObject, FitPoses, FitQuality, HandShapeReport};
 use sha2::Digest;
 
 use crate::config::Resolved;
@@ -97,34 +95,28 @@ pub fn config_record(
     flags: PipelineFlags,
     depth_units: &[(String, f32)],
 ) -> mcap::records::Metadata {
-    let mut m = BTreeMap::new();
-    m.insert(rec::CONFIG_KEY_TOML.to_owned(), cfg.text.clone());
-    m.insert(
-        rec::CONFIG_KEY_BASE.to_owned(),
-        cfg.base_dir.display().to_string(),
-    );
-    m.insert(rec::CONFIG_KEY_PATH.to_owned(), cfg.path.clone());
-    m.insert(rec::CONFIG_KEY_FLAGS.to_owned(), flags.to_args());
-    for o in &cfg.objects {
-        let path = o
-            .mesh_path
-            .as_ref()
-            .map_or_else(|| "builtin".to_owned(), |p| p.display().to_string());
-        m.insert(
-            format!("{}{}", rec::CONFIG_KEY_MESH, o.name),
-            format!("{path} {}", mesh_hash(o)),
-        );
+    ConfigMetadata {
+        toml: Some(cfg.text.clone()),
+        base_dir: Some(cfg.base_dir.display().to_string()),
+        path: Some(cfg.path.clone()),
+        flags: Some(flags.to_args()),
+        meshes: cfg
+            .objects
+            .iter()
+            .map(|o| {
+                let path = o
+                    .mesh_path
+                    .as_ref()
+                    .map_or_else(|| "builtin".to_owned(), |p| p.display().to_string());
+                (o.name.clone(), format!("{path} {}", mesh_hash(o)))
+            })
+            .collect(),
+        depth_units: depth_units
+            .iter()
+            .map(|(serial, unit)| (serial.clone(), unit.to_string()))
+            .collect(),
     }
-    for (serial, unit) in depth_units {
-        m.insert(
-            format!("{}{serial}", rec::CONFIG_KEY_DEPTH_UNIT),
-            unit.to_string(),
-        );
-    }
-    mcap::records::Metadata {
-        name: rec::CONFIG_METADATA.to_owned(),
-        metadata: m,
-    }
+    .to_record()
 }
 
 /// What the [`Recorder`] reads of the tracker after one set: borrowed, read-only, lent by
