@@ -14,6 +14,7 @@
 //! | [`ConfigMetadata`] | metadata `dexrig.config` | the configuration, flags, meshes and depth units a recording was made with |
 //! | [`depth`] | `/cam/<serial>/depth` | the one encode/decode pair of a recorded depth frame |
 //! | [`poses_schema`], [`state_schema`], [`truth_schema`], [`raw_sets_schema`], [`stats_schema`] | | the generated JSON Schemas |
+//! | [`reader`] | every topic | the one reader: the salvaging scanner, topics resolved, damage named |
 //! | [`logger`] | every topic | the MCAP logger thread: bounded queue, drop counters, flush, rotation |
 //! | [`foxglove_msgs`] | `/tf`, `/cam/<serial>/calibration`, `/fit/points`, `/fit/scene` | builders of the Foxglove messages a recording holds |
 //!
@@ -29,6 +30,7 @@ pub mod config_meta;
 pub mod depth;
 pub mod foxglove_msgs;
 pub mod logger;
+pub mod reader;
 
 pub use config_meta::ConfigMetadata;
 pub use dexrig_contract::recording::{RawSetJson as RawSet, TruthJson as TruthPoses};

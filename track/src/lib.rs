@@ -22,8 +22,8 @@
 //! | [`stats`] | counters, stage latencies, the exit summary, a process's CPU time |
 //!
 //! Dependencies: the fitting core (`dexrig-fit`), the contract (`dexrig-contract`, no
-//! iceoryx2), the recording's messages and logger (`dexrig-recording`), the salvaging MCAP
-//! reader and the file rules; never iceoryx2, the simulator's processes or the cli.
+//! iceoryx2), the recording's messages, reader and logger (`dexrig-recording`), the rig's
+//! calibration and the file rules; never iceoryx2, the simulator or the cli.
 
 pub mod assembler;
 pub mod budget;

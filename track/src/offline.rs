@@ -21,7 +21,6 @@
 //! part of a live run is not reproduced).
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -29,6 +28,7 @@ use dexrig_contract::clock::Clock;
 use dexrig_contract::recording::{self as rec, Topic};
 use dexrig_contract::{FrameHeader, TruthMessage};
 use dexrig_fit::math::Vec3;
+use dexrig_recording::reader::{Item, Reader};
 use dexrig_recording::ConfigMetadata;
 
 use crate::assembler::{Arrival, FrameSet};
@@ -257,138 +257,34 @@ impl Clock for OfflineClock {
     }
 }
 
-/// One message of the recording.
-enum Item {
-    Metadata(mcap::records::Metadata),
-    Message {
-        topic: Topic,
-        log_ns: u64,
-        publish_ns: u64,
-        data: Vec<u8>,
-    },
+/// Whether a message of `topic` matters to a fit at all (the others are passed over).
+fn fitted_topic(topic: &Topic) -> bool {
+    matches!(
+        topic,
+        Topic::Depth(_) | Topic::FitPoses | Topic::RawSets | Topic::TruthPoses | Topic::FitState
+    )
 }
 
-/// The recording, streamed in file order (never loaded whole) by the salvaging scanner of
-/// `dexrig-salvage`: no record is read past the end of the file or over its cap, so a
-/// corrupt length allocates nothing and panics nothing; a damaged chunk is skipped (and named
-/// by [`Stream::damage`]) and the read goes on at the next record that parses.
-struct Stream {
-    path: String,
-    salvager: dexrig_salvage::Salvager<File>,
-    topics: BTreeMap<u16, Topic>,
-    bytes_read: u64,
-    bytes_total: u64,
-    /// Skip depth payloads (the first pass of `--from-s`).
-    skip_depth: bool,
-    /// The read ended on an I/O error (named).
-    failed: Option<String>,
+/// The recording, streamed by [`dexrig_recording::reader`]; with `skip_depth` (the first pass
+/// of `--from-s`), depth payloads are not kept.
+fn open_stream(path: &Path, skip_depth: bool) -> Result<Reader, OfflineError> {
+    let r = Reader::open(path).map_err(|e| OfflineError::Read {
+        path: e.path,
+        message: e.message,
+    })?;
+    Ok(if skip_depth {
+        r.keep_payload(|t| !matches!(t, Topic::Depth(_)))
+    } else {
+        r
+    })
 }
 
-impl Stream {
-    fn open(path: &Path, skip_depth: bool) -> Result<Self, OfflineError> {
-        use dexrig_salvage::SalvageError;
-        let name = path.display().to_string();
-        let read = |message: String| OfflineError::Read {
-            path: name.clone(),
-            message,
-        };
-        let file = dexrig_files::open_regular(path, "the recording")
-            .map_err(|e| read(file_error_text(&e)))?;
-        let bytes_total = file.metadata().map_or(0, |m| m.len());
-        let salvager = dexrig_salvage::Salvager::new(file, path).map_err(|e| match e {
-            SalvageError::NotMcap { .. } => {
-                read("not an MCAP file (it does not start with the MCAP magic)".into())
-            }
-            SalvageError::Open { cause, .. } | SalvageError::Read { cause, .. } => {
-                read(format!("cannot read: {cause}"))
-            }
-            other => read(other.to_string()),
-        })?;
-        Ok(Self {
-            path: name,
-            salvager,
-            topics: BTreeMap::new(),
-            bytes_read: 0,
-            bytes_total,
-            skip_depth,
-            failed: None,
-        })
-    }
-
-    /// What the read skipped as unreadable so far (chunks, messages and bytes lost, the first
-    /// problems with their file offsets), or why it stopped; `None` while nothing was.
-    fn damage(&self) -> Option<String> {
-        match (&self.failed, self.salvager.report().damage_summary()) {
-            (Some(f), Some(d)) => Some(format!("{d}; then {f}")),
-            (Some(f), None) => Some(f.clone()),
-            (None, d) => d,
-        }
-    }
-
-    /// Problems noted so far (a count that grows with each damaged stretch).
-    fn problems(&self) -> u64 {
-        self.salvager.report().errors_total
-    }
-
-    /// The next item; `None` at the end of what is readable (see [`Stream::damage`]).
-    fn next(&mut self) -> Option<Item> {
-        use dexrig_salvage::Salvaged;
-        if self.failed.is_some() {
-            return None;
-        }
-        for item in &mut self.salvager {
-            let item = match item {
-                Ok(i) => i,
-                Err(e) => {
-                    self.failed = Some(e.to_string());
-                    return None;
-                }
-            };
-            self.bytes_read = self.bytes_read.max(item.offset);
-            match item.record {
-                Salvaged::Channel(c) => {
-                    self.topics.insert(c.id, Topic::parse(&c.topic));
-                }
-                Salvaged::Metadata(m) => return Some(Item::Metadata(m)),
-                Salvaged::Message(m) => {
-                    let topic = self
-                        .topics
-                        .entry(m.channel.id)
-                        .or_insert_with(|| Topic::parse(&m.channel.topic));
-                    let wanted = match topic {
-                        Topic::Depth(_) => !self.skip_depth,
-                        Topic::FitPoses | Topic::RawSets | Topic::TruthPoses | Topic::FitState => {
-                            true
-                        }
-                        _ => false,
-                    };
-                    if wanted || matches!(topic, Topic::Depth(_)) {
-                        return Some(Item::Message {
-                            topic: topic.clone(),
-                            log_ns: m.log_time,
-                            publish_ns: m.publish_time,
-                            data: if wanted {
-                                m.data.into_owned()
-                            } else {
-                                Vec::new()
-                            },
-                        });
-                    }
-                }
-                _ => {}
-            }
-        }
-        self.bytes_read = self.bytes_total;
-        None
-    }
-}
-
-/// A `dexrig_files` error without the path (the caller's error names it).
-fn file_error_text(e: &dexrig_files::FileError) -> String {
-    let text = e.to_string();
-    let prefix = format!("{}: ", e.path().display());
-    text.strip_prefix(&prefix)
-        .map_or(text.clone(), str::to_owned)
+/// The next item of `stream` that matters to a fit ([`fitted_topic`]).
+fn next_item(stream: &mut Reader) -> Option<Item> {
+    stream.find(|i| match i {
+        Item::Metadata(_) => true,
+        Item::Message { topic, .. } => fitted_topic(topic),
+    })
 }
 
 /// The fields of `/fit/poses` a set is rebuilt from: the recording's own message type.
@@ -471,11 +367,11 @@ fn decode_depth(
 /// The last snapshot at or before `from_s` after the first set (first pass, no depth).
 fn find_snapshot(path: &Path, from_s: f64) -> Result<Snapshot, OfflineError> {
     let name = path.display().to_string();
-    let mut s = Stream::open(path, true)?;
+    let mut s = open_stream(path, true)?;
     let mut first: Option<u64> = None;
     let mut best: Option<Snapshot> = None;
     let mut seen = 0usize;
-    while let Some(item) = s.next() {
+    while let Some(item) = next_item(&mut s) {
         let Item::Message { topic, data, .. } = item else {
             continue;
         };
@@ -523,7 +419,7 @@ struct RecordedSet {
 /// Groups the recording's messages into sets: a set's depth comes before its `/fit/poses`,
 /// its truth after, and the next set's depth (or poses) ends it.
 struct SetReader {
-    stream: Stream,
+    stream: Reader,
     /// Messages read while looking for the configuration, handed out first.
     lookahead: std::collections::VecDeque<Item>,
     serial_index: BTreeMap<String, usize>,
@@ -538,12 +434,12 @@ impl SetReader {
         if let Some(i) = self.lookahead.pop_front() {
             return Some(i);
         }
-        let item = self.stream.next();
+        let item = next_item(&mut self.stream);
         if item.is_none() && !self.truncated {
             if let Some(d) = self.stream.damage() {
                 tracing::warn!(
                     "{}: damaged or cut short: {d}; fitted every readable set",
-                    self.stream.path
+                    self.stream.path()
                 );
                 self.truncated = true;
             }
@@ -553,7 +449,7 @@ impl SetReader {
 
     /// The next complete set, `None` at the end of the readable file.
     fn next_set(&mut self) -> Result<Option<RecordedSet>, OfflineError> {
-        let path = self.stream.path.clone();
+        let path = self.stream.path().to_owned();
         while let Some(item) = self.item() {
             let Item::Message {
                 topic,
@@ -630,11 +526,11 @@ impl SetReader {
 /// a dexrig recording; with `--config` given it is still read, for the depth units and flags).
 fn open_recording(
     path: &Path,
-) -> Result<(Stream, Option<ConfigMetadata>, Vec<Item>), OfflineError> {
-    let mut stream = Stream::open(path, false)?;
+) -> Result<(Reader, Option<ConfigMetadata>, Vec<Item>), OfflineError> {
+    let mut stream = open_stream(path, false)?;
     let mut lookahead = Vec::new();
     loop {
-        match stream.next() {
+        match next_item(&mut stream) {
             Some(Item::Metadata(m)) => {
                 if let Some(c) = ConfigMetadata::from_record(&m) {
                     return Ok((stream, Some(c), lookahead));
@@ -658,7 +554,7 @@ fn open_recording(
                 if lookahead.is_empty() {
                     if let Some(d) = stream.damage() {
                         return Err(OfflineError::Read {
-                            path: stream.path,
+                            path: stream.path().to_owned(),
                             message: format!("nothing readable: {d}"),
                         });
                     }
@@ -930,10 +826,11 @@ pub fn fit_recording(
             log.send(item);
         }
         sets += 1;
+        let (bytes_read, bytes_total) = reader.stream.progress();
         progress(Progress {
             sets,
-            bytes_read: reader.stream.bytes_read,
-            bytes_total: reader.stream.bytes_total,
+            bytes_read,
+            bytes_total,
         });
         // Stop fast: an output that cannot be written ends the fit.
         if let Some(e) = output_error(&output, log.stats()) {
