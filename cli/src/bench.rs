@@ -1,6 +1,8 @@
 //! `dexrig bench …`: closest-point throughput (`sdf`), solver convergence (`solve`), and the
 //! point-file generator the benchmark script uses (`points`).
 
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -16,6 +18,9 @@ use dexrig_fit::solver::{
     linearize, solve_gradient_descent, solve_lm_schedule, GdOptions, LmOptions,
 };
 use dexrig_sim::synth::SimRig;
+
+use crate::cmd::{load_any_mesh, output, remove_outputs_on_stop, report};
+use crate::{flag, points_io};
 
 pub use dexrig_ipc_schema::stats::{median, percentile, Quantiles};
 
@@ -358,37 +363,18 @@ pub struct BoneGridBench {
     pub err_max_mm: f64,
 }
 
-/// Times the joint tracker on the scripted grasp (frames from the closing phase on).
-pub fn bench_fit(
-    points: usize,
-    threads: usize,
-    frames: usize,
-    object_grid: bool,
-    opts: dexrig_fit::joint::JointOptions,
-) -> anyhow::Result<FitBench> {
-    use dexrig_fit::hand::{default_hand, Side};
-    use dexrig_fit::joint::{
-        hand_energy_and_gradient, HandHistory, HandState, JointOptions, JointTracker, ObjectState,
-    };
-    use dexrig_fit::mesh::shapes::builtin;
-    use dexrig_fit::render::RenderItem;
-    use dexrig_sim::grasp::{forearm_mesh, grasp_script, hand_with_forearm, GRASP_FRAMES};
+/// The scripted grasp of `bench fit`: the hand model, its shape, and the script of hand and
+/// object poses.
+struct Grasp<'a> {
+    model: &'a dexrig_fit::hand::HandModel,
+    shaped: &'a dexrig_fit::hand::ShapedHand,
+    script: &'a dexrig_sim::grasp::GraspScript,
+}
 
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
-        .build()?;
-    let model = default_hand(Side::Right);
-    let shaped = model.shaped(&[0.0; 10]);
-    let can = builtin("cylinder").ok_or_else(|| anyhow::anyhow!("no built-in cylinder"))?;
-    let can_sdf = MeshSdf::new(&can, "can")?;
-    let grid = if object_grid {
-        Some(SdfGrid::new(&can_sdf, "can", 0.002, 0.02)?)
-    } else {
-        None
-    };
-    let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+/// The sim rig of `bench fit`: DexYCB-like, 1280×720 (a D415 mode) so the fused cloud has
+/// more points than the budget `points`.
+fn fit_rig(points: usize) -> SimRig {
     let mut rig = SimRig::dexycb_like(5);
-    // 1280×720 (a D415 mode) so the fused cloud has more points than the budget.
     for cam in &mut rig.cameras {
         cam.intrinsics = dexrig_fit::camera::Intrinsics {
             width: 1280,
@@ -401,14 +387,20 @@ pub fn bench_fit(
     }
     rig.budget = points;
     rig.voxel_m = 0.0005;
+    rig
+}
+
+/// The fused clouds the rig sees of the first `n` frames of the grasp: the hand with its
+/// forearm, and the can.
+fn render_clouds(rig: &mut SimRig, g: &Grasp<'_>, can: &Mesh, n: usize) -> Vec<Vec<Vec3>> {
+    use dexrig_fit::render::RenderItem;
+    use dexrig_sim::grasp::{forearm_mesh, hand_with_forearm};
+    let (model, shaped, script) = (g.model, g.shaped, g.script);
     let arm = forearm_mesh();
-    let start = GRASP_FRAMES * 3 / 10;
-    let frames = frames.max(1).min(GRASP_FRAMES - start);
-    // Render everything first, so only fitting is timed.
-    let clouds: Vec<Vec<Vec3>> = (0..start + frames)
+    (0..n)
         .map(|k| {
-            let posed = model.pose(&shaped, &script.hand[k]);
-            let [hand, forearm] = hand_with_forearm(&model, &shaped, &script.hand[k], &posed, &arm);
+            let posed = model.pose(shaped, &script.hand[k]);
+            let [hand, forearm] = hand_with_forearm(model, shaped, &script.hand[k], &posed, &arm);
             let items = [
                 hand,
                 forearm,
@@ -420,14 +412,17 @@ pub fn bench_fit(
             ];
             rig.observe_items(&items)
         })
-        .collect();
-    let hs = HandState::new(model.clone(), &[0.0; 10], script.hand[0])?;
-    let objects = vec![ObjectState {
-        sdf: &can_sdf,
-        grid: grid.as_ref(),
-        pose: script.object[0],
-    }];
-    let mut tracker = JointTracker::new(hs, objects, opts);
+        .collect()
+}
+
+/// The hand's per-bone grids, built (and timed) before the timed frames, as a tracker builds
+/// them on its first solve, each measured against the exact mesh.
+fn hand_grid_bench(
+    pool: &rayon::ThreadPool,
+    tracker: &mut dexrig_fit::joint::JointTracker<'_>,
+    model: &dexrig_fit::hand::HandModel,
+    opts: &dexrig_fit::joint::JointOptions,
+) -> anyhow::Result<HandGridBench> {
     // Built before the timed frames (a tracker builds them on its first solve).
     let (grid_build_ms, bones) = pool.install(|| -> anyhow::Result<_> {
         let t = Instant::now();
@@ -441,7 +436,7 @@ pub fn bench_fit(
             .grids()
             .iter()
             .map(|g| {
-                let pts = g.near_surface_points(&model, &tracker.hand.shaped, 4, 0.003, 7);
+                let pts = g.near_surface_points(model, &tracker.hand.shaped, 4, 0.003, 7);
                 let (rms, max, n) = g.error_against_exact(&pts);
                 BoneGridBench {
                     bone: g.bone(),
@@ -455,21 +450,32 @@ pub fn bench_fit(
             .collect();
         Ok((build_ms, bones))
     })?;
-    let hand_grid = {
-        let g = tracker.hand.bone_grids();
-        HandGridBench {
-            used: opts.hand_grid,
-            exact_iterations: opts.hand_grid_exact_iterations,
-            voxel_m: tracker.hand.bone_grid_options().voxel_m,
-            padding_m: tracker.hand.bone_grid_options().padding_m,
-            build_ms: grid_build_ms,
-            nodes: g.map_or(0, |g| g.node_count()),
-            memory_mb: g.map_or(0, |g| g.memory_bytes()) as f64 / 1e6,
-            err_rms_mm_max: bones.iter().map(|b| b.err_rms_mm).fold(0.0, f64::max),
-            err_max_mm: bones.iter().map(|b| b.err_max_mm).fold(0.0, f64::max),
-            bones,
-        }
-    };
+    let g = tracker.hand.bone_grids();
+    Ok(HandGridBench {
+        used: opts.hand_grid,
+        exact_iterations: opts.hand_grid_exact_iterations,
+        voxel_m: tracker.hand.bone_grid_options().voxel_m,
+        padding_m: tracker.hand.bone_grid_options().padding_m,
+        build_ms: grid_build_ms,
+        nodes: g.map_or(0, |g| g.node_count()),
+        memory_mb: g.map_or(0, |g| g.memory_bytes()) as f64 / 1e6,
+        err_rms_mm_max: bones.iter().map(|b| b.err_rms_mm).fold(0.0, f64::max),
+        err_max_mm: bones.iter().map(|b| b.err_max_mm).fold(0.0, f64::max),
+        bones,
+    })
+}
+
+/// Per timed frame (`start` on) of the tracker over `clouds`: its time (ms), its LM passes,
+/// the hand's MPJPE (mm) and the can's ADD-S (mm).
+fn time_frames(
+    pool: &rayon::ThreadPool,
+    tracker: &mut dexrig_fit::joint::JointTracker<'_>,
+    clouds: &[Vec<Vec3>],
+    start: usize,
+    g: &Grasp<'_>,
+    can_sdf: &MeshSdf,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (model, shaped, script) = (g.model, g.shaped, g.script);
     let (mut ms, mut its, mut mpjpe, mut adds) = (vec![], vec![], vec![], vec![]);
     pool.install(|| {
         for (k, cloud) in clouds.iter().enumerate() {
@@ -479,7 +485,7 @@ pub fn bench_fit(
             if k >= start {
                 ms.push(dt);
                 its.push(f.report.iterations as f64);
-                let truth = model.pose(&shaped, &script.hand[k]).keypoints(&model);
+                let truth = model.pose(shaped, &script.hand[k]).keypoints(model);
                 let est = tracker.hand.keypoints();
                 mpjpe.push(
                     est.iter()
@@ -489,14 +495,23 @@ pub fn bench_fit(
                         / 21.0
                         * 1e3,
                 );
-                adds.push(add_s(&can_sdf, &tracker.objects[0].pose, &script.object[k]) * 1e3);
+                adds.push(add_s(can_sdf, &tracker.objects[0].pose, &script.object[k]) * 1e3);
             }
         }
     });
-    // Breakdown on the last frame's state.
-    let last = clouds.last().map_or(&[][..], |c| &c[..]);
+    (ms, its, mpjpe, adds)
+}
+
+/// The breakdown on the tracker's state after the last frame `last`: forward kinematics +
+/// skinning + BVH refit, and one linearisation (ms, medians).
+fn breakdown(
+    pool: &rayon::ThreadPool,
+    tracker: &mut dexrig_fit::joint::JointTracker<'_>,
+    last: &[Vec3],
+) -> (f64, f64) {
+    use dexrig_fit::joint::{hand_energy_and_gradient, HandHistory, JointOptions};
     let pose = tracker.hand.pose;
-    let (fk, lin) = pool.install(|| {
+    pool.install(|| {
         let mut fk = Vec::new();
         for _ in 0..30 {
             let t = Instant::now();
@@ -516,7 +531,57 @@ pub fn bench_fit(
             lin.push(t.elapsed().as_secs_f64() * 1e3);
         }
         (median(&fk), median(&lin))
-    });
+    })
+}
+
+/// Times the joint tracker on the scripted grasp (frames from the closing phase on).
+pub fn bench_fit(
+    points: usize,
+    threads: usize,
+    frames: usize,
+    object_grid: bool,
+    opts: dexrig_fit::joint::JointOptions,
+) -> anyhow::Result<FitBench> {
+    use dexrig_fit::hand::{default_hand, Side};
+    use dexrig_fit::joint::{HandState, JointTracker, ObjectState};
+    use dexrig_fit::mesh::shapes::builtin;
+    use dexrig_sim::grasp::{grasp_script, GRASP_FRAMES};
+
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()?;
+    let model = default_hand(Side::Right);
+    let shaped = model.shaped(&[0.0; 10]);
+    let can = builtin("cylinder").ok_or_else(|| anyhow::anyhow!("no built-in cylinder"))?;
+    let can_sdf = MeshSdf::new(&can, "can")?;
+    let grid = if object_grid {
+        Some(SdfGrid::new(&can_sdf, "can", 0.002, 0.02)?)
+    } else {
+        None
+    };
+    let script = grasp_script(&model, &shaped, &can_sdf, GRASP_FRAMES);
+    let grasp = Grasp {
+        model: &model,
+        shaped: &shaped,
+        script: &script,
+    };
+    let mut rig = fit_rig(points);
+    let start = GRASP_FRAMES * 3 / 10;
+    let frames = frames.max(1).min(GRASP_FRAMES - start);
+    // Render everything first, so only fitting is timed.
+    let clouds = render_clouds(&mut rig, &grasp, &can, start + frames);
+    let hs = HandState::new(model.clone(), &[0.0; 10], script.hand[0])?;
+    let objects = vec![ObjectState {
+        sdf: &can_sdf,
+        grid: grid.as_ref(),
+        pose: script.object[0],
+    }];
+    let mut tracker = JointTracker::new(hs, objects, opts);
+    let hand_grid = hand_grid_bench(&pool, &mut tracker, &model, &opts)?;
+    let (ms, its, mpjpe, adds) = time_frames(&pool, &mut tracker, &clouds, start, &grasp, &can_sdf);
+    // Breakdown on the last frame's state.
+    let last = clouds.last().map_or(&[][..], |c| &c[..]);
+    let (fk, lin) = breakdown(&pool, &mut tracker, last);
     let n_points = clouds.last().map_or(0, Vec::len);
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     Ok(FitBench {
@@ -533,4 +598,190 @@ pub fn bench_fit(
         hand_triangles: model.faces.len(),
         hand_grid,
     })
+}
+
+/// The arguments of `dexrig bench sdf`.
+#[derive(clap::Args, Debug)]
+pub struct SdfBenchArgs {
+    /// Mesh (.obj/.ply, metres) or builtin:NAME.
+    #[arg(long)]
+    pub mesh: String,
+    /// Points: raw little-endian f32 x,y,z triples (metres).
+    #[arg(long)]
+    pub points: PathBuf,
+    /// Rayon threads, 1–256.
+    #[arg(long, default_value_t = 1, value_parser = flag::threads)]
+    pub threads: usize,
+    /// Association gate (m, above 0, at most 10): only points within it are associated (and
+    /// cheap to reject).
+    #[arg(long, value_parser = flag::gate_m)]
+    pub max_dist: Option<f64>,
+    /// Timed passes over all points (the median is reported), 1–1000.
+    #[arg(long, default_value_t = 15, value_parser = flag::passes)]
+    pub passes: usize,
+    /// Also build and time a precomputed distance grid of this node spacing (m, 0.0005–0.1),
+    /// and report its error against the exact distance.
+    #[arg(long, value_parser = flag::grid_m)]
+    pub grid: Option<f64>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench sdf` ([`bench_sdf`]) and prints its figures.
+///
+/// # Errors
+/// The mesh or the points cannot be read, or as [`bench_sdf`].
+pub fn sdf_command(a: SdfBenchArgs) -> anyhow::Result<ExitCode> {
+    let (_, m) = load_any_mesh(&a.mesh)?;
+    let pts = points_io::read_points(&a.points)?;
+    let r = bench_sdf(&m, &pts, a.threads, a.max_dist, a.passes, a.grid)?;
+    report(&r, a.json, |r| {
+        println!(
+            "{} triangles, {} points, {} threads, gate {:?}: {:.3} M queries/s (median of {} passes, {:.2} ms each); BVH build {:.2} ms",
+            r.triangles, r.points, r.threads, r.max_dist_m, r.queries_per_s / 1e6, r.passes, r.pass_ms_p50, r.build_ms
+        );
+        println!(
+            "  warm-started (previous pass's triangles as bounds): {:.3} M queries/s",
+            r.warm_queries_per_s / 1e6
+        );
+        if let Some(g) = &r.grid {
+            println!(
+                "  grid {} m: {:.3} M lookups/s, build {:.0} ms, {:.1} MB, error rms {:.3} mm max {:.3} mm",
+                g.voxel_m, g.queries_per_s / 1e6, g.build_ms, g.memory_mb, g.rms_error_m * 1e3, g.max_error_m * 1e3
+            );
+        }
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The arguments of `dexrig bench solve`.
+#[derive(clap::Args, Debug)]
+pub struct SolveBenchArgs {
+    /// Mesh (.obj/.ply, metres) or builtin:NAME.
+    #[arg(long, default_value = "builtin:box")]
+    pub mesh: String,
+    /// Perturbed starts, 1–10000.
+    #[arg(long, default_value_t = 10, value_parser = flag::trials)]
+    pub trials: usize,
+    /// Initial translation error (mm, 0–1000).
+    #[arg(long, default_value_t = 20.0, value_parser = flag::init_mm)]
+    pub init_mm: f64,
+    /// Initial rotation error (deg, 0–180).
+    #[arg(long, default_value_t = 10.0, value_parser = flag::init_deg)]
+    pub init_deg: f64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench solve` ([`bench_solve`]) and prints its figures.
+///
+/// # Errors
+/// The mesh cannot be read, or as [`bench_solve`].
+pub fn solve_command(a: SolveBenchArgs) -> anyhow::Result<ExitCode> {
+    let (name, m) = load_any_mesh(&a.mesh)?;
+    let r = bench_solve(&name, &m, a.trials, a.init_mm, a.init_deg, 1)?;
+    report(&r, a.json, |r| {
+        println!(
+            "{}: {} points, start {} mm / {} deg, {} trials",
+            r.object, r.points, r.init_translation_mm, r.init_rotation_deg, r.trials
+        );
+        for (label, f) in [("LM", &r.lm), ("gradient descent", &r.gradient_descent)] {
+            println!(
+                "  {label:17} passes p50 {:6.0}  time p50 {:8.2} ms  error p50 {:.3} mm {:.3} deg  ADD-S max {:.3} mm",
+                f.iterations_p50, f.time_ms_p50, f.translation_error_mm_p50, f.rotation_error_deg_p50, f.add_s_mm_max
+            );
+        }
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The arguments of `dexrig bench fit`.
+#[derive(clap::Args, Debug)]
+pub struct FitBenchArgs {
+    /// Point budget per frame (fused cloud voxel-downsampled to at most this), 100–2000000.
+    #[arg(long, default_value_t = 20000, value_parser = flag::budget_points)]
+    pub points: usize,
+    /// Rayon threads, 1–256.
+    #[arg(long, default_value_t = 2, value_parser = flag::threads)]
+    pub threads: usize,
+    /// Frames timed (from the start of the grasp's closing phase), 1–10000.
+    #[arg(long, default_value_t = 60, value_parser = flag::bench_frames)]
+    pub frames: usize,
+    /// Exact BVH for the object instead of its 2 mm distance grid.
+    #[arg(long)]
+    pub exact_object: bool,
+    /// Early LM passes on the hand's per-bone grids, then exact ones (default: exact only).
+    #[arg(long)]
+    pub hand_grid: bool,
+    /// Exact-mesh linearisations after the hand's grid passes, 0–50.
+    #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().hand_grid_exact_iterations, value_parser = flag::iterations0)]
+    pub hand_exact_iterations: usize,
+    /// Most LM linearisations per frame, 1–50.
+    #[arg(long, default_value_t = dexrig_fit::joint::JointOptions::default().max_iterations, value_parser = flag::iterations)]
+    pub max_iterations: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench fit` ([`bench_fit`]) and prints its figures.
+///
+/// # Errors
+/// As [`bench_fit`].
+pub fn fit_command(a: FitBenchArgs) -> anyhow::Result<ExitCode> {
+    let opts = dexrig_fit::joint::JointOptions {
+        max_iterations: a.max_iterations,
+        hand_grid: a.hand_grid,
+        hand_grid_exact_iterations: a.hand_exact_iterations,
+        ..Default::default()
+    };
+    let r = bench_fit(a.points, a.threads, a.frames, !a.exact_object, opts)?;
+    report(&r, a.json, |r| {
+        println!(
+            "{} points, {} threads, {} frames: fit p50 {:.1} ms p99 {:.1} ms, {:.0} LM passes; FK+skin+refit {:.2} ms, one linearisation {:.2} ms; hand MPJPE {:.2} mm, object ADD-S {:.2} mm",
+            r.points, r.threads, r.frames, r.fit_ms.p50, r.fit_ms.p99, r.iterations.p50, r.fk_skin_refit_ms, r.linearize_ms, r.hand_mpjpe_mm, r.object_add_s_mm
+        );
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The arguments of `dexrig bench points`.
+#[derive(clap::Args, Debug)]
+pub struct PointsArgs {
+    /// Mesh (.obj/.ply, metres) or builtin:NAME.
+    #[arg(long)]
+    pub mesh: String,
+    /// Number of points, 1–20000000 (what `bench sdf --points` reads).
+    #[arg(long, value_parser = flag::point_count)]
+    pub count: usize,
+    /// RMS distance from the surface (m, 0–1).
+    #[arg(long, default_value_t = 0.005, value_parser = flag::shell_m)]
+    pub shell: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Runs `dexrig bench points`: the point file for `bench sdf`; SIGINT, SIGTERM and SIGHUP
+/// remove it unfinished.
+///
+/// # Errors
+/// The output may not be written there, the mesh cannot be read, or a write error.
+pub fn points_command(a: PointsArgs) -> anyhow::Result<ExitCode> {
+    remove_outputs_on_stop("bench points")?;
+    let file = output(&a.out, a.force, &[Path::new(&a.mesh)])?;
+    let (_, m) = load_any_mesh(&a.mesh)?;
+    let pts = points_io::near_surface_points(&m, a.count, a.shell, a.seed);
+    points_io::write_points(file.temp_path(), &pts)?;
+    file.commit()?;
+    println!("wrote {} points to {}", pts.len(), a.out.display());
+    Ok(ExitCode::SUCCESS)
 }

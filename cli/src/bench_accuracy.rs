@@ -71,6 +71,13 @@ fn spread(xs: &[f64]) -> Spread {
     }
 }
 
+/// Per-set figures of an [`AccuracyReport`].
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct AccuracySeries {
+    /// (frame slot, MPJPE mm) of each set with the hand tracked.
+    pub hand: Vec<(u64, f64)>,
+}
+
 /// The result (`--json` keys).
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct AccuracyReport {
@@ -119,6 +126,13 @@ pub struct AccuracyReport {
     pub seed: u64,
     /// Pose sets scored.
     pub sets: u64,
+    /// Pose sets the daemon published, between the first and the last scored, that the
+    /// scorer did not see (gaps in their `sequence`: its subscriber's buffer overran while it
+    /// was starved of CPU). Their figures are in the recording (`dexrig eval`), not here.
+    pub sets_unseen: u64,
+    /// Per-set figures, in the order scored (`dexrig eval --json`'s `series` has the same
+    /// shape, so the two can be matched by frame slot).
+    pub series: AccuracySeries,
     /// Processes: real (`dexrig-capture` × 8 and `dexrig-fitd`).
     pub mode: String,
     /// Busy threads beside the rig.
@@ -128,7 +142,7 @@ pub struct AccuracyReport {
     /// The tracker's estimate of the subject's hand shape (its model's scale, palm, girth and
     /// finger scales) and its state (`estimating`, `estimated`, `kept`), from the daemon's
     /// summary.
-    pub hand_shape: Option<dexrig_fitd::stats::HandShapeReport>,
+    pub hand_shape: Option<dexrig_track::stats::HandShapeReport>,
     /// Tracks the daemon replaced because a fresh search explained the points better (its
     /// checks of each new track), from its summary.
     pub hand_switches: u64,
@@ -141,13 +155,13 @@ pub struct AccuracyReport {
     /// Object detections the daemon ran (its summary's `object_detections`).
     pub object_detections: u64,
     /// Their time (ms, the summary's `object_detect_ms`).
-    pub object_detect_ms: dexrig_fitd::stats::P50Max,
+    pub object_detect_ms: dexrig_track::stats::P50Max,
     /// Tracked poses the detector replaced (the summary's `object_redetections`).
     pub object_redetections: u64,
     /// Whole hand searches the daemon ran (its summary's `hand_searches`).
     pub hand_searches: u64,
     /// Their times (ms, the summary's `hand_search_ms`: p50, p90, max among others).
-    pub hand_search_ms: dexrig_fitd::stats::Quantiles,
+    pub hand_search_ms: dexrig_track::stats::Quantiles,
     /// Candidate hand poses its worker fitted (the summary's `hand_search_candidates`).
     pub hand_search_candidates: u64,
     /// Time its hand worker waited for the tracker to finish a set (ms, the summary's
@@ -322,6 +336,12 @@ pub struct Scorer<'a> {
     present_sets: u64,
     /// `DEXRIG_TRACE` is set: one line per set on stderr.
     trace: bool,
+    /// The last pose message's sequence, and the sets the daemon published that were not
+    /// seen between the first and the last (gaps in `sequence`).
+    last_sequence: Option<u64>,
+    unseen: u64,
+    /// (frame slot, MPJPE mm) of each set with the hand tracked, in order.
+    hand_series: Vec<(u64, f64)>,
 }
 
 impl<'a> Scorer<'a> {
@@ -364,6 +384,9 @@ impl<'a> Scorer<'a> {
             returns: 0,
             was_present: true,
             present_sets: 0,
+            last_sequence: None,
+            unseen: 0,
+            hand_series: Vec::new(),
             trace: std::env::var_os("DEXRIG_TRACE").is_some(),
         })
     }
@@ -372,6 +395,10 @@ impl<'a> Scorer<'a> {
     pub fn observe(&mut self, p: &dexrig_ipc_schema::PoseMessage) {
         let scene = self.scene;
         self.sets += 1;
+        if let Some(last) = self.last_sequence {
+            self.unseen += p.sequence.saturating_sub(last).saturating_sub(1);
+        }
+        self.last_sequence = Some(p.sequence);
         let sets = self.sets;
         let slot = p.frame_slot;
         let present = scene.hand_present(slot);
@@ -395,7 +422,9 @@ impl<'a> Scorer<'a> {
                 .zip(&truth)
                 .map(|(a, b)| (a - b).norm() * 1e3)
                 .collect();
-            self.mpjpe.push(errs.iter().sum::<f64>() / 21.0);
+            let mpjpe = errs.iter().sum::<f64>() / 21.0;
+            self.mpjpe.push(mpjpe);
+            self.hand_series.push((slot, mpjpe));
             self.kp_err.extend(errs);
             self.pa.push(pa_mpjpe(&est, &truth) * 1e3);
         }
@@ -528,6 +557,10 @@ impl<'a> Scorer<'a> {
             objects_pose: self.scene.placement().mode.name().into(),
             seed: self.scene.placement().seed,
             sets: self.sets,
+            sets_unseen: self.unseen,
+            series: AccuracySeries {
+                hand: self.hand_series.clone(),
+            },
             mode: "processes: 8 dexrig-capture --source sim --prerender, dexrig-fitd".into(),
             load: 0,
             points_p50: f64::NAN,
@@ -548,15 +581,66 @@ impl<'a> Scorer<'a> {
                 .zip(self.wrong_run.iter().map(|r| r.1))
                 .collect(),
             object_detections: 0,
-            object_detect_ms: dexrig_fitd::stats::P50Max::default(),
+            object_detect_ms: dexrig_track::stats::P50Max::default(),
             object_redetections: 0,
             hand_searches: 0,
-            hand_search_ms: dexrig_fitd::stats::Quantiles::default(),
+            hand_search_ms: dexrig_track::stats::Quantiles::default(),
             hand_search_candidates: 0,
             hand_search_paused_ms: 0.0,
             framesets_dropped: 0,
         }
     }
+}
+
+/// The arguments of `dexrig bench accuracy`.
+#[derive(clap::Args, Debug)]
+pub struct AccuracyArgs {
+    /// The sim scene and start.
+    #[command(flatten)]
+    pub scene: crate::cmd::SceneArgs,
+    /// Seconds of pose sets scored, above 0, at most 86400.
+    #[arg(long, default_value_t = 20.0, value_parser = crate::flag::seconds)]
+    pub seconds: f64,
+    /// Busy threads beside the rig for its whole length (a slower machine), 0–64.
+    #[arg(long, default_value_t = 0, value_parser = crate::flag::load)]
+    pub load: usize,
+    /// `estimate`: the daemon estimates the subject's hand shape from its first tracked
+    /// sets, then freezes it; `fixed`: it keeps its model's own shape.
+    #[arg(long, default_value = "estimate", value_parser = ["estimate", "fixed"])]
+    pub shape: String,
+    /// Seed of the placement with --objects-pose resting or random (which then seeds the
+    /// sim cameras' noise too).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench accuracy` ([`run`]): its report as one line of JSON with `--json`,
+/// else pretty-printed JSON.
+///
+/// # Errors
+/// As [`run`].
+pub fn command(a: AccuracyArgs) -> anyhow::Result<std::process::ExitCode> {
+    let scene = &a.scene;
+    let r = run(&AccuracyOptions {
+        hand: scene.hand()?,
+        hand_scale: scene.hand_scale,
+        side: scene.side(),
+        init_truth: scene.init == "truth",
+        seconds: a.seconds,
+        load: a.load,
+        estimate_shape: a.shape == "estimate",
+        objects_pose: scene.objects_pose(),
+        seed: a.seed,
+    })?;
+    if a.json {
+        crate::cmd::print_json(&r)?;
+    } else {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    }
+    Ok(std::process::ExitCode::SUCCESS)
 }
 
 #[cfg(test)]

@@ -223,6 +223,227 @@ fn table_pose() -> Pose {
     )
 }
 
+/// The benchmark as it runs: the models loaded so far (by name) and their build times, the
+/// detection times per scene kind, the trials' random numbers and the report.
+struct Bench<'a> {
+    o: &'a DetectBenchOptions,
+    /// The data folder (holds `ycb/`).
+    data: std::path::PathBuf,
+    objs: BTreeMap<String, Obj>,
+    builds: Vec<f64>,
+    times: BTreeMap<String, Vec<f64>>,
+    rng: Rng,
+    report: DetectBenchReport,
+}
+
+/// The ground truth of image 629 of the real frame's `scene_gt.json`: (object name,
+/// `T_camera_object`) per object.
+fn real_truths(real: &std::path::Path) -> anyhow::Result<Vec<(String, Pose)>> {
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(real.join("scene_gt.json"))?)?;
+    let mut truths = Vec::new();
+    for g in gt["629"].as_array().into_iter().flatten() {
+        let name = g["obj_name"].as_str().unwrap_or_default().to_owned();
+        let num = |k: &str| -> Vec<f64> {
+            g[k].as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(serde_json::Value::as_f64)
+                .collect()
+        };
+        let (r, t) = (num("cam_R_m2c"), num("cam_t_m2c"));
+        let (Ok(r), true) = (<[f64; 9]>::try_from(r), t.len() == 3) else {
+            anyhow::bail!("{}: a malformed ground-truth entry", real.display());
+        };
+        truths.push((
+            name,
+            pose_from_rt(&r, &(Vec3::new(t[0], t[1], t[2]) / 1000.0)),
+        ));
+    }
+    Ok(truths)
+}
+
+impl Bench<'_> {
+    /// Loads the model of `name`, unless it is loaded.
+    fn get(&mut self, name: &str) -> anyhow::Result<()> {
+        if !self.objs.contains_key(name) {
+            let (obj, b) = load(&self.data, name, &self.o.params)?;
+            self.builds.push(b);
+            self.objs.insert(name.to_owned(), obj);
+        }
+        Ok(())
+    }
+
+    /// `names` detected together in one image's `depth` (raw units of `unit_m`) seen by
+    /// `camera`: per name, its detections; and the time (s), model tables excluded.
+    fn detect_timed(
+        &self,
+        names: &[&str],
+        camera: &dexrig_fit::camera::Camera,
+        depth: &DepthImage,
+        unit_m: f64,
+    ) -> (Vec<Vec<Detection>>, f64) {
+        let views = [DepthView {
+            camera,
+            depth: &depth.data,
+            stride_px: depth.width as usize,
+            unit_m,
+        }];
+        let t0 = Instant::now();
+        let mut scene = DetectScene::from_views(&views, &SceneOptions::default());
+        let found = detect_all(names, &self.objs, &mut scene, &self.o.params);
+        (found, t0.elapsed().as_secs_f64())
+    }
+
+    /// `name`'s detections `found` in `scene_name` scored against `truth` ([`score`]), with
+    /// its refinement trials (untimed).
+    fn scored(
+        &mut self,
+        scene_name: &str,
+        name: &str,
+        truth: &Pose,
+        found: &[Detection],
+        cam: &SceneCamera,
+        depth: &DepthImage,
+    ) -> ObjectResult {
+        let obj = &self.objs[name];
+        let r = score(scene_name, obj, truth, found, cam, depth);
+        // The trials apart, untimed.
+        let (within, diverged) =
+            refine_trials(obj, truth, cam, depth, self.o.trials, &mut self.rng);
+        ObjectResult {
+            refine_within_5mm: within,
+            refine_diverged: diverged,
+            refine_trials: self.o.trials,
+            ..r
+        }
+    }
+
+    /// The real frame (YCB-Video 000629, image 629), when the data folder has it (it must
+    /// under `CI=true`).
+    fn real_frame(&mut self) -> anyhow::Result<()> {
+        let real = self.data.join("real/ycbv-000629");
+        if !real.join("scene_camera.json").is_file() {
+            if std::env::var("CI").as_deref() == Ok("true") {
+                anyhow::bail!("CI=true but no real/ycbv-000629 in the data folder");
+            }
+            return Ok(());
+        }
+        let cams = crate::bop_io::read_scene_camera(&real.join("scene_camera.json"))?;
+        let cam = *cams
+            .get(&629)
+            .ok_or_else(|| anyhow::anyhow!("{}: no image 629", real.display()))?;
+        let depth = crate::bop_io::read_depth_png(&crate::bop_io::depth_png_path(&real, 629))?;
+        let truths = real_truths(&real)?;
+        let camera = crate::refine::bop_pinhole(&cam, depth.width, depth.height);
+        for (name, _) in &truths {
+            self.get(name)?;
+        }
+        let names: Vec<&str> = truths.iter().map(|(n, _)| n.as_str()).collect();
+        let (found, det_s) =
+            self.detect_timed(&names, &camera, &depth, cam.depth_scale_mm / 1000.0);
+        for ((name, truth), f) in truths.iter().zip(&found) {
+            let r = self.scored("real/ycbv-000629", name, truth, f, &cam, &depth);
+            self.report.objects.push(r);
+        }
+        self.times.entry("real".into()).or_default().push(det_s);
+        Ok(())
+    }
+
+    /// A generated scene of [`OBJECTS`] on a table placed by `mode` and `seed`, rendered by
+    /// `camera` with D415 noise (edge artefacts too): each object's place (`T_table_object`),
+    /// `T_camera_table`, the depth in PNG units and each object's visible pixels.
+    fn render_generated(
+        &self,
+        mode: ObjectsPose,
+        seed: u64,
+        k: &Intrinsics,
+        camera: &dexrig_fit::camera::Camera,
+        table: &Mesh,
+    ) -> anyhow::Result<(Vec<Pose>, Pose, DepthImage, Vec<usize>)> {
+        let objs = &self.objs;
+        let table_objs: Vec<TableObject<'_>> = OBJECTS
+            .iter()
+            .zip(NOMINAL)
+            .map(|(n, (x, y))| {
+                let m = &objs[*n].mesh;
+                let zmin = m.bounds().0.z;
+                TableObject {
+                    mesh: m,
+                    upright: Pose::translation(x, y, -zmin),
+                }
+            })
+            .collect();
+        let placed = place(&table_objs, &[], Placement { mode, seed })?;
+        let tp = table_pose();
+        let mut items = vec![RenderItem {
+            vertices: table.vertices(),
+            faces: table.faces(),
+            pose: tp * Pose::translation(0.0, 0.0, -0.01),
+        }];
+        for (n, (p, _)) in OBJECTS.iter().zip(&placed) {
+            let m = &objs[*n].mesh;
+            items.push(RenderItem {
+                vertices: m.vertices(),
+                faces: m.faces(),
+                pose: tp * p,
+            });
+        }
+        let mut img = Rendered::empty(k.width, k.height);
+        render_depth(camera, &items, &mut img);
+        let mut alone = Rendered::empty(k.width, k.height);
+        let visible: Vec<usize> = (1..items.len())
+            .map(|i| {
+                render_depth(camera, &items[i..=i], &mut alone);
+                alone
+                    .data
+                    .iter()
+                    .zip(&img.data)
+                    .filter(|(a, s)| **a > 0.0 && (**a - **s).abs() < 1e-4)
+                    .count()
+            })
+            .collect();
+        let mut nrng = Rng::new(seed.wrapping_mul(7919).wrapping_add(mode as u64));
+        D415Noise {
+            edges: D415Noise::with_edge_artifacts().edges,
+            ..D415Noise::default()
+        }
+        .apply(&mut img, k.fx, &mut nrng);
+        let depth = crate::bench_refine::to_png_units(&img, DEPTH_SCALE_MM);
+        let placed = placed.into_iter().map(|(p, _)| p).collect();
+        Ok((placed, tp, depth, visible))
+    }
+
+    /// One generated scene ([`Bench::render_generated`]): its objects detected together,
+    /// each scored, with its refinement trials and visible pixels.
+    fn generated(
+        &mut self,
+        mode: ObjectsPose,
+        seed: u64,
+        k: &Intrinsics,
+        cam: &SceneCamera,
+        camera: &dexrig_fit::camera::Camera,
+        table: &Mesh,
+    ) -> anyhow::Result<()> {
+        let (placed, tp, depth, visible) = self.render_generated(mode, seed, k, camera, table)?;
+        let (found, det_s) = self.detect_timed(&OBJECTS, camera, &depth, DEPTH_SCALE_MM / 1000.0);
+        let scene_name = format!("{}/{seed}", mode.name());
+        for (i, ((n, p), f)) in OBJECTS.iter().zip(&placed).zip(&found).enumerate() {
+            let truth = tp * p;
+            let r = self.scored(&scene_name, n, &truth, f, cam, &depth);
+            self.report.objects.push(ObjectResult {
+                visible_px: Some(visible[i]),
+                ..r
+            });
+        }
+        self.times
+            .entry(mode.name().into())
+            .or_default()
+            .push(det_s);
+        Ok(())
+    }
+}
+
 /// Runs the benchmark.
 ///
 /// # Errors
@@ -234,87 +455,25 @@ pub fn run(o: &DetectBenchOptions) -> anyhow::Result<DetectBenchReport> {
         .ok_or_else(|| {
             anyhow::anyhow!("no YCB meshes in $DEXRIG_DATA/ycb or ../shared/data/ycb")
         })?;
-    let mut report = DetectBenchReport {
-        threads: rayon::current_num_threads(),
-        ..Default::default()
+    let mut b = Bench {
+        o,
+        data,
+        objs: BTreeMap::new(),
+        builds: Vec::new(),
+        times: BTreeMap::new(),
+        rng: Rng::new(0xbe7c_de7e),
+        report: DetectBenchReport {
+            threads: rayon::current_num_threads(),
+            ..Default::default()
+        },
     };
-    let mut objs: BTreeMap<String, Obj> = BTreeMap::new();
-    let mut builds = Vec::new();
-    let mut get = |name: &str, objs: &mut BTreeMap<String, Obj>| -> anyhow::Result<()> {
-        if !objs.contains_key(name) {
-            let (obj, b) = load(&data, name, &o.params)?;
-            builds.push(b);
-            objs.insert(name.to_owned(), obj);
-        }
-        Ok(())
-    };
-    let mut times: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    let mut rng = Rng::new(0xbe7c_de7e);
 
     // The real frame.
-    let real = data.join("real/ycbv-000629");
-    if real.join("scene_camera.json").is_file() {
-        let cams = crate::bop_io::read_scene_camera(&real.join("scene_camera.json"))?;
-        let cam = *cams
-            .get(&629)
-            .ok_or_else(|| anyhow::anyhow!("{}: no image 629", real.display()))?;
-        let depth = crate::bop_io::read_depth_png(&crate::bop_io::depth_png_path(&real, 629))?;
-        let gt: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(real.join("scene_gt.json"))?)?;
-        let mut truths = Vec::new();
-        for g in gt["629"].as_array().into_iter().flatten() {
-            let name = g["obj_name"].as_str().unwrap_or_default().to_owned();
-            let num = |k: &str| -> Vec<f64> {
-                g[k].as_array()
-                    .into_iter()
-                    .flatten()
-                    .filter_map(serde_json::Value::as_f64)
-                    .collect()
-            };
-            let (r, t) = (num("cam_R_m2c"), num("cam_t_m2c"));
-            let (Ok(r), true) = (<[f64; 9]>::try_from(r), t.len() == 3) else {
-                anyhow::bail!("{}: a malformed ground-truth entry", real.display());
-            };
-            truths.push((
-                name,
-                pose_from_rt(&r, &(Vec3::new(t[0], t[1], t[2]) / 1000.0)),
-            ));
-        }
-        let camera = crate::refine::bop_pinhole(&cam, depth.width, depth.height);
-        let views = [DepthView {
-            camera: &camera,
-            depth: &depth.data,
-            stride_px: depth.width as usize,
-            unit_m: cam.depth_scale_mm / 1000.0,
-        }];
-        for (name, _) in &truths {
-            get(name, &mut objs)?;
-        }
-        let t0 = Instant::now();
-        let mut scene = DetectScene::from_views(&views, &SceneOptions::default());
-        let names: Vec<&str> = truths.iter().map(|(n, _)| n.as_str()).collect();
-        let found = detect_all(&names, &objs, &mut scene, &o.params);
-        let det_s = t0.elapsed().as_secs_f64();
-        for ((name, truth), f) in truths.iter().zip(&found) {
-            let r = score("real/ycbv-000629", &objs[name], truth, f, &cam, &depth);
-            // The trials apart, untimed.
-            let (within, diverged) =
-                refine_trials(&objs[name], truth, &cam, &depth, o.trials, &mut rng);
-            report.objects.push(ObjectResult {
-                refine_within_5mm: within,
-                refine_diverged: diverged,
-                refine_trials: o.trials,
-                ..r
-            });
-        }
-        times.entry("real".into()).or_default().push(det_s);
-    } else if std::env::var("CI").as_deref() == Ok("true") {
-        anyhow::bail!("CI=true but no real/ycbv-000629 in the data folder");
-    }
+    b.real_frame()?;
 
     // Generated scenes.
     for name in OBJECTS {
-        get(name, &mut objs)?;
+        b.get(name)?;
     }
     let k = Intrinsics::d415_640x480();
     let cam = SceneCamera {
@@ -328,81 +487,15 @@ pub fn run(o: &DetectBenchOptions) -> anyhow::Result<DetectBenchReport> {
     let table = box_mesh(Vec3::new(1.2, 1.2, 0.02), 0.05);
     for mode in [ObjectsPose::Resting, ObjectsPose::Random] {
         for seed in 0..o.seeds {
-            let table_objs: Vec<TableObject<'_>> = OBJECTS
-                .iter()
-                .zip(NOMINAL)
-                .map(|(n, (x, y))| {
-                    let m = &objs[*n].mesh;
-                    let zmin = m.bounds().0.z;
-                    TableObject {
-                        mesh: m,
-                        upright: Pose::translation(x, y, -zmin),
-                    }
-                })
-                .collect();
-            let placed = place(&table_objs, &[], Placement { mode, seed })?;
-            let tp = table_pose();
-            let mut items = vec![RenderItem {
-                vertices: table.vertices(),
-                faces: table.faces(),
-                pose: tp * Pose::translation(0.0, 0.0, -0.01),
-            }];
-            for (n, (p, _)) in OBJECTS.iter().zip(&placed) {
-                let m = &objs[*n].mesh;
-                items.push(RenderItem {
-                    vertices: m.vertices(),
-                    faces: m.faces(),
-                    pose: tp * p,
-                });
-            }
-            let mut img = Rendered::empty(k.width, k.height);
-            render_depth(&camera, &items, &mut img);
-            let mut alone = Rendered::empty(k.width, k.height);
-            let visible: Vec<usize> = (1..items.len())
-                .map(|i| {
-                    render_depth(&camera, &items[i..=i], &mut alone);
-                    alone
-                        .data
-                        .iter()
-                        .zip(&img.data)
-                        .filter(|(a, s)| **a > 0.0 && (**a - **s).abs() < 1e-4)
-                        .count()
-                })
-                .collect();
-            let mut nrng = Rng::new(seed.wrapping_mul(7919).wrapping_add(mode as u64));
-            D415Noise {
-                edges: D415Noise::with_edge_artifacts().edges,
-                ..D415Noise::default()
-            }
-            .apply(&mut img, k.fx, &mut nrng);
-            let depth = crate::bench_refine::to_png_units(&img, DEPTH_SCALE_MM);
-            let views = [DepthView {
-                camera: &camera,
-                depth: &depth.data,
-                stride_px: depth.width as usize,
-                unit_m: DEPTH_SCALE_MM / 1000.0,
-            }];
-            let t0 = Instant::now();
-            let mut scene = DetectScene::from_views(&views, &SceneOptions::default());
-            let found = detect_all(&OBJECTS, &objs, &mut scene, &o.params);
-            let det_s = t0.elapsed().as_secs_f64();
-            let scene_name = format!("{}/{seed}", mode.name());
-            for (i, ((n, (p, _)), f)) in OBJECTS.iter().zip(&placed).zip(&found).enumerate() {
-                let truth = tp * p;
-                let r = score(&scene_name, &objs[*n], &truth, f, &cam, &depth);
-                let (within, diverged) =
-                    refine_trials(&objs[*n], &truth, &cam, &depth, o.trials, &mut rng);
-                report.objects.push(ObjectResult {
-                    refine_within_5mm: within,
-                    refine_diverged: diverged,
-                    refine_trials: o.trials,
-                    visible_px: Some(visible[i]),
-                    ..r
-                });
-            }
-            times.entry(mode.name().into()).or_default().push(det_s);
+            b.generated(mode, seed, &k, &cam, &camera, &table)?;
         }
     }
+    let Bench {
+        mut report,
+        times,
+        builds,
+        ..
+    } = b;
     for r in &report.objects {
         let g = r.scene.split('/').next().unwrap_or("").to_owned();
         let f = report.found.entry(g.clone()).or_insert([0, 0]);
@@ -448,4 +541,40 @@ pub fn print(r: &DetectBenchReport) {
             f[0], f[1], t[0], t[1], q.p50, q.max
         );
     }
+}
+
+/// The arguments of `dexrig bench detect`.
+#[derive(clap::Args, Debug)]
+pub struct DetectBenchArgs {
+    /// Generated scenes per placement mode (resting, random), 0–1000.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    pub seeds: u64,
+    /// Refinement trials per object and scene, 0–10000.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=10000))]
+    pub trials: u64,
+    /// Rayon threads, 1–256 (results do not depend on it).
+    #[arg(long, default_value_t = 2, value_parser = crate::flag::threads)]
+    pub threads: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench detect` ([`run`]) on `--threads` workers and prints its report.
+///
+/// # Errors
+/// As [`run`].
+pub fn command(a: DetectBenchArgs) -> anyhow::Result<std::process::ExitCode> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads.max(1))
+        .build()?;
+    let r = pool.install(|| {
+        run(&DetectBenchOptions {
+            seeds: a.seeds,
+            trials: a.trials as usize,
+            params: Default::default(),
+        })
+    })?;
+    crate::cmd::report(&r, a.json, print)?;
+    Ok(std::process::ExitCode::SUCCESS)
 }

@@ -12,7 +12,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use dexrig_fitd::stats::Quantiles;
+use dexrig_track::stats::Quantiles;
 
 use crate::launch::{RigRun, RigSpec};
 
@@ -116,7 +116,7 @@ pub struct LatencyReport {
     /// Median fused points per set.
     pub points_p50: f64,
     /// Points fitted per set (the control loop's choice): median, min, max.
-    pub points: dexrig_fitd::stats::MedianRange,
+    pub points: dexrig_track::stats::MedianRange,
     /// Sets fitted with a point budget below `[solver] max_points`.
     pub budget_adapted_sets: u64,
     /// The control loop's bounds `[min_points, max_points]`.
@@ -126,9 +126,9 @@ pub struct LatencyReport {
     /// Per process CPU.
     pub cpu: Vec<Cpu>,
     /// Object ADD-S against truth (mm).
-    pub object_add_s_mm: dexrig_fitd::stats::MeanMax,
+    pub object_add_s_mm: dexrig_track::stats::MeanMax,
     /// Hand MPJPE against truth (mm).
-    pub hand_mpjpe_mm: dexrig_fitd::stats::MeanMax,
+    pub hand_mpjpe_mm: dexrig_track::stats::MeanMax,
     /// The goals of the issue, met or not.
     pub goals: BTreeMap<String, bool>,
     /// The stage whose p99 grows the most over the previous one.
@@ -160,7 +160,7 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
     let run = RigRun::start(spec, Duration::from_millis(500))?;
     let (dpid, cpids) = run.pids();
     let cpu_of =
-        |pid: u32| dexrig_fitd::ingest::process_cpu_seconds(&pid.to_string()).unwrap_or(0.0);
+        |pid: u32| dexrig_track::stats::process_cpu_seconds(&pid.to_string()).unwrap_or(0.0);
     let start_cpu: Vec<f64> = std::iter::once(dpid)
         .chain(cpids.iter().copied())
         .map(cpu_of)
@@ -186,7 +186,7 @@ pub fn run(o: &LatencyOptions) -> anyhow::Result<LatencyReport> {
             percent: 100.0 * (b - a) / o.seconds,
         });
     }
-    let order: Vec<String> = dexrig_fitd::stats::STAGES
+    let order: Vec<String> = dexrig_track::stats::STAGES
         .iter()
         .map(|s| (*s).to_owned())
         .collect();
@@ -287,4 +287,48 @@ pub fn print(r: &LatencyReport) {
         println!("  goal {g:26} {}", if *ok { "met" } else { "MISSED" });
     }
     println!("  slowest stage: {}", r.slowest_stage);
+}
+
+/// The arguments of `dexrig bench latency`.
+#[derive(clap::Args, Debug)]
+pub struct LatencyArgs {
+    /// Camera processes (1–8).
+    #[arg(long, default_value_t = 8, value_parser = crate::flag::sim_cameras)]
+    pub cameras: usize,
+    /// Frames per second (Hz, 0.1–1000).
+    #[arg(long, default_value_t = 30.0, value_parser = crate::flag::fps)]
+    pub fps: f64,
+    /// Measured seconds (after every camera is ready), above 0, at most 86400.
+    #[arg(long, default_value_t = 60.0, value_parser = crate::flag::seconds)]
+    pub seconds: f64,
+    /// Render live instead of publishing pre-rendered frames.
+    #[arg(long)]
+    pub live: bool,
+    /// Run N busy threads beside the rig for its whole length (the other work of a rig
+    /// computer: a viewer, a copy job), 0–64. The JSON records it as `load`.
+    #[arg(long, default_value_t = 0, value_parser = crate::flag::load)]
+    pub load: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench latency` ([`run`]) and prints its report.
+///
+/// # Errors
+/// A `--load` over 64, or as [`run`].
+pub fn command(a: LatencyArgs) -> anyhow::Result<std::process::ExitCode> {
+    let load = a.load;
+    if load > 64 {
+        anyhow::bail!("--load {load}: use 0 to 64 busy threads");
+    }
+    let r = run(&LatencyOptions {
+        cameras: a.cameras,
+        fps: a.fps,
+        seconds: a.seconds,
+        live: a.live,
+        load,
+    })?;
+    crate::cmd::report(&r, a.json, print)?;
+    Ok(std::process::ExitCode::SUCCESS)
 }

@@ -426,3 +426,44 @@ pub fn print(r: &RefineBenchReport) {
         row(k, g);
     }
 }
+
+/// The arguments of `dexrig bench refine`.
+#[derive(clap::Args, Debug)]
+pub struct RefineBenchArgs {
+    /// Trials per object and condition, 1–10000.
+    #[arg(long, default_value_t = 8, value_parser = crate::flag::trials)]
+    pub trials: usize,
+    /// Seed of the scenes and starts.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The refinement without its multi-start and supporting-plane removal (one start, every
+    /// point), for comparison.
+    #[arg(long)]
+    pub plain: bool,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench refine` ([`run`]) and prints its report.
+///
+/// # Errors
+/// `--trials 0`, or as [`run`].
+pub fn command(a: RefineBenchArgs) -> anyhow::Result<std::process::ExitCode> {
+    if a.trials == 0 {
+        anyhow::bail!("--trials 0: use at least 1");
+    }
+    let mut refine = RefineOptions::default();
+    if a.plain {
+        refine.start_offset_m = 0.0;
+        refine.plane_m = 0.0;
+    }
+    let r = run(&RefineBenchOptions {
+        trials: a.trials,
+        seed: a.seed,
+        refine,
+        ..Default::default()
+    })?;
+    crate::cmd::report(&r, a.json, print)?;
+    Ok(std::process::ExitCode::SUCCESS)
+}

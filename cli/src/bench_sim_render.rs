@@ -186,3 +186,57 @@ pub fn bench_sim_render(
         height: k.height,
     })
 }
+
+/// The arguments of `dexrig bench sim-render`.
+#[derive(clap::Args, Debug)]
+pub struct SimRenderArgs {
+    /// Cameras of the sim rig (1–8).
+    #[arg(long, default_value_t = 8, value_parser = crate::flag::sim_cameras)]
+    pub cameras: usize,
+    /// Grasp slots per camera, spread over the script, 1–10000.
+    #[arg(long, default_value_t = 30, value_parser = crate::flag::bench_frames)]
+    pub frames: usize,
+    /// Frame rate for the cores-needed figure (Hz, 0.1–1000).
+    #[arg(long, default_value_t = 30.0, value_parser = crate::flag::fps)]
+    pub fps: f64,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench sim-render` ([`bench_sim_render`]) and prints its figures.
+///
+/// # Errors
+/// As [`bench_sim_render`].
+pub fn command(a: SimRenderArgs) -> anyhow::Result<std::process::ExitCode> {
+    let r = bench_sim_render(a.cameras, a.frames, a.fps, a.seed)?;
+    crate::cmd::report(&r, a.json, |r| {
+        println!(
+            "sim {}x{}, {} cameras × {} frames, one thread, per frame per camera (p50 / p99 ms):",
+            r.width, r.height, r.cameras, r.frames
+        );
+        for (label, m) in [
+            ("render (pose+skin+raster)", r.render_ms),
+            ("noise before (Box–Muller)", r.noise_old_ms),
+            ("noise σ(z), table normals", r.noise_basic_ms),
+            ("noise with edge artefacts", r.noise_edges_ms),
+            ("quantise to mm", r.quantise_ms),
+            ("frame before (old noise)", r.frame_before_ms),
+            ("frame now", r.frame_ms),
+        ] {
+            println!("  {label:26} {:7.2} / {:7.2}", m.p50, m.p99);
+        }
+        println!(
+            "  {} cameras at {} fps need {:.2} cores; holes {:.2}% flying {:.3}% of pixels",
+            r.cameras,
+            r.fps,
+            r.cores_needed,
+            100.0 * r.edge_hole_fraction,
+            100.0 * r.flying_fraction
+        );
+    })?;
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -1132,6 +1132,100 @@ pub fn bench_transport(o: &TransportOptions) -> Result<TransportBench, Transport
     })
 }
 
+/// The arguments of `dexrig bench transport`.
+#[derive(clap::Args, Debug)]
+pub struct TransportArgs {
+    /// Camera (publisher) processes, 1–64.
+    #[arg(long, default_value_t = 8, value_parser = crate::flag::publishers)]
+    pub cameras: usize,
+    /// Frames per second per camera (Hz, 0.1–1000).
+    #[arg(long, default_value_t = 30.0, value_parser = crate::flag::fps)]
+    pub fps: f64,
+    /// Publishing time per transport (s, above 0, at most 3600).
+    #[arg(long, default_value_t = 20.0, value_parser = crate::flag::bench_seconds)]
+    pub seconds: f64,
+    /// Noise seed of the pre-rendered sim frames.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Spread the cameras' frame slots over the frame period (default: all cameras
+    /// publish in the same slot, like hardware-synced cameras).
+    #[arg(long)]
+    pub stagger: bool,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig bench transport` ([`bench_transport`]) and prints its figures.
+///
+/// # Errors
+/// As [`bench_transport`].
+pub fn command(a: TransportArgs) -> anyhow::Result<std::process::ExitCode> {
+    let r = bench_transport(&TransportOptions {
+        cameras: a.cameras,
+        fps: a.fps,
+        seconds: a.seconds,
+        seed: a.seed,
+        stagger: a.stagger,
+    })?;
+    crate::cmd::report(&r, a.json, |r| print!("{r}"))?;
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// The arguments of `dexrig bench transport-publisher` (internal: one publisher process of
+/// `bench transport`).
+#[derive(clap::Args, Debug)]
+pub struct PublisherArgs {
+    /// Transport.
+    #[arg(long)]
+    pub transport: Transport,
+    /// Camera index (0–63).
+    #[arg(long, value_parser = crate::flag::camera_index)]
+    pub camera: usize,
+    /// Rig prefix of the service names.
+    #[arg(long)]
+    pub rig: String,
+    /// Socket path (uds).
+    #[arg(long)]
+    pub socket: Option<PathBuf>,
+    /// Frames per second (Hz, 0.1–1000).
+    #[arg(long, value_parser = crate::flag::fps)]
+    pub fps: f64,
+    /// Publishing time (s, above 0, at most 3600).
+    #[arg(long, value_parser = crate::flag::bench_seconds)]
+    pub seconds: f64,
+    /// Frame width (px, 1–4096).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub width: u32,
+    /// Frame height (px, 1–4096).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub height: u32,
+    /// Offset of this camera's slots from the common start (ns).
+    #[arg(long, default_value_t = 0)]
+    pub phase_ns: u64,
+}
+
+/// Runs one publisher process of `dexrig bench transport` ([`run_publisher`]); prints the
+/// frames it sent and how many of them late.
+///
+/// # Errors
+/// As [`run_publisher`].
+pub fn publisher_command(a: PublisherArgs) -> anyhow::Result<std::process::ExitCode> {
+    let (sent, late) = run_publisher(&PublisherOptions {
+        transport: a.transport,
+        camera: a.camera,
+        rig: a.rig,
+        socket: a.socket,
+        fps: a.fps,
+        seconds: a.seconds,
+        width: a.width,
+        height: a.height,
+        phase_ns: a.phase_ns,
+    })?;
+    println!("sent {sent} late {late}");
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

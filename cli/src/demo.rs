@@ -25,7 +25,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use dexrig_fitd::Summary;
+use dexrig_track::stats::Summary;
 
 use crate::launch::{RigRun, RigSpec};
 
@@ -324,17 +324,11 @@ fn run_rig(opts: &RigDemoOptions) -> anyhow::Result<RigDemoSummary> {
     let recording = RECORDING.lock().ok().and_then(|mut r| r.take());
     if let Some(r) = recording {
         let done = commit_recording(r)?;
-        let tmp_name = tmp.display().to_string();
-        let done_name = done.display().to_string();
-        for p in daemon
-            .mcap_paths
-            .iter_mut()
-            .chain(std::iter::once(&mut daemon.mcap_path))
-        {
-            if *p == tmp_name {
-                p.clone_from(&done_name);
-            }
-        }
+        crate::launch::rename_recording(
+            &mut daemon,
+            &tmp.display().to_string(),
+            &done.display().to_string(),
+        );
     }
     let frames_late = (0..opts.cameras)
         .map(|i| {
@@ -440,11 +434,119 @@ pub fn print(s: &RigDemoSummary) {
         a.hand_tracked_share * 100.0,
         a.hand_acquire_sets.map_or("-".into(), |x| x.to_string())
     );
+    if a.sets_unseen > 0 {
+        println!(
+            "  scored sets              {} ({} published sets not seen by this watcher; `dexrig eval` of the recording scores them)",
+            a.sets, a.sets_unseen
+        );
+    }
     println!(
         "  recording                {} ({} messages, {} dropped)",
         d.mcap_path, d.log_written, d.log_dropped_queue
     );
     println!("  open it in Foxglove: File → Open local file, then a 3D panel (/fit/scene, /fit/points, /tf)");
+}
+
+/// The command's arguments.
+#[derive(clap::Args, Debug)]
+pub struct DemoArgs {
+    /// Seconds of the scripted grasp (30 fps), above 0, at most 86400.
+    #[arg(long, default_value_t = 10.0, value_parser = crate::flag::seconds)]
+    pub seconds: f64,
+    /// Simulated cameras (1–8).
+    #[arg(long, default_value_t = 8, value_parser = crate::flag::sim_cameras)]
+    pub cameras: usize,
+    /// The recording. Left out: `demo.mcap`, or the first free `demo-NNN.mcap` beside it
+    /// when that exists (so running the demo again never replaces an earlier recording). Given
+    /// and existing: refused unless `--force`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+    /// Render the cameras live instead of pre-rendering the 10 s grasp loop at start (on a
+    /// 2-core machine live rendering of 8 cameras takes most of the CPU, so frames run late).
+    #[arg(long)]
+    pub live: bool,
+    /// The sim scene and start.
+    #[command(flatten)]
+    pub scene: crate::cmd::SceneArgs,
+    /// Record the depth of every N-th frame set (the daemon's `logging.depth_every`); 1 makes
+    /// a recording `dexrig fit` can fit again.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    pub depth_every: u32,
+    /// The single-process offline rigid demo (the options below apply to it only).
+    #[arg(long)]
+    pub offline: bool,
+    /// Offline: built-in object to track: box, cylinder or sphere.
+    #[arg(long, default_value = "box")]
+    pub object: String,
+    /// Offline: frames to simulate (30 fps; 300 = 10 s), 1–100000.
+    #[arg(long, default_value_t = 300, value_parser = crate::flag::frames)]
+    pub frames: usize,
+    /// Seed of the simulated depth noise (offline), and of the placement with --objects-pose
+    /// resting or random (which then seeds the sim cameras' noise too).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Exact depth instead of D415-like noise.
+    #[arg(long)]
+    pub no_noise: bool,
+    /// Fit with exact BVH closest points only (no precomputed distance grid).
+    #[arg(long)]
+    pub exact: bool,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `demo.mcap`, or the first of `demo-001.mcap` … `demo-999.mcap` that does not exist (the
+/// daemon's own `-NNN` rule for a recording it would not overwrite); `demo.mcap` again when
+/// all exist, which the output rule then refuses without `--force`.
+fn default_demo_out() -> PathBuf {
+    let first = PathBuf::from("demo.mcap");
+    if std::fs::symlink_metadata(&first).is_err() {
+        return first;
+    }
+    (1..=999)
+        .map(|n| PathBuf::from(format!("demo-{n:03}.mcap")))
+        .find(|p| std::fs::symlink_metadata(p).is_err())
+        .unwrap_or(first)
+}
+
+/// Runs `dexrig demo`: the rig as processes ([`run`]), or with `--offline` the single-process
+/// rigid demo ([`crate::demo_offline::run`]); the summary, as JSON with `--json`.
+///
+/// # Errors
+/// As [`run`] and [`crate::demo_offline::run`].
+pub fn command(a: DemoArgs) -> anyhow::Result<std::process::ExitCode> {
+    use crate::demo_offline;
+    if !a.offline {
+        let s = run(&RigDemoOptions {
+            seconds: a.seconds,
+            cameras: a.cameras,
+            mcap: a.out.clone().unwrap_or_else(default_demo_out),
+            live: a.live,
+            hand: a.scene.hand()?,
+            hand_scale: a.scene.hand_scale,
+            side: a.scene.side(),
+            init_truth: a.scene.init == "truth",
+            depth_every: a.depth_every,
+            force: a.force,
+            objects_pose: a.scene.objects_pose(),
+            seed: a.seed,
+        })?;
+        crate::cmd::report(&s, a.json, print)?;
+    } else {
+        let s = demo_offline::run(&demo_offline::DemoOptions {
+            object: a.object,
+            frames: a.frames,
+            seed: a.seed,
+            noise: !a.no_noise,
+            grid_voxel_m: (!a.exact).then_some(0.002),
+        })?;
+        crate::cmd::report(&s, a.json, demo_offline::print_summary)?;
+    }
+    Ok(std::process::ExitCode::SUCCESS)
 }
 
 #[cfg(test)]

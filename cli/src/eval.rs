@@ -131,7 +131,7 @@ pub struct EvalReport {
     pub series: Series,
 }
 
-fn cameras_of(cfg: &dexrig_fitd::config::Resolved) -> Vec<CameraSpec> {
+fn cameras_of(cfg: &dexrig_track::config::Resolved) -> Vec<CameraSpec> {
     cfg.cameras
         .iter()
         .map(|c| {

@@ -204,3 +204,23 @@ fn draw(r: &EvalReport, rgb: &mut [u8]) -> anyhow::Result<()> {
     };
     draw().map_err(|e| anyhow::anyhow!("{e}"))
 }
+
+/// Runs `dexrig eval` (here, not in [`crate::eval`], which this module builds on): a `--plot`
+/// output is refused before the evaluation (and removed, unfinished, on SIGINT, SIGTERM or
+/// SIGHUP), drawn after it; the report, as JSON with `--json`.
+///
+/// # Errors
+/// As [`check`], [`crate::eval::run`] and [`plot`].
+pub fn command(a: EvalArgs) -> anyhow::Result<std::process::ExitCode> {
+    if let Some(p) = &a.plot {
+        // Refused before the evaluation, not after it.
+        check(p, &a)?;
+        crate::cmd::remove_outputs_on_stop("eval")?;
+    }
+    let r = crate::eval::run(&a)?;
+    if let Some(p) = &a.plot {
+        plot(&r, p, &a)?;
+    }
+    crate::cmd::report(&r, a.json, crate::eval::print)?;
+    Ok(std::process::ExitCode::SUCCESS)
+}

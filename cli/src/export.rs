@@ -258,3 +258,18 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<ExportSummary> {
         rows,
     })
 }
+
+/// Runs `dexrig export`: SIGINT, SIGTERM and SIGHUP remove the unfinished outputs; one line
+/// naming what was written.
+///
+/// # Errors
+/// As [`run`].
+pub fn command(a: ExportArgs) -> anyhow::Result<std::process::ExitCode> {
+    crate::cmd::remove_outputs_on_stop("export")?;
+    let s = run(&a)?;
+    println!(
+        "dexrig export: {} sets into {} ({} rows)",
+        s.sets, s.out, s.rows
+    );
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -1,10 +1,10 @@
 //! `dexrig fit`: a recording fitted again offline by the daemon's tracker
-//! ([`dexrig_fitd::offline`]), with a progress bar on stderr when it is a terminal.
+//! ([`dexrig_track::offline`]), with a progress bar on stderr when it is a terminal.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
-use dexrig_fitd::offline::{fit_recording, FitOptions, FitSummary, Progress};
+use dexrig_track::offline::{fit_recording, FitOptions, FitSummary, Progress};
 
 /// The command's arguments.
 #[derive(Debug, Clone)]
@@ -30,7 +30,7 @@ pub struct FitCmd {
 /// # Errors
 /// The output may not be written (it exists without `--force`, it is an input, a device,
 /// FIFO or folder), the recording cannot be fitted, or no set was fitted (see
-/// [`dexrig_fitd::offline::OfflineError`]); nothing is written then.
+/// [`dexrig_track::offline::OfflineError`]); nothing is written then.
 pub fn run(c: &FitCmd) -> anyhow::Result<FitSummary> {
     let opts = FitOptions {
         recording: c.recording.clone(),
@@ -96,4 +96,53 @@ pub fn print(s: &FitSummary) {
         "  hand acquisitions {}, switches {}, hand lost in {} sets, objects lost in {} sets, {} re-initialisations",
         s.hand_acquisitions, s.hand_switches, s.hand_lost, s.object_lost, s.reinits
     );
+}
+
+/// The command's arguments.
+#[derive(clap::Args, Debug)]
+pub struct FitArgs {
+    /// The recording (MCAP written by dexrig-fitd, with depth of every set).
+    pub recording: PathBuf,
+    /// The daemon configuration; default: the one recorded in the file.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The output recording.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Start from the tracker's snapshot (`/fit/state`) at or before this many seconds after
+    /// the first set.
+    #[arg(long, value_parser = crate::flag::from_s)]
+    pub from_s: Option<f64>,
+    /// Solver threads, 1–256 (default: the configuration's).
+    #[arg(long, value_parser = crate::flag::threads)]
+    pub threads: Option<usize>,
+    /// Start hand and objects from the recorded truth (default: as the recording was made).
+    #[arg(long)]
+    pub init_from_truth: bool,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig fit`: SIGINT, SIGTERM and SIGHUP remove the unfinished output; the summary,
+/// as JSON with `--json`.
+///
+/// # Errors
+/// As [`run`].
+pub fn command(a: FitArgs) -> anyhow::Result<std::process::ExitCode> {
+    crate::cmd::remove_outputs_on_stop("fit")?;
+    let s = run(&FitCmd {
+        recording: a.recording,
+        config: a.config,
+        out: a.out,
+        from_s: a.from_s,
+        threads: a.threads,
+        init_from_truth: a.init_from_truth,
+        force: a.force,
+    })?;
+    crate::cmd::report(&s, a.json, print)?;
+    Ok(std::process::ExitCode::SUCCESS)
 }

@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 
 use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 
-use dexrig_fitd::config::Resolved;
 use dexrig_ipc_schema::recording::{self as rec, Topic, TruthJson};
+use dexrig_track::config::Resolved;
 
 /// Why a recording cannot be read for evaluation or export.
 #[derive(Debug, thiserror::Error)]
@@ -177,7 +177,7 @@ pub fn recorded_config(path: &str, m: &mcap::records::Metadata) -> Result<Resolv
         .metadata
         .get(rec::CONFIG_KEY_BASE)
         .map_or_else(|| PathBuf::from("."), PathBuf::from);
-    dexrig_fitd::config::parse(text, &format!("{path} (recorded configuration)"), &base).map_err(
+    dexrig_track::config::parse(text, &format!("{path} (recorded configuration)"), &base).map_err(
         |e| FittedError::Config {
             path: path.to_owned(),
             message: e.to_string(),

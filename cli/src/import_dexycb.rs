@@ -36,10 +36,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use dexrig_capture::dexycb::{frame_keypoints, load_poses, parse_meta, read_depth_png};
-use dexrig_fitd::foxglove_msgs as fg;
-use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, LoggerStats, Payload, StartOptions};
+use dexrig_capture::dexycb::{
+    frame_keypoints, load_poses, parse_meta, read_depth_png, SequenceMeta, SequencePoses,
+};
 use dexrig_ipc_schema::recording::{self as rec, RawSetJson, TruthJson};
+use dexrig_recording::foxglove_msgs as fg;
+use dexrig_recording::logger::{
+    LogItem, LogSender, Logger, LoggerOptions, LoggerStats, Payload, StartOptions,
+};
+use dexrig_track::config::Resolved;
 
 /// DexYCB's object classes, by YCB id (1–21): dex-ycb-toolkit `_YCB_CLASSES`.
 pub const YCB_CLASSES: [&str; 21] = [
@@ -215,30 +220,54 @@ fn absolute(p: &Path) -> PathBuf {
     std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf())
 }
 
-/// Imports the sequence.
-///
-/// # Errors
-/// A sequence, calibration or mesh file that is missing or malformed (each error names the
-/// file and the field or serial), a depth PNG of another size, or an output that cannot be
-/// written.
-#[allow(clippy::too_many_lines)]
-pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
-    if !(args.fps.is_finite() && (0.1..=1000.0).contains(&args.fps)) {
-        bail!("--fps {}: use 0.1 to 1000 Hz", args.fps);
+/// A DexYCB sequence as read before its frames: `meta.yml`, the objects, the daemon
+/// configuration made for it, and the truth (`pose.npz`).
+struct Sequence {
+    /// The sequence folder (absolute).
+    dir: PathBuf,
+    /// Its `meta.yml`.
+    meta: SequenceMeta,
+    /// (YCB name, mesh, YCB id) of each object, `ycb_ids` order.
+    objects: Vec<(String, PathBuf, u32)>,
+    /// The daemon configuration made for it, resolved (the cameras as the daemon sees them).
+    cfg: Resolved,
+    /// `pose.npz`; `None` when absent (no truth).
+    poses: Option<SequencePoses>,
+}
+
+/// The objects of `meta` (`ycb_ids`) by YCB name, each with its mesh in `models`.
+fn objects_of(
+    meta: &SequenceMeta,
+    meta_path: &Path,
+    models: &Path,
+) -> anyhow::Result<Vec<(String, PathBuf, u32)>> {
+    let mut objects = Vec::new();
+    for (k, &id) in meta.ycb_ids.iter().enumerate() {
+        let name = usize::try_from(id)
+            .ok()
+            .and_then(|i| i.checked_sub(1))
+            .and_then(|i| YCB_CLASSES.get(i))
+            .with_context(|| {
+                format!(
+                    "{}: ycb_ids[{k}] = {id}: DexYCB's ids are 1–21",
+                    meta_path.display()
+                )
+            })?;
+        objects.push(((*name).to_owned(), mesh_of(models, name)?, id));
     }
-    let seq = absolute(&args.sequence);
-    let meta_path = seq.join("meta.yml");
-    // Refused before anything is read: an output that may not be written there.
-    let out = dexrig_files::OutputFile::create(
-        &args.out,
-        &dexrig_files::OutputRule {
-            force: args.force,
-            inputs: &[&meta_path, &seq.join("pose.npz")],
-            what: "--out",
-        },
-    )?;
+    Ok(objects)
+}
+
+/// The sequence in `seq` read up to its frames: `meta.yml`, the calibration and the meshes
+/// (made into the daemon configuration, which is loaded here), and `pose.npz`; and every file
+/// read, checked against the output `args.out`.
+fn read_sequence(
+    args: &ImportArgs,
+    seq: &Path,
+    meta_path: &Path,
+) -> anyhow::Result<(Sequence, Vec<PathBuf>)> {
     let meta_text = dexrig_files::read_to_string_capped(
-        &meta_path,
+        meta_path,
         dexrig_capture::dexycb::MAX_YAML_BYTES as u64,
         "the sequence's meta.yml",
     )?;
@@ -262,27 +291,14 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     let ext_path = calib
         .join(format!("extrinsics_{}", meta.extrinsics))
         .join("extrinsics.yml");
-    let mut objects = Vec::new();
-    for (k, &id) in meta.ycb_ids.iter().enumerate() {
-        let name = usize::try_from(id)
-            .ok()
-            .and_then(|i| i.checked_sub(1))
-            .and_then(|i| YCB_CLASSES.get(i))
-            .with_context(|| {
-                format!(
-                    "{}: ycb_ids[{k}] = {id}: DexYCB's ids are 1–21",
-                    meta_path.display()
-                )
-            })?;
-        objects.push(((*name).to_owned(), mesh_of(&models, name)?, id));
-    }
+    let objects = objects_of(&meta, meta_path, &models)?;
     let side = meta
         .mano_sides
         .first()
         .cloned()
         .unwrap_or_else(|| "right".to_owned());
     let text = config_text(
-        &seq,
+        seq,
         &intrinsics_dir,
         &ext_path,
         &meta.serials,
@@ -293,12 +309,11 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     let cfg_name = format!("{} (dexrig import-dexycb configuration)", seq.display());
     // The cameras as the daemon will see them: the inline rig resolved by the rig crate (each
     // intrinsics and extrinsics error names its file and serial).
-    let cfg = dexrig_fitd::config::parse(&text, &cfg_name, &seq)
+    let cfg = dexrig_track::config::parse(&text, &cfg_name, seq)
         .context("the configuration import-dexycb made does not load")?;
-    let cameras = &cfg.cameras;
     // Every file read is an input the output may not be (checked again before the rename,
     // with the depth PNGs and labels read).
-    let mut read: Vec<PathBuf> = vec![meta_path.clone(), ext_path.clone()];
+    let mut read: Vec<PathBuf> = vec![meta_path.to_path_buf(), ext_path.clone()];
     read.extend(
         meta.serials
             .iter()
@@ -319,9 +334,19 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
         );
         None
     };
+    let src = Sequence {
+        dir: seq.to_path_buf(),
+        meta,
+        objects,
+        cfg,
+        poses,
+    };
+    Ok((src, read))
+}
 
-    let tmp = out.temp_path();
-    let (logger, log) = Logger::start_with(
+/// The recording's writer, into the output's temporary file `tmp`: one file, LZ4, lossless.
+fn start_logger(args: &ImportArgs, tmp: &Path) -> anyhow::Result<(Logger, LogSender)> {
+    Logger::start_with(
         LoggerOptions {
             dir: tmp
                 .parent()
@@ -336,30 +361,60 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
         },
         StartOptions::one_shot(),
     )
-    .with_context(|| format!("{}: cannot write the recording", args.out.display()))?;
+    .with_context(|| format!("{}: cannot write the recording", args.out.display()))
+}
 
-    let t0 = FIRST_FRAME_UNIX_NS;
-    let period_ns = 1e9 / args.fps;
-    let item = |topic: String, ns: u64, payload: Payload| LogItem {
+/// A message of the recording, logged and published at `ns`.
+fn item(topic: String, ns: u64, payload: Payload) -> LogItem {
+    LogItem {
         topic,
         log_ns: ns,
         publish_ns: ns,
         capture_mono_ns: None,
         payload,
-    };
-    let units: Vec<(String, f32)> = cameras.iter().map(|c| (c.serial.clone(), 0.001)).collect();
+    }
+}
+
+/// A JSON message of the recording: `v` under the schema `schema_name` (`schema`), on
+/// `topic` at `ns`.
+fn json_item(
+    topic: &str,
+    ns: u64,
+    schema_name: &'static str,
+    schema: &'static str,
+    v: &impl serde::Serialize,
+) -> anyhow::Result<LogItem> {
+    Ok(item(
+        topic.into(),
+        ns,
+        Payload::Json {
+            schema_name,
+            schema,
+            text: serde_json::to_string(v)?,
+        },
+    ))
+}
+
+/// The recording's first messages, at `t0`: the configuration record (depth in mm) and the
+/// calibration.
+fn write_header(log: &LogSender, cfg: &Resolved, t0: u64) {
+    let units: Vec<(String, f32)> = cfg
+        .cameras
+        .iter()
+        .map(|c| (c.serial.clone(), 0.001))
+        .collect();
     log.send(item(
         format!("metadata:{}", rec::CONFIG_METADATA),
         t0,
-        Payload::Metadata(dexrig_fitd::record::config_record(
-            &cfg,
-            dexrig_fitd::pipeline::PipelineFlags::default(),
+        Payload::Metadata(dexrig_track::record::config_record(
+            cfg,
+            dexrig_track::set::PipelineFlags::default(),
             &units,
         )),
     ));
     let mut first = Vec::new();
-    dexrig_fitd::record::calibration_messages(
-        &cfg,
+    dexrig_track::record::calibration_messages(
+        cfg,
         t0,
         &|topic, payload| item(topic, t0, payload),
         &mut first,
@@ -367,8 +422,183 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     for m in first {
         log.send(m);
     }
+}
 
-    let mut summary = ImportSummary {
+/// A progress bar of `frames` frames on stderr, when it is a terminal.
+fn progress_bar(frames: u32) -> Option<indicatif::ProgressBar> {
+    std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new(u64::from(frames));
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} frames {msg} (ETA {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    })
+}
+
+/// The frames of a sequence on their way into the recording.
+struct Frames<'a> {
+    args: &'a ImportArgs,
+    src: &'a Sequence,
+    log: &'a LogSender,
+    /// What was imported so far.
+    summary: ImportSummary,
+    /// Every file read: inputs the output may not be.
+    read: Vec<PathBuf>,
+    /// One camera's depth image, and the PNG decoder's scratch.
+    depth: Vec<u16>,
+    scratch: Vec<u8>,
+    /// The next set's sequence number.
+    sequence: u64,
+}
+
+impl Frames<'_> {
+    /// Frame `f` at `ns`: each camera's depth; then, when any camera has depth, its set and
+    /// its truth. Whether a set was written.
+    fn frame(&mut self, f: u32, ns: u64) -> anyhow::Result<bool> {
+        let (present, missing) = self.depth_of(f, ns)?;
+        if present.is_empty() {
+            return Ok(false);
+        }
+        let set = RawSetJson {
+            sequence: self.sequence,
+            frame_slot: u64::from(f),
+            capture_unix_ns: ns,
+            cameras_present: present,
+            cameras_missing: missing,
+        };
+        self.sequence += 1;
+        self.summary.sets += 1;
+        self.log.send(json_item(
+            rec::RAW_SETS,
+            ns,
+            rec::RAW_SETS_SCHEMA_NAME,
+            dexrig_recording::raw_sets_schema(),
+            &set,
+        )?);
+        if let Some(p) = &self.src.poses {
+            self.truth_of(f, ns, p)?;
+        }
+        Ok(true)
+    }
+
+    /// Each camera's depth PNG of frame `f`, sent at `ns` (a missing one counted); the
+    /// cameras present and missing.
+    fn depth_of(&mut self, f: u32, ns: u64) -> anyhow::Result<(Vec<String>, Vec<String>)> {
+        let args = self.args;
+        let mut present = Vec::new();
+        let mut missing = Vec::new();
+        for (c, count) in self.src.cfg.cameras.iter().zip(&mut self.summary.serials) {
+            let png = self
+                .src
+                .dir
+                .join(&c.serial)
+                .join(format!("aligned_depth_to_color_{f:06}.png"));
+            if std::fs::symlink_metadata(&png).is_err() {
+                count.missing += 1;
+                if count.first_missing.len() < 10 {
+                    count.first_missing.push(f);
+                }
+                missing.push(c.serial.clone());
+                continue;
+            }
+            read_depth_png(
+                &png,
+                args.width,
+                args.height,
+                &mut self.depth,
+                &mut self.scratch,
+            )?;
+            self.read.push(png);
+            count.read += 1;
+            present.push(c.serial.clone());
+            self.log.send(item(
+                rec::depth_topic(&c.serial),
+                ns,
+                Payload::RawImage(fg::depth_image(
+                    &c.serial,
+                    args.width,
+                    args.height,
+                    &self.depth,
+                    ns,
+                )),
+            ));
+        }
+        Ok((present, missing))
+    }
+
+    /// The truth of frame `f`, sent at `ns`: `pose.npz`'s poses and the hand's keypoints of
+    /// the first camera whose `labels_*.npz` has them.
+    fn truth_of(&mut self, f: u32, ns: u64, p: &SequencePoses) -> anyhow::Result<()> {
+        let mut keypoints = None;
+        for c in &self.src.cfg.cameras {
+            let labels = self
+                .src
+                .dir
+                .join(&c.serial)
+                .join(format!("labels_{f:06}.npz"));
+            let k = frame_keypoints(&labels, &c.pose)?;
+            self.read.push(labels);
+            if let Some(k) = k {
+                keypoints = Some(k);
+                break;
+            }
+        }
+        self.summary.keypoint_frames += u32::from(keypoints.is_some());
+        let fi = f as usize;
+        let truth = TruthJson {
+            frame_slot: u64::from(f),
+            hand_params: p.hand.get(fi).map_or_else(|| vec![0.0; 51], |h| h.to_vec()),
+            keypoints: keypoints.unwrap_or([[0.0; 3]; 21]).to_vec(),
+            objects: p
+                .all_objects
+                .get(fi)
+                .map(|a| a.iter().map(|q| q.to_vec()).collect())
+                .unwrap_or_default(),
+        };
+        self.summary.truth_frames += 1;
+        self.log.send(json_item(
+            rec::TRUTH_POSES,
+            ns,
+            rec::TRUTH_SCHEMA_NAME,
+            dexrig_recording::truth_schema(),
+            &truth,
+        )?);
+        Ok(())
+    }
+}
+
+/// Imports the sequence.
+///
+/// # Errors
+/// A sequence, calibration or mesh file that is missing or malformed (each error names the
+/// file and the field or serial), a depth PNG of another size, or an output that cannot be
+/// written.
+pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
+    if !(args.fps.is_finite() && (0.1..=1000.0).contains(&args.fps)) {
+        bail!("--fps {}: use 0.1 to 1000 Hz", args.fps);
+    }
+    let seq = absolute(&args.sequence);
+    let meta_path = seq.join("meta.yml");
+    // Refused before anything is read: an output that may not be written there.
+    let out = dexrig_files::OutputFile::create(
+        &args.out,
+        &dexrig_files::OutputRule {
+            force: args.force,
+            inputs: &[&meta_path, &seq.join("pose.npz")],
+            what: "--out",
+        },
+    )?;
+    let (src, read) = read_sequence(args, &seq, &meta_path)?;
+    let meta = &src.meta;
+    let (logger, log) = start_logger(args, out.temp_path())?;
+    let t0 = FIRST_FRAME_UNIX_NS;
+    let period_ns = 1e9 / args.fps;
+    write_header(&log, &src.cfg, t0);
+
+    let summary = ImportSummary {
         sequence: seq.display().to_string(),
         out: args.out.display().to_string(),
         frames: meta.num_frames,
@@ -380,119 +610,32 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
                 ..SerialCount::default()
             })
             .collect(),
-        objects: objects.iter().map(|o| o.0.clone()).collect(),
+        objects: src.objects.iter().map(|o| o.0.clone()).collect(),
         ..ImportSummary::default()
     };
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let b = indicatif::ProgressBar::new(u64::from(meta.num_frames));
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} frames {msg} (ETA {eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    });
-    let npx = args.width as usize * args.height as usize;
-    let mut depth = vec![0u16; npx];
-    let mut scratch = Vec::new();
-    let mut sequence = 0u64;
+    let bar = progress_bar(meta.num_frames);
+    let mut frames = Frames {
+        args,
+        src: &src,
+        log: &log,
+        summary,
+        read,
+        depth: vec![0u16; args.width as usize * args.height as usize],
+        scratch: Vec::new(),
+        sequence: 0,
+    };
     for f in 0..meta.num_frames {
         let ns = t0 + (f64::from(f) * period_ns).round() as u64;
-        let mut present = Vec::new();
-        let mut missing = Vec::new();
-        for (c, count) in cameras.iter().zip(&mut summary.serials) {
-            let png = seq
-                .join(&c.serial)
-                .join(format!("aligned_depth_to_color_{f:06}.png"));
-            if std::fs::symlink_metadata(&png).is_err() {
-                count.missing += 1;
-                if count.first_missing.len() < 10 {
-                    count.first_missing.push(f);
-                }
-                missing.push(c.serial.clone());
-                continue;
-            }
-            read_depth_png(&png, args.width, args.height, &mut depth, &mut scratch)?;
-            read.push(png);
-            count.read += 1;
-            present.push(c.serial.clone());
-            log.send(item(
-                rec::depth_topic(&c.serial),
-                ns,
-                Payload::RawImage(fg::depth_image(
-                    &c.serial,
-                    args.width,
-                    args.height,
-                    &depth,
-                    ns,
-                )),
-            ));
-        }
-        if present.is_empty() {
-            if let Some(b) = &bar {
-                b.inc(1);
-            }
-            continue;
-        }
-        let set = RawSetJson {
-            sequence,
-            frame_slot: u64::from(f),
-            capture_unix_ns: ns,
-            cameras_present: present,
-            cameras_missing: missing,
-        };
-        sequence += 1;
-        summary.sets += 1;
-        log.send(item(
-            rec::RAW_SETS.into(),
-            ns,
-            Payload::Json {
-                schema_name: rec::RAW_SETS_SCHEMA_NAME,
-                schema: dexrig_recording::raw_sets_schema(),
-                text: serde_json::to_string(&set)?,
-            },
-        ));
-        if let Some(p) = &poses {
-            let mut keypoints = None;
-            for c in cameras {
-                let labels = seq.join(&c.serial).join(format!("labels_{f:06}.npz"));
-                let k = frame_keypoints(&labels, &c.pose)?;
-                read.push(labels);
-                if let Some(k) = k {
-                    keypoints = Some(k);
-                    break;
-                }
-            }
-            summary.keypoint_frames += u32::from(keypoints.is_some());
-            let fi = f as usize;
-            let truth = TruthJson {
-                frame_slot: u64::from(f),
-                hand_params: p.hand.get(fi).map_or_else(|| vec![0.0; 51], |h| h.to_vec()),
-                keypoints: keypoints.unwrap_or([[0.0; 3]; 21]).to_vec(),
-                objects: p
-                    .all_objects
-                    .get(fi)
-                    .map(|a| a.iter().map(|q| q.to_vec()).collect())
-                    .unwrap_or_default(),
-            };
-            summary.truth_frames += 1;
-            log.send(item(
-                rec::TRUTH_POSES.into(),
-                ns,
-                Payload::Json {
-                    schema_name: rec::TRUTH_SCHEMA_NAME,
-                    schema: dexrig_recording::truth_schema(),
-                    text: serde_json::to_string(&truth)?,
-                },
-            ));
-        }
+        let wrote = frames.frame(f, ns)?;
         if let Some(b) = &bar {
             b.inc(1);
         }
-        // Stop fast: an output that cannot be written ends the import.
-        write_error(&args.out, &out, log.stats())?;
+        if wrote {
+            // Stop fast: an output that cannot be written ends the import.
+            write_error(&args.out, &out, log.stats())?;
+        }
     }
+    let Frames { summary, read, .. } = frames;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -512,7 +655,6 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     Ok(summary)
 }
 
-/// `--out` may not be any file the import read (by device and inode: links too).
 fn check_inputs(out: &Path, read: &[PathBuf]) -> anyhow::Result<()> {
     let inputs: Vec<&Path> = read.iter().map(PathBuf::as_path).collect();
     dexrig_files::check_output(
@@ -570,4 +712,16 @@ pub fn print(s: &ImportSummary) {
             );
         }
     }
+}
+
+/// Runs `dexrig import-dexycb`: SIGINT, SIGTERM and SIGHUP remove the unfinished output; the
+/// summary, as JSON with `--json`.
+///
+/// # Errors
+/// As [`run`].
+pub fn command(a: ImportArgs) -> anyhow::Result<std::process::ExitCode> {
+    crate::cmd::remove_outputs_on_stop("import-dexycb")?;
+    let s = run(&a)?;
+    crate::cmd::report(&s, a.json, print)?;
+    Ok(std::process::ExitCode::SUCCESS)
 }

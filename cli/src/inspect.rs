@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 
@@ -432,6 +432,26 @@ pub fn print(r: &Inspection) {
     if !r.metadata.is_empty() {
         println!("  metadata: {}", r.metadata.join(", "));
     }
+}
+
+/// The command's arguments.
+#[derive(clap::Args, Debug)]
+pub struct InspectArgs {
+    /// The MCAP file.
+    pub file: PathBuf,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `dexrig inspect`: the report, as JSON with `--json`.
+///
+/// # Errors
+/// As [`inspect`].
+pub fn command(a: InspectArgs) -> anyhow::Result<std::process::ExitCode> {
+    let r = inspect(&a.file)?;
+    crate::cmd::report(&r, a.json, print)?;
+    Ok(std::process::ExitCode::SUCCESS)
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use dexrig_fitd::Summary;
+use dexrig_track::stats::Summary;
 
 /// The signals tests send to the rig's processes ([`signal`], [`RigRun::signal_daemon`]).
 pub use rustix::process::Signal;
@@ -268,6 +268,20 @@ impl PoseWatch {
                 Ok(None) => return Ok(false),
                 Err(e) => anyhow::bail!("pose watch: receive: {e:?}"),
             }
+        }
+    }
+}
+
+/// The daemon's summary `s` made to name `to` wherever it names the recording `from`
+/// (`mcap_path`, `mcap_paths`): the temporary file it recorded into, renamed into place.
+pub fn rename_recording(s: &mut Summary, from: &str, to: &str) {
+    for p in s
+        .mcap_paths
+        .iter_mut()
+        .chain(std::iter::once(&mut s.mcap_path))
+    {
+        if *p == from {
+            to.clone_into(p);
         }
     }
 }

@@ -111,3 +111,14 @@ pub fn run(args: &RecoverArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Runs `dexrig recover` as a command: SIGINT, SIGTERM and SIGHUP remove the unfinished
+/// output.
+///
+/// # Errors
+/// As [`recover`].
+pub fn command(a: RecoverArgs) -> anyhow::Result<std::process::ExitCode> {
+    crate::cmd::remove_outputs_on_stop("recover")?;
+    run(&a)?;
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -534,3 +534,69 @@ fn roi_points(
     }
     (pts, step)
 }
+
+/// The command's arguments.
+#[derive(clap::Args, Debug)]
+pub struct RefineArgs {
+    /// BOP scene folder: scene_camera.json and depth/{im_id:06d}.png.
+    #[arg(long)]
+    pub scene_dir: PathBuf,
+    /// Folder with obj_{obj_id:06d}.ply or .obj models.
+    #[arg(long)]
+    pub models: PathBuf,
+    /// Input estimates, BOP results CSV: scene_id,im_id,obj_id,score,R,t,time (t in mm).
+    #[arg(long)]
+    pub estimates: PathBuf,
+    /// Output CSV, same format, refined R and t; time = estimator time + refinement time.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Units of the model files: mm (BOP) or m.
+    #[arg(long, default_value = "mm")]
+    pub model_units: MeshUnits,
+    /// Worker threads, 1–256 (results do not depend on it).
+    #[arg(long, default_value_t = 2, value_parser = crate::flag::threads)]
+    pub threads: usize,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Runs `dexrig refine` on `--threads` workers: SIGINT, SIGTERM and SIGHUP remove the
+/// unfinished output; each malformed or unrefined row named on stderr, a one-line summary;
+/// exit status 1 when any row was malformed or written unrefined.
+///
+/// # Errors
+/// The output may not be written there, or as [`run`].
+pub fn command(a: RefineArgs) -> anyhow::Result<std::process::ExitCode> {
+    crate::cmd::remove_outputs_on_stop("refine")?;
+    let scene_camera = a.scene_dir.join("scene_camera.json");
+    let out = crate::cmd::output(&a.out, a.force, &[&a.estimates, &scene_camera])?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads.max(1))
+        .build()?;
+    let opts = RefineOptions {
+        model_units: a.model_units,
+        ..Default::default()
+    };
+    let tmp = out.temp_path().to_path_buf();
+    let s = pool.install(|| run(&a.scene_dir, &a.models, &a.estimates, &tmp, &opts))?;
+    out.commit()?;
+    for m in &s.malformed {
+        eprintln!("error: {m} (row not written)");
+    }
+    for k in &s.skipped {
+        eprintln!("warning: {} (written unrefined)", k.reason);
+    }
+    println!(
+        "refined {} of {} estimates, {} written unrefined, {} malformed rows dropped -> {}",
+        s.refined,
+        s.refined + s.skipped.len(),
+        s.skipped.len(),
+        s.malformed.len(),
+        a.out.display()
+    );
+    if !s.malformed.is_empty() || !s.skipped.is_empty() {
+        return Ok(std::process::ExitCode::from(1));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}

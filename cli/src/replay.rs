@@ -87,10 +87,10 @@ use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
 
-use dexrig_fitd::config::Resolved;
-use dexrig_fitd::stats::Quantiles;
-use dexrig_fitd::Summary;
 use dexrig_ipc_schema::recording::{self as rec, Topic};
+use dexrig_track::config::Resolved;
+use dexrig_track::stats::Quantiles;
+use dexrig_track::stats::Summary;
 
 use crate::eval::{EvalArgs, EvalReport};
 
@@ -436,7 +436,7 @@ fn daemon_config(
         Some(p) => {
             let text = dexrig_files::read_to_string_capped(
                 p,
-                dexrig_fitd::config::MAX_CONFIG_BYTES,
+                dexrig_track::config::MAX_CONFIG_BYTES,
                 "--config",
             )?;
             let abs = std::path::absolute(p)?;
@@ -468,7 +468,7 @@ fn daemon_config(
     } else {
         " (give a configuration that loads here with --config)"
     };
-    let original = dexrig_fitd::config::parse(&text, &name, &base)
+    let original = dexrig_track::config::parse(&text, &name, &base)
         .with_context(|| format!("the daemon configuration does not load{hint}"))?;
     let speed_fps = original.fps * a.speed;
     let body = rewrite_config(&text, &base, speed_fps, a.speed)
@@ -486,7 +486,7 @@ fn daemon_config(
     let text = format!("{header}{body}");
     std::fs::write(&path, &text).with_context(|| format!("{}: cannot write", path.display()))?;
     let pname = path.display().to_string();
-    let resolved = dexrig_fitd::config::parse(&text, &pname, work).with_context(|| {
+    let resolved = dexrig_track::config::parse(&text, &pname, work).with_context(|| {
         format!("the configuration rewritten for the replay does not load{hint}")
     })?;
     for (o, r) in original.objects.iter().zip(&resolved.objects) {
@@ -504,7 +504,7 @@ fn daemon_config(
         for o in &resolved.objects {
             let key = format!("{}{}", rec::CONFIG_KEY_MESH, o.name);
             if let Some(recorded) = m.get(&key) {
-                let now = dexrig_fitd::record::mesh_hash(o);
+                let now = dexrig_track::record::mesh_hash(o);
                 if !recorded.ends_with(&now) {
                     eprintln!(
                         "warning: {rec_name}: object {}: the mesh is not the one recorded ({recorded}; now {now})",
@@ -773,25 +773,67 @@ fn progress_bar() -> Option<indicatif::ProgressBar> {
     })
 }
 
-/// Runs the replay (see the module docs).
-///
-/// # Errors
-/// A bad speed; a recording that cannot be read, has no depth or no configuration (and no
-/// `--config`); a configuration that does not load; missing binaries; a process that fails
-/// to start, or fails or exits during the replay (its log quoted); a daemon that does not
-/// stop or writes no summary.
-pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
-    let t0 = Instant::now();
-    {
-        // The capture processes' range (dexrig-capture --speed).
-        use dexrig_capture::replay::{MAX_SPEED, MIN_SPEED};
-        if !(MIN_SPEED..=MAX_SPEED).contains(&a.speed) {
-            bail!(
-                "--speed {}: use a factor from {MIN_SPEED} to {MAX_SPEED}",
-                a.speed
-            );
-        }
+/// The error of a replay stopped by SIGINT or SIGTERM before it ran, naming the phase.
+fn interrupted_before(what: &str) -> anyhow::Error {
+    anyhow::anyhow!("interrupted (SIGINT or SIGTERM) {what}: the rig was stopped")
+}
+
+/// The daemon's progress in sets, out of `expected` when that is known.
+fn sets_msg(expected: Option<u64>, seen: u64) -> String {
+    match expected {
+        Some(e) => format!("{seen}/{e} sets fitted"),
+        None => format!("{seen} sets fitted"),
     }
+}
+
+/// The recording to replay, as one read found it.
+struct Recorded {
+    /// Its absolute path.
+    path: PathBuf,
+    /// That path as the messages name it.
+    name: String,
+    /// What it holds.
+    probe: Probe,
+    /// The serials with depth, sorted (one capture process each).
+    cameras: Vec<String>,
+}
+
+/// What the replay runs, decided before any process starts (see [`plan`]).
+struct Plan {
+    /// The output recording (absolute).
+    out: PathBuf,
+    /// The daemon's temporary recording beside `out`, renamed over it at the end.
+    tmp_out: PathBuf,
+    /// Its folder and file name (the daemon's `--log-dir` and `--log-file`).
+    out_dir: PathBuf,
+    out_file: std::ffi::OsString,
+    /// The folder holding `dexrig-capture` and `dexrig-fitd`.
+    bin_dir: PathBuf,
+    /// The work folder: the daemon's configuration, the summary, the epoch, the logs.
+    work: PathBuf,
+    /// The work folder is a temporary one (removed after a run that did not fail).
+    temp_work: bool,
+    /// Removes the work folder when it is dropped, when told to.
+    work_guard: WorkDir,
+    /// The daemon's configuration.
+    cfg: DaemonConfig,
+    /// The daemon starts hand and objects from the recorded truth.
+    init_truth: bool,
+    /// Sets the daemon is done after, when every recorded set has its depth.
+    expected: Option<u64>,
+    /// The rig id the processes run under.
+    rig: String,
+    /// The epoch file the capture processes wait on.
+    epoch_file: PathBuf,
+    /// The daemon's `--summary-json`.
+    summary_path: PathBuf,
+    /// Recorded seconds: first to last depth frame.
+    span_s: f64,
+}
+
+/// Probe: the recording, checked and read once ([`probe`]): its cameras, and a warning when
+/// it is damaged or cut short.
+fn probe_recording(a: &ReplayArgs) -> anyhow::Result<Recorded> {
     let recording = std::path::absolute(&a.recording)?;
     let rec_name = recording.display().to_string();
     if !recording.is_file() {
@@ -810,6 +852,20 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     if let Some(why) = &probe.truncated {
         eprintln!("warning: {rec_name}: the recording is damaged or cut short ({why}): replaying what was readable");
     }
+    Ok(Recorded {
+        path: recording,
+        name: rec_name,
+        probe,
+        cameras,
+    })
+}
+
+/// The output recording (`--out`, or `<recording stem>.replay.mcap` beside the recording)
+/// and its temporary file by the output rule.
+fn output_file(
+    a: &ReplayArgs,
+    recording: &Path,
+) -> anyhow::Result<(PathBuf, dexrig_files::OutputFile)> {
     let out = match &a.out {
         Some(o) => std::path::absolute(o)?,
         None => {
@@ -823,31 +879,18 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     // through a link), an existing file only with --force, never a device, FIFO or folder.
     // The daemon records into a temporary file beside --out, renamed over it once the daemon
     // has finalised it.
-    let mut inputs: Vec<&Path> = vec![&recording];
+    let mut inputs: Vec<&Path> = vec![recording];
     if let Some(c) = &a.config {
         inputs.push(c);
     }
-    let output = dexrig_files::OutputFile::create(
-        &out,
-        &dexrig_files::OutputRule {
-            force: a.force,
-            inputs: &inputs,
-            what: "--out",
-        },
-    )?;
-    let tmp_out = output.temp_path().to_path_buf();
-    let (Some(out_dir), Some(out_file)) = (tmp_out.parent(), tmp_out.file_name()) else {
-        bail!("--out {}: not a file path", out.display());
-    };
-    let bin_dir = crate::launch::find_bin_dir()?;
-    for b in ["dexrig-capture", "dexrig-fitd"] {
-        if !bin_dir.join(b).is_file() {
-            bail!(
-                "{}: missing; build it with `cargo build --release --workspace --bins`",
-                bin_dir.join(b).display()
-            );
-        }
-    }
+    let output = crate::cmd::output(&out, a.force, &inputs)?;
+    Ok((out, output))
+}
+
+/// The work folder (`--work`, refused when it holds files unless `--force`; else a fresh
+/// temporary folder), created; whether it is temporary; and its guard, not yet told to
+/// remove it.
+fn work_dir(a: &ReplayArgs) -> anyhow::Result<(PathBuf, bool, WorkDir)> {
     let temp_work = a.work.is_none();
     let work = match &a.work {
         Some(w) => std::path::absolute(w)?,
@@ -871,25 +914,18 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         .with_context(|| format!("{}: cannot create the work folder", work.display()))?;
     // A temporary work folder goes when this returns, unless the processes' logs in it are
     // evidence of a failure.
-    let mut work_guard = WorkDir {
+    let guard = WorkDir {
         path: work.clone(),
         remove: temp_work,
     };
-    let cfg = daemon_config(a, &probe, &rec_name, &work)?;
-    let configured: Vec<&str> = cfg
-        .resolved
-        .cameras
-        .iter()
-        .map(|c| c.serial.as_str())
-        .collect();
-    if let Some(s) = cameras.iter().find(|s| !configured.contains(&s.as_str())) {
-        bail!(
-            "{rec_name}: camera {s} is recorded, but the configuration ({}) has only {}",
-            cfg.source,
-            configured.join(", ")
-        );
-    }
-    let recorded_truth = probe
+    Ok((work, temp_work, guard))
+}
+
+/// Whether the daemon starts from the recorded truth: `--init`, or as the recording was
+/// made; refused without truth to start from.
+fn init_from_truth(a: &ReplayArgs, recorded: &Recorded) -> anyhow::Result<bool> {
+    let recorded_truth = recorded
+        .probe
         .config
         .as_ref()
         .and_then(|m| m.get(rec::CONFIG_KEY_FLAGS))
@@ -899,9 +935,10 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
         "none" => false,
         _ => recorded_truth,
     };
-    if init_truth && probe.truth == 0 {
+    if init_truth && recorded.probe.truth == 0 {
         bail!(
-            "{rec_name}: no /truth/poses to start from{}; use --init none",
+            "{}: no /truth/poses to start from{}; use --init none",
+            recorded.name,
             if a.init == "truth" {
                 ""
             } else {
@@ -909,19 +946,72 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
             }
         );
     }
+    Ok(init_truth)
+}
+
+/// The sets the daemon is done after, when every recorded set has its depth (a note when
+/// only every N-th has).
+fn expected_sets(recorded: &Recorded) -> Option<u64> {
+    let probe = &recorded.probe;
     // The live daemon's `logging.depth_every` (the recorded configuration's, whatever runs now).
     let depth_every = probe.recorded_depth_every();
     if probe.fit_poses > 0 {
         if let Some(n) = depth_every.filter(|n| *n > 1) {
-            eprintln!("note: {rec_name} holds the depth of every {n}-th set only (logging.depth_every = {n}): those sets are replayed");
+            eprintln!("note: {} holds the depth of every {n}-th set only (logging.depth_every = {n}): those sets are replayed", recorded.name);
         }
     }
     // Every recorded set has its depth: the daemon is done when it has fitted as many.
-    let expected = if probe.fit_poses > 0 {
+    if probe.fit_poses > 0 {
         (depth_every == Some(1) && probe.truncated.is_none()).then_some(probe.fit_poses)
     } else {
         (probe.raw_sets > 0 && probe.truncated.is_none()).then_some(probe.raw_sets)
+    }
+}
+
+/// Plan: the binaries, the work folder, the daemon's configuration (checked against the
+/// recorded cameras) and how it starts, and the files of the run, before anything starts.
+fn plan(
+    a: &ReplayArgs,
+    recorded: &Recorded,
+    out: PathBuf,
+    output: &dexrig_files::OutputFile,
+) -> anyhow::Result<Plan> {
+    let tmp_out = output.temp_path().to_path_buf();
+    let (Some(out_dir), Some(out_file)) = (tmp_out.parent(), tmp_out.file_name()) else {
+        bail!("--out {}: not a file path", out.display());
     };
+    let (out_dir, out_file) = (out_dir.to_path_buf(), out_file.to_os_string());
+    let bin_dir = crate::launch::find_bin_dir()?;
+    for b in ["dexrig-capture", "dexrig-fitd"] {
+        if !bin_dir.join(b).is_file() {
+            bail!(
+                "{}: missing; build it with `cargo build --release --workspace --bins`",
+                bin_dir.join(b).display()
+            );
+        }
+    }
+    let (work, temp_work, work_guard) = work_dir(a)?;
+    let cfg = daemon_config(a, &recorded.probe, &recorded.name, &work)?;
+    let configured: Vec<&str> = cfg
+        .resolved
+        .cameras
+        .iter()
+        .map(|c| c.serial.as_str())
+        .collect();
+    if let Some(s) = recorded
+        .cameras
+        .iter()
+        .find(|s| !configured.contains(&s.as_str()))
+    {
+        bail!(
+            "{}: camera {s} is recorded, but the configuration ({}) has only {}",
+            recorded.name,
+            cfg.source,
+            configured.join(", ")
+        );
+    }
+    let init_truth = init_from_truth(a, recorded)?;
+    let expected = expected_sets(recorded);
     // The daemon creates its recording itself (never over an existing file): the temporary
     // file's name is freed for it.
     let _ = std::fs::remove_file(&tmp_out);
@@ -930,219 +1020,274 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
     let summary_path = work.join("summary.json");
     let _ = std::fs::remove_file(&epoch_file);
     let _ = std::fs::remove_file(&summary_path);
-    let span_s = probe.span_s();
-    let bar = progress_bar();
-    let say = |m: String| {
-        if let Some(b) = &bar {
+    Ok(Plan {
+        out,
+        tmp_out,
+        out_dir,
+        out_file,
+        bin_dir,
+        work,
+        temp_work,
+        work_guard,
+        cfg,
+        init_truth,
+        expected,
+        rig,
+        epoch_file,
+        summary_path,
+        span_s: recorded.probe.span_s(),
+    })
+}
+
+/// A replay under way: what it runs and the processes running it. Its fields are dropped
+/// in order: the processes stopped first, the work folder removed (when told to) last.
+struct Replay<'a> {
+    /// The rig's processes; every one still running is stopped when this is dropped.
+    kids: Children,
+    /// SIGINT/SIGTERM, and the rig's pose service.
+    watch: Watch,
+    /// The progress bar, on a terminal.
+    bar: Option<indicatif::ProgressBar>,
+    /// What runs.
+    plan: Plan,
+    /// The recording.
+    rec: Recorded,
+    /// The command's arguments.
+    a: &'a ReplayArgs,
+}
+
+impl Replay<'_> {
+    /// Shows `m` on the progress bar, when there is one.
+    fn say(&self, m: String) {
+        if let Some(b) = &self.bar {
             b.set_message(m);
             b.tick();
         }
-    };
-
-    let mut watch = Watch::new()?;
-    let mut kids = Children::default();
-    let interrupted_before =
-        |what: &str| anyhow::anyhow!("interrupted (SIGINT or SIGTERM) {what}: the rig was stopped");
-
-    work_guard.remove = false;
-    // 1. One capture process per camera; each scans the recording, then waits for the epoch.
-    say(format!(
-        "{} capture processes scan the recording",
-        cameras.len()
-    ));
-    for (i, serial) in cameras.iter().enumerate() {
-        let mut cmd = Command::new(bin_dir.join("dexrig-capture"));
-        cmd.args(["--source", "replay", "--recording"])
-            .arg(&recording)
-            .args(["--serial", serial, "--rig", &rig])
-            .args(["--speed", &a.speed.to_string()])
-            .arg("--epoch-file")
-            .arg(&epoch_file)
-            // The cameras and the daemon stop on their own if this process dies (SIGKILL).
-            .args(["--parent-pid", &std::process::id().to_string()]);
-        if i == 0 && init_truth {
-            cmd.arg("--publish-truth");
-        }
-        let log = work.join(format!("capture-{}.log", safe_name(serial)));
-        kids.cameras
-            .push(Proc::spawn(format!("camera {serial}"), cmd, log)?);
     }
-    let scan_limit = Duration::from_secs(300)
-        + Duration::from_secs(std::fs::metadata(&recording).map_or(0, |m| m.len()) / 5_000_000);
-    let t = Instant::now();
-    loop {
-        if watch.pause(Duration::ZERO) {
-            return Err(interrupted_before("while the capture processes started"));
-        }
-        let mut ready = 0;
-        for c in &mut kids.cameras {
-            if let Some(s) = c.poll() {
-                bail!(
-                    "dexrig-capture, {}, exited at start ({s}):\n{}",
-                    c.what,
-                    c.tail()
-                );
+
+    /// Launch, 1: one capture process per camera; each scans the recording, then waits for the
+    /// epoch. Returns once every one waits.
+    fn start_cameras(&mut self) -> anyhow::Result<()> {
+        self.say(format!(
+            "{} capture processes scan the recording",
+            self.rec.cameras.len()
+        ));
+        for (i, serial) in self.rec.cameras.iter().enumerate() {
+            let mut cmd = Command::new(self.plan.bin_dir.join("dexrig-capture"));
+            cmd.args(["--source", "replay", "--recording"])
+                .arg(&self.rec.path)
+                .args(["--serial", serial, "--rig", &self.plan.rig])
+                .args(["--speed", &self.a.speed.to_string()])
+                .arg("--epoch-file")
+                .arg(&self.plan.epoch_file)
+                // The cameras and the daemon stop on their own if this process dies (SIGKILL).
+                .args(["--parent-pid", &std::process::id().to_string()]);
+            if i == 0 && self.plan.init_truth {
+                cmd.arg("--publish-truth");
             }
-            if c.log_text().contains("waiting for the epoch") {
-                ready += 1;
-            }
+            let log = self
+                .plan
+                .work
+                .join(format!("capture-{}.log", safe_name(serial)));
+            self.kids
+                .cameras
+                .push(Proc::spawn(format!("camera {serial}"), cmd, log)?);
         }
-        if ready == kids.cameras.len() {
-            break;
-        }
-        if t.elapsed() > scan_limit {
-            bail!(
-                "only {ready} of {} capture processes ready after {:.0} s (logs in {})",
-                kids.cameras.len(),
-                scan_limit.as_secs_f64(),
-                work.display()
+        let scan_limit = Duration::from_secs(300)
+            + Duration::from_secs(
+                std::fs::metadata(&self.rec.path).map_or(0, |m| m.len()) / 5_000_000,
             );
-        }
-        if watch.pause(Duration::from_millis(50)) {
-            return Err(interrupted_before("while the capture processes started"));
-        }
-    }
-
-    // 2. The daemon, once READY.
-    say("starting dexrig-fitd".into());
-    let guard_s = 2.0 * span_s / a.speed + LEAD.as_secs_f64() + 300.0;
-    let mut cmd = Command::new(bin_dir.join("dexrig-fitd"));
-    cmd.arg("--config")
-        .arg(&cfg.path)
-        .args(["--rig", &rig])
-        .args(["--parent-pid", &std::process::id().to_string()])
-        .arg("--log-dir")
-        .arg(out_dir)
-        .arg("--log-file")
-        .arg(out_file)
-        .arg("--summary-json")
-        .arg(&summary_path)
-        .args(["--seconds", &format!("{guard_s:.0}")]);
-    if init_truth {
-        cmd.arg("--init-from-truth");
-    }
-    kids.daemon = Some(Proc::spawn(
-        "dexrig-fitd".into(),
-        cmd,
-        work.join("fitd.log"),
-    )?);
-    let t = Instant::now();
-    loop {
-        if watch.pause(Duration::ZERO) {
-            return Err(interrupted_before("while dexrig-fitd started"));
-        }
-        let Some(d) = &mut kids.daemon else {
-            bail!("no daemon");
-        };
-        if d.log_text().contains("READY") {
-            break;
-        }
-        if let Some(s) = d.poll() {
-            bail!("dexrig-fitd exited at start ({s}):\n{}", d.tail());
-        }
-        if t.elapsed() > Duration::from_secs(120) {
-            bail!("dexrig-fitd not ready after 120 s:\n{}", d.tail());
-        }
-        if watch.pause(Duration::from_millis(50)) {
-            return Err(interrupted_before("while dexrig-fitd started"));
-        }
-    }
-
-    // 3. The epoch: slot 0 (the recording's first frame) a lead from now, for every camera.
-    watch.subscribe(&rig)?;
-    let epoch_ns = dexrig_capture::clock::monotonic_ns() + LEAD.as_nanos() as u64;
-    let tmp = work.join("epoch.tmp");
-    std::fs::write(&tmp, format!("{epoch_ns}\n"))
-        .and_then(|()| std::fs::rename(&tmp, &epoch_file))
-        .with_context(|| format!("{}: cannot write", epoch_file.display()))?;
-    if let Some(b) = &bar {
-        b.set_length((span_s * 1e3).round().max(1.0) as u64);
-    }
-    let sets_msg = |seen: u64| match expected {
-        Some(e) => format!("{seen}/{e} sets fitted"),
-        None => format!("{seen} sets fitted"),
-    };
-
-    // 4. Until every capture process has reached the end of its frames.
-    loop {
-        // Fresh before the exits are looked at: a terminal's Ctrl-C reaches the children too.
-        if watch.pause(Duration::ZERO) {
-            break;
-        }
-        watch.drain()?;
-        let mut running = 0;
-        let mut failure = None;
-        for c in &mut kids.cameras {
-            match c.poll() {
-                None => running += 1,
-                Some(s) if s.success() => {}
-                Some(s) => {
-                    failure = Some(anyhow::anyhow!(
-                        "dexrig-capture, {}, failed during the replay ({s}):\n{}",
+        let t = Instant::now();
+        loop {
+            if self.watch.pause(Duration::ZERO) {
+                return Err(interrupted_before("while the capture processes started"));
+            }
+            let mut ready = 0;
+            for c in &mut self.kids.cameras {
+                if let Some(s) = c.poll() {
+                    bail!(
+                        "dexrig-capture, {}, exited at start ({s}):\n{}",
                         c.what,
                         c.tail()
+                    );
+                }
+                if c.log_text().contains("waiting for the epoch") {
+                    ready += 1;
+                }
+            }
+            if ready == self.kids.cameras.len() {
+                return Ok(());
+            }
+            if t.elapsed() > scan_limit {
+                bail!(
+                    "only {ready} of {} capture processes ready after {:.0} s (logs in {})",
+                    self.kids.cameras.len(),
+                    scan_limit.as_secs_f64(),
+                    self.plan.work.display()
+                );
+            }
+            if self.watch.pause(Duration::from_millis(50)) {
+                return Err(interrupted_before("while the capture processes started"));
+            }
+        }
+    }
+
+    /// Launch, 2: the daemon, with the replay's configuration and a `--seconds` guard of twice
+    /// the replay's length plus five minutes. Returns once it is READY.
+    fn start_daemon(&mut self) -> anyhow::Result<()> {
+        self.say("starting dexrig-fitd".into());
+        let guard_s = 2.0 * self.plan.span_s / self.a.speed + LEAD.as_secs_f64() + 300.0;
+        let mut cmd = Command::new(self.plan.bin_dir.join("dexrig-fitd"));
+        cmd.arg("--config")
+            .arg(&self.plan.cfg.path)
+            .args(["--rig", &self.plan.rig])
+            .args(["--parent-pid", &std::process::id().to_string()])
+            .arg("--log-dir")
+            .arg(&self.plan.out_dir)
+            .arg("--log-file")
+            .arg(&self.plan.out_file)
+            .arg("--summary-json")
+            .arg(&self.plan.summary_path)
+            .args(["--seconds", &format!("{guard_s:.0}")]);
+        if self.plan.init_truth {
+            cmd.arg("--init-from-truth");
+        }
+        self.kids.daemon = Some(Proc::spawn(
+            "dexrig-fitd".into(),
+            cmd,
+            self.plan.work.join("fitd.log"),
+        )?);
+        let t = Instant::now();
+        loop {
+            if self.watch.pause(Duration::ZERO) {
+                return Err(interrupted_before("while dexrig-fitd started"));
+            }
+            let Some(d) = &mut self.kids.daemon else {
+                bail!("no daemon");
+            };
+            if d.log_text().contains("READY") {
+                return Ok(());
+            }
+            if let Some(s) = d.poll() {
+                bail!("dexrig-fitd exited at start ({s}):\n{}", d.tail());
+            }
+            if t.elapsed() > Duration::from_secs(120) {
+                bail!("dexrig-fitd not ready after 120 s:\n{}", d.tail());
+            }
+            if self.watch.pause(Duration::from_millis(50)) {
+                return Err(interrupted_before("while dexrig-fitd started"));
+            }
+        }
+    }
+
+    /// Launch: the capture processes ([`Replay::start_cameras`]), then the daemon
+    /// ([`Replay::start_daemon`]), then the epoch (slot 0, the recording's first frame, a lead
+    /// from now, for every camera) written to the epoch file they wait on; returns the epoch
+    /// (CLOCK_MONOTONIC ns).
+    fn launch(&mut self) -> anyhow::Result<u64> {
+        self.start_cameras()?;
+        self.start_daemon()?;
+        self.watch.subscribe(&self.plan.rig)?;
+        let epoch_ns = dexrig_capture::clock::monotonic_ns() + LEAD.as_nanos() as u64;
+        let tmp = self.plan.work.join("epoch.tmp");
+        std::fs::write(&tmp, format!("{epoch_ns}\n"))
+            .and_then(|()| std::fs::rename(&tmp, &self.plan.epoch_file))
+            .with_context(|| format!("{}: cannot write", self.plan.epoch_file.display()))?;
+        if let Some(b) = &self.bar {
+            b.set_length((self.plan.span_s * 1e3).round().max(1.0) as u64);
+        }
+        Ok(epoch_ns)
+    }
+
+    /// Watch, 1: until every capture process has reached the end of its frames (or SIGINT or
+    /// SIGTERM came), the progress on the bar; a process that fails ends the replay.
+    fn until_captures_end(&mut self, epoch_ns: u64) -> anyhow::Result<()> {
+        let span_s = self.plan.span_s;
+        loop {
+            // Fresh before the exits are looked at: a terminal's Ctrl-C reaches the children too.
+            if self.watch.pause(Duration::ZERO) {
+                break;
+            }
+            self.watch.drain()?;
+            let mut running = 0;
+            let mut failure = None;
+            for c in &mut self.kids.cameras {
+                match c.poll() {
+                    None => running += 1,
+                    Some(s) if s.success() => {}
+                    Some(s) => {
+                        failure = Some(anyhow::anyhow!(
+                            "dexrig-capture, {}, failed during the replay ({s}):\n{}",
+                            c.what,
+                            c.tail()
+                        ));
+                    }
+                }
+            }
+            if let Some(d) = &mut self.kids.daemon {
+                if let Some(s) = d.poll() {
+                    failure = Some(anyhow::anyhow!(
+                        "dexrig-fitd exited during the replay ({s}):\n{}",
+                        d.tail()
                     ));
                 }
             }
-        }
-        if let Some(d) = &mut kids.daemon {
-            if let Some(s) = d.poll() {
-                failure = Some(anyhow::anyhow!(
-                    "dexrig-fitd exited during the replay ({s}):\n{}",
-                    d.tail()
-                ));
+            if let Some(e) = failure {
+                if self.watch.pause(Duration::ZERO) {
+                    break;
+                }
+                return Err(e);
             }
-        }
-        if let Some(e) = failure {
-            if watch.pause(Duration::ZERO) {
+            if running == 0 {
+                if let Some(b) = &self.bar {
+                    b.set_position(b.length().unwrap_or(0));
+                }
                 break;
             }
-            return Err(e);
-        }
-        if running == 0 {
-            if let Some(b) = &bar {
-                b.set_position(b.length().unwrap_or(0));
+            if let Some(b) = &self.bar {
+                let now = dexrig_capture::clock::monotonic_ns();
+                let t = now.saturating_sub(epoch_ns) as f64 * 1e-9 * self.a.speed;
+                b.set_position((t.min(span_s) * 1e3) as u64);
+                b.set_message(format!(
+                    "{:.1}/{span_s:.1} s replayed, {}",
+                    t.min(span_s),
+                    sets_msg(self.plan.expected, self.watch.seen)
+                ));
             }
-            break;
+            if self.watch.pause(Duration::from_millis(20)) {
+                break;
+            }
         }
-        if let Some(b) = &bar {
-            let now = dexrig_capture::clock::monotonic_ns();
-            let t = now.saturating_sub(epoch_ns) as f64 * 1e-9 * a.speed;
-            b.set_position((t.min(span_s) * 1e3) as u64);
-            b.set_message(format!(
-                "{:.1}/{span_s:.1} s replayed, {}",
-                t.min(span_s),
-                sets_msg(watch.seen)
-            ));
-        }
-        if watch.pause(Duration::from_millis(20)) {
-            break;
-        }
+        Ok(())
     }
 
-    // 5. The daemon fits what it still holds (the set it is fitting, and the newest one
-    //    waiting): until it has been quiet for 4× its longest gap between poses (3–30 s), or
-    //    2× (0.5–30 s) once it has published as many sets as were recorded. Not at once then:
-    //    a recorded set whose frames arrive too far apart goes out as two partial sets.
-    if !watch.interrupted {
+    /// Watch, 2: the daemon fits what it still holds (the set it is fitting, and the newest one
+    /// waiting): until it has been quiet for 4× its longest gap between poses (3–30 s), or 2×
+    /// (0.5–30 s) once it has published as many sets as were recorded. Not at once then: a
+    /// recorded set whose frames arrive too far apart goes out as two partial sets. Nothing
+    /// when interrupted.
+    fn until_daemon_quiet(&mut self) -> anyhow::Result<()> {
+        if self.watch.interrupted {
+            return Ok(());
+        }
         let ended = Instant::now();
         loop {
-            watch.drain()?;
-            let quiet = if watch.seen == 0 {
+            self.watch.drain()?;
+            let quiet = if self.watch.seen == 0 {
                 Duration::from_secs(30)
-            } else if expected.is_some_and(|e| watch.seen >= e) {
-                (watch.max_gap * 2).clamp(Duration::from_millis(500), Duration::from_secs(30))
+            } else if self.plan.expected.is_some_and(|e| self.watch.seen >= e) {
+                (self.watch.max_gap * 2).clamp(Duration::from_millis(500), Duration::from_secs(30))
             } else {
-                (watch.max_gap * 4).clamp(Duration::from_secs(3), Duration::from_secs(30))
+                (self.watch.max_gap * 4).clamp(Duration::from_secs(3), Duration::from_secs(30))
             };
-            let since = watch.last.map_or(ended, |l| l.max(ended));
+            let since = self.watch.last.map_or(ended, |l| l.max(ended));
             if since.elapsed() >= quiet {
                 break;
             }
-            if watch.pause(Duration::ZERO) {
+            if self.watch.pause(Duration::ZERO) {
                 break;
             }
-            if let Some(d) = &mut kids.daemon {
+            if let Some(d) = &mut self.kids.daemon {
                 if let Some(s) = d.poll() {
                     bail!(
                         "dexrig-fitd exited before it was stopped ({s}):\n{}",
@@ -1150,142 +1295,210 @@ pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
                     );
                 }
             }
-            say(format!("dexrig-fitd finishing: {}", sets_msg(watch.seen)));
-            if watch.pause(Duration::from_millis(20)) {
+            self.say(format!(
+                "dexrig-fitd finishing: {}",
+                sets_msg(self.plan.expected, self.watch.seen)
+            ));
+            if self.watch.pause(Duration::from_millis(20)) {
                 break;
             }
         }
+        Ok(())
     }
 
-    // 6. Stop: the cameras (when interrupted), then the daemon, which finalises the output.
-    say("stopping dexrig-fitd".into());
-    for c in &mut kids.cameras {
-        c.stop(Duration::from_secs(10));
-    }
-    let Some(d) = &mut kids.daemon else {
-        bail!("no daemon");
-    };
-    let status = if d.poll().is_some() {
-        d.status
-    } else {
-        signal(&d.child, rustix::process::Signal::TERM);
-        d.status = wait_timeout(&mut d.child, Duration::from_secs(120));
-        d.status
-    };
-    match status {
-        Some(s) if s.success() => {}
-        Some(s) => bail!("dexrig-fitd failed ({s}):\n{}", d.tail()),
-        None => bail!(
-            "dexrig-fitd did not stop within 120 s of SIGTERM:\n{}",
-            d.tail()
-        ),
-    }
-    watch.drain()?;
-    let text = std::fs::read_to_string(&summary_path).with_context(|| {
-        format!(
-            "{}: dexrig-fitd wrote no summary:\n{}",
-            summary_path.display(),
-            d.tail()
-        )
-    })?;
-    let mut daemon: Summary = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a dexrig-fitd summary", summary_path.display()))?;
-    // Finalised by the daemon (also when interrupted): renamed over --out.
-    if !tmp_out.is_file() {
-        bail!(
-            "{}: dexrig-fitd wrote no recording ({} missing):\n{}",
-            out.display(),
-            tmp_out.display(),
-            d.tail()
-        );
-    }
-    if let Ok(f) = File::open(&tmp_out) {
-        f.sync_all()
-            .with_context(|| format!("{}: cannot write the recording", out.display()))?;
-    }
-    output.commit()?;
-    let tmp_name = tmp_out.display().to_string();
-    let out_name = out.display().to_string();
-    for p in daemon
-        .mcap_paths
-        .iter_mut()
-        .chain(std::iter::once(&mut daemon.mcap_path))
-    {
-        if *p == tmp_name {
-            p.clone_from(&out_name);
+    /// Stop: the cameras (when interrupted), then the daemon with SIGTERM, which finalises the
+    /// output and writes its summary; returns the summary, once the daemon's recording is
+    /// there and synced.
+    fn stop(&mut self) -> anyhow::Result<Summary> {
+        self.say("stopping dexrig-fitd".into());
+        for c in &mut self.kids.cameras {
+            c.stop(Duration::from_secs(10));
         }
-    }
-    if daemon.mcap_paths.len() > 1 {
-        eprintln!(
-            "warning: dexrig-fitd wrote {} files: {}",
-            daemon.mcap_paths.len(),
-            daemon.mcap_paths.join(", ")
-        );
-    }
-    let camera_frames = cameras
-        .iter()
-        .zip(&kids.cameras)
-        .map(|(s, c)| {
-            (
-                s.clone(),
-                CameraReplay {
-                    recorded: probe.depth.get(s).copied().unwrap_or(0),
-                    published: published_in_log(&c.log_text()),
-                },
-            )
-        })
-        .collect();
-
-    // 7. Scored against the recorded truth.
-    let (mut eval, mut eval_error) = (None, None);
-    if probe.truth > 0 && !a.no_eval && !watch.interrupted {
-        say("dexrig eval".into());
-        let args = EvalArgs {
-            recording: out.clone(),
-            truth: Some(recording.clone()),
-            json: false,
-            plot: None,
-            force: false,
-            no_vsd: true,
-            models_info: None,
+        let Some(d) = &mut self.kids.daemon else {
+            bail!("no daemon");
         };
-        let h = std::thread::spawn(move || crate::eval::run(&args).map_err(|e| format!("{e:#}")));
-        loop {
-            if h.is_finished() {
-                match h.join() {
-                    Ok(Ok(r)) => eval = Some(r),
-                    Ok(Err(e)) => eval_error = Some(e),
-                    Err(_) => eval_error = Some("dexrig eval panicked".into()),
+        let status = if d.poll().is_some() {
+            d.status
+        } else {
+            signal(&d.child, rustix::process::Signal::TERM);
+            d.status = wait_timeout(&mut d.child, Duration::from_secs(120));
+            d.status
+        };
+        match status {
+            Some(s) if s.success() => {}
+            Some(s) => bail!("dexrig-fitd failed ({s}):\n{}", d.tail()),
+            None => bail!(
+                "dexrig-fitd did not stop within 120 s of SIGTERM:\n{}",
+                d.tail()
+            ),
+        }
+        self.watch.drain()?;
+        let summary_path = &self.plan.summary_path;
+        let text = std::fs::read_to_string(summary_path).with_context(|| {
+            format!(
+                "{}: dexrig-fitd wrote no summary:\n{}",
+                summary_path.display(),
+                d.tail()
+            )
+        })?;
+        let daemon: Summary = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a dexrig-fitd summary", summary_path.display()))?;
+        // Finalised by the daemon (also when interrupted): renamed over --out.
+        let tmp_out = &self.plan.tmp_out;
+        if !tmp_out.is_file() {
+            bail!(
+                "{}: dexrig-fitd wrote no recording ({} missing):\n{}",
+                self.plan.out.display(),
+                tmp_out.display(),
+                d.tail()
+            );
+        }
+        if let Ok(f) = File::open(tmp_out) {
+            f.sync_all().with_context(|| {
+                format!("{}: cannot write the recording", self.plan.out.display())
+            })?;
+        }
+        Ok(daemon)
+    }
+
+    /// The daemon's summary made to name `--out` rather than its temporary file (a warning when
+    /// it wrote more than one file), and each camera's frames recorded and published.
+    fn account(&self, daemon: &mut Summary) -> BTreeMap<String, CameraReplay> {
+        crate::launch::rename_recording(
+            daemon,
+            &self.plan.tmp_out.display().to_string(),
+            &self.plan.out.display().to_string(),
+        );
+        if daemon.mcap_paths.len() > 1 {
+            eprintln!(
+                "warning: dexrig-fitd wrote {} files: {}",
+                daemon.mcap_paths.len(),
+                daemon.mcap_paths.join(", ")
+            );
+        }
+        self.rec
+            .cameras
+            .iter()
+            .zip(&self.kids.cameras)
+            .map(|(s, c)| {
+                (
+                    s.clone(),
+                    CameraReplay {
+                        recorded: self.rec.probe.depth.get(s).copied().unwrap_or(0),
+                        published: published_in_log(&c.log_text()),
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// Evaluate: the output scored against the recorded truth (`dexrig eval`, on a thread, so
+    /// SIGINT and SIGTERM are still seen); nothing without truth, with `--no-eval` or when
+    /// interrupted. The report, or why it failed.
+    fn evaluate(&mut self) -> (Option<EvalReport>, Option<String>) {
+        let (mut eval, mut eval_error) = (None, None);
+        if self.rec.probe.truth > 0 && !self.a.no_eval && !self.watch.interrupted {
+            self.say("dexrig eval".into());
+            let args = EvalArgs {
+                recording: self.plan.out.clone(),
+                truth: Some(self.rec.path.clone()),
+                json: false,
+                plot: None,
+                force: false,
+                no_vsd: true,
+                models_info: None,
+            };
+            let h =
+                std::thread::spawn(move || crate::eval::run(&args).map_err(|e| format!("{e:#}")));
+            loop {
+                if h.is_finished() {
+                    match h.join() {
+                        Ok(Ok(r)) => eval = Some(r),
+                        Ok(Err(e)) => eval_error = Some(e),
+                        Err(_) => eval_error = Some("dexrig eval panicked".into()),
+                    }
+                    break;
                 }
-                break;
-            }
-            if watch.pause(Duration::from_millis(50)) {
-                eval_error = Some("interrupted".into());
-                break;
+                if self.watch.pause(Duration::from_millis(50)) {
+                    eval_error = Some("interrupted".into());
+                    break;
+                }
             }
         }
+        (eval, eval_error)
     }
-    if let Some(b) = &bar {
+}
+
+/// Runs the replay (see the module docs): probe the recording, plan the run, launch the
+/// processes, watch them to the end of the recording and stop them, evaluate the output.
+///
+/// # Errors
+/// A bad speed; a recording that cannot be read, has no depth or no configuration (and no
+/// `--config`); a configuration that does not load; missing binaries; a process that fails
+/// to start, or fails or exits during the replay (its log quoted); a daemon that does not
+/// stop or writes no summary.
+pub fn run(a: &ReplayArgs) -> anyhow::Result<ReplaySummary> {
+    let t0 = Instant::now();
+    {
+        // The capture processes' range (dexrig-capture --speed).
+        use dexrig_capture::replay::{MAX_SPEED, MIN_SPEED};
+        if !(MIN_SPEED..=MAX_SPEED).contains(&a.speed) {
+            bail!(
+                "--speed {}: use a factor from {MIN_SPEED} to {MAX_SPEED}",
+                a.speed
+            );
+        }
+    }
+    let rec = probe_recording(a)?;
+    let (out, output) = output_file(a, &rec.path)?;
+    let plan = plan(a, &rec, out, &output)?;
+    let bar = progress_bar();
+    let watch = Watch::new()?;
+    let mut r = Replay {
+        kids: Children::default(),
+        watch,
+        bar,
+        plan,
+        rec,
+        a,
+    };
+
+    r.plan.work_guard.remove = false;
+    let epoch_ns = r.launch()?;
+    r.until_captures_end(epoch_ns)?;
+    r.until_daemon_quiet()?;
+    let mut daemon = r.stop()?;
+    output.commit()?;
+    let camera_frames = r.account(&mut daemon);
+    let (eval, eval_error) = r.evaluate();
+    if let Some(b) = &r.bar {
         b.finish_and_clear();
     }
     if let Some(e) = &eval_error {
-        eprintln!("warning: dexrig eval of {}: {e}", out.display());
+        eprintln!("warning: dexrig eval of {}: {e}", r.plan.out.display());
     }
+    let Replay {
+        kids,
+        watch,
+        mut plan,
+        rec,
+        ..
+    } = r;
     drop(kids);
-    work_guard.remove = temp_work;
+    plan.work_guard.remove = plan.temp_work;
     Ok(ReplaySummary {
-        recording: rec_name,
-        out: out.display().to_string(),
-        cameras,
+        recording: rec.name,
+        out: plan.out.display().to_string(),
+        cameras: rec.cameras,
         camera_frames,
-        config: cfg.source,
+        config: plan.cfg.source,
         speed: a.speed,
-        fps: cfg.recorded_fps * a.speed,
-        init: if init_truth { "truth" } else { "none" }.into(),
-        rig,
-        recorded_sets: probe.sets(),
-        recorded_seconds: span_s,
-        recording_truncated: probe.truncated.is_some(),
+        fps: plan.cfg.recorded_fps * a.speed,
+        init: if plan.init_truth { "truth" } else { "none" }.into(),
+        rig: plan.rig,
+        recorded_sets: rec.probe.sets(),
+        recorded_seconds: plan.span_s,
+        recording_truncated: rec.probe.truncated.is_some(),
         sets_fitted: daemon.frames,
         sets_dropped: daemon.framesets_dropped,
         sets_partial: daemon.framesets_partial,
@@ -1342,6 +1555,27 @@ pub fn print(s: &ReplaySummary) {
     } else if let Some(e) = &s.eval_error {
         println!("  dexrig eval failed: {e}");
     }
+}
+
+/// Runs `dexrig replay`: the summary, as JSON with `--json`; exit status 130 when
+/// interrupted, 1 when the evaluation failed (see the module docs).
+///
+/// # Errors
+/// As [`run`].
+pub fn command(a: ReplayArgs) -> anyhow::Result<std::process::ExitCode> {
+    let s = run(&a)?;
+    crate::cmd::report(&s, a.json, print)?;
+    if s.interrupted {
+        return Ok(std::process::ExitCode::from(130));
+    }
+    if let Some(e) = &s.eval_error {
+        eprintln!(
+            "error: dexrig replay: the evaluation of {} failed: {e}",
+            s.out
+        );
+        return Ok(std::process::ExitCode::from(1));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
 }
 
 #[cfg(test)]

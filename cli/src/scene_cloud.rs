@@ -21,7 +21,7 @@ pub enum SceneCloudError {
     Scene(#[from] dexrig_capture::sim::SceneError),
     /// The daemon's configuration of it did not parse.
     #[error(transparent)]
-    Config(#[from] dexrig_fitd::config::ConfigError),
+    Config(#[from] dexrig_track::config::ConfigError),
     /// An object's BVH did not build.
     #[error(transparent)]
     Bvh(#[from] dexrig_fit::sdf::SdfError),
@@ -43,8 +43,8 @@ pub struct SearchCloud {
 /// The scene, the daemon's configuration for it, its fusion and the objects' distance fields.
 pub struct SceneCloud {
     scene: SimScene,
-    cfg: dexrig_fitd::config::Resolved,
-    fusion: dexrig_fitd::fusion::Fusion,
+    cfg: dexrig_track::config::Resolved,
+    fusion: dexrig_track::fusion::Fusion,
     sdfs: Vec<MeshSdf>,
     noise: D415Noise,
     rng: Rng,
@@ -67,8 +67,8 @@ impl SceneCloud {
             "[cameras]\nsim = 8\nfps = 30\n\n{}[hand]\nside = \"{side}\"\n",
             crate::launch::object_config(spec)
         );
-        let cfg = dexrig_fitd::config::parse(&text, "scene_cloud", std::path::Path::new("."))?;
-        let fusion = dexrig_fitd::pipeline::fusion_for(&cfg);
+        let cfg = dexrig_track::config::parse(&text, "scene_cloud", std::path::Path::new("."))?;
+        let fusion = dexrig_track::fusion::fusion_for(&cfg);
         let sdfs = cfg
             .objects
             .iter()

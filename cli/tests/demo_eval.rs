@@ -2,8 +2,8 @@
 //! A `dexrig demo` recording is self-contained: the daemon records the sim's truth
 //! (`dexrig-fitd --record-truth`, never fitted from with init none), and `dexrig eval` scores
 //! the file on its own. The hand's figures equal the demo's own "accuracy" block for the same
-//! sets (the daemon records a few sets after the demo stopped watching; those are left out of
-//! the comparison).
+//! sets, matched by frame slot (the daemon records a few sets after the demo stopped watching,
+//! and a demo starved of CPU may miss some; those are left out of the comparison).
 //!
 //! Real processes: two sim cameras and `dexrig-fitd`, which need `dexrig-fitd` and
 //! `dexrig-capture` beside `dexrig` in target/release (`cargo build --release --locked --bins`).
@@ -108,31 +108,49 @@ fn demo_then_eval(init: &str, hand_from_start: bool) {
         "the demo scored {demo_sets} sets, the recording holds only {eval_sets}"
     );
 
-    // The hand, set by set in file order: the demo's first n scored sets are eval's first n.
+    // The hand, set by set, matched by frame slot: every set the demo scored is in the
+    // recording with the same MPJPE. The demo's watcher may miss sets when it is starved of
+    // CPU (its `sets_unseen`); those are in the recording only, and left out here.
     let series: Vec<(u64, f64)> = eval["series"]["hand"]
         .as_array()
         .unwrap()
         .iter()
         .map(|p| (p[0].as_u64().unwrap(), f(&p[1])))
         .collect();
+    let demo_series: Vec<(u64, f64)> = acc["series"]["hand"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p[0].as_u64().unwrap(), f(&p[1])))
+        .collect();
+    assert_eq!(demo_series.len(), n, "the demo's hand series against its n");
     assert!(
         series.len() >= n,
         "eval scored the hand in {} sets, the demo in {n}",
         series.len()
     );
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+    for (slot, mm) in &demo_series {
+        let e = series.iter().find(|p| p.0 == *slot).unwrap_or_else(|| {
+            panic!("the demo scored slot {slot}, the recording has no hand there")
+        });
+        assert!(
+            close(e.1, *mm),
+            "slot {slot}: eval {} mm, the demo {mm} mm",
+            e.1
+        );
+    }
     if n > 0 {
-        let same = &series[..n];
-        let mean = same.iter().map(|p| p.1).sum::<f64>() / n as f64;
-        let max = same.iter().map(|p| p.1).fold(0.0, f64::max);
-        let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+        let mean = demo_series.iter().map(|p| p.1).sum::<f64>() / n as f64;
+        let max = demo_series.iter().map(|p| p.1).fold(0.0, f64::max);
         assert!(
             close(mean, f(&demo_mpjpe["mean"])),
-            "MPJPE over the same {n} sets: eval {mean} mm, the demo {} mm",
+            "MPJPE over the demo's {n} sets: {mean} mm from its series, {} mm in its block",
             demo_mpjpe["mean"]
         );
         assert!(
             close(max, f(&demo_mpjpe["max"])),
-            "largest MPJPE over the same {n} sets: eval {max} mm, the demo {} mm",
+            "largest MPJPE over the demo's {n} sets: {max} mm from its series, {} mm in its block",
             demo_mpjpe["max"]
         );
     }

@@ -9,9 +9,9 @@ use std::path::Path;
 use std::time::Duration;
 
 use dexrig::inspect::{inspect, InspectError};
-use dexrig_fitd::foxglove_msgs as fg;
-use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, Payload};
 use dexrig_ipc_schema::recording as rec;
+use dexrig_recording::foxglove_msgs as fg;
+use dexrig_recording::logger::{LogItem, Logger, LoggerOptions, Payload};
 
 const PERIOD_NS: u64 = 33_333_333;
 
@@ -59,7 +59,7 @@ fn write(dir: &Path) -> std::path::PathBuf {
             capture_mono_ns: None,
             payload: Payload::Json {
                 schema_name: rec::STATS_SCHEMA_NAME,
-                schema: rec::STATS_SCHEMA,
+                schema: dexrig_recording::stats_schema(),
                 text: serde_json::json!({"framesets": 20 + k, "framesets_dropped": dropped,
                     "framesets_partial": 1, "framesets_fitted": 17})
                 .to_string(),

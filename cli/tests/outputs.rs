@@ -19,9 +19,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use dexrig_fitd::foxglove_msgs as fg;
-use dexrig_fitd::logger::{LogItem, Logger, LoggerOptions, Payload};
 use dexrig_ipc_schema::recording as rec;
+use dexrig_recording::foxglove_msgs as fg;
+use dexrig_recording::logger::{LogItem, Logger, LoggerOptions, Payload};
 
 const DEXRIG: &str = env!("CARGO_BIN_EXE_dexrig");
 
@@ -110,7 +110,7 @@ fn item(topic: &str, ns: u64, payload: Payload) -> LogItem {
 /// depth (a flat wall at `depth_mm`; 0: no points at all).
 fn recording(path: &Path, sets: u64, depth_mm: u16) {
     let text = config();
-    let cfg = dexrig_fitd::config::parse(&text, "test", Path::new(".")).unwrap();
+    let cfg = dexrig_track::config::parse(&text, "test", Path::new(".")).unwrap();
     let cam = &cfg.cameras[0];
     let (w, h) = (cam.intrinsics.width, cam.intrinsics.height);
     let mut m = BTreeMap::new();
