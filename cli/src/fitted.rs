@@ -1,7 +1,8 @@
 //! A fitted recording as `dexrig eval` and `dexrig export` read it: the `/fit/poses` of each
 //! set, the `/truth/poses` (of the same file or of `--truth RAW.mcap`), and the recorded
-//! configuration (`dexrig.config`: cameras, objects and their meshes). Streamed by the
-//! salvaging scanner of `dexrig-salvage` ([`Salvager`]), never loaded whole: the file must be
+//! configuration (`dexrig.config`: cameras, objects and their meshes). Streamed by the one
+//! reader of a recording ([`dexrig_recording::reader`], on the salvaging scanner of
+//! `dexrig-salvage`), never loaded whole: the file must be
 //! a regular file; a file cut short is read up to where it breaks and one with damaged chunks
 //! or records past them (the scanner resyncs at the next record that parses), with a warning
 //! naming what was skipped and where ([`dexrig_salvage::RecoverReport::damage_summary`]). No
@@ -11,11 +12,12 @@
 //! length and allocated what a record length claimed).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use dexrig_salvage::{SalvageError, Salvaged, Salvager};
+use dexrig_recording::reader::{self, Reader};
 
 use dexrig_ipc_schema::recording::{self as rec, Topic, TruthJson};
+use dexrig_recording::ConfigMetadata;
 use dexrig_track::config::Resolved;
 
 /// Why a recording cannot be read for evaluation or export.
@@ -93,51 +95,31 @@ pub fn stream(
         path: name.clone(),
         message,
     };
-    let mut salvager = match Salvager::open(path) {
-        Ok(s) => s,
-        Err(SalvageError::NotMcap { .. }) => {
-            return Err(read_error(
-                "not an MCAP recording: it does not start with the MCAP magic".into(),
-            ))
-        }
-        Err(SalvageError::Open { cause, .. }) => {
-            return Err(read_error(format!("cannot open it: {cause}")))
-        }
-        Err(SalvageError::Read { cause, .. }) => {
-            return Err(read_error(format!("cannot read it: {cause}")))
-        }
-        Err(e) => return Err(read_error(e.to_string())),
-    };
-    let mut topics: BTreeMap<u16, Topic> = BTreeMap::new();
-    let mut records = 0u64;
-    for item in &mut salvager {
-        let item = item.map_err(|e| match e {
-            SalvageError::Read { cause, .. } => read_error(format!("reading failed: {cause}")),
-            other => read_error(other.to_string()),
-        })?;
-        records += 1;
-        match item.record {
-            Salvaged::Channel(c) => {
-                topics.insert(c.id, Topic::parse(&c.topic));
-            }
-            Salvaged::Metadata(m) => on(Item::Metadata(&m))?,
-            Salvaged::Message(m) => {
-                let t = topics
-                    .entry(m.channel.id)
-                    .or_insert_with(|| Topic::parse(&m.channel.topic));
-                if want(t) {
+    let mut reader = Reader::open(path).map_err(|e| read_error(e.message))?;
+    for item in reader.by_ref() {
+        match item {
+            reader::Item::Metadata(m) => on(Item::Metadata(&m))?,
+            reader::Item::Message {
+                topic,
+                publish_ns,
+                data,
+                ..
+            } => {
+                if want(&topic) {
                     on(Item::Message {
-                        topic: t,
-                        publish_ns: m.publish_time,
-                        data: &m.data,
+                        topic: &topic,
+                        publish_ns,
+                        data: &data,
                     })?;
                 }
             }
-            Salvaged::Schema(_) | Salvaged::Attachment(_) => {}
         }
     }
-    let damage = salvager.report().damage_summary();
-    if records == 0 {
+    if let Some(f) = reader.failure() {
+        return Err(read_error(format!("reading failed: {f}")));
+    }
+    let damage = reader.damage();
+    if reader.records() == 0 {
         return Err(read_error(format!(
             "not a readable MCAP recording: {}",
             damage.as_deref().unwrap_or("no record in it")
@@ -166,23 +148,23 @@ pub enum Item<'a> {
 /// # Errors
 /// Without the TOML text, or when it does not load (a mesh moved, say).
 pub fn recorded_config(path: &str, m: &mcap::records::Metadata) -> Result<Resolved, FittedError> {
-    let text = m
-        .metadata
-        .get(rec::CONFIG_KEY_TOML)
-        .ok_or_else(|| FittedError::Config {
-            path: path.to_owned(),
-            message: format!("the {} record has no toml", rec::CONFIG_METADATA),
-        })?;
-    let base = m
-        .metadata
-        .get(rec::CONFIG_KEY_BASE)
-        .map_or_else(|| PathBuf::from("."), PathBuf::from);
-    dexrig_track::config::parse(text, &format!("{path} (recorded configuration)"), &base).map_err(
-        |e| FittedError::Config {
-            path: path.to_owned(),
-            message: e.to_string(),
-        },
-    )
+    let config_error = |message: String| FittedError::Config {
+        path: path.to_owned(),
+        message,
+    };
+    let meta = ConfigMetadata::from_record(m).ok_or_else(|| {
+        config_error(format!(
+            "{} is not the {} record",
+            m.name,
+            rec::CONFIG_METADATA
+        ))
+    })?;
+    let text = meta
+        .toml
+        .as_deref()
+        .ok_or_else(|| config_error(format!("the {} record has no toml", rec::CONFIG_METADATA)))?;
+    dexrig_track::config::parse(text, &meta.config_name(path), &meta.base())
+        .map_err(|e| config_error(e.to_string()))
 }
 
 /// The truth messages of `path`, by frame slot (the last one of a slot wins).
@@ -302,6 +284,7 @@ pub fn read(path: &Path, truth: Option<&Path>) -> Result<Fitted, FittedError> {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+    use std::path::PathBuf;
 
     const CONFIG: &str = "[cameras]\nsim = 8\n[[object]]\nname = \"can\"\nbuiltin = \"cylinder\"\n";
 

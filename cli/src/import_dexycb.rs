@@ -675,18 +675,10 @@ fn write_error(
     file: &dexrig_files::OutputFile,
     st: &LoggerStats,
 ) -> anyhow::Result<()> {
-    if st.errors.load(std::sync::atomic::Ordering::Relaxed) == 0 {
-        return Ok(());
+    match st.error_text(file.temp_path()) {
+        None => Ok(()),
+        Some(message) => bail!("{}: cannot write the recording: {message}", out.display()),
     }
-    let message = st
-        .last_error
-        .lock()
-        .ok()
-        .and_then(|e| e.clone())
-        .unwrap_or_default();
-    let tmp = format!("{}: ", file.temp_path().display());
-    let message = message.strip_prefix(&tmp).unwrap_or(&message);
-    bail!("{}: cannot write the recording: {message}", out.display());
 }
 
 /// The summary for a person.

@@ -57,7 +57,8 @@ use dexrig_fit::math::{look_at, Pose, Vec3};
 use dexrig_fit::mesh::Mesh;
 use dexrig_fit::render::{render_hits, DepthImage, HitImage, RenderItem, NEAR_M};
 use dexrig_fit::sdf::MeshSdf;
-use dexrig_ipc_schema::recording::{self as rec, Topic, TruthJson};
+use dexrig_ipc_schema::recording::{Topic, TruthJson};
+use dexrig_recording::ConfigMetadata;
 
 use crate::fitted::{self, FitSet, Fitted, Item};
 
@@ -1018,10 +1019,11 @@ fn pick(f: &Fitted, at: f64) -> anyhow::Result<Picked> {
     let path = PathBuf::from(name);
     let cut = fitted::stream(&path, &|t| matches!(t, Topic::Depth(_)), &mut |item| {
         match item {
-            Item::Metadata(m) if m.name == rec::CONFIG_METADATA && units_meta.is_none() => {
-                units_meta = Some(m.metadata.clone());
+            Item::Metadata(m) => {
+                if units_meta.is_none() {
+                    units_meta = ConfigMetadata::from_record(m);
+                }
             }
-            Item::Metadata(_) => {}
             Item::Message {
                 topic: Topic::Depth(serial),
                 data,
@@ -1103,14 +1105,12 @@ fn pick(f: &Fitted, at: f64) -> anyhow::Result<Picked> {
 
 /// Each configured camera's depth unit (m per count) from the recorded configuration's
 /// metadata (`depth_unit_m/<serial>`); 1 mm when not recorded, as `dexrig fit` reads it.
-fn depth_units(f: &Fitted, meta: Option<&BTreeMap<String, String>>) -> Vec<f32> {
+fn depth_units(f: &Fitted, meta: Option<&ConfigMetadata>) -> Vec<f32> {
     f.config
         .cameras
         .iter()
         .map(|c| {
-            meta.and_then(|m| m.get(&format!("{}{}", rec::CONFIG_KEY_DEPTH_UNIT, c.serial)))
-                .and_then(|v| v.parse::<f32>().ok())
-                .filter(|u| u.is_finite() && *u > 0.0)
+            meta.and_then(|m| m.depth_unit_m(&c.serial))
                 .unwrap_or(0.001)
         })
         .collect()
@@ -1385,6 +1385,7 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
     use dexrig_fit::hand::HandShape;
+    use dexrig_ipc_schema::recording as rec;
     use dexrig_recording::{FitHand, FitObject, FitQuality, HandShapeReport};
     use foxglove::Encode;
 

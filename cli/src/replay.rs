@@ -83,6 +83,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use dexrig_recording::ConfigMetadata;
 use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
@@ -216,7 +217,7 @@ const LEAD: Duration = Duration::from_secs(1);
 #[derive(Debug, Default)]
 struct Probe {
     /// The `dexrig.config` metadata record's keys and values.
-    config: Option<BTreeMap<String, String>>,
+    config: Option<ConfigMetadata>,
     /// Depth messages per serial.
     depth: BTreeMap<String, u64>,
     fit_poses: u64,
@@ -253,7 +254,7 @@ impl Probe {
     /// `[logging] depth_every` of the recorded configuration (the daemon's default 3 when
     /// it does not say); `None` without a recorded configuration.
     fn recorded_depth_every(&self) -> Option<u32> {
-        let text = self.config.as_ref()?.get(rec::CONFIG_KEY_TOML)?;
+        let text = self.config.as_ref()?.toml.as_ref()?;
         let t: toml::Table = text.parse().ok()?;
         let n = t
             .get("logging")
@@ -294,8 +295,8 @@ fn probe_linear(path: &Path) -> anyhow::Result<Probe> {
             Salvaged::Channel(c) => {
                 topics.insert(c.id, Topic::parse(&c.topic));
             }
-            Salvaged::Metadata(m) if m.name == rec::CONFIG_METADATA && p.config.is_none() => {
-                p.config = Some(m.metadata);
+            Salvaged::Metadata(m) if p.config.is_none() => {
+                p.config = ConfigMetadata::from_record(&m);
             }
             Salvaged::Message(m) => {
                 let t = topics
@@ -447,19 +448,14 @@ fn daemon_config(
         }
         None => {
             let m = probe.config.as_ref().ok_or_else(|| no_config(rec_name))?;
-            let text = m
-                .get(rec::CONFIG_KEY_TOML)
-                .ok_or_else(|| no_config(rec_name))?
-                .clone();
+            let text = m.toml.clone().ok_or_else(|| no_config(rec_name))?;
             let base = std::path::absolute(
-                m.get(rec::CONFIG_KEY_BASE)
+                m.base_dir
+                    .as_deref()
                     .filter(|b| !b.is_empty())
                     .map_or_else(|| PathBuf::from("."), PathBuf::from),
             )?;
-            let name = m.get(rec::CONFIG_KEY_PATH).map_or_else(
-                || format!("{rec_name} (recorded configuration)"),
-                |p| format!("{p} (recorded in {rec_name})"),
-            );
+            let name = m.config_name(rec_name);
             (text, base, "recording".to_owned(), name)
         }
     };
@@ -502,8 +498,7 @@ fn daemon_config(
     // The meshes recorded with the configuration (`mesh/<object>` = `<path> sha256:<hex>`).
     if let Some(m) = &probe.config {
         for o in &resolved.objects {
-            let key = format!("{}{}", rec::CONFIG_KEY_MESH, o.name);
-            if let Some(recorded) = m.get(&key) {
+            if let Some(recorded) = m.meshes.get(&o.name) {
                 let now = dexrig_track::record::mesh_hash(o);
                 if !recorded.ends_with(&now) {
                     eprintln!(
@@ -928,8 +923,8 @@ fn init_from_truth(a: &ReplayArgs, recorded: &Recorded) -> anyhow::Result<bool> 
         .probe
         .config
         .as_ref()
-        .and_then(|m| m.get(rec::CONFIG_KEY_FLAGS))
-        .is_some_and(|f| f.split_whitespace().any(|x| x == "--init-from-truth"));
+        .and_then(|m| m.flags.as_deref())
+        .is_some_and(|f| dexrig_track::set::PipelineFlags::from_args(f).init_from_truth);
     let init_truth = match a.init.as_str() {
         "truth" => true,
         "none" => false,

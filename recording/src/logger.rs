@@ -167,6 +167,25 @@ pub struct LoggerStats {
     pub logged_ms: Mutex<Vec<f64>>,
 }
 
+impl LoggerStats {
+    /// The last write error when there was one, without the `temp: ` prefix naming the file
+    /// it was written to (a command writing to a temporary file names its real output).
+    #[must_use]
+    pub fn error_text(&self, temp: &std::path::Path) -> Option<String> {
+        if self.errors.load(Ordering::Relaxed) == 0 {
+            return None;
+        }
+        let message = self
+            .last_error
+            .lock()
+            .ok()
+            .and_then(|e| e.clone())
+            .unwrap_or_default();
+        let prefix = format!("{}: ", temp.display());
+        Some(message.strip_prefix(&prefix).unwrap_or(&message).to_owned())
+    }
+}
+
 /// The producer side.
 #[derive(Clone)]
 pub struct LogSender {

@@ -49,6 +49,8 @@ pub struct Reader {
     bytes_read: u64,
     bytes_total: u64,
     keep: fn(&Topic) -> bool,
+    /// Records salvaged so far (of any kind).
+    records: u64,
     /// The read ended on an I/O error (named).
     failed: Option<String>,
 }
@@ -93,6 +95,7 @@ impl Reader {
             bytes_read: 0,
             bytes_total,
             keep: |_| true,
+            records: 0,
             failed: None,
         })
     }
@@ -128,6 +131,19 @@ impl Reader {
         }
     }
 
+    /// Records salvaged so far, of any kind (0 at the end: nothing in the file was readable).
+    #[must_use]
+    pub fn records(&self) -> u64 {
+        self.records
+    }
+
+    /// The I/O error the read ended on, if it did (damage in the file is not one: see
+    /// [`Reader::damage`]).
+    #[must_use]
+    pub fn failure(&self) -> Option<&str> {
+        self.failed.as_deref()
+    }
+
     /// Problems noted so far (a count that grows with each damaged stretch).
     #[must_use]
     pub fn problems(&self) -> u64 {
@@ -153,6 +169,7 @@ impl Iterator for Reader {
                 }
             };
             self.bytes_read = self.bytes_read.max(item.offset);
+            self.records += 1;
             match item.record {
                 Salvaged::Channel(c) => {
                     self.topics.insert(c.id, Topic::parse(&c.topic));

@@ -601,17 +601,7 @@ fn start_output(
 /// The output's first write error, if there was one (named by the final path: the logger's
 /// text names the temporary file, which is removed).
 fn output_error(out: &dexrig_files::OutputFile, st: &LoggerStats) -> Option<OfflineError> {
-    if st.errors.load(std::sync::atomic::Ordering::Relaxed) == 0 {
-        return None;
-    }
-    let message = st
-        .last_error
-        .lock()
-        .ok()
-        .and_then(|e| e.clone())
-        .unwrap_or_default();
-    let tmp = format!("{}: ", out.temp_path().display());
-    let message = message.strip_prefix(&tmp).unwrap_or(&message).to_owned();
+    let message = st.error_text(out.temp_path())?;
     Some(OfflineError::Output {
         path: out.path().display().to_string(),
         cause: std::io::Error::other(message),
