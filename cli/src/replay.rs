@@ -83,8 +83,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use dexrig_recording::reader::{Item, Reader};
 use dexrig_recording::ConfigMetadata;
-use dexrig_salvage::{SalvageError, Salvaged, Salvager};
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
 
@@ -273,45 +273,42 @@ impl Probe {
     }
 }
 
-/// The recording read linearly by the salvaging scanner of `dexrig-salvage`: every readable
-/// chunk (damaged ones skipped and named in `truncated`), no allocation larger than the file.
+/// The recording read linearly by the one reader of a recording
+/// ([`dexrig_recording::reader`], on the salvaging scanner): every readable chunk (damaged
+/// ones skipped and named in `truncated`), no allocation larger than the file, no payload
+/// kept.
 fn probe_linear(path: &Path) -> anyhow::Result<Probe> {
     let name = path.display();
     let bytes = std::fs::metadata(path).map_or(0, |m| m.len());
-    let mut s = match Salvager::open(path) {
-        Ok(s) => s,
-        Err(SalvageError::NotMcap { .. }) => bail!(
-            "{name}: not a readable MCAP recording ({bytes} bytes): it does not start with the MCAP magic"
-        ),
-        Err(e) => return Err(anyhow::Error::new(e)),
-    };
-    let mut topics: BTreeMap<u16, Topic> = BTreeMap::new();
+    let mut r = Reader::open(path)
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "{name}: not a readable MCAP recording ({bytes} bytes): {}",
+                e.message
+            )
+        })?
+        .keep_payload(|_| false);
     let mut p = Probe::default();
-    let mut records = 0u64;
-    for item in &mut s {
-        let item = item?;
-        records += 1;
-        match item.record {
-            Salvaged::Channel(c) => {
-                topics.insert(c.id, Topic::parse(&c.topic));
-            }
-            Salvaged::Metadata(m) if p.config.is_none() => {
-                p.config = ConfigMetadata::from_record(&m);
-            }
-            Salvaged::Message(m) => {
-                let t = topics
-                    .entry(m.channel.id)
-                    .or_insert_with(|| Topic::parse(&m.channel.topic));
-                p.count(t, 1);
-                if matches!(t, Topic::Depth(_)) {
-                    p.time(m.log_time);
+    for item in r.by_ref() {
+        match item {
+            Item::Metadata(m) => {
+                if p.config.is_none() {
+                    p.config = ConfigMetadata::from_record(&m);
                 }
             }
-            _ => {}
+            Item::Message { topic, log_ns, .. } => {
+                p.count(&topic, 1);
+                if matches!(topic, Topic::Depth(_)) {
+                    p.time(log_ns);
+                }
+            }
         }
     }
-    let damage = s.report().damage_summary();
-    if records == 0 {
+    if let Some(f) = r.failure() {
+        bail!("{name}: reading failed: {f}");
+    }
+    let damage = r.damage();
+    if r.records() == 0 {
         bail!(
             "{name}: not a readable MCAP recording ({bytes} bytes): {}",
             damage.as_deref().unwrap_or("nothing in it")
