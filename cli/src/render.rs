@@ -175,6 +175,38 @@ pub struct Picture {
 }
 
 impl Picture {
+    /// Reads an 8-bit RGB PNG (what [`run`] writes).
+    ///
+    /// # Errors
+    /// The file cannot be read, is not a PNG, or is not 8-bit RGB.
+    pub fn read_png(path: &Path) -> anyhow::Result<Self> {
+        let name = path.display();
+        let file = std::fs::File::open(path).with_context(|| format!("{name}: cannot open"))?;
+        let mut r = png::Decoder::new(std::io::BufReader::new(file))
+            .read_info()
+            .with_context(|| format!("{name}: not a PNG"))?;
+        let size = r
+            .output_buffer_size()
+            .with_context(|| format!("{name}: image too large"))?;
+        let mut buf = vec![0u8; size];
+        let info = r
+            .next_frame(&mut buf)
+            .with_context(|| format!("{name}: cannot decode"))?;
+        if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+            bail!(
+                "{name}: not an 8-bit RGB PNG ({:?}, {:?})",
+                info.color_type,
+                info.bit_depth
+            );
+        }
+        buf.truncate(info.buffer_size());
+        Ok(Self {
+            width: info.width,
+            height: info.height,
+            rgb: buf,
+        })
+    }
+
     /// The colour at pixel (`u`, `v`) (column, row).
     pub fn at(&self, u: u32, v: u32) -> Option<[u8; 3]> {
         if u >= self.width || v >= self.height {
@@ -1598,17 +1630,7 @@ mod tests {
     }
 
     fn read_png(p: &Path) -> Picture {
-        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
-        let mut r = dec.read_info().unwrap();
-        let mut buf = vec![0u8; r.output_buffer_size().unwrap()];
-        let info = r.next_frame(&mut buf).unwrap();
-        assert_eq!(info.color_type, png::ColorType::Rgb);
-        buf.truncate(info.buffer_size());
-        Picture {
-            width: info.width,
-            height: info.height,
-            rgb: buf,
-        }
+        Picture::read_png(p).unwrap()
     }
 
     fn project(cam: &Camera, p: &Vec3) -> (u32, u32) {

@@ -29,17 +29,7 @@ fn dexrig(args: &[&str]) -> std::process::Output {
 }
 
 fn read_png(p: &Path) -> Picture {
-    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
-    let mut r = dec.read_info().unwrap();
-    let mut buf = vec![0u8; r.output_buffer_size().unwrap()];
-    let info = r.next_frame(&mut buf).unwrap();
-    assert_eq!(info.color_type, png::ColorType::Rgb);
-    buf.truncate(info.buffer_size());
-    Picture {
-        width: info.width,
-        height: info.height,
-        rgb: buf,
-    }
+    Picture::read_png(p).unwrap()
 }
 
 fn is_cloud(c: [u8; 3]) -> bool {
